@@ -1,0 +1,121 @@
+"""Matterport3D connectivity graphs (the Matterport3DSimulator ``connectivity/*.json`` files).
+
+Each file is a JSON array with one entry per viewpoint: ``image_id``, ``pose`` (4x4 row-major,
+z-up; the position is ``pose[3], pose[7], pose[11]``), ``included``, ``visible`` and
+``unobstructed`` (boolean lists indexed like the array) and ``height``. Navigable edges are
+the ``unobstructed`` pairs between ``included`` viewpoints, weighted by the Euclidean distance
+between their positions, exactly as the R2R tools build their graphs.
+"""
+
+from __future__ import annotations
+
+import json
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lingonav.errors import FormatError
+from lingonav.world.navgraph import NavGraph
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise FormatError("file not found", path=path) from None
+    except json.JSONDecodeError as e:
+        raise FormatError(f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})", path=path) from None
+    except UnicodeDecodeError as e:
+        raise FormatError(f"not UTF-8 text ({e.reason})", path=path) from None
+
+
+def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None = None) -> NavGraph:
+    """Build a :class:`NavGraph` from the parsed content of a connectivity file.
+
+    Raises:
+        FormatError: naming ``source``, the record index and the field when an entry is
+            malformed (missing field, wrong length, asymmetric ``unobstructed``).
+    """
+    if not isinstance(data, list) or not data:
+        raise FormatError("expected a non-empty JSON array of viewpoints", path=source)
+    n = len(data)
+    ids: list[str] = []
+    pos = np.zeros((n, 3))
+    included = np.zeros(n, dtype=bool)
+    unob = np.zeros((n, n), dtype=bool)
+    for k, item in enumerate(data):
+        if not isinstance(item, dict):
+            raise FormatError("expected an object", path=source, record=k)
+        for key in ("image_id", "pose", "included", "unobstructed"):
+            if key not in item:
+                raise FormatError("missing field", path=source, record=k, field=key)
+        if not isinstance(item["image_id"], str):
+            raise FormatError("expected a string", path=source, record=k, field="image_id")
+        pose = item["pose"]
+        if not isinstance(pose, list) or len(pose) != 16:
+            raise FormatError("expected 16 numbers (4x4 row-major)", path=source, record=k, field="pose")
+        try:
+            pos[k] = [float(pose[3]), float(pose[7]), float(pose[11])]
+        except (TypeError, ValueError):
+            raise FormatError("pose entries must be numbers", path=source, record=k, field="pose") from None
+        if not np.all(np.isfinite(pos[k])):
+            raise FormatError("pose translation is not finite", path=source, record=k, field="pose")
+        row = item["unobstructed"]
+        if not isinstance(row, list) or len(row) != n:
+            raise FormatError(f"expected {n} booleans, one per viewpoint", path=source, record=k, field="unobstructed")
+        unob[k] = [bool(v) for v in row]
+        included[k] = bool(item["included"])
+        ids.append(item["image_id"])
+    if len(set(ids)) != n:
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise FormatError(f"duplicate viewpoint {dup!r}", path=source, field="image_id")
+    mask = np.outer(included, included)
+    both = unob & mask
+    asym = np.argwhere(both != both.T)
+    if len(asym):
+        i, j = asym[0]
+        raise FormatError(
+            f"asymmetric 'unobstructed': {ids[i]} -> {ids[j]} is {bool(both[i, j])} but the reverse is {bool(both[j, i])}",
+            path=source,
+            record=int(i),
+            field="unobstructed",
+        )
+    keep = np.flatnonzero(included)
+    remap = -np.ones(n, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    ii, jj = np.nonzero(both)
+    edges = np.stack([remap[ii], remap[jj]], axis=1)
+    return NavGraph(
+        [ids[k] for k in keep],
+        pos[keep],
+        edges,
+        meta={"source": source, "scan": scan, "format": "mp3d_connectivity"},
+    )
+
+
+def load_connectivity(path: str | PathLike[str]) -> NavGraph:
+    """Load one ``<scan>_connectivity.json`` file as a :class:`NavGraph`.
+
+    Only ``included`` viewpoints become nodes; edges are the ``unobstructed`` pairs, weighted
+    by the Euclidean distance of the pose translations.
+    """
+    p = Path(path)
+    scan = p.name.removesuffix("_connectivity.json") if p.name.endswith("_connectivity.json") else p.stem
+    return parse_connectivity(_read_json(p), source=str(p), scan=scan)
+
+
+def load_connectivity_dir(directory: str | PathLike[str], scans: list[str] | None = None) -> dict[str, NavGraph]:
+    """Load every ``*_connectivity.json`` in ``directory`` (or just ``scans``), keyed by scan id."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise FormatError("not a directory of connectivity files", path=d)
+    if scans is None:
+        files = sorted(d.glob("*_connectivity.json"))
+        if not files:
+            raise FormatError("no *_connectivity.json files here", path=d)
+    else:
+        files = [d / f"{s}_connectivity.json" for s in scans]
+    return {f.name.removesuffix("_connectivity.json"): load_connectivity(f) for f in files}
