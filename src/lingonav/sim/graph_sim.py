@@ -1,0 +1,632 @@
+"""GraphSim: B agents on a navigation graph (viewpoints), stepped together.
+
+Used by graph VLN (R2R-style), object-goal search (REVERIE / NAV-NF) and street route
+following. Each agent stands on a node and has a heading (radians, lingonav convention:
+0 faces +y / north, increasing clockwise; the direction from ``p`` to ``q`` is
+``atan2(qx - px, qy - py)``).
+
+Two action modes:
+
+* ``"candidates"`` (R2R): action ``k >= 0`` moves to the agent's ``k``-th candidate (a
+  neighbour of its node); the heading becomes the direction of travel, as in the R2R
+  simulator's "teleport and face the new viewpoint". :attr:`GraphSim.STOP` (``-1``) ends the
+  episode (outcome 1); :attr:`GraphSim.NOT_FOUND` (``-2``) ends it with outcome 2 (NAV-NF:
+  "the target is not here"), only when ``allow_not_found``.
+* ``"heading"`` (Touchdown / StreetLearn street graphs): :attr:`H_FORWARD` moves to the
+  neighbour whose direction is closest to the current heading, if that is within
+  ``heading_tolerance_deg`` (else nothing happens and :attr:`forward_blocked` is set);
+  :attr:`H_TURN_LEFT` / :attr:`H_TURN_RIGHT` snap the heading to the next outgoing edge
+  direction counter-clockwise / clockwise; :attr:`H_STOP` (or ``STOP``) ends the episode;
+  ``NOT_FOUND`` as above.
+
+Candidate order (both modes, :meth:`GraphSim.candidates` and
+:meth:`GraphSim.candidate_arrays`): by relative heading ascending over ``(-pi, pi]``, from
+just clockwise of directly behind, through 0 (straight ahead), to directly behind; ties
+(neighbours in the same direction) by node id. A candidate within :data:`BEHIND_TOLERANCE`
+(1e-9 rad) of directly behind has relative heading exactly ``+pi``, so after a move the
+viewpoint just left is reliably the *last* candidate instead of flipping between first and
+last with one-ulp rounding differences in ``atan2``.
+
+Per-graph tables (neighbours padded to the maximum degree K, sorted by absolute heading,
+their headings, elevations and edge lengths, and each node's rank in node-id order) are built
+once per :class:`NavGraph` object and cached in a module-level ``WeakKeyDictionary``. The
+candidate-mode step and the candidate listings are small numba loops over the agents on
+those tables (a few dozen nanoseconds per agent); heading mode is numpy on ``(B, K)`` gathers.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+
+from lingonav.errors import OptionError
+from lingonav.world.navgraph import NavGraph
+
+TWO_PI = 2.0 * math.pi
+#: Radians: a candidate this close to directly behind the agent gets relative heading ``+pi``.
+BEHIND_TOLERANCE = 1e-9
+
+
+def wrap_to_pi(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap radians to ``(-pi, pi]``."""
+    m = np.mod(np.pi - np.asarray(angle, dtype=np.float64), TWO_PI)
+    m = np.where(m >= TWO_PI, 0.0, m)  # np.mod may return exactly 2 pi for a tiny negative
+    return np.pi - m
+
+
+def wrap_to_2pi(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap radians to ``[0, 2 pi)``."""
+    m = np.mod(np.asarray(angle, dtype=np.float64), TWO_PI)
+    return np.where(m >= TWO_PI, 0.0, m)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A viewpoint navigable in one step from an agent's node.
+
+    Attributes:
+        index: node index in the graph.
+        node_id: the node's id.
+        heading: absolute direction of the edge, radians in ``[0, 2 pi)`` (lingonav convention).
+        rel_heading: ``heading`` minus the agent's heading, wrapped to ``(-pi, pi]``
+            (negative = to the left).
+        rel_elevation: ``atan2(dz, horizontal distance)`` between the two positions, radians.
+        distance: edge length in metres.
+    """
+
+    index: int
+    node_id: str
+    heading: float
+    rel_heading: float
+    rel_elevation: float
+    distance: float
+
+
+@dataclass(frozen=True)
+class GraphTables:
+    """Neighbour tables of one graph, padded to K = max(max out-degree, 1) columns.
+
+    Each row holds a node's neighbours sorted by absolute heading in ``[0, 2 pi)``, then by
+    node id; columns at and beyond ``degree[i]`` are padding (``neighbors == -1``,
+    ``valid == False``, zeros elsewhere).
+    """
+
+    neighbors: np.ndarray  # (N, K) int64
+    headings: np.ndarray  # (N, K) float64, absolute edge directions
+    elevations: np.ndarray  # (N, K) float64
+    distances: np.ndarray  # (N, K) float64, edge lengths (the graph's weights)
+    valid: np.ndarray  # (N, K) bool
+    degree: np.ndarray  # (N,) int64
+    id_rank: np.ndarray  # (N,) int64, position of each node in sorted node-id order
+    neighbor_ranks: np.ndarray  # (N, K) int64, id_rank of each neighbour (-1 padding)
+    max_degree: int  # the graph's true maximum out-degree (may be 0)
+
+
+_TABLES: weakref.WeakKeyDictionary[NavGraph, GraphTables] = weakref.WeakKeyDictionary()
+
+
+def graph_tables(graph: NavGraph) -> GraphTables:
+    """The :class:`GraphTables` of ``graph``, built on first use and cached per graph object."""
+    cached = _TABLES.get(graph)
+    if cached is not None:
+        return cached
+    n = len(graph)
+    adj = graph.adjacency
+    degree = np.diff(adj.indptr).astype(np.int64)
+    src = np.repeat(np.arange(n, dtype=np.int64), degree)
+    dst = adj.indices.astype(np.int64)
+    delta = graph.positions[dst] - graph.positions[src]
+    heading = wrap_to_2pi(np.arctan2(delta[:, 0], delta[:, 1]))
+    elevation = np.arctan2(delta[:, 2], np.hypot(delta[:, 0], delta[:, 1]))
+    id_rank = np.empty(n, dtype=np.int64)
+    id_rank[np.argsort(np.asarray(graph.node_ids, dtype=object), kind="stable")] = np.arange(n)
+    order = np.lexsort((id_rank[dst], heading, src))  # by source, then heading, then node id
+    src, dst, heading, elevation = src[order], dst[order], heading[order], elevation[order]
+    weight = adj.data.astype(np.float64)[order]
+    max_degree = int(degree.max()) if n else 0
+    k = max(max_degree, 1)
+    col = np.arange(len(src)) - np.repeat(adj.indptr[:-1].astype(np.int64), degree)
+    neighbors = np.full((n, k), -1, dtype=np.int64)
+    headings = np.zeros((n, k))
+    elevations = np.zeros((n, k))
+    distances = np.zeros((n, k))
+    valid = np.zeros((n, k), dtype=bool)
+    neighbors[src, col] = dst
+    headings[src, col] = heading
+    elevations[src, col] = elevation
+    distances[src, col] = weight
+    valid[src, col] = True
+    neighbor_ranks = np.where(valid, id_rank[np.maximum(neighbors, 0)], -1)
+    tables = GraphTables(neighbors, headings, elevations, distances, valid, degree, id_rank, neighbor_ranks, max_degree)
+    _TABLES[graph] = tables
+    return tables
+
+
+@numba.njit(cache=True)
+def _relative_heading(absolute: float, heading: float) -> float:
+    """``absolute - heading`` wrapped to ``(-pi, pi]``, directly behind (within
+    BEHIND_TOLERANCE) exactly ``+pi``. Both angles must be in ``[0, 2 pi)``, so one
+    correction by ``2 pi`` suffices (no float modulo in the inner loop)."""
+    rel = absolute - heading
+    if rel > math.pi:
+        rel -= TWO_PI
+    elif rel <= -math.pi:
+        rel += TWO_PI
+    if abs(rel) >= math.pi - BEHIND_TOLERANCE:
+        rel = math.pi
+    return rel
+
+
+@numba.njit(cache=True, inline="always")
+def _rotation_start(
+    headings: np.ndarray, ranks: np.ndarray, d: int, node: int, heading: float, rels: np.ndarray
+) -> int:
+    """Fill ``rels[:d]`` with the relative headings of ``node``'s table columns. A row is
+    sorted by absolute heading, so the candidate order (relative heading, then node id) is
+    almost always the row rotated: then return the column that comes first; return -1 when a
+    tie or the "directly behind" snap breaks the rotation.
+
+    The (heading, rank) keys are distinct, and a cyclic sequence of distinct keys is a
+    rotation of its sorted order exactly when it descends at most once going round.
+    """
+    descents = 0
+    start = 0
+    tail_rel = _relative_heading(headings[node, d - 1], heading)
+    last_rel = tail_rel
+    last_rank = ranks[node, d - 1]
+    for j in range(d):
+        rel = _relative_heading(headings[node, j], heading) if j < d - 1 else tail_rel
+        rank = ranks[node, j]
+        rels[j] = rel
+        if rel < last_rel or (rel == last_rel and rank < last_rank):
+            descents += 1
+            start = j
+        last_rel, last_rank = rel, rank
+    return start if descents <= 1 else -1
+
+
+@numba.njit(cache=True, inline="always")
+def _order_candidates(
+    headings: np.ndarray,
+    ranks: np.ndarray,
+    degree: np.ndarray,
+    node: int,
+    heading: float,
+    cols: np.ndarray,
+    rels: np.ndarray,
+) -> int:
+    """Fill ``cols[:d]`` with the table columns of ``node``'s candidates in candidate order
+    (relative heading, then node id) and ``rels[:d]`` with the relative heading *per table
+    column*; returns the degree d."""
+    d = degree[node]
+    if d == 0:
+        return 0
+    start = _rotation_start(headings, ranks, d, node, heading, rels)
+    if start >= 0:
+        for m in range(d):
+            j = start + m
+            cols[m] = j if j < d else j - d
+        return d
+    for j in range(d):  # insertion sort of the columns by (relative heading, node id)
+        rel = rels[j]
+        rank = ranks[node, j]
+        p = j
+        while p > 0:
+            c = cols[p - 1]
+            if rels[c] < rel or (rels[c] == rel and ranks[node, c] < rank):
+                break
+            cols[p] = c
+            p -= 1
+        cols[p] = j
+    return d
+
+
+@numba.njit(cache=True)
+def _candidate_arrays_kernel(
+    neighbors: np.ndarray,
+    headings: np.ndarray,
+    distances: np.ndarray,
+    degree: np.ndarray,
+    ranks: np.ndarray,
+    nodes: np.ndarray,
+    agent_headings: np.ndarray,
+    out_index: np.ndarray,
+    out_rel: np.ndarray,
+    out_dist: np.ndarray,
+    out_mask: np.ndarray,
+) -> None:
+    width = neighbors.shape[1]
+    cols = np.empty(width, dtype=np.int64)
+    rels = np.empty(width)
+    k_out = out_index.shape[1]
+    for i in range(nodes.shape[0]):
+        node = nodes[i]
+        d = _order_candidates(headings, ranks, degree, node, agent_headings[i], cols, rels)
+        for k in range(k_out):
+            if k < d:
+                out_index[i, k] = neighbors[node, cols[k]]
+                out_rel[i, k] = rels[cols[k]]
+                out_dist[i, k] = distances[node, cols[k]]
+                out_mask[i, k] = True
+            else:
+                out_index[i, k] = -1
+                out_rel[i, k] = 0.0
+                out_dist[i, k] = 0.0
+                out_mask[i, k] = False
+
+
+@numba.njit(cache=True)
+def _candidate_step_kernel(
+    neighbors: np.ndarray,
+    headings: np.ndarray,
+    distances: np.ndarray,
+    degree: np.ndarray,
+    ranks: np.ndarray,
+    actions: np.ndarray,
+    allow_not_found: bool,
+    nodes: np.ndarray,
+    agent_headings: np.ndarray,
+    path_length: np.ndarray,
+    steps: np.ndarray,
+    done: np.ndarray,
+    outcome: np.ndarray,
+) -> int:
+    """One candidate-mode step, in place. Returns -1, or the first running agent whose
+    action is invalid (then nothing has changed)."""
+    b = nodes.shape[0]
+    for i in range(b):
+        if done[i]:
+            continue
+        a = actions[i]
+        if not (a == -1 or (a == -2 and allow_not_found) or (a >= 0 and a < degree[nodes[i]])):
+            return i
+    width = neighbors.shape[1]
+    cols = np.empty(width, dtype=np.int64)
+    rels = np.empty(width)
+    for i in range(b):
+        if done[i]:
+            continue
+        a = actions[i]
+        steps[i] += 1
+        if a >= 0:
+            node = nodes[i]
+            d = degree[node]
+            start = _rotation_start(headings, ranks, d, node, agent_headings[i], rels)
+            if start >= 0:
+                c = start + a
+                if c >= d:
+                    c -= d
+            else:
+                _order_candidates(headings, ranks, degree, node, agent_headings[i], cols, rels)
+                c = cols[a]
+            path_length[i] += distances[node, c]
+            agent_headings[i] = headings[node, c]
+            nodes[i] = neighbors[node, c]
+        elif a == -1:
+            done[i] = True
+            outcome[i] = 1
+        else:
+            done[i] = True
+            outcome[i] = 2
+    return -1
+
+
+class GraphSim:
+    """B agents on one navigation graph, stepped together.
+
+    Args:
+        graph: the navigation graph.
+        num_agents: batch size B.
+        allow_not_found: accept :attr:`NOT_FOUND` (NAV-NF); otherwise it raises ``ValueError``.
+        action_mode: ``"candidates"`` or ``"heading"`` (see the module docstring).
+        heading_tolerance_deg: in heading mode, FORWARD moves only along an edge within this
+            many degrees of the current heading.
+
+    State (arrays of length B, updated in place):
+        nodes: node index of each agent.
+        headings: radians in ``[0, 2 pi)``.
+        path_length: metres travelled since reset (sum of the edge lengths walked).
+        steps: actions taken since reset while running (moves, turns and the final STOP or
+            NOT_FOUND all count; actions sent after the episode ended do not).
+        done: the episode has ended.
+        outcome: ``RUNNING`` (0), ``STOPPED`` (1) or ``FOUND_NOTHING`` (2, NOT_FOUND).
+        forward_blocked: heading mode, the last step was a FORWARD with no edge in tolerance.
+    """
+
+    STOP = -1
+    NOT_FOUND = -2
+    # Heading-mode actions (street graphs).
+    H_FORWARD = 0
+    H_TURN_LEFT = 1
+    H_TURN_RIGHT = 2
+    H_STOP = 3
+    # Outcomes.
+    RUNNING = 0
+    STOPPED = 1
+    FOUND_NOTHING = 2
+
+    def __init__(
+        self,
+        graph: NavGraph,
+        num_agents: int = 1,
+        *,
+        allow_not_found: bool = False,
+        action_mode: Literal["candidates", "heading"] = "candidates",
+        heading_tolerance_deg: float = 45.0,
+    ) -> None:
+        if int(num_agents) < 1:
+            raise OptionError("num_agents", f"must be >= 1, got {num_agents}")
+        if action_mode not in ("candidates", "heading"):
+            raise OptionError("action_mode", f"must be 'candidates' or 'heading', got {action_mode!r}")
+        if not (0.0 <= heading_tolerance_deg <= 180.0):
+            raise OptionError("heading_tolerance_deg", f"must be in [0, 180], got {heading_tolerance_deg}")
+        if len(graph) == 0:
+            raise ValueError("GraphSim needs a graph with at least one node")
+        self.graph = graph
+        self.num_agents = int(num_agents)
+        self.allow_not_found = bool(allow_not_found)
+        self.action_mode = action_mode
+        self.heading_tolerance = math.radians(heading_tolerance_deg)
+        self.tables = graph_tables(graph)
+        #: K, the width of :meth:`candidate_arrays` (the graph's maximum out-degree).
+        self.max_candidates = self.tables.max_degree
+        b = self.num_agents
+        self.nodes = np.zeros(b, dtype=np.int64)
+        self.headings = np.zeros(b)
+        self.path_length = np.zeros(b)
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.done = np.zeros(b, dtype=bool)
+        self.outcome = np.zeros(b, dtype=np.int64)
+        self.forward_blocked = np.zeros(b, dtype=bool)
+        self._initialised = np.zeros(b, dtype=bool)
+        self._all_initialised = False
+
+    # --- episode control -----------------------------------------------------------------
+    def _agent_indices(self, agents: Sequence[int] | np.ndarray | None) -> np.ndarray:
+        if agents is None:
+            return np.arange(self.num_agents)
+        idx = np.asarray(agents).reshape(-1)
+        if idx.size and idx.dtype.kind not in "iu":
+            raise ValueError(f"agents must be integer indices, got dtype {idx.dtype}")
+        idx = idx.astype(np.int64)
+        bad = (idx < 0) | (idx >= self.num_agents)
+        if bad.any():
+            raise ValueError(f"agent index {int(idx[bad][0])} out of range 0..{self.num_agents - 1}")
+        if len(np.unique(idx)) != len(idx):
+            raise ValueError("agents lists an agent more than once")
+        return idx
+
+    def _node_indices(self, nodes: Sequence[str] | np.ndarray, agent_idx: np.ndarray) -> np.ndarray:
+        n = len(agent_idx)
+        arr = np.asarray(nodes) if not isinstance(nodes, str) else np.asarray([nodes])
+        if arr.shape != (n,):
+            raise ValueError(f"reset needs {n} nodes (one per reset agent), got shape {arr.shape}")
+        if arr.dtype.kind in "iu":
+            out = arr.astype(np.int64)
+            bad = (out < 0) | (out >= len(self.graph))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(
+                    f"agent {int(agent_idx[k])}: node index {int(out[k])} out of range 0..{len(self.graph) - 1}"
+                )
+            return out
+        out = np.empty(n, dtype=np.int64)
+        for k, node in enumerate(arr.tolist()):
+            if not isinstance(node, str):
+                raise ValueError(f"agent {int(agent_idx[k])}: node {node!r} is neither a node id nor an index")
+            try:
+                out[k] = self.graph.index(node)
+            except KeyError as e:
+                raise KeyError(f"agent {int(agent_idx[k])}: {e.args[0]}") from None
+        return out
+
+    def reset(
+        self,
+        nodes: Sequence[str] | np.ndarray,
+        headings: np.ndarray | None = None,
+        agents: Sequence[int] | np.ndarray | None = None,
+    ) -> None:
+        """Place agents on nodes and clear their episode state.
+
+        Args:
+            nodes: one node id (str) or node index (int array) per reset agent.
+            headings: radians (scalar or one per reset agent); default 0 (north).
+            agents: indices of the agents to reset; default all.
+
+        Raises:
+            KeyError: an unknown node id (naming the agent and the graph).
+            ValueError: shapes that do not match, an index out of range, a non-finite heading.
+        """
+        idx = self._agent_indices(agents)
+        node_idx = self._node_indices(nodes, idx)
+        if headings is None:
+            head = np.zeros(len(idx))
+        else:
+            head = np.asarray(headings, dtype=np.float64)
+            head = np.broadcast_to(head, (len(idx),)) if head.ndim == 0 else head
+            if head.shape != (len(idx),):
+                raise ValueError(f"reset needs {len(idx)} headings, got shape {head.shape}")
+            if not np.all(np.isfinite(head)):
+                k = int(np.flatnonzero(~np.isfinite(head))[0])
+                raise ValueError(f"agent {int(idx[k])}: heading {head[k]} is not finite")
+        self.nodes[idx] = node_idx
+        self.headings[idx] = wrap_to_2pi(head)
+        self.path_length[idx] = 0.0
+        self.steps[idx] = 0
+        self.done[idx] = False
+        self.outcome[idx] = self.RUNNING
+        self.forward_blocked[idx] = False
+        self._initialised[idx] = True
+
+    # --- candidates ------------------------------------------------------------------------
+    @property
+    def num_candidates(self) -> np.ndarray:
+        """``(B,)`` number of candidates (out-degree) at each agent's node."""
+        return self.tables.degree[self.nodes]
+
+    @property
+    def node_ids(self) -> list[str]:
+        """The node id of each agent."""
+        ids = self.graph.node_ids
+        return [ids[i] for i in self.nodes.tolist()]
+
+    def candidate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every agent's candidates as padded ``(B, K)`` arrays, K = the graph's max degree.
+
+        Returns:
+            ``(node_indices, rel_headings, distances, mask)``: node indices (``-1`` padding),
+            relative headings in ``(-pi, pi]`` and edge lengths in metres (``0`` padding), and
+            the bool mask of real entries. Column ``k`` is candidate ``k`` of :meth:`candidates`.
+        """
+        t = self.tables
+        b, k = self.num_agents, self.max_candidates
+        idx = np.empty((b, k), dtype=np.int64)
+        rel = np.empty((b, k))
+        dist = np.empty((b, k))
+        mask = np.empty((b, k), dtype=bool)
+        _candidate_arrays_kernel(
+            t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks,
+            self.nodes, self.headings, idx, rel, dist, mask,
+        )  # fmt: skip
+        return idx, rel, dist, mask
+
+    def candidates(self, agent: int) -> list[Candidate]:
+        """Candidates of one agent in candidate order (relative heading from ``-pi`` to
+        ``pi``, then node id; see the module docstring); action ``k`` moves to element ``k``."""
+        if not 0 <= agent < self.num_agents:
+            raise ValueError(f"agent index {agent} out of range 0..{self.num_agents - 1}")
+        t = self.tables
+        node = int(self.nodes[agent])
+        width = t.neighbors.shape[1]
+        cols = np.empty(width, dtype=np.int64)
+        rels = np.empty(width)
+        d = _order_candidates(t.headings, t.neighbor_ranks, t.degree, node, float(self.headings[agent]), cols, rels)
+        ids = self.graph.node_ids
+        out = []
+        for c in cols[:d].tolist():
+            r = rels[c]
+            j = int(t.neighbors[node, c])
+            out.append(
+                Candidate(
+                    index=j,
+                    node_id=ids[j],
+                    heading=float(t.headings[node, c]),
+                    rel_heading=float(r),
+                    rel_elevation=float(t.elevations[node, c]),
+                    distance=float(t.distances[node, c]),
+                )
+            )
+        return out
+
+    # --- stepping --------------------------------------------------------------------------
+    def _as_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.shape != (self.num_agents,):
+            raise ValueError(f"step needs one action per agent, shape ({self.num_agents},), got shape {a.shape}")
+        if a.dtype.kind not in "iu":
+            raise ValueError(f"actions must be integers, got dtype {a.dtype}")
+        return a.astype(np.int64, copy=False)
+
+    def _raise_bad_action(self, a: np.ndarray, bad: np.ndarray) -> None:
+        i = int(np.flatnonzero(bad)[0])
+        k = int(a[i])
+        node = self.graph.node_ids[int(self.nodes[i])]
+        if k == self.NOT_FOUND:
+            raise ValueError(
+                f"agent {i}: NOT_FOUND ({self.NOT_FOUND}) is not allowed; create the GraphSim with allow_not_found=True"
+            )
+        if self.action_mode == "heading":
+            raise ValueError(
+                f"agent {i}: action {k} is not a heading-mode action (FORWARD=0, TURN_LEFT=1, TURN_RIGHT=2, "
+                f"STOP=3 or {self.STOP}" + (f", NOT_FOUND={self.NOT_FOUND}" if self.allow_not_found else "") + ")"
+            )
+        deg = int(self.tables.degree[self.nodes[i]])
+        raise ValueError(
+            f"agent {i}: candidate k={k} out of range; viewpoint {node!r} has {deg} candidates "
+            f"(0..{deg - 1}), STOP={self.STOP}" + (f", NOT_FOUND={self.NOT_FOUND}" if self.allow_not_found else "")
+        )
+
+    def step(self, actions: np.ndarray) -> None:
+        """Apply one action per agent (``(B,)`` ints). Actions of agents whose episode has
+        ended are ignored (not even validated).
+
+        Raises:
+            ValueError: naming the agent and the action, for a candidate index out of range,
+                an unknown heading-mode action, or NOT_FOUND when it is not allowed. No agent
+                moves when one action is invalid.
+            RuntimeError: an agent has not been reset.
+        """
+        a = self._as_actions(actions)
+        if not self._all_initialised:
+            if not self._initialised.all():
+                k = int(np.flatnonzero(~self._initialised)[0])
+                raise RuntimeError(f"agent {k} has not been reset; call reset() before step()")
+            self._all_initialised = True
+        if self.action_mode == "candidates":
+            t = self.tables
+            bad = _candidate_step_kernel(
+                t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, a, self.allow_not_found,
+                self.nodes, self.headings, self.path_length, self.steps, self.done, self.outcome,
+            )  # fmt: skip
+            if bad >= 0:
+                flags = np.zeros(self.num_agents, dtype=bool)
+                flags[bad] = True
+                self._raise_bad_action(a, flags)
+            return
+        # Heading mode (street graphs): numpy on (B, K) gathers.
+        running = ~self.done
+        stop_action = (a == self.STOP) | (a == self.H_STOP)
+        not_found_action = a == self.NOT_FOUND
+        move_ok = (a >= self.H_FORWARD) & (a <= self.H_TURN_RIGHT)
+        ok = stop_action | (not_found_action & self.allow_not_found) | move_ok
+        bad = running & ~ok
+        if bad.any():
+            self._raise_bad_action(a, bad)
+        self.forward_blocked[:] = False
+        self._step_headings(running, a)
+        stop = running & stop_action
+        not_found = running & not_found_action
+        self.outcome[stop] = self.STOPPED
+        self.outcome[not_found] = self.FOUND_NOTHING
+        self.done |= stop | not_found
+        self.steps += running
+
+    def _move(self, agents: np.ndarray, cols: np.ndarray) -> None:
+        """Move ``agents`` along table column ``cols`` of their nodes, facing the direction of travel."""
+        t = self.tables
+        nodes = self.nodes[agents]
+        self.path_length[agents] += t.distances[nodes, cols]
+        self.headings[agents] = t.headings[nodes, cols]
+        self.nodes[agents] = t.neighbors[nodes, cols]
+
+    def _step_headings(self, running: np.ndarray, a: np.ndarray) -> None:
+        t = self.tables
+        fwd = np.flatnonzero(running & (a == self.H_FORWARD))
+        if len(fwd):
+            nodes = self.nodes[fwd]
+            off = np.abs(wrap_to_pi(t.headings[nodes] - self.headings[fwd, None]))
+            off[~t.valid[nodes]] = np.inf
+            col = np.argmin(off, axis=1)
+            within = off[np.arange(len(fwd)), col] <= self.heading_tolerance + 1e-12
+            self.forward_blocked[fwd[~within]] = True
+            if within.any():
+                self._move(fwd[within], col[within])
+        for action, sign in ((self.H_TURN_LEFT, -1.0), (self.H_TURN_RIGHT, 1.0)):
+            turning = np.flatnonzero(running & (a == action))
+            if len(turning) == 0:
+                continue
+            nodes = self.nodes[turning]
+            # Angle to each edge direction, measured the way we turn, in (0, 2 pi]: an edge we
+            # already face counts as a full turn, so the heading moves on to the next edge.
+            sweep = np.mod(sign * (t.headings[nodes] - self.headings[turning, None]), TWO_PI)
+            sweep[sweep < 1e-9] = TWO_PI
+            sweep[~t.valid[nodes]] = np.inf
+            col = np.argmin(sweep, axis=1)
+            has_edges = t.degree[nodes] > 0
+            self.headings[turning[has_edges]] = t.headings[nodes[has_edges], col[has_edges]]
