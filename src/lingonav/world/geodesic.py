@@ -152,3 +152,36 @@ def distance_field(
         dist = dijkstra(_graph(scene, radius), directed=False, indices=sources, min_only=True).reshape(h, w)
         dist[~mask] = np.inf
     return DistanceField(dist, np.isfinite(dist), goal_mask, scene.origin, scene.resolution)
+
+
+_STEPS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], dtype=np.int64)
+
+
+def descent_path(field: DistanceField, start: tuple[int, int], max_cells: int | None = None) -> list[tuple[int, int]]:
+    """Cells of a shortest route from ``start`` down the distance field to a goal cell.
+
+    Each step moves to the 8-neighbour with the smallest distance (ties broken in a fixed
+    order), so the route is one of the shortest paths on the grid graph. Stops at a goal
+    cell (distance 0), after ``max_cells`` cells, or where no neighbour is lower.
+    """
+    d = field.distance
+    h, w = d.shape
+    r, c = start
+    path = [(r, c)]
+    if not np.isfinite(d[r, c]):
+        return path
+    limit = max_cells if max_cells is not None else h * w
+    for _ in range(limit):
+        if d[r, c] <= 0.0:
+            break
+        rr = r + _STEPS[:, 0]
+        cc = c + _STEPS[:, 1]
+        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+        vals = np.full(8, np.inf)
+        vals[ok] = d[rr[ok], cc[ok]]
+        k = int(np.argmin(vals))
+        if not vals[k] < d[r, c]:
+            break
+        r, c = int(rr[k]), int(cc[k])
+        path.append((r, c))
+    return path

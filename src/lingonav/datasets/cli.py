@@ -1,0 +1,46 @@
+"""``lingonav dataset ...``: build episode datasets on procedural houses."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from lingonav.datasets.generate import TASK_NAMES, DatasetSpec, generate_dataset, split_scenes
+    from lingonav.world.cli import parse_range
+
+    tasks = TASK_NAMES if args.task == "all" else tuple(t.strip() for t in args.task.split(","))
+    spec = DatasetSpec(tasks=tasks, houses=args.houses, episodes=args.episodes, seed=args.seed, rooms=parse_range(args.rooms))
+    split_scenes(spec.houses)  # validate before starting work
+    with Progress(transient=True) as progress:
+        bar = progress.add_task("houses", total=spec.houses)
+        manifest = generate_dataset(spec, Path(args.out), progress=lambda _sid: progress.advance(bar))
+    table = Table(title=f"Dataset {args.out}")
+    table.add_column("task")
+    for split in manifest["episodes"][tasks[0]]:
+        table.add_column(split, justify="right")
+    for task, counts in manifest["episodes"].items():
+        table.add_row(task, *[str(v) for v in counts.values()])
+    Console().print(table)
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "generate",
+        help="generate houses and episodes",
+        description="Generate procedural houses and episodes for one or more tasks, split by house "
+        "(train / val_seen in training houses; val_unseen / test in unseen houses).",
+    )
+    p.add_argument("--task", default="all", help="pointnav, roomnav, vln, objectnav, a comma list, or all (default)")
+    p.add_argument("--houses", type=int, default=10, help="number of houses (default 10)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per house and split (default 10)")
+    p.add_argument("--rooms", default="5-10", help="rooms per house, A-B (default 5-10)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_generate)

@@ -1,0 +1,187 @@
+"""Episode datasets on procedural houses, split by scene.
+
+Layout of a dataset directory::
+
+    dataset.json                  manifest: seed, tasks, options, scene ids per split, counts
+    scenes/<scene_id>.json|.npz   the houses
+    <task>/<split>.jsonl.gz       episodes
+
+Splits: ``train`` and ``val_seen`` use the training houses (different episodes),
+``val_unseen`` and ``test`` use houses never seen in training. The same arguments give the
+same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from lingonav.datasets.episodes import read_episodes, write_episodes
+from lingonav.errors import FormatError, OptionError
+from lingonav.tasks.episode import Episode
+from lingonav.world.scene import Scene
+
+SPLITS = ("train", "val_seen", "val_unseen", "test")
+TASK_NAMES = ("pointnav", "roomnav", "vln", "objectnav")
+
+
+def split_scenes(n_houses: int) -> dict[str, list[int]]:
+    """House indices per split: about 70% train, 10% val_unseen, 20% test (at least one each when n >= 3)."""
+    if n_houses < 3:
+        raise OptionError("--houses", f"need at least 3 houses (train, val_unseen, test), got {n_houses}")
+    n_val = max(1, round(0.1 * n_houses))
+    n_test = max(1, round(0.2 * n_houses))
+    n_train = n_houses - n_val - n_test
+    idx = list(range(n_houses))
+    return {"train": idx[:n_train], "val_unseen": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
+
+
+def derived_seed(*parts: object) -> int:
+    """A stable 31-bit seed from any parts (CRC32 of their text)."""
+    return zlib.crc32("/".join(map(str, parts)).encode("utf-8")) & 0x7FFFFFFF
+
+
+def sample_episodes(task: str, scene: Scene, count: int, *, seed: int, split: str) -> list[Episode]:
+    """``count`` episodes of ``task`` in ``scene``."""
+    if task == "pointnav":
+        from lingonav.tasks.pointnav import sample_pointnav_episodes
+
+        return list(sample_pointnav_episodes(scene, count, seed=seed, split=split))
+    if task == "roomnav":
+        from lingonav.tasks.roomnav import sample_roomnav_episodes
+
+        return list(sample_roomnav_episodes(scene, count, seed=seed, split=split))
+    if task == "vln":
+        from lingonav.tasks.vln import sample_vln_episodes
+
+        return list(sample_vln_episodes(scene, count, seed=seed, split=split))
+    if task == "objectnav":
+        from lingonav.tasks.vln import sample_objectnav_episodes
+
+        return list(sample_objectnav_episodes(scene, count, seed=seed, split=split))
+    raise OptionError("--task", f"unknown task {task!r}; choose from {', '.join(TASK_NAMES)}")
+
+
+@dataclass
+class DatasetSpec:
+    """What to generate."""
+
+    tasks: tuple[str, ...]
+    houses: int
+    episodes: int  # per house for train / val_unseen / test; val_seen gets a fifth
+    seed: int = 0
+    rooms: tuple[int, int] = (5, 10)
+    house_options: dict[str, Any] = field(default_factory=dict)
+
+
+def generate_dataset(
+    spec: DatasetSpec,
+    out: str | PathLike[str],
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Generate houses and episodes for every task in ``spec`` under ``out``; returns the manifest."""
+    from lingonav.world.house import generate_house
+    from lingonav.world.io import save_scene
+
+    for t in spec.tasks:
+        if t not in TASK_NAMES:
+            raise OptionError("--task", f"unknown task {t!r}; choose from {', '.join(TASK_NAMES)}")
+    if spec.episodes < 1:
+        raise OptionError("--episodes", f"must be at least 1, got {spec.episodes}")
+    root = Path(out)
+    splits = split_scenes(spec.houses)
+    scene_ids: dict[str, list[str]] = {}
+    per_split: dict[str, dict[str, list[Episode]]] = {t: {s: [] for s in SPLITS} for t in spec.tasks}
+    for split, idxs in splits.items():
+        scene_ids[split] = []
+        for k in idxs:
+            scene = generate_house(spec.seed * 1_000_003 + k, rooms=spec.rooms, **spec.house_options)
+            save_scene(scene, root / "scenes" / f"{scene.id}.json")
+            scene_ids[split].append(scene.id)
+            for task in spec.tasks:
+                per_split[task][split] += sample_episodes(
+                    task, scene, spec.episodes, seed=derived_seed(spec.seed, task, scene.id, split), split=split
+                )
+                if split == "train":
+                    per_split[task]["val_seen"] += sample_episodes(
+                        task, scene, max(1, spec.episodes // 5),
+                        seed=derived_seed(spec.seed, task, scene.id, "val_seen"), split="val_seen",
+                    )
+            if progress is not None:
+                progress(scene.id)
+    scene_ids["val_seen"] = list(scene_ids["train"])
+    counts: dict[str, dict[str, int]] = {}
+    for task in spec.tasks:
+        if task == "roomnav":
+            from lingonav.tasks.roomnav import assign_difficulty
+
+            for split in SPLITS:
+                assign_difficulty(per_split[task][split])  # type: ignore[arg-type]
+        counts[task] = {}
+        for split in SPLITS:
+            eps = per_split[task][split]
+            # Episode ids are unique per dataset: scene id + task + index, with a split marker.
+            for e in eps:
+                if split == "val_seen":
+                    e.episode_id = e.episode_id + "_vs"
+            write_episodes(root / task / f"{split}.jsonl.gz", eps)
+            counts[task][split] = len(eps)
+    manifest = {
+        "format": "lingonav.dataset",
+        "version": 1,
+        "seed": spec.seed,
+        "tasks": list(spec.tasks),
+        "houses": spec.houses,
+        "episodes_per_house": spec.episodes,
+        "rooms": list(spec.rooms),
+        "house_options": spec.house_options,
+        "scenes": {s: scene_ids[s] for s in SPLITS},
+        "episodes": counts,
+    }
+    (root / "dataset.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+class Dataset:
+    """A generated dataset directory: manifest, scenes (loaded on demand, cached) and episodes."""
+
+    def __init__(self, root: str | PathLike[str]) -> None:
+        self.root = Path(root)
+        mpath = self.root / "dataset.json"
+        try:
+            self.manifest: dict[str, Any] = json.loads(mpath.read_text())
+        except FileNotFoundError:
+            raise FormatError(
+                "no dataset.json here", path=mpath, hint="create one with `lingonav dataset generate --out DIR`"
+            ) from None
+        except json.JSONDecodeError as e:
+            raise FormatError(f"not valid JSON ({e.msg})", path=mpath) from None
+        if self.manifest.get("format") != "lingonav.dataset":
+            raise FormatError("not a lingonav dataset manifest", path=mpath, field="format")
+        self._scenes: dict[str, Scene] = {}
+
+    @property
+    def tasks(self) -> list[str]:
+        return list(self.manifest["tasks"])
+
+    def episodes(self, task: str, split: str) -> list[Episode]:
+        if task not in self.tasks:
+            raise OptionError("--task", f"dataset {self.root} has tasks {self.tasks}, not {task!r}")
+        if split not in SPLITS:
+            raise OptionError("--split", f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
+        return read_episodes(self.root / task / f"{split}.jsonl.gz")
+
+    def scene(self, scene_id: str) -> Scene:
+        if scene_id not in self._scenes:
+            from lingonav.world.io import load_scene
+
+            self._scenes[scene_id] = load_scene(self.root / "scenes" / f"{scene_id}.json")
+        return self._scenes[scene_id]
+
+    def scenes_for(self, episodes: Sequence[Episode]) -> dict[str, Scene]:
+        return {sid: self.scene(sid) for sid in sorted({e.scene_id for e in episodes})}

@@ -1,0 +1,246 @@
+"""Gymnasium environments for every task, single and natively vectorised.
+
+``NavEnv`` is one episode at a time; ``NavVectorEnv`` holds ``num_envs`` episodes in one
+:class:`~lingonav.tasks.batch.TaskBatch` (state batched in one process, no subprocesses)
+and autoresets on the step after an episode ends (``AutoresetMode.NEXT_STEP``, Gymnasium's
+default). Sub-environment ``i`` of a vector env reset with ``seed=s`` plays exactly the
+episodes (and, for learners, sees exactly the observations) of a ``NavEnv`` reset with
+``seed=s+i``.
+
+Episodes come from a dataset directory (``data=...``, ``split=...``) or, by default, from a
+few small houses generated in memory from ``seed``.
+
+Spaces:
+- grid tasks: ``Discrete(6)`` (PointNav: STOP, FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP,
+  LOOK_DOWN) or ``Discrete(4)`` (RoomNav, no looking up or down); observations
+  ``pointgoal`` (rho, phi) or ``target_room`` (room-type index) plus the rendered sensors.
+- graph tasks: ``Discrete(K + 1)``: 0 = STOP, ``k + 1`` = move to candidate ``k`` (an index
+  beyond the current viewpoint's candidates, see ``candidate_mask``, stays put for a step);
+  observations ``instruction`` (token ids, 0-padded), ``candidate_heading``,
+  ``candidate_distance``, ``candidate_mask``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from lingonav.language.speaker import tokenize
+from lingonav.sim.graph_sim import GraphSim
+from lingonav.tasks.batch import GRAPH_TASKS, GRID_TASKS, GraphTaskBatch, TaskBatchLike, VisualConfig, make_batch
+from lingonav.tasks.episode import Episode
+from lingonav.world.scene import Scene
+from lingonav.world.vocab import ROOM_TYPES
+
+MAX_INSTRUCTION_TOKENS = 80
+#: Upper bound of distance observations, metres (houses are far smaller; depth is clipped at ``far``).
+MAX_DISTANCE = 100.0
+
+
+def load_episodes(
+    task: str, data: str | None, split: str, seed: int, houses: int, episodes_per_house: int, rooms: tuple[int, int],
+) -> tuple[list[Episode], dict[str, Scene]]:
+    """Episodes and their scenes, from a dataset directory or generated in memory."""
+    if data is not None:
+        from lingonav.datasets.generate import Dataset
+
+        ds = Dataset(data)
+        eps = ds.episodes(task, split)
+        return eps, ds.scenes_for(eps)
+    from lingonav.datasets.generate import derived_seed, sample_episodes
+    from lingonav.world.house import generate_house
+
+    eps: list[Episode] = []
+    scenes: dict[str, Scene] = {}
+    for k in range(houses):
+        scene = generate_house(seed * 1_000_003 + k, rooms=rooms)
+        scenes[scene.id] = scene
+        eps += sample_episodes(task, scene, episodes_per_house, seed=derived_seed(seed, task, scene.id), split=split)
+    return eps, scenes
+
+
+class InstructionVocab:
+    """Token ids for instructions: 0 = padding, 1 = unknown, then words in sorted order."""
+
+    def __init__(self, texts: Sequence[str]) -> None:
+        words = sorted({w for t in texts for w in tokenize(t)})
+        self.itos = ["<pad>", "<unk>", *words]
+        self.stoi = {w: i for i, w in enumerate(self.itos)}
+
+    def __len__(self) -> int:
+        return len(self.itos)
+
+    def encode(self, text: str, length: int = MAX_INSTRUCTION_TOKENS) -> np.ndarray:
+        ids = [self.stoi.get(w, 1) for w in tokenize(text)][:length]
+        out = np.zeros(length, dtype=np.int64)
+        out[: len(ids)] = ids
+        return out
+
+
+class _NavCore:
+    """Spaces, episode choice and observation assembly shared by the single and vector envs."""
+
+    def _setup(
+        self, task: str, num_slots: int, data: str | None, split: str, seed: int, houses: int,
+        episodes_per_house: int, rooms: tuple[int, int], sensors: Sequence[str], resolution: int,
+        max_candidates: int,
+    ) -> None:
+        if task not in GRID_TASKS + GRAPH_TASKS:
+            raise gym.error.Error(f"unknown task {task!r}")
+        self.task = task
+        self.episodes, self.scenes = load_episodes(task, data, split, seed, houses, episodes_per_house, rooms)
+        if not self.episodes:
+            raise gym.error.Error(f"no {task} episodes in split {split!r}")
+        self.visual = VisualConfig(sensors=tuple(sensors), width=resolution, height=resolution)
+        self.batch: TaskBatchLike = make_batch(task, self.scenes, num_slots, visual=self.visual, seed=seed)
+        self.rngs = [np.random.default_rng(seed + i) for i in range(num_slots)]
+        if task in GRID_TASKS:
+            n_actions = 6 if task == "pointnav" else 4
+            self.single_action = spaces.Discrete(n_actions)
+            obs: dict[str, spaces.Space] = {}
+            if task == "pointnav":
+                obs["pointgoal"] = spaces.Box(
+                    np.array([0.0, -np.pi], np.float32), np.array([MAX_DISTANCE, np.pi], np.float32), (2,), np.float32
+                )
+            else:
+                obs["target_room"] = spaces.Discrete(len(ROOM_TYPES))
+            if "rgb" in sensors:
+                obs["rgb"] = spaces.Box(0, 255, (resolution, resolution, 3), np.uint8)
+            if "depth" in sensors:
+                obs["depth"] = spaces.Box(0.0, MAX_DISTANCE, (resolution, resolution, 1), np.float32)
+            if "semantic" in sensors:
+                obs["semantic"] = spaces.Box(-1, len(ROOM_TYPES), (resolution, resolution), np.int16)
+        else:
+            self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
+            degree = max(s.navgraph.adjacency.getnnz(axis=1).max() for s in self.scenes.values())  # type: ignore[union-attr]
+            self.k = int(max(max_candidates, degree))
+            self.single_action = spaces.Discrete(self.k + 1)
+            obs = {
+                "instruction": spaces.Box(0, len(self.vocab), (MAX_INSTRUCTION_TOKENS,), np.int64),
+                "candidate_heading": spaces.Box(-np.pi, np.pi, (self.k,), np.float32),
+                "candidate_distance": spaces.Box(0.0, MAX_DISTANCE, (self.k,), np.float32),
+                "candidate_mask": spaces.MultiBinary(self.k),
+            }
+        self.single_obs = spaces.Dict(obs)
+
+    def _pick(self, slot: int) -> Episode:
+        return self.episodes[int(self.rngs[slot].integers(len(self.episodes)))]
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        if self.task in GRID_TASKS:
+            obs = self.batch.observe()
+            return {k: obs[k] for k in self.single_obs.spaces}
+        c = self.batch.candidate_arrays(self.k)  # type: ignore[union-attr]
+        instr = np.stack([
+            self.vocab.encode(e.instruction) if e is not None else np.zeros(MAX_INSTRUCTION_TOKENS, np.int64)  # type: ignore[union-attr]
+            for e in self.batch.episodes
+        ])
+        return {
+            "instruction": instr,
+            "candidate_heading": c["heading"].astype(np.float32),
+            "candidate_distance": c["distance"].astype(np.float32),
+            "candidate_mask": c["mask"].astype(np.int8),
+        }
+
+    def _to_batch_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.int64)
+        if self.task in GRAPH_TASKS:
+            n = self.batch.candidate_arrays(self.k)["mask"].sum(axis=1)  # type: ignore[union-attr]
+            k = a - 1
+            return np.where(a == 0, GraphSim.STOP, np.where(k < n, k, GraphTaskBatch.NOOP))
+        return a
+
+    def _stop_code(self) -> int:
+        return 0
+
+
+class NavEnv(_NavCore, gym.Env):
+    """One lingonav task as a Gymnasium environment (see the module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self, task: str = "pointnav", *, data: str | None = None, split: str = "train", seed: int = 0,
+        houses: int = 2, episodes_per_house: int = 4, rooms: tuple[int, int] = (4, 6),
+        sensors: Sequence[str] = ("rgb", "depth"), resolution: int = 64, max_candidates: int = 12,
+        render_mode: str | None = None,
+    ) -> None:
+        self._setup(task, 1, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, max_candidates)
+        self.action_space = self.single_action
+        self.observation_space = self.single_obs
+        self.render_mode = render_mode
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        if seed is not None:
+            self.rngs = [np.random.default_rng(seed)]
+        ep = self._pick(0)
+        self.batch.load(0, ep)
+        return {k: v[0] for k, v in self._observe().items()}, {"episode_id": ep.episode_id}
+
+    def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
+        if not self.action_space.contains(np.int64(action)):
+            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        a = self._to_batch_actions(np.array([action]))
+        rewards, ended, success = self.batch.step(a)
+        terminated = bool(ended[0] and int(action) == self._stop_code())
+        truncated = bool(ended[0] and not terminated)
+        info: dict[str, Any] = {"success": bool(success[0])}
+        if ended[0]:
+            info["metrics"] = self.batch.result(0)["metrics"]
+        return {k: v[0] for k, v in self._observe().items()}, float(rewards[0]), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.task in GRID_TASKS and "rgb" in self.visual.sensors:
+            return self.batch.observe()["rgb"][0]
+        return None
+
+
+class NavVectorEnv(_NavCore, VectorEnv):
+    """``num_envs`` episodes of one task stepped together in one process (see the module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self, task: str = "pointnav", num_envs: int = 4, *, data: str | None = None, split: str = "train",
+        seed: int = 0, houses: int = 2, episodes_per_house: int = 4, rooms: tuple[int, int] = (4, 6),
+        sensors: Sequence[str] = ("rgb", "depth"), resolution: int = 64, max_candidates: int = 12, **_: Any,
+    ) -> None:
+        self.num_envs = int(num_envs)
+        self._setup(task, self.num_envs, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, max_candidates)
+        self.single_action_space = self.single_action
+        self.single_observation_space = self.single_obs
+        self.action_space = gym.vector.utils.batch_space(self.single_action, self.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(self.single_obs, self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            self.rngs = [np.random.default_rng(s) for s in seeds]
+        ids = []
+        for b in range(self.num_envs):
+            ep = self._pick(b)
+            self.batch.load(b, ep)
+            ids.append(ep.episode_id)
+        self._autoreset[:] = False
+        return self._observe(), {"episode_id": np.array(ids)}
+
+    def step(self, actions: Any) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        a = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        # Next-step autoreset: envs that ended last step start a new episode now, ignoring the action.
+        for b in np.flatnonzero(self._autoreset):
+            self.batch.load(int(b), self._pick(int(b)))
+        live = ~self._autoreset
+        rewards, ended, success = self.batch.step(self._to_batch_actions(a), mask=live)
+        rewards = rewards.astype(np.float64)
+        terminated = ended & (a == self._stop_code())
+        truncated = ended & ~terminated
+        self._autoreset = ended.copy()
+        infos: dict[str, Any] = {"success": success & live}
+        return self._observe(), rewards, terminated, truncated, infos

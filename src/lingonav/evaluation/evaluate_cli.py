@@ -1,0 +1,68 @@
+"""``lingonav evaluate``: run an agent on a dataset split, resumably, and report metrics."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def run_evaluation(
+    data: str, task: str, agent_name: str, split: str, out: str, *, batch_size: int = 16,
+    limit: int | None = None, seed: int = 0, quiet: bool = False,
+) -> dict:
+    """Evaluate ``agent_name`` on ``task``/``split`` of the dataset at ``data``; writes under ``out``.
+
+    Returns the summary dict. Finished episodes already in ``out/trajectories.jsonl`` are not rerun.
+    """
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from lingonav.agents.baselines import make_agent
+    from lingonav.datasets.generate import Dataset
+    from lingonav.evaluation.runner import evaluate, metrics_table, write_outputs
+
+    ds = Dataset(data)
+    episodes = ds.episodes(task, split)
+    if limit is not None:
+        episodes = episodes[:limit]
+    agent = make_agent(agent_name, seed=seed)
+    scenes = ds.scenes_for(episodes)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with Progress(transient=True, disable=quiet) as progress:
+        bar = progress.add_task(f"{agent_name} on {task}/{split}", total=len(episodes))
+        result = evaluate(
+            agent, task, episodes, scenes, batch_size=batch_size, log_path=out_dir / "trajectories.jsonl",
+            seed=seed, progress=lambda n: progress.advance(bar, n),
+        )
+        progress.update(bar, completed=len(episodes))
+    meta = {"data": str(data), "task": task, "agent": agent_name, "split": split, "episodes": len(episodes), "seed": seed,
+            "resumed_from": result.skipped}
+    write_outputs(result, out_dir, meta)
+    if not quiet:
+        console = Console()
+        console.print(metrics_table({agent_name: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
+        for level, s in result.by_difficulty.items():
+            console.print(metrics_table({f"{agent_name} ({level})": s}, title=f"{task} / {split}: {level}"))
+        if result.skipped:
+            console.print(f"resumed: {result.skipped} episode(s) were already in {out_dir / 'trajectories.jsonl'}")
+        console.print(f"wrote {out_dir}/metrics.json, episodes.csv, trajectories.jsonl")
+    return result.summary
+
+
+def _run(args: argparse.Namespace) -> int:
+    run_evaluation(args.data, args.task, args.agent, args.split, args.out or f"runs/{args.task}_{args.agent}_{args.split}",
+                   batch_size=args.batch_size, limit=args.limit, seed=args.seed)
+    return 0
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset directory from `lingonav dataset generate`")
+    p.add_argument("--task", required=True, help="pointnav, roomnav, vln or objectnav")
+    p.add_argument("--agent", default="random", help="random, forward or expert (default random)")
+    p.add_argument("--split", default="val_unseen", help="train, val_seen, val_unseen or test (default val_unseen)")
+    p.add_argument("--out", help="run directory (default runs/<task>_<agent>_<split>); rerun to resume")
+    p.add_argument("--batch-size", type=int, default=16, help="episodes run together (default 16)")
+    p.add_argument("--limit", type=int, help="only the first N episodes")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_run)

@@ -1,0 +1,201 @@
+"""The evaluation runner: run an agent on episodes in batches, log as it goes, resume after a crash.
+
+Each finished episode's result (trajectory, actions, per-episode metrics) is appended to a
+JSON Lines log and flushed at once. A rerun with the same log reads it, drops a last line
+cut off by a crash, skips the episodes already finished, and runs only the rest, so no
+episode is lost or counted twice. Summaries are means with 95% bootstrap intervals
+(:func:`lingonav.evaluation.metrics.summarize_many`), overall and per difficulty.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lingonav.agents.baselines import Agent
+from lingonav.evaluation.metrics import summarize_many
+from lingonav.tasks.batch import VisualConfig, make_batch
+from lingonav.tasks.episode import Episode
+from lingonav.world.scene import Scene
+
+
+def read_log(path: str | os.PathLike[str], *, repair: bool = True) -> list[dict[str, Any]]:
+    """Results already in a JSON Lines log.
+
+    A last line cut off by a crash (no final newline, not valid JSON) is dropped and, with
+    ``repair``, cut from the file so that appending continues cleanly. A bad line anywhere
+    else is an error naming the line.
+    """
+    from lingonav.errors import FormatError
+
+    p = Path(path)
+    if not p.exists():
+        return []
+    raw = p.read_bytes()
+    complete, sep, tail = raw.rpartition(b"\n")
+    body = complete.split(b"\n") if complete else []
+    out: list[dict[str, Any]] = []
+    for k, line in enumerate(body):
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                raise FormatError(f"line {k + 1} is not valid JSON", path=p, record=len(out)) from None
+    if tail.strip():
+        try:
+            out.append(json.loads(tail))
+            if repair:
+                with open(p, "ab") as f:
+                    f.write(b"\n")
+        except json.JSONDecodeError:
+            if repair:
+                with open(p, "r+b") as f:
+                    f.truncate(len(complete) + len(sep))
+    return out
+
+
+@dataclass
+class EvalResult:
+    """What an evaluation produced."""
+
+    results: list[dict[str, Any]]
+    summary: dict[str, dict[str, float]]
+    by_difficulty: dict[str, dict[str, dict[str, float]]]
+    skipped: int  # episodes found finished in the log
+
+
+def summarize_results(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, dict[str, float]]:
+    """Mean and 95% bootstrap interval of every numeric per-episode metric."""
+    if not results:
+        return {}
+    names = [k for k, v in results[0]["metrics"].items() if isinstance(v, (int, float))]
+    cols = {k: np.array([float(r["metrics"].get(k, np.nan)) for r in results]) for k in names}
+    cols = {k: v for k, v in cols.items() if np.all(np.isfinite(v))}
+    return {k: s.to_dict() | {"n": len(results)} for k, s in summarize_many(cols, seed=seed).items()}
+
+
+def evaluate(
+    agent: Agent,
+    task: str,
+    episodes: Sequence[Episode],
+    scenes: Mapping[str, Scene],
+    *,
+    batch_size: int = 16,
+    log_path: str | os.PathLike[str] | None = None,
+    visual: VisualConfig | None = None,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+    stop_after: int | None = None,
+) -> EvalResult:
+    """Run ``agent`` on ``episodes`` and summarise.
+
+    Args:
+        batch_size: number of episodes run together.
+        log_path: JSON Lines log; finished episodes found there are not run again.
+        progress: called with the number of episodes just finished.
+        stop_after: end after this many newly finished episodes (used to test resumption).
+    """
+    done_before = read_log(log_path) if log_path is not None else []
+    finished = {r["episode_id"] for r in done_before}
+    todo = [e for e in episodes if e.episode_id not in finished]
+    results = list(done_before)
+    if todo:
+        batch = make_batch(task, scenes, min(batch_size, len(todo)), visual=visual, seed=seed)
+        log = open(log_path, "a", encoding="utf-8") if log_path is not None else None
+        try:
+            queue = list(reversed(todo))
+            new = 0
+
+            def fill(slots: list[int]) -> None:
+                started_slots, started = [], []
+                for s in slots:
+                    if not queue:
+                        break
+                    ep = queue.pop()
+                    batch.load(s, ep)
+                    started_slots.append(s)
+                    started.append(ep)
+                if started:
+                    agent.reset(started_slots, started)
+
+            fill(list(range(batch.num_slots)))
+            while not all(batch.done):
+                obs = batch.observe()
+                _, ended, _ = batch.step(agent.act(obs, batch))
+                freed = [int(b) for b in np.flatnonzero(ended)]
+                for b in freed:
+                    rec = batch.result(b)
+                    results.append(rec)
+                    if log is not None:
+                        log.write(json.dumps(rec, separators=(",", ":")) + "\n")
+                        log.flush()
+                    new += 1
+                    if progress is not None:
+                        progress(1)
+                if stop_after is not None and new >= stop_after:
+                    break
+                if freed:
+                    fill(freed)
+        finally:
+            if log is not None:
+                log.close()
+    order = {e.episode_id: k for k, e in enumerate(episodes)}
+    results = sorted((r for r in results if r["episode_id"] in order), key=lambda r: order[r["episode_id"]])
+    by_diff: dict[str, dict[str, dict[str, float]]] = {}
+    for level in sorted({r.get("difficulty", "") for r in results} - {""}):
+        by_diff[level] = summarize_results([r for r in results if r.get("difficulty") == level], seed)
+    return EvalResult(results, summarize_results(results, seed), by_diff, len(done_before))
+
+
+def write_outputs(result: EvalResult, out_dir: str | os.PathLike[str], meta: dict[str, Any]) -> dict[str, Path]:
+    """Write ``metrics.json`` (summary, per difficulty, meta) and ``episodes.csv`` (one row per episode)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mj = out / "metrics.json"
+    mj.write_text(
+        json.dumps({"meta": meta, "summary": result.summary, "by_difficulty": result.by_difficulty}, indent=2) + "\n"
+    )
+    csv_path = out / "episodes.csv"
+    names = sorted({k for r in result.results for k in r["metrics"]})
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode_id", "scene_id", "difficulty", *names])
+        for r in result.results:
+            w.writerow([r["episode_id"], r["scene_id"], r.get("difficulty", ""), *[r["metrics"].get(k, "") for k in names]])
+    return {"metrics": mj, "episodes": csv_path}
+
+
+#: Metrics shown in the console table, in this order (everything is in metrics.json).
+TABLE_METRICS = ("success", "spl", "soft_spl", "non_stop_spl", "oracle_success", "ndtw", "distance_to_goal", "path_length", "steps")
+
+
+def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], title: str = "Metrics") -> Any:
+    """A Rich table: one row per run, one column per headline metric, ``mean [lo, hi]`` (95% CI)."""
+    from rich.table import Table
+
+    present = {k for s in summaries.values() for k in s}
+    names = [k for k in TABLE_METRICS if k in present]
+    table = Table(title=title, caption="mean [95% bootstrap interval]")
+    table.add_column("run", no_wrap=True)
+    table.add_column("n", justify="right")
+    for k in names:
+        table.add_column(k.replace("_", " "), justify="right")
+    for run, s in summaries.items():
+        n = next(iter(s.values()))["n"] if s else 0
+        cells = []
+        for k in names:
+            if k in s:
+                m = s[k]
+                digits = 2 if abs(m["mean"]) < 10 else 1
+                cells.append(f"{m['mean']:.{digits}f} [{m['lo']:.{digits}f}, {m['hi']:.{digits}f}]")
+            else:
+                cells.append("-")
+        table.add_row(run, str(int(n)), *cells)
+    return table

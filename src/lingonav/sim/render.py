@@ -1,0 +1,1342 @@
+"""A batched 2.5-D raycasting renderer over a Scene's grids: RGB, depth and semantics.
+
+The world the renderer sees is the Scene's occupancy grid extruded upwards: ``WALL`` cells are
+solid from the floor (``z = 0``) to ``scene.wall_height``; every other cell is open space with
+a floor at ``z = 0`` and, inside the house, a ceiling at ``scene.wall_height``. Cells marked
+``OUTSIDE`` (and open cells of no room) have ground but no ceiling: looking up there shows the
+sky. Outside the grid there is nothing. Door openings need no special case: there is no wall
+in the door gap, so the next room shows through it; wall cells next to a door opening get a
+door-frame colour. Objects are axis-aligned boxes (:class:`~lingonav.world.scene.SceneObject`
+``position`` is the box centre, ``size`` its extents) rasterised into a per-scene grid of
+object ids with a height table, so a low object shows the wall behind it and its top face is
+seen from above.
+
+Camera model: a pinhole camera at ``(x, y, camera_height)`` with square pixels, horizontal
+field of view ``hfov_deg``; headings follow the lingonav convention (radians, 0 = facing +y,
+clockwise, forward = ``(sin h, cos h)``) and pitch is positive looking up. The camera is a true
+rotation (not a Doom-style y-shear): at zero pitch every image column is one vertical plane,
+so it is rendered with one 2-D ray per column (Wolfenstein-style DDA, the fast path); at
+non-zero pitch every pixel casts its own ray.
+
+Depth convention: by default ``depth`` is the **z-depth along the optical axis** (as in
+Habitat and OpenGL), not the Euclidean distance along the pixel's ray;
+``RenderConfig(depth_mode="ray")`` gives the ray distance instead. ``far`` is a clip plane on
+z-depth: surfaces beyond it are not drawn, and pixels that see nothing (beyond ``far``, the
+sky, off the grid) get depth ``far``, semantic ``-1`` and the background colour. Depth values
+are clipped to ``[near, far]``.
+
+Empty-space skipping: each open cell stores its Chebyshev distance (in cells) to the nearest
+solid cell; a ray standing in a cell with clearance ``k`` jumps ``k - 1`` cells at once,
+which is exact (it can only skip open cells) and makes long corridors cheap.
+
+Appearance: walls, floors and ceilings take a look from their room type -- a pattern (stripes,
+tiles, wainscot, bricks, checker, noise...) fixed by the type, and colours drawn from a
+per-type palette with per-house variation derived from ``scene.meta["seed"]`` (or the scene
+id), the room id and ``RenderConfig.seed`` -- so room type is learnable from pixels but not
+from one colour. The same inputs always give identical frames, whatever the batch size.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numba
+import numpy as np
+from numba import njit, prange
+from scipy import ndimage
+
+from lingonav.errors import OptionError
+from lingonav.world.scene import OUTSIDE, WALL, Scene
+from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
+
+__all__ = [
+    "OUTPUTS",
+    "RenderConfig",
+    "Renderer",
+    "panorama_view_angles",
+    "visible_objects",
+]
+
+#: Names of the arrays a render can produce.
+OUTPUTS: tuple[str, ...] = ("rgb", "depth", "semantic_room", "semantic_object")
+
+# Cell codes of the renderer's grid.
+_OPEN = 0  # open space with floor and ceiling
+_WALL = 1
+_FRAME = 2  # wall cell next to a door opening
+_OUTDOOR = 3  # open space with ground and sky
+
+# Hit kinds passed to the pixel writer.
+_K_NOTHING = 0
+_K_WALL = 1
+_K_FRAME = 2
+_K_FLOOR = 3
+_K_CEILING = 4
+_K_GROUND = 5
+_K_SKY = 6
+_K_OBJ_SIDE = 7
+_K_OBJ_TOP = 8
+_K_OBJ_BOTTOM = 9
+
+_N_WALL_PATTERNS = 10
+# Texture sizes: walls are baked over the wall height (z) and a 1 m period along the wall (u),
+# floors over a 1 m x 1 m tile; patterns use whole counts per metre, so tiles are seamless.
+_TEX_Z = 64
+_TEX_U = 64
+_TEX_F = 64
+# Columns per task of the zero-pitch kernel (amortises the call).
+_COLUMN_BLOCK = 8
+# Below this many pixels per thread a render uses fewer threads.
+_PIXELS_PER_THREAD = 32768
+# Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
+_LIGHT_RES = 32.0
+_N_FLOOR_PATTERNS = 5
+
+# Wall pattern of each room type (index into the patterns of `_wall_pattern`): fixed, so that
+# the pattern is a cue to the type; types sharing a pattern differ in palette.
+_WALL_PATTERN_BY_TYPE: dict[str, int] = {
+    "bathroom": 3, "bedroom": 1, "closet": 6, "dining room": 4, "entryway": 8,
+    "family room": 7, "garage": 8, "hallway": 2, "library": 1, "laundry room": 3,
+    "kitchen": 5, "living room": 4, "meeting room": 2, "lounge": 9, "office": 0,
+    "porch": 8, "rec room": 5, "stairs": 2, "toilet": 3, "utility room": 6,
+    "tv room": 0, "gym": 7, "outdoor": 6, "balcony": 9, "other room": 0,
+    "bar": 9, "classroom": 0, "dining booth": 4, "spa": 3,
+}  # fmt: skip
+# Floor patterns: 0 plain (concrete), 1 planks, 2 tiles, 3 checker, 4 carpet.
+_FLOOR_PATTERN_BY_TYPE: dict[str, int] = {
+    "bathroom": 2, "bedroom": 4, "closet": 4, "dining room": 1, "entryway": 2,
+    "family room": 1, "garage": 0, "hallway": 1, "library": 1, "laundry room": 2,
+    "kitchen": 3, "living room": 1, "meeting room": 4, "lounge": 4, "office": 4,
+    "porch": 1, "rec room": 4, "stairs": 1, "toilet": 2, "utility room": 0,
+    "tv room": 4, "gym": 0, "outdoor": 0, "balcony": 2, "other room": 0,
+    "bar": 3, "classroom": 2, "dining booth": 1, "spa": 2,
+}  # fmt: skip
+
+_SKY_RGB = (150.0, 185.0, 225.0)
+_GROUND_RGB = ((92.0, 120.0, 70.0), (70.0, 95.0, 55.0))
+_EXTERIOR_WALL_RGB = ((196.0, 186.0, 170.0), (150.0, 140.0, 128.0))
+_BACKGROUND_RGB = (0, 0, 0)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """What and how to render.
+
+    Attributes:
+        width, height: image size in pixels.
+        hfov_deg: horizontal field of view; the vertical one follows from square pixels.
+        camera_height: metres above the floor (Habitat's PointNav agent uses 0.88).
+        near, far: depth clip range in metres (z-depth); nothing is drawn beyond ``far`` and
+            pixels that see nothing report ``far``.
+        outputs: which of :data:`OUTPUTS` to produce.
+        depth_mode: ``"z"`` (z-depth along the optical axis, default) or ``"ray"``
+            (Euclidean distance along the pixel's ray).
+        seed: extra seed mixed into the per-house appearance variation.
+        door_frames: colour wall cells next to door openings as door frames.
+    """
+
+    width: int = 64
+    height: int = 64
+    hfov_deg: float = 90.0
+    camera_height: float = 1.25
+    near: float = 0.0
+    far: float = 15.0
+    outputs: tuple[str, ...] = OUTPUTS
+    depth_mode: Literal["z", "ray"] = "z"
+    seed: int = 0
+    door_frames: bool = True
+
+    def __post_init__(self) -> None:
+        if int(self.width) < 1 or int(self.height) < 1:
+            raise OptionError("width/height", f"must be >= 1, got {self.width}x{self.height}")
+        if not 0.0 < float(self.hfov_deg) < 180.0:
+            raise OptionError("hfov_deg", f"must be in (0, 180), got {self.hfov_deg}")
+        if not 0.0 <= float(self.near) < float(self.far):
+            raise OptionError("near/far", f"need 0 <= near < far, got near={self.near}, far={self.far}")
+        if not isinstance(self.outputs, tuple):
+            object.__setattr__(self, "outputs", tuple(self.outputs))
+        unknown = [o for o in self.outputs if o not in OUTPUTS]
+        if unknown or not self.outputs:
+            raise OptionError("outputs", f"unknown or empty {unknown or list(self.outputs)}; choose from {', '.join(OUTPUTS)}")
+        if self.depth_mode not in ("z", "ray"):
+            raise OptionError("depth_mode", f"must be 'z' or 'ray', got {self.depth_mode!r}")
+
+    @property
+    def vfov_deg(self) -> float:
+        """Vertical field of view implied by square pixels."""
+        t = math.tan(math.radians(self.hfov_deg) / 2.0) * self.height / self.width
+        return math.degrees(2.0 * math.atan(t))
+
+
+# --------------------------------------------------------------------------------------------
+# Per-scene tables
+# --------------------------------------------------------------------------------------------
+@dataclass
+class _SceneTables:
+    """Everything the kernels read about one scene, derived once and cached on the Scene."""
+
+    code: np.ndarray  # uint8 (H, W) cell codes
+    room: np.ndarray  # int16 (H, W) style row of each cell (room index, or the exterior row)
+    obj: np.ndarray  # int32 (H, W) object row, -1 none
+    clear: np.ndarray  # uint8 (H, W) Chebyshev clearance in cells (0 = solid), capped at 255
+    style_type: np.ndarray  # int16 (R+1,) room-type index of each style row (-1 exterior)
+    wall_pat: np.ndarray  # int64 (R+1,)
+    wall_freq: np.ndarray  # float64 (R+1,)
+    wall_a: np.ndarray  # float64 (R+1, 3)
+    wall_b: np.ndarray
+    floor_pat: np.ndarray
+    floor_freq: np.ndarray
+    floor_a: np.ndarray
+    floor_b: np.ndarray
+    ceil: np.ndarray  # float64 (R+1, 3)
+    frame_rgb: np.ndarray  # float64 (3,)
+    obj_id: np.ndarray  # int32 (n,)
+    obj_zmin: np.ndarray  # float64 (n,)
+    obj_zmax: np.ndarray
+    obj_rgb: np.ndarray  # float64 (n, 3)
+    obj_type: np.ndarray  # int16 (n,) room-type index of the object's room
+    salt: int  # per-house noise salt
+    wall_tex: np.ndarray  # uint8 (R+1, _TEX_Z, _TEX_U, 3): z from 0 to wall_height, u over 1 m
+    floor_tex: np.ndarray  # uint8 (R+1, _TEX_F, _TEX_F, 3): 1 m x 1 m tile
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _scene_seed(scene: Scene) -> int:
+    seed = scene.meta.get("seed") if isinstance(scene.meta, dict) else None
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return int(seed) & 0x7FFFFFFF
+    return zlib.crc32(str(scene.id if seed is None else seed).encode()) & 0x7FFFFFFF
+
+
+def _type_palette(type_index: int) -> np.ndarray:
+    """Three candidate (primary, secondary) colour pairs of a room type, fixed across houses."""
+    rng = np.random.default_rng(10_007 + type_index)
+    hue_base = (type_index * 0.61803398875) % 1.0  # golden-ratio hues spread the types apart
+    pairs = np.empty((3, 2, 3))
+    for k in range(3):
+        hue = (hue_base + rng.uniform(-0.12, 0.12)) % 1.0
+        sat = rng.uniform(0.15, 0.55)
+        val = rng.uniform(0.55, 0.92)
+        pairs[k, 0] = _hsv_to_rgb(hue, sat, val)
+        pairs[k, 1] = _hsv_to_rgb((hue + rng.uniform(-0.08, 0.08)) % 1.0, min(1.0, sat + 0.2), val * rng.uniform(0.55, 0.8))
+    return pairs
+
+
+def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
+    i = int(h * 6.0) % 6
+    f = h * 6.0 - int(h * 6.0)
+    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
+    rgb = [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i]
+    return np.array(rgb) * 255.0
+
+
+def _build_tables(scene: Scene, seed: int, door_frames: bool) -> _SceneTables:
+    occ = np.asarray(scene.occupancy)
+    room_ids = np.asarray(scene.room_ids)
+    h, w = occ.shape
+    res = float(scene.resolution)
+    house_seed = _scene_seed(scene)
+
+    wall = occ == WALL
+    outside_cells = occ == OUTSIDE
+    code = np.full((h, w), _OPEN, dtype=np.uint8)
+    code[wall] = _WALL
+
+    # Style rows: one per room (in scene.rooms order), plus a last row for the exterior.
+    room_row = {room.id: i for i, room in enumerate(scene.rooms)}
+    n_rows = len(scene.rooms) + 1
+    lut = np.full(int(max([0, *room_row.keys(), int(room_ids.max(initial=0))])) + 2, n_rows - 1, dtype=np.int32)
+    for rid, row in room_row.items():
+        if rid >= 0:
+            lut[rid] = row
+    room = np.where(room_ids >= 0, lut[np.clip(room_ids, 0, None)], n_rows - 1).astype(np.int16)
+    # Open, non-outside cells of no room (door gaps, say) take the nearest room's look, so
+    # a door jamb seen from inside the gap is still "the room on the viewer's side".
+    has_room = room_ids >= 0
+    orphan = ~wall & ~outside_cells & ~has_room
+    if orphan.any() and has_room.any():
+        _, (ri, ci) = ndimage.distance_transform_edt(~has_room, return_indices=True)
+        room[orphan] = room[ri[orphan], ci[orphan]]
+    # Cells open to the sky: OUTSIDE, and open cells still of no room.
+    code[(outside_cells | (~wall & (room == n_rows - 1)))] = _OUTDOOR
+
+    if door_frames and scene.doors:
+        gap = np.zeros((h, w), dtype=bool)
+        for door in scene.doors:
+            (x0, y0), (x1, y1) = door.p0, door.p1
+            n = max(2, int(math.ceil(math.hypot(x1 - x0, y1 - y0) / (0.5 * res))) + 1)
+            xs, ys = np.linspace(x0, x1, n), np.linspace(y0, y1, n)
+            r, c = scene.world_to_cell(xs, ys)
+            ok = scene.in_bounds(r, c)
+            gap[r[ok], c[ok]] = True
+        near_gap = ndimage.binary_dilation(gap & ~wall, structure=np.ones((3, 3), bool), iterations=2)
+        code[wall & near_gap] = _FRAME
+
+    # Objects: one per cell. Where boxes overlap, the tallest box standing on the floor wins
+    # (a table over a rug, a table under a lamp or a ceiling light); among boxes that do not
+    # stand on the floor, the lowest.
+    obj = np.full((h, w), -1, dtype=np.int32)
+    n_obj = len(scene.objects)
+    obj_id = np.empty(n_obj, np.int32)
+    zmin = np.empty(n_obj)
+    zmax = np.empty(n_obj)
+    obj_rgb = np.empty((n_obj, 3))
+    obj_type = np.empty(n_obj, np.int16)
+    best_rank = np.full((h, w), -np.inf)
+    wall_h = float(scene.wall_height)
+    for k, o in enumerate(scene.objects):
+        px, py, pz = (float(v) for v in o.position)
+        sx, sy, sz = (abs(float(v)) for v in o.size)
+        obj_id[k] = int(o.id)
+        zmin[k] = max(0.0, pz - sz / 2.0)
+        zmax[k] = min(wall_h, pz + sz / 2.0)
+        obj_rgb[k] = np.clip(np.asarray(o.color, dtype=float)[:3], 0, 255)
+        rtype = next((r.type for r in scene.rooms if r.id == o.room), None)
+        obj_type[k] = -1 if rtype is None else ROOM_TYPE_INDEX.get(rtype, ROOM_TYPE_INDEX["other room"])
+        # Cells whose centre lies inside the footprint (at least the cell under the centre).
+        c0 = int(math.ceil((px - sx / 2.0 - scene.origin[0]) / res - 0.5))
+        c1 = int(math.floor((px + sx / 2.0 - scene.origin[0]) / res - 0.5))
+        r0 = int(math.ceil((py - sy / 2.0 - scene.origin[1]) / res - 0.5))
+        r1 = int(math.floor((py + sy / 2.0 - scene.origin[1]) / res - 0.5))
+        rc, cc = scene.world_to_cell(px, py)
+        r0, r1 = min(r0, int(rc)), max(r1, int(rc))
+        c0, c1 = min(c0, int(cc)), max(c1, int(cc))
+        r0, c0 = max(r0, 0), max(c0, 0)
+        r1, c1 = min(r1, h - 1), min(c1, w - 1)
+        if r0 > r1 or c0 > c1 or zmax[k] <= zmin[k]:
+            continue
+        rank = 100.0 + zmax[k] if zmin[k] <= 0.05 else -zmin[k]
+        sub = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+        better = (~wall[sub]) & (rank > best_rank[sub])
+        obj[sub][better] = k
+        best_rank[sub][better] = rank
+
+    solid = wall | (obj >= 0)
+    if solid.any():
+        clear = ndimage.distance_transform_cdt(~solid, metric="chessboard")
+    else:
+        clear = np.full((h, w), max(h, w))
+    clear[solid] = 0
+    # uint8 keeps the grid small (cache); a jump of 254 cells is as good as a longer one.
+    clear = np.minimum(clear, 255).astype(np.uint8)
+
+    # Appearance per style row.
+    style_type = np.full(n_rows, -1, np.int16)
+    wall_pat = np.zeros(n_rows, np.int64)
+    floor_pat = np.zeros(n_rows, np.int64)
+    wall_freq = np.ones(n_rows)
+    floor_freq = np.ones(n_rows)
+    wall_a, wall_b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
+    floor_a, floor_b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
+    ceil = np.empty((n_rows, 3))
+    for i, rm in enumerate(scene.rooms):
+        tname = rm.type if rm.type in ROOM_TYPE_INDEX else "other room"
+        t = ROOM_TYPE_INDEX[tname]
+        style_type[i] = t
+        rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, house_seed, int(rm.id) & 0x7FFFFFFF, t])
+        pal = _type_palette(t)
+        pair = pal[int(rng.integers(3))]
+        jitter = rng.uniform(0.88, 1.12, size=3)
+        wall_a[i] = np.clip(pair[0] * jitter, 0, 255)
+        wall_b[i] = np.clip(pair[1] * jitter, 0, 255)
+        wall_pat[i] = _WALL_PATTERN_BY_TYPE.get(tname, 0)
+        wall_freq[i] = float(rng.integers(2, 5))  # integer: patterns tile the 1 m texture
+        floor_pat[i] = _FLOOR_PATTERN_BY_TYPE.get(tname, 0)
+        floor_freq[i] = float(rng.integers(1, 4))
+        fl = _hsv_to_rgb(rng.uniform(0.04, 0.12), rng.uniform(0.2, 0.6), rng.uniform(0.35, 0.75))
+        floor_a[i] = fl
+        floor_b[i] = fl * rng.uniform(0.6, 0.85)
+        ceil[i] = np.full(3, rng.uniform(205, 240)) * np.array([1.0, rng.uniform(0.96, 1.0), rng.uniform(0.9, 1.0)])
+    ext = n_rows - 1
+    wall_a[ext], wall_b[ext] = _EXTERIOR_WALL_RGB
+    wall_pat[ext], wall_freq[ext] = 8, 3.0
+    floor_a[ext], floor_b[ext] = _GROUND_RGB
+    floor_pat[ext], floor_freq[ext] = 0, 2.0
+    ceil[ext] = _SKY_RGB
+    frame_rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, house_seed, 7])
+    frame_rgb = np.clip(np.array([110.0, 72.0, 40.0]) * frame_rng.uniform(0.7, 1.3), 0, 255)
+    salt = (house_seed * 2654435761 + int(seed)) & 0x7FFFFFFF
+    wall_tex = np.empty((n_rows, _TEX_Z, _TEX_U, 3), np.uint8)
+    floor_tex = np.empty((n_rows, _TEX_F, _TEX_F, 3), np.uint8)
+    for i in range(n_rows):
+        wall_tex[i] = _bake_wall(int(wall_pat[i]), float(wall_freq[i]), salt + i, wall_a[i], wall_b[i], wall_h)
+        floor_tex[i] = _bake_floor(int(floor_pat[i]), float(floor_freq[i]), salt + i, floor_a[i], floor_b[i])
+
+    return _SceneTables(
+        code=np.ascontiguousarray(code), room=np.ascontiguousarray(room), obj=np.ascontiguousarray(obj),
+        clear=np.ascontiguousarray(clear), style_type=style_type, wall_pat=wall_pat, wall_freq=wall_freq,
+        wall_a=wall_a, wall_b=wall_b, floor_pat=floor_pat, floor_freq=floor_freq, floor_a=floor_a,
+        floor_b=floor_b, ceil=ceil, frame_rgb=frame_rgb, obj_id=obj_id, obj_zmin=zmin, obj_zmax=zmax,
+        obj_rgb=obj_rgb, obj_type=obj_type, salt=salt, wall_tex=wall_tex, floor_tex=floor_tex,
+    )
+
+
+def scene_tables(scene: Scene, seed: int = 0, door_frames: bool = True) -> _SceneTables:
+    """The renderer's per-scene tables (cell codes, object grid, clearance, appearance), cached."""
+    key = ("lingonav.render.tables", int(seed), bool(door_frames))
+    if key not in scene.cache:
+        scene.cache[key] = _build_tables(scene, seed, door_frames)
+    return scene.cache[key]
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _hash01(i: int, j: int, salt: int) -> float:
+    h = (i * 73856093) ^ (j * 19349663) ^ (salt * 83492791)
+    h &= 0xFFFFFFFF
+    h ^= h >> 13
+    h = (h * 1274126177) & 0xFFFFFFFF
+    h ^= h >> 16
+    return (h & 0xFFFF) / 65535.0
+
+
+@njit(cache=True, inline="always")
+def _frac(v: float) -> float:
+    return v - math.floor(v)
+
+
+@njit(cache=True)
+def _wall_pattern(pat: int, u: float, z: float, f: float, salt: int) -> float:
+    """Mix weight in [0, 1] of the secondary colour at wall coordinates (u along, z up), metres."""
+    if pat == 0:  # plain, faint mottling
+        return 0.15 * _hash01(int(math.floor(u * 8.0)), int(math.floor(z * 8.0)), salt)
+    if pat == 1:  # vertical stripes
+        return 1.0 if _frac(u * f) < 0.5 else 0.0
+    if pat == 2:  # horizontal bands
+        return 1.0 if _frac(z * f * 0.8) < 0.35 else 0.0
+    if pat == 3:  # square tiles with grout lines
+        return 1.0 if (_frac(u * f * 2.0) < 0.1 or _frac(z * f * 2.0) < 0.1) else 0.0
+    if pat == 4:  # wainscot below a trim line
+        if z < 0.85:
+            return 1.0 if _frac(u * f * 2.0) < 0.08 else 0.75
+        return 1.0 if z < 0.92 else 0.0
+    if pat == 5:  # checker
+        return 1.0 if (int(math.floor(u * f * 2.0)) + int(math.floor(z * f * 2.0))) % 2 == 0 else 0.0
+    if pat == 6:  # coarse noise blocks
+        return _hash01(int(math.floor(u * f * 2.0)), int(math.floor(z * f * 2.0)), salt)
+    if pat == 7:  # diagonal stripes
+        return 1.0 if _frac((u + z) * f) < 0.5 else 0.0
+    if pat == 8:  # bricks: staggered rows, mortar lines
+        row_h = 1.0 / (f * 1.6)
+        row = math.floor(z / row_h)
+        off = 0.5 if int(row) % 2 == 1 else 0.0
+        if _frac(z / row_h) < 0.12 or _frac(u * f + off) < 0.06:
+            return 1.0
+        return 0.0
+    # 9: polka dots
+    du = _frac(u * f) - 0.5
+    dz = _frac(z * f) - 0.5
+    return 1.0 if du * du + dz * dz < 0.06 else 0.0
+
+
+@njit(cache=True)
+def _floor_pattern(pat: int, x: float, y: float, f: float, salt: int) -> float:
+    """Mix weight of the secondary floor colour at world (x, y)."""
+    if pat == 0:  # concrete / plain ground: fine noise
+        return 0.35 * _hash01(int(math.floor(x * 10.0)), int(math.floor(y * 10.0)), salt + 3)
+    if pat == 1:  # planks along x, staggered seams
+        pw = 0.5 / f
+        row = math.floor(y / pw)
+        if _frac(y / pw) < 0.08:
+            return 1.0
+        seam = _frac(x + 0.37 * row)
+        return 1.0 if seam < 0.02 else 0.25 * _hash01(int(row), 0, salt + 5)
+    if pat == 2:  # tiles with grout
+        return 1.0 if (_frac(x * f) < 0.07 or _frac(y * f) < 0.07) else 0.0
+    if pat == 3:  # checker
+        return 1.0 if (int(math.floor(x * f * 2.0)) + int(math.floor(y * f * 2.0))) % 2 == 0 else 0.0
+    # 4: carpet: fine noise
+    return 0.6 * _hash01(int(math.floor(x * 20.0)), int(math.floor(y * 20.0)), salt + 9)
+
+
+@njit(cache=True)
+def _bake_wall(pat, f, salt, a, b, wall_h):
+    """Wall texture of one style row: (z, u) texels, colour ``a`` mixed towards ``b``."""
+    tex = np.empty((_TEX_Z, _TEX_U, 3), np.uint8)
+    for iz in range(_TEX_Z):
+        z = (iz + 0.5) * wall_h / _TEX_Z
+        for iu in range(_TEX_U):
+            m = _wall_pattern(pat, (iu + 0.5) / _TEX_U, z, f, salt)
+            for k in range(3):
+                tex[iz, iu, k] = np.uint8(min(255.0, max(0.0, a[k] + m * (b[k] - a[k]) + 0.5)))
+    return tex
+
+
+@njit(cache=True)
+def _bake_floor(pat, f, salt, a, b):
+    """Floor texture of one style row over a 1 m tile: (y, x) texels."""
+    tex = np.empty((_TEX_F, _TEX_F, 3), np.uint8)
+    for iy in range(_TEX_F):
+        for ix in range(_TEX_F):
+            m = _floor_pattern(pat, (ix + 0.5) / _TEX_F, (iy + 0.5) / _TEX_F, f, salt)
+            for k in range(3):
+                tex[iy, ix, k] = np.uint8(min(255.0, max(0.0, a[k] + m * (b[k] - a[k]) + 0.5)))
+    return tex
+
+
+@njit(cache=True)
+def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, wants, cam, style, salt):
+    """Write one pixel of every requested output from a hit description.
+
+    ``s`` is the z-depth, ``dnorm`` the length of the ray direction per unit z-depth (so the
+    ray distance is ``s * dnorm``), ``side`` 0/1 for an x-/y-facing wall or box face.
+    """
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    near, far, ray_mode, wall_h = cam
+    style_type, wall_tex, floor_tex, ceil, frame_rgb, obj_id, obj_rgb, obj_type, light_lut = style
+    if kind == _K_NOTHING or kind == _K_SKY:
+        if want_depth:
+            out_depth[b, r, c] = far
+        if want_sroom:
+            out_sroom[b, r, c] = -1
+        if want_sobj:
+            out_sobj[b, r, c] = -1
+        if want_rgb:
+            if kind == _K_SKY:
+                out_rgb[b, r, c, 0] = 150
+                out_rgb[b, r, c, 1] = 185
+                out_rgb[b, r, c, 2] = 225
+            else:
+                out_rgb[b, r, c, 0] = 0
+                out_rgb[b, r, c, 1] = 0
+                out_rgb[b, r, c, 2] = 0
+        return
+    if want_depth:
+        d = s * dnorm if ray_mode else s
+        if d < near:
+            d = near
+        if d > far:
+            d = far
+        out_depth[b, r, c] = d
+    is_obj = kind >= _K_OBJ_SIDE
+    if want_sroom:
+        out_sroom[b, r, c] = obj_type[oi] if is_obj else style_type[srow]
+    if want_sobj:
+        out_sobj[b, r, c] = obj_id[oi] if is_obj else -1
+    if not want_rgb:
+        return
+    li = int(s * _LIGHT_RES)
+    if li >= light_lut.shape[0]:
+        li = light_lut.shape[0] - 1
+    light = light_lut[li]
+    cr = 0.0
+    cg = 0.0
+    cb = 0.0
+    if kind == _K_WALL:
+        u = wy if side == 0 else wx
+        iu = int((u - math.floor(u)) * _TEX_U)
+        iz = int(wz * (_TEX_Z / wall_h))
+        iu = min(max(iu, 0), _TEX_U - 1)
+        iz = min(max(iz, 0), _TEX_Z - 1)
+        cr = float(wall_tex[srow, iz, iu, 0])
+        cg = float(wall_tex[srow, iz, iu, 1])
+        cb = float(wall_tex[srow, iz, iu, 2])
+        if side == 0:
+            light *= 0.8
+    elif kind == _K_FRAME:
+        cr = frame_rgb[0]
+        cg = frame_rgb[1]
+        cb = frame_rgb[2]
+        if side == 0:
+            light *= 0.8
+    elif kind == _K_FLOOR or kind == _K_GROUND:
+        ix = min(max(int((wx - math.floor(wx)) * _TEX_F), 0), _TEX_F - 1)
+        iy = min(max(int((wy - math.floor(wy)) * _TEX_F), 0), _TEX_F - 1)
+        cr = float(floor_tex[srow, iy, ix, 0])
+        cg = float(floor_tex[srow, iy, ix, 1])
+        cb = float(floor_tex[srow, iy, ix, 2])
+        light *= 0.9
+    elif kind == _K_CEILING:
+        cr = ceil[srow, 0]
+        cg = ceil[srow, 1]
+        cb = ceil[srow, 2]
+        light *= 0.85
+    else:  # object faces
+        cr = obj_rgb[oi, 0]
+        cg = obj_rgb[oi, 1]
+        cb = obj_rgb[oi, 2]
+        if kind == _K_OBJ_TOP:
+            light *= 1.1
+        elif kind == _K_OBJ_BOTTOM:
+            light *= 0.55
+        elif side == 0:
+            light *= 0.75
+        else:
+            light *= 0.92
+    out_rgb[b, r, c, 0] = np.uint8(min(255.0, cr * light + 0.5))
+    out_rgb[b, r, c, 1] = np.uint8(min(255.0, cg * light + 0.5))
+    out_rgb[b, r, c, 2] = np.uint8(min(255.0, cb * light + 0.5))
+
+
+@njit(cache=True, inline="always")
+def _grid_entry(gx, gy, ddx, ddy, gw, gh):
+    """Ray parameter where the ray (gx, gy) + s (ddx, ddy) enters the grid rectangle, and where
+    it leaves it (``entry > exit`` when it misses)."""
+    s_in = 0.0
+    s_out = 1e30
+    if ddx != 0.0:
+        a = (0.0 - gx) / ddx
+        bb = (gw - gx) / ddx
+        if a > bb:
+            a, bb = bb, a
+        s_in = max(s_in, a)
+        s_out = min(s_out, bb)
+    elif gx < 0.0 or gx >= gw:
+        return 1.0, 0.0
+    if ddy != 0.0:
+        a = (0.0 - gy) / ddy
+        bb = (gh - gy) / ddy
+        if a > bb:
+            a, bb = bb, a
+        s_in = max(s_in, a)
+        s_out = min(s_out, bb)
+    elif gy < 0.0 or gy >= gh:
+        return 1.0, 0.0
+    return s_in, s_out
+
+
+@njit(cache=True, inline="always")
+def _dda_start(gx, gy, ddx, ddy, s, gw, gh):
+    """DDA state for the ray at parameter ``s``: cell, steps, next boundary params, deltas."""
+    x = gx + s * ddx
+    y = gy + s * ddy
+    ix = int(math.floor(x))
+    iy = int(math.floor(y))
+    # On the grid edge a point may round onto the outer side; keep it inside.
+    if ix < 0:
+        ix = 0
+    elif ix >= gw:
+        ix = gw - 1
+    if iy < 0:
+        iy = 0
+    elif iy >= gh:
+        iy = gh - 1
+    if ddx > 0.0:
+        stx = 1
+        dsx = 1.0 / ddx
+        nsx = s + (ix + 1 - x) * dsx
+    elif ddx < 0.0:
+        stx = -1
+        dsx = -1.0 / ddx
+        nsx = s + (x - ix) * dsx
+    else:
+        stx = 0
+        dsx = 1e30
+        nsx = 1e30
+    if ddy > 0.0:
+        sty = 1
+        dsy = 1.0 / ddy
+        nsy = s + (iy + 1 - y) * dsy
+    elif ddy < 0.0:
+        sty = -1
+        dsy = -1.0 / ddy
+        nsy = s + (y - iy) * dsy
+    else:
+        sty = 0
+        dsy = 1e30
+        nsy = 1e30
+    return ix, iy, stx, sty, nsx, nsy, dsx, dsy
+
+
+@njit(cache=True, inline="always")
+def _object_hit(zc, dz, s0, s1, zmin, zmax):
+    """First hit of the ray z(s) = zc + dz s with the slab [zmin, zmax] over s in [s0, s1]:
+    returns (kind, s) with kind 0 for a miss."""
+    z0 = zc + dz * s0
+    if z0 >= zmin and z0 <= zmax:
+        return _K_OBJ_SIDE, s0
+    if dz < 0.0 and z0 > zmax:
+        st = (zmax - zc) / dz
+        if st <= s1:
+            return _K_OBJ_TOP, st
+    elif dz > 0.0 and z0 < zmin:
+        st = (zmin - zc) / dz
+        if st <= s1:
+            return _K_OBJ_BOTTOM, st
+    return 0, 0.0
+
+
+@njit(cache=True)
+def _draw_box_run(b, c, oi, s0, s_end, side, done, yn, s_fc, tv, zc, dnorm_h2, obj_zmin, obj_zmax,
+                  outs, wants, near, far, ray_mode, style):  # fmt: skip
+    """Draw the rows of column ``c`` whose rays first meet box ``oi`` while the 2-D ray runs
+    through the box's cells, ``s`` in ``[s0, s_end]`` (a box footprint is crossed in one run,
+    so every row is tested once per box rather than once per cell)."""
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    obj_id = style[5]
+    obj_rgb = style[6]
+    obj_type = style[7]
+    light_lut = style[8]
+    h = yn.shape[0]
+    s1 = s_end if s_end < far else far
+    zmin = obj_zmin[oi]
+    zmax = obj_zmax[oi]
+    s0c = s0 if s0 > 1e-9 else 1e-9
+    y_lo = (zmin - zc) / s0c if zmin < zc else (zmin - zc) / s1
+    y_hi = (zmax - zc) / s0c if zmax > zc else (zmax - zc) / s1
+    # Rows whose ray can meet the box in this run (row r has yn = (1 - 2(r+.5)/h) tv).
+    r_top = int(math.floor((1.0 - y_hi / tv) * h / 2.0 - 0.5)) - 1
+    r_bot = int(math.ceil((1.0 - y_lo / tv) * h / 2.0 - 0.5)) + 1
+    if r_top < 0:
+        r_top = 0
+    if r_bot > h - 1:
+        r_bot = h - 1
+    for r in range(r_top, r_bot + 1):
+        if done[r] or s_fc[r] <= s0:
+            continue
+        kind, sh_ = _object_hit(zc, yn[r], s0, s1, zmin, zmax)
+        if kind != 0 and sh_ < s_fc[r]:
+            done[r] = 1
+            # Box face pixel (same arithmetic as _write_pixel).
+            if want_depth:
+                d = sh_ * math.sqrt(dnorm_h2 + yn[r] * yn[r]) if ray_mode else sh_
+                if d < near:
+                    d = near
+                if d > far:
+                    d = far
+                out_depth[b, r, c] = d
+            if want_sroom:
+                out_sroom[b, r, c] = obj_type[oi]
+            if want_sobj:
+                out_sobj[b, r, c] = obj_id[oi]
+            if want_rgb:
+                li = int(sh_ * _LIGHT_RES)
+                if li >= light_lut.shape[0]:
+                    li = light_lut.shape[0] - 1
+                light = light_lut[li]
+                if kind == _K_OBJ_TOP:
+                    light *= 1.1
+                elif kind == _K_OBJ_BOTTOM:
+                    light *= 0.55
+                elif side <= 0:
+                    light *= 0.75
+                else:
+                    light *= 0.92
+                out_rgb[b, r, c, 0] = np.uint8(min(255.0, obj_rgb[oi, 0] * light + 0.5))
+                out_rgb[b, r, c, 1] = np.uint8(min(255.0, obj_rgb[oi, 1] * light + 0.5))
+                out_rgb[b, r, c, 2] = np.uint8(min(255.0, obj_rgb[oi, 2] * light + 0.5))
+
+
+@njit(cache=True)
+def _column(
+    b, c_lo, c_hi,
+    px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+):  # fmt: skip
+    """Zero-pitch fast path for columns ``c_lo:c_hi`` of frame ``b``: one 2-D DDA per image
+    column, shared by all its rows.
+
+    With zero pitch the pixel ray of row ``r`` in a column is ``D + yn[r] * up`` where ``D``
+    is the column's horizontal direction scaled so that the ray parameter ``s`` is z-depth;
+    its floor/ceiling hit ``s_fc[r]`` is therefore the same in every column.
+    """
+    w = xn.shape[0]
+    h = yn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    cam3 = (near, far, ray_mode, wall_h)
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    wall_tex = style[1]
+    floor_tex = style[2]
+    ceil_rgb = style[3]
+    obj_id = style[5]
+    obj_rgb = style[6]
+    obj_type = style[7]
+    light_lut = style[8]
+    done = np.empty(h, np.uint8)  # rows already drawn (by an object)
+    for c in range(c_lo, c_hi):
+        sh = math.sin(heading[b])
+        ch = math.cos(heading[b])
+        dxw = sh + xn[c] * ch
+        dyw = ch - xn[c] * sh
+        dnorm_h2 = dxw * dxw + dyw * dyw
+        gx = (px[b] - ox) / res
+        gy = (py[b] - oy) / res
+        ddx = dxw / res
+        ddy = dyw / res
+        cheb = max(abs(ddx), abs(ddy))
+        done[:] = 0
+        s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
+        s_stop = far
+        hit_wall = False
+        wall_kind = _K_WALL
+        wall_side = 0
+        last_row = 0
+        last_set = False
+        if s_in <= s_out and s_in < far:
+            if s_out < s_stop:
+                s_stop = s_out
+            s = s_in
+            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+            side = -1
+            run_oi = -1
+            run_s0 = 0.0
+            run_side = -1
+            run_end = s
+            while True:
+                if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+                    run_end = s
+                    break
+                cc = code[iy, ix]
+                if cc == _WALL or cc == _FRAME:
+                    hit_wall = True
+                    s_stop = s
+                    run_end = s
+                    wall_kind = _K_WALL if cc == _WALL else _K_FRAME
+                    wall_side = side if side >= 0 else 0
+                    if not last_set:
+                        last_row = room[iy, ix]
+                    break
+                last_row = room[iy, ix]
+                last_set = True
+                s_exit = nsx if nsx < nsy else nsy
+                oi = obj[iy, ix]
+                if oi != run_oi:
+                    # A run of cells of one box ends here: test its rows over the whole run.
+                    if run_oi >= 0:
+                        _draw_box_run(b, c, run_oi, run_s0, s, run_side, done, yn, s_fc, tv, zc, dnorm_h2,
+                                      obj_zmin, obj_zmax, outs, wants, near, far, ray_mode, style)  # fmt: skip
+                    run_oi = oi
+                    run_s0 = s
+                    run_side = side
+                if s_exit >= s_stop:
+                    run_end = s_stop
+                    break
+                k = clear[iy, ix]
+                if k >= 3:
+                    # Every cell within k-1 (Chebyshev) is open: jump there in one go.
+                    s_new = s + (k - 1.001) / cheb
+                    if s_new >= s_stop:
+                        break
+                    s = s_new
+                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+                    side = -1
+                    continue
+                if nsx < nsy:
+                    s = nsx
+                    nsx += dsx
+                    ix += stx
+                    side = 0
+                else:
+                    s = nsy
+                    nsy += dsy
+                    iy += sty
+                    side = 1
+            if run_oi >= 0:
+                _draw_box_run(b, c, run_oi, run_s0, run_end, run_side, done, yn, s_fc, tv, zc, dnorm_h2,
+                              obj_zmin, obj_zmax, outs, wants, near, far, ray_mode, style)  # fmt: skip
+        # Rows no object claimed: floor / ceiling before the stop, else the wall, else nothing.
+        # Wall pixels of this column share the hit point, texture column and shading; only
+        # the height differs (same arithmetic as _write_pixel, so both kernels agree).
+        whx = px[b] + s_stop * dxw
+        why = py[b] + s_stop * dyw
+        wu = why if wall_side == 0 else whx
+        w_iu = min(max(int((wu - math.floor(wu)) * _TEX_U), 0), _TEX_U - 1)
+        w_li = int(s_stop * _LIGHT_RES)
+        if w_li >= light_lut.shape[0]:
+            w_li = light_lut.shape[0] - 1
+        w_light = light_lut[w_li]
+        if wall_side == 0:
+            w_light *= 0.8
+        w_depth = s_stop
+        if w_depth < near:
+            w_depth = near
+        if w_depth > far:
+            w_depth = far
+        w_sem = style[0][last_row]
+        tz_scale = _TEX_Z / wall_h
+        for r in range(h):
+            if done[r]:
+                continue
+            dn = 1.0
+            if ray_mode:
+                dn = math.sqrt(dnorm_h2 + yn[r] * yn[r])
+            sf = s_fc[r]
+            if sf <= s_stop and sf < far:
+                fx = px[b] + sf * dxw
+                fy = py[b] + sf * dyw
+                fix = int(math.floor((fx - ox) * inv_res))
+                fiy = int(math.floor((fy - oy) * inv_res))
+                if fix < 0 or fiy < 0 or fix >= gw or fiy >= gh:
+                    _write_pixel(
+                        b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
+                        outs, wants, cam3, style, salt,
+                    )  # fmt: skip
+                    continue
+                fc = code[fiy, fix]
+                srow = room[fiy, fix] if (fc != _WALL and fc != _FRAME) else last_row
+                if fc == _OUTDOOR:
+                    kind = _K_GROUND if yn[r] < 0.0 else _K_SKY
+                    hz = zc + yn[r] * sf
+                    _write_pixel(
+                        b, r, c, kind, sf, dn, fx, fy, hz, 0, srow, 0,
+                        outs, wants, cam3, style, salt,
+                    )  # fmt: skip
+                    continue
+                # Indoor floor or ceiling (same arithmetic as _write_pixel).
+                if want_depth:
+                    d = sf * dn if ray_mode else sf
+                    if d < near:
+                        d = near
+                    if d > far:
+                        d = far
+                    out_depth[b, r, c] = d
+                if want_sroom:
+                    out_sroom[b, r, c] = style[0][srow]
+                if want_sobj:
+                    out_sobj[b, r, c] = -1
+                if want_rgb:
+                    li = int(sf * _LIGHT_RES)
+                    if li >= light_lut.shape[0]:
+                        li = light_lut.shape[0] - 1
+                    light = light_lut[li]
+                    if yn[r] < 0.0:
+                        light *= 0.9
+                        tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
+                        ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 0]) * light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 1]) * light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 2]) * light + 0.5))
+                    else:
+                        light *= 0.85
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light + 0.5))
+            elif hit_wall and wall_kind == _K_WALL:
+                if want_depth:
+                    if ray_mode:
+                        d = s_stop * dn
+                        if d < near:
+                            d = near
+                        if d > far:
+                            d = far
+                        out_depth[b, r, c] = d
+                    else:
+                        out_depth[b, r, c] = w_depth
+                if want_sroom:
+                    out_sroom[b, r, c] = w_sem
+                if want_sobj:
+                    out_sobj[b, r, c] = -1
+                if want_rgb:
+                    iz = min(max(int((zc + yn[r] * s_stop) * tz_scale), 0), _TEX_Z - 1)
+                    out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 0]) * w_light + 0.5))
+                    out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 1]) * w_light + 0.5))
+                    out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 2]) * w_light + 0.5))
+            elif hit_wall:
+                hz = zc + yn[r] * s_stop
+                _write_pixel(
+                    b, r, c, wall_kind, s_stop, dn, whx, why, hz, wall_side, last_row, 0,
+                    outs, wants, cam3, style, salt,
+                )  # fmt: skip
+            else:
+                _write_pixel(
+                    b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
+                    outs, wants, cam3, style, salt,
+                )  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def _render_columns(
+    px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+):  # fmt: skip
+    """Zero-pitch kernel: every (frame, column) in parallel; see :func:`_column`."""
+    w = xn.shape[0]
+    n = (w + _COLUMN_BLOCK - 1) // _COLUMN_BLOCK
+    for idx in prange(px.shape[0] * n):
+        blk = idx % n
+        _column(
+            idx // n, blk * _COLUMN_BLOCK, min(w, (blk + 1) * _COLUMN_BLOCK), px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
+            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _pixel_row(
+    b, r,
+    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+):  # fmt: skip
+    """General path (any pitch): one ray per pixel, parametrised by z-depth ``s``.
+
+    Camera frame: forward' = (f cos p, sin p), up' = (-f sin p, cos p), right = (cos h, -sin h, 0);
+    pixel direction D = forward' + xn right + yn up'.
+    """
+    w = xn.shape[0]
+    h = yn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    cam3 = (near, far, ray_mode, wall_h)
+    sh = math.sin(heading[b])
+    chh = math.cos(heading[b])
+    sp = math.sin(pitch[b])
+    cp = math.cos(pitch[b])
+    gx = (px[b] - ox) / res
+    gy = (py[b] - oy) / res
+    fwd_h = cp - yn[r] * sp  # horizontal forward component of the row's ray
+    dz = sp + yn[r] * cp
+    if dz < 0.0:
+        s_fc = -zc / dz
+    elif dz > 0.0:
+        s_fc = (wall_h - zc) / dz
+    else:
+        s_fc = 1e30
+    for c in range(w):
+        dxw = sh * fwd_h + xn[c] * chh
+        dyw = chh * fwd_h - xn[c] * sh
+        dn = math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
+        ddx = dxw / res
+        ddy = dyw / res
+        cheb = max(abs(ddx), abs(ddy))
+        s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
+        s_stop = far if far < s_fc else s_fc
+        kind = _K_NOTHING
+        s_hit = far
+        side_hit = 0
+        srow = 0
+        oi_hit = 0
+        last_row = 0
+        last_set = False
+        if s_in <= s_out and s_in < s_stop:
+            if s_out < s_stop:
+                s_stop = s_out
+            s = s_in
+            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+            side = -1
+            while True:
+                if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+                    break
+                cc = code[iy, ix]
+                if cc == _WALL or cc == _FRAME:
+                    kind = _K_WALL if cc == _WALL else _K_FRAME
+                    s_hit = s
+                    side_hit = side if side >= 0 else 0
+                    srow = last_row if last_set else room[iy, ix]
+                    break
+                last_row = room[iy, ix]
+                last_set = True
+                s_exit = nsx if nsx < nsy else nsy
+                oi = obj[iy, ix]
+                if oi >= 0:
+                    s1 = s_exit if s_exit < s_stop else s_stop
+                    k2, st = _object_hit(zc, dz, s, s1, obj_zmin[oi], obj_zmax[oi])
+                    if k2 != 0 and st < s_fc:
+                        kind = k2
+                        s_hit = st
+                        side_hit = side if side >= 0 else 0
+                        oi_hit = oi
+                        break
+                if s_exit >= s_stop:
+                    break
+                k = clear[iy, ix]
+                if k >= 3:
+                    s_new = s + (k - 1.001) / cheb
+                    if s_new >= s_stop:
+                        break
+                    s = s_new
+                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+                    side = -1
+                    continue
+                if nsx < nsy:
+                    s = nsx
+                    nsx += dsx
+                    ix += stx
+                    side = 0
+                else:
+                    s = nsy
+                    nsy += dsy
+                    iy += sty
+                    side = 1
+        if kind == _K_NOTHING and s_fc <= s_stop and s_fc < far:
+            # Reached the floor or ceiling (the walk stops there: s_stop <= s_fc).
+            s_hit = s_fc
+            fx = px[b] + s_fc * dxw
+            fy = py[b] + s_fc * dyw
+            fix = int(math.floor((fx - ox) * inv_res))
+            fiy = int(math.floor((fy - oy) * inv_res))
+            if fix >= 0 and fiy >= 0 and fix < gw and fiy < gh:
+                fc = code[fiy, fix]
+                srow = room[fiy, fix] if (fc != _WALL and fc != _FRAME) else last_row
+                if dz < 0.0:
+                    kind = _K_GROUND if fc == _OUTDOOR else _K_FLOOR
+                else:
+                    kind = _K_SKY if fc == _OUTDOOR else _K_CEILING
+        hx = px[b] + s_hit * dxw
+        hy = py[b] + s_hit * dyw
+        hz = zc + dz * s_hit
+        _write_pixel(
+            b, r, c, kind, s_hit, dn, hx, hy, hz, side_hit, srow, oi_hit,
+            outs, wants, cam3, style, salt,
+        )  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def _render_pixels(
+    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+):  # fmt: skip
+    """Any-pitch kernel: every (frame, row) in parallel; see :func:`_pixel_row`."""
+    n = yn.shape[0]
+    for idx in prange(px.shape[0] * n):
+        _pixel_row(
+            idx // n, idx % n, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+        )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+def panorama_view_angles(n_views: int, elevation: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Heading offsets and pitches (radians) of the views of an ``n_views`` panorama.
+
+    * ``n_views == 3``: left, front, right at 90 degrees (offsets -90, 0, +90 degrees).
+    * ``n_views == 36``: the Matterport3D simulator's discretised views, 12 headings x 3
+      elevations (-30, 0, +30 degrees); view index ``12 * elevation_index + heading_index``,
+      heading offset ``heading_index * 30`` degrees (clockwise), pitch ``elevation + e``.
+    * any other ``n``: view ``k`` has heading offset ``k * 360 / n`` degrees clockwise
+      (8 at 45 degrees as in street panoramas, 12 at 30 degrees...), pitch ``elevation``.
+    """
+    n = int(n_views)
+    if n < 1:
+        raise OptionError("n_views", f"must be >= 1, got {n_views}")
+    if n == 3:
+        offs = np.radians([-90.0, 0.0, 90.0])
+        pitches = np.full(3, float(elevation))
+    elif n == 36:
+        offs = np.tile(np.radians(np.arange(12) * 30.0), 3)
+        pitches = float(elevation) + np.repeat(np.radians([-30.0, 0.0, 30.0]), 12)
+    else:
+        offs = np.radians(np.arange(n) * 360.0 / n)
+        pitches = np.full(n, float(elevation))
+    return offs, pitches
+
+
+class Renderer:
+    """Batched raycasting renderer of one Scene (see the module docstring for the model).
+
+    Example::
+
+        r = Renderer(scene, RenderConfig(width=128, height=128))
+        out = r.render(np.array([[2.0, 3.0]]), np.array([0.0]))
+        out["rgb"].shape  # (1, 128, 128, 3)
+    """
+
+    def __init__(self, scene: Scene, config: RenderConfig | None = None) -> None:
+        self.scene = scene
+        self.config = config if config is not None else RenderConfig()
+        self.tables = scene_tables(scene, self.config.seed, self.config.door_frames)
+        cfg = self.config
+        w, h = int(cfg.width), int(cfg.height)
+        th = math.tan(math.radians(cfg.hfov_deg) / 2.0)
+        tv = th * h / w
+        self._tv = float(tv)  # tan(vfov / 2)
+        #: normalised image-plane coordinates of pixel centres (right, up)
+        self._xn = ((2.0 * (np.arange(w) + 0.5) / w) - 1.0) * th
+        self._yn = (1.0 - 2.0 * (np.arange(h) + 0.5) / h) * tv
+        zc = float(cfg.camera_height)
+        wall_h = float(scene.wall_height)
+        with np.errstate(divide="ignore"):
+            s_fc = np.where(self._yn < 0, -zc / self._yn, np.where(self._yn > 0, (wall_h - zc) / self._yn, np.inf))
+        self._s_fc = np.ascontiguousarray(np.minimum(s_fc, 1e30))
+        # Distance shading: brightness 1 at the camera falling to 0.35 far away.
+        depth_bins = (np.arange(int(math.ceil(cfg.far * _LIGHT_RES)) + 2) + 0.5) / _LIGHT_RES
+        self._light_lut = 0.35 + 0.65 * np.exp(-0.12 * depth_bins)
+
+    # -- buffers --------------------------------------------------------------------------
+    def allocate(self, batch: int, outputs: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Output buffers for ``batch`` frames, reusable through ``render(..., out=)``."""
+        h, w = int(self.config.height), int(self.config.width)
+        outs = self.config.outputs if outputs is None else outputs
+        spec = {
+            "rgb": ((batch, h, w, 3), np.uint8),
+            "depth": ((batch, h, w), np.float32),
+            "semantic_room": ((batch, h, w), np.int16),
+            "semantic_object": ((batch, h, w), np.int32),
+        }
+        return {name: np.empty(spec[name][0], spec[name][1]) for name in outs}
+
+    def render(
+        self,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        pitches: np.ndarray | None = None,
+        *,
+        outputs: tuple[str, ...] | None = None,
+        out: dict[str, np.ndarray] | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Render B views.
+
+        Args:
+            positions: ``(B, 2)`` world ``(x, y)`` metres of the cameras.
+            headings: ``(B,)`` radians, 0 = +y, clockwise.
+            pitches: ``(B,)`` radians, positive looks up; ``None`` = level.
+            outputs: subset of :data:`OUTPUTS` (default: ``config.outputs``).
+            out: preallocated buffers (from :meth:`allocate`) to fill instead of allocating.
+
+        Returns:
+            dict with ``"rgb"`` uint8 (B, H, W, 3), ``"depth"`` float32 (B, H, W) metres,
+            ``"semantic_room"`` int16 (B, H, W) room-type index (-1 nothing), and
+            ``"semantic_object"`` int32 (B, H, W) object id (-1 none), as requested.
+        """
+        pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 2))
+        nb = pos.shape[0]
+        hd = np.ascontiguousarray(np.asarray(headings, dtype=np.float64).reshape(-1))
+        if hd.shape[0] != nb:
+            raise OptionError("headings", f"need one heading per position ({nb}), got {hd.shape[0]}")
+        if pitches is None:
+            pt = None
+        else:
+            pt = np.ascontiguousarray(np.asarray(pitches, dtype=np.float64).reshape(-1))
+            if pt.shape[0] != nb:
+                raise OptionError("pitches", f"need one pitch per position ({nb}), got {pt.shape[0]}")
+            if not np.any(pt != 0.0):
+                pt = None
+        outs = self.config.outputs if outputs is None else tuple(outputs)
+        unknown = [o for o in outs if o not in OUTPUTS]
+        if unknown:
+            raise OptionError("outputs", f"unknown {unknown}; choose from {', '.join(OUTPUTS)}")
+        h, w = int(self.config.height), int(self.config.width)
+        if out is None:
+            result = self.allocate(nb, outs)
+        else:
+            result = {}
+            shapes = {"rgb": (nb, h, w, 3), "depth": (nb, h, w), "semantic_room": (nb, h, w), "semantic_object": (nb, h, w)}
+            dtypes = {"rgb": np.uint8, "depth": np.float32, "semantic_room": np.int16, "semantic_object": np.int32}
+            for name in outs:
+                buf = out.get(name)
+                if buf is None or buf.shape != shapes[name] or buf.dtype != dtypes[name] or not buf.flags.c_contiguous:
+                    raise OptionError("out", f"buffer {name!r} must be a C-contiguous {np.dtype(dtypes[name]).name} array of shape {shapes[name]}")
+                result[name] = buf
+        if nb == 0:
+            return result
+        self._launch(pos, hd, pt, result)
+        return result
+
+    def _launch(self, pos: np.ndarray, hd: np.ndarray, pt: np.ndarray | None, result: dict[str, np.ndarray], force_pixels: bool = False) -> None:
+        t = self.tables
+        cfg = self.config
+        dummy3 = np.zeros((1, 1, 1, 3), np.uint8)
+        rgb = result.get("rgb", dummy3)
+        depth = result.get("depth", np.zeros((1, 1, 1), np.float32))
+        sroom = result.get("semantic_room", np.zeros((1, 1, 1), np.int16))
+        sobj = result.get("semantic_object", np.zeros((1, 1, 1), np.int32))
+        scene_args = (
+            float(self.scene.origin[0]), float(self.scene.origin[1]), float(self.scene.resolution),
+            t.code, t.room, t.obj, t.clear, t.obj_zmin, t.obj_zmax,
+            (t.style_type, t.wall_tex, t.floor_tex, t.ceil, t.frame_rgb, t.obj_id, t.obj_rgb, t.obj_type, self._light_lut),
+            int(t.salt),
+        )  # fmt: skip
+        out_args = (
+            (rgb, depth, sroom, sobj),
+            ("rgb" in result, "depth" in result, "semantic_room" in result, "semantic_object" in result),
+        )
+        cam = (float(cfg.camera_height), float(self.scene.wall_height), float(cfg.near), float(cfg.far), cfg.depth_mode == "ray")
+        # Small jobs run on fewer threads: waking the pool costs more than it saves.
+        threads = numba.get_num_threads()
+        use = max(1, min(threads, pos.shape[0] * int(cfg.width) * int(cfg.height) // _PIXELS_PER_THREAD))
+        if use != threads:
+            numba.set_num_threads(use)
+        try:
+            self._kernel(pos, hd, pt, cam, scene_args, out_args, force_pixels)
+        finally:
+            if use != threads:
+                numba.set_num_threads(threads)
+
+    def _kernel(self, pos, hd, pt, cam, scene_args, out_args, force_pixels) -> None:  # type: ignore[no-untyped-def]
+        if pt is None and not force_pixels:
+            _render_columns(pos[:, 0].copy(), pos[:, 1].copy(), hd, self._xn, self._yn, self._tv, self._s_fc, *cam, *scene_args, *out_args)
+        else:
+            pitch = np.zeros_like(hd) if pt is None else pt
+            _render_pixels(pos[:, 0].copy(), pos[:, 1].copy(), hd, pitch, self._xn, self._yn, *cam, *scene_args, *out_args)
+
+    def render_panorama(
+        self,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        n_views: int,
+        elevation: float = 0.0,
+        *,
+        outputs: tuple[str, ...] | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Render ``n_views`` views around each of B cameras: arrays of shape (B, n_views, ...).
+
+        View ordering is given by :func:`panorama_view_angles`: view ``k`` looks at
+        ``heading + k * 360 / n_views`` (clockwise), except ``n_views = 3`` (left, front,
+        right) and ``n_views = 36`` (Matterport3D: index ``12 * elevation_index +
+        heading_index``, elevations -30/0/+30 degrees). Headings are relative to
+        ``headings``; pass zeros for Matterport's absolute view indexing.
+        """
+        pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        hd = np.asarray(headings, dtype=np.float64).reshape(-1)
+        nb = pos.shape[0]
+        offs, pitch = panorama_view_angles(n_views, elevation)
+        n = offs.shape[0]
+        all_pos = np.repeat(pos, n, axis=0)
+        all_hd = (hd[:, None] + offs[None, :]).reshape(-1)
+        all_pt = np.tile(pitch, nb)
+        flat = self.render(all_pos, all_hd, all_pt if np.any(all_pt != 0) else None, outputs=outputs)
+        return {k: v.reshape(nb, n, *v.shape[1:]) for k, v in flat.items()}
+
+    def visible_objects(
+        self, semantic_object: np.ndarray, depth: np.ndarray, *, distance: Literal["median", "min"] = "median", min_pixels: int = 1
+    ) -> list[dict[int, tuple[float, float]]]:
+        """Objects seen in each image: see :func:`visible_objects`."""
+        return visible_objects(semantic_object, depth, distance=distance, min_pixels=min_pixels)
+
+
+def visible_objects(
+    semantic_object: np.ndarray,
+    depth: np.ndarray,
+    *,
+    distance: Literal["median", "min"] = "median",
+    min_pixels: int = 1,
+) -> list[dict[int, tuple[float, float]]]:
+    """Per image, ``{object_id: (pixel_fraction, distance)}`` of the objects it shows.
+
+    ``pixel_fraction`` is the object's pixel count over the image's pixel count; ``distance``
+    is the median (or minimum) depth of its pixels, in the depth image's units. Inputs are
+    ``(..., H, W)``; leading axes are flattened in C order (a panorama batch (B, n, H, W)
+    gives ``B * n`` dicts, view-major within each camera). Objects with fewer than
+    ``min_pixels`` pixels are left out. Vectorised: one sort of (image, id, depth) keys.
+    """
+    sem = np.asarray(semantic_object)
+    dep = np.asarray(depth)
+    if sem.shape != dep.shape or sem.ndim < 2:
+        raise OptionError("semantic_object/depth", f"need equal shapes (..., H, W), got {sem.shape} and {dep.shape}")
+    if distance not in ("median", "min"):
+        raise OptionError("distance", f"must be 'median' or 'min', got {distance!r}")
+    hw = sem.shape[-1] * sem.shape[-2]
+    n_img = int(np.prod(sem.shape[:-2], dtype=np.int64))
+    ids = sem.reshape(n_img, hw).astype(np.int64)
+    dv = dep.reshape(n_img, hw).astype(np.float64)
+    img = np.broadcast_to(np.arange(n_img, dtype=np.int64)[:, None], ids.shape)
+    mask = ids >= 0
+    result: list[dict[int, tuple[float, float]]] = [{} for _ in range(n_img)]
+    if not mask.any():
+        return result
+    ids_m, img_m, d_m = ids[mask], img[mask], dv[mask]
+    order = np.lexsort((d_m, ids_m, img_m))
+    ids_s, img_s, d_s = ids_m[order], img_m[order], d_m[order]
+    new_group = np.ones(ids_s.shape[0], dtype=bool)
+    new_group[1:] = (ids_s[1:] != ids_s[:-1]) | (img_s[1:] != img_s[:-1])
+    starts = np.flatnonzero(new_group)
+    counts = np.diff(np.append(starts, ids_s.shape[0]))
+    if distance == "min":
+        dist = d_s[starts]
+    else:
+        lo = starts + (counts - 1) // 2
+        hi = starts + counts // 2
+        dist = 0.5 * (d_s[lo] + d_s[hi])
+    keep = counts >= int(min_pixels)
+    for i, oid, cnt, dd in zip(img_s[starts][keep], ids_s[starts][keep], counts[keep], dist[keep]):
+        result[int(i)][int(oid)] = (float(cnt) / hw, float(dd))
+    return result

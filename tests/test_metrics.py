@@ -1,0 +1,327 @@
+"""Hand-computed values, conventions, edge cases and properties of lingonav.evaluation.metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from lingonav.evaluation import metrics as M
+from lingonav.world.navgraph import NavGraph
+
+INF = math.inf
+
+
+def line_graph() -> NavGraph:
+    """0 -1m- 1 -1m- 2, plus 3 hanging off 1 at 1 m (a side room)."""
+    pos = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [1, 1, 0]], dtype=float)
+    return NavGraph(["a", "b", "c", "d"], pos, [(0, 1), (1, 2), (1, 3)], symmetric=True)
+
+
+def naive_dtw(cost: np.ndarray) -> float:
+    """Textbook O(nm) DTW with an inf-padded table (the recurrence of Ilharco et al.'s dtw.py)."""
+    n, m = cost.shape
+    table = np.full((n + 1, m + 1), np.inf)
+    table[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            table[i, j] = cost[i - 1, j - 1] + min(table[i - 1, j], table[i, j - 1], table[i - 1, j - 1])
+    return float(table[n, m])
+
+
+# --- success, errors, lengths -------------------------------------------------------------------
+def test_success_strict_by_default_and_inclusive_option():
+    assert M.success(2.999) == 1.0
+    assert M.success(3.0) == 0.0  # eval.py: nav_error < 3
+    assert M.success(3.0, inclusive=True) == 1.0
+    assert M.success(INF) == 0.0
+    assert M.success(40.0, 40.0, inclusive=True) == 1.0  # street tasks
+    np.testing.assert_array_equal(M.success([0.0, 3.0, 5.0]), [1.0, 0.0, 0.0])
+
+
+def test_navigation_and_oracle_error_single_and_segmented():
+    d = [7.0, 2.0, 4.0]
+    assert M.navigation_error(d) == 4.0
+    assert M.oracle_error(d) == 2.0
+    assert M.oracle_success(d) == 1.0
+    assert M.success(M.navigation_error(d)) == 0.0
+    many = [7.0, 2.0, 4.0, 5.0, 1.0]
+    np.testing.assert_array_equal(M.navigation_error(many, lengths=[3, 1, 1]), [4.0, 5.0, 1.0])
+    np.testing.assert_array_equal(M.oracle_error(many, lengths=[3, 1, 1]), [2.0, 5.0, 1.0])
+    # A one-node path (agent stops at once) is scored where it stands.
+    assert M.navigation_error([3.5]) == 3.5 and M.oracle_error([3.5]) == 3.5
+    # The oracle radius uses the same convention as SR.
+    assert M.oracle_success([5.0, 3.0]) == 0.0
+    assert M.oracle_success([5.0, 3.0], inclusive=True) == 1.0
+    # An unreachable goal: inf, never NaN.
+    assert M.navigation_error([INF, INF]) == INF and M.oracle_success([INF]) == 0.0
+
+
+def test_segments_validate_lengths():
+    with pytest.raises(ValueError, match="sum"):
+        M.navigation_error([1.0, 2.0], lengths=[3])
+    with pytest.raises(ValueError, match="at least one step"):
+        M.oracle_error([1.0], lengths=[1, 0])
+
+
+def test_step_distances_and_trajectory_length_on_graph_and_grid():
+    g = line_graph()
+    path = [0, 0, 1, 3, 3, 1, 2]  # turn in place, into the side room and back out, on to c
+    steps = M.step_distances(path, g.distances)
+    np.testing.assert_allclose(steps, [0, 0, 1, 1, 0, 1, 1])
+    assert M.trajectory_length(steps) == pytest.approx(4.0)
+    # Hop-count convention: the same walk counted in edges.
+    assert M.trajectory_length(M.step_distances(path, g.hop_distances)) == 4.0
+    # Euclidean positions (grid tasks): a 3-4-5 triangle's legs.
+    assert M.trajectory_length(M.step_distances([[0, 0], [3, 0], [3, 4]])) == pytest.approx(7.0)
+    np.testing.assert_allclose(M.trajectory_length([0, 1, 2, 0, 5], lengths=[3, 2]), [3.0, 5.0])
+
+
+def test_distance_to_goal_takes_the_nearest_of_several_goals():
+    g = line_graph()
+    np.testing.assert_allclose(M.distance_to_goal([0, 1, 2], [2], g.distances), [2, 1, 0])
+    np.testing.assert_allclose(M.distance_to_goal([0, 1, 2], [2, 3], g.distances), [2, 1, 0])
+    np.testing.assert_allclose(M.distance_to_goal([3, 0], [2, 0], g.distances), [2, 0])
+    with pytest.raises(ValueError):
+        M.distance_to_goal([0], [], g.distances)
+
+
+# --- SPL family ---------------------------------------------------------------------------
+def test_spl_hand_values_and_degenerate_cases():
+    assert M.spl(1.0, 5.0, 10.0) == pytest.approx(0.5)
+    assert M.spl(1.0, 5.0, 5.0) == 1.0
+    assert M.spl(1.0, 5.0, 4.0) == 1.0  # max(p, l): walking less than l cannot beat 1
+    assert M.spl(0.0, 5.0, 5.0) == 0.0
+    assert M.spl(1.0, 0.0, 0.0) == 1.0  # start is the goal and the agent stays
+    assert M.spl(1.0, 0.0, 2.0) == 0.0  # start is the goal but the agent wandered: l/p = 0
+    assert M.spl(0.0, INF, 3.0) == 0.0  # unreachable goal
+    assert M.spl(1.0, INF, INF) == 0.0  # not NaN even if a caller says success
+    np.testing.assert_allclose(M.spl([1, 1, 0], [2, 4, 4], [4, 4, 4]), [0.5, 1.0, 0.0])
+
+
+def test_soft_spl_hand_values_and_degenerate_cases():
+    # progress 1 - 4/10 = 0.6, efficiency 10/20.
+    assert M.soft_spl(4.0, 10.0, 20.0) == pytest.approx(0.3)
+    assert M.soft_spl(12.0, 10.0, 5.0) == 0.0  # ended farther than it began
+    assert M.soft_spl(0.0, 10.0, 10.0) == 1.0
+    assert M.soft_spl(0.0, 0.0, 0.0) == 1.0  # start = goal, stayed
+    assert M.soft_spl(1.0, 0.0, 1.0) == 0.0  # start = goal, left it
+    assert M.soft_spl(INF, INF, 3.0) == 0.0
+    # A separate shortest length (e.g. to the nearest of several goals).
+    assert M.soft_spl(5.0, 10.0, 16.0, shortest_length=8.0) == pytest.approx(0.5 * 0.5)
+
+
+def test_nonstop_spl_takes_the_first_step_inside_the_radius():
+    d = [5.0, 2.5, 0.5, 4.0]  # enters the radius at t = 1, leaves again, never stops inside
+    assert M.nonstop_spl(d, [0, 1, 1, 1], 2.0) == 1.0  # walked 1 <= l = 2
+    assert M.nonstop_spl(d, [0, 3, 1, 1], 2.0) == pytest.approx(2 / 3)  # best of 2/3 (t=1), 2/4 (t=2)
+    assert M.spl(M.success(M.navigation_error(d)), 2.0, 6.0) == 0.0  # ordinary SPL: it did not stop there
+    assert M.nonstop_spl([5.0, 4.0], [0, 1], 3.0) == 0.0  # never inside
+    assert M.nonstop_spl([5.0, 3.0], [0, 2], 2.0) == 0.0
+    assert M.nonstop_spl([5.0, 3.0], [0, 2], 2.0, inclusive=True) == 1.0
+    assert M.nonstop_spl([0.0], [0.0], 0.0) == 1.0  # start at the goal
+    # Segmented: the running length restarts per episode.
+    out = M.nonstop_spl([5, 2, 5, 1], [0, 4, 0, 4], [2.0, 4.0], lengths=[2, 2])
+    np.testing.assert_allclose(out, [0.5, 1.0])
+
+
+# --- DTW family and CLS ---------------------------------------------------------------------
+def test_dtw_hand_values():
+    assert M.dtw([[0.0, 1.0], [1.0, 0.0]]) == 0.0
+    # Diagonal 1 + 4 = 5 beats 1 + 2 + 4 and 1 + 3 + 4.
+    assert M.dtw([[1.0, 2.0], [3.0, 4.0]]) == 5.0
+    assert M.dtw([[2.0]]) == 2.0
+    # One predicted node against three reference nodes: every cost is paid.
+    assert M.dtw([[1.0, 2.0, 3.0]]) == 6.0
+
+
+def test_ndtw_and_sdtw_match_the_dtw_py_doctest():
+    # Ilharco et al.'s doctest on a 3x4 grid graph: prediction goes straight, reference bends.
+    pred = [(0, 0), (1, 0), (2, 0), (3, 0)]
+    ref = [(0, 0), (1, 0), (2, 1), (3, 2)]
+    manhattan = np.array([[abs(p[0] - r[0]) + abs(p[1] - r[1]) for r in ref] for p in pred], dtype=float)
+    d = M.dtw(manhattan)
+    assert d == 3.0
+    nd = M.ndtw(d, len(ref))
+    assert nd == pytest.approx(0.77880078307140488)
+    final = manhattan[-1, -1]  # 2 <= 3: success
+    assert M.sdtw(nd, final) == pytest.approx(0.77880078307140488)
+    prefix = manhattan[:2]
+    assert M.sdtw(M.ndtw(M.dtw(prefix), len(ref)), prefix[-1, -1]) == 0.0
+
+
+def test_sdtw_success_convention():
+    assert M.sdtw(0.8, 3.0) == 0.8  # dtw.py: <= d_th
+    assert M.sdtw(0.8, 3.0, inclusive=False) == 0.0  # SR's strict <
+    assert M.sdtw(0.8, INF) == 0.0
+
+
+def test_ndtw_repeated_viewpoints_kept_or_collapsed():
+    g = line_graph()
+    pred = [0, 1, 3, 3, 1, 2]  # looks into the side room d and turns there once
+    ref = [0, 1, 2]
+    # Kept: both copies of d align with b at 1 m each -> DTW 2.
+    assert M.ndtw_on_graph(pred, ref, g.distances) == pytest.approx(math.exp(-2 / 9))
+    # Collapsed: d once -> DTW 1.
+    assert M.ndtw_on_graph(pred, ref, g.distances, collapse=True) == pytest.approx(math.exp(-1 / 9))
+    # Repeats on the path itself cost nothing either way.
+    assert M.ndtw_on_graph([0, 0, 1, 1, 2], ref, g.distances) == 1.0
+    assert M.ndtw_on_graph(ref, ref, g.distances) == 1.0
+
+
+def test_ndtw_with_hop_distances():
+    g = line_graph()
+    # On hop distances every edge counts 1 whatever its length.
+    assert M.ndtw_on_graph([0, 3], [0, 1, 2], g.hop_distances, threshold=1.0) == pytest.approx(math.exp(-(0 + 1 + 2) / 3))
+
+
+def test_path_coverage_and_cls_hand_values():
+    g = line_graph()
+    ref, pred = [0, 1, 2], [0, 1]
+    cost = g.distances[np.ix_(pred, ref)]
+    pc = M.path_coverage(cost)
+    assert pc == pytest.approx((2 + math.exp(-1 / 3)) / 3)  # c is 1 m from the prediction
+    assert pc == pytest.approx(0.9055104368579298)
+    # EPL = 2 * PC = 1.8110, PL(P) = 1 -> LS = 1.8110 / (1.8110 + 0.8110) = 0.69069
+    assert M.cls(pc, 1.0, 2.0) == pytest.approx(0.625427991039255)
+    assert M.cls_on_graph(pred, ref, g.distances) == pytest.approx(0.625427991039255)
+    assert M.cls_on_graph(ref, ref, g.distances) == 1.0
+    # Repeats change neither coverage nor length.
+    assert M.cls_on_graph([0, 0, 1, 1], ref, g.distances) == pytest.approx(0.625427991039255)
+
+
+def test_cls_degenerate_cases():
+    assert M.cls(1.0, 0.0, 0.0) == 1.0  # one-node reference, agent stays on it
+    assert M.cls(1.0, 2.0, 0.0) == 0.0  # one-node reference, agent wandered off and back
+    assert M.cls(0.0, 5.0, 5.0) == 0.0  # unreachable: coverage exp(-inf) = 0
+    assert M.cls(0.0, 0.0, 0.0) == 0.0
+    assert M.path_coverage([[INF, INF]]) == 0.0
+
+
+def test_dtw_blocks_agree_with_single_calls_and_validate():
+    rng = np.random.default_rng(3)
+    shapes = [(1, 1), (3, 2), (2, 5), (6, 4)]
+    blocks = [rng.uniform(0, 5, size=s) for s in shapes]
+    dtw, cov = M.dtw_and_coverage_blocks(np.concatenate([b.ravel() for b in blocks]), [s[0] for s in shapes], [s[1] for s in shapes])
+    for b, d, c in zip(blocks, dtw, cov):
+        assert d == pytest.approx(naive_dtw(b))
+        assert c == pytest.approx(np.mean(np.exp(-b.min(axis=0) / 3.0)))
+    with pytest.raises(ValueError):
+        M.dtw_and_coverage_blocks(np.zeros(3), [2], [2])
+    with pytest.raises(ValueError):
+        M.dtw_and_coverage_blocks(np.zeros(0), [0], [1])
+    with pytest.raises(ValueError):
+        M.dtw(np.zeros(3))
+
+
+# --- imitation -----------------------------------------------------------------------------
+def test_action_accuracy_step_and_episode_averages():
+    pred, expert = [1, 1, 0, 2], [1, 0, 0, 1]
+    assert M.action_accuracy(pred, expert) == 0.5
+    assert M.action_accuracy(pred, expert, [3, 1], average="episode") == pytest.approx((2 / 3 + 0) / 2)
+    # An episode without steps does not count in the episode average.
+    assert M.action_accuracy(pred, expert, [3, 0, 1], average="episode") == pytest.approx(1 / 3)
+    assert M.action_accuracy([], []) == 0.0
+    assert M.action_accuracy([], [], [0], average="episode") == 0.0
+    with pytest.raises(ValueError):
+        M.action_accuracy([1], [1, 2])
+    with pytest.raises(ValueError):
+        M.action_accuracy([1], [1], average="episode")
+    with pytest.raises(ValueError):
+        M.action_accuracy([1], [1], [1], average="macro")
+
+
+# --- bootstrap -------------------------------------------------------------------------------
+def test_summarize_matches_a_plain_bootstrap_with_the_same_draws():
+    values = np.random.default_rng(1).normal(size=57)
+    got = M.summarize(values, n_boot=400, seed=7)
+    draws = np.random.default_rng(7).integers(0, len(values), size=(400, len(values)))
+    means = values[draws].mean(axis=1)
+    assert got.mean == pytest.approx(values.mean())
+    assert got.lo == pytest.approx(np.quantile(means, 0.025))
+    assert got.hi == pytest.approx(np.quantile(means, 0.975))
+    mean, lo, hi = got  # unpacks as (mean, lo, hi)
+    assert lo < mean < hi
+    assert M.summarize(values, n_boot=400, seed=7) == got  # deterministic
+    assert M.summarize(values, n_boot=400, seed=8) != got
+
+
+def test_summarize_edge_cases():
+    assert M.summarize([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)
+    assert M.summarize([0.25]) == (0.25, 0.25, 0.25)
+    s = M.summarize([1.0, INF, 2.0], n_boot=200)
+    assert s.mean == INF and not math.isnan(s.lo) and not math.isnan(s.hi)
+    with pytest.raises(ValueError):
+        M.summarize([])
+    wide = M.summarize(np.r_[np.zeros(50), np.ones(50)], confidence=0.99)
+    narrow = M.summarize(np.r_[np.zeros(50), np.ones(50)], confidence=0.5)
+    assert wide.lo < narrow.lo < 0.5 < narrow.hi < wide.hi
+
+
+def test_summarize_many_shares_resamples():
+    x = np.random.default_rng(0).uniform(size=30)
+    both = M.summarize_many({"a": x, "b": 2 * x}, n_boot=300, seed=4)
+    assert tuple(both["a"]) == pytest.approx(tuple(M.summarize(x, n_boot=300, seed=4)))
+    assert both["b"].lo == pytest.approx(2 * both["a"].lo) and both["b"].hi == pytest.approx(2 * both["a"].hi)
+    with pytest.raises(ValueError):
+        M.summarize_many({"a": [1.0], "b": [1.0, 2.0]})
+
+
+# --- properties -------------------------------------------------------------------------------
+dist = st.floats(0.0, 50.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(dist, dist, dist), min_size=1, max_size=40))
+def test_property_spl_never_exceeds_success(rows):
+    d_final, shortest, extra = (np.array(c) for c in zip(*rows))
+    walked = shortest + extra  # an agent cannot walk less than the shortest path to where it stops
+    sr = M.success(d_final)
+    spl = M.spl(sr, shortest, walked)
+    assert np.all(spl <= sr) and np.all(spl >= 0)
+    assert M.summarize(spl).mean <= M.summarize(sr).mean + 1e-12
+
+
+@settings(max_examples=200, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 8), st.integers(1, 8)), elements=st.floats(0.0, 30.0)))
+def test_property_dtw_is_the_textbook_recurrence_and_ndtw_in_unit_interval(cost):
+    d = M.dtw(cost)
+    assert d == pytest.approx(naive_dtw(cost))
+    nd = M.ndtw(d, cost.shape[1])
+    assert 0.0 <= nd <= 1.0
+    assert 0.0 <= M.path_coverage(cost) <= 1.0
+
+
+@st.composite
+def graph_and_walk(draw):
+    n = draw(st.integers(2, 9))
+    # A random connected graph: a random spanning tree plus a few chords.
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    edges = [(int(rng.integers(0, i)), i) for i in range(1, n)]
+    edges += [tuple(int(v) for v in rng.choice(n, 2, replace=False)) for _ in range(draw(st.integers(0, n)))]
+    g = NavGraph([f"v{i}" for i in range(n)], rng.uniform(0, 10, size=(n, 3)), edges, symmetric=True)
+    walk = [int(rng.integers(0, n))]
+    for _ in range(draw(st.integers(0, 10))):
+        nbrs = g.neighbor_indices(walk[-1])
+        walk.append(int(rng.choice(nbrs)) if draw(st.booleans()) else walk[-1])
+    return g, walk
+
+
+@settings(max_examples=100, deadline=None)
+@given(graph_and_walk(), st.booleans())
+def test_property_reference_scores_one_and_nonstop_spl_bounds_spl(gw, collapse):
+    g, walk = gw
+    assert M.ndtw_on_graph(walk, walk, g.distances, collapse=collapse) == 1.0
+    assert M.cls_on_graph(walk, walk, g.distances) == pytest.approx(1.0)
+    goal = walk[-1]
+    shortest = g.distances[walk[0], goal]
+    steps = M.step_distances(walk, g.distances)
+    d = M.distance_to_goal(walk, [goal], g.distances)
+    stop_spl = M.spl(M.success(M.navigation_error(d)), shortest, M.trajectory_length(steps))
+    assert M.nonstop_spl(d, steps, shortest) >= stop_spl - 1e-12
+    other = [walk[0]] + list(g.shortest_path_indices(walk[0], (goal + 1) % len(g)))[1:]
+    assert 0.0 <= M.ndtw_on_graph(other, walk, g.distances, collapse=collapse) <= 1.0

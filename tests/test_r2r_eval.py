@@ -1,0 +1,401 @@
+"""R2R evaluation on the real Matterport3D graphs, against an independent networkx reference."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import argparse
+import sys
+
+from lingonav.evaluation import cli as eval_cli
+from lingonav.datasets.formats.mp3d import load_connectivity_dir
+from lingonav.datasets.formats.r2r import (
+    R2REpisode,
+    R2RResult,
+    collapse_viewpoints,
+    episodes_from_trajectories,
+    load_r2r_episodes,
+    load_r2r_results,
+    parse_instr_id,
+    write_r2r_episodes,
+    write_r2r_results,
+)
+from lingonav.errors import FormatError, LingonavError, OptionError
+from lingonav.evaluation import metrics as M
+from lingonav.evaluation.r2r import R2REvalConfig, evaluate_r2r
+from lingonav.world.navgraph import NavGraph
+
+DATA = Path("/work/shared/data/mp3d")
+CONN = DATA / "connectivity"
+SHORTEST = DATA / "val_unseen_shortest_agent.json"
+needs_data = pytest.mark.skipif(not SHORTEST.exists(), reason="shared Matterport3D test data not present")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    graphs = load_connectivity_dir(CONN)
+    results = load_r2r_results(SHORTEST)
+    episodes = episodes_from_trajectories(results, graphs)
+    d = tmp_path_factory.mktemp("r2r")
+    write_r2r_episodes(episodes, d / "R2R_val_unseen.json")
+    return SimpleNamespace(graphs=graphs, results=results, episodes=episodes, dir=d)
+
+
+def main(argv: list[str]) -> int:
+    """``lingonav eval ...`` as ``lingonav.cli.main`` runs it: the same group wiring and error handling.
+
+    Built here so these tests do not depend on every other command group importing cleanly.
+    """
+    parser = argparse.ArgumentParser(prog="lingonav")
+    groups = parser.add_subparsers(dest="group")
+    eval_cli.add_cli(groups.add_parser("eval").add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except LingonavError as e:
+        print(f"lingonav: error: {e}", file=sys.stderr)
+        return 1
+
+
+def run(tmp: Path, episodes: Path, results: Path, *extra: str) -> tuple[int, dict]:
+    out = tmp / "metrics.json"
+    rc = main(["eval", "r2r", "--episodes", str(episodes), "--connectivity", str(CONN), "--results", str(results),
+               "--out", str(out), "--n-boot", "200", *extra])
+    return rc, json.loads(out.read_text())
+
+
+# --- an independent reference: networkx on the raw connectivity JSON, formulas as published ----
+def nx_graph(scan: str) -> nx.Graph:
+    data = json.loads((CONN / f"{scan}_connectivity.json").read_text())
+    g = nx.Graph()
+    for i, a in enumerate(data):
+        if not a["included"]:
+            continue
+        for j, ok in enumerate(a["unobstructed"]):
+            b = data[j]
+            if ok and b["included"]:
+                pa = np.array([a["pose"][3], a["pose"][7], a["pose"][11]])
+                pb = np.array([b["pose"][3], b["pose"][7], b["pose"][11]])
+                g.add_edge(a["image_id"], b["image_id"], weight=float(np.linalg.norm(pa - pb)))
+    return g
+
+
+def reference_scores(g: nx.Graph, ref: list[str], traj: list[str], th: float = 3.0) -> dict[str, float]:
+    """R2R eval.py (NE, OE, TL, SR, OSR, SPL), dtw.py (nDTW, SDTW) and cls.py (CLS), written out."""
+    d = {r: nx.single_source_dijkstra_path_length(g, r) for r in set(ref)}
+    start, goal = ref[0], ref[-1]
+    ne = d[goal][traj[-1]]
+    oe = min(d[goal][v] for v in traj)
+    tl = sum(g[a][b]["weight"] for a, b in zip(traj, traj[1:]) if a != b)
+    sp = d[goal][start]
+    sr = float(ne < th)
+    table = np.full((len(traj) + 1, len(ref) + 1), np.inf)
+    table[0, 0] = 0
+    for i in range(1, len(traj) + 1):
+        for j in range(1, len(ref) + 1):
+            table[i, j] = d[ref[j - 1]][traj[i - 1]] + min(table[i - 1, j], table[i, j - 1], table[i - 1, j - 1])
+    ndtw = math.exp(-table[-1, -1] / (th * len(ref)))
+    coverage = np.mean([math.exp(-min(d[r][q] for q in traj) / th) for r in ref])
+    ref_len = sum(g[a][b]["weight"] for a, b in zip(ref, ref[1:]))
+    expected = coverage * ref_len
+    ls = expected / (expected + abs(expected - tl))
+    return {"NE": ne, "OE": oe, "TL": tl, "steps": len(traj) - 1, "SR": sr, "OSR": float(oe < th),
+            "SPL": sr * sp / max(tl, sp), "nDTW": ndtw, "SDTW": ndtw * (ne <= th), "CLS": coverage * ls}
+
+
+# --- the shortest-path agent -------------------------------------------------------------------------
+@needs_data
+def test_shortest_agent_scores_perfectly_through_the_cli(world, tmp_path):
+    rc, out = run(tmp_path, world.dir / "R2R_val_unseen.json", SHORTEST)
+    assert rc == 0
+    assert out["num_scored"] == 2349 and not out["rejected"] and not out["missing"] and not out["unknown"]
+    s = out["summary"]
+    for key in ("SR", "OSR", "nDTW", "SDTW"):
+        assert s[key] == {"mean": 1.0, "lo": 1.0, "hi": 1.0}, key
+    assert s["SPL"]["mean"] == pytest.approx(1.0, abs=1e-12)
+    assert s["CLS"]["mean"] == pytest.approx(1.0, abs=1e-12)
+    assert s["NE"]["mean"] == 0.0
+    # Per episode: TL is the episode's distance, and the CI brackets the mean.
+    by_pid = {e.path_id: e for e in world.episodes}
+    for iid, row in out["episodes"].items():
+        assert row["TL"] == pytest.approx(by_pid[parse_instr_id(iid)[0]].distance, rel=1e-9)
+    assert s["TL"]["lo"] < s["TL"]["mean"] < s["TL"]["hi"]
+
+
+@needs_data
+def test_built_episodes_are_the_collapsed_shortest_paths(world):
+    assert len(world.episodes) == 783 and len({e.scan for e in world.episodes}) == 11
+    ep = world.episodes[0]
+    g = world.graphs[ep.scan]
+    assert ep.path == g.shortest_path(ep.path[0], ep.path[-1]) or math.isclose(
+        g.path_length(ep.path), g.distance(ep.path[0], ep.path[-1]))
+    assert all(a != b for a, b in zip(ep.path, ep.path[1:]))
+    assert len(ep.instructions) == 3 and ep.instr_ids == [f"{ep.path_id}_{k}" for k in range(3)]
+    with pytest.raises(FormatError, match="no graph"):
+        episodes_from_trajectories([R2RResult("1_0", [("nowhere", 0.0, 0.0)])], world.graphs)
+
+
+# --- perturbed trajectories ----------------------------------------------------------------------------
+def perturbations(ep: R2REpisode, g: NavGraph, rng: np.random.Generator) -> list[list[str]]:
+    """Truncated, random walk (with turns in place), overshoot."""
+    ref = ep.path
+    truncated = ref[: max(1, len(ref) // 2)]
+    walk = [ref[0]]
+    for _ in range(int(rng.integers(1, 12))):
+        if rng.random() < 0.25:
+            walk.append(walk[-1])  # turn in place
+        else:
+            walk.append(str(rng.choice(g.neighbors(walk[-1]))))
+    over = list(ref)
+    for _ in range(int(rng.integers(1, 4))):
+        over.append(str(rng.choice(g.neighbors(over[-1]))))
+    return [truncated, walk, over]
+
+
+@needs_data
+def test_perturbed_trajectories_match_the_networkx_reference(world, tmp_path):
+    rng = np.random.default_rng(2024)
+    chosen = world.episodes[::20]
+    results, expected = [], {}
+    nx_graphs: dict[str, nx.Graph] = {}
+    for ep in chosen:
+        g = nx_graphs.setdefault(ep.scan, nx_graph(ep.scan))
+        for k, traj in enumerate(perturbations(ep, world.graphs[ep.scan], rng)):
+            iid = f"{ep.path_id}_{k}"
+            results.append(R2RResult(iid, [(v, 0.5 * t, 0.0) for t, v in enumerate(traj)]))
+            expected[iid] = reference_scores(g, ep.path, traj)
+    write_r2r_episodes(chosen, tmp_path / "eps.json")
+    write_r2r_results(results, tmp_path / "res.json")
+    rc, out = run(tmp_path, tmp_path / "eps.json", tmp_path / "res.json")
+    assert rc == 0 and out["num_scored"] == len(results)
+    for iid, want in expected.items():
+        got = out["episodes"][iid]
+        for key, value in want.items():
+            assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-12), (iid, key)
+    # The summary is the mean of the per-episode values.
+    for key in ("SR", "SPL", "nDTW", "CLS", "NE"):
+        assert out["summary"][key]["mean"] == pytest.approx(np.mean([w[key] for w in expected.values()]))
+    # Sanity of the perturbations themselves: overshoots stay off the goal, truncations fail SR often.
+    assert out["summary"]["SR"]["mean"] < 1.0 and out["summary"]["SPL"]["mean"] <= out["summary"]["SR"]["mean"]
+
+
+# --- rejected and missing trajectories -----------------------------------------------------------------
+@needs_data
+def test_bad_trajectories_are_rejected_with_their_instr_id_and_missing_ones_listed(world, tmp_path):
+    eps = world.episodes[:4]
+    write_r2r_episodes(eps, tmp_path / "eps.json")
+    good = [r for r in world.results if parse_instr_id(r.instr_id)[0] in {e.path_id for e in eps}]
+    by_id = {r.instr_id: r for r in good}
+    e0, e1, e2 = eps[0], eps[1], eps[2]
+    far = next(v for v in world.graphs[e0.scan].node_ids
+               if v not in world.graphs[e0.scan].neighbors(e0.path[0]) and v != e0.path[0])
+    bad = {
+        f"{e0.path_id}_0": R2RResult(f"{e0.path_id}_0", [(e0.path[0], 0.0, 0.0), (far, 0.0, 0.0)]),  # jump
+        f"{e1.path_id}_1": R2RResult(f"{e1.path_id}_1", [(e1.path[1], 0.0, 0.0)]),  # wrong start
+        f"{e2.path_id}_2": R2RResult(f"{e2.path_id}_2", [(e2.path[0], 0.0, 0.0), ("not-a-viewpoint", 0.0, 0.0)]),
+    }
+    dropped = f"{eps[3].path_id}_1"
+    submitted = [bad.get(iid, r) for iid, r in by_id.items() if iid != dropped]
+    submitted.append(R2RResult("999999_0", [(e0.path[0], 0.0, 0.0)]))
+    write_r2r_results(submitted, tmp_path / "res.json")
+    rc, out = run(tmp_path, tmp_path / "eps.json", tmp_path / "res.json")
+    assert rc == 1
+    reasons = {r["instr_id"]: r["reason"] for r in out["rejected"]}
+    assert set(reasons) == set(bad)
+    assert "not adjacent" in reasons[f"{e0.path_id}_0"] and far in reasons[f"{e0.path_id}_0"]
+    assert "start" in reasons[f"{e1.path_id}_1"]
+    assert "not-a-viewpoint" in reasons[f"{e2.path_id}_2"]
+    assert out["missing"] == [dropped]
+    assert out["unknown"] == ["999999_0"]
+    assert out["num_scored"] == 12 - 3 - 1 and out["summary"]["SR"]["mean"] == 1.0
+
+
+# --- conventions on a hand-built graph --------------------------------------------------------------------
+def toy() -> tuple[dict[str, NavGraph], R2REpisode]:
+    """a(0,0) - b(1.5,0) - c(3,0) - e(6,0) on a line, and a detour a - f(1.5,2) - c.
+
+    Shortest a->e = 6 m; the reference path a f c e is 2.5 + 2.5 + 3 = 8 m long.
+    """
+    pos = np.array([[0, 0, 0], [1.5, 0, 0], [3, 0, 0], [6, 0, 0], [1.5, 2, 0]], dtype=float)
+    ids = ["a", "b", "c", "e", "f"]
+    g = NavGraph(ids, pos, [(0, 1), (1, 2), (2, 3), (0, 4), (4, 2)], symmetric=True, meta={"scan": "toy"})
+    return {"toy": g}, R2REpisode(7, "toy", ["a", "f", "c", "e"], 0.0, 8.0, ["go"])
+
+
+def score(traj: list[str], **cfg) -> dict[str, float]:
+    graphs, ep = toy()
+    ev = evaluate_r2r([ep], [R2RResult("7_0", [(v, 0.0, 0.0) for v in traj])], graphs, R2REvalConfig(n_boot=10, **cfg))
+    assert ev.complete, ev.rejected
+    return {k: float(v[0]) for k, v in ev.per_episode.items()}
+
+
+def test_success_threshold_convention_at_exactly_three_metres():
+    strict = score(["a", "b", "c"])  # stops at c, exactly 3 m from e
+    assert strict["NE"] == 3.0 and strict["SR"] == 0.0 and strict["OSR"] == 0.0 and strict["SPL"] == 0.0
+    assert strict["SDTW"] == strict["nDTW"] > 0  # dtw.py counts d <= 3 as success
+    inclusive = score(["a", "b", "c"], success_inclusive=True)
+    assert inclusive["SR"] == 1.0 and inclusive["OSR"] == 1.0 and inclusive["SPL"] == 1.0  # 6 / max(3, 6)
+    assert score(["a", "b", "c"], sdtw_inclusive=False)["SDTW"] == 0.0
+
+
+def test_spl_length_shortest_or_reference():
+    walked_reference = ["a", "f", "c", "e"]
+    assert score(walked_reference)["SPL"] == pytest.approx(6 / 8)  # eval.py: shortest distance 6 m
+    assert score(walked_reference, spl_length="reference")["SPL"] == 1.0  # reference path 8 m
+    assert score(["a", "b", "c", "e"])["SPL"] == 1.0
+    assert score(["a", "b", "c", "e"], spl_length="reference")["SPL"] == 1.0  # 8 / max(6, 8)
+
+
+def test_repeated_viewpoints_kept_or_collapsed_for_dtw():
+    graphs, ep = toy()
+    g = graphs["toy"]
+    traj = ["a", "b", "b", "b", "c", "e"]
+    q = [g.index(v) for v in traj]
+    r = [g.index(v) for v in ep.path]
+    kept, collapsed = score(traj), score(traj, collapse_repeats=True)
+    assert kept["nDTW"] == pytest.approx(M.ndtw_on_graph(q, r, g.distances))
+    assert collapsed["nDTW"] == pytest.approx(M.ndtw_on_graph(q, r, g.distances, collapse=True))
+    assert collapsed["nDTW"] > kept["nDTW"]
+    assert kept["CLS"] == collapsed["CLS"] and kept["TL"] == collapsed["TL"] == 6.0
+    assert kept["steps"] == 5.0
+
+
+def test_hop_units():
+    hops = score(["a", "b"], units="hops")
+    assert hops["NE"] == 2.0 and hops["TL"] == 1.0 and hops["SR"] == 1.0  # b -> c -> e, threshold 3 hops
+    assert hops["SPL"] == 1.0  # l = 2 hops (a b c e has 3, a f c e too: shortest a->e is 3 hops)
+    metres = score(["a", "b"])
+    assert metres["NE"] == 4.5 and metres["SR"] == 0.0
+
+
+def test_degenerate_episodes():
+    graphs, _ = toy()
+    one_node = R2REpisode(1, "toy", ["c"], 0.0, 0.0, ["stay"])
+    ev = evaluate_r2r([one_node], [R2RResult("1_0", [("c", 0.0, 0.0), ("c", 1.0, 0.0)])], graphs, R2REvalConfig(n_boot=10))
+    row = {k: float(v[0]) for k, v in ev.per_episode.items()}
+    assert row == {"TL": 0.0, "steps": 1.0, "NE": 0.0, "OE": 0.0, "OSR": 1.0, "SR": 1.0, "SPL": 1.0,
+                   "nDTW": 1.0, "SDTW": 1.0, "CLS": 1.0}
+    # Start is the goal but the agent wanders off and comes back: success, yet SPL = 0 / 3 = 0.
+    ev = evaluate_r2r([one_node], [R2RResult("1_0", [("c", 0, 0), ("b", 0, 0), ("c", 0, 0)])], graphs, R2REvalConfig(n_boot=10))
+    assert ev.per_episode["SR"][0] == 1.0 and ev.per_episode["SPL"][0] == 0.0 and ev.per_episode["CLS"][0] == 0.0
+    # An unreachable goal: a graph in two pieces.
+    pos = np.array([[0, 0, 0], [1, 0, 0], [9, 0, 0]], dtype=float)
+    split = {"s": NavGraph(["x", "y", "z"], pos, [(0, 1)], symmetric=True)}
+    ep = R2REpisode(2, "s", ["x", "z"], 0.0, 0.0, ["go"])
+    ev = evaluate_r2r([ep], [R2RResult("2_0", [("x", 0, 0), ("y", 0, 0)])], split, R2REvalConfig(n_boot=10))
+    row = {k: float(v[0]) for k, v in ev.per_episode.items()}
+    assert row["NE"] == math.inf and row["SR"] == row["SPL"] == row["nDTW"] == row["SDTW"] == row["CLS"] == 0.0
+    assert not any(math.isnan(v) for v in row.values())
+    assert ev.to_dict()["episodes"]["2_0"]["NE"] is None  # JSON has no inf
+    # Nothing valid at all: no summary, no crash.
+    ev = evaluate_r2r([ep], [R2RResult("2_0", [("y", 0, 0)])], split)
+    assert ev.summary == {} and ev.rejected and not ev.complete
+
+
+def test_config_validation_and_unknown_scan():
+    with pytest.raises(OptionError):
+        R2REvalConfig(threshold=0)
+    with pytest.raises(OptionError):
+        R2REvalConfig(spl_length="euclid")  # type: ignore[arg-type]
+    graphs, ep = toy()
+    with pytest.raises(FormatError, match="no connectivity graph"):
+        evaluate_r2r([R2REpisode(1, "elsewhere", ["a"], 0, 0, ["x"])], [], graphs)
+    with pytest.raises(FormatError, match="field 'path'"):
+        evaluate_r2r([R2REpisode(1, "toy", ["a", "zz"], 0, 0, ["x"])], [], graphs)
+
+
+# --- the file formats -----------------------------------------------------------------------------------
+def write(tmp: Path, name: str, data) -> Path:
+    p = tmp / name
+    p.write_text(json.dumps(data))
+    return p
+
+
+GOOD_EP = {"distance": 1.0, "scan": "s", "path_id": 3, "path": ["a", "b"], "heading": 0.5, "instructions": ["x", "y"]}
+
+
+def test_episode_reader_validates_with_file_record_and_field(tmp_path):
+    eps = load_r2r_episodes(write(tmp_path, "ok.json", [GOOD_EP]))
+    assert eps[0].instr_ids == ["3_0", "3_1"] and eps[0].heading == 0.5
+    cases = [
+        ({k: v for k, v in GOOD_EP.items() if k != "scan"}, "field 'scan'"),
+        ({**GOOD_EP, "path": []}, "field 'path'"),
+        ({**GOOD_EP, "path_id": "3"}, "field 'path_id'"),
+        ({**GOOD_EP, "heading": "north"}, "field 'heading'"),
+        ({**GOOD_EP, "instructions": [1]}, "field 'instructions'"),
+    ]
+    for record, where in cases:
+        p = write(tmp_path, "bad.json", [GOOD_EP | {"path_id": 9}, record])
+        with pytest.raises(FormatError) as err:
+            load_r2r_episodes(p)
+        assert str(p) in str(err.value) and "record 1" in str(err.value) and where in str(err.value)
+    with pytest.raises(FormatError, match="duplicate path_id"):
+        load_r2r_episodes(write(tmp_path, "dup.json", [GOOD_EP, GOOD_EP]))
+    (tmp_path / "broken.json").write_text("[{")
+    with pytest.raises(FormatError, match="not valid JSON"):
+        load_r2r_episodes(tmp_path / "broken.json")
+    with pytest.raises(FormatError, match="not found"):
+        load_r2r_episodes(tmp_path / "absent.json")
+
+
+def test_results_reader_validates_with_file_record_and_field(tmp_path):
+    ok = {"instr_id": "3_0", "trajectory": [["a", 0.0, 0.0], ["b", 1.5, -0.1]]}
+    assert load_r2r_results(write(tmp_path, "ok.json", [ok]))[0].viewpoints == ["a", "b"]
+    cases = [
+        ({"instr_id": "3_1", "trajectory": [["a", 0.0, 0.0], ["b", 0.0]]}, "field 'trajectory[1]'"),
+        ({"instr_id": "3_1", "trajectory": [["a", "x", 0.0]]}, "field 'trajectory[0]'"),
+        ({"instr_id": "3_1", "trajectory": []}, "field 'trajectory'"),
+        ({"instr_id": "three", "trajectory": [["a", 0, 0]]}, "field 'instr_id'"),
+        ({"trajectory": [["a", 0, 0]]}, "field 'instr_id'"),
+        ({"instr_id": "3_0", "trajectory": [["a", 0, 0]]}, "duplicate instr_id"),
+    ]
+    for record, where in cases:
+        p = write(tmp_path, "bad.json", [ok, record])
+        with pytest.raises(FormatError) as err:
+            load_r2r_results(p)
+        assert str(p) in str(err.value) and "record 1" in str(err.value) and where in str(err.value)
+
+
+def test_writers_round_trip_deterministically(tmp_path):
+    eps = [R2REpisode(3, "s", ["a", "b"], 0.5, 1.0, ["x"], {"start_region": 4})]
+    res = [R2RResult("3_0", [("a", 0.0, 0.0), ("b", 1.0, 0.0)])]
+    for suffix in (".json", ".json.gz"):
+        write_r2r_episodes(eps, tmp_path / f"e{suffix}")
+        write_r2r_results(res, tmp_path / f"r{suffix}")
+        assert load_r2r_episodes(tmp_path / f"e{suffix}") == eps
+        assert load_r2r_results(tmp_path / f"r{suffix}") == res
+        first = (tmp_path / f"e{suffix}").read_bytes()
+        write_r2r_episodes(eps, tmp_path / f"e{suffix}")
+        assert (tmp_path / f"e{suffix}").read_bytes() == first
+    assert collapse_viewpoints(["a", "a", "b", "a"]) == ["a", "b", "a"]
+    assert parse_instr_id("4332_2") == (4332, 2)
+    with pytest.raises(ValueError):
+        parse_instr_id("4332")
+
+
+@needs_data
+def test_cli_reports_format_errors_and_missing_scans(tmp_path, capsys):
+    eps = write(tmp_path, "eps.json", [GOOD_EP | {"scan": "NOSUCHSCAN"}])
+    res = write(tmp_path, "res.json", [{"instr_id": "3_0", "trajectory": [["a", 0, 0]]}])
+    rc = main(["eval", "r2r", "--episodes", str(eps), "--connectivity", str(CONN), "--results", str(res)])
+    assert rc == 1 and "NOSUCHSCAN_connectivity.json" in capsys.readouterr().err
+    bad = write(tmp_path, "bad.json", [{"instr_id": "3_0"}])
+    rc = main(["eval", "r2r", "--episodes", str(eps), "--connectivity", str(CONN), "--results", str(bad)])
+    assert rc == 1 and "field 'trajectory'" in capsys.readouterr().err
+
+
+@needs_data
+def test_lingonav_main_runs_eval_r2r(world, tmp_path):
+    from lingonav.cli import main as lingonav_main
+
+    out = tmp_path / "m.json"
+    rc = lingonav_main(["eval", "r2r", "--episodes", str(world.dir / "R2R_val_unseen.json"), "--connectivity", str(CONN),
+                        "--results", str(SHORTEST), "--out", str(out), "--n-boot", "50"])
+    assert rc == 0 and json.loads(out.read_text())["summary"]["SR"]["mean"] == 1.0

@@ -1,0 +1,155 @@
+"""Tasks, episodes, experts: the task layer on generated houses."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import numpy as np
+import pytest
+
+from lingonav.agents.baselines import ExpertAgent
+from lingonav.datasets.episodes import read_episodes, read_episodes_counted, write_episodes
+from lingonav.errors import FormatError
+from lingonav.evaluation.runner import evaluate
+from lingonav.tasks.episode import PointNavEpisode, RoomNavEpisode
+from lingonav.tasks.pointnav import PointNavConfig, pointgoal_polar, sample_pointnav_episodes
+from lingonav.tasks.roomnav import assign_difficulty, sample_roomnav_episodes
+from lingonav.tasks.vln import sample_objectnav_episodes, sample_vln_episodes
+from lingonav.world.geodesic import distance_field
+from lingonav.world.house import generate_house
+from lingonav.world.visibility import object_visibility
+
+
+@pytest.fixture(scope="module")
+def houses():
+    return {s.id: s for s in (generate_house(seed, rooms=(5, 9)) for seed in range(100, 106))}
+
+
+def test_pointnav_episodes_follow_habitat_rules(houses):
+    cfg = PointNavConfig()
+    for scene in houses.values():
+        eps = sample_pointnav_episodes(scene, 5, seed=1, config=cfg)
+        for e in eps:
+            assert cfg.min_geodesic <= e.geodesic_distance <= cfg.max_geodesic
+            assert e.geodesic_distance > cfg.min_geo_euclid_ratio * e.euclidean_distance
+            f = distance_field(scene, e.goal_position, cfg.agent_radius)
+            assert float(f.at(*e.start_position)) == pytest.approx(e.geodesic_distance)
+        again = sample_pointnav_episodes(scene, 5, seed=1, config=cfg)
+        assert [x.to_dict() for x in eps] == [x.to_dict() for x in again]
+        assert [x.to_dict() for x in eps] != [x.to_dict() for x in sample_pointnav_episodes(scene, 5, seed=2, config=cfg)]
+
+
+def test_pointgoal_polar_is_relative_to_the_agent():
+    # Agent at origin facing north (+y); goal 2 m east: distance 2, bearing +90 degrees (right).
+    rp = pointgoal_polar(np.array([[0.0, 0.0]]), np.array([0.0]), np.array([[2.0, 0.0]]))
+    assert rp[0, 0] == pytest.approx(2.0) and rp[0, 1] == pytest.approx(np.pi / 2)
+    # Facing east, the same goal is straight ahead.
+    rp = pointgoal_polar(np.array([[0.0, 0.0]]), np.array([np.pi / 2]), np.array([[2.0, 0.0]]))
+    assert rp[0, 1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_roomnav_episodes_target_every_room_of_the_type(houses):
+    all_eps = []
+    for scene in houses.values():
+        eps = sample_roomnav_episodes(scene, 6, seed=3)
+        for e in eps:
+            assert scene.room(e.start_room).type != e.target_room_type
+            assert e.target_rooms == sorted(r.id for r in scene.rooms if r.type == e.target_room_type)
+            assert e.geodesic_distance > 0 and e.rooms_passed >= 0
+            assert e.instruction == f"go to the {e.target_room_type}"
+        all_eps += eps
+    lo, hi = assign_difficulty(all_eps)
+    levels = [e.difficulty for e in all_eps]
+    assert set(levels) == {"easy", "medium", "hard"}
+    for e in all_eps:
+        assert (e.difficulty == "easy") == (e.geodesic_distance <= lo)
+        assert (e.difficulty == "hard") == (e.geodesic_distance > hi)
+    # A house with several bedrooms keeps them all as targets of "go to the bedroom".
+    multi = next(s for s in houses.values() if len(s.rooms_of_type("bedroom")) > 1)
+    bedroom_eps = [e for e in sample_roomnav_episodes(multi, 40, seed=4) if e.target_room_type == "bedroom"]
+    assert bedroom_eps and all(len(e.target_rooms) == len(multi.rooms_of_type("bedroom")) for e in bedroom_eps)
+
+
+def test_graph_episodes_and_instructions(houses):
+    for scene in houses.values():
+        g = scene.navgraph
+        for e in sample_vln_episodes(scene, 4, seed=5):
+            assert e.path[0] == e.start_node and len(e.path) >= 4
+            assert e.distance == pytest.approx(g.distance(e.start_node, e.goal_node))
+            goal_room = scene.room(int(g.node_rooms[g.index(e.goal_node)]))
+            assert e.instruction.endswith(".") and e.instruction[0].isupper()
+            assert len(e.instruction.split()) >= 4, e.instruction
+            del goal_room
+        visible, dist = object_visibility(scene)
+        for e in sample_objectnav_episodes(scene, 4, seed=6):
+            k = next(i for i, o in enumerate(scene.objects) if o.id == e.target_object)
+            for n in e.goal_nodes:
+                assert visible[g.index(n), k] and dist[g.index(n), k] <= 3.0
+            assert e.path[-1] in e.goal_nodes
+            assert g.node_rooms[g.index(e.start_node)] != e.target_room
+
+
+@pytest.mark.parametrize("task", ["pointnav", "roomnav"])
+def test_grid_expert_reaches_the_goal(houses, task):
+    from lingonav.datasets.generate import sample_episodes
+
+    eps = []
+    for scene in houses.values():
+        eps += sample_episodes(task, scene, 12, seed=11, split="val_unseen")
+    res = evaluate(ExpertAgent(), task, eps, houses, batch_size=24)
+    sr = np.mean([r["metrics"]["success"] for r in res.results])
+    spl = np.mean([r["metrics"]["spl"] for r in res.results])
+    assert len(res.results) == len(eps)
+    assert sr >= 0.99, sr
+    assert spl >= 0.95, spl
+
+
+@pytest.mark.parametrize("task", ["vln", "objectnav"])
+def test_graph_expert_is_perfect(houses, task):
+    from lingonav.datasets.generate import sample_episodes
+
+    eps = []
+    for scene in houses.values():
+        eps += sample_episodes(task, scene, 5, seed=12, split="val_unseen")
+    res = evaluate(ExpertAgent(), task, eps, houses, batch_size=8)
+    assert all(r["metrics"]["success"] == 1.0 for r in res.results)
+    assert all(r["metrics"]["spl"] == pytest.approx(1.0) for r in res.results)
+
+
+@pytest.mark.parametrize("suffix", [".json", ".json.gz", ".jsonl", ".jsonl.gz"])
+def test_episode_files_round_trip(tmp_path, houses, suffix):
+    scene = next(iter(houses.values()))
+    eps = sample_pointnav_episodes(scene, 3, seed=0) + sample_roomnav_episodes(scene, 3, seed=0)
+    eps += sample_objectnav_episodes(scene, 2, seed=0)
+    p = write_episodes(tmp_path / f"eps{suffix}", eps)
+    back = read_episodes(p)
+    assert [e.to_dict() for e in back] == [e.to_dict() for e in eps]
+    assert type(back[0]) is PointNavEpisode and type(back[3]) is RoomNavEpisode
+    assert p.read_bytes() == write_episodes(tmp_path / f"again{suffix}", eps).read_bytes()
+
+
+def test_bad_episode_files_name_the_record_and_field(tmp_path, houses):
+    scene = next(iter(houses.values()))
+    good = [e.to_dict() for e in sample_pointnav_episodes(scene, 3, seed=0)]
+    bad = [dict(good[0]), dict(good[1]), dict(good[2])]
+    del bad[1]["scene_id"]
+    p = tmp_path / "bad.jsonl"
+    p.write_text("".join(json.dumps(d) + "\n" for d in bad))
+    with pytest.raises(FormatError) as e:
+        read_episodes(p)
+    assert "bad.jsonl" in str(e.value) and "record 1" in str(e.value) and "scene_id" in str(e.value)
+    eps, skipped = read_episodes_counted(p, skip_bad=True)
+    assert len(eps) == 2 and skipped == 1
+    bad[1] = dict(good[1], start_position=[1.0])
+    p.write_text("".join(json.dumps(d) + "\n" for d in bad))
+    with pytest.raises(FormatError, match="start_position"):
+        read_episodes(p)
+    q = tmp_path / "trunc.json.gz"
+    q.write_bytes(gzip.compress(json.dumps({"episodes": good}).encode())[:-20])
+    with pytest.raises(FormatError, match="trunc.json.gz"):
+        read_episodes(q)
+    r = tmp_path / "task.json"
+    r.write_text(json.dumps([dict(good[0], task="teleport")]))
+    with pytest.raises(FormatError, match="unknown task 'teleport'"):
+        read_episodes(r)
