@@ -53,9 +53,9 @@ def reference_points(scene: Any, episode: Any) -> tuple[np.ndarray | None, tuple
     return np.stack([xs, ys], axis=1), goal  # type: ignore[return-value]
 
 
-def run_demo(out: str, houses: int = 10, episodes: int = 10, seed: int = 0, maps: int = 3) -> dict[str, Any]:
+def run_demo(out: str, houses: int = 20, episodes: int = 15, seed: int = 0, maps: int = 3) -> dict[str, Any]:
     """Run the whole demo; returns the summaries by run name."""
-    from rich.console import Console
+    from lingonav.ui import console as make_console
     from rich.progress import Progress
 
     from lingonav.agents.baselines import make_agent
@@ -63,7 +63,7 @@ def run_demo(out: str, houses: int = 10, episodes: int = 10, seed: int = 0, maps
     from lingonav.evaluation.runner import evaluate, metrics_table, write_outputs
     from lingonav.world.topdown import save_topdown
 
-    console = Console()
+    console = make_console()
     root = Path(out)
     data_dir = root / "data"
     if not (data_dir / "dataset.json").exists():
@@ -111,7 +111,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/demo", help="report folder (default out/demo)")
-    p.add_argument("--houses", type=int, default=10, help="houses in the demo dataset (default 10)")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per house and split (default 10)")
+    p.add_argument("--houses", type=int, default=20, help="houses in the demo dataset (default 20)")
+    p.add_argument("--episodes", type=int, default=15, help="episodes per house and split (default 15)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from rich.console import Console
+    from lingonav.ui import console as make_console
     from rich.progress import Progress
     from rich.table import Table
 
@@ -26,7 +26,7 @@ def _generate(args: argparse.Namespace) -> int:
         table.add_column(split, justify="right")
     for task, counts in manifest["episodes"].items():
         table.add_row(task, *[str(v) for v in counts.values()])
-    Console().print(table)
+    make_console().print(table)
     return 0
 
 

@@ -14,7 +14,7 @@ def run_evaluation(
 
     Returns the summary dict. Finished episodes already in ``out/trajectories.jsonl`` are not rerun.
     """
-    from rich.console import Console
+    from lingonav.ui import console as make_console
     from rich.progress import Progress
 
     from lingonav.agents.baselines import make_agent
@@ -40,7 +40,7 @@ def run_evaluation(
             "resumed_from": result.skipped}
     write_outputs(result, out_dir, meta)
     if not quiet:
-        console = Console()
+        console = make_console()
         console.print(metrics_table({agent_name: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
         for level, s in result.by_difficulty.items():
             console.print(metrics_table({f"{agent_name} ({level})": s}, title=f"{task} / {split}: {level}"))

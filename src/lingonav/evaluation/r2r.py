@@ -383,10 +383,10 @@ def evaluate_r2r_files(
 # --- reporting and command line ---------------------------------------------------------------
 def print_report(evaluation: R2REvaluation, console: Any = None) -> None:
     """Print the summary table, then rejected, missing and unknown ``instr_id``\\ s, with Rich."""
-    from rich.console import Console
+    from lingonav.ui import console as make_console
     from rich.table import Table
 
-    con = console or Console()
+    con = console or make_console()
     cfg = evaluation.config
     unit = "m" if cfg.units == "metres" else "hops"
     op = "<=" if cfg.success_inclusive else "<"

@@ -186,7 +186,7 @@ def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], ti
     table.add_column("run", no_wrap=True)
     table.add_column("n", justify="right")
     for k in names:
-        table.add_column(k.replace("_", " "), justify="right")
+        table.add_column(k.replace("_", " "), justify="right", no_wrap=True)
     for run, s in summaries.items():
         n = next(iter(s.values()))["n"] if s else 0
         cells = []

@@ -40,8 +40,8 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Literal
 
 import numba
 import numpy as np
@@ -50,7 +50,7 @@ from scipy import ndimage
 
 from lingonav.errors import OptionError
 from lingonav.world.scene import OUTSIDE, WALL, Scene
-from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
+from lingonav.world.vocab import ROOM_TYPE_INDEX
 
 __all__ = [
     "OUTPUTS",
@@ -81,7 +81,6 @@ _K_OBJ_SIDE = 7
 _K_OBJ_TOP = 8
 _K_OBJ_BOTTOM = 9
 
-_N_WALL_PATTERNS = 10
 # Texture sizes: walls are baked over the wall height (z) and a 1 m period along the wall (u),
 # floors over a 1 m x 1 m tile; patterns use whole counts per metre, so tiles are seamless.
 _TEX_Z = 64
@@ -93,7 +92,6 @@ _COLUMN_BLOCK = 8
 _PIXELS_PER_THREAD = 32768
 # Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
 _LIGHT_RES = 32.0
-_N_FLOOR_PATTERNS = 5
 
 # Wall pattern of each room type (index into the patterns of `_wall_pattern`): fixed, so that
 # the pattern is a cue to the type; types sharing a pattern differ in palette.
@@ -118,7 +116,6 @@ _FLOOR_PATTERN_BY_TYPE: dict[str, int] = {
 _SKY_RGB = (150.0, 185.0, 225.0)
 _GROUND_RGB = ((92.0, 120.0, 70.0), (70.0, 95.0, 55.0))
 _EXTERIOR_WALL_RGB = ((196.0, 186.0, 170.0), (150.0, 140.0, 128.0))
-_BACKGROUND_RGB = (0, 0, 0)
 
 
 @dataclass(frozen=True)
@@ -201,7 +198,6 @@ class _SceneTables:
     salt: int  # per-house noise salt
     wall_tex: np.ndarray  # uint8 (R+1, _TEX_Z, _TEX_U, 3): z from 0 to wall_height, u over 1 m
     floor_tex: np.ndarray  # uint8 (R+1, _TEX_F, _TEX_F, 3): 1 m x 1 m tile
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _scene_seed(scene: Scene) -> int:
@@ -480,7 +476,7 @@ def _bake_floor(pat, f, salt, a, b):
 
 
 @njit(cache=True)
-def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, wants, cam, style, salt):
+def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, wants, cam, style):
     """Write one pixel of every requested output from a hit description.
 
     ``s`` is the z-depth, ``dnorm`` the length of the ray direction per unit z-depth (so the
@@ -728,7 +724,7 @@ def _draw_box_run(b, c, oi, s0, s_end, side, done, yn, s_fc, tv, zc, dnorm_h2, o
 def _column(
     b, c_lo, c_hi,
     px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
-    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """Zero-pitch fast path for columns ``c_lo:c_hi`` of frame ``b``: one 2-D DDA per image
     column, shared by all its rows.
@@ -737,7 +733,6 @@ def _column(
     is the column's horizontal direction scaled so that the ray parameter ``s`` is z-depth;
     its floor/ceiling hit ``s_fc[r]`` is therefore the same in every column.
     """
-    w = xn.shape[0]
     h = yn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
@@ -747,19 +742,16 @@ def _column(
     wall_tex = style[1]
     floor_tex = style[2]
     ceil_rgb = style[3]
-    obj_id = style[5]
-    obj_rgb = style[6]
-    obj_type = style[7]
     light_lut = style[8]
     done = np.empty(h, np.uint8)  # rows already drawn (by an object)
+    sh = math.sin(heading[b])
+    ch = math.cos(heading[b])
+    gx = (px[b] - ox) / res
+    gy = (py[b] - oy) / res
     for c in range(c_lo, c_hi):
-        sh = math.sin(heading[b])
-        ch = math.cos(heading[b])
         dxw = sh + xn[c] * ch
         dyw = ch - xn[c] * sh
         dnorm_h2 = dxw * dxw + dyw * dyw
-        gx = (px[b] - ox) / res
-        gy = (py[b] - oy) / res
         ddx = dxw / res
         ddy = dyw / res
         cheb = max(abs(ddx), abs(ddy))
@@ -868,7 +860,7 @@ def _column(
                 if fix < 0 or fiy < 0 or fix >= gw or fiy >= gh:
                     _write_pixel(
                         b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
-                        outs, wants, cam3, style, salt,
+                        outs, wants, cam3, style,
                     )  # fmt: skip
                     continue
                 fc = code[fiy, fix]
@@ -878,7 +870,7 @@ def _column(
                     hz = zc + yn[r] * sf
                     _write_pixel(
                         b, r, c, kind, sf, dn, fx, fy, hz, 0, srow, 0,
-                        outs, wants, cam3, style, salt,
+                        outs, wants, cam3, style,
                     )  # fmt: skip
                     continue
                 # Indoor floor or ceiling (same arithmetic as _write_pixel).
@@ -934,19 +926,19 @@ def _column(
                 hz = zc + yn[r] * s_stop
                 _write_pixel(
                     b, r, c, wall_kind, s_stop, dn, whx, why, hz, wall_side, last_row, 0,
-                    outs, wants, cam3, style, salt,
+                    outs, wants, cam3, style,
                 )  # fmt: skip
             else:
                 _write_pixel(
                     b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
-                    outs, wants, cam3, style, salt,
+                    outs, wants, cam3, style,
                 )  # fmt: skip
 
 
 @njit(parallel=True, cache=True)
 def _render_columns(
     px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
-    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """Zero-pitch kernel: every (frame, column) in parallel; see :func:`_column`."""
     w = xn.shape[0]
@@ -955,7 +947,7 @@ def _render_columns(
         blk = idx % n
         _column(
             idx // n, blk * _COLUMN_BLOCK, min(w, (blk + 1) * _COLUMN_BLOCK), px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
-            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
         )  # fmt: skip
 
 
@@ -963,7 +955,7 @@ def _render_columns(
 def _pixel_row(
     b, r,
     px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """General path (any pitch): one ray per pixel, parametrised by z-depth ``s``.
 
@@ -971,7 +963,6 @@ def _pixel_row(
     pixel direction D = forward' + xn right + yn up'.
     """
     w = xn.shape[0]
-    h = yn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
     cam3 = (near, far, ray_mode, wall_h)
@@ -1074,21 +1065,21 @@ def _pixel_row(
         hz = zc + dz * s_hit
         _write_pixel(
             b, r, c, kind, s_hit, dn, hx, hy, hz, side_hit, srow, oi_hit,
-            outs, wants, cam3, style, salt,
+            outs, wants, cam3, style,
         )  # fmt: skip
 
 
 @njit(parallel=True, cache=True)
 def _render_pixels(
     px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """Any-pitch kernel: every (frame, row) in parallel; see :func:`_pixel_row`."""
     n = yn.shape[0]
     for idx in prange(px.shape[0] * n):
         _pixel_row(
             idx // n, idx % n, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, salt, outs, wants,
+            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
         )  # fmt: skip
 
 
@@ -1233,7 +1224,6 @@ class Renderer:
             float(self.scene.origin[0]), float(self.scene.origin[1]), float(self.scene.resolution),
             t.code, t.room, t.obj, t.clear, t.obj_zmin, t.obj_zmax,
             (t.style_type, t.wall_tex, t.floor_tex, t.ceil, t.frame_rgb, t.obj_id, t.obj_rgb, t.obj_type, self._light_lut),
-            int(t.salt),
         )  # fmt: skip
         out_args = (
             (rgb, depth, sroom, sobj),

@@ -65,18 +65,18 @@ def generate_houses(seed: int, count: int, rooms: tuple[int, int], out: Path, pn
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from rich.console import Console
+    from lingonav.ui import console as make_console
 
     rooms = parse_range(args.rooms)
     scenes = generate_houses(args.seed, args.count, rooms, Path(args.out), png=not args.no_png)
-    console = Console()
+    console = make_console()
     console.print(summary_table(scenes))
     console.print(f"wrote {len(scenes)} scene(s) to {args.out}/ (.json + .npz" + ("" if args.no_png else " + .png") + ")")
     return 0
 
 
 def _show(args: argparse.Namespace) -> int:
-    from rich.console import Console
+    from lingonav.ui import console as make_console
 
     from lingonav.world.io import load_scene
     from lingonav.world.topdown import save_topdown
@@ -84,7 +84,7 @@ def _show(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     png = Path(args.png) if args.png else Path(args.scene).with_suffix(".png")
     save_topdown(scene, png, show_graph=not args.no_graph)
-    console = Console()
+    console = make_console()
     console.print(summary_table([scene]))
     console.print(f"wrote {png}")
     return 0

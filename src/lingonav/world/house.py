@@ -553,10 +553,13 @@ class _Furnisher:
                 fz = min(depth, fd + g)
                 front = (slice(fd, fz), slice(hh - fz, hh - fd), slice(fd, fz), slice(ww - fz, ww - fd))[side]
                 if strict and fz > fd:
+                    # ... and widened by ``g`` to both sides, so that no corner of another
+                    # object comes nearer than ``g`` diagonally either (corner pockets).
                     tb = (taken[front, :] if side < 2 else taken[:, front]).any(axis=ax)
                     ct = np.zeros(n + 1, dtype=np.int32)
                     np.cumsum(tb, out=ct[1:])
-                    ok &= ct[fw:] - ct[:-fw] == 0
+                    p = np.arange(n - fw + 1)
+                    ok &= ct[np.minimum(p + fw + g, n)] - ct[np.maximum(p - g, 0)] == 0
                 cand = np.flatnonzero(ok)
                 if len(cand) == 0:
                     continue
@@ -614,13 +617,17 @@ class _Furnisher:
         if not sups:
             return False
         fw, fd = self._dims(w, d)
-        blocked = keep | (occ != FREE)
-        hh, ww = blocked.shape
-        s = np.zeros((hh + 1, ww + 1), dtype=np.int32)
-        s[1:, 1:] = blocked.cumsum(axis=0, dtype=np.int32).cumsum(axis=1)
+        g = self.gap
         sk = sups[min(len(sups) - 1, int(pick * len(sups)))]
         sr0, sc0, sr1, sc1 = self.placed[sk].cells  # type: ignore[misc]
         sr0, sr1, sc0, sc1 = sr0 - r0, sr1 - r0, sc0 - c0, sc1 - c0
+        # Everything but the support itself must stay ``g`` away (and so must the walls).
+        others = occ != FREE
+        others[sr0:sr1, sc0:sc1] = False
+        blocked = keep | others
+        hh, ww = blocked.shape
+        s = np.zeros((hh + 1, ww + 1), dtype=np.int32)
+        s[1:, 1:] = blocked.cumsum(axis=0, dtype=np.int32).cumsum(axis=1)
         cands = []
         along_x = np.arange(sc0, sc1 - fw + 1)
         along_y = np.arange(sr0, sr1 - fw + 1)
@@ -630,11 +637,12 @@ class _Furnisher:
             (fw, fd, along_y, np.full(len(along_y), sc0 - fd)),  # west side
             (fw, fd, along_y, np.full(len(along_y), sc1)),  # east side
         ):
-            inb = (ii >= 0) & (ii <= hh - a) & (jj >= 0) & (jj <= ww - b)
+            inb = (ii >= g) & (ii <= hh - a - g) & (jj >= g) & (jj <= ww - b - g)
             ii, jj = ii[inb], jj[inb]
             if len(ii) == 0:
                 continue
-            tot = s[ii + a, jj + b] - s[ii, jj + b] - s[ii + a, jj] + s[ii, jj]
+            i0, j0, i1, j1 = ii - g, jj - g, ii + a + g, jj + b + g
+            tot = s[i1, j1] - s[i0, j1] - s[i1, j0] + s[i0, j0]
             for i, j in zip(ii[tot == 0], jj[tot == 0]):
                 cands.append((int(i), int(j), a, b))
         if not cands:
@@ -955,18 +963,13 @@ def generate_house(
     radii = sorted({0.0, float(agent_radius)})
     removed = _connectivity_fix(occ, room_ids, furn, radii, res, n_rooms)
 
-    objects: list[SceneObject] = []
-    for p in furn.placed:
-        if p.removed:
-            continue
-        objects.append(
-            SceneObject(
-                len(objects), p.name, priors.OBJECTS[p.name].category,
-                tuple(round(v, 6) for v in p.position),  # type: ignore[arg-type]
-                tuple(round(v, 6) for v in p.size),  # type: ignore[arg-type]
-                p.room, p.color,
-            )
-        )
+    kept = [p for p in furn.placed if not p.removed]
+    # Round to the micrometre in one go: exact, short JSON numbers.
+    boxes = np.round(np.array([(*p.position, *p.size) for p in kept], dtype=float).reshape(-1, 6), 6).tolist()
+    objects = [
+        SceneObject(k, p.name, priors.OBJECTS[p.name].category, tuple(bx[:3]), tuple(bx[3:]), p.room, p.color)  # type: ignore[arg-type]
+        for k, (p, bx) in enumerate(zip(kept, boxes))
+    ]
 
     counts: dict[str, int] = {}
     room_list: list[Room] = []

@@ -68,49 +68,63 @@ def segments_clear(
 
 
 def _lattice(scene: Scene, mask: np.ndarray, spacing: float) -> tuple[list[tuple[float, float]], list[int]]:
-    """Lattice viewpoints of every room, snapped into the room's standable cells."""
-    res = scene.resolution
-    pts: list[tuple[float, float]] = []
-    rooms: list[int] = []
+    """Lattice viewpoints of every room, snapped into the room's standable cells.
+
+    A room ``w`` by ``d`` metres gets ``max(1, round(w / spacing))`` by
+    ``max(1, round(d / spacing))`` points at the centres of an even grid over its outline; a
+    point on furniture moves to the nearest standable cell of the same room (or, when the
+    room has none at this radius, its nearest free cell); two points in one cell are one.
+    """
+    h, w = mask.shape
+    gxs, gys, rids, boxes = [], [], [], {}
     for room in scene.rooms:
         x0, y0, x1, y1 = room.bbox
         nx = max(1, int(round((x1 - x0) / spacing)))
         ny = max(1, int(round((y1 - y0) / spacing)))
         xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
         ys = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
-        gx, gy = (v.ravel() for v in np.meshgrid(xs, ys))
-        r, c = scene.world_to_cell(gx, gy)
-        inb = scene.in_bounds(r, c)
-        ok = np.zeros(len(gx), dtype=bool)
-        ok[inb] = mask[r[inb], c[inb]] & (scene.room_ids[r[inb], c[inb]] == room.id)
-        # Cells of this room an agent can stand in (inside the polygon's bounding box).
-        rr0, cc0 = scene.world_to_cell(x0, y0)
-        rr1, cc1 = scene.world_to_cell(x1, y1)
-        rr0, cc0 = max(0, int(rr0)), max(0, int(cc0))
-        win_room = scene.room_ids[rr0 : int(rr1) + 1, cc0 : int(cc1) + 1] == room.id
-        win = mask[rr0 : int(rr1) + 1, cc0 : int(cc1) + 1] & win_room
-        if not win.any():
-            # Nothing standable for this radius (a closet full of shelves): use free cells.
-            win = (scene.occupancy[rr0 : int(rr1) + 1, cc0 : int(cc1) + 1] == FREE) & win_room
-            if not win.any():
-                continue
-        cand_r, cand_c = np.nonzero(win)
-        taken: set[tuple[int, int]] = set()
-        for k in range(len(gx)):
-            if ok[k]:
-                key = (int(r[k]), int(c[k]))
-                p = (float(gx[k]), float(gy[k]))
-            else:
-                j = int(np.argmin((cand_r + rr0 - r[k]) ** 2 + (cand_c + cc0 - c[k]) ** 2))
-                key = (int(cand_r[j]) + rr0, int(cand_c[j]) + cc0)
-                cx, cy = scene.cell_to_world(key[0], key[1])
-                p = (float(cx), float(cy))
-            if key in taken:
-                continue
-            taken.add(key)
-            pts.append(p)
-            rooms.append(room.id)
-    return pts, rooms
+        gxs.append(np.tile(xs, ny))
+        gys.append(np.repeat(ys, nx))
+        rids.append(np.full(nx * ny, room.id))
+        boxes[room.id] = (x0, y0, x1, y1)
+    if not gxs:
+        return [], []
+    gx, gy, rid = np.concatenate(gxs), np.concatenate(gys), np.concatenate(rids)
+    r, c = scene.world_to_cell(gx, gy)
+    inb = scene.in_bounds(r, c)
+    rc, cc = np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)
+    ok = inb & mask[rc, cc] & (scene.room_ids[rc, cc] == rid)
+    px, py = gx.copy(), gy.copy()
+    keep = np.ones(len(gx), dtype=bool)
+    cache: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
+    for k in np.flatnonzero(~ok):
+        room_id = int(rid[k])
+        if room_id not in cache:
+            x0, y0, x1, y1 = boxes[room_id]
+            rr0, cc0 = (int(v) for v in scene.world_to_cell(x0, y0))
+            rr1, cc1 = (int(v) for v in scene.world_to_cell(x1, y1))
+            rr0, cc0 = max(0, rr0), max(0, cc0)
+            win = (slice(rr0, rr1 + 1), slice(cc0, cc1 + 1))
+            in_room = scene.room_ids[win] == room_id
+            cand = mask[win] & in_room
+            if not cand.any():
+                # Nothing standable at this radius (a closet full of shelves): free cells.
+                cand = (scene.occupancy[win] == FREE) & in_room
+            nz = np.nonzero(cand)
+            cache[room_id] = (nz[0] + rr0, nz[1] + cc0) if len(nz[0]) else None
+        found = cache[room_id]
+        if found is None:
+            keep[k] = False
+            continue
+        j = int(np.argmin((found[0] - r[k]) ** 2 + (found[1] - c[k]) ** 2))
+        r[k], c[k] = found[0][j], found[1][j]
+        wx, wy = scene.cell_to_world(r[k], c[k])
+        px[k], py[k] = float(wx), float(wy)
+    idx = np.flatnonzero(keep)
+    # One viewpoint per cell: the first that landed there.
+    _, first = np.unique(r[idx] * w + c[idx], return_index=True)
+    idx = idx[np.sort(first)]
+    return list(zip(px[idx].tolist(), py[idx].tolist())), rid[idx].tolist()
 
 
 def _door_points(scene: Scene, mask: np.ndarray) -> list[tuple[float, float] | None]:
