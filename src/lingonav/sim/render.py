@@ -22,8 +22,14 @@ Depth convention: by default ``depth`` is the **z-depth along the optical axis**
 Habitat and OpenGL), not the Euclidean distance along the pixel's ray;
 ``RenderConfig(depth_mode="ray")`` gives the ray distance instead. ``far`` is a clip plane on
 z-depth: surfaces beyond it are not drawn, and pixels that see nothing (beyond ``far``, the
-sky, off the grid) get depth ``far``, semantic ``-1`` and the background colour. Depth values
-are clipped to ``[near, far]``.
+sky, off the grid) get depth ``far`` and semantic ``-1``, coloured black (sky blue for the
+sky). Depth values are clipped to ``[near, far]``.
+
+Semantics: ``semantic_room`` holds the room-type index (:data:`lingonav.world.vocab.ROOM_TYPE_INDEX`,
+unknown types count as ``"other room"``) of the room seen -- for a wall the room on the
+viewer's side, for floor and ceiling the room of that cell, for an object the room it stands
+in; ``semantic_object`` holds the object id. Where object boxes overlap, a grid cell shows the
+tallest box standing on the floor (a table over a rug), else the lowest one.
 
 Empty-space skipping: each open cell stores its Chebyshev distance (in cells) to the nearest
 solid cell; a ray standing in a cell with clearance ``k`` jumps ``k - 1`` cells at once,
@@ -33,7 +39,13 @@ Appearance: walls, floors and ceilings take a look from their room type -- a pat
 tiles, wainscot, bricks, checker, noise...) fixed by the type, and colours drawn from a
 per-type palette with per-house variation derived from ``scene.meta["seed"]`` (or the scene
 id), the room id and ``RenderConfig.seed`` -- so room type is learnable from pixels but not
-from one colour. The same inputs always give identical frames, whatever the batch size.
+from one colour. Patterns are baked per room into 64 x 64 texture tiles (walls: wall height
+by 1 m; floors: 1 m x 1 m). Shading: brightness falls with z-depth (tabulated every 1/32 m),
+x-facing faces are darker than y-facing ones, box tops brighter than their sides. The same
+inputs always give identical frames, whatever the batch size or thread count.
+
+Speed: numba kernels parallel over (frame, block of 8 columns) -- or (frame, row) with pitch
+-- with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses buffers.
 """
 
 from __future__ import annotations
@@ -672,6 +684,7 @@ def _draw_box_run(b, c, oi, s0, s_end, side, done, yn, s_fc, tv, zc, dnorm_h2, o
     light_lut = style[8]
     h = yn.shape[0]
     s1 = s_end if s_end < far else far
+    s1 = s1 if s1 > 1e-9 else 1e-9  # a run that ends at the camera (s = 0) would divide by zero
     zmin = obj_zmin[oi]
     zmax = obj_zmax[oi]
     s0c = s0 if s0 > 1e-9 else 1e-9

@@ -25,12 +25,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterator, Literal
+from typing import TYPE_CHECKING, Any, Iterator, Literal
 
 import numpy as np
 
 from lingonav.errors import OptionError
 from lingonav.world.vocab import ROOM_TYPES
+
+if TYPE_CHECKING:
+    from lingonav.sim.render import Renderer
 
 __all__ = ["SENSOR_KINDS", "SensorKind", "SensorSpec", "SensorSuite", "observe", "vector_sensor"]
 
@@ -234,7 +237,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 
 def observe(
-    renderer: Any,
+    renderer: "Renderer | None",
     positions: np.ndarray,
     headings: np.ndarray,
     pitches: np.ndarray | None,
@@ -250,6 +253,7 @@ def observe(
     Calls ``renderer.render`` once for the per-view images (only the outputs needed) and
     ``renderer.render_panorama`` once if there are panorama sensors. ``gps`` and ``compass``
     need ``start_positions``/``start_headings``; ``pointgoal`` needs ``goals`` (B, 2).
+    ``renderer`` may be ``None`` for a suite without image sensors.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     hd = np.asarray(headings, dtype=np.float64).reshape(-1)
@@ -258,6 +262,8 @@ def observe(
     views = [s for s in suite if s.is_image and not s.is_panorama]
     panos = [s for s in suite if s.is_panorama]
     if views or panos:
+        if renderer is None:
+            raise OptionError("sensors", "image sensors need a renderer")
         size = suite.image_size
         cfg = renderer.config
         if size != (int(cfg.height), int(cfg.width)):

@@ -27,7 +27,7 @@ from lingonav.tasks.pointnav import PointNavConfig, goal_field, pointgoal_polar
 from lingonav.tasks.rewards import step_reward
 from lingonav.tasks.roomnav import RoomNavConfig, in_target_room, room_type_field
 from lingonav.tasks.vln import GraphTaskConfig
-from lingonav.world.geodesic import DistanceField
+from lingonav.world.geodesic import DistanceField, distance_field
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
 
@@ -49,6 +49,10 @@ class VisualConfig:
 
 class GridTaskBatch:
     """PointNav or RoomNav episodes on GridSim, ``num_slots`` at a time.
+
+    Per-slot state lives in arrays (positions in the simulators, trajectories in
+    preallocated ``(B, max_steps + 1)`` logs), so a step costs a few vectorised operations
+    per scene plus one distance-field lookup per slot.
 
     Args:
         task: ``"pointnav"`` or ``"roomnav"``.
@@ -86,19 +90,23 @@ class GridTaskBatch:
         )
         self._sims: dict[str, GridSim] = {}
         self._renderers: dict[str, Any] = {}
-        b = self.num_slots
+        b, t = self.num_slots, self.config.max_steps + 1
         self.episodes: list[Episode | None] = [None] * b
         self.scene_of: list[str | None] = [None] * b
         self.fields: list[DistanceField | None] = [None] * b
+        self.plan_fields: list[DistanceField | None] = [None] * b  # the expert's, with extra clearance
         self.steps = np.zeros(b, dtype=np.int64)
         self.done = np.ones(b, dtype=bool)
         self.success = np.zeros(b, dtype=bool)
         self.distance = np.full(b, np.inf)
         self.collisions = np.zeros(b, dtype=np.int64)
         self.rewards = np.zeros(b)
-        self._poses: list[list[tuple[float, float, float]]] = [[] for _ in range(b)]
-        self._actions: list[list[int]] = [[] for _ in range(b)]
-        self._dists: list[list[float]] = [[] for _ in range(b)]
+        self.goals = np.zeros((b, 2))  # PointNav goal positions
+        self.target_types = np.zeros(b, dtype=np.int64)  # RoomNav target room-type index
+        self._traj = np.zeros((b, t, 3))  # x, y, heading after each step (index 0 = start)
+        self._dist_log = np.zeros((b, t))
+        self._action_log = np.zeros((b, t - 1), dtype=np.int64)
+        self._groups_cache: dict[str, np.ndarray] | None = None
 
     # --- simulators ------------------------------------------------------------------
     def sim(self, scene_id: str) -> GridSim:
@@ -128,16 +136,17 @@ class GridTaskBatch:
         return pos, hd, pt
 
     def _groups(self) -> dict[str, np.ndarray]:
-        groups: dict[str, list[int]] = {}
-        for b, sid in enumerate(self.scene_of):
-            if sid is not None:
-                groups.setdefault(sid, []).append(b)
-        return {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+        if self._groups_cache is None:
+            groups: dict[str, list[int]] = {}
+            for b, sid in enumerate(self.scene_of):
+                if sid is not None:
+                    groups.setdefault(sid, []).append(b)
+            self._groups_cache = {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+        return self._groups_cache
 
-    def _distance_now(self, slot: int, xy: np.ndarray) -> float:
-        f = self.fields[slot]
-        assert f is not None
-        return float(f.at(xy[0], xy[1]))
+    def _field_values(self, scene: Scene, slots: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        r, c = scene.world_to_cell(xy[:, 0], xy[:, 1])
+        return np.array([self.fields[b].distance[i, j] for b, i, j in zip(slots, r, c)], dtype=float)  # type: ignore[union-attr]
 
     # --- episode control -------------------------------------------------------------
     def load(self, slot: int, episode: Episode) -> None:
@@ -157,8 +166,13 @@ class GridTaskBatch:
         )
         if isinstance(episode, PointNavEpisode):
             self.fields[slot] = goal_field(scene, episode, self.config)  # type: ignore[arg-type]
+            self.goals[slot] = episode.goal_position
         else:
             self.fields[slot] = room_type_field(scene, episode.target_room_type, self.config.agent_radius)
+            self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]
+        self.plan_fields[slot] = None  # computed on first use by expert_actions
+        if self.scene_of[slot] != episode.scene_id:
+            self._groups_cache = None
         self.episodes[slot] = episode
         self.scene_of[slot] = episode.scene_id
         self.steps[slot] = 0
@@ -167,10 +181,9 @@ class GridTaskBatch:
         self.collisions[slot] = 0
         self.rewards[slot] = 0.0
         xy = sim.positions[slot]
-        self.distance[slot] = self._distance_now(slot, xy)
-        self._poses[slot] = [(float(xy[0]), float(xy[1]), float(sim.headings[slot]))]
-        self._actions[slot] = []
-        self._dists[slot] = [float(self.distance[slot])]
+        self.distance[slot] = self._field_values(scene, np.array([slot]), xy[None])[0]
+        self._traj[slot, 0] = (xy[0], xy[1], sim.headings[slot])
+        self._dist_log[slot, 0] = self.distance[slot]
 
     def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply one action per slot (ignored for done or empty slots, and where ``mask`` is False).
@@ -181,52 +194,53 @@ class GridTaskBatch:
         a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
         rewards = np.zeros(self.num_slots)
         ended = np.zeros(self.num_slots, dtype=bool)
-        active = ~self.done & np.array([e is not None for e in self.episodes])
-        if mask is not None:
-            active &= np.asarray(mask, dtype=bool)
+        active = ~self.done if mask is None else ~self.done & np.asarray(mask, dtype=bool)
+        stop = int(GridAction.STOP)
         for sid, idx in self._groups().items():
-            sim = self._sims[sid]
-            act = np.full(self.num_slots, int(GridAction.STOP), dtype=np.int64)
             live = idx[active[idx]]
             if len(live) == 0:
                 continue
+            sim = self._sims[sid]
+            act = np.full(self.num_slots, stop, dtype=np.int64)
             act[live] = a[live]
             # Every other slot gets STOP here (a no-op move); their stopped flags are restored
             # so that a masked slot of this scene is not stopped by it.
             saved = sim.stopped.copy()
             res = sim.step(act)
-            frozen = np.ones(self.num_slots, dtype=bool)
-            frozen[live] = False
-            sim.stopped[frozen] = saved[frozen]
-            for b in live:
-                b = int(b)
-                self.steps[b] += 1
-                xy = sim.positions[b]
-                d_new = self._distance_now(b, xy)
-                stopped_now = a[b] == int(GridAction.STOP)
-                success = bool(stopped_now and self._success_rule(b, xy, d_new))
-                rewards[b] = step_reward(
-                    self.config.rewards, np.array([self.distance[b]]), np.array([d_new]),
-                    np.array([res.collided[b]]), np.array([success]),
-                )[0]
-                self.collisions[b] += int(res.collided[b])
-                self.distance[b] = d_new
-                self._poses[b].append((float(xy[0]), float(xy[1]), float(sim.headings[b])))
-                self._actions[b].append(int(a[b]))
-                self._dists[b].append(d_new)
-                if stopped_now or self.steps[b] >= self.config.max_steps:
-                    self.done[b] = True
-                    self.success[b] = success
-                    ended[b] = True
-                self.rewards[b] += rewards[b]
+            keep = np.ones(self.num_slots, dtype=bool)
+            keep[live] = False
+            sim.stopped[keep] = saved[keep]
+            scene = self.scenes[sid]
+            xy = sim.positions[live]
+            d_new = self._field_values(scene, live, xy)
+            stopped_now = a[live] == stop
+            success = stopped_now & self._success_rule(scene, live, xy, d_new)
+            collided = res.collided[live]
+            r = step_reward(self.config.rewards, self.distance[live], d_new, collided, success)
+            self.steps[live] += 1
+            t = self.steps[live]
+            self._traj[live, t, 0] = xy[:, 0]
+            self._traj[live, t, 1] = xy[:, 1]
+            self._traj[live, t, 2] = sim.headings[live]
+            self._dist_log[live, t] = d_new
+            self._action_log[live, t - 1] = a[live]
+            self.collisions[live] += collided
+            self.distance[live] = d_new
+            rewards[live] = r
+            self.rewards[live] += r
+            end = stopped_now | (t >= self.config.max_steps)
+            fin = live[end]
+            self.done[fin] = True
+            self.success[fin] = success[end]
+            ended[fin] = True
         return rewards, ended, self.success & ended
 
-    def _success_rule(self, slot: int, xy: np.ndarray, distance: float) -> bool:
-        ep = self.episodes[slot]
-        if isinstance(ep, PointNavEpisode):
+    def _success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        if self.task == "pointnav":
             return distance < self.config.success_distance  # type: ignore[union-attr]
-        assert isinstance(ep, RoomNavEpisode)
-        return bool(in_target_room(self.scenes[ep.scene_id], ep, xy)[0])
+        return np.array(
+            [bool(in_target_room(scene, self.episodes[b], p)[0]) for b, p in zip(slots, xy)], dtype=bool  # type: ignore[arg-type]
+        )
 
     # --- observations ----------------------------------------------------------------
     def observe(self) -> dict[str, np.ndarray]:
@@ -234,17 +248,9 @@ class GridTaskBatch:
         pos, hd, pt = self.poses()
         obs: dict[str, np.ndarray] = {}
         if self.task == "pointnav":
-            goals = np.zeros((self.num_slots, 2))
-            for b, ep in enumerate(self.episodes):
-                if isinstance(ep, PointNavEpisode):
-                    goals[b] = ep.goal_position
-            obs["pointgoal"] = pointgoal_polar(pos, hd, goals).astype(np.float32)
+            obs["pointgoal"] = pointgoal_polar(pos, hd, self.goals).astype(np.float32)
         else:
-            tgt = np.zeros(self.num_slots, dtype=np.int64)
-            for b, ep in enumerate(self.episodes):
-                if isinstance(ep, RoomNavEpisode):
-                    tgt[b] = ROOM_TYPE_INDEX[ep.target_room_type]
-            obs["target_room"] = tgt
+            obs["target_room"] = self.target_types.copy()
         if self.visual.sensors:
             obs.update(self._render(pos, hd, pt))
         return obs
@@ -272,17 +278,39 @@ class GridTaskBatch:
             out["depth"] = np.zeros((b, h, w, 1), dtype=np.float32)
         if "semantic" in v.sensors:
             out["semantic"] = np.zeros((b, h, w), dtype=np.int16)
-        for sid, idx in self._groups().items():
+        groups = self._groups()
+        for sid, idx in groups.items():
             frames = self._renderer(sid).render(pos[idx], hd[idx], pt[idx])
-            if "rgb" in out:
-                out["rgb"][idx] = frames["rgb"]
-            if "depth" in out:
-                out["depth"][idx, ..., 0] = frames["depth"]
-            if "semantic" in out:
-                out["semantic"][idx] = frames["semantic_room"]
+            whole = len(groups) == 1 and len(idx) == b
+            for key, src in (("rgb", "rgb"), ("depth", "depth"), ("semantic", "semantic_room")):
+                if key not in out:
+                    continue
+                f = frames[src] if key != "depth" else frames[src][..., None]
+                if whole:
+                    out[key] = f  # one scene holds every slot: no copy needed
+                else:
+                    out[key][idx] = f
         return out
 
     # --- experts and results ---------------------------------------------------------
+    #: Extra clearance (metres) of the expert's steering field beyond the agent radius.
+    EXPERT_CLEARANCE = 0.05
+
+    def _plan_field(self, slot: int) -> DistanceField:
+        if self.plan_fields[slot] is None:
+            ep = self.episodes[slot]
+            scene = self.scenes[ep.scene_id]  # type: ignore[union-attr]
+            radius = self.config.agent_radius + self.EXPERT_CLEARANCE
+            if isinstance(ep, PointNavEpisode):
+                key = ("expert_goal", tuple(round(v, 4) for v in ep.goal_position), radius)
+                cache = scene.cache.setdefault("pointnav_fields", {})
+                if key not in cache:
+                    cache[key] = distance_field(scene, ep.goal_position, radius)
+                self.plan_fields[slot] = cache[key]
+            else:
+                self.plan_fields[slot] = room_type_field(scene, ep.target_room_type, radius)  # type: ignore[union-attr]
+        return self.plan_fields[slot]  # type: ignore[return-value]
+
     def expert_actions(self) -> np.ndarray:
         """The shortest-path follower's action for every slot (STOP for done or empty slots)."""
         out = np.zeros(self.num_slots, dtype=np.int64)
@@ -290,30 +318,35 @@ class GridTaskBatch:
             if self.done[b] or self.episodes[b] is None:
                 continue
             xy, h, _ = self.pose(b)
-            out[b] = self.expert.act_one(self.scenes[self.scene_of[b]], self.fields[b], xy, h)  # type: ignore[index,arg-type]
+            out[b] = self.expert.act_one(
+                self.scenes[self.scene_of[b]], self.fields[b], xy, h, plan_field=self._plan_field(b)  # type: ignore[index,arg-type]
+            )
         return out
 
     def result(self, slot: int) -> dict[str, Any]:
         """The finished episode in ``slot``: trajectory and per-episode metrics (JSON-ready)."""
         ep = self.episodes[slot]
         assert ep is not None
-        poses = np.asarray(self._poses[slot])
-        path_length = float(np.sum(np.hypot(*np.diff(poses[:, :2], axis=0).T))) if len(poses) > 1 else 0.0
+        n = int(self.steps[slot])
+        poses = self._traj[slot, : n + 1]
+        dists = self._dist_log[slot, : n + 1]
+        seg = np.hypot(*np.diff(poses[:, :2], axis=0).T) if n else np.zeros(0)
+        path_length = float(seg.sum())
         shortest = float(ep.geodesic_distance)  # type: ignore[attr-defined]
         success = bool(self.success[slot])
         metrics: dict[str, Any] = {
             "success": float(success),
             "spl": float(M.spl(success, shortest, path_length)),
-            "soft_spl": float(M.soft_spl(self._dists[slot][-1], self._dists[slot][0], path_length, shortest)),
-            "distance_to_goal": float(self._dists[slot][-1]),
+            "soft_spl": float(M.soft_spl(dists[-1], dists[0], path_length, shortest)),
+            "distance_to_goal": float(dists[-1]),
             "path_length": path_length,
-            "steps": int(self.steps[slot]),
+            "steps": n,
             "collisions": int(self.collisions[slot]),
             "return": float(self.rewards[slot]),
         }
         if isinstance(ep, RoomNavEpisode):
             inside = in_target_room(self.scenes[ep.scene_id], ep, poses[:, :2])
-            step_lengths = np.concatenate([[0.0], np.hypot(*np.diff(poses[:, :2], axis=0).T)])
+            step_lengths = np.concatenate([[0.0], seg])
             # "Inside the target room" as a 0/1 distance under a 0.5 threshold.
             metrics["non_stop_spl"] = float(M.nonstop_spl(np.where(inside, 0.0, 1.0), step_lengths, shortest, 0.5))
             metrics["non_stop_success"] = float(inside.any())
@@ -323,8 +356,8 @@ class GridTaskBatch:
             "task": ep.task,
             "difficulty": getattr(ep, "difficulty", ""),
             "metrics": metrics,
-            "trajectory": [[round(x, 4), round(y, 4), round(h, 4)] for x, y, h in self._poses[slot]],
-            "actions": list(self._actions[slot]),
+            "trajectory": [[round(float(x), 4), round(float(y), 4), round(float(h), 4)] for x, y, h in poses],
+            "actions": self._action_log[slot, :n].tolist(),
         }
 
 
@@ -334,6 +367,9 @@ class GraphTaskBatch:
     Actions follow GraphSim's candidate mode: ``k >= 0`` moves to candidate ``k``,
     ``GraphSim.STOP`` (-1) stops, and :attr:`NOOP` stays put for a step (what the Gymnasium
     env sends for a candidate index beyond the current viewpoint's candidates).
+
+    Each slot keeps its goal distance over every node of its scene in a padded ``(B, N)``
+    array, so rewards and success are vectorised gathers.
     """
 
     NOOP = -3
@@ -352,14 +388,19 @@ class GraphTaskBatch:
         self.num_slots = int(num_slots)
         self.config = config or GraphTaskConfig()
         self._sims: dict[str, GraphSim] = {}
-        b = self.num_slots
+        b, t = self.num_slots, self.config.max_steps + 1
+        n_max = max((len(s.navgraph) for s in self.scenes.values() if s.navgraph is not None), default=1)
         self.episodes: list[Episode | None] = [None] * b
         self.scene_of: list[str | None] = [None] * b
         self.steps = np.zeros(b, dtype=np.int64)
         self.done = np.ones(b, dtype=bool)
         self.success = np.zeros(b, dtype=bool)
-        self._paths: list[list[str]] = [[] for _ in range(b)]
-        self._actions: list[list[int]] = [[] for _ in range(b)]
+        self._goal_dist = np.full((b, n_max), np.inf)  # graph distance from each node to the goal
+        self._is_goal = np.zeros((b, n_max), dtype=bool)  # nodes where STOP succeeds
+        self._path = np.zeros((b, t), dtype=np.int64)  # node indices visited (moves only)
+        self._path_len = np.zeros(b, dtype=np.int64)
+        self._action_log = np.zeros((b, t - 1), dtype=np.int64)
+        self._groups_cache: dict[str, np.ndarray] | None = None
 
     def sim(self, scene_id: str) -> GraphSim:
         if scene_id not in self._sims:
@@ -376,11 +417,13 @@ class GraphTaskBatch:
         return self._sims[scene_id]
 
     def _groups(self) -> dict[str, np.ndarray]:
-        groups: dict[str, list[int]] = {}
-        for b, sid in enumerate(self.scene_of):
-            if sid is not None:
-                groups.setdefault(sid, []).append(b)
-        return {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+        if self._groups_cache is None:
+            groups: dict[str, list[int]] = {}
+            for b, sid in enumerate(self.scene_of):
+                if sid is not None:
+                    groups.setdefault(sid, []).append(b)
+            self._groups_cache = {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+        return self._groups_cache
 
     @property
     def max_candidates(self) -> int:
@@ -391,25 +434,50 @@ class GraphTaskBatch:
             raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not {self.task}")
         assert isinstance(episode, VLNEpisode)
         sim = self.sim(episode.scene_id)
+        g = sim.graph
         sim.reset([episode.start_node], np.array([episode.start_heading]), agents=np.array([slot]))
+        goals = [g.index(n) for n in (episode.goal_nodes if isinstance(episode, ObjectNavEpisode) else [episode.goal_node])]
+        d = g.distances[:, goals].min(axis=1)
+        self._goal_dist[slot] = np.inf
+        self._goal_dist[slot, : len(g)] = d
+        self._is_goal[slot] = False
+        if isinstance(episode, ObjectNavEpisode):
+            self._is_goal[slot, goals] = True
+        else:
+            self._is_goal[slot, : len(g)] = d < self.config.success_distance
+        if self.scene_of[slot] != episode.scene_id:
+            self._groups_cache = None
         self.episodes[slot] = episode
         self.scene_of[slot] = episode.scene_id
         self.steps[slot] = 0
         self.done[slot] = False
         self.success[slot] = False
-        self._paths[slot] = [episode.start_node]
-        self._actions[slot] = []
+        self._path[slot, 0] = g.index(episode.start_node)
+        self._path_len[slot] = 1
+
+    def num_candidates(self) -> np.ndarray:
+        """``(B,)`` number of candidates at each slot's viewpoint (0 for empty slots)."""
+        out = np.zeros(self.num_slots, dtype=np.int64)
+        for sid, idx in self._groups().items():
+            out[idx] = self._sims[sid].num_candidates[idx]
+        return out
 
     def candidate_arrays(self, k: int | None = None) -> dict[str, np.ndarray]:
         """Padded candidate tables for all slots: ``node`` (-1 pad), ``heading``, ``distance``, ``mask``."""
         k = k or max(1, self.max_candidates)
+        groups = self._groups()
+        if len(groups) == 1:
+            sid, idx = next(iter(groups.items()))
+            if len(idx) == self.num_slots and self._sims[sid].max_candidates == k:
+                nodes, rel, dist, mask = self._sims[sid].candidate_arrays()
+                return {"node": nodes, "heading": rel.astype(np.float32), "distance": dist.astype(np.float32), "mask": mask}
         out = {
             "node": np.full((self.num_slots, k), -1, dtype=np.int64),
             "heading": np.zeros((self.num_slots, k), dtype=np.float32),
             "distance": np.zeros((self.num_slots, k), dtype=np.float32),
             "mask": np.zeros((self.num_slots, k), dtype=bool),
         }
-        for sid, idx in self._groups().items():
+        for sid, idx in groups.items():
             nodes, rel, dist, mask = self._sims[sid].candidate_arrays()
             w = min(k, nodes.shape[1])
             out["node"][idx, :w] = nodes[idx, :w]
@@ -432,15 +500,15 @@ class GraphTaskBatch:
         ended = np.zeros(self.num_slots, dtype=bool)
         active = ~self.done if mask is None else ~self.done & np.asarray(mask, dtype=bool)
         for sid, idx in self._groups().items():
-            sim = self._sims[sid]
             live = idx[active[idx]]
             if len(live) == 0:
                 continue
+            sim = self._sims[sid]
             act = np.full(self.num_slots, GraphSim.STOP, dtype=np.int64)
             act[live] = a[live]
-            before = {int(b): self._goal_distance(int(b), int(sim.nodes[b])) for b in live}
+            before = sim.nodes[live].copy()
             # GraphSim ignores actions of agents that are done; mark the others (other scenes,
-            # masked slots, no-ops) done for this call so that the STOP placeholder does not end them.
+            # masked slots, no-ops) done for this call so that the STOP placeholder ends none of them.
             frozen = np.ones(self.num_slots, dtype=bool)
             frozen[live] = False
             frozen |= act == self.NOOP
@@ -449,39 +517,25 @@ class GraphTaskBatch:
             sim.done |= frozen
             sim.step(act)
             sim.done[frozen] = saved[frozen]
-            for b in live:
-                b = int(b)
-                self.steps[b] += 1
-                node = sim.graph.node_ids[int(sim.nodes[b])]
-                if node != self._paths[b][-1]:
-                    self._paths[b].append(node)
-                self._actions[b].append(int(a[b]))
-                stopped = bool(sim.done[b]) and a[b] != self.NOOP
-                d = self._goal_distance(b, int(sim.nodes[b]))
-                success = stopped and self._success_rule(b)
-                rewards[b] = (before[b] - d if np.isfinite(before[b] - d) else 0.0) + (2.5 if success else 0.0)
-                if stopped or self.steps[b] >= self.config.max_steps:
-                    self.done[b] = True
-                    self.success[b] = success
-                    ended[b] = True
+            after = sim.nodes[live]
+            self.steps[live] += 1
+            self._action_log[live, self.steps[live] - 1] = a[live]
+            moved = after != before
+            mv = live[moved]
+            self._path[mv, self._path_len[mv]] = after[moved]
+            self._path_len[mv] += 1
+            stopped = (a[live] == GraphSim.STOP) | (a[live] == GraphSim.NOT_FOUND)
+            success = stopped & self._is_goal[live, after]
+            d0 = self._goal_dist[live, before]
+            d1 = self._goal_dist[live, after]
+            progress = np.where(np.isfinite(d0) & np.isfinite(d1), d0 - d1, 0.0)
+            rewards[live] = progress + 2.5 * success
+            end = stopped | (self.steps[live] >= self.config.max_steps)
+            fin = live[end]
+            self.done[fin] = True
+            self.success[fin] = success[end]
+            ended[fin] = True
         return rewards, ended, self.success & ended
-
-    def _goal_distance(self, slot: int, node: int) -> float:
-        ep = self.episodes[slot]
-        assert isinstance(ep, VLNEpisode)
-        g = self.scenes[ep.scene_id].navgraph
-        assert g is not None
-        goals = ep.goal_nodes if isinstance(ep, ObjectNavEpisode) else [ep.goal_node]
-        return float(min(g.distances[node, g.index(n)] for n in goals))
-
-    def _success_rule(self, slot: int) -> bool:
-        ep = self.episodes[slot]
-        final = self._paths[slot][-1]
-        if isinstance(ep, ObjectNavEpisode):
-            return final in ep.goal_nodes
-        assert isinstance(ep, VLNEpisode)
-        g = self.scenes[ep.scene_id].navgraph
-        return bool(g.distance(final, ep.goal_node) < self.config.success_distance)  # type: ignore[union-attr]
 
     def expert_actions(self) -> np.ndarray:
         """Candidate index of the next node on the shortest path to the goal; STOP at the goal."""
@@ -490,51 +544,51 @@ class GraphTaskBatch:
             ep = self.episodes[b]
             if self.done[b] or ep is None:
                 continue
-            assert isinstance(ep, VLNEpisode)
             sim = self._sims[ep.scene_id]
             g = sim.graph
             here = int(sim.nodes[b])
-            goals = ep.goal_nodes if isinstance(ep, ObjectNavEpisode) else [ep.goal_node]
-            gi = [g.index(n) for n in goals]
-            target = gi[int(np.argmin(g.distances[here, gi]))]
-            if here == target:
+            if self._is_goal[b, here] and self._goal_dist[b, here] == self._goal_dist[b, : len(g)].min():
                 continue
+            goals = np.flatnonzero(self._goal_dist[b, : len(g)] == 0.0)
+            target = int(goals[np.argmin(g.distances[here, goals])])
             nxt = g.shortest_path_indices(here, target)[1]
             cands = [c.index for c in sim.candidates(b)]
             out[b] = cands.index(nxt)
         return out
+
+    def path(self, slot: int) -> list[str]:
+        """Viewpoint ids visited by ``slot`` so far (start included)."""
+        g = self._sims[self.scene_of[slot]].graph  # type: ignore[index]
+        return [g.node_ids[i] for i in self._path[slot, : self._path_len[slot]]]
 
     def result(self, slot: int) -> dict[str, Any]:
         ep = self.episodes[slot]
         assert isinstance(ep, VLNEpisode)
         g = self.scenes[ep.scene_id].navgraph
         assert g is not None
-        path = self._paths[slot]
-        length = g.path_length(path)
+        idx = self._path[slot, : self._path_len[slot]]
+        path = [g.node_ids[i] for i in idx]
+        length = float(sum(g.distances[i, j] for i, j in zip(idx[:-1], idx[1:])))
         success = bool(self.success[slot])
-        d_final = self._goal_distance(slot, g.index(path[-1]))
+        d = self._goal_dist[slot, idx]
         metrics: dict[str, Any] = {
             "success": float(success),
             "spl": float(M.spl(success, ep.distance, length)),
-            "distance_to_goal": d_final,
+            "distance_to_goal": float(d[-1]),
             "path_length": length,
             "steps": int(self.steps[slot]),
+            "oracle_success": float(self._is_goal[slot, idx].any()),
         }
-        if isinstance(ep, VLNEpisode) and not isinstance(ep, ObjectNavEpisode):
-            metrics["oracle_success"] = float(
-                min(g.distance(n, ep.goal_node) for n in path) < self.config.success_distance
-            )
-            metrics["ndtw"] = M.ndtw_on_graph([g.index(n) for n in path], [g.index(n) for n in ep.path], g.distances)
-        else:
-            metrics["oracle_success"] = float(any(n in ep.goal_nodes for n in path))  # type: ignore[union-attr]
+        if not isinstance(ep, ObjectNavEpisode):
+            metrics["ndtw"] = M.ndtw_on_graph(idx, [g.index(n) for n in ep.path], g.distances)
         return {
             "episode_id": ep.episode_id,
             "scene_id": ep.scene_id,
             "task": ep.task,
             "difficulty": getattr(ep, "difficulty", ""),
             "metrics": metrics,
-            "trajectory": list(path),
-            "actions": list(self._actions[slot]),
+            "trajectory": path,
+            "actions": self._action_log[slot, : self.steps[slot]].tolist(),
         }
 
 

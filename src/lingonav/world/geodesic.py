@@ -20,7 +20,15 @@ from lingonav.world.scene import FREE, Scene
 
 
 def traversable_mask(scene: Scene, radius: float = 0.0) -> np.ndarray:
-    """Cells whose centre keeps a disc of ``radius`` metres clear of walls and objects (cached)."""
+    """Cells an agent (a disc of ``radius`` metres) may stand in (cached per radius).
+
+    A cell qualifies when its centre keeps the disc clear of walls and objects and, for a
+    radius larger than a cell, it lies in a passage at least two cells wide: a morphological opening
+    with a 2x2 square removes one-cell slivers (a gap between furniture exactly as wide as
+    the agent), which a disc moving in fixed steps and fixed turns could enter only by luck
+    of alignment, and which would then make geodesic distances promise routes no agent can
+    follow.
+    """
     key = ("traversable", round(float(radius), 6))
     if key not in scene.cache:
         free = scene.occupancy == FREE
@@ -31,6 +39,8 @@ def traversable_mask(scene: Scene, radius: float = 0.0) -> np.ndarray:
             # a cell: the distance to that cell's boundary.
             clearance = ndimage.distance_transform_edt(free) * scene.resolution - 0.5 * scene.resolution
             mask = free & (clearance >= radius - 1e-9)
+            if scene.resolution < radius:  # on coarse grids a one-cell passage is a real one
+                mask = ndimage.binary_opening(mask, structure=np.ones((2, 2), dtype=bool))
         scene.cache[key] = mask
     return scene.cache[key]
 

@@ -27,12 +27,20 @@ Grid
 Objects
     Furniture standing on the floor (mount ``wall``, ``free``, ``beside`` in
     :data:`~lingonav.world.priors.MOUNTS`) is an axis-aligned box whose footprint is marked
-    OBJECT, snapped to the grid so box and cells agree. Things on a surface (a microwave on the
-    counter), hung on a wall (pictures, mirrors, towels, the TV), on the ceiling (lights) or
-    lying flat (rugs, mats) block no floor cells. Nothing stands within 0.7 m of a door
-    opening, and after placement every FREE cell of the house is one 4-connected region, also
-    for the cells an agent of ``agent_radius`` (and of the navigation graph's radius) can stand
-    in; furniture that would cut a room apart is taken out again.
+    OBJECT, snapped to the grid so box and cells agree (the prior's ``mount`` alone says
+    whether an object blocks). Things on a surface (a microwave on the counter, a pillow on
+    the bed; left out when nothing in the room can carry them), hung on a wall (pictures,
+    mirrors, towels, the TV), on the ceiling (lights) or lying flat (rugs, mats) block no floor
+    cells. Nothing stands within 0.7 m of a door opening; furniture against a wall touches its
+    neighbour or leaves an agent-wide gap and keeps an aisle in front of it; free-standing
+    tables keep a walkway. After placement the FREE cells of the house are one 4-connected
+    region, and so are the cells an agent of ``agent_radius`` can stand in, reaching every
+    room; furniture that would still cut a room apart is taken out again (counted in
+    ``meta["objects_removed_for_walkability"]``).
+
+A ``(min, max)`` room range is drawn from the seed; ``meta`` keeps the generator, seed,
+options, plan (``"bar"``, ``"L"``, ``"T"``), the front door (``p0``/``p1`` on the outer wall of
+the entryway, or the entryway-porch door) and which rooms are sub-rooms of which bedroom.
 """
 
 from __future__ import annotations
@@ -480,9 +488,9 @@ class _Furnisher:
             color = tuple(int(min(255, max(0, base[i] - 18 + int(37 * u[10 + i])))) for i in range(3))
             mount = o.mount
             if mount == "surface":
-                if self._on_surface(room, o, w, d, h, first, u[7:10], color):
-                    continue
-                mount = "wall"
+                # Nothing to rest on: left out (a microwave on the floor would read wrong).
+                self._on_surface(room, o, w, d, h, first, u[7:10], color)
+                continue
             if mount == "beside":
                 if self._beside(room, o, w, d, h, first, occ, keep, u[7], color):
                     continue
@@ -762,7 +770,8 @@ def _standable(free: np.ndarray, radius: float, res: float) -> np.ndarray:
     The same cells as :func:`lingonav.world.geodesic.traversable_mask` (there: an exact
     distance transform), found here by eroding with a disc, which is several times faster
     on house grids: a cell qualifies when no blocked cell centre is nearer than
-    ``radius / res + 0.5`` cells.
+    ``radius / res + 0.5`` cells; then the same 2x2 opening drops one-cell slivers (when
+    cells are smaller than the radius).
     """
     if radius <= 0:
         return free
@@ -770,7 +779,10 @@ def _standable(free: np.ndarray, radius: float, res: float) -> np.ndarray:
     k = int(np.ceil(reach))
     dy, dx = np.mgrid[-k : k + 1, -k : k + 1]
     disc = dx * dx + dy * dy < reach * reach
-    return ndimage.binary_erosion(free, structure=disc, border_value=0)
+    eroded = ndimage.binary_erosion(free, structure=disc, border_value=0)
+    if res >= radius:
+        return eroded
+    return ndimage.binary_opening(eroded, structure=np.ones((2, 2), dtype=bool))
 
 
 def _connectivity_fix(occ: np.ndarray, room_ids: np.ndarray, furn: _Furnisher, radii: list[float], res: float, n_rooms: int) -> int:

@@ -162,6 +162,8 @@ def load_scene(path: str | PathLike[str]) -> Scene:
         ]
         ng = d.get("navgraph")
         navgraph = None if ng is None else NavGraph.from_dict(ng)
+    except FormatError:
+        raise  # already names the file and field (FormatError is a ValueError: keep it as is)
     except (KeyError, TypeError, ValueError, IndexError) as e:
         raise FormatError(f"malformed scene record ({type(e).__name__}: {e})", path=p) from None
     return Scene(

@@ -476,7 +476,7 @@ PRIVATE_WING: tuple[str, ...] = ("bedroom", "office", "library", "gym", "spa", "
 OPTIONAL_ROOMS: tuple[tuple[str, float, int, int], ...] = (
     ("closet", 3.0, 5, 5),
     ("laundry room", 2.0, 1, 6),
-    ("garage", 1.5, 1, 8),
+    ("garage", 2.5, 1, 7),
     ("office", 2.0, 2, 6),
     ("bathroom", 1.2, 4, 7),
     ("bedroom", 1.0, 5, 7),
@@ -524,7 +524,7 @@ def bedroom_count(n_rooms: int, rng: np.random.Generator) -> int:
         return 0
     if n_rooms <= 5:
         return 1
-    return int(np.clip(round(n_rooms / 3.6 + rng.uniform(-0.5, 0.5)), 1, 5))
+    return int(np.clip(round(n_rooms / 4.0 + rng.uniform(-0.5, 0.5)), 1, 5))
 
 
 def room_program(n_rooms: int, rng: np.random.Generator) -> list[PlannedRoom]:
@@ -533,9 +533,10 @@ def room_program(n_rooms: int, rng: np.random.Generator) -> list[PlannedRoom]:
     Essentials first, in this order, while rooms remain: living room, kitchen, a bathroom, a
     bedroom, a hallway (from 5 rooms; smaller houses circulate through the living room), an
     entryway (from 6 rooms, usually), a dining room (usually, from 6), a second hallway (from
-    :data:`TWO_WING_ROOMS`), then more bedrooms (:func:`bedroom_count`) and bathrooms
-    (``bedrooms // 2 + 1`` in all, the second one usually the master bedroom's ensuite); the
-    rest is drawn from :data:`OPTIONAL_ROOMS` by weight (closets and further bathrooms become
+    :data:`TWO_WING_ROOMS`); of the rooms left, 20-45% are kept for optional rooms and the
+    others go to more bedrooms (:func:`bedroom_count`) and bathrooms (``bedrooms // 2 + 1`` in
+    all, the second one usually the master bedroom's ensuite); the rest is drawn from
+    :data:`OPTIONAL_ROOMS` by weight (closets and further bathrooms become
     sub-rooms of bedrooms that lack one; a garage brings a laundry room with it).
     """
     if not MIN_ROOMS <= n_rooms <= MAX_ROOMS:
@@ -575,9 +576,11 @@ def room_program(n_rooms: int, rng: np.random.Generator) -> list[PlannedRoom]:
         add("hallway", spine=True)
     n_bed = bedroom_count(n_rooms, rng)
     n_bath = n_bed // 2 + 1
-    while count("bedroom") < n_bed and add("bedroom"):
+    # A share of what is left stays for optional rooms (closets, laundry, office, ...).
+    reserved = int(round(free() * rng.uniform(0.2, 0.45)))
+    while count("bedroom") < n_bed and free() > reserved and add("bedroom"):
         pass
-    while count("bathroom") < n_bath and free() > 0:
+    while count("bathroom") < n_bath and free() > reserved:
         # The second bathroom is the master bedroom's ensuite most of the time.
         parent = bedroom_without("bathroom") if rng.random() < 0.7 else None
         add("bathroom", parent)

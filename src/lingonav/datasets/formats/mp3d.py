@@ -18,6 +18,7 @@ import numpy as np
 
 from lingonav.errors import FormatError
 from lingonav.world.navgraph import NavGraph
+from lingonav.world.scene import Scene
 
 
 def _read_json(path: Path) -> Any:
@@ -119,3 +120,55 @@ def load_connectivity_dir(directory: str | PathLike[str], scans: list[str] | Non
     else:
         files = [d / f"{s}_connectivity.json" for s in scans]
     return {f.name.removesuffix("_connectivity.json"): load_connectivity(f) for f in files}
+
+
+# --- graphs as scenes, and writing connectivity files -------------------------------------
+def scene_from_graph(graph: NavGraph, scene_id: str | None = None) -> Scene:
+    """A graph-only :class:`Scene` (empty grids) so graph tasks run on a real scan.
+
+    ``GraphTaskBatch`` and ``GraphSim`` only need ``scene.navgraph``; the grids of a
+    Matterport3D house are not part of the connectivity data.
+    """
+    sid = scene_id or graph.meta.get("scan") or "scan"
+    return Scene(
+        id=str(sid), kind="mp3d", resolution=1.0, origin=(0.0, 0.0),
+        occupancy=np.zeros((0, 0), dtype=np.uint8), room_ids=np.zeros((0, 0), dtype=np.int16),
+        navgraph=graph, meta={"source": graph.meta.get("source")},
+    )
+
+
+def connectivity_records(
+    graph: NavGraph, *, visible: np.ndarray | None = None, floor_height: float = 0.0
+) -> list[dict[str, Any]]:
+    """The connectivity-file entries of ``graph`` (every node ``included``).
+
+    ``pose`` is the identity rotation with the node position as translation (``pose[3]``,
+    ``pose[7]``, ``pose[11]``); ``height`` is the camera height above ``floor_height``;
+    ``unobstructed`` marks the graph's edges (made symmetric, as the format requires);
+    ``visible`` is the given ``(N, N)`` line-of-sight matrix, or ``unobstructed`` when ``None``.
+    """
+    n = len(graph)
+    adj = graph.adjacency.toarray() > 0
+    unob = adj | adj.T
+    vis = unob.copy() if visible is None else np.asarray(visible, dtype=bool).reshape(n, n)
+    out = []
+    for i, nid in enumerate(graph.node_ids):
+        x, y, z = (float(v) for v in graph.positions[i])
+        pose = [1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, y, 0.0, 0.0, 1.0, z, 0.0, 0.0, 0.0, 1.0]
+        out.append({
+            "image_id": nid, "pose": pose, "included": True,
+            "visible": [bool(v) for v in vis[i]], "unobstructed": [bool(v) for v in unob[i]],
+            "height": z - float(floor_height),
+        })
+    return out
+
+
+def write_connectivity(
+    graph: NavGraph, path: str | PathLike[str], *, visible: np.ndarray | None = None, floor_height: float = 0.0
+) -> Path:
+    """Write ``graph`` as a Matterport3D ``<scan>_connectivity.json`` (readable by R2R tools)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    records = connectivity_records(graph, visible=visible, floor_height=floor_height)
+    p.write_text(json.dumps(records, separators=(",", ":")) + "\n", encoding="utf-8")
+    return p

@@ -27,7 +27,9 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
+from lingonav.datasets.formats.check import Skipped, parse_records
 from lingonav.errors import FormatError
+from lingonav.tasks.episode import VLNEpisode
 from lingonav.world.navgraph import NavGraph
 
 TrajectoryStep = tuple[str, float, float]
@@ -123,19 +125,22 @@ def _number(value: Any, *, path: str, record: int | str, fld: str) -> float:
     return float(value)
 
 
-def parse_r2r_episodes(data: Any, *, source: str = "<memory>") -> list[R2REpisode]:
+def parse_r2r_episodes(
+    data: Any, *, source: str = "<memory>", skip_bad: bool = False, skipped: Skipped | None = None
+) -> list[R2REpisode]:
     """Validate parsed R2R episode JSON and return :class:`R2REpisode` objects.
 
     Required per record: ``scan`` (str), ``path_id`` (int), ``path`` (non-empty list of str),
     ``instructions`` (list of str). Optional: ``heading`` and ``distance`` (finite numbers).
     Duplicate ``path_id`` values are an error (their ``instr_id``\\ s would collide).
+    With ``skip_bad``, malformed records are left out and their errors added to ``skipped``.
     """
     if not isinstance(data, list):
         raise FormatError("expected a JSON array of R2R episodes", path=source)
-    episodes: list[R2REpisode] = []
     seen: dict[int, int] = {}
     known = {"distance", "scan", "path_id", "path", "heading", "instructions"}
-    for k, item in enumerate(data):
+
+    def one(k: int, item: Any) -> R2REpisode:
         if not isinstance(item, dict):
             raise FormatError("expected an object", path=source, record=k)
         for key in ("scan", "path_id", "path", "instructions"):
@@ -149,7 +154,6 @@ def parse_r2r_episodes(data: Any, *, source: str = "<memory>") -> list[R2REpisod
             raise FormatError(f"expected an integer, got {pid!r}", path=source, record=k, field="path_id")
         if pid in seen:
             raise FormatError(f"duplicate path_id {pid} (first at record {seen[pid]})", path=source, record=k, field="path_id")
-        seen[pid] = k
         vp_path = item["path"]
         if not isinstance(vp_path, list) or not vp_path or not all(isinstance(v, str) for v in vp_path):
             raise FormatError("expected a non-empty list of viewpoint ids", path=source, record=k, field="path")
@@ -159,8 +163,10 @@ def parse_r2r_episodes(data: Any, *, source: str = "<memory>") -> list[R2REpisod
         heading = _number(item.get("heading", 0.0), path=source, record=k, fld="heading")
         distance = _number(item.get("distance", 0.0), path=source, record=k, fld="distance")
         extra = {key: value for key, value in item.items() if key not in known}
-        episodes.append(R2REpisode(pid, scan, list(vp_path), heading, distance, list(instructions), extra))
-    return episodes
+        seen[pid] = k
+        return R2REpisode(pid, scan, list(vp_path), heading, distance, list(instructions), extra)
+
+    return parse_records(data, one, skip_bad=skip_bad, skipped=skipped)
 
 
 def parse_r2r_results(data: Any, *, source: str = "<memory>") -> list[R2RResult]:
@@ -208,10 +214,15 @@ def parse_r2r_results(data: Any, *, source: str = "<memory>") -> list[R2RResult]
     return results
 
 
-def load_r2r_episodes(path: str | PathLike[str]) -> list[R2REpisode]:
-    """Read an official R2R episode file (``R2R_<split>.json``, optionally ``.gz``)."""
+def load_r2r_episodes(
+    path: str | PathLike[str], *, skip_bad: bool = False, skipped: Skipped | None = None
+) -> list[R2REpisode]:
+    """Read an official R2R episode file (``R2R_<split>.json``, optionally ``.gz``).
+
+    With ``skip_bad``, malformed records are left out and their errors added to ``skipped``.
+    """
     p = Path(path)
-    return parse_r2r_episodes(_read_json(p), source=str(p))
+    return parse_r2r_episodes(_read_json(p), source=str(p), skip_bad=skip_bad, skipped=skipped)
 
 
 def load_r2r_results(path: str | PathLike[str]) -> list[R2RResult]:
@@ -294,3 +305,51 @@ def episodes_from_trajectories(
         instructions = [f"placeholder instruction {k} of path {pid}" for k in range(num_instructions)]
         episodes.append(R2REpisode(pid, scan, vp_path, r.trajectory[0][1], distance, instructions))
     return episodes
+
+
+# --- lingonav episodes ---------------------------------------------------------------------
+#: Extra record key where lingonav keeps what the R2R format has no field for (episode ids,
+#: split). R2R codebases copy or ignore unknown keys, so the files stay readable by them.
+LINGONAV_KEY = "lingonav"
+
+
+def vln_episodes_from_r2r(episodes: Iterable[R2REpisode], *, split: str = "train") -> list[VLNEpisode]:
+    """One :class:`VLNEpisode` per instruction, with ``scene_id`` = the scan.
+
+    ``episode_id`` is the ``instr_id`` (``"<path_id>_<k>"``) unless the record carries
+    lingonav's own ids (files written by :func:`r2r_from_vln_episodes`); a path without
+    instructions gives one episode with an empty instruction.
+    """
+    out: list[VLNEpisode] = []
+    for e in episodes:
+        meta = e.extra.get(LINGONAV_KEY) if isinstance(e.extra.get(LINGONAV_KEY), dict) else {}
+        ids = meta.get("episode_ids") if isinstance(meta.get("episode_ids"), list) else None
+        texts = e.instructions or [""]
+        for k, text in enumerate(texts):
+            eid = str(ids[k]) if ids is not None and k < len(ids) else f"{e.path_id}_{k}"
+            out.append(
+                VLNEpisode(
+                    episode_id=eid, scene_id=e.scan, split=str(meta.get("split", split)),
+                    start_node=e.path[0], start_heading=e.heading, path=list(e.path),
+                    instruction=text, distance=e.distance,
+                )
+            )
+    return out
+
+
+def r2r_from_vln_episodes(episodes: Iterable[VLNEpisode], *, first_path_id: int = 0) -> list[R2REpisode]:
+    """R2R records of lingonav graph episodes: one path per episode, ``path_id`` counting up.
+
+    The record's ``lingonav`` key keeps the episode id and split so that
+    :func:`vln_episodes_from_r2r` gives back equal episodes.
+    """
+    out = []
+    for k, e in enumerate(episodes):
+        out.append(
+            R2REpisode(
+                path_id=first_path_id + k, scan=e.scene_id, path=list(e.path), heading=float(e.start_heading),
+                distance=float(e.distance), instructions=[e.instruction],
+                extra={LINGONAV_KEY: {"episode_ids": [e.episode_id], "split": e.split}},
+            )
+        )
+    return out

@@ -1,0 +1,109 @@
+"""``lingonav sim play``: watch an agent walk a shortest path, egocentric view beside the map."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def play(
+    scene_path: str, out: str, *, seed: int = 0, size: int = 128, fps: int = 8, max_frames: int = 200,
+    hfov_deg: float = 90.0,
+) -> Path:
+    """Write a GIF (or MP4 when ``out`` ends in .mp4 and ffmpeg is installed) of the expert walking
+    a random PointNav episode of the scene: RGB and depth beside the top-down map."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    from lingonav.agents.baselines import ExpertAgent
+    from lingonav.sim.render import RenderConfig, Renderer
+    from lingonav.tasks.batch import GridTaskBatch
+    from lingonav.tasks.pointnav import PointNavConfig, sample_pointnav_episodes
+    from lingonav.world.io import load_scene
+    from lingonav.world.topdown import plot_topdown
+
+    scene = load_scene(scene_path)
+    cfg = PointNavConfig(turn_angle_deg=10.0, min_geodesic=4.0)
+    episode = sample_pointnav_episodes(scene, 1, seed=seed, config=cfg)[0]
+    batch = GridTaskBatch("pointnav", {scene.id: scene}, 1, config=cfg)
+    batch.load(0, episode)
+    agent = ExpertAgent()
+    poses = [batch.pose(0)]
+    actions: list[int] = []
+    while not batch.done[0] and len(poses) < max_frames:
+        a = agent.act({}, batch)
+        batch.step(a)
+        actions.append(int(a[0]))
+        poses.append(batch.pose(0))
+    renderer = Renderer(scene, RenderConfig(width=size, height=size, hfov_deg=hfov_deg, camera_height=1.25,
+                                            outputs=("rgb", "depth")))
+    pos = np.array([p[0] for p in poses])
+    frames = renderer.render(pos, np.array([p[1] for p in poses]), np.array([p[2] for p in poses]))
+
+    fig = plt.figure(figsize=(11, 4.2), dpi=90)
+    ax_rgb = fig.add_axes((0.01, 0.12, 0.26, 0.78))
+    ax_depth = fig.add_axes((0.28, 0.12, 0.26, 0.78))
+    ax_map = fig.add_axes((0.57, 0.05, 0.42, 0.9))
+    plot_topdown(scene, ax_map, goal=episode.goal_position, show_graph=False, show_labels=True, title="")
+    ax_map.get_legend() and ax_map.get_legend().remove()
+    (trail,) = ax_map.plot([], [], color="#2980b9", lw=2, zorder=20)
+    arrow: list[Any] = []
+    im_rgb = ax_rgb.imshow(frames["rgb"][0])
+    im_depth = ax_depth.imshow(frames["depth"][0], cmap="viridis", vmin=0, vmax=float(np.percentile(frames["depth"], 99)))
+    for ax, title in ((ax_rgb, "RGB"), (ax_depth, "depth")):
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(title, fontsize=9)
+    caption = fig.text(0.28, 0.04, "", ha="center", fontsize=9)
+    names = {0: "STOP", 1: "FORWARD", 2: "TURN LEFT", 3: "TURN RIGHT", 4: "LOOK UP", 5: "LOOK DOWN"}
+
+    def draw(k: int) -> list[Any]:
+        im_rgb.set_data(frames["rgb"][k])
+        im_depth.set_data(frames["depth"][k])
+        trail.set_data(pos[: k + 1, 0], pos[: k + 1, 1])
+        for a in arrow:
+            a.remove()
+        arrow.clear()
+        h = poses[k][1]
+        arrow.append(ax_map.arrow(pos[k, 0], pos[k, 1], 0.5 * np.sin(h), 0.5 * np.cos(h), width=0.08,
+                                  color="#e74c3c", zorder=21))
+        act = names.get(actions[k], "?") if k < len(actions) else "done"
+        caption.set_text(f"step {k}/{len(actions)}   next action: {act}")
+        return [im_rgb, im_depth, trail, caption, *arrow]
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(poses), blit=False)
+    out_path = Path(out)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    writer = animation.FFMpegWriter(fps=fps) if out_path.suffix == ".mp4" else animation.PillowWriter(fps=fps)
+    anim.save(out_path, writer=writer)
+    plt.close(fig)
+    return out_path
+
+
+def _play(args: argparse.Namespace) -> int:
+    from lingonav.ui import console
+
+    p = play(args.scene, args.out, seed=args.seed, size=args.size, fps=args.fps)
+    console().print(f"wrote {p}")
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "play",
+        help="animate the expert walking a shortest path",
+        description="Write a GIF (or .mp4 with ffmpeg) of the shortest-path expert walking a random PointNav "
+        "episode of SCENE: its egocentric RGB and depth beside the top-down map.",
+    )
+    p.add_argument("scene", help="scene .json written by `lingonav world generate`")
+    p.add_argument("--out", default="walk.gif", help="output .gif or .mp4 (default walk.gif)")
+    p.add_argument("--seed", type=int, default=0, help="which episode (default 0)")
+    p.add_argument("--size", type=int, default=128, help="view size in pixels (default 128)")
+    p.add_argument("--fps", type=int, default=8)
+    p.set_defaults(func=_play)

@@ -1,0 +1,310 @@
+"""Behaviour cloning (teacher forcing) and DAgger for the PointNav LSTM policy.
+
+Behaviour cloning: :func:`train_bc` fits :class:`~lingonav.agents.pointnav_models.BCPolicy`
+to expert trajectories with the NLL of the expert's action at every real step (padded steps
+are masked out of the loss and the accuracy), Adam, gradient clipping; it logs train/val
+loss and step accuracy per epoch to ``log.csv`` and saves ``checkpoint.pt``. Under teacher
+forcing the recurrent input is the action that was actually taken, so the model never sees
+its own mistakes; :class:`BCAgent` runs it closed loop (student forcing) in the simulator,
+where one wrong action changes every later observation.
+
+DAgger (Ross, Gordon & Bagnell, "A Reduction of Imitation Learning and Structured Prediction
+to No-Regret Online Learning", AISTATS 2011): :func:`train_dagger` starts from a cloned
+policy; at iteration ``i = 1..N`` it rolls out the mixture "expert with probability
+``beta_i``, else the learner" (``beta_i = beta_decay ** i``) on training episodes, labels
+every visited state with the expert's action, adds those trajectories to the data set and
+trains on the aggregate.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from lingonav.agents.pointnav_models import BCPolicy, BCPolicyConfig, masked_nll, prepare_observations
+from lingonav.tasks.episode import Episode
+from lingonav.training.collate import TrajectoryDataset, pad_collate
+from lingonav.training.demos import CollectionStats, DemoConfig, Trajectory, rollout_trajectories
+from lingonav.world.scene import Scene
+
+
+@dataclass
+class BCConfig:
+    """Hyperparameters of behaviour cloning."""
+
+    policy: BCPolicyConfig = field(default_factory=BCPolicyConfig)
+    epochs: int = 8
+    batch_size: int = 16  # trajectories per batch
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class EpochLog:
+    """One row of ``log.csv``."""
+
+    phase: str  # "bc" or "dagger<i>"
+    epoch: int
+    train_loss: float
+    train_accuracy: float
+    val_loss: float
+    val_accuracy: float
+    train_steps: int
+    seconds: float
+
+
+def _batch_tensors(batch: dict[str, torch.Tensor], policy: BCPolicy) -> dict[str, torch.Tensor]:
+    obs = {k: batch[k].numpy() for k in ("depth", "rgb", "pointgoal") if k in batch}
+    return prepare_observations(obs, policy.config.inputs)
+
+
+def run_epoch(
+    policy: BCPolicy,
+    trajectories: Sequence[Trajectory],
+    batch_size: int,
+    optimizer: torch.optim.Optimizer | None = None,
+    grad_clip: float = 1.0,
+    generator: torch.Generator | None = None,
+) -> tuple[float, float, int]:
+    """One pass over ``trajectories``: trains when an ``optimizer`` is given, else evaluates
+    (teacher forcing, eval mode). Returns ``(mean NLL per step, step accuracy, steps)``."""
+    if not trajectories:
+        return float("nan"), float("nan"), 0
+    train = optimizer is not None
+    policy.train(train)
+    loader = DataLoader(
+        TrajectoryDataset(trajectories, policy.config.num_actions), batch_size=batch_size, shuffle=train,
+        collate_fn=pad_collate, generator=generator,
+    )
+    tot_nll, tot_correct, tot_n = 0.0, 0, 0
+    with torch.set_grad_enabled(train):
+        for batch in loader:
+            x = _batch_tensors(batch, policy)
+            logp = policy(x["image"], x["goal"], batch["prev_actions"], batch["lengths"])
+            nll, correct, n = masked_nll(logp, batch["actions"])
+            if train:
+                optimizer.zero_grad()
+                (nll / n).backward()
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+                optimizer.step()
+            tot_nll += float(nll)
+            tot_correct += int(correct)
+            tot_n += int(n)
+    return tot_nll / tot_n, tot_correct / tot_n, tot_n
+
+
+def _write_log(path: Path, rows: Sequence[EpochLog]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0])))
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
+
+
+def save_checkpoint(path: Path, policy: BCPolicy, extra: dict[str, Any] | None = None) -> None:
+    """Model weights and the config that rebuilds the model."""
+    torch.save({"config": asdict(policy.config), "state_dict": policy.state_dict(), **(extra or {})}, path)
+
+
+def load_checkpoint(path: str | Path) -> BCPolicy:
+    """A :class:`BCPolicy` from :func:`save_checkpoint`'s file."""
+    from lingonav.agents.pointnav_models import EncoderConfig, PolicyInputConfig
+
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    c = dict(ck["config"])
+    inputs = c.pop("inputs")
+    encoder = c.pop("encoder")
+    cfg = BCPolicyConfig(
+        inputs=PolicyInputConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in inputs.items()}),
+        encoder=EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in encoder.items()}),
+        **c,
+    )
+    policy = BCPolicy(cfg)
+    policy.load_state_dict(ck["state_dict"])
+    return policy
+
+
+@dataclass
+class BCResult:
+    """A trained policy and its per-epoch log."""
+
+    policy: BCPolicy
+    history: list[EpochLog]
+    seconds: float
+
+
+def train_bc(
+    train: Sequence[Trajectory],
+    val: Sequence[Trajectory],
+    config: BCConfig | None = None,
+    out_dir: str | Path | None = None,
+    *,
+    policy: BCPolicy | None = None,
+    phase: str = "bc",
+    epochs: int | None = None,
+    history: list[EpochLog] | None = None,
+    log: Callable[[EpochLog], None] | None = None,
+) -> BCResult:
+    """Behaviour cloning on ``train``, validated (teacher forcing) on ``val`` after every epoch.
+
+    ``policy`` continues training an existing model (DAgger does); ``history`` rows are
+    extended and the whole log rewritten to ``out_dir/log.csv``.
+    """
+    cfg = config or BCConfig()
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    policy = policy or BCPolicy(cfg.policy)
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    rows = history if history is not None else []
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    for epoch in range(epochs if epochs is not None else cfg.epochs):
+        t0 = time.perf_counter()
+        tr_loss, tr_acc, n = run_epoch(policy, train, cfg.batch_size, opt, cfg.grad_clip, gen)
+        va_loss, va_acc, _ = run_epoch(policy, val, cfg.batch_size)
+        row = EpochLog(phase, epoch, tr_loss, tr_acc, va_loss, va_acc, n, time.perf_counter() - t0)
+        rows.append(row)
+        if log is not None:
+            log(row)
+        if out is not None:
+            _write_log(out / "log.csv", rows)
+            save_checkpoint(out / "checkpoint.pt", policy, {"phase": phase, "epoch": epoch})
+    return BCResult(policy, rows, time.perf_counter() - t_start)
+
+
+class BCAgent:
+    """A :class:`BCPolicy` run closed loop (greedy actions) through the Agent protocol.
+
+    The recurrent input is the previously *executed* action: its own, or the one
+    :meth:`record_taken` reports (DAgger's mixture rollouts).
+    """
+
+    def __init__(self, policy: BCPolicy, name: str = "bc") -> None:
+        self.policy = policy
+        self.name = name
+        self.state: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.prev: torch.Tensor | None = None
+
+    def _ensure(self, n: int) -> None:
+        if self.state is None or self.state[0].shape[1] != n:
+            self.state = self.policy.initial_state(n)
+            self.prev = torch.full((n,), self.policy.config.num_actions, dtype=torch.int64)
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
+        if not slots:
+            return
+        self._ensure(max(max(slots) + 1, self.state[0].shape[1] if self.state is not None else 0))
+        idx = torch.as_tensor(list(slots), dtype=torch.int64)
+        assert self.state is not None and self.prev is not None
+        self.state[0][:, idx] = 0.0
+        self.state[1][:, idx] = 0.0
+        self.prev[idx] = self.policy.config.num_actions
+
+    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
+        self._ensure(batch.num_slots)
+        assert self.state is not None and self.prev is not None
+        self.policy.eval()
+        with torch.no_grad():
+            x = prepare_observations(observations, self.policy.config.inputs)
+            logp, new_state = self.policy.step(x["image"], x["goal"], self.prev, self.state)
+        # Slots that are done keep their state (they are reset before their next episode).
+        live = torch.as_tensor(~np.asarray(batch.done, dtype=bool))
+        self.state = (
+            torch.where(live[None, :, None], new_state[0], self.state[0]),
+            torch.where(live[None, :, None], new_state[1], self.state[1]),
+        )
+        action = logp.argmax(-1)
+        self.prev = torch.where(live, action, self.prev)
+        return action.numpy().astype(np.int64)
+
+    def record_taken(self, actions: np.ndarray) -> None:
+        assert self.prev is not None
+        a = torch.as_tensor(np.asarray(actions, dtype=np.int64))
+        self.prev = a.clone()
+
+
+@dataclass
+class DAggerConfig:
+    """Hyperparameters of DAgger on top of behaviour cloning."""
+
+    bc: BCConfig = field(default_factory=BCConfig)
+    iterations: int = 3
+    beta_decay: float = 0.5  # beta_i = beta_decay ** i
+    episodes_per_iteration: int = 300
+    epochs_per_iteration: int = 2
+    rollout: DemoConfig = field(default_factory=lambda: DemoConfig(max_steps=200))
+    seed: int = 0
+
+
+@dataclass
+class DAggerResult:
+    """The final policy, the log of every epoch and the counts of every iteration's rollouts."""
+
+    policy: BCPolicy
+    history: list[EpochLog]
+    iterations: list[dict[str, Any]]
+    seconds: float
+
+
+def train_dagger(
+    policy: BCPolicy,
+    demos: Sequence[Trajectory],
+    val: Sequence[Trajectory],
+    episodes: Sequence[Episode],
+    scenes: Mapping[str, Scene],
+    config: DAggerConfig | None = None,
+    out_dir: str | Path | None = None,
+    *,
+    log: Callable[[str], None] | None = None,
+) -> DAggerResult:
+    """DAgger from a cloned ``policy`` (changed in place) and its expert ``demos`` (see the module docstring)."""
+    cfg = config or DAggerConfig()
+    rng = np.random.default_rng(cfg.seed)
+    data = list(demos)
+    history: list[EpochLog] = []
+    iters: list[dict[str, Any]] = []
+    out = Path(out_dir) if out_dir is not None else None
+    t_start = time.perf_counter()
+    for i in range(1, cfg.iterations + 1):
+        beta = cfg.beta_decay**i
+        t0 = time.perf_counter()
+        pick = rng.choice(len(episodes), size=min(cfg.episodes_per_iteration, len(episodes)), replace=False)
+        eps = [episodes[int(k)] for k in pick]
+        stats = CollectionStats()
+        rollout_cfg = DemoConfig(**{**asdict(cfg.rollout), "seed": cfg.seed * 1000 + i})
+        agent = BCAgent(policy, name="dagger")
+        new = list(
+            rollout_trajectories(eps, scenes, rollout_cfg, learner=agent, beta=beta, drop_over_cap=False, stats=stats)
+        )
+        data += new
+        collect_s = time.perf_counter() - t0
+        res = train_bc(
+            data, val, cfg.bc, out, policy=policy, phase=f"dagger{i}", epochs=cfg.epochs_per_iteration,
+            history=history,
+        )
+        row = {
+            "iteration": i, "beta": beta, **stats.to_dict(), "aggregate_trajectories": len(data),
+            "rollout_success_rate": stats.successes / max(1, stats.kept), "collect_seconds": collect_s,
+            "train_seconds": res.seconds,
+        }
+        iters.append(row)
+        if log is not None:
+            log(json.dumps(row))
+        if out is not None:
+            (out / "dagger_iterations.json").write_text(json.dumps(iters, indent=2) + "\n")
+    return DAggerResult(policy, history, iters, time.perf_counter() - t_start)
