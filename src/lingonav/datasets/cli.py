@@ -17,9 +17,12 @@ def _generate(args: argparse.Namespace) -> int:
     tasks = TASK_NAMES if args.task == "all" else tuple(t.strip() for t in args.task.split(","))
     spec = DatasetSpec(tasks=tasks, houses=args.houses, episodes=args.episodes, seed=args.seed, rooms=parse_range(args.rooms))
     split_scenes(spec.houses)  # validate before starting work
+    from lingonav.parallel import Executor
+
+    executor = Executor(args.backend, args.workers, args.address)
     with Progress(transient=True) as progress:
-        bar = progress.add_task("houses", total=spec.houses)
-        manifest = generate_dataset(spec, Path(args.out), progress=lambda _sid: progress.advance(bar))
+        bar = progress.add_task(f"houses ({executor.backend}, {executor.workers} workers)", total=spec.houses)
+        manifest = generate_dataset(spec, Path(args.out), progress=lambda _sid: progress.advance(bar), executor=executor)
     table = Table(title=f"Dataset {args.out}")
     table.add_column("task")
     for split in manifest["episodes"][tasks[0]]:
@@ -42,5 +45,14 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=10, help="episodes per house and split (default 10)")
     p.add_argument("--rooms", default="5-10", help="rooms per house, A-B (default 5-10)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, help="output directory (rerun to finish an interrupted run)")
+    add_executor_args(p)
     p.set_defaults(func=_generate)
+
+
+def add_executor_args(p: argparse.ArgumentParser, default_backend: str = "local") -> None:
+    """``--backend``, ``--workers`` and ``--address`` for commands that spread work over scenes."""
+    p.add_argument("--backend", default=default_backend, choices=("inprocess", "local", "ray"),
+                   help=f"inprocess, local processes or a Ray cluster (default {default_backend})")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")

@@ -117,6 +117,8 @@ class _NavCore:
                 obs["semantic"] = spaces.Box(-1, len(ROOM_TYPES), (resolution, resolution), np.int16)
         else:
             self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
+            self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
+            self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
             degree = max(s.navgraph.adjacency.getnnz(axis=1).max() for s in self.scenes.values())  # type: ignore[union-attr]
             self.k = int(max(max_candidates, degree))
             self.single_action = spaces.Discrete(self.k + 1)
@@ -128,20 +130,21 @@ class _NavCore:
             }
         self.single_obs = spaces.Dict(obs)
 
-    def _pick(self, slot: int) -> Episode:
-        return self.episodes[int(self.rngs[slot].integers(len(self.episodes)))]
+    def _load(self, slot: int) -> Episode:
+        """Start a new episode in ``slot``, drawn by that slot's generator."""
+        ep = self.episodes[int(self.rngs[slot].integers(len(self.episodes)))]
+        self.batch.load(slot, ep)
+        if self.task in GRAPH_TASKS:
+            self._instructions[slot] = self._encoded[ep.episode_id]
+        return ep
 
     def _observe(self) -> dict[str, np.ndarray]:
         if self.task in GRID_TASKS:
             obs = self.batch.observe()
             return {k: obs[k] for k in self.single_obs.spaces}
         c = self.batch.candidate_arrays(self.k)  # type: ignore[union-attr]
-        instr = np.stack([
-            self.vocab.encode(e.instruction) if e is not None else np.zeros(MAX_INSTRUCTION_TOKENS, np.int64)  # type: ignore[union-attr]
-            for e in self.batch.episodes
-        ])
         return {
-            "instruction": instr,
+            "instruction": self._instructions.copy(),
             "candidate_heading": c["heading"].astype(np.float32),
             "candidate_distance": c["distance"].astype(np.float32),
             "candidate_mask": c["mask"].astype(np.int8),
@@ -150,7 +153,7 @@ class _NavCore:
     def _to_batch_actions(self, actions: np.ndarray) -> np.ndarray:
         a = np.asarray(actions, dtype=np.int64)
         if self.task in GRAPH_TASKS:
-            n = self.batch.candidate_arrays(self.k)["mask"].sum(axis=1)  # type: ignore[union-attr]
+            n = self.batch.num_candidates()  # type: ignore[union-attr]
             k = a - 1
             return np.where(a == 0, GraphSim.STOP, np.where(k < n, k, GraphTaskBatch.NOOP))
         return a
@@ -179,8 +182,7 @@ class NavEnv(_NavCore, gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.rngs = [np.random.default_rng(seed)]
-        ep = self._pick(0)
-        self.batch.load(0, ep)
+        ep = self._load(0)
         return {k: v[0] for k, v in self._observe().items()}, {"episode_id": ep.episode_id}
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
@@ -225,9 +227,7 @@ class NavVectorEnv(_NavCore, VectorEnv):
             self.rngs = [np.random.default_rng(s) for s in seeds]
         ids = []
         for b in range(self.num_envs):
-            ep = self._pick(b)
-            self.batch.load(b, ep)
-            ids.append(ep.episode_id)
+            ids.append(self._load(b).episode_id)
         self._autoreset[:] = False
         return self._observe(), {"episode_id": np.array(ids)}
 
@@ -235,7 +235,7 @@ class NavVectorEnv(_NavCore, VectorEnv):
         a = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
         # Next-step autoreset: envs that ended last step start a new episode now, ignoring the action.
         for b in np.flatnonzero(self._autoreset):
-            self.batch.load(int(b), self._pick(int(b)))
+            self._load(int(b))
         live = ~self._autoreset
         rewards, ended, success = self.batch.step(self._to_batch_actions(a), mask=live)
         rewards = rewards.astype(np.float64)

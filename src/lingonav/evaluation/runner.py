@@ -199,3 +199,79 @@ def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], ti
                 cells.append("-")
         table.add_row(run, str(int(n)), *cells)
     return table
+
+
+@dataclass(frozen=True)
+class SceneJob:
+    """Evaluate one scene's episodes (a shard) with a named agent; results go to ``log_path``."""
+
+    data: str
+    task: str
+    agent: str
+    split: str
+    scene_id: str
+    episode_ids: tuple[str, ...]
+    log_path: str
+    batch_size: int = 16
+    seed: int = 0
+
+
+def run_scene_job(job: SceneJob) -> int:
+    """Run a :class:`SceneJob`; returns the number of episodes in its shard log."""
+    from lingonav.agents.baselines import make_agent
+    from lingonav.datasets.generate import Dataset
+
+    ds = Dataset(job.data)
+    wanted = set(job.episode_ids)
+    episodes = [e for e in ds.episodes(job.task, job.split) if e.episode_id in wanted]
+    res = evaluate(
+        make_agent(job.agent, seed=job.seed), job.task, episodes, {job.scene_id: ds.scene(job.scene_id)},
+        batch_size=job.batch_size, log_path=job.log_path, seed=job.seed,
+    )
+    return len(res.results)
+
+
+def evaluate_sharded(
+    data: str | os.PathLike[str],
+    task: str,
+    agent: str,
+    split: str,
+    episodes: Sequence[Episode],
+    run_dir: str | os.PathLike[str],
+    executor: Any,
+    *,
+    batch_size: int = 16,
+    seed: int = 0,
+    on_shard: Callable[[int], None] | None = None,
+) -> EvalResult:
+    """Evaluate with one shard per scene spread by ``executor``; merge into ``trajectories.jsonl``.
+
+    Each shard keeps its own resumable log under ``run_dir/shards/``, so a crash or a lost
+    worker costs at most the episodes in flight, and a rerun finishes only what is missing.
+    Results are the same as :func:`evaluate` in one process (agents are seeded per episode).
+    """
+    run = Path(run_dir)
+    (run / "shards").mkdir(parents=True, exist_ok=True)
+    by_scene: dict[str, list[str]] = {}
+    for e in episodes:
+        by_scene.setdefault(e.scene_id, []).append(e.episode_id)
+    jobs = [
+        SceneJob(str(data), task, agent, split, sid, tuple(ids), str(run / "shards" / f"{sid}.jsonl"), batch_size, seed)
+        for sid, ids in by_scene.items()
+    ]
+    before = sum(len(read_log(j.log_path)) for j in jobs)
+    executor.map(run_scene_job, jobs, on_done=(lambda _i, n: on_shard(n)) if on_shard else None)
+    order = {e.episode_id: k for k, e in enumerate(episodes)}
+    results = sorted(
+        (r for j in jobs for r in read_log(j.log_path) if r["episode_id"] in order), key=lambda r: order[r["episode_id"]]
+    )
+    from lingonav.parallel import atomic_write_bytes
+
+    atomic_write_bytes(
+        run / "trajectories.jsonl", "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in results).encode()
+    )
+    by_diff = {
+        level: summarize_results([r for r in results if r.get("difficulty") == level], seed)
+        for level in sorted({r.get("difficulty", "") for r in results} - {""})
+    }
+    return EvalResult(results, summarize_results(results, seed), by_diff, before)

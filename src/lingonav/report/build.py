@@ -138,7 +138,14 @@ class Report:
         return len(self.alignment.episode_ids)
 
     def _same_episodes(self, r: int) -> bool:
-        return self.alignment.missing[r] == 0 and len(self.runs[r].records) == self.n_episodes
+        """Whether run ``r``'s ``metrics.json`` summarises exactly the report's episodes.
+
+        Not so when other runs lack some of its episodes, or when the log has grown or shrunk
+        since ``metrics.json`` was written (its ``n`` differs).
+        """
+        run = self.runs[r]
+        n_written = {int(m.get("n", -1)) for m in run.summary.values()}
+        return self.alignment.missing[r] == 0 and len(run.records) == self.n_episodes and n_written == {self.n_episodes}
 
     def summaries(self) -> list[dict[str, dict[str, float]]]:
         """Per run: metric -> mean, lo, hi, n on the report's episodes.
@@ -165,8 +172,10 @@ class Report:
         for level in levels:
             row = []
             for r, run in enumerate(self.runs):
-                if self._same_episodes(r) and level in run.by_difficulty:
-                    row.append(run.by_difficulty[level])
+                n_level = sum(1 for x in self.alignment.records[r] if x.get("difficulty") == level)
+                written = run.by_difficulty.get(level, {})
+                if self._same_episodes(r) and written and {int(m.get("n", -1)) for m in written.values()} == {n_level}:
+                    row.append(written)
                 else:
                     row.append(summarize_results([x for x in self.alignment.records[r] if x.get("difficulty") == level], self.options.seed))
             out[level] = row

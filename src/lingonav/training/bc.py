@@ -99,7 +99,7 @@ def run_epoch(
                 (nll / n).backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
                 optimizer.step()
-            tot_nll += float(nll)
+            tot_nll += float(nll.detach())
             tot_correct += int(correct)
             tot_n += int(n)
     return tot_nll / tot_n, tot_correct / tot_n, tot_n

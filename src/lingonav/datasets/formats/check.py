@@ -289,7 +289,8 @@ def print_summary(result: CheckResult, console: Any = None) -> None:
     from lingonav.ui import console as make_console
 
     con = console or make_console()
-    table = Table(title=f"{result.path}  ({result.kind})")
+    con.print(f"[bold]{result.path}[/bold]: {result.kind}")
+    table = Table()
     table.add_column("quantity")
     table.add_column("value", justify="right")
     for k, v in result.summary.items():

@@ -175,7 +175,7 @@ def parse_habitat_pointnav(
         geo = _vec([geo], 1, source=source, record=k, fld="info.geodesic_distance")[0]
         extra = {key: v for key, v in item.items() if key not in ("episode_id", "scene_id", "start_position", "start_rotation", "goals", "info")}
         rest = {key: v for key, v in info.items() if key != "geodesic_distance"}
-        if rest or "info" in item:
+        if rest:
             extra["info"] = rest
         return HabitatEpisode(str(eid), item["scene_id"], start, rot, parsed_goals, geo, extra)
 

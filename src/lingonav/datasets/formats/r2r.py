@@ -329,7 +329,7 @@ def vln_episodes_from_r2r(episodes: Iterable[R2REpisode], *, split: str = "train
             eid = str(ids[k]) if ids is not None and k < len(ids) else f"{e.path_id}_{k}"
             out.append(
                 VLNEpisode(
-                    episode_id=eid, scene_id=e.scan, split=str(meta.get("split", split)),
+                    episode_id=eid, scene_id=str(meta.get("scene_id", e.scan)), split=str(meta.get("split", split)),
                     start_node=e.path[0], start_heading=e.heading, path=list(e.path),
                     instruction=text, distance=e.distance,
                 )
@@ -337,19 +337,22 @@ def vln_episodes_from_r2r(episodes: Iterable[R2REpisode], *, split: str = "train
     return out
 
 
-def r2r_from_vln_episodes(episodes: Iterable[VLNEpisode], *, first_path_id: int = 0) -> list[R2REpisode]:
+def r2r_from_vln_episodes(
+    episodes: Iterable[VLNEpisode], *, first_path_id: int = 0, scan_of: Mapping[str, str] | None = None
+) -> list[R2REpisode]:
     """R2R records of lingonav graph episodes: one path per episode, ``path_id`` counting up.
 
-    The record's ``lingonav`` key keeps the episode id and split so that
+    ``scan_of`` renames scene ids to scan ids (identity by default). The record's
+    ``lingonav`` key keeps the episode id, scene id and split so that
     :func:`vln_episodes_from_r2r` gives back equal episodes.
     """
     out = []
     for k, e in enumerate(episodes):
         out.append(
             R2REpisode(
-                path_id=first_path_id + k, scan=e.scene_id, path=list(e.path), heading=float(e.start_heading),
+                path_id=first_path_id + k, scan=(scan_of or {}).get(e.scene_id, e.scene_id), path=list(e.path), heading=float(e.start_heading),
                 distance=float(e.distance), instructions=[e.instruction],
-                extra={LINGONAV_KEY: {"episode_ids": [e.episode_id], "split": e.split}},
+                extra={LINGONAV_KEY: {"episode_ids": [e.episode_id], "scene_id": e.scene_id, "split": e.split}},
             )
         )
     return out

@@ -313,12 +313,20 @@ def parse_bbox_file(data: Any, *, source: str = "<memory>", viewpoint: str | Non
     return out
 
 
-def _split_bbox_name(p: Path) -> tuple[str, str]:
+def _bbox_file(p: Path) -> tuple[str, dict[str, dict[int, ObjectBox]]]:
+    """Read one ``<scan>_<viewpoint>.json``; the viewpoint is the file's key, the scan the rest of the name.
+
+    (Splitting the name at its first ``_``, as REVERIE's own loader does, is only right for
+    scan ids without ``_``; reading the key works for any id.)
+    """
+    data = _read_json(p)
     stem = p.name.removesuffix(".json")
-    scan, sep, vp = stem.partition("_")
-    if not sep or not scan or not vp:
-        raise FormatError("box file name is not <scan>_<viewpoint>.json", path=p)
-    return scan, vp
+    if not isinstance(data, dict) or len(data) != 1:
+        raise FormatError("expected an object with exactly one key, the viewpoint id", path=p)
+    vp = next(iter(data))
+    if not stem.endswith("_" + vp) or len(stem) == len(vp) + 1:
+        raise FormatError(f"file name is not <scan>_{vp}.json for its viewpoint key {vp!r}", path=p, record=vp)
+    return stem[: -len(vp) - 1], parse_bbox_file(data, source=str(p), viewpoint=vp)
 
 
 def load_bboxes(
@@ -332,15 +340,12 @@ def load_bboxes(
     if not d.is_dir():
         raise FormatError("not a directory of REVERIE box files", path=d)
     files = sorted(d.glob("*_*.json"))
-    wanted = None if scans is None else set(scans)
+    if scans is not None:
+        files = [f for f in files if any(f.name.startswith(s + "_") for s in scans)]
     objs = ReverieObjects()
-
-    def one(_k: int, f: Path) -> tuple[str, dict[str, dict[int, ObjectBox]]]:
-        scan, vp = _split_bbox_name(f)
-        return scan, parse_bbox_file(_read_json(f), source=str(f), viewpoint=vp)
-
-    files = [f for f in files if wanted is None or f.name.partition("_")[0] in wanted]
-    for scan, per_vp in parse_records(files, one, skip_bad=skip_bad, skipped=skipped):
+    for scan, per_vp in parse_records(files, lambda _k, f: _bbox_file(f), skip_bad=skip_bad, skipped=skipped):
+        if scans is not None and scan not in scans:
+            continue
         objs.boxes.setdefault(scan, {}).update(per_vp)
     return objs
 
@@ -381,7 +386,7 @@ def objectnav_episodes_from_reverie(
             out.append(
                 ObjectNavEpisode(
                     episode_id=str(ids[k]) if ids is not None and k < len(ids) else f"{e.id}_{k}",
-                    scene_id=e.scan, split=str(meta.get("split", split)),
+                    scene_id=str(meta.get("scene_id", e.scan)), split=str(meta.get("split", split)),
                     start_node=e.path[0], start_heading=e.heading, path=list(e.path), instruction=text,
                     distance=e.distance, target_object=e.obj_id, object_name=str(name),
                     target_room=int(meta.get("target_room", -1)), target_room_type=str(meta.get("target_room_type", "")),
@@ -391,22 +396,27 @@ def objectnav_episodes_from_reverie(
     return out
 
 
-def reverie_from_objectnav_episodes(episodes: Iterable[ObjectNavEpisode], *, first_path_id: int = 0) -> list[ReverieEpisode]:
+def reverie_from_objectnav_episodes(
+    episodes: Iterable[ObjectNavEpisode], *, first_path_id: int = 0, scan_of: Mapping[str, str] | None = None
+) -> list[ReverieEpisode]:
     """REVERIE records of lingonav ObjectNav episodes (``id`` = ``"<path_id>_<objId>"``).
 
-    The ``lingonav`` key keeps the episode id, split, object name, room and goal viewpoints,
-    so :func:`objectnav_episodes_from_reverie` gives back equal episodes.
+    ``scan_of`` renames scene ids to scan ids (REVERIE's tools split file names at ``_``, so
+    exported scan ids have none). The ``lingonav`` key keeps the episode id, scene id, split,
+    object name, room and goal viewpoints, so :func:`objectnav_episodes_from_reverie` gives
+    back equal episodes.
     """
     out = []
     for k, e in enumerate(episodes):
         pid = first_path_id + k
         meta = {
-            "episode_ids": [e.episode_id], "split": e.split, "object_name": e.object_name,
+            "episode_ids": [e.episode_id], "scene_id": e.scene_id, "split": e.split, "object_name": e.object_name,
             "target_room": e.target_room, "target_room_type": e.target_room_type, "goal_nodes": list(e.goal_nodes),
         }
         out.append(
             ReverieEpisode(
-                id=f"{pid}_{e.target_object}", path_id=pid, obj_id=e.target_object, scan=e.scene_id,
+                id=f"{pid}_{e.target_object}", path_id=pid, obj_id=e.target_object,
+                scan=(scan_of or {}).get(e.scene_id, e.scene_id),
                 path=list(e.path), heading=float(e.start_heading), distance=float(e.distance),
                 instructions=[e.instruction], extra={LINGONAV_KEY: meta},
             )

@@ -1,0 +1,176 @@
+"""The sequence-to-sequence street agent (PyTorch).
+
+Architecture (issue 8, item 5; after the Touchdown / StreetLearn seq2seq baselines):
+
+* **Instruction encoder**: word embeddings into a bidirectional 2-layer LSTM with 128 units
+  per direction; the decoder's initial state is a projection of the last states of both
+  directions.
+* **Decoder**: an ``LSTMCell`` (128 units) fed, at step ``t``, the embedding of the previous
+  action (a projection of the chosen direction's vector; a learned start vector at ``t = 0``)
+  and an attention-pooled visual input over the 8 panorama views whose weights come from the
+  *previous* decoder state ``h_{t-1}``.
+* **Instruction attention**: dot-product attention of ``h_t`` over the encoded instruction,
+  ``h~_t = tanh(W_c [h_t; ctx_t])``.
+* **Action scores**: a bilinear product ``s_k = h~_t^T W_b d_k`` between the attended state
+  and each navigable direction's vector ``d_k`` (CNN feature ++ OCR features ++ heading
+  encoding, :func:`lingonav.tasks.street.direction_vectors`); STOP has its own learned
+  vector ``d_stop``. Padding candidates are masked out.
+
+The vocabulary (:class:`Vocab`) is built from the training instructions; unseen words map to
+``<unk>``, which is what happens to another city's street names.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+from lingonav.language.speaker import tokenize
+
+__all__ = ["Seq2SeqConfig", "Seq2SeqStreetAgent", "Vocab", "DecoderState"]
+
+PAD, UNK = 0, 1
+
+
+class Vocab:
+    """Word-to-index map built from training instructions (``<pad>`` = 0, ``<unk>`` = 1)."""
+
+    def __init__(self, words: Sequence[str]) -> None:
+        self.words = ["<pad>", "<unk>", *[w for w in words if w not in ("<pad>", "<unk>")]]
+        self.index = {w: i for i, w in enumerate(self.words)}
+
+    @classmethod
+    def build(cls, texts: Iterable[str], min_count: int = 1) -> Vocab:
+        counts = Counter(t for text in texts for t in tokenize(text))
+        return cls(sorted(w for w, c in counts.items() if c >= min_count))
+
+    def __len__(self) -> int:
+        return len(self.words)
+
+    def encode(self, text: str, max_len: int = 160) -> list[int]:
+        ids = [self.index.get(t, UNK) for t in tokenize(text)][:max_len]
+        return ids or [UNK]
+
+    def batch(self, texts: Sequence[str], max_len: int = 160) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(tokens (B, L) long, mask (B, L) bool)`` padded to the longest text."""
+        enc = [self.encode(t, max_len) for t in texts]
+        n = max(len(e) for e in enc)
+        tokens = torch.zeros((len(enc), n), dtype=torch.long)
+        for i, e in enumerate(enc):
+            tokens[i, : len(e)] = torch.tensor(e)
+        return tokens, tokens != PAD
+
+
+@dataclass(frozen=True)
+class Seq2SeqConfig:
+    """Model sizes. ``direction_dim`` is the length of a direction vector (view features + 4)."""
+
+    vocab_size: int
+    direction_dim: int
+    word_dim: int = 64
+    hidden: int = 128
+    encoder_layers: int = 2
+    action_dim: int = 64
+    visual_dim: int = 128
+    dropout: float = 0.1
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class DecoderState:
+    """Decoder state between steps: LSTM ``(h, c)``, the previous action's embedding, and the
+    encoded instruction (keys, values, mask)."""
+
+    h: torch.Tensor
+    c: torch.Tensor
+    prev_action: torch.Tensor
+    context: torch.Tensor
+    context_mask: torch.Tensor
+
+
+class Seq2SeqStreetAgent(nn.Module):
+    """See the module docstring. ``forward`` is not used; call :meth:`start` then :meth:`step`."""
+
+    def __init__(self, config: Seq2SeqConfig) -> None:
+        super().__init__()
+        self.config = config
+        h = config.hidden
+        self.embed = nn.Embedding(config.vocab_size, config.word_dim, padding_idx=PAD)
+        self.encoder = nn.LSTM(
+            config.word_dim, h, num_layers=config.encoder_layers, bidirectional=True, batch_first=True,
+            dropout=config.dropout if config.encoder_layers > 1 else 0.0,
+        )  # fmt: skip
+        self.context_proj = nn.Linear(2 * h, h)
+        self.init_h = nn.Linear(2 * h, h)
+        self.init_c = nn.Linear(2 * h, h)
+        self.start_action = nn.Parameter(torch.zeros(config.action_dim))
+        self.action_proj = nn.Linear(config.direction_dim, config.action_dim)
+        self.view_proj = nn.Linear(config.direction_dim, config.visual_dim)
+        self.view_query = nn.Linear(h, config.visual_dim, bias=False)
+        self.decoder = nn.LSTMCell(config.action_dim + config.visual_dim, h)
+        self.text_query = nn.Linear(h, h, bias=False)
+        self.attended = nn.Linear(2 * h, h)
+        self.bilinear = nn.Linear(h, config.direction_dim, bias=False)
+        self.stop_vector = nn.Parameter(torch.randn(config.direction_dim) * 0.1)
+        self.drop = nn.Dropout(config.dropout)
+
+    def start(self, tokens: torch.Tensor, mask: torch.Tensor) -> DecoderState:
+        """Encode instructions ``(B, L)`` and return the initial decoder state."""
+        lengths = mask.sum(dim=1).clamp(min=1).cpu()
+        emb = self.drop(self.embed(tokens))
+        packed = nn.utils.rnn.pack_padded_sequence(emb, lengths, batch_first=True, enforce_sorted=False)
+        out, (h_n, _c_n) = self.encoder(packed)
+        out, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=tokens.shape[1])
+        last = torch.cat([h_n[-2], h_n[-1]], dim=1)  # top layer, forward and backward
+        b = tokens.shape[0]
+        return DecoderState(
+            h=torch.tanh(self.init_h(last)), c=torch.tanh(self.init_c(last)),
+            prev_action=self.start_action.expand(b, -1), context=self.context_proj(self.drop(out)), context_mask=mask,
+        )  # fmt: skip
+
+    def step(
+        self, state: DecoderState, candidates: torch.Tensor, cand_mask: torch.Tensor, panorama: torch.Tensor
+    ) -> tuple[torch.Tensor, DecoderState]:
+        """One decoder step.
+
+        Args:
+            state: from :meth:`start` or the previous step (with ``prev_action`` set by
+                :meth:`advance`).
+            candidates: ``(B, K, D)`` direction vectors; ``cand_mask`` ``(B, K)`` real ones.
+            panorama: ``(B, 8, D)`` view vectors in agent-relative order.
+
+        Returns:
+            ``(logits (B, K + 1), state)``: scores of the K candidates then STOP (``-inf``
+            where masked), and the state after the step.
+        """
+        views = torch.tanh(self.view_proj(panorama))  # (B, 8, V)
+        w = torch.softmax(torch.einsum("bv,bnv->bn", self.view_query(state.h), views), dim=1)
+        visual = torch.einsum("bn,bnv->bv", w, views)
+        h, c = self.decoder(torch.cat([state.prev_action, self.drop(visual)], dim=1), (state.h, state.c))
+        scores = torch.einsum("bh,blh->bl", self.text_query(h), state.context)
+        scores = scores.masked_fill(~state.context_mask, float("-inf"))
+        alpha = torch.softmax(scores, dim=1)
+        ctx = torch.einsum("bl,blh->bh", alpha, state.context)
+        att = torch.tanh(self.attended(self.drop(torch.cat([h, ctx], dim=1))))
+        q = self.bilinear(att)  # (B, D)
+        b = candidates.shape[0]
+        dirs = torch.cat([candidates, self.stop_vector.expand(b, 1, -1)], dim=1)  # (B, K+1, D)
+        logits = torch.einsum("bd,bkd->bk", q, dirs)
+        full_mask = torch.cat([cand_mask, torch.ones((b, 1), dtype=torch.bool)], dim=1)
+        logits = logits.masked_fill(~full_mask, float("-inf"))
+        return logits, DecoderState(h, c, state.prev_action, state.context, state.context_mask)
+
+    def advance(self, state: DecoderState, candidates: torch.Tensor, actions: torch.Tensor) -> DecoderState:
+        """Set the previous-action embedding from the chosen actions (index ``K`` = STOP)."""
+        b, k, _ = candidates.shape
+        b_idx = torch.arange(b)
+        dirs = torch.cat([candidates, self.stop_vector.expand(b, 1, -1)], dim=1)
+        chosen = dirs[b_idx, actions.clamp(0, k)]
+        return DecoderState(state.h, state.c, torch.tanh(self.action_proj(chosen)), state.context, state.context_mask)
