@@ -129,7 +129,8 @@ def test_report_in_chromium(run_dir, driver, tmp_path):
     row.click()
     _wait_map(driver, k)
     canvas = driver.find_element(By.ID, "map")
-    assert int(canvas.get_attribute("width")) == 640 and int(canvas.get_attribute("height")) > 80
+    w, h = int(canvas.get_attribute("width")), int(canvas.get_attribute("height"))
+    assert (w == 640 and h <= 440) or (h == 440 and w <= 640)
     # The canvas holds the scene image and paths: many distinct colours, not a blank area.
     colours = driver.execute_script(
         "const c = document.getElementById('map'); const px = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"

@@ -174,7 +174,6 @@
     let h = header(r) + `<div class="instruction" id="instruction">${esc(d.instruction || "(no instruction)")}</div>`;
     h += `<canvas id="map" width="640" height="320"></canvas>`;
     h += `<div class="legend"><span style="color:#16a34a">- - reference</span>` + runs.map((x, i) => `<span style="color:${x.color}">\u2014 ${esc(x.label)}: ${OUT_LABEL[d.runs[i].outcome]}, ${d.runs[i].n_steps} actions</span>`).join("") + `<span>\u25cf start \u25a0 end \u2605 goal</span></div>`;
-    h += metricsTable(d.runs.map((x) => x.metrics));
     d.runs.forEach((x, i) => {
       if (!x.frames.length) return;
       const what = D.graph_task ? "panoramas (left, front, right, back) at each viewpoint" : "egocentric frames";
@@ -182,6 +181,7 @@
       h += `<div class="frames" data-run="${i}">` + x.frames.map((f) => `<figure class="frame" data-run="${i}" data-pose="${f.pose}" title="step ${f.step}: ${esc(f.action)}"><img alt="step ${f.step}" src="${f.image}"><figcaption>${f.step}: ${esc(f.action)}</figcaption></figure>`).join("") + "</div>";
     });
     if (d.runs.every((x) => !x.frames.length)) h += `<p class="muted">This report was built without frames (--frames 0).</p>`;
+    h += "<h3>Metrics</h3>" + metricsTable(d.runs.map((x) => x.metrics));
     $("detail").innerHTML = h;
     $("detail").querySelectorAll(".frame").forEach((f) => f.addEventListener("click", () => {
       $("detail").querySelectorAll(".frame.selected").forEach((x) => x.classList.remove("selected"));
@@ -203,9 +203,10 @@
     const s = scenes[rows[k].s];
     if (!s || !s.ready) return;
     const [x0, y0, x1, y1] = s.extent;
-    const W = 640;
-    const scale = W / (x1 - x0);
-    const H = Math.max(80, Math.round((y1 - y0) * scale));
+    // 640 px wide, or less for a tall house so that the map fits beside the frames.
+    const scale = Math.min(640 / (x1 - x0), 440 / (y1 - y0));
+    const W = Math.round((x1 - x0) * scale);
+    const H = Math.round((y1 - y0) * scale);
     canvas.width = W;
     canvas.height = H;
     const ctx = canvas.getContext("2d");

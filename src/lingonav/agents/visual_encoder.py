@@ -1,0 +1,470 @@
+"""The shared visual encoder: a small CNN pre-trained by lingonav on rendered views, then frozen.
+
+ImageNet weights cannot be downloaded in lingonav's default setting, so every learned agent
+that reads RGB starts from :class:`RoomObjectCNN`, pre-trained here on views rendered in the
+*training* houses with two targets per view:
+
+* the room type the view looks at (:func:`view_room_types`: the most frequent room type in
+  the middle band of rows of the ``semantic_room`` image, i.e. what the camera faces at eye
+  level; a view through a door names the next room), cross-entropy;
+* which mpcat40 categories are visible (objects with at least ``min_object_pixels`` pixels in
+  ``semantic_object``), multi-label binary cross-entropy.
+
+After :func:`pretrain_visual_encoder` the network is wrapped in :class:`FrozenVisualEncoder`
+(``eval()``, no gradients) and read through :class:`PanoramaFeaturizer`, which renders the
+three RoomNav views (left, front, right at 90 degrees) at a pose and caches their features per
+``(scene, pose bucket)``: the bucket is the scene's grid cell (``scene.resolution``, 0.1 m in
+procedural houses) and the heading rounded to ``heading_bins`` (36 = RoomNav's 10-degree
+turns). Views are rendered at the bucket's centre and heading, so a cached feature does not
+depend on which pose filled the bucket first. ``cache=False`` computes every view on the fly.
+
+Real weights: :class:`TorchvisionEncoder` wraps a torchvision ResNet (``resnet18`` ...) with
+weights from a local file; torchvision is imported only when it is built (it is not a lingonav
+dependency: ``pip install torchvision`` matching your torch). Anything with ``out_dim`` and
+``forward(images (N, 3, H, W) float in [0, 1]) -> (N, out_dim)`` can be passed to
+:class:`FrozenVisualEncoder` the same way.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from os import PathLike
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from lingonav.errors import OptionError
+from lingonav.sim.render import RenderConfig, Renderer
+from lingonav.world.geodesic import traversable_mask
+from lingonav.world.scene import Scene
+from lingonav.world.vocab import MPCAT40, MPCAT40_INDEX, ROOM_TYPE_INDEX, ROOM_TYPES
+
+NUM_ROOM_TYPES = len(ROOM_TYPES)
+NUM_OBJECT_CATEGORIES = len(MPCAT40)
+#: Value of a view whose room type is unknown (it sees nothing of any room).
+NO_ROOM = -1
+
+
+@dataclass
+class VisualEncoderConfig:
+    """Shape of :class:`RoomObjectCNN` and of the views it reads."""
+
+    resolution: int = 32  # square views, pixels
+    channels: tuple[int, ...] = (16, 32, 64)  # one stride-2 3x3 conv (+ a 3x3 conv) per stage
+    feature_dim: int = 64
+    hfov_deg: float = 90.0
+    camera_height: float = 1.25
+
+
+class RoomObjectCNN(nn.Module):
+    """Small CNN: per stage a stride-2 3x3 conv and a 3x3 conv (GroupNorm, ReLU), then a linear
+    layer to ``feature_dim`` features (ReLU), with a room-type head and an object-presence head
+    used only for pre-training.
+
+    Input: ``(N, 3, H, W)`` float RGB in [0, 1] (see :func:`images_to_tensor`).
+    """
+
+    def __init__(self, config: VisualEncoderConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or VisualEncoderConfig()
+        layers: list[nn.Module] = []
+        cin = 3
+        for w in cfg.channels:
+            layers += [
+                nn.Conv2d(cin, w, 3, 2, 1, bias=False), nn.GroupNorm(max(1, w // 8), w), nn.ReLU(),
+                nn.Conv2d(w, w, 3, 1, 1, bias=False), nn.GroupNorm(max(1, w // 8), w), nn.ReLU(),
+            ]  # fmt: skip
+            cin = w
+        self.conv = nn.Sequential(*layers)
+        with torch.no_grad():
+            flat = int(self.conv(torch.zeros(1, 3, cfg.resolution, cfg.resolution)).numel())
+        self.fc = nn.Linear(flat, cfg.feature_dim)
+        self.out_dim = cfg.feature_dim
+        self.room_head = nn.Linear(cfg.feature_dim, NUM_ROOM_TYPES)
+        self.object_head = nn.Linear(cfg.feature_dim, NUM_OBJECT_CATEGORIES)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """``(N, 3, H, W)`` -> ``(N, feature_dim)`` features."""
+        x = (images - 0.5) / 0.25  # centre and scale pixel values
+        return F.relu(self.fc(self.conv(x).flatten(1)))
+
+    def predict(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Room-type logits ``(N, NUM_ROOM_TYPES)`` and object-presence logits ``(N, NUM_OBJECT_CATEGORIES)``."""
+        f = self(images)
+        return self.room_head(f), self.object_head(f)
+
+
+class TorchvisionEncoder(nn.Module):
+    """A torchvision ResNet with user weights as the visual encoder (classifier removed).
+
+    Args:
+        arch: a ``torchvision.models`` constructor name (``"resnet18"``, ``"resnet50"``...).
+        weights_path: a state dict saved with ``torch.save(model.state_dict(), path)``
+            (e.g. the ImageNet weights downloaded elsewhere); ``None`` keeps random weights.
+
+    Images are normalised with the ImageNet mean and standard deviation. torchvision is
+    imported here, so lingonav runs without it; install one built for your torch version.
+    """
+
+    MEAN = (0.485, 0.456, 0.406)
+    STD = (0.229, 0.224, 0.225)
+
+    def __init__(self, arch: str = "resnet18", weights_path: str | PathLike[str] | None = None) -> None:
+        super().__init__()
+        try:
+            import torchvision  # noqa: PLC0415 - optional dependency
+        except ImportError as e:
+            raise OptionError("visual_encoder", "TorchvisionEncoder needs torchvision (pip install torchvision)") from e
+        if not hasattr(torchvision.models, arch):
+            raise OptionError("arch", f"torchvision.models has no {arch!r}")
+        net = getattr(torchvision.models, arch)(weights=None)
+        if weights_path is not None:
+            net.load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
+        self.out_dim = int(net.fc.in_features)
+        net.fc = nn.Identity()
+        self.net = net
+        self.register_buffer("mean", torch.tensor(self.MEAN).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(self.STD).view(1, 3, 1, 1))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.net((images - self.mean) / self.std)
+
+
+def images_to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    """``(N, H, W, 3)`` uint8 -> ``(N, 3, H, W)`` float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def view_room_types(semantic_room: np.ndarray) -> np.ndarray:
+    """The room type each view faces: the most frequent room-type index among the pixels of the
+    middle half of rows (eye level) of ``semantic_room`` ``(..., H, W)``; :data:`NO_ROOM` where
+    no pixel there shows a room. Ties go to the lower index."""
+    sem = np.asarray(semantic_room)
+    h = sem.shape[-2]
+    band = sem[..., h // 4 : h - h // 4, :].reshape(*sem.shape[:-2], -1).astype(np.int64)
+    flat = band.reshape(-1, band.shape[-1])
+    counts = np.zeros((flat.shape[0], NUM_ROOM_TYPES), dtype=np.int64)
+    rows = np.repeat(np.arange(flat.shape[0]), flat.shape[1])
+    vals = flat.reshape(-1)
+    ok = vals >= 0
+    np.add.at(counts, (rows[ok], vals[ok]), 1)
+    out = np.where(counts.max(axis=1) > 0, counts.argmax(axis=1), NO_ROOM)
+    return out.reshape(sem.shape[:-2])
+
+
+def current_room_types(scene: Scene, positions: np.ndarray) -> np.ndarray:
+    """Room-type index of the room containing each ``(x, y)`` (:data:`NO_ROOM` outside every room)."""
+    lut = _room_type_lut(scene)
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    r, c = scene.world_to_cell(p[:, 0], p[:, 1])
+    inside = scene.in_bounds(r, c)
+    rid = np.full(len(p), -1, dtype=np.int64)
+    rid[inside] = scene.room_ids[r[inside], c[inside]]
+    return np.where(rid >= 0, lut[np.maximum(rid, 0)], NO_ROOM)
+
+
+def _room_type_lut(scene: Scene) -> np.ndarray:
+    key = "room_type_lut"
+    if key not in scene.cache:
+        lut = np.full(max((r.id for r in scene.rooms), default=0) + 1, NO_ROOM, dtype=np.int64)
+        for room in scene.rooms:
+            lut[room.id] = ROOM_TYPE_INDEX.get(room.type, ROOM_TYPE_INDEX["other room"])
+        scene.cache[key] = lut
+    return scene.cache[key]
+
+
+def object_presence(scene: Scene, semantic_object: np.ndarray, min_pixels: int) -> np.ndarray:
+    """``(N, NUM_OBJECT_CATEGORIES)`` bool: which mpcat40 categories each view shows with at
+    least ``min_pixels`` pixels (``semantic_object`` is ``(N, H, W)`` object ids)."""
+    cat = np.array([MPCAT40_INDEX.get(o.category, MPCAT40_INDEX["misc"]) for o in scene.objects] or [0], dtype=np.int64)
+    sem = np.asarray(semantic_object).reshape(len(semantic_object), -1).astype(np.int64)
+    out = np.zeros((sem.shape[0], NUM_OBJECT_CATEGORIES), dtype=bool)
+    for i, row in enumerate(sem):
+        ids, counts = np.unique(row[row >= 0], return_counts=True)
+        out[i, cat[ids[counts >= min_pixels]]] = True
+    return out
+
+
+def render_config(config: VisualEncoderConfig, outputs: tuple[str, ...]) -> RenderConfig:
+    """The renderer settings that produce the encoder's input views."""
+    return RenderConfig(
+        width=config.resolution, height=config.resolution, hfov_deg=config.hfov_deg,
+        camera_height=config.camera_height, outputs=outputs,
+    )  # fmt: skip
+
+
+@dataclass
+class ViewSet:
+    """Rendered views with their pre-training targets."""
+
+    rgb: np.ndarray  # (N, H, W, 3) uint8
+    room: np.ndarray  # (N,) room-type index, NO_ROOM when unknown
+    objects: np.ndarray  # (N, NUM_OBJECT_CATEGORIES) bool
+
+
+def render_training_views(
+    scenes: Sequence[Scene],
+    views_per_scene: int,
+    config: VisualEncoderConfig,
+    *,
+    seed: int,
+    agent_radius: float = 0.18,
+    min_object_pixels: int = 4,
+) -> ViewSet:
+    """Views from uniformly random standable poses (headings on a 10-degree grid) of each scene."""
+    rng = np.random.default_rng(seed)
+    rgbs, rooms, objs = [], [], []
+    for scene in scenes:
+        cells = np.argwhere(traversable_mask(scene, agent_radius) & (scene.room_ids >= 0))
+        pick = cells[rng.integers(len(cells), size=views_per_scene)]
+        x, y = scene.cell_to_world(pick[:, 0], pick[:, 1])
+        headings = np.deg2rad(10.0 * rng.integers(36, size=views_per_scene))
+        out = Renderer(scene, render_config(config, ("rgb", "semantic_room", "semantic_object"))).render(
+            np.stack([x, y], axis=1), headings
+        )
+        rgbs.append(out["rgb"])
+        rooms.append(view_room_types(out["semantic_room"]))
+        objs.append(object_presence(scene, out["semantic_object"], min_object_pixels))
+    return ViewSet(np.concatenate(rgbs), np.concatenate(rooms), np.concatenate(objs))
+
+
+@dataclass
+class PretrainConfig:
+    """Hyperparameters of :func:`pretrain_visual_encoder`."""
+
+    encoder: VisualEncoderConfig = field(default_factory=VisualEncoderConfig)
+    views_per_scene: int = 400
+    epochs: int = 8
+    batch_size: int = 128
+    lr: float = 2e-3
+    object_weight: float = 1.0  # weight of the object-presence loss beside the room-type loss
+    min_object_pixels: int = 4
+    val_fraction: float = 0.1
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class PretrainLog:
+    """One epoch of pre-training."""
+
+    epoch: int
+    train_loss: float
+    train_room_accuracy: float
+    val_room_accuracy: float
+    val_object_f1: float
+    seconds: float
+
+
+@dataclass
+class PretrainResult:
+    """The pre-trained, frozen encoder and its training log."""
+
+    encoder: FrozenVisualEncoder
+    log: list[PretrainLog]
+    views: int
+
+
+def _room_object_loss(
+    net: RoomObjectCNN, images: torch.Tensor, room: torch.Tensor, objects: torch.Tensor, object_weight: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    room_logits, obj_logits = net.predict(images)
+    room_loss = F.cross_entropy(room_logits, room, ignore_index=NO_ROOM)
+    obj_loss = F.binary_cross_entropy_with_logits(obj_logits, objects)
+    return room_loss + object_weight * obj_loss, room_logits
+
+
+def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | None = None) -> PretrainResult:
+    """Pre-train :class:`RoomObjectCNN` on views of ``scenes`` (the training houses) and freeze it.
+
+    Loss per batch: ``CE(room type) + object_weight * BCE(object presence)`` (views of no room
+    are left out of the CE). Adam, ``epochs`` passes; the last ``val_fraction`` of the shuffled
+    views is held out for the logged accuracy and object F1.
+    """
+    cfg = config or PretrainConfig()
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    views = render_training_views(
+        scenes, cfg.views_per_scene, cfg.encoder, seed=cfg.seed, min_object_pixels=cfg.min_object_pixels
+    )
+    n = len(views.room)
+    order = np.random.default_rng(cfg.seed).permutation(n)
+    n_val = int(round(cfg.val_fraction * n))
+    val_idx, train_idx = order[:n_val], order[n_val:]
+    images = images_to_tensor(views.rgb)
+    room = torch.from_numpy(views.room)
+    objects = torch.from_numpy(views.objects.astype(np.float32))
+    net = RoomObjectCNN(cfg.encoder)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    log: list[PretrainLog] = []
+    for epoch in range(cfg.epochs):
+        t0 = time.perf_counter()
+        net.train()
+        perm = torch.from_numpy(train_idx)[torch.randperm(len(train_idx), generator=gen)]
+        total, correct, counted, batches = 0.0, 0, 0, 0
+        for k in range(0, len(perm), cfg.batch_size):
+            idx = perm[k : k + cfg.batch_size]
+            loss, logits = _room_object_loss(net, images[idx], room[idx], objects[idx], cfg.object_weight)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            known = room[idx] != NO_ROOM
+            correct += int((logits.argmax(1)[known] == room[idx][known]).sum())
+            counted += int(known.sum())
+            total += float(loss)
+            batches += 1
+        val_acc, val_f1 = _evaluate_views(net, images[val_idx], room[val_idx], objects[val_idx]) if n_val else (math.nan, math.nan)
+        log.append(PretrainLog(epoch, total / max(batches, 1), correct / max(counted, 1), val_acc, val_f1, time.perf_counter() - t0))
+    return PretrainResult(FrozenVisualEncoder(net), log, n)
+
+
+@torch.no_grad()
+def _evaluate_views(net: RoomObjectCNN, images: torch.Tensor, room: torch.Tensor, objects: torch.Tensor) -> tuple[float, float]:
+    net.eval()
+    room_logits, obj_logits = net.predict(images)
+    known = room != NO_ROOM
+    acc = float((room_logits.argmax(1)[known] == room[known]).float().mean()) if known.any() else math.nan
+    pred = obj_logits > 0
+    truth = objects > 0.5
+    tp = float((pred & truth).sum())
+    f1 = 2 * tp / max(float(pred.sum() + truth.sum()), 1.0)
+    return acc, f1
+
+
+class FrozenVisualEncoder:
+    """An encoder in evaluation mode with its parameters frozen: numpy images in, features out."""
+
+    def __init__(self, module: nn.Module, batch_size: int = 512) -> None:
+        self.module = module.eval()
+        for p in self.module.parameters():
+            p.requires_grad_(False)
+        self.out_dim = int(module.out_dim)  # type: ignore[arg-type]
+        self.batch_size = batch_size
+
+    @torch.no_grad()
+    def encode(self, rgb: np.ndarray) -> np.ndarray:
+        """``(..., H, W, 3)`` uint8 -> ``(..., out_dim)`` float32 features."""
+        arr = np.asarray(rgb)
+        flat = arr.reshape(-1, *arr.shape[-3:])
+        out = np.empty((len(flat), self.out_dim), dtype=np.float32)
+        for k in range(0, len(flat), self.batch_size):
+            out[k : k + self.batch_size] = self.module(images_to_tensor(flat[k : k + self.batch_size])).numpy()
+        return out.reshape(*arr.shape[:-3], self.out_dim)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.module.state_dict()
+
+
+@dataclass
+class PanoramaObservation:
+    """What :meth:`PanoramaFeaturizer.observe` returns for B poses."""
+
+    features: np.ndarray  # (B, 3, D) float32: left, front, right
+    view_rooms: np.ndarray  # (B, 3) room type each view faces (semantic labels, training only)
+    current_room: np.ndarray  # (B,) room type the agent stands in (semantic label, training only)
+
+
+class PanoramaFeaturizer:
+    """Features of the three RoomNav views (left, front, right at 90 degrees) at any pose.
+
+    ``observe(scene, positions, headings)`` renders the views with ``Renderer.render_panorama(...,
+    n_views=3)`` and encodes them; with ``cache=True`` the result is kept per ``(scene id, grid
+    cell, heading bin)`` (see the module docstring) and reused. The semantic labels (room type
+    faced by each view, current room type) come with every observation; models may use them
+    as training targets only.
+    """
+
+    VIEWS = 3
+
+    def __init__(
+        self,
+        encoder: FrozenVisualEncoder,
+        config: VisualEncoderConfig | None = None,
+        *,
+        heading_bins: int = 36,
+        cache: bool = True,
+    ) -> None:
+        self.encoder = encoder
+        self.config = config or VisualEncoderConfig()
+        self.heading_bins = int(heading_bins)
+        self.cache_enabled = cache
+        self._renderers: dict[str, Renderer] = {}
+        self._index: dict[tuple[str, int, int, int], int] = {}
+        self._features: list[np.ndarray] = []
+        self._rooms: list[np.ndarray] = []
+        self.hits = 0
+        self.misses = 0
+
+    @property
+    def dim(self) -> int:
+        return self.encoder.out_dim
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def _renderer(self, scene: Scene) -> Renderer:
+        if scene.id not in self._renderers:
+            self._renderers[scene.id] = Renderer(scene, render_config(self.config, ("rgb", "semantic_room")))
+        return self._renderers[scene.id]
+
+    def _bucket(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r, c = scene.world_to_cell(positions[:, 0], positions[:, 1])
+        step = 2.0 * math.pi / self.heading_bins
+        hb = np.mod(np.round(np.asarray(headings, dtype=float) / step).astype(np.int64), self.heading_bins)
+        return r, c, hb
+
+    def _compute(self, scene: Scene, r: np.ndarray, c: np.ndarray, hb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, y = scene.cell_to_world(r, c)
+        heads = hb * (2.0 * math.pi / self.heading_bins)
+        out = self._renderer(scene).render_panorama(np.stack([x, y], axis=1), heads, self.VIEWS)
+        return self.encoder.encode(out["rgb"]), view_room_types(out["semantic_room"])
+
+    def observe(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> PanoramaObservation:
+        """Features and semantic labels of the panoramas at ``positions`` ``(B, 2)``, ``headings`` ``(B,)``."""
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        r, c, hb = self._bucket(scene, pos, headings)
+        current = current_room_types(scene, np.stack(scene.cell_to_world(r, c), axis=1))
+        if not self.cache_enabled:
+            feats, rooms = self._compute(scene, r, c, hb)
+            self.misses += len(pos)
+            return PanoramaObservation(feats, rooms, current)
+        keys = [(scene.id, int(a), int(b), int(h)) for a, b, h in zip(r, c, hb)]
+        missing = sorted({k for k in keys if k not in self._index})
+        if missing:
+            arr = np.array([k[1:] for k in missing], dtype=np.int64)
+            feats, rooms = self._compute(scene, arr[:, 0], arr[:, 1], arr[:, 2])
+            for k, f, rm in zip(missing, feats, rooms):
+                self._index[k] = len(self._features)
+                self._features.append(f)
+                self._rooms.append(rm)
+        self.misses += len(missing)
+        self.hits += len(keys) - len(missing)
+        rows = [self._index[k] for k in keys]
+        return PanoramaObservation(
+            np.stack([self._features[i] for i in rows]).astype(np.float32, copy=False),
+            np.stack([self._rooms[i] for i in rows]),
+            current,
+        )
+
+    def observe_many(
+        self, scenes: Mapping[str, Scene], scene_ids: Sequence[str], positions: np.ndarray, headings: np.ndarray
+    ) -> PanoramaObservation:
+        """:meth:`observe` for poses in several scenes (``scene_ids[i]`` is pose i's scene)."""
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        hd = np.asarray(headings, dtype=float).reshape(-1)
+        feats = np.zeros((len(pos), self.VIEWS, self.dim), dtype=np.float32)
+        rooms = np.full((len(pos), self.VIEWS), NO_ROOM, dtype=np.int64)
+        current = np.full(len(pos), NO_ROOM, dtype=np.int64)
+        ids = np.asarray(scene_ids, dtype=object)
+        for sid in sorted(set(scene_ids)):
+            idx = np.flatnonzero(ids == sid)
+            o = self.observe(scenes[sid], pos[idx], hd[idx])
+            feats[idx], rooms[idx], current[idx] = o.features, o.view_rooms, o.current_room
+        return PanoramaObservation(feats, rooms, current)

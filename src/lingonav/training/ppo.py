@@ -1,0 +1,289 @@
+"""Recurrent PPO for PointNav from depth + GPS+compass, CleanRL style.
+
+One file, top to bottom: hyperparameters in :class:`PPOConfig`; :func:`train_ppo` collects
+``rollout_steps`` steps from ``num_envs`` episodes on a
+:class:`~lingonav.tasks.batch.GridTaskBatch` (a finished slot loads its next training
+episode at once, so the LSTM state is zeroed at episode starts), computes generalised
+advantage estimates (Schulman et al. 2016, ``gae_lambda``), and optimises the clipped
+surrogate objective (Schulman et al. 2017, ``clip_coef``) plus value loss and entropy bonus
+for ``update_epochs`` epochs over minibatches of whole environments (so each minibatch
+replays its sequences through the LSTM from the state the rollout started with, as
+CleanRL's ``ppo_atari_lstm.py``). The reward is the task's (:mod:`lingonav.tasks.rewards`:
+geodesic progress, slack, collision, success bonus 2.5). An episode cut at
+``max_episode_steps`` is treated as terminal (no bootstrap), a small bias accepted for
+simplicity.
+
+Why our own and not Stable-Baselines3 / sb3-contrib ``RecurrentPPO``: the batch is already
+vectorised in one process, so stepping it directly avoids the Gymnasium wrapper and dict
+observation copies on every step; the policy shares its image encoder with the behaviour
+cloning model (same inputs, same preprocessing), which sb3's feature-extractor API makes
+awkward for recurrent policies; and on 2 CPU cores a 300-line loop we can read and seed end
+to end is easier to trust than a framework configured through callbacks. The benchmark
+records our loop's steps per second so the choice can be revisited by measurement.
+
+Logged per update (``log.csv``): ``update, env_steps, fps, episodes, success, spl,
+episode_return, episode_length, policy_loss, value_loss, entropy, approx_kl, clip_fraction,
+learning_rate`` (episode statistics are means over the episodes finished in that update).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
+from lingonav.tasks.batch import GridTaskBatch, VisualConfig
+from lingonav.tasks.episode import Episode
+from lingonav.tasks.pointnav import PointNavConfig
+from lingonav.world.scene import Scene
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyperparameters (CPU-sized defaults)."""
+
+    policy: ActorCriticConfig = field(default_factory=ActorCriticConfig)
+    total_steps: int = 300_000
+    num_envs: int = 16
+    rollout_steps: int = 64
+    update_epochs: int = 4
+    minibatches: int = 4  # split over environments
+    learning_rate: float = 2.5e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    max_episode_steps: int = 300
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class PPOLog:
+    """One row of ``log.csv`` (see the module docstring)."""
+
+    update: int
+    env_steps: int
+    fps: float
+    episodes: int
+    success: float
+    spl: float
+    episode_return: float
+    episode_length: float
+    policy_loss: float
+    value_loss: float
+    entropy: float
+    approx_kl: float
+    clip_fraction: float
+    learning_rate: float
+
+
+@dataclass
+class PPOResult:
+    """The trained network, its log and the wall time."""
+
+    model: RecurrentActorCritic
+    history: list[PPOLog]
+    seconds: float
+
+
+def train_ppo(
+    episodes: Sequence[Episode],
+    scenes: Mapping[str, Scene],
+    config: PPOConfig | None = None,
+    out_dir: str | Path | None = None,
+    *,
+    log: Callable[[PPOLog], None] | None = None,
+) -> PPOResult:
+    """Train a :class:`RecurrentActorCritic` on PointNav ``episodes`` (drawn uniformly with replacement)."""
+    cfg = config or PPOConfig()
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    n, t_len = cfg.num_envs, cfg.rollout_steps
+    if n % cfg.minibatches:
+        raise ValueError(f"num_envs ({n}) must be divisible by minibatches ({cfg.minibatches})")
+    inputs = cfg.policy.inputs
+    visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
+    batch = GridTaskBatch("pointnav", scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps), visual=visual, seed=cfg.seed)
+    model = RecurrentActorCritic(cfg.policy)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+
+    def new_episode(slot: int) -> None:
+        batch.load(slot, episodes[int(rng.integers(len(episodes)))])
+
+    for s in range(n):
+        new_episode(s)
+    start_token = cfg.policy.num_actions
+    obs = prepare_observations(batch.observe(), inputs)
+    prev_action = torch.full((n,), start_token, dtype=torch.int64)
+    starts = torch.ones(n)
+    state = model.initial_state(n)
+
+    img_shape = obs["image"].shape[1:]
+    b_image = torch.zeros((t_len, n, *img_shape))
+    b_goal = torch.zeros((t_len, n, 3))
+    b_prev = torch.zeros((t_len, n), dtype=torch.int64)
+    b_starts = torch.zeros((t_len, n))
+    b_actions = torch.zeros((t_len, n), dtype=torch.int64)
+    b_logp = torch.zeros((t_len, n))
+    b_rewards = torch.zeros((t_len, n))
+    b_values = torch.zeros((t_len, n))
+
+    num_updates = max(1, cfg.total_steps // (n * t_len))
+    history: list[PPOLog] = []
+    t_start = time.perf_counter()
+    env_steps = 0
+    for update in range(1, num_updates + 1):
+        lr = cfg.learning_rate * (1.0 - (update - 1.0) / num_updates) if cfg.anneal_lr else cfg.learning_rate
+        for g in optimizer.param_groups:
+            g["lr"] = lr
+        init_state = (state[0].clone(), state[1].clone())
+        finished: list[dict[str, float]] = []
+
+        # --- rollout ---------------------------------------------------------------
+        for t in range(t_len):
+            b_image[t], b_goal[t], b_prev[t], b_starts[t] = obs["image"], obs["goal"], prev_action, starts
+            with torch.no_grad():
+                action, logp, _, value, state = model.act(obs["image"], obs["goal"], prev_action, state, starts)
+            b_actions[t], b_logp[t], b_values[t] = action, logp, value
+            rewards, ended, _ = batch.step(action.numpy())
+            b_rewards[t] = torch.as_tensor(rewards, dtype=torch.float32)
+            env_steps += n
+            for s in np.flatnonzero(ended):
+                m = batch.result(int(s))["metrics"]
+                finished.append({k: float(m[k]) for k in ("success", "spl", "return", "steps")})
+                new_episode(int(s))
+            starts = torch.as_tensor(ended, dtype=torch.float32)
+            prev_action = torch.where(starts.bool(), torch.full_like(action, start_token), action)
+            obs = prepare_observations(batch.observe(), inputs)
+
+        # --- advantages (GAE) ----------------------------------------------------------
+        with torch.no_grad():
+            _, _, _, next_value, _ = model.act(obs["image"], obs["goal"], prev_action, state, starts)
+            advantages = torch.zeros_like(b_rewards)
+            last = torch.zeros(n)
+            for t in reversed(range(t_len)):
+                # starts[t + 1] == 1 means step t ended its episode: no bootstrap across it.
+                next_start = starts if t == t_len - 1 else b_starts[t + 1]
+                next_v = next_value if t == t_len - 1 else b_values[t + 1]
+                nonterminal = 1.0 - next_start
+                delta = b_rewards[t] + cfg.gamma * next_v * nonterminal - b_values[t]
+                last = delta + cfg.gamma * cfg.gae_lambda * nonterminal * last
+                advantages[t] = last
+            returns = advantages + b_values
+
+        # --- optimise the clipped objective ----------------------------------------------
+        env_ids = np.arange(n)
+        per_mb = n // cfg.minibatches
+        clip_fracs, kls = [], []
+        pg_loss = v_loss = ent = torch.tensor(0.0)
+        for _ in range(cfg.update_epochs):
+            rng.shuffle(env_ids)
+            for k in range(0, n, per_mb):
+                mb = torch.as_tensor(env_ids[k : k + per_mb])
+                mb_state = (init_state[0][:, mb], init_state[1][:, mb])
+                _, new_logp, entropy, new_value, _ = model.act(
+                    b_image[:, mb].reshape(-1, *img_shape), b_goal[:, mb].reshape(-1, 3), b_prev[:, mb].reshape(-1),
+                    mb_state, b_starts[:, mb].reshape(-1), action=b_actions[:, mb].reshape(-1),
+                )
+                log_ratio = new_logp - b_logp[:, mb].reshape(-1)
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    kls.append(float(((ratio - 1) - log_ratio).mean()))
+                    clip_fracs.append(float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean()))
+                adv = advantages[:, mb].reshape(-1)
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                v_loss = 0.5 * ((new_value - returns[:, mb].reshape(-1)) ** 2).mean()
+                ent = entropy.mean()
+                loss = pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                optimizer.step()
+
+        elapsed = time.perf_counter() - t_start
+
+        def mean(key: str) -> float:
+            return float(np.mean([f[key] for f in finished])) if finished else float("nan")
+
+        row = PPOLog(
+            update, env_steps, env_steps / elapsed, len(finished), mean("success"), mean("spl"), mean("return"),
+            mean("steps"), float(pg_loss), float(v_loss), float(ent), float(np.mean(kls)), float(np.mean(clip_fracs)), lr,
+        )
+        history.append(row)
+        if log is not None:
+            log(row)
+        if out is not None and (update % 10 == 0 or update == num_updates):
+            _write_log(out / "log.csv", history)
+            torch.save({"config": asdict(cfg), "state_dict": model.state_dict(), "update": update}, out / "checkpoint.pt")
+    return PPOResult(model, history, time.perf_counter() - t_start)
+
+
+def _write_log(path: Path, rows: Sequence[PPOLog]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0])))
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
+
+
+class PPOAgent:
+    """A trained :class:`RecurrentActorCritic` through the Agent protocol (greedy by default)."""
+
+    def __init__(self, model: RecurrentActorCritic, *, deterministic: bool = True, seed: int = 0, name: str = "ppo") -> None:
+        self.model = model
+        self.deterministic = deterministic
+        self.name = name
+        self.state: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.prev: torch.Tensor | None = None
+        self.starts: torch.Tensor | None = None
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def _ensure(self, n: int) -> None:
+        if self.state is None or self.state[0].shape[1] != n:
+            self.state = self.model.initial_state(n)
+            self.prev = torch.full((n,), self.model.config.num_actions, dtype=torch.int64)
+            self.starts = torch.ones(n)
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
+        if self.state is None:
+            return  # sized on the first act(); every slot starts fresh then
+        for s in slots:
+            self.prev[int(s)] = self.model.config.num_actions  # type: ignore[index]
+            self.starts[int(s)] = 1.0  # type: ignore[index]
+
+    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
+        self._ensure(batch.num_slots)
+        assert self.state is not None and self.prev is not None and self.starts is not None
+        x = prepare_observations(observations, self.model.config.inputs)
+        with torch.no_grad():
+            hid, new_state = self.model.features(x["image"], x["goal"], self.prev, self.state, self.starts)
+            logits = self.model.actor(hid)
+            if self.deterministic:
+                action = logits.argmax(-1)
+            else:
+                action = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen)[:, 0]
+        live = torch.as_tensor(~np.asarray(batch.done, dtype=bool))
+        self.state = (
+            torch.where(live[None, :, None], new_state[0], self.state[0]),
+            torch.where(live[None, :, None], new_state[1], self.state[1]),
+        )
+        self.prev = torch.where(live, action, self.prev)
+        self.starts = torch.where(live, torch.zeros_like(self.starts), self.starts)
+        return action.numpy().astype(np.int64)
