@@ -4,7 +4,8 @@ Builds a small dataset of procedural houses (PointNav, RoomNav and ObjectNav epi
 runs the expert and the random agent on the unseen-house split of each task, prints one
 metrics table with 95% bootstrap intervals, and writes a report folder: the dataset, one run
 directory per (task, agent) with its trajectory log, ``summary.json`` and top-down maps of a
-few episodes with the agent's path against the reference.
+few episodes with the agent's path against the reference, and one HTML report per task
+comparing the two agents episode by episode.
 """
 
 from __future__ import annotations
@@ -100,7 +101,15 @@ def run_demo(out: str, houses: int = 20, episodes: int = 15, seed: int = 0, maps
                 )
     console.print(metrics_table(summaries, title="lingonav demo: val_unseen houses"))
     (root / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
-    console.print(f"report: {root}/summary.json, {root}/runs/<task>_<agent>/ (metrics.json, episodes.csv, maps/*.png)")
+    from lingonav.report import ReportOptions, build_report
+
+    pages = []
+    for task in DEMO_TASKS:
+        page = root / f"report_{task}.html"
+        build_report([root / "runs" / f"{task}_{a}" for a in DEMO_AGENTS], page, ReportOptions(details=20))
+        pages.append(page.name)
+    console.print(f"report: open {root}/{pages[0]} (also {', '.join(pages[1:])}); "
+                  f"runs in {root}/runs/<task>_<agent>/ (metrics.json, episodes.csv, maps/*.png)")
     return summaries
 
 

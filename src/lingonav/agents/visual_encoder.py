@@ -56,14 +56,16 @@ class VisualEncoderConfig:
     """Shape of :class:`RoomObjectCNN` and of the views it reads."""
 
     resolution: int = 32  # square views, pixels
-    channels: tuple[int, ...] = (16, 32, 64)  # one stride-2 3x3 conv (+ a 3x3 conv) per stage
+    channels: tuple[int, ...] = (16, 32, 64)  # one stage per entry, each halving the resolution
+    convs_per_stage: int = 1  # a stride-2 3x3 conv, then convs_per_stage - 1 more 3x3 convs
     feature_dim: int = 64
     hfov_deg: float = 90.0
     camera_height: float = 1.25
 
 
 class RoomObjectCNN(nn.Module):
-    """Small CNN: per stage a stride-2 3x3 conv and a 3x3 conv (GroupNorm, ReLU), then a linear
+    """Small CNN: per stage a stride-2 3x3 conv and ``convs_per_stage - 1`` 3x3 convs (each with
+    GroupNorm and ReLU), then a linear
     layer to ``feature_dim`` features (ReLU), with a room-type head and an object-presence head
     used only for pre-training.
 
@@ -76,11 +78,9 @@ class RoomObjectCNN(nn.Module):
         layers: list[nn.Module] = []
         cin = 3
         for w in cfg.channels:
-            layers += [
-                nn.Conv2d(cin, w, 3, 2, 1, bias=False), nn.GroupNorm(max(1, w // 8), w), nn.ReLU(),
-                nn.Conv2d(w, w, 3, 1, 1, bias=False), nn.GroupNorm(max(1, w // 8), w), nn.ReLU(),
-            ]  # fmt: skip
-            cin = w
+            for k in range(max(1, cfg.convs_per_stage)):
+                layers += [nn.Conv2d(cin, w, 3, 2 if k == 0 else 1, 1, bias=False), nn.GroupNorm(max(1, w // 8), w), nn.ReLU()]
+                cin = w
         self.conv = nn.Sequential(*layers)
         with torch.no_grad():
             flat = int(self.conv(torch.zeros(1, 3, cfg.resolution, cfg.resolution)).numel())
@@ -318,7 +318,7 @@ def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | No
             known = room[idx] != NO_ROOM
             correct += int((logits.argmax(1)[known] == room[idx][known]).sum())
             counted += int(known.sum())
-            total += float(loss)
+            total += loss.item()
             batches += 1
         val_acc, val_f1 = _evaluate_views(net, images[val_idx], room[val_idx], objects[val_idx]) if n_val else (math.nan, math.nan)
         log.append(PretrainLog(epoch, total / max(batches, 1), correct / max(counted, 1), val_acc, val_f1, time.perf_counter() - t0))

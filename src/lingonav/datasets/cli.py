@@ -30,6 +30,14 @@ def _generate(args: argparse.Namespace) -> int:
     for task, counts in manifest["episodes"].items():
         table.add_row(task, *[str(v) for v in counts.values()])
     make_console().print(table)
+    if manifest.get("instructions"):
+        lang = Table(title="Instructions (tokens)")
+        for c in ("task", "instructions", "distinct", "vocabulary", "mean length", "min", "max"):
+            lang.add_column(c, justify="right" if c != "task" else "left")
+        for task, st in manifest["instructions"].items():
+            lang.add_row(task, str(st["instructions"]), str(st["distinct"]), str(st["vocabulary"]),
+                         f"{st['mean_length']:.1f}", str(st["min_length"]), str(st["max_length"]))
+        make_console().print(lang)
     return 0
 
 

@@ -178,6 +178,13 @@ def generate_dataset(
         for split in SPLITS:
             write_episodes(root / task / f"{split}.jsonl.gz", per_split[task][split])
             counts[task][split] = len(per_split[task][split])
+    from lingonav.language.speaker import instruction_stats
+
+    language = {
+        task: instruction_stats([e.instruction for s in SPLITS for e in per_split[task][s]])  # type: ignore[attr-defined]
+        for task in spec.tasks
+        if task in ("vln", "objectnav")
+    }
     manifest = {
         "format": "lingonav.dataset",
         "version": 1,
@@ -189,6 +196,7 @@ def generate_dataset(
         "house_options": spec.house_options,
         "scenes": {s: scene_ids[s] for s in SPLITS},
         "episodes": counts,
+        "instructions": language,
     }
     (root / "dataset.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest

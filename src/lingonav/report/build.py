@@ -167,7 +167,8 @@ class Report:
         """Per difficulty level: one summary per run (as :meth:`summaries`)."""
         from lingonav.evaluation.runner import summarize_results
 
-        levels = sorted({str(rec.get("difficulty") or "") for rec in self.alignment.records[0]} - {""})
+        rank = {"easy": 0, "medium": 1, "hard": 2}
+        levels = sorted({str(rec.get("difficulty") or "") for rec in self.alignment.records[0]} - {""}, key=lambda v: (rank.get(v, 3), v))
         out: dict[str, list[dict[str, dict[str, float]]]] = {}
         for level in levels:
             row = []

@@ -204,6 +204,8 @@ def export_dataset(
     Habitat files; RoomNav has no real-world format and is counted as not exported.
     ``features=None`` writes no feature file. Returns the manifest (also ``out/export.json``).
     """
+    if feature_format not in ("tsv", "hdf5"):
+        raise OptionError("feature_format", f"unknown {feature_format!r}; use 'tsv' or 'hdf5'")
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     scan_of = {sid: export_scan_id(sid) for sid in sorted(scenes)}
@@ -261,10 +263,8 @@ def export_dataset(
         feature_file = f"img_features/{feature_name}.{suffix}"
         if feature_format == "tsv":
             write_tsv(root / feature_file, feature_rows)
-        elif feature_format == "hdf5":
-            write_hdf5(root / feature_file, feature_rows)
         else:
-            raise OptionError("feature_format", f"unknown {feature_format!r}; use 'tsv' or 'hdf5'")
+            write_hdf5(root / feature_file, feature_rows)
     manifest = {
         "format": "lingonav.export",
         "version": 1,

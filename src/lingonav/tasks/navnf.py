@@ -1,0 +1,486 @@
+"""NAV-NF: object instructions that may name an object that is not there.
+
+Episodes come in *pairs* built from one ObjectNav (REVERIE-like) episode
+(:func:`lingonav.tasks.vln.sample_objectnav_episodes`):
+
+* the **feasible** episode is the ObjectNav episode itself (optionally with a spatial
+  landmark added to its instruction: "... and open the fridge next to the stove");
+* the **infeasible** twin has the same start, route and room, but its instruction names an
+  object that is not in the target room, made by a rewriter and checked by the verifier
+  (:mod:`lingonav.language.rewriter`, :mod:`lingonav.language.verifier`). Its correct
+  answer is NOT_FOUND after searching the room.
+
+Every episode stores:
+
+* ``reach_path``: the reference path cut at its first viewpoint inside the target room;
+* ``explore_path``: the search an ideal agent walks from the end of the reach path
+  (:mod:`lingonav.experts.exploration`): with a landmark, the exact shortest tour over the
+  room's viewpoints that see the landmark object; without one, the greedy coverage explorer
+  over the room's viewpoints;
+* ``room_objects``: indices (into ``scene.objects``) of the target room's objects, the set
+  coverage is measured on, and ``explore_coverage``, the fraction of them within 3 m of the
+  explore path (pairs below ``min_coverage``, 85%, are dropped and counted, and so are pairs
+  whose explore path has length 0: a room seen whole from its doorway has nothing to search);
+* ``has_landmark`` / ``landmark_object``.
+
+The infeasible episode's ``path`` is reach + explore (what the expert walks before
+answering NOT_FOUND), its ``goal_nodes`` are empty and ``target_object`` is -1. Splits:
+``train`` and ``val_seen`` share houses (different episodes), ``val_unseen`` houses are
+never trained on.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from lingonav.errors import FormatError, OptionError
+from lingonav.evaluation.navnf_metrics import EpisodeTerms, episode_terms
+from lingonav.experts.exploration import MAX_HELD_KARP, coverage, expand_tour, greedy_coverage_path, shortest_tour
+from lingonav.language.lexicon import object_phrase
+from lingonav.language.rewriter import OfflineRewriter, RewriteError, Rewriter
+from lingonav.language.verifier import Verifier, make_infeasible_instruction, room_object_indices
+from lingonav.sim.graph_sim import GraphSim
+from lingonav.tasks.batch import GraphTaskBatch
+from lingonav.tasks.episode import EPISODE_TYPES, Episode, ObjectNavEpisode
+from lingonav.tasks.vln import GraphTaskConfig, sample_objectnav_episodes
+from lingonav.world.scene import Scene
+from lingonav.world.visibility import object_visibility
+
+NAVNF_SPLITS = ("train", "val_seen", "val_unseen")
+#: Categories that make poor spatial landmarks (hung on walls or ceilings, or too small).
+NOT_LANDMARK_CATEGORIES = frozenset({"picture", "lighting", "curtain", "mirror", "board_panel", "objects", "towel", "cushion"})
+LANDMARK_TEMPLATES = ("next to the {o}", "by the {o}", "near the {o}")
+
+
+@dataclass
+class NavNFEpisode(ObjectNavEpisode):
+    """A NAV-NF episode (see the module docstring); ``feasible`` says whether the object exists."""
+
+    feasible: bool = True
+    pair_id: str = ""
+    original_object: str = ""
+    reach_path: list[str] = field(default_factory=list)
+    explore_path: list[str] = field(default_factory=list)
+    reach_length: float = 0.0
+    explore_length: float = 0.0
+    room_objects: list[int] = field(default_factory=list)
+    room_nodes: list[str] = field(default_factory=list)
+    explore_coverage: float = 0.0
+    has_landmark: bool = False
+    landmark_object: int = -1
+    rewrite_attempts: int = 0
+    task: ClassVar[str] = "navnf"
+
+
+EPISODE_TYPES.setdefault(NavNFEpisode.task, NavNFEpisode)
+
+
+@dataclass
+class NavNFConfig:
+    """How NAV-NF episodes are built."""
+
+    graph: GraphTaskConfig = field(default_factory=lambda: GraphTaskConfig(max_steps=40))
+    landmark_rate: float = 0.5
+    landmark_radius: float = 2.0  # metres between the target's and the landmark's footprints
+    min_coverage: float = 0.85
+    #: Pairs whose explore path is shorter are dropped: a room seen whole from its first
+    #: viewpoint leaves nothing to search, and with l_explore = 0 the R&F SPL term is 0 for
+    #: any step taken inside the room.
+    min_explore_length: float = 1e-6
+    max_rewrite_attempts: int = 5
+
+
+@dataclass
+class BuildStats:
+    """Counts of the NAV-NF pipeline (every field is a count)."""
+
+    sampled: int = 0  # ObjectNav episodes drawn
+    pairs: int = 0  # pairs kept
+    no_room_entry: int = 0  # reference path never enters the target room (dropped)
+    low_coverage: int = 0  # exploration coverage below min_coverage (dropped)
+    trivial_explore: int = 0  # explore path shorter than min_explore_length (dropped)
+    rewrite_failed: int = 0  # no verified rewrite within the attempts (dropped)
+    rewrite_attempts: int = 0
+    verifier_rejections: int = 0  # rewrites whose object the verifier found in the room
+    landmark_pairs: int = 0
+    tsp_tours: int = 0
+    greedy_paths: int = 0
+
+    def add(self, other: BuildStats) -> None:
+        for k, v in asdict(other).items():
+            setattr(self, k, getattr(self, k) + v)
+
+
+def _footprint_gap(a: Any, b: Any) -> float:
+    """Distance between two objects' axis-aligned footprints (0 when they overlap)."""
+    dx = max(0.0, abs(a.position[0] - b.position[0]) - (a.size[0] + b.size[0]) / 2)
+    dy = max(0.0, abs(a.position[1] - b.position[1]) - (a.size[1] + b.size[1]) / 2)
+    return float(np.hypot(dx, dy))
+
+
+def pick_landmark(scene: Scene, target_index: int, rng: np.random.Generator, radius: float = 2.0) -> int | None:
+    """Index of an object near the target, in its room, seen from a room viewpoint, of another name; or None."""
+    from lingonav.world.priors import OBJECTS
+
+    visible, _ = object_visibility(scene)
+    target = scene.objects[target_index]
+    g = scene.navgraph
+    assert g is not None
+    in_room = g.node_rooms == target.room
+    names_in_room = [scene.objects[k].name for k in room_object_indices(scene, target.room)]
+    cands = []
+    for k in room_object_indices(scene, target.room):
+        o = scene.objects[k]
+        cat = OBJECTS[o.name].category if o.name in OBJECTS else o.category
+        if k == target_index or o.name == target.name or cat in NOT_LANDMARK_CATEGORIES:
+            continue
+        if names_in_room.count(o.name) != 1:  # "the sofa" must be one object
+            continue
+        if _footprint_gap(o, target) <= radius and visible[in_room, k].any():
+            cands.append(k)
+    return int(cands[int(rng.integers(len(cands)))]) if cands else None
+
+
+def add_landmark(instruction: str, name: str, rng: np.random.Generator) -> str:
+    """The instruction with "next to the <landmark>" (or a variant) appended to its goal."""
+    phrase = LANDMARK_TEMPLATES[int(rng.integers(len(LANDMARK_TEMPLATES)))].format(o=object_phrase(name, rng))
+    body = instruction.rstrip()
+    end = "." if body.endswith(".") else ""
+    return f"{body[:-1] if end else body} {phrase}{end}"
+
+
+def reach_path(scene: Scene, path: Sequence[str], room: int) -> list[str] | None:
+    """``path`` cut at its first viewpoint inside ``room`` (None if it never enters)."""
+    g = scene.navgraph
+    assert g is not None
+    for k, n in enumerate(path):
+        if int(g.node_rooms[g.index(n)]) == room:
+            return list(path[: k + 1])
+    return None
+
+
+def exploration_path(scene: Scene, start: int, room: int, landmark: int | None) -> tuple[list[int], str]:
+    """The explore walk (node indices, from ``start``) and how it was made (``"tsp"`` or ``"greedy"``)."""
+    g = scene.navgraph
+    assert g is not None
+    visible, _ = object_visibility(scene)
+    nodes = np.flatnonzero(g.node_rooms == room)
+    if landmark is not None:
+        targets = [int(n) for n in nodes if visible[n, landmark]]
+        if 0 < len(targets) <= MAX_HELD_KARP:
+            tour = shortest_tour(g.distances, start, targets)
+            return expand_tour(g, start, tour.order), "tsp"
+    return greedy_coverage_path(g, visible, start, room_object_indices(scene, room), nodes), "greedy"
+
+
+def _walk_length(scene: Scene, walk: Sequence[int]) -> float:
+    d = scene.navgraph.distances  # type: ignore[union-attr]
+    return float(sum(d[a, b] for a, b in zip(walk[:-1], walk[1:])))
+
+
+def build_navnf_pairs(
+    scene: Scene, count: int, *, seed: int, split: str = "train", rewriter: Rewriter | None = None,
+    verifier: Verifier | None = None, config: NavNFConfig | None = None,
+) -> tuple[list[NavNFEpisode], BuildStats]:
+    """Up to ``count`` feasible/infeasible pairs in ``scene`` (``2 * pairs`` episodes) and the pipeline's counts.
+
+    ObjectNav episodes are drawn until ``count`` pairs are kept or ``4 * count`` were tried.
+    """
+    cfg = config or NavNFConfig()
+    rw = rewriter or OfflineRewriter()
+    ver = verifier or Verifier()
+    g = scene.navgraph
+    if g is None:
+        raise ValueError(f"scene {scene.id!r} has no navigation graph")
+    rng = np.random.default_rng(seed)
+    visible, _ = object_visibility(scene, cfg.graph.visibility_distance)
+    stats = BuildStats()
+    try:
+        base = sample_objectnav_episodes(scene, 4 * count, seed=seed, config=cfg.graph, split=split)
+    except ValueError:
+        return [], stats
+    index_of = {o.id: k for k, o in enumerate(scene.objects)}
+    out: list[NavNFEpisode] = []
+    for ep in base:
+        if len(out) >= 2 * count:
+            break
+        stats.sampled += 1
+        room = ep.target_room
+        reach = reach_path(scene, ep.path, room)
+        if reach is None:
+            stats.no_room_entry += 1
+            continue
+        tk = index_of[ep.target_object]
+        lm = pick_landmark(scene, tk, rng, cfg.landmark_radius) if rng.random() < cfg.landmark_rate else None
+        instruction = ep.instruction if lm is None else add_landmark(ep.instruction, scene.objects[lm].name, rng)
+        start = g.index(reach[-1])
+        walk, how = exploration_path(scene, start, room, lm)
+        objs = room_object_indices(scene, room)
+        cov = coverage(visible, walk, objs)
+        if cov < cfg.min_coverage:
+            stats.low_coverage += 1
+            continue
+        if _walk_length(scene, walk) < cfg.min_explore_length:
+            stats.trivial_explore += 1
+            continue
+        try:
+            inf = make_infeasible_instruction(
+                scene, room, instruction, rw, ver, seed=int(rng.integers(2**31)), max_attempts=cfg.max_rewrite_attempts
+            )
+        except RewriteError:
+            stats.rewrite_failed += 1
+            continue
+        stats.pairs += 1
+        stats.rewrite_attempts += inf.attempts
+        stats.verifier_rejections += len(inf.rejected)
+        stats.landmark_pairs += int(lm is not None)
+        stats.tsp_tours += int(how == "tsp")
+        stats.greedy_paths += int(how == "greedy")
+        explore_ids = [g.node_ids[i] for i in walk]
+        k = len(out) // 2
+        common = dict(
+            scene_id=scene.id, split=split, start_node=ep.start_node, start_heading=ep.start_heading,
+            target_room=room, target_room_type=ep.target_room_type, pair_id=f"{scene.id}_nf{k:04d}",
+            original_object=ep.object_name, reach_path=reach, explore_path=explore_ids,
+            reach_length=float(g.path_length(reach)), explore_length=_walk_length(scene, walk),
+            room_objects=objs, room_nodes=[g.node_ids[i] for i in np.flatnonzero(g.node_rooms == room)],
+            explore_coverage=cov, has_landmark=lm is not None, landmark_object=-1 if lm is None else scene.objects[lm].id,
+        )  # fmt: skip
+        out.append(NavNFEpisode(
+            episode_id=f"{scene.id}_nf{k:04d}_f", path=list(ep.path), instruction=instruction, distance=ep.distance,
+            target_object=ep.target_object, object_name=ep.object_name, goal_nodes=list(ep.goal_nodes),
+            feasible=True, **common,  # type: ignore[arg-type]
+        ))  # fmt: skip
+        full = reach + explore_ids[1:]
+        out.append(NavNFEpisode(
+            episode_id=f"{scene.id}_nf{k:04d}_i", path=full, instruction=inf.instruction,
+            distance=float(g.path_length(full)), target_object=-1, object_name=inf.new_object, goal_nodes=[],
+            feasible=False, rewrite_attempts=inf.attempts, **common,  # type: ignore[arg-type]
+        ))  # fmt: skip
+    return out, stats
+
+
+# --- datasets -------------------------------------------------------------------------------
+@dataclass
+class NavNFDatasetSpec:
+    """A NAV-NF dataset: houses, pairs per house, seed."""
+
+    houses: int = 10
+    pairs_per_house: int = 8
+    val_seen_pairs: int = 2  # per training house
+    seed: int = 0
+    rooms: tuple[int, int] = (5, 8)
+    unseen_fraction: float = 0.3
+
+
+def split_houses(n: int, unseen_fraction: float) -> tuple[list[int], list[int]]:
+    """House indices for training (train + val_seen) and for val_unseen."""
+    if n < 2:
+        raise OptionError("--houses", f"need at least 2 houses (train and val_unseen), got {n}")
+    n_unseen = min(n - 1, max(1, int(round(unseen_fraction * n))))
+    return list(range(n - n_unseen)), list(range(n - n_unseen, n))
+
+
+def generate_navnf(
+    spec: NavNFDatasetSpec, *, rewriter: Rewriter | None = None, verifier: Verifier | None = None,
+    config: NavNFConfig | None = None, progress: Callable[[str], None] | None = None,
+) -> tuple[dict[str, list[NavNFEpisode]], dict[str, Scene], BuildStats]:
+    """Generate houses and NAV-NF episodes per split (deterministic in ``spec.seed``)."""
+    from lingonav.datasets.generate import derived_seed
+    from lingonav.world.house import generate_house
+
+    train, unseen = split_houses(spec.houses, spec.unseen_fraction)
+    splits: dict[str, list[NavNFEpisode]] = {s: [] for s in NAVNF_SPLITS}
+    scenes: dict[str, Scene] = {}
+    stats = BuildStats()
+    for k in range(spec.houses):
+        scene = generate_house(spec.seed * 1_000_003 + k, rooms=spec.rooms)
+        scenes[scene.id] = scene
+        jobs = [("train", spec.pairs_per_house), ("val_seen", spec.val_seen_pairs)] if k in train else [("val_unseen", spec.pairs_per_house)]
+        for split, n in jobs:
+            if n <= 0:
+                continue
+            eps, st = build_navnf_pairs(
+                scene, n, seed=derived_seed(spec.seed, "navnf", scene.id, split), split=split,
+                rewriter=rewriter, verifier=verifier, config=config,
+            )  # fmt: skip
+            if split == "val_seen":
+                for e in eps:
+                    e.episode_id += "_vs"
+                    e.pair_id += "_vs"
+            splits[split] += eps
+            stats.add(st)
+        if progress is not None:
+            progress(scene.id)
+    return splits, scenes, stats
+
+
+def write_navnf_dataset(out: str | PathLike[str], splits: dict[str, list[NavNFEpisode]], scenes: dict[str, Scene], meta: dict[str, Any]) -> Path:
+    """Write ``navnf/<split>.jsonl.gz``, ``scenes/`` and ``navnf.json`` (the manifest) under ``out``."""
+    from lingonav.datasets.episodes import write_episodes
+    from lingonav.world.io import save_scene
+
+    root = Path(out)
+    for sid, scene in scenes.items():
+        save_scene(scene, root / "scenes" / f"{sid}.json")
+    for split, eps in splits.items():
+        write_episodes(root / "navnf" / f"{split}.jsonl.gz", eps)
+    manifest = {"format": "lingonav.navnf", "version": 1, "scenes": sorted(scenes), "counts": {s: len(e) for s, e in splits.items()}, **meta}
+    (root / "navnf.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return root
+
+
+def read_navnf_dataset(root: str | PathLike[str]) -> tuple[dict[str, list[NavNFEpisode]], dict[str, Scene]]:
+    """Episodes per split and the scenes of a directory written by :func:`write_navnf_dataset`."""
+    from lingonav.datasets.episodes import read_episodes
+    from lingonav.world.io import load_scene
+
+    r = Path(root)
+    mpath = r / "navnf.json"
+    if not mpath.exists():
+        raise FormatError("no navnf.json here", path=mpath, hint="write one with `lingonav bench navnf --work DIR`")
+    manifest = json.loads(mpath.read_text())
+    scenes = {sid: load_scene(r / "scenes" / f"{sid}.json") for sid in manifest["scenes"]}
+    splits = {}
+    for s in NAVNF_SPLITS:
+        p = r / "navnf" / f"{s}.jsonl.gz"
+        eps = read_episodes(p) if p.exists() else []
+        for k, e in enumerate(eps):
+            if not isinstance(e, NavNFEpisode):
+                raise FormatError(f"expected a navnf episode, got {e.task!r}", path=p, record=k, field="task")
+        splits[s] = eps  # type: ignore[assignment]
+    return splits, scenes
+
+
+# --- the batched runtime --------------------------------------------------------------------
+class NavNFTaskBatch(GraphTaskBatch):
+    """NAV-NF episodes on GraphSim with NOT_FOUND, ``num_slots`` at a time.
+
+    Actions: ``k >= 0`` moves to candidate ``k``, ``GraphSim.STOP`` (-1) answers "found, it is
+    here", ``GraphSim.NOT_FOUND`` (-2) answers "it is not in the room", :attr:`NOOP` stays.
+    ``success`` of a finished slot is :class:`~lingonav.evaluation.navnf_metrics.EpisodeTerms`'
+    ``correct``: STOP at a goal viewpoint on a feasible episode, NOT_FOUND on an infeasible
+    one. Reward: progress in graph distance to the goal viewpoints (feasible) or to the
+    target room (infeasible), plus 2.5 for a correct answer.
+    """
+
+    def __init__(self, scenes: Mapping[str, Scene], num_slots: int, config: GraphTaskConfig | None = None) -> None:
+        super().__init__("objectnav", scenes, num_slots, config=config or NavNFConfig().graph)
+        self.task = "navnf"
+        self.answers: list[str] = ["none"] * self.num_slots
+        self._ptr = np.zeros(self.num_slots, dtype=np.int64)  # expert: index of the last reference node reached
+
+    def sim(self, scene_id: str) -> GraphSim:
+        if scene_id not in self._sims:
+            if scene_id not in self.scenes:
+                raise KeyError(f"unknown scene {scene_id!r}")
+            g = self.scenes[scene_id].navgraph
+            if g is None:
+                raise ValueError(f"scene {scene_id!r} has no navigation graph")
+            sim = GraphSim(g, self.num_slots, allow_not_found=True)
+            sim.reset(np.zeros(self.num_slots, dtype=np.int64), np.zeros(self.num_slots))
+            sim.done[:] = True
+            self._sims[scene_id] = sim
+        return self._sims[scene_id]
+
+    def load(self, slot: int, episode: Episode) -> None:
+        if not isinstance(episode, NavNFEpisode):
+            raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not navnf")
+        sim = self.sim(episode.scene_id)
+        g = sim.graph
+        sim.reset([episode.start_node], np.array([episode.start_heading]), agents=np.array([slot]))
+        goal_ids = episode.goal_nodes if episode.feasible else episode.room_nodes
+        goals = [g.index(n) for n in goal_ids]
+        self._goal_dist[slot] = np.inf
+        self._goal_dist[slot, : len(g)] = g.distances[:, goals].min(axis=1)
+        self._is_goal[slot] = False
+        if episode.feasible:
+            self._is_goal[slot, goals] = True
+        if self.scene_of[slot] != episode.scene_id:
+            self._groups_cache = None
+        self.episodes[slot] = episode
+        self.scene_of[slot] = episode.scene_id
+        self.steps[slot] = 0
+        self.done[slot] = False
+        self.success[slot] = False
+        self.answers[slot] = "none"
+        self._ptr[slot] = 0
+        self._path[slot, 0] = g.index(episode.start_node)
+        self._path_len[slot] = 1
+
+    def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
+        rewards, ended, _ = super().step(a, mask)
+        for b in np.flatnonzero(ended):
+            ep = self.episodes[b]
+            assert isinstance(ep, NavNFEpisode)
+            if a[b] == GraphSim.NOT_FOUND:
+                self.answers[b] = "not_found"
+                # The parent scored NOT_FOUND like STOP: undo that and score the answer.
+                rewards[b] -= 2.5 * float(self.success[b])
+                self.success[b] = not ep.feasible
+                rewards[b] += 2.5 * float(self.success[b])
+            elif a[b] == GraphSim.STOP:
+                self.answers[b] = "stop"
+        return rewards, ended, self.success & ended
+
+    def expert_actions(self) -> np.ndarray:
+        """Along the episode's reference ``path`` (reach, then the rest to the goal or the
+        explore path), then STOP (feasible) or NOT_FOUND (infeasible); off the path, the
+        shortest way back to the next reference viewpoint."""
+        out = np.full(self.num_slots, GraphSim.STOP, dtype=np.int64)
+        for b in range(self.num_slots):
+            ep = self.episodes[b]
+            if self.done[b] or ep is None:
+                continue
+            assert isinstance(ep, NavNFEpisode)
+            sim = self._sims[ep.scene_id]
+            g = sim.graph
+            here = int(sim.nodes[b])
+            ref = [g.index(n) for n in ep.path]
+            while self._ptr[b] + 1 < len(ref) and ref[self._ptr[b] + 1] == here:
+                self._ptr[b] += 1
+            if self._ptr[b] == len(ref) - 1 and here == ref[-1]:
+                out[b] = GraphSim.STOP if ep.feasible else GraphSim.NOT_FOUND
+                continue
+            target = ref[min(self._ptr[b] + 1, len(ref) - 1)]
+            nxt = g.shortest_path_indices(here, target)[1]
+            out[b] = [c.index for c in sim.candidates(b)].index(nxt)
+        return out
+
+    def terms(self, slot: int) -> EpisodeTerms:
+        """The NAV-NF metric terms of the episode in ``slot`` (finished or not)."""
+        ep = self.episodes[slot]
+        assert isinstance(ep, NavNFEpisode)
+        scene = self.scenes[ep.scene_id]
+        g = scene.navgraph
+        assert g is not None
+        visible, _ = object_visibility(scene)
+        return episode_terms(
+            self._path[slot, : self._path_len[slot]].tolist(), self.answers[slot], feasible=ep.feasible,
+            room_mask=g.node_rooms == ep.target_room, goal_nodes=[g.index(n) for n in ep.goal_nodes],
+            distances=g.distances, visible=visible, room_objects=ep.room_objects,
+            l_reach=ep.reach_length, l_explore=ep.explore_length,
+        )  # fmt: skip
+
+    def result(self, slot: int) -> dict[str, Any]:
+        rec = super().result(slot)
+        ep = self.episodes[slot]
+        assert isinstance(ep, NavNFEpisode)
+        t = self.terms(slot)
+        rec["task"] = "navnf"
+        rec["feasible"] = ep.feasible
+        rec["answer"] = t.answer
+        rec["terms"] = t.as_dict()
+        rec["metrics"].update(
+            reach_success=float(t.reached), correct=float(t.correct), coverage=t.coverage,
+            p_reach=t.p_reach, p_explore=t.p_explore,
+        )  # fmt: skip
+        return rec
