@@ -281,9 +281,12 @@ class RecurrentActorCritic(nn.Module):
         starts = starts.reshape(-1, b)
         h, c = state
         outs = []
-        for xt, st in zip(x, starts):
-            keep = (1.0 - st).view(1, -1, 1)
-            out, (h, c) = self.lstm(xt[None], (keep * h, keep * c))
+        # One LSTM call per stretch of steps in which no episode starts (episodes are long,
+        # so a handful of calls instead of one per step); zero the state where one starts.
+        bounds = [0, *[int(t) for t in torch.nonzero(starts[1:].any(dim=1)).flatten() + 1], x.shape[0]]
+        for t0, t1 in zip(bounds[:-1], bounds[1:]):
+            keep = (1.0 - starts[t0]).view(1, -1, 1)
+            out, (h, c) = self.lstm(x[t0:t1], (keep * h, keep * c))
             outs.append(out)
         return torch.cat(outs).reshape(-1, self.config.hidden), (h, c)
 

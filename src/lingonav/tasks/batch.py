@@ -47,7 +47,42 @@ class VisualConfig:
     camera_height: float = 0.88
 
 
-class GridTaskBatch:
+class _SlotBatch:
+    """What both batch types share: episode slots, their scenes, counters and scene groups."""
+
+    def _init_slots(self, scenes: Mapping[str, Scene], num_slots: int) -> None:
+        self.scenes = dict(scenes)
+        self.num_slots = int(num_slots)
+        b = self.num_slots
+        self.episodes: list[Episode | None] = [None] * b
+        self.scene_of: list[str | None] = [None] * b
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.done = np.ones(b, dtype=bool)
+        self.success = np.zeros(b, dtype=bool)
+        self._groups_cache: dict[str, np.ndarray] | None = None
+
+    def _assign(self, slot: int, episode: Episode) -> None:
+        """Bookkeeping of :meth:`load` common to both batch types."""
+        if self.scene_of[slot] != episode.scene_id:
+            self._groups_cache = None
+        self.episodes[slot] = episode
+        self.scene_of[slot] = episode.scene_id
+        self.steps[slot] = 0
+        self.done[slot] = False
+        self.success[slot] = False
+
+    def _groups(self) -> dict[str, np.ndarray]:
+        """Slot indices by scene (cached until a slot changes scene)."""
+        if self._groups_cache is None:
+            groups: dict[str, list[int]] = {}
+            for b, sid in enumerate(self.scene_of):
+                if sid is not None:
+                    groups.setdefault(sid, []).append(b)
+            self._groups_cache = {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+        return self._groups_cache
+
+
+class GridTaskBatch(_SlotBatch):
     """PointNav or RoomNav episodes on GridSim, ``num_slots`` at a time.
 
     Per-slot state lives in arrays (positions in the simulators, trajectories in
@@ -75,8 +110,7 @@ class GridTaskBatch:
         if task not in GRID_TASKS:
             raise ValueError(f"GridTaskBatch runs {GRID_TASKS}, not {task!r}")
         self.task = task
-        self.scenes = dict(scenes)
-        self.num_slots = int(num_slots)
+        self._init_slots(scenes, num_slots)
         self.config = config or (PointNavConfig() if task == "pointnav" else RoomNavConfig())
         self.visual = visual or VisualConfig()
         self.seed = seed
@@ -91,13 +125,8 @@ class GridTaskBatch:
         self._sims: dict[str, GridSim] = {}
         self._renderers: dict[str, Any] = {}
         b, t = self.num_slots, self.config.max_steps + 1
-        self.episodes: list[Episode | None] = [None] * b
-        self.scene_of: list[str | None] = [None] * b
         self.fields: list[DistanceField | None] = [None] * b
         self.plan_fields: list[DistanceField | None] = [None] * b  # the expert's, with extra clearance
-        self.steps = np.zeros(b, dtype=np.int64)
-        self.done = np.ones(b, dtype=bool)
-        self.success = np.zeros(b, dtype=bool)
         self.distance = np.full(b, np.inf)
         self.collisions = np.zeros(b, dtype=np.int64)
         self.rewards = np.zeros(b)
@@ -106,7 +135,6 @@ class GridTaskBatch:
         self._traj = np.zeros((b, t, 3))  # x, y, heading after each step (index 0 = start)
         self._dist_log = np.zeros((b, t))
         self._action_log = np.zeros((b, t - 1), dtype=np.int64)
-        self._groups_cache: dict[str, np.ndarray] | None = None
 
     # --- simulators ------------------------------------------------------------------
     def sim(self, scene_id: str) -> GridSim:
@@ -135,15 +163,6 @@ class GridTaskBatch:
             pos[idx], hd[idx], pt[idx] = s.positions[idx], s.headings[idx], s.pitches[idx]
         return pos, hd, pt
 
-    def _groups(self) -> dict[str, np.ndarray]:
-        if self._groups_cache is None:
-            groups: dict[str, list[int]] = {}
-            for b, sid in enumerate(self.scene_of):
-                if sid is not None:
-                    groups.setdefault(sid, []).append(b)
-            self._groups_cache = {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
-        return self._groups_cache
-
     def _field_values(self, scene: Scene, slots: np.ndarray, xy: np.ndarray) -> np.ndarray:
         r, c = scene.world_to_cell(xy[:, 0], xy[:, 1])
         return np.array([self.fields[b].distance[i, j] for b, i, j in zip(slots, r, c)], dtype=float)  # type: ignore[union-attr]
@@ -171,13 +190,7 @@ class GridTaskBatch:
             self.fields[slot] = room_type_field(scene, episode.target_room_type, self.config.agent_radius)
             self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]
         self.plan_fields[slot] = None  # computed on first use by expert_actions
-        if self.scene_of[slot] != episode.scene_id:
-            self._groups_cache = None
-        self.episodes[slot] = episode
-        self.scene_of[slot] = episode.scene_id
-        self.steps[slot] = 0
-        self.done[slot] = False
-        self.success[slot] = False
+        self._assign(slot, episode)
         self.collisions[slot] = 0
         self.rewards[slot] = 0.0
         xy = sim.positions[slot]
@@ -361,7 +374,7 @@ class GridTaskBatch:
         }
 
 
-class GraphTaskBatch:
+class GraphTaskBatch(_SlotBatch):
     """VLN or ObjectNav episodes on GraphSim, ``num_slots`` at a time.
 
     Actions follow GraphSim's candidate mode: ``k >= 0`` moves to candidate ``k``,
@@ -384,23 +397,16 @@ class GraphTaskBatch:
         if task not in GRAPH_TASKS:
             raise ValueError(f"GraphTaskBatch runs {GRAPH_TASKS}, not {task!r}")
         self.task = task
-        self.scenes = dict(scenes)
-        self.num_slots = int(num_slots)
+        self._init_slots(scenes, num_slots)
         self.config = config or GraphTaskConfig()
         self._sims: dict[str, GraphSim] = {}
         b, t = self.num_slots, self.config.max_steps + 1
         n_max = max((len(s.navgraph) for s in self.scenes.values() if s.navgraph is not None), default=1)
-        self.episodes: list[Episode | None] = [None] * b
-        self.scene_of: list[str | None] = [None] * b
-        self.steps = np.zeros(b, dtype=np.int64)
-        self.done = np.ones(b, dtype=bool)
-        self.success = np.zeros(b, dtype=bool)
         self._goal_dist = np.full((b, n_max), np.inf)  # graph distance from each node to the goal
         self._is_goal = np.zeros((b, n_max), dtype=bool)  # nodes where STOP succeeds
         self._path = np.zeros((b, t), dtype=np.int64)  # node indices visited (moves only)
         self._path_len = np.zeros(b, dtype=np.int64)
         self._action_log = np.zeros((b, t - 1), dtype=np.int64)
-        self._groups_cache: dict[str, np.ndarray] | None = None
 
     def sim(self, scene_id: str) -> GraphSim:
         if scene_id not in self._sims:
@@ -415,15 +421,6 @@ class GraphTaskBatch:
             sim.done[:] = True
             self._sims[scene_id] = sim
         return self._sims[scene_id]
-
-    def _groups(self) -> dict[str, np.ndarray]:
-        if self._groups_cache is None:
-            groups: dict[str, list[int]] = {}
-            for b, sid in enumerate(self.scene_of):
-                if sid is not None:
-                    groups.setdefault(sid, []).append(b)
-            self._groups_cache = {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
-        return self._groups_cache
 
     @property
     def max_candidates(self) -> int:
@@ -445,13 +442,7 @@ class GraphTaskBatch:
             self._is_goal[slot, goals] = True
         else:
             self._is_goal[slot, : len(g)] = d < self.config.success_distance
-        if self.scene_of[slot] != episode.scene_id:
-            self._groups_cache = None
-        self.episodes[slot] = episode
-        self.scene_of[slot] = episode.scene_id
-        self.steps[slot] = 0
-        self.done[slot] = False
-        self.success[slot] = False
+        self._assign(slot, episode)
         self._path[slot, 0] = g.index(episode.start_node)
         self._path_len[slot] = 1
 

@@ -48,7 +48,7 @@ class BCConfig:
     weight_decay: float = 0.0
     grad_clip: float = 1.0
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # two threads per process contend with the renderer's and are slower on 2 cores
 
 
 @dataclass

@@ -66,7 +66,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     max_episode_steps: int = 300
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # two threads per process contend with the renderer's and are slower on 2 cores
 
 
 @dataclass
@@ -224,7 +224,7 @@ def train_ppo(
 
         row = PPOLog(
             update, env_steps, env_steps / elapsed, len(finished), mean("success"), mean("spl"), mean("return"),
-            mean("steps"), float(pg_loss), float(v_loss), float(ent), float(np.mean(kls)), float(np.mean(clip_fracs)), lr,
+            mean("steps"), float(pg_loss.detach()), float(v_loss.detach()), float(ent.detach()), float(np.mean(kls)), float(np.mean(clip_fracs)), lr,
         )
         history.append(row)
         if log is not None:
