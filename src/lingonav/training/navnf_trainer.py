@@ -1,0 +1,228 @@
+"""Behaviour cloning of the NAV-NF graph agents, and the rollout loop they are evaluated with.
+
+Demonstrations (:func:`collect_demonstrations`): the NAV-NF expert
+(:meth:`lingonav.tasks.navnf.NavNFTaskBatch.expert_actions`) walks each training episode's
+reference path -- the reach path, then the rest of the path to the object and STOP
+(feasible) or the explore path and NOT_FOUND (infeasible) -- and every step is recorded as
+(:func:`lingonav.agents.navnf_agents.step_features`, the expert's action). ``stage="reach"``
+keeps only the steps before the agent first stands in a room of the target type (ROAM's room
+navigator learns from reach paths only); ``stage="full"`` keeps every step (the one-stage
+supervised agent).
+
+Training (:func:`train_scorer`), CleanRL style: one loop, hyperparameters in
+:class:`NavNFTrainConfig`, cross-entropy over candidates + STOP + NOT_FOUND, Adam, gradient
+clipping; after every epoch the model is rolled out on the validation episodes and the
+checkpoint with the best ``select_metric`` (``reach_sr`` for the navigator, ``reach_found_sr``
+for the supervised agent) is kept. Every logged number is a named field of :class:`EpochLog`.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lingonav.agents.navnf_agents import (
+    ScorerConfig,
+    collate_features,
+    label_of,
+    make_scorer,
+    new_memory,
+    step_features,
+    update_memory,
+)
+from lingonav.evaluation.navnf_metrics import navnf_metrics
+from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
+from lingonav.world.scene import Scene
+from lingonav.world.vocab import ROOM_TYPE_INDEX
+
+
+# --- rollouts -------------------------------------------------------------------------------
+def rollout(agent: Any, episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, batch_size: int = 16) -> list[dict[str, Any]]:
+    """Run ``agent`` on every episode (``batch_size`` at a time); one result record per episode, in order."""
+    if not episodes:
+        return []
+    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)))
+    queue = list(reversed(list(episodes)))
+    results: dict[str, dict[str, Any]] = {}
+
+    def fill(slots: Sequence[int]) -> None:
+        started, eps = [], []
+        for s in slots:
+            if not queue:
+                break
+            e = queue.pop()
+            batch.load(s, e)
+            started.append(s)
+            eps.append(e)
+        if started:
+            agent.reset(started, eps)
+
+    fill(list(range(batch.num_slots)))
+    while not all(batch.done):
+        _, ended, _ = batch.step(agent.act({}, batch))
+        freed = [int(b) for b in np.flatnonzero(ended)]
+        for b in freed:
+            rec = batch.result(b)
+            results[rec["episode_id"]] = rec
+        fill(freed)
+    return [results[e.episode_id] for e in episodes]
+
+
+# --- demonstrations -------------------------------------------------------------------------
+@dataclass
+class Demonstrations:
+    """Step samples: features and class labels (candidate index, K = STOP, K + 1 = NOT_FOUND per step's own K)."""
+
+    features: list[dict[str, np.ndarray]]
+    actions: list[int]  # batch actions (candidate k, STOP = -1, NOT_FOUND = -2)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def collect_demonstrations(
+    episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, stage: str = "full", batch_size: int = 32
+) -> Demonstrations:
+    """Expert steps on ``episodes`` (see the module docstring for ``stage``)."""
+    if stage not in ("full", "reach"):
+        raise ValueError(f"stage must be 'full' or 'reach', got {stage!r}")
+    feats: list[dict[str, np.ndarray]] = []
+    acts: list[int] = []
+    if not episodes:
+        return Demonstrations(feats, acts)
+    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)))
+    queue = list(reversed(list(episodes)))
+    mems: dict[int, Any] = {}
+
+    def fill(slots: Sequence[int]) -> None:
+        for s in slots:
+            if queue:
+                e = queue.pop()
+                batch.load(s, e)
+                mems[s] = new_memory(e)
+
+    fill(list(range(batch.num_slots)))
+    from lingonav.agents.navnf_agents import Perception
+
+    while not all(batch.done):
+        expert = batch.expert_actions()
+        for b in range(batch.num_slots):
+            if batch.done[b]:
+                continue
+            mem = mems[b]
+            update_memory(batch, b, mem)
+            sid = batch.scene_of[b]
+            here = int(batch.sim(sid).nodes[b])
+            in_target = int(Perception.of(batch.scenes[sid]).node_type[here]) == ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
+            if stage == "reach" and in_target:
+                expert[b] = GraphSimStop  # the navigator's demonstration ends on entering the room
+                continue
+            feats.append(step_features(batch, b, mem))
+            acts.append(int(expert[b]))
+            mem.steps += 1
+        _, ended, _ = batch.step(expert)
+        fill([int(b) for b in np.flatnonzero(ended)])
+    return Demonstrations(feats, acts)
+
+
+GraphSimStop = -1  # GraphSim.STOP, without importing the simulator here
+
+
+# --- training -------------------------------------------------------------------------------
+@dataclass
+class NavNFTrainConfig:
+    """Hyperparameters of behaviour cloning for :class:`~lingonav.agents.navnf_agents.CandidateScorer`."""
+
+    scorer: ScorerConfig = field(default_factory=ScorerConfig)
+    epochs: int = 12
+    batch_size: int = 64  # steps per minibatch
+    lr: float = 2e-3
+    weight_decay: float = 1e-5
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 2
+    select_metric: str = "reach_found_sr"  # metric of the validation rollout that picks the checkpoint
+
+
+@dataclass
+class EpochLog:
+    """One row of the training log."""
+
+    epoch: int
+    train_loss: float
+    train_accuracy: float  # expert action predicted (argmax), over training steps
+    val_metric: float  # select_metric of the validation rollout
+    seconds: float
+
+
+def _labels(feats: Sequence[dict[str, np.ndarray]], actions: Sequence[int]) -> np.ndarray:
+    k = max(1, max(len(f["cand_type"]) for f in feats))
+    return np.array([label_of(a, k) for a in actions], dtype=np.int64)
+
+
+def train_scorer(
+    demos: Demonstrations,
+    config: NavNFTrainConfig,
+    validate: Callable[[Any], float] | None = None,
+    log: Callable[[EpochLog], None] | None = None,
+) -> tuple[Any, list[EpochLog]]:
+    """Fit a scorer to ``demos``; returns the best model by ``validate(model)`` (the last one without it) and the log."""
+    import torch
+
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.threads)
+    model = make_scorer(config.scorer)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    rng = np.random.default_rng(config.seed)
+    n = len(demos)
+    if n == 0:
+        raise ValueError("no demonstration steps to train on")
+    best_model, best_val = copy.deepcopy(model), -np.inf
+    rows: list[EpochLog] = []
+    for epoch in range(1, config.epochs + 1):
+        t0 = time.perf_counter()
+        model.train()
+        order = rng.permutation(n)
+        total_loss = correct = seen = 0.0
+        for s in range(0, n, config.batch_size):
+            idx = order[s : s + config.batch_size]
+            f = [demos.features[i] for i in idx]
+            t = collate_features(f)
+            y = torch.from_numpy(_labels(f, [demos.actions[i] for i in idx]))
+            logits = model(t["cand"], t["cand_type"], t["mask"], t["glob"], t["cur_type"], t["target_type"])
+            loss = torch.nn.functional.cross_entropy(logits, y)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            opt.step()
+            total_loss += float(loss) * len(idx)
+            correct += float((logits.argmax(dim=1) == y).sum())
+            seen += len(idx)
+        model.eval()
+        val = float(validate(model)) if validate is not None else float("nan")
+        row = EpochLog(epoch, total_loss / seen, correct / seen, val, time.perf_counter() - t0)
+        rows.append(row)
+        if log is not None:
+            log(row)
+        if validate is None or val > best_val:
+            best_val, best_model = val, copy.deepcopy(model)
+    return best_model.eval(), rows
+
+
+def rollout_metric(make_agent: Callable[[Any], Any], episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], metric: str) -> Callable[[Any], float]:
+    """A ``validate`` for :func:`train_scorer`: build the agent around the model, roll it out, read ``metric``."""
+
+    def validate(model: Any) -> float:
+        recs = rollout(make_agent(model), episodes, scenes)
+        return navnf_metrics([r["terms"] for r in recs])[metric]
+
+    return validate
+
+
+def log_rows(rows: Sequence[EpochLog]) -> list[dict[str, Any]]:
+    return [asdict(r) for r in rows]

@@ -1,0 +1,840 @@
+"""Training the RoomNav navigator three ways: imitation (IL), PPO fine-tuning, self-supervised IL.
+
+Data. :func:`rollout` runs RoomNav episodes on :class:`~lingonav.tasks.batch.GridTaskBatch`
+with a controller (the shortest-path expert, or a navigator) and records per step the panorama
+features (:class:`~lingonav.agents.visual_encoder.PanoramaFeaturizer`), the semantic labels
+(room type each view faces, room the agent stands in) and the action taken.
+:func:`make_labels` turns a record into the six supervision signals:
+
+* action: the expert's action at every step;
+* CS_Nxt: type of the next room the route enters after the current one (the target type once
+  the agent is in the target room);
+* CS_RS: the route's rooms before the target, nearest first, then END (backward);
+* SU_RD: room type to the left, front, current and right;
+* SU_CR: the current room type;
+* SU_PN: one positive and one negative "did you see a <room> on your way?" question per
+  episode: a type among those seen on the way (any view or the room entered), and a type seen
+  nowhere (drawn from the RoomNav target types), seeded per episode.
+
+Several rooms of the target type (three bedrooms) stay in the data: the expert, the
+distances and the rewards all use the nearest one (:func:`lingonav.tasks.roomnav.room_type_field`).
+
+(i) IL, :func:`train_il`: teacher forcing on expert trajectories with
+``L = w_a L_action + w_nxt L_CS_Nxt + w_rs L_CS_RS + w_rd L_SU_RD + w_cr L_SU_CR + w_pn L_SU_PN``
+(terms of modules the model lacks are left out; weights in :class:`LossWeights`).
+
+(ii) PPO, :func:`train_ppo` (Schulman et al. 2017; the loop follows CleanRL's
+``ppo_atari_lstm.py``): after IL, CS and SU modules and the shared room embedding are frozen;
+the visual projection, LSTM, action and value heads are trained on the per-step reward
+``r_t = (d_{t-1} - d_t) + 10 * success_t`` (progress in geodesic distance to the nearest target
+room plus the success bonus; no slack or collision terms), ``gamma = 0.99``, GAE.
+
+(iii) SIL, :func:`train_sil`: on houses the model never saw, roll out the navigator, label its
+own trajectories with SU_RD's predictions (its current-room head for SU_CR, everything it
+detected on the way for SU_PN's questions), and train on ``w_cr L_SU_CR + w_pn L_SU_PN`` for
+``steps`` rounds; SU_RD is frozen (it makes the labels), and an IL batch from the training
+houses is added each round (``anchor_weight``) so the action head keeps its supervision.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from lingonav.agents.roomnav_models import (
+    END_TOKEN,
+    IGNORE,
+    MODULES,
+    NUM_ACTIONS,
+    START_ACTION,
+    RoomNavModelConfig,
+    RoomNavNavigator,
+    action_distribution,
+    sequence_loss,
+)
+from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, PanoramaObservation
+from lingonav.errors import OptionError
+from lingonav.evaluation.metrics import summarize_many
+from lingonav.tasks.batch import GridTaskBatch
+from lingonav.tasks.episode import RoomNavEpisode
+from lingonav.tasks.rewards import RewardConfig
+from lingonav.tasks.roomnav import DEFAULT_TARGET_TYPES, RoomNavConfig
+from lingonav.world.scene import Scene
+from lingonav.world.vocab import ROOM_TYPE_INDEX
+
+#: Metrics reported per run (``GridTaskBatch.result`` names).
+REPORT_METRICS = ("success", "spl", "non_stop_spl", "non_stop_success", "steps")
+
+
+def ppo_task_config(base: RoomNavConfig | None = None, success_bonus: float = 10.0) -> RoomNavConfig:
+    """``base`` with RoomNav's RL reward: progress + ``success_bonus`` on success, nothing else."""
+    b = base or RoomNavConfig()
+    return RoomNavConfig(
+        agent_radius=b.agent_radius, forward_step=b.forward_step, turn_angle_deg=b.turn_angle_deg,
+        max_steps=b.max_steps, target_types=b.target_types, min_geodesic=b.min_geodesic,
+        start_clearance=b.start_clearance,
+        rewards=RewardConfig(progress_scale=1.0, slack=0.0, collision=0.0, success_bonus=success_bonus),
+    )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Rollouts
+# --------------------------------------------------------------------------------------------
+class Controller(Protocol):
+    """Chooses actions from panorama observations (the expert reads the batch instead)."""
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None: ...
+
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray: ...
+
+
+class ExpertController:
+    """The batch's shortest-path follower to the nearest target room."""
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+        return None
+
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+        return batch.expert_actions()
+
+
+class NavigatorController:
+    """A :class:`RoomNavNavigator` acting closed loop (argmax, or sampling with ``seed``)."""
+
+    def __init__(self, model: RoomNavNavigator, num_slots: int, *, deterministic: bool = True, seed: int = 0) -> None:
+        self.model = model
+        self.deterministic = deterministic
+        self.state = model.initial_state(num_slots)
+        self.prev = torch.full((num_slots,), START_ACTION, dtype=torch.long)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+        idx = torch.as_tensor(list(slots), dtype=torch.long)
+        self.state[0][:, idx] = 0.0
+        self.state[1][:, idx] = 0.0
+        self.prev[idx] = START_ACTION
+
+    @torch.no_grad()
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+        idx = torch.as_tensor(live, dtype=torch.long)
+        out = np.zeros(batch.num_slots, dtype=np.int64)
+        if len(idx) == 0:
+            return out
+        feats = torch.from_numpy(obs.features[live])
+        targets = torch.from_numpy(batch.target_types[live].astype(np.int64))
+        state = (self.state[0][:, idx], self.state[1][:, idx])
+        res, (h, c) = self.model.step(feats, self.prev[idx], targets, state)
+        if self.deterministic:
+            a = res.action_logits.argmax(-1)
+        else:
+            a = torch.multinomial(res.action_logits.softmax(-1), 1, generator=self.generator)[:, 0]
+        self.state[0][:, idx] = h
+        self.state[1][:, idx] = c
+        self.prev[idx] = a
+        out[live] = a.numpy()
+        return out
+
+
+class RoomNavAgent:
+    """A trained navigator as an :class:`~lingonav.agents.baselines.Agent` for the evaluation
+    runner: it renders its own three views from the batch's poses (its camera) and reads the
+    instruction's room type from the observations."""
+
+    def __init__(self, model: RoomNavNavigator, featurizer: PanoramaFeaturizer, *, name: str = "roomnav", deterministic: bool = True, seed: int = 0) -> None:
+        self.model = model.eval()
+        self.featurizer = featurizer
+        self.name = name
+        self.deterministic = deterministic
+        self.seed = seed
+        self._controller: NavigatorController | None = None
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[Any]) -> None:
+        if self._controller is None:
+            return
+        self._controller.reset(slots, episodes)
+
+    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
+        if self._controller is None or len(self._controller.prev) != batch.num_slots:
+            self._controller = NavigatorController(self.model, batch.num_slots, deterministic=self.deterministic, seed=self.seed)
+        live = np.flatnonzero(~batch.done)
+        obs = observe_batch(self.featurizer, batch, live)
+        return self._controller.act(obs, batch, live)
+
+
+def observe_batch(featurizer: PanoramaFeaturizer, batch: GridTaskBatch, live: np.ndarray) -> PanoramaObservation:
+    """Panorama observations of every slot (zeros for slots not in ``live``)."""
+    pos, hd, _ = batch.poses()
+    feats = np.zeros((batch.num_slots, featurizer.VIEWS, featurizer.dim), dtype=np.float32)
+    rooms = np.full((batch.num_slots, featurizer.VIEWS), NO_ROOM, dtype=np.int64)
+    cur = np.full(batch.num_slots, NO_ROOM, dtype=np.int64)
+    if len(live):
+        o = featurizer.observe_many(batch.scenes, [batch.scene_of[b] for b in live], pos[live], hd[live])
+        feats[live], rooms[live], cur[live] = o.features, o.view_rooms, o.current_room
+    return PanoramaObservation(feats, rooms, cur)
+
+
+@dataclass
+class EpisodeRecord:
+    """One rolled-out episode: what the agent saw and did, step by step."""
+
+    episode: RoomNavEpisode
+    features: np.ndarray  # (T, V, D) float32, the observation before each action
+    view_rooms: np.ndarray  # (T, V) room type each view faces
+    current_room: np.ndarray  # (T,) room type the agent stands in
+    room_ids: np.ndarray  # (T,) room id the agent stands in
+    actions: np.ndarray  # (T,) actions taken
+    result: dict[str, Any]  # GridTaskBatch.result: metrics and trajectory
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def rollout(
+    episodes: Sequence[RoomNavEpisode],
+    scenes: Mapping[str, Scene],
+    featurizer: PanoramaFeaturizer,
+    controller: Controller,
+    *,
+    task_config: RoomNavConfig | None = None,
+    num_slots: int = 32,
+    record: bool = True,
+) -> list[EpisodeRecord]:
+    """Run ``episodes`` with ``controller``, ``num_slots`` at a time, in episode order.
+
+    With ``record=False`` only ``result`` is kept (evaluation), which saves the per-step arrays.
+    """
+    n = min(num_slots, len(episodes))
+    if n == 0:
+        return []
+    batch = GridTaskBatch("roomnav", scenes, n, config=task_config)
+    queue = list(reversed(list(episodes)))
+    bufs: list[dict[str, Any]] = [{} for _ in range(n)]
+    done_records: dict[str, EpisodeRecord] = {}
+
+    def start(slots: list[int]) -> None:
+        started, eps = [], []
+        for s in slots:
+            if not queue:
+                continue
+            ep = queue.pop()
+            batch.load(s, ep)
+            bufs[s] = {"ep": ep, "f": [], "vr": [], "cr": [], "rid": [], "a": []}
+            started.append(s)
+            eps.append(ep)
+        if started:
+            controller.reset(started, eps)
+
+    start(list(range(n)))
+    while not batch.done.all():
+        live = np.flatnonzero(~batch.done)
+        obs = observe_batch(featurizer, batch, live)
+        actions = np.asarray(controller.act(obs, batch, live), dtype=np.int64)
+        if record:
+            pos, _, _ = batch.poses()
+            for s in live:
+                sc = batch.scenes[batch.scene_of[s]]
+                b = bufs[s]
+                b["f"].append(obs.features[s])
+                b["vr"].append(obs.view_rooms[s])
+                b["cr"].append(obs.current_room[s])
+                b["rid"].append(sc.room_at(float(pos[s, 0]), float(pos[s, 1])))
+                b["a"].append(int(actions[s]))
+        _, ended, _ = batch.step(actions)
+        freed = [int(s) for s in np.flatnonzero(ended)]
+        for s in freed:
+            b = bufs[s]
+            empty = np.zeros((0,))
+            done_records[b["ep"].episode_id] = EpisodeRecord(
+                episode=b["ep"],
+                features=np.stack(b["f"]) if record else empty,
+                view_rooms=np.stack(b["vr"]) if record else empty,
+                current_room=np.asarray(b["cr"], dtype=np.int64),
+                room_ids=np.asarray(b["rid"], dtype=np.int64),
+                actions=np.asarray(b["a"], dtype=np.int64),
+                result=batch.result(s),
+            )
+        start(freed)
+    return [done_records[e.episode_id] for e in episodes]
+
+
+# --------------------------------------------------------------------------------------------
+# Labels and batches
+# --------------------------------------------------------------------------------------------
+#: Room types that negative SU_PN questions are drawn from.
+QUESTION_TYPES = tuple(ROOM_TYPE_INDEX[t] for t in DEFAULT_TARGET_TYPES)
+
+
+def _episode_rng(seed: int, episode_id: str) -> np.random.Generator:
+    return np.random.default_rng((zlib.crc32(episode_id.encode()) ^ (seed * 0x9E3779B1)) & 0xFFFFFFFF)
+
+
+def route_rooms(room_ids: np.ndarray) -> list[int]:
+    """Distinct consecutive room ids along a trajectory (cells of no room skipped)."""
+    seq: list[int] = []
+    for r in np.asarray(room_ids).tolist():
+        if r >= 0 and (not seq or seq[-1] != r):
+            seq.append(int(r))
+    return seq
+
+
+@dataclass
+class Labels:
+    """Supervision of one episode (see the module docstring)."""
+
+    actions: np.ndarray  # (T,)
+    next_room: np.ndarray  # (T,) CS_Nxt
+    detection: np.ndarray  # (T, 4) SU_RD: left, front, current, right
+    current_room: np.ndarray  # (T,) SU_CR
+    sequence: np.ndarray  # (L,) CS_RS, backward from the target, END, then IGNORE
+    questions: np.ndarray  # (2,) SU_PN room types (positive, negative)
+    answers: np.ndarray  # (2,) 1.0 / 0.0
+    target: int
+
+
+def make_labels(record: EpisodeRecord, scene: Scene, *, sequence_length: int = 4, seed: int = 0) -> Labels:
+    """Ground-truth labels of an (expert) episode record."""
+    ep = record.episode
+    target = ROOM_TYPE_INDEX[ep.target_room_type]
+    type_of = {r.id: ROOM_TYPE_INDEX.get(r.type, ROOM_TYPE_INDEX["other room"]) for r in scene.rooms}
+    rid = record.room_ids
+    t_len = len(rid)
+    nxt = np.full(t_len, target, dtype=np.int64)
+    upcoming = target
+    for t in range(t_len - 1, -1, -1):  # walk backwards: the next different room seen so far
+        if t + 1 < t_len and rid[t + 1] >= 0 and rid[t + 1] != rid[t]:
+            upcoming = type_of.get(int(rid[t + 1]), target)
+        nxt[t] = target if rid[t] in ep.target_rooms else upcoming
+    route = route_rooms(rid)
+    if route and route[-1] in ep.target_rooms:
+        route = route[:-1]
+    back = [type_of[r] for r in reversed(route)][: sequence_length - 1] + [END_TOKEN]
+    seq = np.full(sequence_length, IGNORE, dtype=np.int64)
+    seq[: len(back)] = back
+    det = np.concatenate([record.view_rooms[:, :2], record.current_room[:, None], record.view_rooms[:, 2:]], axis=1)
+    q, a = pn_questions(det, record.current_room, ep.episode_id, seed)
+    return Labels(record.actions.copy(), nxt, det.astype(np.int64), record.current_room.copy(), seq, q, a, target)
+
+
+def pn_questions(detected: np.ndarray, current: np.ndarray, episode_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """One positive and one negative SU_PN question from the room types seen on the way."""
+    seen = sorted({int(v) for v in np.concatenate([np.ravel(detected), np.ravel(current)]) if v >= 0})
+    rng = _episode_rng(seed, episode_id)
+    negatives = [t for t in QUESTION_TYPES if t not in seen]
+    pos = seen[int(rng.integers(len(seen)))] if seen else IGNORE
+    neg = negatives[int(rng.integers(len(negatives)))] if negatives else IGNORE
+    return np.array([pos, neg], dtype=np.int64), np.array([1.0, 0.0], dtype=np.float32)
+
+
+@dataclass
+class Sample:
+    """A record with its labels: one training item."""
+
+    features: np.ndarray
+    labels: Labels
+
+
+def collate(samples: Sequence[Sample]) -> dict[str, torch.Tensor]:
+    """Pad samples to ``(B, T_max, ...)``; labels are padded with :data:`IGNORE`."""
+    lengths = torch.tensor([len(s.labels.actions) for s in samples], dtype=torch.long)
+    b, t = len(samples), int(lengths.max())
+    v, d = samples[0].features.shape[1:]
+    feats = torch.zeros(b, t, v, d)
+    prev = torch.full((b, t), START_ACTION, dtype=torch.long)
+    out = {k: torch.full((b, t), IGNORE, dtype=torch.long) for k in ("actions", "next_room", "current_room")}
+    det = torch.full((b, t, 4), IGNORE, dtype=torch.long)
+    for i, s in enumerate(samples):
+        n = len(s.labels.actions)
+        feats[i, :n] = torch.from_numpy(s.features)
+        a = torch.from_numpy(s.labels.actions)
+        prev[i, 1:n] = a[:-1]
+        out["actions"][i, :n] = a
+        out["next_room"][i, :n] = torch.from_numpy(s.labels.next_room)
+        out["current_room"][i, :n] = torch.from_numpy(s.labels.current_room)
+        det[i, :n] = torch.from_numpy(s.labels.detection)
+    for k in ("current_room", "next_room"):
+        out[k][out[k] < 0] = IGNORE
+    det[det < 0] = IGNORE
+    return {
+        "features": feats,
+        "prev_actions": prev,
+        "lengths": lengths,
+        "targets": torch.tensor([s.labels.target for s in samples], dtype=torch.long),
+        "detection": det,
+        "sequence": torch.from_numpy(np.stack([s.labels.sequence for s in samples])),
+        "questions": torch.from_numpy(np.stack([s.labels.questions for s in samples])),
+        "answers": torch.from_numpy(np.stack([s.labels.answers for s in samples])),
+        **out,
+    }
+
+
+@dataclass
+class LossWeights:
+    """Weights of the six IL losses (a term is used only when the model has the module)."""
+
+    action: float = 1.0
+    cs_nxt: float = 0.5
+    cs_rs: float = 0.5
+    su_rd: float = 0.5
+    su_cr: float = 0.5
+    su_pn: float = 0.5
+    stop_weight: float = 2.0  # class weight of STOP in the action loss (one STOP per episode)
+
+
+def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weights: LossWeights, *, terms: Sequence[str] | None = None) -> dict[str, torch.Tensor]:
+    """The losses of a collated batch: ``action``, ``cs_nxt``, ``cs_rs``, ``su_rd``, ``su_cr``,
+    ``su_pn`` (those the model has; ``terms`` restricts them) and ``total`` (their weighted sum).
+
+    Token losses are means over labelled (non-:data:`IGNORE`) steps; SU_PN is the mean BCE of
+    its questions at each episode's last step.
+    """
+    cfg = model.config
+    wanted = set(("action",) + cfg.modules) if terms is None else set(terms)
+    out = model(batch["features"], batch["prev_actions"], batch["targets"], batch["lengths"],
+                sequence_teacher=batch["sequence"] if "cs_rs" in wanted and cfg.has("cs_rs") else None)  # fmt: skip
+    losses: dict[str, torch.Tensor] = {}
+    if "action" in wanted:
+        cw = torch.ones(NUM_ACTIONS)
+        cw[0] = weights.stop_weight
+        losses["action"] = F.cross_entropy(out.action_logits.flatten(0, 1), batch["actions"].flatten(), weight=cw, ignore_index=IGNORE)
+    if "cs_nxt" in wanted and cfg.has("cs_nxt"):
+        losses["cs_nxt"] = F.cross_entropy(out.next_room_logits.flatten(0, 1), batch["next_room"].flatten(), ignore_index=IGNORE)  # type: ignore[union-attr]
+    if "cs_rs" in wanted and cfg.has("cs_rs"):
+        losses["cs_rs"] = sequence_loss(out.sequence_logits, batch["sequence"])  # type: ignore[arg-type]
+    if "su_rd" in wanted and cfg.has("su_rd"):
+        losses["su_rd"] = F.cross_entropy(out.detection_logits.flatten(0, 2), batch["detection"].flatten(), ignore_index=IGNORE)  # type: ignore[union-attr]
+    if "su_cr" in wanted and cfg.has("su_cr"):
+        losses["su_cr"] = F.cross_entropy(out.current_room_logits.flatten(0, 1), batch["current_room"].flatten(), ignore_index=IGNORE)  # type: ignore[union-attr]
+    if "su_pn" in wanted and cfg.has("su_pn"):
+        last = out.hidden[torch.arange(len(batch["lengths"])), batch["lengths"] - 1]
+        q = batch["questions"]
+        valid = q >= 0
+        logits = model.answer(last, q.clamp(min=0))
+        bce = F.binary_cross_entropy_with_logits(logits, batch["answers"], reduction="none")
+        losses["su_pn"] = (bce * valid).sum() / valid.sum().clamp(min=1)
+    losses = {k: torch.nan_to_num(v) for k, v in losses.items()}  # a term with no labels in the batch
+    losses["total"] = sum(getattr(weights, k) * v for k, v in losses.items())  # type: ignore[assignment]
+    return losses
+
+
+# --------------------------------------------------------------------------------------------
+# (i) Imitation learning
+# --------------------------------------------------------------------------------------------
+@dataclass
+class ILConfig:
+    """Hyperparameters of imitation learning."""
+
+    model: RoomNavModelConfig = field(default_factory=RoomNavModelConfig)
+    weights: LossWeights = field(default_factory=LossWeights)
+    epochs: int = 12
+    batch_size: int = 32  # episodes per batch
+    lr: float = 2e-3
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class ILLog:
+    """One epoch of IL: mean losses over batches and the action accuracy."""
+
+    epoch: int
+    total: float
+    action: float
+    cs_nxt: float
+    cs_rs: float
+    su_rd: float
+    su_cr: float
+    su_pn: float
+    action_accuracy: float
+    seconds: float
+
+
+def make_samples(records: Sequence[EpisodeRecord], scenes: Mapping[str, Scene], *, sequence_length: int = 4, seed: int = 0) -> list[Sample]:
+    """Labelled samples from expert records (episodes the expert failed are dropped)."""
+    return [
+        Sample(r.features, make_labels(r, scenes[r.episode.scene_id], sequence_length=sequence_length, seed=seed))
+        for r in records
+        if r.result["metrics"]["success"] > 0
+    ]
+
+
+def _epoch_batches(n: int, batch_size: int, gen: torch.Generator) -> list[list[int]]:
+    perm = torch.randperm(n, generator=gen).tolist()
+    return [perm[k : k + batch_size] for k in range(0, n, batch_size)]
+
+
+def train_il(samples: Sequence[Sample], config: ILConfig | None = None, model: RoomNavNavigator | None = None) -> tuple[RoomNavNavigator, list[ILLog]]:
+    """Imitation learning on expert samples; returns the model and one :class:`ILLog` per epoch."""
+    cfg = config or ILConfig()
+    if not samples:
+        raise OptionError("samples", "imitation learning needs at least one successful expert episode")
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    model = model or RoomNavNavigator(cfg.model)
+    model.train()
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    logs: list[ILLog] = []
+    for epoch in range(cfg.epochs):
+        t0 = time.perf_counter()
+        sums: dict[str, float] = {}
+        nb, correct, counted = 0, 0, 0
+        for idx in _epoch_batches(len(samples), cfg.batch_size, gen):
+            batch = collate([samples[i] for i in idx])
+            losses = roomnav_losses(model, batch, cfg.weights)
+            opt.zero_grad()
+            losses["total"].backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + v.item()
+            nb += 1
+            with torch.no_grad():
+                acc_c, acc_n = _action_accuracy(model, batch)
+            correct += acc_c
+            counted += acc_n
+        mean = {k: sums.get(k, math.nan) / nb for k in ("total", "action", *MODULES)}
+        logs.append(ILLog(epoch, action_accuracy=correct / max(counted, 1), seconds=time.perf_counter() - t0, **mean))
+    model.eval()
+    return model, logs
+
+
+def _action_accuracy(model: RoomNavNavigator, batch: dict[str, torch.Tensor]) -> tuple[int, int]:
+    out = model(batch["features"], batch["prev_actions"], batch["targets"], batch["lengths"])
+    valid = batch["actions"] != IGNORE
+    return int(((out.action_logits.argmax(-1) == batch["actions"]) & valid).sum()), int(valid.sum())
+
+
+# --------------------------------------------------------------------------------------------
+# Evaluation
+# --------------------------------------------------------------------------------------------
+def evaluate_navigator(
+    model: RoomNavNavigator,
+    featurizer: PanoramaFeaturizer,
+    episodes: Sequence[RoomNavEpisode],
+    scenes: Mapping[str, Scene],
+    *,
+    task_config: RoomNavConfig | None = None,
+    num_slots: int = 50,
+) -> list[dict[str, Any]]:
+    """Greedy closed-loop results (``GridTaskBatch.result`` dicts) of ``model`` on ``episodes``."""
+    model.eval()
+    ctrl = NavigatorController(model, min(num_slots, len(episodes)))
+    return [r.result for r in rollout(episodes, scenes, featurizer, ctrl, task_config=task_config, num_slots=num_slots, record=False)]
+
+
+class AgentController:
+    """Any :class:`~lingonav.agents.baselines.Agent` (random, forward-only...) as a controller."""
+
+    def __init__(self, agent: Any) -> None:
+        self.agent = agent
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+        self.agent.reset(slots, episodes)
+
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+        return self.agent.act(batch.observe(), batch)
+
+
+def summarize_roomnav(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, Any]:
+    """Mean and 95% bootstrap interval of :data:`REPORT_METRICS`, overall and per difficulty."""
+
+    def block(rs: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+        cols = {k: np.array([float(r["metrics"][k]) for r in rs]) for k in REPORT_METRICS}
+        return {k: s.to_dict() | {"n": len(rs)} for k, s in summarize_many(cols, seed=seed).items()}
+
+    out: dict[str, Any] = {"overall": block(results)}
+    for level in ("easy", "medium", "hard"):
+        rs = [r for r in results if r.get("difficulty") == level]
+        if rs:
+            out[level] = block(rs)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# (ii) PPO fine-tuning
+# --------------------------------------------------------------------------------------------
+@dataclass
+class PPOConfig:
+    """Hyperparameters of PPO fine-tuning (CleanRL's names)."""
+
+    updates: int = 20
+    num_envs: int = 16
+    rollout_steps: int = 64
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    update_epochs: int = 2
+    minibatches: int = 2  # split by environment, so each keeps its sequence
+    clip_coef: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    lr: float = 3e-4
+    max_grad_norm: float = 0.5
+    success_bonus: float = 10.0
+    value_warmup: int = 1  # first updates train only the value head (it starts untrained after IL)
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class PPOLog:
+    """One PPO update: episodes finished during its rollout and the optimisation statistics."""
+
+    update: int
+    env_steps: int
+    episodes: int
+    episode_return: float  # mean over the episodes finished in this rollout (nan if none)
+    success: float
+    spl: float
+    policy_loss: float
+    value_loss: float
+    entropy: float
+    approx_kl: float
+    clip_fraction: float
+    seconds: float
+
+
+def freeze_for_ppo(model: RoomNavNavigator) -> list[torch.nn.Parameter]:
+    """Freeze the CS and SU modules and the shared room embedding; return the trainable rest."""
+    frozen = {id(p) for p in model.module_parameters(MODULES)} | {id(model.room_embedding.weight)}
+    for p in model.parameters():
+        p.requires_grad_(id(p) not in frozen)
+    return [p for p in model.parameters() if p.requires_grad]
+
+
+def train_ppo(
+    model: RoomNavNavigator,
+    featurizer: PanoramaFeaturizer,
+    episodes: Sequence[RoomNavEpisode],
+    scenes: Mapping[str, Scene],
+    config: PPOConfig | None = None,
+    *,
+    task_config: RoomNavConfig | None = None,
+    progress: Callable[[PPOLog], None] | None = None,
+) -> list[PPOLog]:
+    """Fine-tune ``model`` in place with recurrent PPO on ``episodes`` (drawn at random)."""
+    cfg = config or PPOConfig()
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    params = freeze_for_ppo(model)
+    opt = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
+    n, t_len = cfg.num_envs, cfg.rollout_steps
+    batch = GridTaskBatch("roomnav", scenes, n, config=ppo_task_config(task_config, cfg.success_bonus), seed=cfg.seed)
+    for s in range(n):
+        batch.load(s, episodes[int(rng.integers(len(episodes)))])
+    state = model.initial_state(n)
+    prev = torch.full((n,), START_ACTION, dtype=torch.long)
+    starts = torch.ones(n)
+    v, d = featurizer.VIEWS, featurizer.dim
+    logs: list[PPOLog] = []
+    env_steps = 0
+    all_envs = np.arange(n)
+    for update in range(cfg.updates):
+        t0 = time.perf_counter()
+        model.eval()
+        init_state = (state[0].clone(), state[1].clone())
+        b_feat = torch.zeros(t_len, n, v, d)
+        b_prev = torch.zeros(t_len, n, dtype=torch.long)
+        b_tgt = torch.zeros(t_len, n, dtype=torch.long)
+        b_start = torch.zeros(t_len, n)
+        b_act = torch.zeros(t_len, n, dtype=torch.long)
+        b_logp = torch.zeros(t_len, n)
+        b_val = torch.zeros(t_len, n)
+        b_rew = torch.zeros(t_len, n)
+        b_done = torch.zeros(t_len, n)
+        finished: list[dict[str, Any]] = []
+        for t in range(t_len):
+            obs = observe_batch(featurizer, batch, all_envs)
+            feats = torch.from_numpy(obs.features)
+            targets = torch.from_numpy(batch.target_types.astype(np.int64))
+            with torch.no_grad():
+                out, state = model.step(feats, prev, targets, state, starts)
+                dist = action_distribution(out.action_logits)
+                action = dist.sample()
+            b_feat[t], b_prev[t], b_tgt[t], b_start[t] = feats, prev, targets, starts
+            b_act[t], b_logp[t], b_val[t] = action, dist.log_prob(action), out.value
+            rewards, ended, _ = batch.step(action.numpy())
+            b_rew[t] = torch.from_numpy(rewards.astype(np.float32))
+            b_done[t] = torch.from_numpy(ended.astype(np.float32))
+            for s in np.flatnonzero(ended):
+                finished.append(batch.result(int(s)))
+                batch.load(int(s), episodes[int(rng.integers(len(episodes)))])
+            starts = torch.from_numpy(ended.astype(np.float32))
+            prev = torch.where(starts > 0, torch.full_like(action, START_ACTION), action)
+        env_steps += t_len * n
+        with torch.no_grad():
+            obs = observe_batch(featurizer, batch, all_envs)
+            out, _ = model.step(torch.from_numpy(obs.features), prev, torch.from_numpy(batch.target_types.astype(np.int64)),
+                                (state[0].clone(), state[1].clone()), starts)  # fmt: skip
+            next_value = out.value
+        # GAE(lambda); b_done[t] = 1 means step t ended its episode (no bootstrap across it).
+        adv = torch.zeros(t_len, n)
+        last = torch.zeros(n)
+        for t in reversed(range(t_len)):
+            nonterminal = 1.0 - b_done[t]
+            nv = next_value if t == t_len - 1 else b_val[t + 1]
+            delta = b_rew[t] + cfg.gamma * nv * nonterminal - b_val[t]
+            last = delta + cfg.gamma * cfg.gae_lambda * nonterminal * last
+            adv[t] = last
+        returns = adv + b_val
+        model.train()
+        value_only = update < cfg.value_warmup
+        stats = {"pg": [], "vl": [], "ent": [], "kl": [], "clip": []}
+        env_perm = torch.from_numpy(rng.permutation(n))
+        for _ in range(cfg.update_epochs):
+            for mb in env_perm.chunk(cfg.minibatches):
+                st = (init_state[0][:, mb], init_state[1][:, mb])
+                logits, values = [], []
+                for t in range(t_len):
+                    o, st = model.step(b_feat[t, mb], b_prev[t, mb], b_tgt[t, mb], st, b_start[t, mb])
+                    logits.append(o.action_logits)
+                    values.append(o.value)
+                dist = action_distribution(torch.stack(logits))
+                newlogp = dist.log_prob(b_act[:, mb])
+                ratio = (newlogp - b_logp[:, mb]).exp()
+                a = adv[:, mb]
+                a = (a - a.mean()) / (a.std() + 1e-8)
+                pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                vloss = 0.5 * ((torch.stack(values) - returns[:, mb]) ** 2).mean()
+                ent = dist.entropy().mean()
+                loss = cfg.vf_coef * vloss if value_only else pg - cfg.ent_coef * ent + cfg.vf_coef * vloss
+                opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                opt.step()
+                with torch.no_grad():
+                    logr = newlogp - b_logp[:, mb]
+                    stats["kl"].append(float(((logr.exp() - 1) - logr).mean()))
+                    stats["clip"].append(float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean()))
+                stats["pg"].append(pg.item())
+                stats["vl"].append(vloss.item())
+                stats["ent"].append(ent.item())
+        mean = lambda xs: float(np.mean(xs)) if xs else math.nan  # noqa: E731
+        log = PPOLog(
+            update=update, env_steps=env_steps, episodes=len(finished),
+            episode_return=mean([r["metrics"]["return"] for r in finished]),
+            success=mean([r["metrics"]["success"] for r in finished]),
+            spl=mean([r["metrics"]["spl"] for r in finished]),
+            policy_loss=mean(stats["pg"]), value_loss=mean(stats["vl"]), entropy=mean(stats["ent"]),
+            approx_kl=mean(stats["kl"]), clip_fraction=mean(stats["clip"]), seconds=time.perf_counter() - t0,
+        )  # fmt: skip
+        logs.append(log)
+        if progress is not None:
+            progress(log)
+    for p in model.parameters():
+        p.requires_grad_(True)
+    model.eval()
+    return logs
+
+
+# --------------------------------------------------------------------------------------------
+# (iii) Self-supervised imitation on unseen houses
+# --------------------------------------------------------------------------------------------
+@dataclass
+class SILConfig:
+    """Hyperparameters of self-supervised imitation."""
+
+    steps: int = 6  # rounds of (roll out on unseen houses, pseudo-label, update)
+    episodes_per_step: int = 32
+    su_cr: float = 1.0
+    su_pn: float = 1.0
+    anchor_weight: float = 1.0  # weight of an IL batch from the training houses per round (0: none)
+    anchor_batch: int = 32
+    lr: float = 5e-4
+    grad_clip: float = 1.0
+    sample: bool = True  # sample actions during SIL rollouts (else argmax)
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass
+class SILLog:
+    """One SIL round."""
+
+    step: int
+    episodes: int
+    su_cr: float
+    su_pn: float
+    anchor: float
+    pseudo_label_agreement: float  # SU_RD's current-room label == the true room (diagnostic only)
+    success: float  # of the SIL rollouts (diagnostic only)
+    seconds: float
+
+
+def pseudo_labels(model: RoomNavNavigator, record: EpisodeRecord, seed: int = 0) -> Labels:
+    """SU_CR and SU_PN labels of an agent's own episode from SU_RD's predictions (no ground truth)."""
+    with torch.no_grad():
+        _, det_logits = model.su_rd(torch.from_numpy(record.features).flatten(-2))
+    det = det_logits.argmax(-1).numpy().astype(np.int64)  # (T, 4)
+    current = det[:, 2].copy()
+    q, a = pn_questions(det, current, record.episode.episode_id, seed)
+    t = len(record.actions)
+    ignore = np.full(t, IGNORE, dtype=np.int64)
+    return Labels(record.actions.copy(), ignore, np.full((t, 4), IGNORE, dtype=np.int64), current,
+                  np.full(model.config.sequence_length, IGNORE, dtype=np.int64), q, a,
+                  ROOM_TYPE_INDEX[record.episode.target_room_type])  # fmt: skip
+
+
+def train_sil(
+    model: RoomNavNavigator,
+    featurizer: PanoramaFeaturizer,
+    unseen_episodes: Sequence[RoomNavEpisode],
+    scenes: Mapping[str, Scene],
+    config: SILConfig | None = None,
+    *,
+    anchor_samples: Sequence[Sample] = (),
+    il_weights: LossWeights | None = None,
+    task_config: RoomNavConfig | None = None,
+) -> list[SILLog]:
+    """Self-supervised imitation (in place) on ``unseen_episodes``; needs SU_RD and SU_CR or SU_PN."""
+    cfg = config or SILConfig()
+    mc = model.config
+    if not mc.has("su_rd") or not (mc.has("su_cr") or mc.has("su_pn")):
+        raise OptionError("modules", f"SIL needs SU_RD and SU_CR or SU_PN, the model has {list(mc.modules) or 'none'}")
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    frozen = {id(p) for p in model.module_parameters(("su_rd",))}
+    params = [p for p in model.parameters() if id(p) not in frozen]
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    weights = il_weights or LossWeights()
+    sil_weights = LossWeights(action=0.0, su_cr=cfg.su_cr, su_pn=cfg.su_pn)
+    terms = [t for t in ("su_cr", "su_pn") if mc.has(t)]
+    logs: list[SILLog] = []
+    for step in range(cfg.steps):
+        t0 = time.perf_counter()
+        pick = rng.choice(len(unseen_episodes), size=min(cfg.episodes_per_step, len(unseen_episodes)), replace=False)
+        eps = [unseen_episodes[int(i)] for i in pick]
+        model.eval()
+        ctrl = NavigatorController(model, len(eps), deterministic=not cfg.sample, seed=cfg.seed + step)
+        records = rollout(eps, scenes, featurizer, ctrl, task_config=task_config, num_slots=len(eps))
+        samples = [Sample(r.features, pseudo_labels(model, r, cfg.seed)) for r in records]
+        agree = np.concatenate([s.labels.current_room == r.current_room for s, r in zip(samples, records)])
+        model.train()
+        losses = roomnav_losses(model, collate(samples), sil_weights, terms=terms)
+        total = losses["total"]
+        anchor = torch.zeros(())
+        if cfg.anchor_weight > 0 and anchor_samples:
+            idx = rng.choice(len(anchor_samples), size=min(cfg.anchor_batch, len(anchor_samples)), replace=False)
+            anchor = roomnav_losses(model, collate([anchor_samples[int(i)] for i in idx]), weights)["total"]
+            total = total + cfg.anchor_weight * anchor
+        opt.zero_grad()
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
+        logs.append(SILLog(
+            step, len(records), float(losses.get("su_cr", torch.tensor(math.nan))), float(losses.get("su_pn", torch.tensor(math.nan))),
+            anchor.item(), float(agree.mean()), float(np.mean([r.result["metrics"]["success"] for r in records])),
+            time.perf_counter() - t0,
+        ))  # fmt: skip
+    model.eval()
+    return logs
