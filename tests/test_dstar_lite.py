@@ -138,3 +138,28 @@ def test_weight_changes_are_repaired():
     d.path()
     _, fresh = astar(CostGrid(blocked, weights), (0, 10), (19, 10))
     assert d.cost == pytest.approx(fresh, abs=1e-9)
+
+
+def test_depth_points_land_on_obstacles_and_the_classical_agent_reaches_goals():
+    from lingonav.agents.classical import ClassicalAgent, ClassicalConfig, depth_to_points
+    from lingonav.evaluation.runner import evaluate
+    from lingonav.sim.render import RenderConfig, Renderer
+    from lingonav.tasks.batch import VisualConfig
+    from lingonav.tasks.pointnav import sample_pointnav_episodes
+    from lingonav.world.house import generate_house
+    from lingonav.world.scene import FREE
+
+    scene = generate_house(3, rooms=4)
+    eps = sample_pointnav_episodes(scene, 6, seed=2)
+    vis = VisualConfig(sensors=("depth",), width=48, height=48)
+    r = Renderer(scene, RenderConfig(width=48, height=48, outputs=("depth",), camera_height=vis.camera_height))
+    e = eps[0]
+    depth = r.render(np.array([e.start_position]), np.array([e.start_heading]), np.zeros(1))["depth"][0]
+    pts = depth_to_points(depth, *e.start_position, e.start_heading, vis.hfov_deg, vis.camera_height, 6.0, 0.1, 2.2)
+    assert len(pts) > 100
+    rr, cc = scene.world_to_cell(pts[:, 0], pts[:, 1])
+    on_obstacle = scene.occupancy[rr, cc] != FREE
+    assert on_obstacle.mean() > 0.97  # a point lands in a wall or object cell, not in front of it
+    res = evaluate(ClassicalAgent(ClassicalConfig()), "pointnav", eps, {scene.id: scene}, batch_size=3, visual=vis)
+    assert res.summary["success"]["mean"] >= 5 / 6
+    assert res.summary["spl"]["mean"] > 0.7

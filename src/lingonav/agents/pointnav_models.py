@@ -20,6 +20,12 @@ an embedding (index ``num_actions`` = "no previous action" at the start of an ep
 
 from __future__ import annotations
 
+import os
+
+# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
+# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -45,6 +51,7 @@ class EncoderConfig:
     blocks: tuple[int, ...] = (1, 1, 1)
     stem_width: int = 16
     norm: str = "batch"  # "batch", "group" or "none"
+    kind: str = "resnet"  # "resnet", or "plain": one stride-2 3x3 convolution + ReLU per width (cheapest)
 
 
 @dataclass
@@ -99,6 +106,18 @@ class ImageEncoder(nn.Module):
     def __init__(self, in_channels: int, resolution: int, config: EncoderConfig | None = None) -> None:
         super().__init__()
         cfg = config or EncoderConfig()
+        if cfg.kind == "plain":
+            layers: list[nn.Module] = []
+            cin = in_channels
+            for w in cfg.widths:
+                layers += [nn.Conv2d(cin, w, 3, 2, 1), nn.ReLU()]
+                cin = w
+            self.net = nn.Sequential(*layers)
+            with torch.no_grad():
+                self.out_dim = int(self.net(torch.zeros(1, in_channels, resolution, resolution)).numel())
+            return
+        if cfg.kind != "resnet":
+            raise ValueError(f"encoder kind must be 'resnet' or 'plain', got {cfg.kind!r}")
         if len(cfg.widths) != len(cfg.blocks):
             raise ValueError(f"widths {cfg.widths} and blocks {cfg.blocks} need the same length")
         layers: list[nn.Module] = [
@@ -228,9 +247,11 @@ class ActorCriticConfig:
     """Hyperparameters of :class:`RecurrentActorCritic`."""
 
     inputs: PolicyInputConfig = field(default_factory=PolicyInputConfig)
-    encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(norm="group"))
-    embed: int = 256
-    hidden: int = 256
+    # A plain CNN: PPO's update re-encodes every frame several times, and on a CPU the
+    # ResNet's small convolutions and GroupNorm dominated its cost.
+    encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(widths=(16, 32, 32), kind="plain", norm="none"))
+    embed: int = 128
+    hidden: int = 128
     action_embed: int = 16
     num_actions: int = 4  # STOP, FORWARD, TURN_LEFT, TURN_RIGHT (Habitat PointNav's action set)
 

@@ -135,8 +135,32 @@ class Seq2SeqStreetAgent(nn.Module):
             prev_action=self.start_action.expand(b, -1), context=self.context_proj(self.drop(out)), context_mask=mask,
         )  # fmt: skip
 
+    def project_views(self, panorama: torch.Tensor) -> torch.Tensor:
+        """Projected view vectors ``tanh(W_v v)`` of ``(..., 8, D)`` panoramas (no recurrence,
+        so teacher forcing projects every step at once)."""
+        return torch.tanh(self.view_proj(panorama))
+
+    def directions(self, candidates: torch.Tensor) -> torch.Tensor:
+        """``(..., K + 1, D)``: the candidates' direction vectors followed by STOP's."""
+        stop = self.stop_vector.expand(*candidates.shape[:-2], 1, -1)
+        return torch.cat([candidates, stop], dim=-2)
+
+    def embed_actions(self, candidates: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Previous-action embeddings ``tanh(W_a d_a)`` of the chosen actions (index ``K`` =
+        STOP) for candidates ``(..., K, D)`` and actions ``(...)``."""
+        dirs = self.directions(candidates)
+        k = candidates.shape[-2]
+        idx = actions.clamp(0, k)[..., None, None].expand(*actions.shape, 1, dirs.shape[-1])
+        return torch.tanh(self.action_proj(torch.gather(dirs, -2, idx).squeeze(-2)))
+
     def step(
-        self, state: DecoderState, candidates: torch.Tensor, cand_mask: torch.Tensor, panorama: torch.Tensor
+        self,
+        state: DecoderState,
+        candidates: torch.Tensor,
+        cand_mask: torch.Tensor,
+        panorama: torch.Tensor | None = None,
+        *,
+        views: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, DecoderState]:
         """One decoder step.
 
@@ -144,13 +168,16 @@ class Seq2SeqStreetAgent(nn.Module):
             state: from :meth:`start` or the previous step (with ``prev_action`` set by
                 :meth:`advance`).
             candidates: ``(B, K, D)`` direction vectors; ``cand_mask`` ``(B, K)`` real ones.
-            panorama: ``(B, 8, D)`` view vectors in agent-relative order.
+            panorama: ``(B, 8, D)`` view vectors in agent-relative order, or ``views`` =
+                :meth:`project_views` of them.
 
         Returns:
             ``(logits (B, K + 1), state)``: scores of the K candidates then STOP (``-inf``
             where masked), and the state after the step.
         """
-        views = torch.tanh(self.view_proj(panorama))  # (B, 8, V)
+        if views is None:
+            assert panorama is not None
+            views = self.project_views(panorama)  # (B, 8, V)
         w = torch.softmax(torch.einsum("bv,bnv->bn", self.view_query(state.h), views), dim=1)
         visual = torch.einsum("bn,bnv->bv", w, views)
         h, c = self.decoder(torch.cat([state.prev_action, self.drop(visual)], dim=1), (state.h, state.c))
@@ -161,16 +188,11 @@ class Seq2SeqStreetAgent(nn.Module):
         att = torch.tanh(self.attended(self.drop(torch.cat([h, ctx], dim=1))))
         q = self.bilinear(att)  # (B, D)
         b = candidates.shape[0]
-        dirs = torch.cat([candidates, self.stop_vector.expand(b, 1, -1)], dim=1)  # (B, K+1, D)
-        logits = torch.einsum("bd,bkd->bk", q, dirs)
+        logits = torch.einsum("bd,bkd->bk", q, self.directions(candidates))
         full_mask = torch.cat([cand_mask, torch.ones((b, 1), dtype=torch.bool)], dim=1)
         logits = logits.masked_fill(~full_mask, float("-inf"))
         return logits, DecoderState(h, c, state.prev_action, state.context, state.context_mask)
 
     def advance(self, state: DecoderState, candidates: torch.Tensor, actions: torch.Tensor) -> DecoderState:
         """Set the previous-action embedding from the chosen actions (index ``K`` = STOP)."""
-        b, k, _ = candidates.shape
-        b_idx = torch.arange(b)
-        dirs = torch.cat([candidates, self.stop_vector.expand(b, 1, -1)], dim=1)
-        chosen = dirs[b_idx, actions.clamp(0, k)]
-        return DecoderState(state.h, state.c, torch.tanh(self.action_proj(chosen)), state.context, state.context_mask)
+        return DecoderState(state.h, state.c, self.embed_actions(candidates, actions), state.context, state.context_mask)

@@ -35,3 +35,5 @@ def register_envs() -> None:
 
 
 register_envs()
+
+from lingonav.envs import navnf_env  # noqa: E402,F401  (registers lingonav/NavNF-v0)

@@ -84,10 +84,12 @@ class Rewriter(Protocol):
 
 # --- extraction ----------------------------------------------------------------------------
 def _phrase_to_name() -> dict[str, str]:
-    out = {name: name for name in OBJECTS}
+    # Scene objects, plus the objects the verb lexicon knows (instructions from real data
+    # name things like "exhaust fan" that procedural houses do not have).
+    out = {name: name for name in (*OBJECTS, *NAME_VERBS)}
     for name, syns in OBJECT_SYNONYMS.items():
         for s in syns:
-            if name in OBJECTS:
+            if name in out:
                 out.setdefault(s, name)
     return out
 
@@ -135,7 +137,7 @@ def name_of(text: str) -> str | None:
 def excluded_names(avoid: tuple[str, ...] | list[str]) -> set[str]:
     """Every name the offline backend refuses: the avoid list and all names sharing a category with it."""
     names = {a.lower() for a in avoid}
-    cats = {OBJECTS[n].category for n in (name_of(a) for a in avoid) if n is not None}
+    cats = {OBJECTS[n].category for n in (name_of(a) for a in avoid) if n is not None and n in OBJECTS}
     return names | {n for n, o in OBJECTS.items() if o.category in cats}
 
 

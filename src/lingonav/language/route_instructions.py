@@ -197,7 +197,7 @@ _CONT = re.compile(r"Continue for (\d+) m\.")
 
 class RouteFollower:
     """A rule-following agent: parses an instruction with orientation and route parts and
-    returns the node path it walks.
+    returns the node path it walks (it stops where it gets lost).
 
     It knows the region's street names (which street every edge belongs to), not the route:
     it faces the stated compass direction on the stated street, walks each "Continue for D
@@ -232,7 +232,7 @@ class RouteFollower:
                 outs = [j for j in self._out(cur) if self.region.street(cur, j) == street]
                 outs = [j for j in outs if compass(_heading(self.pos[cur], self.pos[j])) == want] or outs
                 if not outs:
-                    raise ValueError(f"cannot head {want} on {street} from node {cur}")
+                    return path  # lost: stop here
                 heading = _heading(self.pos[cur], self.pos[outs[0]])
                 continue
             m = _TURN.fullmatch(tok)
@@ -240,9 +240,9 @@ class RouteFollower:
                 street = m.group(2)
                 centre = _TURNS[m.group(1)]
                 outs = [j for j in self._out(cur) if self.region.street(cur, j) == street]
-                if not outs:
-                    raise ValueError(f"no edge onto {street} at node {cur}")
-                ref = 0.0 if heading is None else heading
+                if not outs or heading is None:
+                    return path  # lost (no such street here, or no idea which way we face): stop
+                ref = heading
 
                 def miss(j: int) -> float:
                     d = _signed_deg(_heading(self.pos[cur], self.pos[j]) - ref)

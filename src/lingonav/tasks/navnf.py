@@ -103,7 +103,7 @@ class BuildStats:
 
     sampled: int = 0  # ObjectNav episodes drawn
     pairs: int = 0  # pairs kept
-    no_room_entry: int = 0  # reference path never enters the target room (dropped)
+    goal_outside_room: int = 0  # reference path ends outside the target room (dropped: its instruction names that room)
     low_coverage: int = 0  # exploration coverage below min_coverage (dropped)
     trivial_explore: int = 0  # explore path shorter than min_explore_length (dropped)
     rewrite_failed: int = 0  # no verified rewrite within the attempts (dropped)
@@ -214,8 +214,10 @@ def build_navnf_pairs(
         stats.sampled += 1
         room = ep.target_room
         reach = reach_path(scene, ep.path, room)
-        if reach is None:
-            stats.no_room_entry += 1
+        # The speaker names the room the path ends in; a goal viewpoint seeing the object
+        # through a door would make the instruction name the wrong room.
+        if reach is None or int(g.node_rooms[g.index(ep.path[-1])]) != room:
+            stats.goal_outside_room += 1
             continue
         tk = index_of[ep.target_object]
         lm = pick_landmark(scene, tk, rng, cfg.landmark_radius) if rng.random() < cfg.landmark_rate else None
@@ -365,9 +367,9 @@ class NavNFTaskBatch(GraphTaskBatch):
 
     Actions: ``k >= 0`` moves to candidate ``k``, ``GraphSim.STOP`` (-1) answers "found, it is
     here", ``GraphSim.NOT_FOUND`` (-2) answers "it is not in the room", :attr:`NOOP` stays.
-    ``success`` of a finished slot is :class:`~lingonav.evaluation.navnf_metrics.EpisodeTerms`'
-    ``correct``: STOP at a goal viewpoint on a feasible episode, NOT_FOUND on an infeasible
-    one. Reward: progress in graph distance to the goal viewpoints (feasible) or to the
+    ``success`` of a finished slot is Reach&Found success: the walk visited the target room
+    and the answer is correct (STOP at a goal viewpoint on a feasible episode, NOT_FOUND on an
+    infeasible one). Reward: progress in graph distance to the goal viewpoints (feasible) or to the
     target room (infeasible), plus 2.5 for a correct answer.
     """
 
@@ -421,14 +423,21 @@ class NavNFTaskBatch(GraphTaskBatch):
         for b in np.flatnonzero(ended):
             ep = self.episodes[b]
             assert isinstance(ep, NavNFEpisode)
+            g = self._sims[ep.scene_id].graph
+            # The parent scored NOT_FOUND like STOP: undo its bonus and score this task's rule.
+            rewards[b] -= 2.5 * float(self.success[b])
+            here = int(self._path[b, self._path_len[b] - 1])
             if a[b] == GraphSim.NOT_FOUND:
                 self.answers[b] = "not_found"
-                # The parent scored NOT_FOUND like STOP: undo that and score the answer.
-                rewards[b] -= 2.5 * float(self.success[b])
-                self.success[b] = not ep.feasible
-                rewards[b] += 2.5 * float(self.success[b])
+                correct = not ep.feasible
             elif a[b] == GraphSim.STOP:
                 self.answers[b] = "stop"
+                correct = ep.feasible and bool(self._is_goal[b, here])
+            else:
+                correct = False
+            reached = bool((g.node_rooms[self._path[b, : self._path_len[b]]] == ep.target_room).any())
+            self.success[b] = correct and reached
+            rewards[b] += 2.5 * float(self.success[b])
         return rewards, ended, self.success & ended
 
     def expert_actions(self) -> np.ndarray:
@@ -479,6 +488,7 @@ class NavNFTaskBatch(GraphTaskBatch):
         rec["feasible"] = ep.feasible
         rec["answer"] = t.answer
         rec["terms"] = t.as_dict()
+        rec["metrics"].pop("spl", None)  # ObjectNav SPL is meaningless on infeasible episodes; see navnf_metrics
         rec["metrics"].update(
             reach_success=float(t.reached), correct=float(t.correct), coverage=t.coverage,
             p_reach=t.p_reach, p_explore=t.p_explore,

@@ -18,6 +18,12 @@ trains on the aggregate.
 
 from __future__ import annotations
 
+import os
+
+# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
+# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import csv
 import json
 import time

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from lingonav.agents.navnf_agents import (
+    Perception,
     ScorerConfig,
     collate_features,
     label_of,
@@ -36,6 +37,7 @@ from lingonav.agents.navnf_agents import (
     update_memory,
 )
 from lingonav.evaluation.navnf_metrics import navnf_metrics
+from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
@@ -107,8 +109,6 @@ def collect_demonstrations(
                 mems[s] = new_memory(e)
 
     fill(list(range(batch.num_slots)))
-    from lingonav.agents.navnf_agents import Perception
-
     while not all(batch.done):
         expert = batch.expert_actions()
         for b in range(batch.num_slots):
@@ -120,7 +120,7 @@ def collect_demonstrations(
             here = int(batch.sim(sid).nodes[b])
             in_target = int(Perception.of(batch.scenes[sid]).node_type[here]) == ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
             if stage == "reach" and in_target:
-                expert[b] = GraphSimStop  # the navigator's demonstration ends on entering the room
+                expert[b] = GraphSim.STOP  # the navigator's demonstration ends on entering the room
                 continue
             feats.append(step_features(batch, b, mem))
             acts.append(int(expert[b]))
@@ -128,9 +128,6 @@ def collect_demonstrations(
         _, ended, _ = batch.step(expert)
         fill([int(b) for b in np.flatnonzero(ended)])
     return Demonstrations(feats, acts)
-
-
-GraphSimStop = -1  # GraphSim.STOP, without importing the simulator here
 
 
 # --- training -------------------------------------------------------------------------------
@@ -200,7 +197,7 @@ def train_scorer(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             opt.step()
-            total_loss += float(loss) * len(idx)
+            total_loss += loss.item() * len(idx)
             correct += float((logits.argmax(dim=1) == y).sum())
             seen += len(idx)
         model.eval()

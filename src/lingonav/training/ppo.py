@@ -28,6 +28,12 @@ learning_rate`` (episode statistics are means over the episodes finished in that
 
 from __future__ import annotations
 
+import os
+
+# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
+# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import csv
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -51,10 +57,10 @@ class PPOConfig:
     """PPO hyperparameters (CPU-sized defaults)."""
 
     policy: ActorCriticConfig = field(default_factory=ActorCriticConfig)
-    total_steps: int = 300_000
+    total_steps: int = 150_000
     num_envs: int = 16
     rollout_steps: int = 64
-    update_epochs: int = 4
+    update_epochs: int = 3
     minibatches: int = 4  # split over environments
     learning_rate: float = 2.5e-4
     anneal_lr: bool = True

@@ -745,6 +745,7 @@ class SILConfig:
 
     steps: int = 6  # rounds of (roll out on unseen houses, pseudo-label, update)
     episodes_per_step: int = 32
+    updates_per_step: int = 4  # gradient steps on each round's pseudo-labelled episodes
     su_cr: float = 1.0
     su_pn: float = 1.0
     anchor_weight: float = 1.0  # weight of an IL batch from the training houses per round (0: none)
@@ -820,17 +821,19 @@ def train_sil(
         samples = [Sample(r.features, pseudo_labels(model, r, cfg.seed)) for r in records]
         agree = np.concatenate([s.labels.current_room == r.current_room for s, r in zip(samples, records)])
         model.train()
-        losses = roomnav_losses(model, collate(samples), sil_weights, terms=terms)
-        total = losses["total"]
-        anchor = torch.zeros(())
-        if cfg.anchor_weight > 0 and anchor_samples:
-            idx = rng.choice(len(anchor_samples), size=min(cfg.anchor_batch, len(anchor_samples)), replace=False)
-            anchor = roomnav_losses(model, collate([anchor_samples[int(i)] for i in idx]), weights)["total"]
-            total = total + cfg.anchor_weight * anchor
-        opt.zero_grad()
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-        opt.step()
+        sil_batch = collate(samples)
+        for _ in range(cfg.updates_per_step):
+            losses = roomnav_losses(model, sil_batch, sil_weights, terms=terms)
+            total = losses["total"]
+            anchor = torch.zeros(())
+            if cfg.anchor_weight > 0 and anchor_samples:
+                idx = rng.choice(len(anchor_samples), size=min(cfg.anchor_batch, len(anchor_samples)), replace=False)
+                anchor = roomnav_losses(model, collate([anchor_samples[int(i)] for i in idx]), weights)["total"]
+                total = total + cfg.anchor_weight * anchor
+            opt.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+            opt.step()
         logs.append(SILLog(
             step, len(records), float(losses.get("su_cr", torch.tensor(math.nan))), float(losses.get("su_pn", torch.tensor(math.nan))),
             anchor.item(), float(agree.mean()), float(np.mean([r.result["metrics"]["success"] for r in records])),

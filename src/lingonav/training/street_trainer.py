@@ -60,12 +60,12 @@ class StreetTrainConfig:
     """
 
     epochs: int = 20
-    batch_size: int = 32
+    batch_size: int = 64
     learning_rate: float = 0.001
     momentum: float = 0.9
     grad_clip: float = 5.0
     seed: int = 0
-    threads: int = 2
+    threads: int = 1
     parts: tuple[str, ...] = PARTS
     max_instruction_tokens: int = 160
     max_steps: int = 80
@@ -121,11 +121,15 @@ def _teacher_forced(
     cands, masks, panos, acts, _valid = batch
     tokens, tmask = vocab.batch(texts, max_tokens)
     state = model.start(tokens, tmask)
+    # Nothing but the recurrence depends on the decoder state: project every step at once.
+    views = model.project_views(panos)  # (B, T, 8, V)
+    prev = model.embed_actions(cands, acts.clamp(min=0))  # (B, T, A): embedding of a_t
     out = []
     for t in range(cands.shape[1]):
-        logits, state = model.step(state, cands[:, t], masks[:, t], panos[:, t])
+        if t > 0:
+            state.prev_action = prev[:, t - 1]
+        logits, state = model.step(state, cands[:, t], masks[:, t], views=views[:, t])
         out.append(logits)
-        state = model.advance(state, cands[:, t], acts[:, t].clamp(min=0))
     return torch.stack(out, dim=1), acts
 
 
@@ -170,7 +174,7 @@ def train_street_agent(
             valid = acts >= 0
             hits += int((logits.argmax(-1) == acts)[valid].sum())
             counted += int(valid.sum())
-            total_loss += float(loss) * len(idx)
+            total_loss += float(loss.detach()) * len(idx)
         row = {
             "epoch": float(epoch + 1),
             "loss": total_loss / max(1, len(episodes)),

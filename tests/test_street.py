@@ -1,0 +1,253 @@
+"""Street route following: instructions, the rule-following agent, the task, the metrics,
+the Touchdown loader and a tiny seq2seq training run."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lingonav.errors import FormatError
+from lingonav.evaluation import street_metrics as SM
+from lingonav.language.route_instructions import PARTS, RouteFollower, compass, describe_route, turn_phrase
+from lingonav.tasks.episode import episode_from_dict
+from lingonav.tasks.street import (
+    MAX_CANDIDATES,
+    StreetEpisode,
+    random_walk_policy,
+    run_policy,
+    sample_routes,
+    score_trajectories,
+    teacher_steps,
+)
+from lingonav.world.city import CITY_STYLES, CityStyle, generate_region
+from lingonav.world.navgraph import NavGraph
+
+TINY = CityStyle("tiny", block_x=90.0, block_y=80.0, jitter=8.0, diagonals=1, courts=2, size=400.0, one_way_fraction=0.3)
+
+
+@pytest.fixture(scope="module", params=sorted(CITY_STYLES))
+def region_and_routes(request: pytest.FixtureRequest):
+    r = generate_region(CITY_STYLES[request.param], seed=11, index=1)
+    return r, sample_routes(r, 60, seed=0)
+
+
+def test_rule_follower_reaches_the_goal_on_every_route(region_and_routes) -> None:
+    region, routes = region_and_routes
+    follower = RouteFollower(region)
+    g = region.graph
+    for e in routes:
+        path = [g.index(n) for n in e.path]
+        assert follower.follow(e.instruction, path[0]) == path, e.instruction
+        assert e.instruction == e.text(PARTS)
+
+
+def test_routes_respect_the_sampling_rules(region_and_routes) -> None:
+    region, routes = region_and_routes
+    g = region.graph
+    for e in routes:
+        a, b = g.index(e.path[0]), g.index(e.path[-1])
+        assert np.linalg.norm(g.positions[a, :2] - g.positions[b, :2]) >= 100.0
+        assert math.isclose(e.distance, g.distances[a, b])
+        assert math.isclose(g.path_length(e.path), g.distances[a, b])  # the shortest route
+    assert routes == sample_routes(region, 60, seed=0)  # deterministic
+    steps = np.mean([len(e.path) - 1 for e in routes])
+    assert 20 <= steps <= 60
+
+
+def test_instruction_parts_are_switchable() -> None:
+    r = generate_region(TINY, 1, 0)
+    e = sample_routes(r, 1, seed=3, min_length=150, max_length=600)[0]
+    path = [r.graph.index(n) for n in e.path]
+    full = describe_route(r, path)
+    assert full.text == " ".join([full.orientation, full.route, full.goal])
+    assert full.orientation.startswith("Head ") and full.goal.startswith("The destination")
+    assert describe_route(r, path, ("route",)).text == full.route == e.text(("route",))
+    assert e.text(("goal", "orientation")) == f"{full.orientation} {full.goal}"
+    # Without the orientation the follower does not know which way to go and stays put.
+    assert RouteFollower(r).follow(e.text(("route",)), path[0]) == [path[0]]
+
+
+def test_compass_and_turns() -> None:
+    assert compass(0.0) == "north" and compass(math.pi / 2) == "east" and compass(-math.pi / 4) == "northwest"
+    assert turn_phrase(0.0, math.pi / 2) == "Turn right onto"
+    assert turn_phrase(0.0, -math.pi / 2) == "Turn left onto"
+    assert turn_phrase(0.0, math.radians(35)) == "Bear right onto"
+    assert turn_phrase(0.0, math.radians(5)) == "Continue straight onto"
+
+
+def test_expert_replay_and_random_walk() -> None:
+    r = generate_region(TINY, 2, 0)
+    eps = sample_routes(r, 12, seed=1, min_length=150, max_length=600)
+    recs = [teacher_steps(r, e) for e in eps]
+    assert all(rec.action[-1] == MAX_CANDIDATES for rec in recs)
+
+    def start(batch):
+        return {"t": 0}
+
+    def step(rec, state):
+        t = state["t"]
+        acts = np.array([x.action[t] if t < len(x) else MAX_CANDIDATES for x in recs])
+        return acts, {"t": t + 1}
+
+    traj = run_policy(r, eps, start, step)
+    for e, t in zip(eps, traj):
+        assert [r.graph.node_ids[k] for k in t] == e.path
+    scores = score_trajectories(r, eps, traj)
+    assert all(s["success"] == 1.0 and s["ndtw"] == 1.0 and s["sed"] == 1.0 and s["spd"] == 0.0 for s in scores)
+    st, sp = random_walk_policy(0, 0.05)
+    a = run_policy(r, eps, st, sp, max_steps=30)
+    b = run_policy(r, eps[::-1], st, sp, max_steps=30)[::-1]
+    assert a == b  # seeded per episode: batching does not change a walk
+    assert all(len(t) <= 31 for t in a)
+
+
+def test_street_episode_json_roundtrip() -> None:
+    r = generate_region(TINY, 2, 0)
+    e = sample_routes(r, 1, seed=5, min_length=150, max_length=600)[0]
+    back = episode_from_dict(json.loads(json.dumps(e.to_dict())))
+    assert isinstance(back, StreetEpisode) and back == e
+
+
+# --- metrics ------------------------------------------------------------------------------
+def _line(n: int = 6, spacing: float = 20.0) -> NavGraph:
+    pos = np.zeros((n, 3))
+    pos[:, 1] = np.arange(n) * spacing
+    return NavGraph([f"p{i}" for i in range(n)], pos, [(i, i + 1) for i in range(n - 1)], symmetric=True)
+
+
+def test_touchdown_metrics_edge_cases() -> None:
+    g = _line()
+    ref = [0, 1, 2, 3, 4]
+    exact = SM.street_episode_metrics(ref, ref, g)
+    assert exact["success"] == exact["tc"] == exact["sed"] == exact["ndtw"] == 1.0 and exact["spd"] == 0
+    # Stop one node (20 m) short: success within 40 m, TC (adjacent panorama), SED penalised.
+    short = SM.street_episode_metrics([0, 1, 2, 3], ref, g)
+    assert short["success"] == 1.0 and short["tc"] == 1.0 and short["spd"] == 1.0
+    assert short["sed"] == pytest.approx(1 - 1 / 5)
+    assert short["error_distance"] == pytest.approx(20.0)
+    # Two nodes (40 m) short: strict 40 m success fails, TC fails, so SED = 0.
+    two = SM.street_episode_metrics([0, 1, 2], ref, g)
+    assert two["success"] == 0.0 and two["tc"] == 0.0 and two["sed"] == 0.0 and two["spd"] == 2.0
+    # Overshoot then come back: oracle success without success; repeats collapse in SED.
+    back = SM.street_episode_metrics([0, 1, 2, 3, 4, 5, 5, 4, 3, 2, 1], ref, g)
+    assert back["oracle_success"] == 1.0 and back["success"] == 0.0
+    assert back["steps"] == 9 and back["path_length"] == pytest.approx(180.0)
+    # Agent never moves.
+    stay = SM.street_episode_metrics([0], ref, g)
+    assert stay["success"] == 0.0 and stay["error_distance"] == pytest.approx(80.0) and stay["steps"] == 0
+    # Hops convention: success means the goal or an adjacent node.
+    hop = SM.street_episode_metrics([0, 1, 2, 3], ref, g, units="hops")
+    assert hop["success"] == 1.0 and SM.street_episode_metrics([0, 1, 2], ref, g, units="hops")["success"] == 0.0
+    assert SM.street_episode_metrics([0, 1, 2], ref, g, units="metres", success_distance=40.5)["success"] == 1.0
+    with pytest.raises(ValueError, match="units"):
+        SM.distance_matrix(g, "furlongs")  # type: ignore[arg-type]
+
+
+def test_edit_distance_and_sed() -> None:
+    assert SM.edit_distance([], []) == 0
+    assert SM.edit_distance([1, 2, 3], [1, 2, 3]) == 0
+    assert SM.edit_distance([1, 2, 3], [1, 3]) == 1
+    assert SM.edit_distance([1, 2, 3], [4, 5]) == 3
+    assert SM.sed([1, 1, 2, 2, 3], [1, 2, 3], 1.0) == 1.0  # turning in place is not an edit
+    assert SM.sed([1, 4, 3], [1, 2, 3], 1.0) == pytest.approx(2 / 3)
+    assert SM.sed([1, 2, 3], [1, 2, 3], 0.0) == 0.0
+    assert SM.task_completion(np.array([0.0, 1.0, 2.0])).tolist() == [1.0, 1.0, 0.0]
+
+
+# --- Touchdown format ------------------------------------------------------------------------
+def _write_graph(tmp_path):
+    # Four panoramas on a north-south street near 40.75 N, 0.0002 deg latitude apart (22.2 m),
+    # and one 0.0002 deg of longitude east of the second (16.8 m at this latitude).
+    nodes = [("A", 0, 40.7500, -73.9900), ("B", 0, 40.7502, -73.9900), ("C", 0, 40.7504, -73.9900), ("D", 90, 40.7502, -73.9898)]
+    (tmp_path / "nodes.txt").write_text("".join(f"{p},{y},{a},{b}\n" for p, y, a, b in nodes))
+    links = [("A", 0, "B"), ("B", 180, "A"), ("B", 0, "C"), ("C", 180, "B"), ("B", 90, "D"), ("D", 270, "B")]
+    (tmp_path / "links.txt").write_text("".join(f"{a},{h},{b}\n" for a, h, b in links))
+    return tmp_path / "nodes.txt", tmp_path / "links.txt"
+
+
+def test_touchdown_graph_loader(tmp_path) -> None:
+    from lingonav.datasets.formats.touchdown import EARTH_RADIUS_M, load_touchdown_graph, write_touchdown_graph
+    from lingonav.sim.graph_sim import GraphSim
+
+    g = load_touchdown_graph(*_write_graph(tmp_path))
+    assert len(g) == 4 and g.num_edges == 6 and g.is_connected()
+    lat_m = EARTH_RADIUS_M * math.radians(0.0002)
+    assert g.distance("A", "B") == pytest.approx(lat_m, rel=1e-9)
+    assert g.distance("A", "C") == pytest.approx(2 * lat_m, rel=1e-9)
+    assert g.distance("B", "D") == pytest.approx(lat_m * math.cos(math.radians(g.meta["lat0"])), rel=1e-6)
+    assert g.positions[g.index("D"), 0] > g.positions[g.index("B"), 0]  # east is +x
+    assert g.meta["yaw"] == [0.0, 0.0, 0.0, 90.0]
+    sim = GraphSim(g, 1)
+    sim.reset(["B"], np.array([0.0]))
+    # Facing north at B: straight ahead (C), then east (D), then behind (A) last.
+    assert [c.node_id for c in sim.candidates(0)] == ["C", "D", "A"]
+    # Round trip through the writer.
+    n2, l2 = write_touchdown_graph(g, tmp_path / "out")
+    g2 = load_touchdown_graph(n2, l2)
+    assert sorted(map(tuple, g2.edge_list().tolist())) == sorted(map(tuple, g.edge_list().tolist()))
+    assert g2.distance("A", "C") == pytest.approx(g.distance("A", "C"), rel=1e-4)
+
+
+def test_touchdown_routes_loader_and_errors(tmp_path) -> None:
+    from lingonav.datasets.formats.touchdown import load_touchdown_graph, load_touchdown_routes
+
+    g = load_touchdown_graph(*_write_graph(tmp_path))
+    rows = [
+        {"route_id": 7, "city": "new york", "route_panoids": ["A", "B", "D"], "navigation_text": "Go north, turn right.", "start_heading": 10, "end_heading": 90},
+        {"route_id": 8, "route_panoids": ["C", "B"], "navigation_text": "Go south.", "start_heading": 180},
+    ]  # fmt: skip
+    f = tmp_path / "dev.json"
+    f.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    eps = load_touchdown_routes(f, g)
+    assert [e.episode_id for e in eps] == ["7", "8"] and eps[0].split == "dev"
+    assert eps[0].start_heading == pytest.approx(math.radians(10)) and eps[1].path == ["C", "B"]
+    assert eps[0].distance == pytest.approx(g.path_length(["A", "B", "D"]))
+    # Same GraphSim task: replaying the route reaches the goal.
+    from lingonav.sim.graph_sim import GraphSim
+
+    sim = GraphSim(g, 1)
+    sim.reset([eps[0].start_node], np.array([eps[0].start_heading]))
+    for nxt in eps[0].path[1:]:
+        k = [c.node_id for c in sim.candidates(0)].index(nxt)
+        sim.step(np.array([k]))
+    assert sim.node_ids == ["D"]
+    # Errors name the file, the record and the field.
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"route_panoids": ["A", "C"], "navigation_text": "x", "start_heading": 0}) + "\n")
+    with pytest.raises(FormatError, match=r"bad.json, record 1, field 'route_panoids'.*not a link"):
+        load_touchdown_routes(bad, g)
+    bad.write_text(json.dumps({"route_panoids": ["A"], "start_heading": 0}) + "\n")
+    with pytest.raises(FormatError, match="field 'navigation_text'"):
+        load_touchdown_routes(bad, g)
+    (tmp_path / "links.txt").write_text("A,0,Z\n")
+    with pytest.raises(FormatError, match=r"links.txt, record 1, field 'end_panoid'"):
+        load_touchdown_graph(tmp_path / "nodes.txt", tmp_path / "links.txt")
+
+
+# --- seq2seq -----------------------------------------------------------------------------------
+def test_seq2seq_trains_end_to_end_and_is_deterministic() -> None:
+    from lingonav.tasks.street import FeatureTable
+    from lingonav.training.street_trainer import (
+        StreetTrainConfig,
+        evaluate_student_forcing,
+        teacher_forced_accuracy,
+        train_street_agent,
+    )
+
+    r = generate_region(replace(TINY, one_way_fraction=0.0), 3, 0)
+    eps = sample_routes(r, 16, seed=0, min_length=120, max_length=400)
+    table = FeatureTable([r])
+    cfg = StreetTrainConfig(epochs=12, batch_size=8, learning_rate=0.01, momentum=0.9, hidden=32, word_dim=16)
+    a = train_street_agent([r], eps, table, cfg)
+    b = train_street_agent([r], eps, table, cfg)
+    assert [row["loss"] for row in a.log] == [row["loss"] for row in b.log]
+    assert a.log[-1]["loss"] < a.log[0]["loss"]  # it learns the training routes
+    acc = teacher_forced_accuracy(a, [r], eps, table)
+    assert acc.shape == (16,) and 0.0 <= acc.min() and acc.max() <= 1.0
+    traj, metrics = evaluate_student_forcing(a, [r], eps, table, max_steps=40)
+    assert len(traj) == 16 and all(t[0] == r.graph.index(e.start_node) for t, e in zip(traj, eps))
+    assert all(len(t) <= 41 for t in traj) and {"success", "oracle_success", "error_distance", "tc", "sed"} <= set(metrics[0])
