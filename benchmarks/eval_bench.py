@@ -47,7 +47,7 @@ from lingonav.datasets.formats.r2r import (
 from lingonav.evaluation import metrics as M
 from lingonav.evaluation.r2r import R2REvalConfig, evaluate_r2r
 
-DATA = Path(os.environ.get("LINGONAV_DATA", "/work/shared/data")) / "mp3d"
+DATA = Path(os.environ.get("LINGONAV_DATA", str(Path(__file__).resolve().parents[2] / "shared" / "data"))) / "mp3d"
 CONN = DATA / "connectivity"
 RESULTS = DATA / "val_unseen_shortest_agent.json"
 OUT = Path(__file__).resolve().parent / "results" / "eval_bench.json"

@@ -37,7 +37,7 @@ from lingonav.world.geodesic import traversable_mask
 from lingonav.world.navgraph import NavGraph
 from lingonav.world.scene import FREE, WALL, Scene
 
-CONNECTIVITY = Path("/work/shared/data/mp3d/connectivity")
+CONNECTIVITY = Path(str(Path(__file__).resolve().parents[2] / "shared" / "data" / "mp3d" / "connectivity"))
 RESULTS = Path(__file__).resolve().parent / "results" / "graphsim_bench.json"
 NUM_SCANS = 10
 BATCHES = (1, 64, 1024)

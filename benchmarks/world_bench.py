@@ -36,7 +36,7 @@ from lingonav.world.house import generate_house  # noqa: E402
 from lingonav.world.navgraph import NavGraph  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-CONNECTIVITY = Path(os.environ.get("LINGONAV_MP3D_CONNECTIVITY", "/work/shared/data/mp3d/connectivity"))
+CONNECTIVITY = Path(os.environ.get("LINGONAV_MP3D_CONNECTIVITY", str(Path(__file__).resolve().parents[2] / "shared" / "data" / "mp3d" / "connectivity")))
 HOUSE_TARGET = 100.0  # houses/s for 8-room houses, one core
 APSP_TARGET = 20.0  # speed-up over networkx
 

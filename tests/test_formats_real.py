@@ -22,8 +22,9 @@ from lingonav.datasets.formats.reverie import (
 from lingonav.errors import FormatError
 from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.vln import GraphTaskConfig
+from shared_data import MP3D
 
-DATA = Path("/work/shared/data/mp3d")
+DATA = MP3D
 PATHS = DATA / "sample_room_paths.json"
 pytestmark = pytest.mark.skipif(not PATHS.exists(), reason="shared Matterport3D test data not present")
 

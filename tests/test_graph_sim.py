@@ -12,8 +12,9 @@ import pytest
 from lingonav.datasets.formats.mp3d import load_connectivity
 from lingonav.sim.graph_sim import Candidate, GraphSim, graph_tables
 from lingonav.world.navgraph import NavGraph
+from shared_data import MP3D
 
-DATA = Path("/work/shared/data/mp3d")
+DATA = MP3D
 CONNECTIVITY = DATA / "connectivity"
 SCANS = ["17DRP5sb8fy", "1LXtFkjw3qL", "2azQ1b91cZZ", "5q7pvUzZiYa", "yqstnuAEVhm"]
 

@@ -12,8 +12,9 @@ import pytest
 from lingonav.datasets.formats.mp3d import load_connectivity, load_connectivity_dir
 from lingonav.errors import FormatError
 from lingonav.world.navgraph import NavGraph
+from shared_data import MP3D
 
-CONN = Path("/work/shared/data/mp3d/connectivity")
+CONN = MP3D / "connectivity"
 pytestmark = pytest.mark.skipif(not CONN.is_dir(), reason="Matterport3D connectivity test data not present")
 
 

@@ -31,8 +31,9 @@ from lingonav.errors import FormatError, LingonavError, OptionError
 from lingonav.evaluation import metrics as M
 from lingonav.evaluation.r2r import R2REvalConfig, evaluate_r2r
 from lingonav.world.navgraph import NavGraph
+from shared_data import MP3D
 
-DATA = Path("/work/shared/data/mp3d")
+DATA = MP3D
 CONN = DATA / "connectivity"
 SHORTEST = DATA / "val_unseen_shortest_agent.json"
 needs_data = pytest.mark.skipif(not SHORTEST.exists(), reason="shared Matterport3D test data not present")

@@ -247,7 +247,7 @@ class PretrainConfig:
     min_object_pixels: int = 4
     val_fraction: float = 0.1
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
 
 @dataclass

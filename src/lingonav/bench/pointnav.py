@@ -289,12 +289,12 @@ def _markdown(doc: dict[str, Any]) -> str:
         "",
         "DAgger iterations (beta = expert probability per step in the rollouts, data aggregated):",
         "",
-        "| iteration | beta | rollouts | learner steps | rollout success | aggregate trajectories | seconds |",
-        "|---|---|---|---|---|---|---|",
+        "| iteration | beta | rollouts | rollout steps | steps off the expert's action | rollout success | aggregate trajectories | seconds |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for it in dg["iterations"]:
         lines.append(
-            f"| {it['iteration']} | {it['beta']:.3f} | {it['kept']} | {it['steps'] - it['expert_steps']} | "
+            f"| {it['iteration']} | {it['beta']:.3f} | {it['kept']} | {it['steps']} | {it['steps'] - it['expert_steps']} | "
             f"{it['rollout_success_rate']:.2f} | {it['aggregate_trajectories']} | {it['collect_seconds'] + it['train_seconds']:.0f} |"
         )
     lines += [

@@ -47,10 +47,10 @@ HEATMAP_METRICS = ("success", "oracle_success", "action_accuracy", "error_distan
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cities", type=int, default=4, help="number of cities (styles), 1-4 (default 4)")
     parser.add_argument("--regions", type=int, default=10, help="regions per city (default 10: 7 train, 1 dev, 2 test)")
-    parser.add_argument("--train-routes", type=int, default=150, help="routes per train region (default 150)")
+    parser.add_argument("--train-routes", type=int, default=100, help="routes per train region (default 100)")
     parser.add_argument("--test-routes", type=int, default=100, help="routes per test region (default 100)")
-    parser.add_argument("--epochs", type=int, default=4, help="training epochs per agent (default 4)")
-    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--epochs", type=int, default=5, help="training epochs per agent (default 5)")
+    parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=0.001, help="SGD learning rate (default 0.001)")
     parser.add_argument("--momentum", type=float, default=0.9, help="SGD momentum (default 0.9)")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1)")
@@ -78,7 +78,14 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from lingonav.language.speaker import instruction_stats, tokenize
-    from lingonav.tasks.street import FeatureTable, random_walk_policy, run_policy, sample_routes, score_trajectories
+    from lingonav.tasks.street import (
+        FeatureTable,
+        random_walk_policy,
+        run_policy,
+        sample_routes,
+        score_trajectories,
+        view_features,
+    )
     from lingonav.training.street_trainer import (
         StreetTrainConfig,
         evaluate_student_forcing,
@@ -137,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             "path_steps_std": float(steps.std()),
             "path_metres_mean": float(metres.mean()),
             "path_metres_std": float(metres.std()),
-            "signs_per_view": float(np.mean([[len(v) for v in node] for r in c.regions for node in r.cache[next(k for k in r.cache if isinstance(k, tuple) and k and k[0] == "lingonav.street.views")].signs])),
+            "signs_per_view": float(np.mean([[len(v) for v in node] for r in c.regions for node in view_features(r).signs])),
         }
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for n in names:
@@ -170,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         )  # fmt: skip
         t = time.perf_counter()
         agent = train_street_agent(cities[city].regions, train_eps[city], tables[city], cfg,
-                                   log_fn=lambda row: con.print(f"  [{city} {'+'.join(parts)}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items())))  # fmt: skip
+                                   log_fn=lambda row: con.print(f"  [{city} {'+'.join(parts)}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()), markup=False))  # fmt: skip
         timings[f"train_{city}_{'+'.join(parts)}_s"] = time.perf_counter() - t
         return agent
 
@@ -242,7 +249,9 @@ def run(args: argparse.Namespace) -> int:
     result = {
         "benchmark": "street",
         "command": "lingonav bench street " + " ".join(
-            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("func", "entry", "command")
+            f"--{k.replace('_', '-')}" + ("" if isinstance(v, bool) else f" {v}")
+            for k, v in vars(args).items()
+            if k not in ("func", "entry", "command") and v is not False
         ),
         "options": {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")},
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},

@@ -52,6 +52,7 @@ from lingonav.world.city import CityRegion
 
 __all__ = [
     "MAX_CANDIDATES",
+    "STREET_SUCCESS_DISTANCE",
     "N_VIEWS",
     "FeatureTable",
     "StepRecords",
@@ -60,6 +61,8 @@ __all__ = [
     "ViewFeatures",
     "direction_vectors",
     "ocr_vector",
+    "Policy",
+    "random_walk_policy",
     "run_policy",
     "sample_routes",
     "score_trajectories",
@@ -380,16 +383,15 @@ def run_policy(
     sim.reset([e.start_node for e in episodes], np.array([e.start_heading for e in episodes]))
     traj = [[int(n)] for n in sim.nodes]
     state = policy_start(episodes)
-    for _ in range(max_steps + 1):
+    for t in range(max_steps + 1):
         if sim.done.all():
             break
         rec = _records_from_sim(sim, offset)
         actions, state = policy_step(rec, state)
         a = np.asarray(actions, dtype=np.int64).copy()
         a[a >= MAX_CANDIDATES] = STOP
-        invalid = (a >= 0) & (a >= sim.num_candidates)
-        a[invalid] = STOP
-        if _ == max_steps:
+        a[(a >= 0) & (a >= sim.num_candidates)] = STOP  # no such direction here: treated as STOP
+        if t == max_steps:
             a[:] = STOP
         running = ~sim.done
         sim.step(a)
@@ -429,5 +431,3 @@ def random_walk_policy(seed: int, stop_probability: float) -> tuple[Callable[[Se
 
     return start, step
 
-
-__all__ += ["STREET_SUCCESS_DISTANCE", "random_walk_policy", "Policy"]

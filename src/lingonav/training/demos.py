@@ -65,7 +65,7 @@ class CollectionStats:
     dropped_over_cap: int = 0
     truncated: int = 0
     steps: int = 0
-    expert_steps: int = 0  # steps where the expert's action was taken
+    expert_steps: int = 0  # steps whose taken action equals the expert's (whoever chose it)
     successes: int = 0
 
     def to_dict(self) -> dict[str, int]:

@@ -438,7 +438,7 @@ class ILConfig:
     lr: float = 2e-3
     grad_clip: float = 1.0
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
 
 @dataclass
@@ -581,7 +581,7 @@ class PPOConfig:
     success_bonus: float = 10.0
     value_warmup: int = 1  # first updates train only the value head (it starts untrained after IL)
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
 
 @dataclass
@@ -754,7 +754,7 @@ class SILConfig:
     grad_clip: float = 1.0
     sample: bool = True  # sample actions during SIL rollouts (else argmax)
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
 
 @dataclass

@@ -60,7 +60,7 @@ class StreetTrainConfig:
     """
 
     epochs: int = 20
-    batch_size: int = 64
+    batch_size: int = 32
     learning_rate: float = 0.001
     momentum: float = 0.9
     grad_clip: float = 5.0
@@ -194,7 +194,7 @@ def teacher_forced_accuracy(
     regions: Sequence[CityRegion],
     episodes: Sequence[StreetEpisode],
     table: FeatureTable,
-    batch_size: int = 64,
+    batch_size: int = 32,
 ) -> np.ndarray:
     """Per-episode action accuracy under teacher forcing (fraction of the episode's steps
     whose argmax action is the expert's)."""
