@@ -8,7 +8,11 @@ that reads RGB starts from :class:`RoomObjectCNN`, pre-trained here on views ren
   the middle band of rows of the ``semantic_room`` image, i.e. what the camera faces at eye
   level; a view through a door names the next room), cross-entropy;
 * which mpcat40 categories are visible (objects with at least ``min_object_pixels`` pixels in
-  ``semantic_object``), multi-label binary cross-entropy.
+  ``semantic_object``), multi-label binary cross-entropy;
+* an auxiliary free-space profile (``depth_weight > 0``): ``log(1 + depth)`` of the eye-level row
+  averaged over ``depth_bins`` vertical strips, regressed with a squared error, so that the
+  features also say where walls and door openings are (navigation needs that geometry; the
+  room and object targets alone let the encoder discard it).
 
 After :func:`pretrain_visual_encoder` the network is wrapped in :class:`FrozenVisualEncoder`
 (``eval()``, no gradients) and read through :class:`PanoramaFeaturizer`, which renders the
@@ -59,6 +63,7 @@ class VisualEncoderConfig:
     channels: tuple[int, ...] = (16, 32, 64)  # one stage per entry, each halving the resolution
     convs_per_stage: int = 1  # a stride-2 3x3 conv, then convs_per_stage - 1 more 3x3 convs
     feature_dim: int = 64
+    depth_bins: int = 8  # strips of the free-space profile target
     hfov_deg: float = 90.0
     camera_height: float = 1.25
 
@@ -88,16 +93,18 @@ class RoomObjectCNN(nn.Module):
         self.out_dim = cfg.feature_dim
         self.room_head = nn.Linear(cfg.feature_dim, NUM_ROOM_TYPES)
         self.object_head = nn.Linear(cfg.feature_dim, NUM_OBJECT_CATEGORIES)
+        self.depth_head = nn.Linear(cfg.feature_dim, cfg.depth_bins)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """``(N, 3, H, W)`` -> ``(N, feature_dim)`` features."""
         x = (images - 0.5) / 0.25  # centre and scale pixel values
         return F.relu(self.fc(self.conv(x).flatten(1)))
 
-    def predict(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Room-type logits ``(N, NUM_ROOM_TYPES)`` and object-presence logits ``(N, NUM_OBJECT_CATEGORIES)``."""
+    def predict(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Room-type logits ``(N, NUM_ROOM_TYPES)``, object-presence logits ``(N, NUM_OBJECT_CATEGORIES)``
+        and the free-space profile ``(N, depth_bins)``."""
         f = self(images)
-        return self.room_head(f), self.object_head(f)
+        return self.room_head(f), self.object_head(f), self.depth_head(f)
 
 
 class TorchvisionEncoder(nn.Module):
@@ -206,6 +213,7 @@ class ViewSet:
     rgb: np.ndarray  # (N, H, W, 3) uint8
     room: np.ndarray  # (N,) room-type index, NO_ROOM when unknown
     objects: np.ndarray  # (N, NUM_OBJECT_CATEGORIES) bool
+    depth_profile: np.ndarray  # (N, depth_bins) log(1 + depth) of the eye-level row, per strip
 
 
 def render_training_views(
@@ -219,19 +227,27 @@ def render_training_views(
 ) -> ViewSet:
     """Views from uniformly random standable poses (headings on a 10-degree grid) of each scene."""
     rng = np.random.default_rng(seed)
-    rgbs, rooms, objs = [], [], []
+    rgbs, rooms, objs, depths = [], [], [], []
     for scene in scenes:
         cells = np.argwhere(traversable_mask(scene, agent_radius) & (scene.room_ids >= 0))
         pick = cells[rng.integers(len(cells), size=views_per_scene)]
         x, y = scene.cell_to_world(pick[:, 0], pick[:, 1])
         headings = np.deg2rad(10.0 * rng.integers(36, size=views_per_scene))
-        out = Renderer(scene, render_config(config, ("rgb", "semantic_room", "semantic_object"))).render(
+        out = Renderer(scene, render_config(config, ("rgb", "depth", "semantic_room", "semantic_object"))).render(
             np.stack([x, y], axis=1), headings
         )
         rgbs.append(out["rgb"])
         rooms.append(view_room_types(out["semantic_room"]))
         objs.append(object_presence(scene, out["semantic_object"], min_object_pixels))
-    return ViewSet(np.concatenate(rgbs), np.concatenate(rooms), np.concatenate(objs))
+        depths.append(depth_profile(out["depth"], config.depth_bins))
+    return ViewSet(np.concatenate(rgbs), np.concatenate(rooms), np.concatenate(objs), np.concatenate(depths))
+
+
+def depth_profile(depth: np.ndarray, bins: int) -> np.ndarray:
+    """``(N, H, W)`` depth -> ``(N, bins)`` mean ``log(1 + depth)`` of the middle row per vertical strip."""
+    d = np.asarray(depth, dtype=np.float32)
+    row = np.log1p(d[:, d.shape[1] // 2, :])
+    return row.reshape(len(d), bins, -1).mean(axis=2)
 
 
 @dataclass
@@ -244,6 +260,7 @@ class PretrainConfig:
     batch_size: int = 128
     lr: float = 2e-3
     object_weight: float = 1.0  # weight of the object-presence loss beside the room-type loss
+    depth_weight: float = 1.0  # weight of the free-space profile loss (0: room and objects only)
     min_object_pixels: int = 4
     val_fraction: float = 0.1
     seed: int = 0
@@ -271,20 +288,21 @@ class PretrainResult:
     views: int
 
 
-def _room_object_loss(
-    net: RoomObjectCNN, images: torch.Tensor, room: torch.Tensor, objects: torch.Tensor, object_weight: float
+def _pretrain_loss(
+    net: RoomObjectCNN, images: torch.Tensor, room: torch.Tensor, objects: torch.Tensor, depth: torch.Tensor, cfg: PretrainConfig
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    room_logits, obj_logits = net.predict(images)
+    room_logits, obj_logits, depth_pred = net.predict(images)
     room_loss = F.cross_entropy(room_logits, room, ignore_index=NO_ROOM)
     obj_loss = F.binary_cross_entropy_with_logits(obj_logits, objects)
-    return room_loss + object_weight * obj_loss, room_logits
+    depth_loss = F.mse_loss(depth_pred, depth)
+    return room_loss + cfg.object_weight * obj_loss + cfg.depth_weight * depth_loss, room_logits
 
 
 def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | None = None) -> PretrainResult:
     """Pre-train :class:`RoomObjectCNN` on views of ``scenes`` (the training houses) and freeze it.
 
-    Loss per batch: ``CE(room type) + object_weight * BCE(object presence)`` (views of no room
-    are left out of the CE). Adam, ``epochs`` passes; the last ``val_fraction`` of the shuffled
+    Loss per batch: ``CE(room type) + object_weight * BCE(object presence) + depth_weight *
+    MSE(free-space profile)`` (views of no room are left out of the CE). Adam, ``epochs`` passes; the last ``val_fraction`` of the shuffled
     views is held out for the logged accuracy and object F1.
     """
     cfg = config or PretrainConfig()
@@ -300,6 +318,7 @@ def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | No
     images = images_to_tensor(views.rgb)
     room = torch.from_numpy(views.room)
     objects = torch.from_numpy(views.objects.astype(np.float32))
+    depth = torch.from_numpy(views.depth_profile)
     net = RoomObjectCNN(cfg.encoder)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -311,7 +330,7 @@ def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | No
         total, correct, counted, batches = 0.0, 0, 0, 0
         for k in range(0, len(perm), cfg.batch_size):
             idx = perm[k : k + cfg.batch_size]
-            loss, logits = _room_object_loss(net, images[idx], room[idx], objects[idx], cfg.object_weight)
+            loss, logits = _pretrain_loss(net, images[idx], room[idx], objects[idx], depth[idx], cfg)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -328,7 +347,7 @@ def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | No
 @torch.no_grad()
 def _evaluate_views(net: RoomObjectCNN, images: torch.Tensor, room: torch.Tensor, objects: torch.Tensor) -> tuple[float, float]:
     net.eval()
-    room_logits, obj_logits = net.predict(images)
+    room_logits, obj_logits, _ = net.predict(images)
     known = room != NO_ROOM
     acc = float((room_logits.argmax(1)[known] == room[known]).float().mean()) if known.any() else math.nan
     pred = obj_logits > 0

@@ -55,6 +55,16 @@ class BCConfig:
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 1  # two threads per process contend with the renderer's and are slower on 2 cores
+    optimizer: str = "adam"  # or "sgd" (plain, no momentum)
+
+
+def make_optimizer(config: BCConfig, params: Any) -> torch.optim.Optimizer:
+    """The optimizer ``config`` names: Adam (default) or plain SGD."""
+    if config.optimizer == "adam":
+        return torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(params, lr=config.lr, weight_decay=config.weight_decay)
+    raise ValueError(f"unknown optimizer {config.optimizer!r}; choose 'adam' or 'sgd'")
 
 
 @dataclass
@@ -83,13 +93,19 @@ def run_epoch(
     optimizer: torch.optim.Optimizer | None = None,
     grad_clip: float = 1.0,
     generator: torch.Generator | None = None,
+    model: torch.nn.Module | None = None,
 ) -> tuple[float, float, int]:
     """One pass over ``trajectories``: trains when an ``optimizer`` is given, else evaluates
-    (teacher forcing, eval mode). Returns ``(mean NLL per step, step accuracy, steps)``."""
+    (teacher forcing, eval mode). Returns ``(mean NLL per step, step accuracy, steps)``.
+
+    ``model`` is what the forward pass calls when it is not ``policy`` itself: the
+    DistributedDataParallel wrapper of ``policy`` in data-parallel training.
+    """
     if not trajectories:
         return float("nan"), float("nan"), 0
     train = optimizer is not None
     policy.train(train)
+    forward = model if model is not None else policy
     loader = DataLoader(
         TrajectoryDataset(trajectories, policy.config.num_actions), batch_size=batch_size, shuffle=train,
         collate_fn=pad_collate, generator=generator,
@@ -98,7 +114,7 @@ def run_epoch(
     with torch.set_grad_enabled(train):
         for batch in loader:
             x = _batch_tensors(batch, policy)
-            logp = policy(x["image"], x["goal"], batch["prev_actions"], batch["lengths"])
+            logp = forward(x["image"], x["goal"], batch["prev_actions"], batch["lengths"])
             nll, correct, n = masked_nll(logp, batch["actions"])
             if train:
                 optimizer.zero_grad()
@@ -173,7 +189,7 @@ def train_bc(
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     policy = policy or BCPolicy(cfg.policy)
-    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = make_optimizer(cfg, policy.parameters())
     rows = history if history is not None else []
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:

@@ -46,6 +46,7 @@ import torch
 from torch import nn
 
 from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
+from lingonav.training.distributed import DistContext, average_gradients
 from lingonav.tasks.batch import GridTaskBatch, VisualConfig
 from lingonav.tasks.episode import Episode
 from lingonav.tasks.pointnav import PointNavConfig
@@ -111,12 +112,20 @@ def train_ppo(
     out_dir: str | Path | None = None,
     *,
     log: Callable[[PPOLog], None] | None = None,
+    dist_ctx: DistContext | None = None,
 ) -> PPOResult:
-    """Train a :class:`RecurrentActorCritic` on PointNav ``episodes`` (drawn uniformly with replacement)."""
+    """Train a :class:`RecurrentActorCritic` on PointNav ``episodes`` (drawn uniformly with replacement).
+
+    Data-parallel under ``torchrun`` (``dist_ctx`` from
+    :func:`lingonav.training.distributed.init_from_env`): every rank collects its own rollouts
+    (its own episode draws and action samples), the gradients are averaged over ranks before
+    each optimiser step, so the weights stay identical; rank 0 writes the log and checkpoint.
+    """
     cfg = config or PPOConfig()
+    ctx = dist_ctx or DistContext()
     torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)  # identical initial weights on every rank
+    rng = np.random.default_rng(cfg.seed + 1000 * ctx.rank)
     n, t_len = cfg.num_envs, cfg.rollout_steps
     if n % cfg.minibatches:
         raise ValueError(f"num_envs ({n}) must be divisible by minibatches ({cfg.minibatches})")
@@ -124,6 +133,7 @@ def train_ppo(
     visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
     batch = GridTaskBatch("pointnav", scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps), visual=visual, seed=cfg.seed)
     model = RecurrentActorCritic(cfg.policy)
+    torch.manual_seed(cfg.seed + 1000 * ctx.rank)  # ranks sample their own actions
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -220,6 +230,7 @@ def train_ppo(
                 loss = pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
                 optimizer.zero_grad()
                 loss.backward()
+                average_gradients(model, ctx)
                 nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
                 optimizer.step()
 
@@ -235,7 +246,7 @@ def train_ppo(
         history.append(row)
         if log is not None:
             log(row)
-        if out is not None and (update % 10 == 0 or update == num_updates):
+        if out is not None and ctx.is_main and (update % 10 == 0 or update == num_updates):
             _write_log(out / "log.csv", history)
             torch.save({"config": asdict(cfg), "state_dict": model.state_dict(), "update": update}, out / "checkpoint.pt")
     return PPOResult(model, history, time.perf_counter() - t_start)

@@ -97,13 +97,29 @@ class Controller(Protocol):
 
 
 class ExpertController:
-    """The batch's shortest-path follower to the nearest target room."""
+    """The batch's shortest-path follower to the nearest target room, with optional noise.
+
+    With ``noise > 0`` a random move (FORWARD / TURN_LEFT / TURN_RIGHT) replaces the expert's
+    action with that probability per step (DART-style noise injection, Laskey et al. 2017), so
+    the demonstrations visit off-route states; :attr:`labels` keeps the expert's action of the
+    last step, which is what IL imitates.
+    """
+
+    def __init__(self, noise: float = 0.0, seed: int = 0) -> None:
+        self.noise = float(noise)
+        self.rng = np.random.default_rng(seed)
+        self.labels: np.ndarray | None = None
 
     def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
         return None
 
     def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
-        return batch.expert_actions()
+        expert = batch.expert_actions()
+        self.labels = expert
+        if self.noise <= 0:
+            return expert
+        flip = self.rng.random(len(expert)) < self.noise
+        return np.where(flip & (expert != 0), self.rng.integers(1, NUM_ACTIONS, len(expert)), expert)
 
 
 class NavigatorController:
@@ -192,6 +208,7 @@ class EpisodeRecord:
     room_ids: np.ndarray  # (T,) room id the agent stands in
     actions: np.ndarray  # (T,) actions taken
     result: dict[str, Any]  # GridTaskBatch.result: metrics and trajectory
+    labels: np.ndarray | None = None  # (T,) the expert's actions, when the controller gives them
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -226,7 +243,7 @@ def rollout(
                 continue
             ep = queue.pop()
             batch.load(s, ep)
-            bufs[s] = {"ep": ep, "f": [], "vr": [], "cr": [], "rid": [], "a": []}
+            bufs[s] = {"ep": ep, "f": [], "vr": [], "cr": [], "rid": [], "a": [], "y": []}
             started.append(s)
             eps.append(ep)
         if started:
@@ -247,6 +264,8 @@ def rollout(
                 b["cr"].append(obs.current_room[s])
                 b["rid"].append(sc.room_at(float(pos[s, 0]), float(pos[s, 1])))
                 b["a"].append(int(actions[s]))
+                if getattr(controller, "labels", None) is not None:
+                    b["y"].append(int(controller.labels[s]))  # type: ignore[attr-defined]
         _, ended, _ = batch.step(actions)
         freed = [int(s) for s in np.flatnonzero(ended)]
         for s in freed:
@@ -260,6 +279,7 @@ def rollout(
                 room_ids=np.asarray(b["rid"], dtype=np.int64),
                 actions=np.asarray(b["a"], dtype=np.int64),
                 result=batch.result(s),
+                labels=np.asarray(b["y"], dtype=np.int64) if b["y"] else None,
             )
         start(freed)
     return [done_records[e.episode_id] for e in episodes]
@@ -297,6 +317,7 @@ class Labels:
     questions: np.ndarray  # (2,) SU_PN room types (positive, negative)
     answers: np.ndarray  # (2,) 1.0 / 0.0
     target: int
+    taken: np.ndarray | None = None  # (T,) actions actually taken (previous-action inputs); None: = actions
 
 
 def make_labels(record: EpisodeRecord, scene: Scene, *, sequence_length: int = 4, seed: int = 0) -> Labels:
@@ -320,7 +341,8 @@ def make_labels(record: EpisodeRecord, scene: Scene, *, sequence_length: int = 4
     seq[: len(back)] = back
     det = np.concatenate([record.view_rooms[:, :2], record.current_room[:, None], record.view_rooms[:, 2:]], axis=1)
     q, a = pn_questions(det, record.current_room, ep.episode_id, seed)
-    return Labels(record.actions.copy(), nxt, det.astype(np.int64), record.current_room.copy(), seq, q, a, target)
+    expert = record.labels if record.labels is not None else record.actions
+    return Labels(expert.copy(), nxt, det.astype(np.int64), record.current_room.copy(), seq, q, a, target, record.actions.copy())
 
 
 def pn_questions(detected: np.ndarray, current: np.ndarray, episode_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -354,7 +376,8 @@ def collate(samples: Sequence[Sample]) -> dict[str, torch.Tensor]:
         n = len(s.labels.actions)
         feats[i, :n] = torch.from_numpy(s.features)
         a = torch.from_numpy(s.labels.actions)
-        prev[i, 1:n] = a[:-1]
+        taken = a if s.labels.taken is None else torch.from_numpy(s.labels.taken)
+        prev[i, 1:n] = taken[:-1]
         out["actions"][i, :n] = a
         out["next_room"][i, :n] = torch.from_numpy(s.labels.next_room)
         out["current_room"][i, :n] = torch.from_numpy(s.labels.current_room)
@@ -437,6 +460,9 @@ class ILConfig:
     batch_size: int = 32  # episodes per batch
     lr: float = 2e-3
     grad_clip: float = 1.0
+    # Replace the previous-action input by START with this probability per step: expert actions
+    # come in runs, and a model that copies its last action turns in circles closed loop.
+    prev_action_dropout: float = 0.5
     seed: int = 0
     threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
@@ -489,6 +515,9 @@ def train_il(samples: Sequence[Sample], config: ILConfig | None = None, model: R
         nb, correct, counted = 0, 0, 0
         for idx in _epoch_batches(len(samples), cfg.batch_size, gen):
             batch = collate([samples[i] for i in idx])
+            if cfg.prev_action_dropout > 0:
+                drop = torch.rand(batch["prev_actions"].shape, generator=gen) < cfg.prev_action_dropout
+                batch["prev_actions"] = batch["prev_actions"].masked_fill(drop, START_ACTION)
             losses = roomnav_losses(model, batch, cfg.weights)
             opt.zero_grad()
             losses["total"].backward()
@@ -782,7 +811,7 @@ def pseudo_labels(model: RoomNavNavigator, record: EpisodeRecord, seed: int = 0)
     ignore = np.full(t, IGNORE, dtype=np.int64)
     return Labels(record.actions.copy(), ignore, np.full((t, 4), IGNORE, dtype=np.int64), current,
                   np.full(model.config.sequence_length, IGNORE, dtype=np.int64), q, a,
-                  ROOM_TYPE_INDEX[record.episode.target_room_type])  # fmt: skip
+                  ROOM_TYPE_INDEX[record.episode.target_room_type], record.actions.copy())  # fmt: skip
 
 
 def train_sil(
@@ -835,7 +864,7 @@ def train_sil(
             torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
             opt.step()
         logs.append(SILLog(
-            step, len(records), float(losses.get("su_cr", torch.tensor(math.nan))), float(losses.get("su_pn", torch.tensor(math.nan))),
+            step, len(records), losses.get("su_cr", torch.tensor(math.nan)).item(), losses.get("su_pn", torch.tensor(math.nan)).item(),
             anchor.item(), float(agree.mean()), float(np.mean([r.result["metrics"]["success"] for r in records])),
             time.perf_counter() - t0,
         ))  # fmt: skip

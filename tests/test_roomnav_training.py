@@ -1,0 +1,166 @@
+"""RoomNav training end to end on a tiny configuration: labels, IL, PPO, SIL, embeddings, bench."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lingonav.agents.roomnav_models import END_TOKEN, IGNORE, MODULES, RoomNavModelConfig, RoomNavNavigator, parse_modules
+from lingonav.agents.visual_encoder import FrozenVisualEncoder, PanoramaFeaturizer, PretrainConfig, RoomObjectCNN, VisualEncoderConfig, pretrain_visual_encoder
+from lingonav.errors import OptionError
+from lingonav.evaluation.embeddings import align_to_layout, embedding_correlation, embedding_report, plot_embeddings, room_layout
+from lingonav.tasks.roomnav import RoomNavConfig, sample_roomnav_episodes
+from lingonav.training import roomnav_trainer as RT
+from lingonav.world.house import generate_house
+from lingonav.world.vocab import ROOM_TYPE_INDEX
+
+ENC = VisualEncoderConfig(resolution=16, channels=(8, 16), feature_dim=16)
+TASK = RoomNavConfig(max_steps=120)
+
+
+@pytest.fixture(scope="module")
+def world():
+    torch.manual_seed(0)
+    houses = [generate_house(k, rooms=(5, 6)) for k in range(3)]
+    scenes = {h.id: h for h in houses}
+    train_eps = [e for h in houses[:2] for e in sample_roomnav_episodes(h, 3, seed=1, config=TASK)]
+    unseen_eps = sample_roomnav_episodes(houses[2], 3, seed=2, config=TASK, split="val_unseen")
+    feat = PanoramaFeaturizer(FrozenVisualEncoder(RoomObjectCNN(ENC)), ENC)
+    records = RT.rollout(train_eps, scenes, feat, RT.ExpertController(), task_config=TASK, num_slots=6)
+    return houses, scenes, train_eps, unseen_eps, feat, records
+
+
+def test_expert_records_and_labels(world) -> None:
+    houses, scenes, train_eps, _, feat, records = world
+    assert [r.episode.episode_id for r in records] == [e.episode_id for e in train_eps]
+    for r in records:
+        assert r.result["metrics"]["success"] == 1.0  # the expert reaches the nearest target room
+        assert r.features.shape == (len(r), 3, feat.dim)
+        assert r.actions[-1] == 0 and np.array_equal(r.labels, r.actions)  # no noise: labels = taken
+        lab = RT.make_labels(r, scenes[r.episode.scene_id])
+        target = ROOM_TYPE_INDEX[r.episode.target_room_type]
+        assert lab.target == target
+        # CS_RS: the route's rooms backwards, ending with END; the start room comes last.
+        seq = lab.sequence.tolist()
+        n = seq.index(END_TOKEN)
+        scene = scenes[r.episode.scene_id]
+        route = RT.route_rooms(r.room_ids)
+        types = [ROOM_TYPE_INDEX[scene.room(i).type] for i in route]
+        assert seq[:n] == list(reversed(types[:-1]))[:n]
+        assert all(v == IGNORE for v in seq[n + 1 :])
+        # CS_Nxt: the target type once inside the target room, and at the last step.
+        inside = np.isin(r.room_ids, r.episode.target_rooms)
+        assert np.all(lab.next_room[inside] == target) and lab.next_room[-1] == target
+        # SU_PN: one question seen on the way, one not.
+        seen = set(lab.detection.ravel().tolist()) | set(lab.current_room.tolist())
+        assert lab.questions[0] in seen and lab.questions[1] not in seen
+        assert lab.answers.tolist() == [1.0, 0.0]
+
+
+def test_noisy_expert_keeps_expert_labels(world) -> None:
+    _, scenes, train_eps, _, feat, _ = world
+    recs = RT.rollout(train_eps[:3], scenes, feat, RT.ExpertController(noise=0.5, seed=3), task_config=TASK, num_slots=3)
+    assert any(not np.array_equal(r.labels, r.actions) for r in recs)
+    for r in recs:
+        s = RT.make_samples([r], scenes)
+        if s:
+            np.testing.assert_array_equal(s[0].labels.actions, r.labels)
+            np.testing.assert_array_equal(s[0].labels.taken, r.actions)
+
+
+def test_il_ppo_sil_end_to_end(world) -> None:
+    _, scenes, train_eps, unseen_eps, feat, records = world
+    samples = RT.make_samples(records, scenes)
+    cfg = RT.ILConfig(model=RoomNavModelConfig(modules=parse_modules("+".join(MODULES)), feature_dim=feat.dim, hidden=16, visual_dim=16, room_embed=8), epochs=3, batch_size=4)
+    model, logs = RT.train_il(samples, cfg)
+    assert len(logs) == 3 and logs[-1].total < logs[0].total
+    for k in ("action", *MODULES):
+        assert np.isfinite(getattr(logs[-1], k))
+    res = RT.evaluate_navigator(model, feat, unseen_eps, scenes, task_config=TASK)
+    assert len(res) == len(unseen_eps) and all("non_stop_spl" in r["metrics"] for r in res)
+    summary = RT.summarize_roomnav(res)
+    assert set(summary["overall"]) == set(RT.REPORT_METRICS)
+
+    frozen_before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    frozen_ids = {id(p) for p in model.module_parameters(MODULES)} | {id(model.room_embedding.weight)}
+    plogs = RT.train_ppo(model, feat, train_eps, scenes, RT.PPOConfig(updates=2, num_envs=3, rollout_steps=8, value_warmup=0), task_config=TASK)
+    assert [p.update for p in plogs] == [0, 1] and plogs[-1].env_steps == 48
+    for n, p in model.named_parameters():
+        if id(p) in frozen_ids:
+            torch.testing.assert_close(p, frozen_before[n], msg=f"{n} changed during PPO")
+    assert not torch.equal(model.actor.weight, frozen_before["actor.weight"])
+    assert all(p.requires_grad for p in model.parameters())
+
+    emb_before = model.room_embedding.weight.detach().clone()
+    rd_before = {n: p.detach().clone() for n, p in model.su_rd.named_parameters()}
+    slogs = RT.train_sil(model, feat, unseen_eps, scenes, RT.SILConfig(steps=2, episodes_per_step=3, updates_per_step=2), anchor_samples=samples, task_config=TASK)
+    assert len(slogs) == 2 and all(np.isfinite(s.su_cr) and np.isfinite(s.su_pn) for s in slogs)
+    assert not torch.equal(model.room_embedding.weight, emb_before)
+    for n, p in model.su_rd.named_parameters():
+        torch.testing.assert_close(p, rd_before[n])  # SU_RD makes the labels: frozen
+
+
+def test_sil_needs_room_detection(world) -> None:
+    _, scenes, _, unseen_eps, feat, _ = world
+    model = RoomNavNavigator(RoomNavModelConfig(modules=("su_cr",), feature_dim=feat.dim, hidden=8))
+    with pytest.raises(OptionError, match="SU_RD"):
+        RT.train_sil(model, feat, unseen_eps, scenes)
+
+
+def test_ppo_reward_is_progress_plus_success_bonus() -> None:
+    cfg = RT.ppo_task_config(RoomNavConfig(max_steps=77))
+    assert cfg.max_steps == 77
+    assert (cfg.rewards.progress_scale, cfg.rewards.slack, cfg.rewards.collision, cfg.rewards.success_bonus) == (1.0, 0.0, 0.0, 10.0)
+
+
+def test_pretraining_learns_room_types() -> None:
+    houses = [generate_house(k, rooms=(5, 6)) for k in range(2)]
+    res = pretrain_visual_encoder(houses, PretrainConfig(encoder=ENC, views_per_scene=60, epochs=3, batch_size=32))
+    assert len(res.log) == 3 and res.log[-1].train_loss < res.log[0].train_loss
+    assert all(not p.requires_grad for p in res.encoder.module.parameters())
+    assert res.encoder.encode(np.zeros((2, 3, 16, 16, 3), dtype=np.uint8)).shape == (2, 3, 16)
+
+
+def test_embedding_alignment_and_correlation() -> None:
+    rng = np.random.default_rng(0)
+    layout = rng.normal(size=(6, 2)) * 5
+    rot = np.array([[0.0, -1.0], [1.0, 0.0]])
+    vectors = np.concatenate([2.0 * layout @ rot, np.zeros((6, 3))], axis=1)  # rotated, scaled, padded
+    al = align_to_layout(vectors, layout)
+    np.testing.assert_allclose(al.points, layout, atol=1e-8)
+    assert al.disparity < 1e-12 and al.explained_variance == pytest.approx(1.0)
+    dist = np.linalg.norm(layout[:, None] - layout[None], axis=-1)
+    c = embedding_correlation(vectors, dist)
+    assert c["pearson"] == pytest.approx(1.0) and c["spearman"] == pytest.approx(1.0) and c["pairs"] == 15
+    c_rand = embedding_correlation(rng.normal(size=(6, 4)), dist)
+    assert c_rand["spearman"] < 0.9
+
+
+def test_room_layout_and_plot(tmp_path: Path) -> None:
+    house = generate_house(4, rooms=(5, 6))
+    lay = room_layout(house)
+    assert lay.distances.shape == (len(lay.types),) * 2
+    assert np.allclose(lay.distances, lay.distances.T) and np.all(np.diag(lay.distances) == 0)
+    assert np.all(lay.distances[~np.eye(len(lay.types), dtype=bool)] > 0)
+    table = np.random.default_rng(1).normal(size=(len(ROOM_TYPE_INDEX), 8))
+    rep = embedding_report(house, {"a": table, "b": table * 2})
+    assert rep["a"]["spearman"] == pytest.approx(rep["b"]["spearman"])  # scale-free
+    p = plot_embeddings(house, {"before": table, "after": table + 0.1}, tmp_path / "emb.png")
+    assert p.stat().st_size > 10_000
+
+
+def test_bench_tiny_writes_table(tmp_path: Path) -> None:
+    from lingonav.bench.roomnav import SIZES, run_bench
+
+    report = run_bench(SIZES["tiny"], tmp_path, only=("baseline", "SU_PN+SU_RD"), log=lambda s: None)
+    md = (tmp_path / "roomnav.md").read_text()
+    data = json.loads((tmp_path / "roomnav.json").read_text())
+    for row in ("random", "forward-only", "baseline", "SU_PN+SU_RD", "SU_PN+SU_RD + SIL"):
+        assert f"| {row} |" in md and row in data["summaries"]
+    assert set(data["findings"]) >= {"cs_helps_long_routes", "su_helps_stopping", "combined_generalises_best", "sil_improves_unseen"}
+    assert (tmp_path / "roomnav_ppo.png").exists() and (tmp_path / "roomnav_embeddings.png").exists()
+    assert report["summaries"]["forward-only"]["overall"]["success"]["mean"] == 0.0  # never stops
