@@ -1,0 +1,166 @@
+"""Rebuild the README's benchmark section from the JSON files in ``benchmarks/results/``.
+
+    .venv/bin/python benchmarks/readme_tables.py          # print the markdown
+    .venv/bin/python benchmarks/readme_tables.py --write  # replace it in README.md
+
+Every number in that section comes from a result file written by a benchmark script; this
+script only formats them, so the README cannot drift from the measurements.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+HERE = Path(__file__).parent
+RESULTS = HERE / "results"
+README = HERE.parent / "README.md"
+START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+
+
+def _load(name: str) -> dict | None:
+    p = RESULTS / f"{name}.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _machine(d: dict) -> str:
+    m = d.get("machine", {})
+    return f"{m.get('cpus', m.get('cpu_count', '?'))} cores"
+
+
+def world() -> list[str]:
+    d = _load("world_bench")
+    if d is None:
+        return []
+    out = ["### World (`benchmarks/world_bench.py`, one core)", "", "| measurement | value | baseline / target |", "|---|---|---|"]
+    for r in d["houses"]:
+        target = " (target 100/s)" if r["rooms"] == 8 else ""
+        out.append(f"| {r['rooms']}-room houses per second, with navigation graph | {r['houses_per_s']:.0f} | {target} |")
+    a = d["apsp"]
+    out.append(
+        f"| all-pairs shortest paths, 90 MP3D graphs ({a['nodes_total']} nodes) | {a['scipy_seconds'] * 1000:.0f} ms "
+        f"| networkx {a['networkx_seconds'] * 1000:.0f} ms: **{a['speedup']:.1f}x** (target 20x) |"
+    )
+    return out + [""]
+
+
+def sim() -> list[str]:
+    r = _load("render_bench")
+    g = _load("graphsim_bench")
+    out = []
+    if r is not None:
+        out += ["### Renderer (`benchmarks/render_bench.py`; numba raycaster, per-column fast path)", "",
+                "| output | best frames/s | target |", "|---|---|---|"]
+        for k, v in r["best_fps"].items():
+            out.append(f"| {k} | {v:,.0f} | {r['targets_fps'][k]:,.0f} |")
+        mem = r["memory"]
+        out.append(f"| extra memory, batch {mem['batch']} at 128x128 | {mem['tracemalloc_peak_mib']:.0f} MiB | < 1024 MiB |")
+        out.append("")
+    if g is not None:
+        out += ["### GraphSim and GridSim (`benchmarks/graphsim_bench.py`, real MP3D graphs)", "",
+                "| batch | GraphSim agent-steps/s | networkx loop | speed-up | GridSim agent-steps/s |", "|---|---|---|---|---|"]
+        grid = {row["batch"]: row for row in g["gridsim"]["rows"]}
+        for row in g["graphsim"]["rows"]:
+            gs = grid.get(row["batch"], {}).get("gridsim_agent_steps_per_s")
+            out.append(
+                f"| {row['batch']} | {row['graphsim_agent_steps_per_s']:,.0f} | {row['networkx_loop_agent_steps_per_s']:,.0f} "
+                f"| {row['speedup']:.0f}x | {'' if gs is None else f'{gs:,.0f}'} |"
+            )
+        out.append("")
+    return out
+
+
+def evaluation() -> list[str]:
+    d = _load("eval_bench")
+    if d is None:
+        return []
+    s, x = d["seconds"], d["speedup"]
+    return [
+        "### R2R evaluation (`benchmarks/eval_bench.py`, 2,349 real val_unseen trajectories)", "",
+        "| | lingonav | networkx (official method) | speed-up |", "|---|---|---|---|",
+        f"| R2R metrics, compute | {s['lingonav_compute_r2r']:.3f} s | {s['networkx_compute_r2r']:.3f} s | {x['compute_r2r']:.1f}x |",
+        f"| all metrics + nDTW/SDTW/CLS (+ 95% CIs for lingonav) | {s['lingonav_compute_all_with_ci']:.3f} s | {s['networkx_compute_all']:.3f} s | {x['compute_all']:.1f}x |",
+        f"| end to end incl. reading files, all metrics | {s['lingonav_compute_all_with_ci'] + s['lingonav_io']:.3f} s | {s['networkx_compute_all'] + s['networkx_io']:.3f} s | {x['end_to_end_all']:.1f}x |",
+        "",
+    ]
+
+
+def env() -> list[str]:
+    d = _load("env_bench")
+    if d is None:
+        return []
+    out = ["### Task layer cost (`benchmarks/env_bench.py`, Gymnasium vector env vs the raw simulator)", "",
+           "| task | batch | env agent-steps/s | raw simulator | env / raw (target 0.5) |", "|---|---|---|---|---|"]
+    for r in d["rows"]:
+        out.append(f"| {r['task']} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {r['raw_steps_per_s']:,.0f} | {r['ratio']:.2f} |")
+    return out + [""]
+
+
+def scale() -> list[str]:
+    d = _load("scale_bench")
+    if d is None:
+        return []
+    out = [f"### Scaling on one machine (`benchmarks/scale_bench.py`, {d['houses']} houses)", "",
+           "| backend | workers | episodes generated/s | speed-up | episodes evaluated/s | speed-up | same metrics |",
+           "|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        out.append(
+            f"| {r['backend']} | {r['workers']} | {r['generated_per_s']:.0f} | {r['generation_speedup']:.2f}x "
+            f"| {r['evaluated_per_s']:.0f} | {r['evaluation_speedup']:.2f}x | {r['same_metrics_as_1_worker']} |"
+        )
+    return out + [""]
+
+
+def _first_table(md: str) -> list[str]:
+    lines = md.splitlines()
+    start = next((i for i, ln in enumerate(lines) if ln.startswith("|")), None)
+    if start is None:
+        return []
+    end = start
+    while end < len(lines) and lines[end].startswith("|"):
+        end += 1
+    return lines[start:end]
+
+
+def families() -> list[str]:
+    out = ["### Task families (`lingonav bench <family>`)", "",
+           "The first table of each suite's report; the reports hold the rest (ablations, per-split and "
+           "per-difficulty tables, training curves, wall times).", ""]
+    for fam in ("pointnav", "roomnav", "street", "navnf"):
+        md = RESULTS / f"{fam}.md"
+        if md.exists():
+            text = md.read_text()
+            first = next((ln for ln in text.splitlines() if ln.startswith("# ")), f"# {fam}")
+            out += [f"**[{first[2:]}](benchmarks/results/{fam}.md)**", "", *_first_table(text), ""]
+    return out
+
+
+def build() -> str:
+    lines = ["Measured on this project's 2-core CPU machine; each script prints its table and writes the JSON beside it.", ""]
+    for part in (world, sim, evaluation, env, scale, families):
+        lines += part()
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true", help="replace the section in README.md")
+    args = ap.parse_args()
+    text = build()
+    if not args.write:
+        print(text)
+        return
+    readme = README.read_text()
+    block = f"{START}\n{text}{END}"
+    if START in readme:
+        readme = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _m: block, readme, flags=re.S)
+    else:
+        readme = readme.rstrip() + "\n\n" + block + "\n"
+    README.write_text(readme)
+    print(f"updated {README}")
+
+
+if __name__ == "__main__":
+    main()
