@@ -114,19 +114,25 @@ def scale() -> list[str]:
 
 
 def _first_table(md: str) -> list[str]:
+    """The first markdown table whose header names an agent (else the first table)."""
     lines = md.splitlines()
-    start = next((i for i, ln in enumerate(lines) if ln.startswith("|")), None)
-    if start is None:
-        return []
-    end = start
-    while end < len(lines) and lines[end].startswith("|"):
-        end += 1
-    return lines[start:end]
+    tables, i = [], 0
+    while i < len(lines):
+        if lines[i].startswith("|"):
+            j = i
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            tables.append(lines[i:j])
+            i = j
+        else:
+            i += 1
+    with_agent = [t for t in tables if "agent" in t[0].lower()]
+    return (with_agent or tables or [[]])[0]
 
 
 def families() -> list[str]:
     out = ["### Task families (`lingonav bench <family>`)", "",
-           "The first table of each suite's report; the reports hold the rest (ablations, per-split and "
+           "The first agent table of each suite's report; the reports hold the rest (ablations, per-split and "
            "per-difficulty tables, training curves, wall times).", ""]
     for fam in ("pointnav", "roomnav", "street", "navnf"):
         md = RESULTS / f"{fam}.md"
