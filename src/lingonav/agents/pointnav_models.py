@@ -254,6 +254,9 @@ class ActorCriticConfig:
     hidden: int = 128
     action_embed: int = 16
     num_actions: int = 4  # STOP, FORWARD, TURN_LEFT, TURN_RIGHT (Habitat PointNav's action set)
+    # Initial logit of STOP (action 0) relative to the others. 0 gives a uniform first policy,
+    # which stops within ~4 steps and takes tens of thousands of steps to learn to move at all.
+    stop_logit_init: float = 0.0
 
 
 class RecurrentActorCritic(nn.Module):
@@ -276,6 +279,8 @@ class RecurrentActorCritic(nn.Module):
         self.critic = nn.Linear(cfg.hidden, 1)
         nn.init.orthogonal_(self.actor.weight, 0.01)
         nn.init.constant_(self.actor.bias, 0.0)
+        with torch.no_grad():
+            self.actor.bias[0] = cfg.stop_logit_init
         nn.init.orthogonal_(self.critic.weight, 1.0)
         nn.init.constant_(self.critic.bias, 0.0)
 

@@ -405,13 +405,7 @@ class NavNFTaskBatch(GraphTaskBatch):
         self._is_goal[slot] = False
         if episode.feasible:
             self._is_goal[slot, goals] = True
-        if self.scene_of[slot] != episode.scene_id:
-            self._groups_cache = None
-        self.episodes[slot] = episode
-        self.scene_of[slot] = episode.scene_id
-        self.steps[slot] = 0
-        self.done[slot] = False
-        self.success[slot] = False
+        self._assign(slot, episode)
         self.answers[slot] = "none"
         self._ptr[slot] = 0
         self._path[slot, 0] = g.index(episode.start_node)
