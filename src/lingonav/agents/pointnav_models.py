@@ -147,8 +147,11 @@ def prepare_observations(obs: dict[str, np.ndarray], inputs: PolicyInputConfig) 
         parts.append((d / inputs.max_depth).clamp_(0.0, 1.0))
     if "rgb" in inputs.sensors:
         parts.append(torch.as_tensor(np.asarray(obs["rgb"])).float() / 255.0)
+    goal = encode_pointgoal(torch.as_tensor(np.asarray(obs["pointgoal"], dtype=np.float32)))
+    if not parts:  # a blind (GPS+compass only) policy: an empty image keeps the batch code uniform
+        return {"image": torch.zeros((*goal.shape[:-1], 0, 1, 1)), "goal": goal}
     image = torch.cat(parts, dim=-1).movedim(-1, -3).contiguous()
-    return {"image": image, "goal": encode_pointgoal(torch.as_tensor(np.asarray(obs["pointgoal"], dtype=np.float32)))}
+    return {"image": image, "goal": goal}
 
 
 def encode_pointgoal(pointgoal: torch.Tensor) -> torch.Tensor:
@@ -265,10 +268,12 @@ class RecurrentActorCritic(nn.Module):
     def __init__(self, config: ActorCriticConfig | None = None) -> None:
         super().__init__()
         self.config = cfg = config or ActorCriticConfig()
-        self.encoder = ImageEncoder(cfg.inputs.in_channels, cfg.inputs.resolution, cfg.encoder)
+        # No sensors (``inputs.sensors == ()``): a blind agent on GPS+compass and its previous action.
+        self.encoder = ImageEncoder(cfg.inputs.in_channels, cfg.inputs.resolution, cfg.encoder) if cfg.inputs.in_channels else None
         self.prev_action = nn.Embedding(cfg.num_actions + 1, cfg.action_embed)
         self.goal = nn.Linear(3, 32)
-        self.fc = nn.Linear(self.encoder.out_dim + 32 + cfg.action_embed, cfg.embed)
+        image_dim = self.encoder.out_dim if self.encoder is not None else 0
+        self.fc = nn.Linear(image_dim + 32 + cfg.action_embed, cfg.embed)
         self.lstm = nn.LSTM(cfg.embed, cfg.hidden)
         for name, p in self.lstm.named_parameters():
             if "bias" in name:
@@ -301,7 +306,10 @@ class RecurrentActorCritic(nn.Module):
         ``starts[t, b]`` is 1.0 where step ``t`` begins a new episode: the state is zeroed
         there (CleanRL's ``ppo_atari_lstm`` way of running many episodes in one sequence).
         """
-        x = F.relu(self.fc(torch.cat([self.encoder(image), F.relu(self.goal(goal)), self.prev_action(prev_action)], -1)))
+        parts = [F.relu(self.goal(goal)), self.prev_action(prev_action)]
+        if self.encoder is not None:
+            parts.insert(0, self.encoder(image))
+        x = F.relu(self.fc(torch.cat(parts, -1)))
         b = state[0].shape[1]
         x = x.reshape(-1, b, x.shape[-1])
         starts = starts.reshape(-1, b)

@@ -50,6 +50,7 @@ from lingonav.training.distributed import DistContext, average_gradients
 from lingonav.tasks.batch import GridTaskBatch, VisualConfig
 from lingonav.tasks.episode import Episode
 from lingonav.tasks.pointnav import PointNavConfig
+from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.scene import Scene
 
 
@@ -72,6 +73,12 @@ class PPOConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     max_episode_steps: int = 300
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    # Curriculum on geodesic distance: for the first ``curriculum_fraction`` of the steps, the
+    # training episodes are drawn from those no longer than a limit that grows linearly from
+    # ``curriculum_start_m`` to the longest episode (0 = no curriculum).
+    curriculum_fraction: float = 0.0
+    curriculum_start_m: float = 3.0
     seed: int = 0
     threads: int = 1  # two threads per process contend with the renderer's and are slower on 2 cores
 
@@ -131,7 +138,7 @@ def train_ppo(
         raise ValueError(f"num_envs ({n}) must be divisible by minibatches ({cfg.minibatches})")
     inputs = cfg.policy.inputs
     visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
-    batch = GridTaskBatch("pointnav", scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps), visual=visual, seed=cfg.seed)
+    batch = GridTaskBatch("pointnav", scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
     model = RecurrentActorCritic(cfg.policy)
     torch.manual_seed(cfg.seed + 1000 * ctx.rank)  # ranks sample their own actions
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
@@ -139,8 +146,19 @@ def train_ppo(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
 
+    # Episodes sorted by geodesic distance, so the curriculum draws from a prefix.
+    order = sorted(range(len(episodes)), key=lambda i: float(getattr(episodes[i], "geodesic_distance", 0.0)))
+    geodesic = np.array([float(getattr(episodes[i], "geodesic_distance", 0.0)) for i in order])
+    curriculum_steps = cfg.curriculum_fraction * cfg.total_steps
+    env_steps = 0
+
     def new_episode(slot: int) -> None:
-        batch.load(slot, episodes[int(rng.integers(len(episodes)))])
+        count = len(order)
+        if env_steps < curriculum_steps:
+            frac = env_steps / curriculum_steps
+            limit = cfg.curriculum_start_m + frac * (geodesic[-1] - cfg.curriculum_start_m)
+            count = max(1, int(np.searchsorted(geodesic, limit, side="right")))
+        batch.load(slot, episodes[order[int(rng.integers(count))]])
 
     for s in range(n):
         new_episode(s)
@@ -163,7 +181,6 @@ def train_ppo(
     num_updates = max(1, cfg.total_steps // (n * t_len))
     history: list[PPOLog] = []
     t_start = time.perf_counter()
-    env_steps = 0
     for update in range(1, num_updates + 1):
         lr = cfg.learning_rate * (1.0 - (update - 1.0) / num_updates) if cfg.anneal_lr else cfg.learning_rate
         for g in optimizer.param_groups:
