@@ -35,7 +35,7 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--houses", type=int, default=24)
-    ap.add_argument("--episodes", type=int, default=25)
+    ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scale_bench.json"))
     args = ap.parse_args()
     spec = DatasetSpec(tasks=("pointnav", "roomnav"), houses=args.houses, episodes=args.episodes, seed=11, rooms=(6, 10))

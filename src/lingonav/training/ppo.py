@@ -231,7 +231,7 @@ def train_ppo(
                 mb = torch.as_tensor(env_ids[k : k + per_mb])
                 mb_state = (init_state[0][:, mb], init_state[1][:, mb])
                 _, new_logp, entropy, new_value, _ = model.act(
-                    b_image[:, mb].reshape(-1, *img_shape), b_goal[:, mb].reshape(-1, 3), b_prev[:, mb].reshape(-1),
+                    b_image[:, mb].reshape(t_len * len(mb), *img_shape), b_goal[:, mb].reshape(-1, 3), b_prev[:, mb].reshape(-1),
                     mb_state, b_starts[:, mb].reshape(-1), action=b_actions[:, mb].reshape(-1),
                 )
                 log_ratio = new_logp - b_logp[:, mb].reshape(-1)

@@ -42,7 +42,7 @@ import math
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -870,3 +870,117 @@ def train_sil(
         ))  # fmt: skip
     model.eval()
     return logs
+
+
+# --------------------------------------------------------------------------------------------
+# (i') DAgger after imitation
+# --------------------------------------------------------------------------------------------
+class MixtureController:
+    """DAgger's rollout policy: per step the expert's action with probability ``beta``, else the
+    navigator's greedy action; :attr:`labels` always holds the expert's action (the DAgger label).
+
+    The navigator's LSTM runs on every step and reads the action actually taken as its previous
+    action, as it will closed loop.
+    """
+
+    def __init__(self, model: RoomNavNavigator, num_slots: int, beta: float, seed: int = 0) -> None:
+        self.learner = NavigatorController(model, num_slots, deterministic=True, seed=seed)
+        self.beta = float(beta)
+        self.rng = np.random.default_rng(seed)
+        self.labels: np.ndarray | None = None
+
+    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+        self.learner.reset(slots, episodes)
+
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+        expert = batch.expert_actions()
+        learner = self.learner.act(obs, batch, live)
+        use_expert = self.rng.random(len(expert)) < self.beta
+        taken = np.where(use_expert, expert, learner)
+        self.learner.prev[torch.as_tensor(live, dtype=torch.long)] = torch.from_numpy(taken[live])
+        self.labels = expert
+        return taken
+
+
+@dataclass
+class DAggerConfig:
+    """Hyperparameters of DAgger (Ross et al. 2011) after IL."""
+
+    iterations: int = 3
+    beta_decay: float = 0.5  # beta_i = beta_decay ** i, i = 1 .. iterations
+    episodes_per_iteration: int = 120
+    epochs_per_iteration: int = 3
+    seed: int = 0
+
+
+@dataclass
+class DAggerLog:
+    """One DAgger iteration: its mixture rollouts and the retraining on the aggregate."""
+
+    iteration: int
+    beta: float
+    episodes: int
+    steps: int
+    rollout_success: float  # of the mixture policy on the training episodes (diagnostic)
+    label_turn_fraction: float  # expert labels that are turns (diagnostic)
+    aggregate_episodes: int
+    action_accuracy: float  # last epoch's teacher-forced accuracy on the aggregate
+    seconds: float
+
+
+def dagger_samples(records: Sequence[EpisodeRecord], scenes: Mapping[str, Scene], *, sequence_length: int = 4, seed: int = 0) -> list[Sample]:
+    """Samples from mixture rollouts: the expert's action labels every visited state; the
+    route labels (CS_Nxt, CS_RS) are left out since the route is not the expert's; the
+    semantic labels (SU_RD, SU_CR, SU_PN) are true labels of what the agent saw and stay."""
+    out = []
+    for r in records:
+        lab = make_labels(r, scenes[r.episode.scene_id], sequence_length=sequence_length, seed=seed)
+        lab.next_room = np.full_like(lab.next_room, IGNORE)
+        lab.sequence = np.full_like(lab.sequence, IGNORE)
+        out.append(Sample(r.features, lab))
+    return out
+
+
+def train_dagger(
+    model: RoomNavNavigator,
+    featurizer: PanoramaFeaturizer,
+    samples: Sequence[Sample],
+    episodes: Sequence[RoomNavEpisode],
+    scenes: Mapping[str, Scene],
+    config: DAggerConfig | None = None,
+    *,
+    il: ILConfig | None = None,
+    task_config: RoomNavConfig | None = None,
+    num_slots: int = 40,
+) -> tuple[RoomNavNavigator, list[DAggerLog]]:
+    """DAgger from an imitation-trained ``model`` (changed in place) and its expert ``samples``.
+
+    Iteration ``i = 1..N``: roll out the mixture "expert with probability ``beta_i``, else the
+    learner" (:class:`MixtureController`) on ``episodes_per_iteration`` training episodes,
+    label every visited state with ``GridTaskBatch.expert_actions()``, add the episodes to the
+    data set and train ``epochs_per_iteration`` epochs of :func:`train_il` (same losses) on the
+    aggregate. Returns the model and one :class:`DAggerLog` per iteration.
+    """
+    cfg = config or DAggerConfig()
+    il_cfg = il or ILConfig(model=model.config)
+    rng = np.random.default_rng(cfg.seed)
+    data = list(samples)
+    logs: list[DAggerLog] = []
+    for i in range(1, cfg.iterations + 1):
+        t0 = time.perf_counter()
+        beta = cfg.beta_decay**i
+        pick = rng.choice(len(episodes), size=min(cfg.episodes_per_iteration, len(episodes)), replace=False)
+        eps = [episodes[int(k)] for k in pick]
+        model.eval()
+        ctrl = MixtureController(model, min(num_slots, len(eps)), beta, seed=cfg.seed * 1000 + i)
+        records = rollout(eps, scenes, featurizer, ctrl, task_config=task_config, num_slots=num_slots)
+        new = dagger_samples(records, scenes, sequence_length=model.config.sequence_length, seed=cfg.seed)
+        data += new
+        labels = np.concatenate([s.labels.actions for s in new])
+        model, ilog = train_il(data, replace(il_cfg, epochs=cfg.epochs_per_iteration, seed=il_cfg.seed * 1000 + i), model=model)
+        logs.append(DAggerLog(
+            i, beta, len(records), int(len(labels)), float(np.mean([r.result["metrics"]["success"] for r in records])),
+            float(np.isin(labels, (2, 3)).mean()), len(data), ilog[-1].action_accuracy, time.perf_counter() - t0,
+        ))  # fmt: skip
+    model.eval()
+    return model, logs

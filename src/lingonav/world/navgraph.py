@@ -132,9 +132,9 @@ class NavGraph:
     # --- shortest paths --------------------------------------------------------------
     def _ensure_paths(self) -> None:
         if self._dist is None:
-            # Johnson's algorithm (SciPy): on the 90 MP3D graphs it measured about twice as fast
-            # as SciPy's Dijkstra from every source, and faster than Floyd-Warshall.
-            self._dist, self._pred = shortest_path(self._adj, method="J", directed=True, return_predecessors=True)
+            # Dijkstra from every source (SciPy). Measured on the 90 MP3D graphs: Johnson's method
+            # is no faster, Floyd-Warshall slower, a hand-written numba Dijkstra only 1.2x faster.
+            self._dist, self._pred = shortest_path(self._adj, method="D", directed=True, return_predecessors=True)
 
     @property
     def distances(self) -> np.ndarray:
