@@ -186,3 +186,24 @@ def test_ppo_end_to_end(world, tmp_path):
     out = evaluate(PPOAgent(res.model), "pointnav", eps[:4], scenes, batch_size=4,
                    visual=VisualConfig(sensors=("depth",), width=RES, height=RES))
     assert out.summary["success"]["n"] == 4 and before is None
+
+
+def test_ppo_blind_with_curriculum_and_sampled_eval(world, tmp_path):
+    """GPS+compass only (no image, no rendering), the geodesic curriculum, and sampled evaluation."""
+    from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic
+    from lingonav.training.ppo import PPOAgent, PPOConfig, train_ppo
+
+    scenes, eps = world
+    blind = PolicyInputConfig(sensors=(), resolution=RES)
+    obs = prepare_observations({"pointgoal": np.ones((3, 2), dtype=np.float32)}, blind)
+    assert obs["image"].shape == (3, 0, 1, 1) and obs["goal"].shape == (3, 3)
+    cfg = PPOConfig(
+        policy=ActorCriticConfig(inputs=blind, embed=16, hidden=16, stop_logit_init=-2.0),
+        total_steps=4 * 16 * 2, num_envs=4, rollout_steps=16, minibatches=2, update_epochs=1, max_episode_steps=20,
+        curriculum_fraction=0.5, curriculum_start_m=0.0,
+    )
+    assert RecurrentActorCritic(cfg.policy).encoder is None
+    res = train_ppo(eps, scenes, cfg, tmp_path)
+    assert res.history[-1].env_steps == 128 and all(np.isfinite(r.value_loss) for r in res.history)
+    out = evaluate(PPOAgent(res.model, deterministic=False, seed=3), "pointnav", eps[:4], scenes, batch_size=4)
+    assert out.summary["success"]["n"] == 4

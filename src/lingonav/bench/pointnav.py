@@ -122,6 +122,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     # 4. PPO ---------------------------------------------------------------------------------
     t0 = time.perf_counter()
     ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
+    ppo_visual = VisualConfig(sensors=tuple(inputs.sensors), width=args.resolution, height=args.resolution)
 
     def log_ppo(r: Any) -> None:
         if r.update % 10 == 0:
@@ -137,7 +138,10 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     agents: list[tuple[str, Any, VisualConfig | None]] = [
         ("bc", BCAgent(bc.policy, "bc"), visual),
         ("bc_dagger", BCAgent(dagger.policy, "bc_dagger"), visual),
-        ("ppo", PPOAgent(ppo.model), visual),
+        # Sampled actions, as habitat-baselines evaluates PPO; argmax actions as a second row
+        # (a greedy recurrent policy can loop, e.g. never pick STOP).
+        ("ppo", PPOAgent(ppo.model, deterministic=False, seed=args.seed), ppo_visual),
+        ("ppo_greedy", PPOAgent(ppo.model, deterministic=True, name="ppo_greedy"), ppo_visual),
         ("classical", ClassicalAgent(ClassicalConfig(seed=args.seed)),
          VisualConfig(sensors=("depth",), width=args.classical_resolution, height=args.classical_resolution)),
         ("random", RandomAgent(seed=args.seed), None),
@@ -270,7 +274,9 @@ def _markdown(doc: dict[str, Any]) -> str:
         "| agent | success | SPL | soft SPL | distance to goal (m) | steps | collisions |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in ("bc", "bc_dagger", "ppo", "classical", "random", "forward"):
+    for name in ("bc", "bc_dagger", "ppo", "ppo_greedy", "classical", "random", "forward"):
+        if name not in r:
+            continue
         s = r[name]
         lines.append(
             f"| {name} | " + " | ".join(_fmt(s[k], 1 if k in ("steps", "collisions") else 3) for k in TABLE) + " |"
@@ -306,7 +312,10 @@ def _markdown(doc: dict[str, Any]) -> str:
         "| " + " | ".join(f"{v:.0f}" for v in w.values()) + " |",
         "",
         f"PPO: {ppo['config']['total_steps']:,} environment steps at {ppo['final_fps']:.0f} steps/s (one process, "
-        f"torch on 1 thread), {ppo['parameters']:,} parameters.",
+        f"torch on 1 thread), {ppo['parameters']:,} parameters, learning rate {ppo['config']['learning_rate']:g} "
+        f"(linearly annealed), {ppo['config']['num_envs']} environments x {ppo['config']['rollout_steps']} steps per "
+        f"update, training episodes capped at {ppo['config']['max_episode_steps']} steps. Row `ppo` samples its "
+        "actions from the policy (as habitat-baselines evaluates PPO); `ppo_greedy` takes the most likely action.",
         "",
         "Figures: " + ", ".join(f"[{f}]({f})" for f in doc["figures"]),
         "",

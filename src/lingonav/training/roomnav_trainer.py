@@ -409,6 +409,7 @@ class LossWeights:
     su_cr: float = 0.5
     su_pn: float = 0.5
     stop_weight: float = 2.0  # class weight of STOP in the action loss (one STOP per episode)
+    forward_weight: float = 1.0  # class weight of FORWARD (the expert turns more often than it moves)
 
 
 def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weights: LossWeights, *, terms: Sequence[str] | None = None) -> dict[str, torch.Tensor]:
@@ -426,6 +427,7 @@ def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weig
     if "action" in wanted:
         cw = torch.ones(NUM_ACTIONS)
         cw[0] = weights.stop_weight
+        cw[1] = weights.forward_weight
         losses["action"] = F.cross_entropy(out.action_logits.flatten(0, 1), batch["actions"].flatten(), weight=cw, ignore_index=IGNORE)
     if "cs_nxt" in wanted and cfg.has("cs_nxt"):
         losses["cs_nxt"] = F.cross_entropy(out.next_room_logits.flatten(0, 1), batch["next_room"].flatten(), ignore_index=IGNORE)  # type: ignore[union-attr]
@@ -952,6 +954,7 @@ def train_dagger(
     il: ILConfig | None = None,
     task_config: RoomNavConfig | None = None,
     num_slots: int = 40,
+    progress: Callable[[DAggerLog], None] | None = None,
 ) -> tuple[RoomNavNavigator, list[DAggerLog]]:
     """DAgger from an imitation-trained ``model`` (changed in place) and its expert ``samples``.
 
@@ -982,5 +985,7 @@ def train_dagger(
             i, beta, len(records), int(len(labels)), float(np.mean([r.result["metrics"]["success"] for r in records])),
             float(np.isin(labels, (2, 3)).mean()), len(data), ilog[-1].action_accuracy, time.perf_counter() - t0,
         ))  # fmt: skip
+        if progress is not None:
+            progress(logs[-1])
     model.eval()
     return model, logs
