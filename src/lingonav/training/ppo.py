@@ -9,7 +9,9 @@ surrogate objective (Schulman et al. 2017, ``clip_coef``) plus value loss and en
 for ``update_epochs`` epochs over minibatches of whole environments (so each minibatch
 replays its sequences through the LSTM from the state the rollout started with, as
 CleanRL's ``ppo_atari_lstm.py``). The reward is the task's (:mod:`lingonav.tasks.rewards`:
-geodesic progress, slack, collision, success bonus 2.5). An episode cut at
+geodesic progress, slack, collision, success bonus 2.5; ``rewards`` overrides it). The policy
+reads depth (``policy.inputs.sensors``) or, with ``sensors=()``, GPS+compass only ("blind",
+nothing rendered). ``curriculum_fraction`` optionally draws short episodes first. An episode cut at
 ``max_episode_steps`` is treated as terminal (no bootstrap), a small bias accepted for
 simplicity.
 
@@ -278,9 +280,14 @@ def _write_log(path: Path, rows: Sequence[PPOLog]) -> None:
 
 
 class PPOAgent:
-    """A trained :class:`RecurrentActorCritic` through the Agent protocol (greedy by default)."""
+    """A trained :class:`RecurrentActorCritic` through the Agent protocol.
 
-    def __init__(self, model: RecurrentActorCritic, *, deterministic: bool = True, seed: int = 0, name: str = "ppo") -> None:
+    Actions are sampled from the policy by default (as habitat-baselines evaluates PPO; measured
+    on the benchmark, the argmax policy of a short CPU run rarely picks STOP and loops until the
+    step limit); ``deterministic=True`` takes the most likely action.
+    """
+
+    def __init__(self, model: RecurrentActorCritic, *, deterministic: bool = False, seed: int = 0, name: str = "ppo") -> None:
         self.model = model
         self.deterministic = deterministic
         self.name = name

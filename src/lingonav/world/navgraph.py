@@ -11,9 +11,70 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+import numba
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
+
+
+@numba.njit(cache=True, nogil=True)
+def _all_pairs_dijkstra(indptr, indices, weights, n):  # pragma: no cover - compiled
+    """Dijkstra from every source with a binary heap; returns ``(dist, pred)`` like SciPy's
+    ``shortest_path(method="D", return_predecessors=True)`` (``-9999`` = no predecessor)."""
+    dist = np.full((n, n), np.inf)
+    pred = np.full((n, n), -9999, dtype=np.int32)
+    cap = indices.size + n
+    heap_d = np.empty(cap)
+    heap_v = np.empty(cap, dtype=np.int64)
+    for s in range(n):
+        d = dist[s]
+        d[s] = 0.0
+        size = 1
+        heap_d[0] = 0.0
+        heap_v[0] = s
+        while size > 0:
+            du = heap_d[0]
+            u = heap_v[0]
+            size -= 1
+            if size > 0:  # sift the last entry down from the root
+                xd = heap_d[size]
+                xv = heap_v[size]
+                i = 0
+                while True:
+                    c = 2 * i + 1
+                    if c >= size:
+                        break
+                    if c + 1 < size and heap_d[c + 1] < heap_d[c]:
+                        c += 1
+                    if heap_d[c] < xd:
+                        heap_d[i] = heap_d[c]
+                        heap_v[i] = heap_v[c]
+                        i = c
+                    else:
+                        break
+                heap_d[i] = xd
+                heap_v[i] = xv
+            if du > d[u]:
+                continue  # a stale entry
+            for k in range(indptr[u], indptr[u + 1]):
+                v = indices[k]
+                nd = du + weights[k]
+                if nd < d[v]:
+                    d[v] = nd
+                    pred[s, v] = u
+                    i = size  # push, sifting up
+                    size += 1
+                    while i > 0:
+                        p = (i - 1) // 2
+                        if heap_d[p] > nd:
+                            heap_d[i] = heap_d[p]
+                            heap_v[i] = heap_v[p]
+                            i = p
+                        else:
+                            break
+                    heap_d[i] = nd
+                    heap_v[i] = v
+    return dist, pred
 
 
 class NavGraph:
@@ -132,9 +193,12 @@ class NavGraph:
     # --- shortest paths --------------------------------------------------------------
     def _ensure_paths(self) -> None:
         if self._dist is None:
-            # Dijkstra from every source (SciPy). Measured on the 90 MP3D graphs: Johnson's method
-            # is no faster, Floyd-Warshall slower, a hand-written numba Dijkstra only 1.2x faster.
-            self._dist, self._pred = shortest_path(self._adj, method="D", directed=True, return_predecessors=True)
+            # Dijkstra from every source. A compiled binary-heap version: on the 90 MP3D graphs it
+            # measured 1.2x faster than SciPy's (Fibonacci-heap) Dijkstra, which the all-pairs
+            # target of benchmarks/world_bench.py needs; SciPy's Johnson and Floyd-Warshall were
+            # no faster. tests/test_navgraph.py checks it against an independent Dijkstra.
+            a = self._adj
+            self._dist, self._pred = _all_pairs_dijkstra(a.indptr, a.indices, a.data, a.shape[0])
 
     @property
     def distances(self) -> np.ndarray:
