@@ -26,6 +26,7 @@ from lingonav.agents.visual_encoder import (
     PanoramaFeaturizer,
     RoomObjectCNN,
     VisualEncoderConfig,
+    render_config,
     view_room_types,
 )
 from lingonav.errors import OptionError
@@ -189,3 +190,26 @@ def test_encoder_and_featurizer_cache() -> None:
     fresh = PanoramaFeaturizer(enc, cfg, cache=False).observe(scene, pos, hd)
     np.testing.assert_allclose(fresh.features, o.features, rtol=1e-5, atol=1e-6)
     assert all(p.requires_grad is False for p in enc.module.parameters())
+
+
+def test_featurizer_depth_profile_features() -> None:
+    from lingonav.agents.visual_encoder import depth_profile
+    from lingonav.sim.render import Renderer
+
+    torch.manual_seed(0)
+    cfg = VisualEncoderConfig(resolution=16, channels=(8, 16), feature_dim=12)
+    enc = FrozenVisualEncoder(RoomObjectCNN(cfg))
+    scene = generate_house(3, rooms=(5, 6))
+    cells = np.argwhere((scene.occupancy == 0) & (scene.room_ids >= 0))[::200][:3]
+    pos = np.stack(scene.cell_to_world(cells[:, 0], cells[:, 1]), axis=1)
+    hd = np.deg2rad([0.0, 90.0, 180.0])
+    plain = PanoramaFeaturizer(enc, cfg).observe(scene, pos, hd)
+    f = PanoramaFeaturizer(enc, cfg, depth_bins=4)
+    assert f.dim == 16
+    o = f.observe(scene, pos, hd)
+    assert o.features.shape == (3, 3, 16)
+    np.testing.assert_allclose(o.features[..., :12], plain.features, rtol=1e-5, atol=1e-6)  # encoder part unchanged
+    depth = Renderer(scene, render_config(cfg, ("depth",))).render_panorama(pos, hd, 3)["depth"]
+    want = depth_profile(depth.reshape(-1, 16, 16), 4).reshape(3, 3, 4)
+    np.testing.assert_allclose(o.features[..., 12:], want, rtol=1e-5, atol=1e-6)
+    assert np.all(o.features[..., 12:] > 0)  # log(1 + depth) of a room interior

@@ -164,3 +164,39 @@ def test_bench_tiny_writes_table(tmp_path: Path) -> None:
     assert set(data["findings"]) >= {"cs_helps_long_routes", "su_helps_stopping", "combined_generalises_best", "sil_improves_unseen"}
     assert (tmp_path / "roomnav_ppo.png").exists() and (tmp_path / "roomnav_embeddings.png").exists()
     assert report["summaries"]["forward-only"]["overall"]["success"]["mean"] == 0.0  # never stops
+
+
+def test_dagger_labels_learner_states_with_the_expert(world) -> None:
+    _, scenes, train_eps, _, feat, records = world
+    samples = RT.make_samples(records, scenes)
+    il = RT.ILConfig(model=RoomNavModelConfig(modules=("cs_nxt",), feature_dim=feat.dim, hidden=16, visual_dim=16, room_embed=8), epochs=1, batch_size=4)
+    model, _ = RT.train_il(samples, il)
+    # beta = 0: the learner alone acts, the labels are still the expert's actions in its states.
+    ctrl = RT.MixtureController(model, 3, beta=0.0, seed=1)
+    recs = RT.rollout(train_eps[:3], scenes, feat, ctrl, task_config=TASK, num_slots=3)
+    learner = RT.rollout(train_eps[:3], scenes, feat, RT.NavigatorController(model, 3), task_config=TASK, num_slots=3)
+    for r, g in zip(recs, learner):
+        np.testing.assert_array_equal(r.actions, g.actions)  # same states and actions as the greedy learner
+        assert r.labels is not None and len(r.labels) == len(r)
+    assert any(not np.array_equal(r.labels, r.actions) for r in recs)
+    ds = RT.dagger_samples(recs, scenes)
+    assert all(np.all(s.labels.next_room == IGNORE) and np.all(s.labels.sequence == IGNORE) for s in ds)
+    # beta = 1: the expert acts, so the rollouts succeed.
+    expert = RT.rollout(train_eps[:3], scenes, feat, RT.MixtureController(model, 3, beta=1.0), task_config=TASK, num_slots=3)
+    assert all(r.result["metrics"]["success"] == 1.0 and np.array_equal(r.labels, r.actions) for r in expert)
+
+    seen: list[RT.DAggerLog] = []
+    model, logs = RT.train_dagger(model, feat, samples, train_eps, scenes, RT.DAggerConfig(iterations=2, episodes_per_iteration=3, epochs_per_iteration=1),
+                                  il=il, task_config=TASK, num_slots=3, progress=seen.append)  # fmt: skip
+    assert [x.iteration for x in logs] == [1, 2] and [x.beta for x in logs] == [0.5, 0.25]
+    assert [x.aggregate_episodes for x in logs] == [len(samples) + 3, len(samples) + 6] and seen == logs
+    assert all(0.0 <= x.label_turn_fraction <= 1.0 and x.steps > 0 for x in logs)
+
+
+def test_forward_class_weight_changes_the_action_loss(world) -> None:
+    _, scenes, _, _, feat, records = world
+    batch = RT.collate(RT.make_samples(records, scenes))
+    model = RoomNavNavigator(RoomNavModelConfig(feature_dim=feat.dim, hidden=8, visual_dim=8, room_embed=4))
+    a = RT.roomnav_losses(model, batch, RT.LossWeights())["action"]
+    b = RT.roomnav_losses(model, batch, RT.LossWeights(forward_weight=3.0))["action"]
+    assert not torch.isclose(a, b)

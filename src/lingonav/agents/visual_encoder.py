@@ -21,6 +21,9 @@ three RoomNav views (left, front, right at 90 degrees) at a pose and caches thei
 procedural houses) and the heading rounded to ``heading_bins`` (36 = RoomNav's 10-degree
 turns). Views are rendered at the bucket's centre and heading, so a cached feature does not
 depend on which pose filled the bucket first. ``cache=False`` computes every view on the fly.
+With ``depth_bins > 0`` the featurizer also renders depth and appends each view's free-space
+profile (:func:`depth_profile`, the pre-training target above, but measured by the depth
+sensor rather than predicted) to that view's features, so ``dim = encoder.out_dim + depth_bins``.
 
 Real weights: :class:`TorchvisionEncoder` wraps a torchvision ResNet (``resnet18`` ...) with
 weights from a local file; torchvision is imported only when it is built (it is not a lingonav
@@ -409,9 +412,11 @@ class PanoramaFeaturizer:
         *,
         heading_bins: int = 36,
         cache: bool = True,
+        depth_bins: int = 0,
     ) -> None:
         self.encoder = encoder
         self.config = config or VisualEncoderConfig()
+        self.depth_bins = int(depth_bins)
         self.heading_bins = int(heading_bins)
         self.cache_enabled = cache
         self._renderers: dict[str, Renderer] = {}
@@ -423,14 +428,16 @@ class PanoramaFeaturizer:
 
     @property
     def dim(self) -> int:
-        return self.encoder.out_dim
+        """Features per view: the encoder's, then ``depth_bins`` free-space values."""
+        return self.encoder.out_dim + self.depth_bins
 
     def __len__(self) -> int:
         return len(self._index)
 
     def _renderer(self, scene: Scene) -> Renderer:
         if scene.id not in self._renderers:
-            self._renderers[scene.id] = Renderer(scene, render_config(self.config, ("rgb", "semantic_room")))
+            outputs = ("rgb", "semantic_room") + (("depth",) if self.depth_bins else ())
+            self._renderers[scene.id] = Renderer(scene, render_config(self.config, outputs))
         return self._renderers[scene.id]
 
     def _bucket(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -443,7 +450,13 @@ class PanoramaFeaturizer:
         x, y = scene.cell_to_world(r, c)
         heads = hb * (2.0 * math.pi / self.heading_bins)
         out = self._renderer(scene).render_panorama(np.stack([x, y], axis=1), heads, self.VIEWS)
-        return self.encoder.encode(out["rgb"]), view_room_types(out["semantic_room"])
+        feats = self.encoder.encode(out["rgb"])
+        if self.depth_bins:
+            # The depth sensor's free-space profile per view: what the expert's geometry is about.
+            d = np.asarray(out["depth"])
+            prof = depth_profile(d.reshape(-1, *d.shape[-2:]), self.depth_bins).reshape(*d.shape[:-2], self.depth_bins)
+            feats = np.concatenate([feats, prof.astype(np.float32)], axis=-1)
+        return feats, view_room_types(out["semantic_room"])
 
     def observe(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> PanoramaObservation:
         """Features and semantic labels of the panoramas at ``positions`` ``(B, 2)``, ``headings`` ``(B,)``."""

@@ -342,7 +342,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dagger-episodes", type=int, default=200, help="learner rollouts per DAgger iteration")
     p.add_argument("--dagger-epochs", type=int, default=2, help="epochs on the aggregate per DAgger iteration")
     p.add_argument("--dagger-cap", type=int, default=200, help="steps kept per DAgger rollout")
-    p.add_argument("--ppo-steps", type=int, default=150_000, help="PPO environment steps")
+    p.add_argument("--ppo-steps", type=int, default=500_000, help="PPO environment steps")
     p.add_argument("--eval-batch", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)

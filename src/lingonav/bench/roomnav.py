@@ -7,8 +7,9 @@ Pipeline (one seed of everything per ``--seeds``):
    difficulty terciles over the evaluation episodes;
 2. the shared visual encoder pre-trained on views of the training houses, then frozen;
 3. expert demonstrations (shortest-path follower with DART noise) on the training houses;
-4. per module combination and seed: IL, then PPO fine-tuning (CS/SU frozen), evaluated
-   greedily on val_unseen after each; SIL (on the val_unseen houses, from SU_RD's pseudo
+4. per module combination and seed: IL, DAgger rounds on the training houses (the expert
+   labels the states the navigator visits), then PPO fine-tuning (CS/SU frozen), evaluated
+   greedily on val_unseen after IL + DAgger and after PPO; SIL (on the val_unseen houses, from SU_RD's pseudo
    labels) for the SU_CR+SU_RD and SU_PN+SU_RD models;
 5. random and forward-only agents on the same episodes;
 6. the ablation table (95% bootstrap intervals over episodes pooled across seeds), the four
@@ -42,6 +43,8 @@ SIL_COMBINATIONS: tuple[str, ...] = ("SU_CR+SU_RD", "SU_PN+SU_RD")
 CS_ONLY = ("CS_Nxt", "CS_RS", "CS_Nxt+CS_RS")
 SU_ONLY = ("SU_CR", "SU_RD", "SU_PN", "SU_CR+SU_RD")
 COMBINED = ("CS_Nxt+SU_PN", "CS_Nxt+SU_CR")
+#: Suffix of the rows evaluated before PPO (imitation, then DAgger when the size has rounds).
+IL_SUFFIX = " (IL)"
 
 
 @dataclass
@@ -63,11 +66,20 @@ class BenchSize:
     sil_steps: int
     seeds: int
     hidden: int = 64
+    il_batch: int = 8  # episodes per IL batch (small: more gradient steps per epoch)
+    dagger_iterations: int = 2  # DAgger rounds after IL (0: IL only)
+    dagger_episodes: int = 80  # training episodes rolled out per DAgger round
+    dagger_epochs: int = 2  # epochs on the aggregate per DAgger round
+    depth_bins: int = 8  # free-space profile of each view appended to its RGB features (0: RGB only)
+    # 30-degree turns (Habitat's): with 10 the expert re-aims every few steps, which three
+    # 90-degree views cannot tell apart, and the clone turns in place.
+    turn_angle_deg: float = 30.0
+    demo_noise: float = 0.1  # DART noise of the expert demonstrations
 
 
 SIZES: dict[str, BenchSize] = {
-    "tiny": BenchSize(3, 1, 4, 4, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16),
-    "default": BenchSize(10, 3, 30, 20, (6, 10), 150, 250, 6, 8, 4, 16, 48, 3, 3),
+    "tiny": BenchSize(3, 1, 4, 4, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4, dagger_epochs=1),
+    "default": BenchSize(10, 3, 30, 20, (6, 10), 150, 250, 6, 8, 4, 16, 48, 3, 3, dagger_episodes=60),
     "large": BenchSize(40, 8, 50, 40, (6, 12), 300, 400, 10, 20, 30, 32, 64, 10, 5, hidden=128),
 }
 
@@ -136,7 +148,7 @@ def run_bench(
 
     # 1. houses and episodes
     t0 = time.perf_counter()
-    task = RoomNavConfig(max_steps=size.max_steps)
+    task = RoomNavConfig(max_steps=size.max_steps, turn_angle_deg=size.turn_angle_deg)
     train_houses = [generate_house(seed * 1_000_003 + k, rooms=size.rooms) for k in range(size.train_houses)]
     unseen_houses = [generate_house(seed * 1_000_003 + 10_000 + k, rooms=size.rooms) for k in range(size.unseen_houses)]
     scenes = {s.id: s for s in train_houses + unseen_houses}
@@ -151,13 +163,13 @@ def run_bench(
     t0 = time.perf_counter()
     enc_cfg = VisualEncoderConfig()
     pre = pretrain_visual_encoder(train_houses, PretrainConfig(encoder=enc_cfg, views_per_scene=size.pretrain_views, epochs=size.pretrain_epochs, seed=seed, threads=threads))
-    featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg)
+    featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg, depth_bins=size.depth_bins)
     timings["encoder"] = time.perf_counter() - t0
     log(f"encoder: {pre.views} views, val room accuracy {pre.log[-1].val_room_accuracy:.3f} ({timings['encoder']:.0f} s)")
 
     # 3. demonstrations
     t0 = time.perf_counter()
-    demo_records = RT.rollout(train_eps, scenes, featurizer, RT.ExpertController(noise=0.25, seed=seed), task_config=task, num_slots=40)
+    demo_records = RT.rollout(train_eps, scenes, featurizer, RT.ExpertController(noise=size.demo_noise, seed=seed), task_config=task, num_slots=40)
     samples = RT.make_samples(demo_records, scenes, seed=seed)
     timings["demos"] = time.perf_counter() - t0
     log(f"demos: {len(samples)} of {len(demo_records)} expert episodes, {sum(len(s.labels.actions) for s in samples)} steps ({timings['demos']:.0f} s)")
@@ -175,6 +187,7 @@ def run_bench(
     ppo_curves: dict[str, list[list[dict[str, float]]]] = {}
     il_logs: dict[str, list[list[dict[str, float]]]] = {}
     sil_logs: dict[str, list[list[dict[str, float]]]] = {}
+    dagger_logs: dict[str, list[list[dict[str, float]]]] = {}
     embeddings: dict[str, dict[str, np.ndarray]] = {}
     model_seconds: dict[str, float] = {}
     for combo in combos:
@@ -183,9 +196,14 @@ def run_bench(
             t0 = time.perf_counter()
             s = seed * 100 + k
             mcfg = RoomNavModelConfig(modules=mods, feature_dim=featurizer.dim, hidden=size.hidden, visual_dim=size.hidden)
-            model, ilog = RT.train_il(samples, RT.ILConfig(model=mcfg, epochs=size.il_epochs, batch_size=48, seed=s, threads=threads))
+            il_cfg = RT.ILConfig(model=mcfg, epochs=size.il_epochs, batch_size=size.il_batch, seed=s, threads=threads)
+            model, ilog = RT.train_il(samples, il_cfg)
             il_logs.setdefault(combo, []).append([asdict(x) for x in ilog])
-            results.setdefault(f"{combo} (IL)", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
+            if size.dagger_iterations > 0:
+                dcfg = RT.DAggerConfig(iterations=size.dagger_iterations, episodes_per_iteration=size.dagger_episodes, epochs_per_iteration=size.dagger_epochs, seed=s)
+                model, dlog = RT.train_dagger(model, featurizer, samples, train_eps, scenes, dcfg, il=il_cfg, task_config=task)
+                dagger_logs.setdefault(combo, []).append([asdict(x) for x in dlog])
+            results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
             plog = RT.train_ppo(model, featurizer, train_eps, scenes, RT.PPOConfig(updates=size.ppo_updates, num_envs=size.ppo_envs, rollout_steps=size.ppo_steps, seed=s, threads=threads), task_config=task)
             ppo_curves.setdefault(combo, []).append([asdict(x) for x in plog])
             results.setdefault(combo, []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
@@ -227,6 +245,7 @@ def run_bench(
         "embeddings": {"house": emb_house.id, "report": emb_report},
         "ppo_curves": ppo_curves,
         "il_logs": il_logs,
+        "dagger_logs": dagger_logs,
         "sil_logs": sil_logs,
         "timings_seconds": timings | {"wall": wall},
         "model_seconds": model_seconds,
@@ -352,19 +371,23 @@ def _markdown(report: dict[str, Any]) -> str:
         "",
         f"`lingonav bench roomnav --size {report['size']}`: {cfg['train_houses']} training houses, {cfg['unseen_houses']} "
         f"val_unseen houses ({cfg['rooms'][0]}-{cfg['rooms'][1]} rooms), {report['episodes']['eval_val_unseen']} evaluation "
-        f"episodes x {cfg['seeds']} seeds, step limit {cfg['max_steps']}; IL {cfg['il_epochs']} epochs on "
-        f"{report['episodes']['demos_kept']} expert episodes, PPO {cfg['ppo_updates']} updates x {cfg['ppo_envs']} envs x "
-        f"{cfg['ppo_steps']} steps, SIL {cfg['sil_steps']} rounds. Wall time {report['wall_seconds'] / 60:.1f} min.",
+        f"episodes x {cfg['seeds']} seeds, step limit {cfg['max_steps']}, turns of {cfg['turn_angle_deg']:g} degrees; inputs: "
+        f"three RGB views through the frozen encoder plus a {cfg['depth_bins']}-strip depth free-space profile per view; "
+        f"IL {cfg['il_epochs']} epochs on {report['episodes']['demos_kept']} expert episodes (DART noise {cfg['demo_noise']:g}, "
+        f"{cfg['il_batch']} episodes per batch), then DAgger {cfg['dagger_iterations']} rounds (beta_i = 0.5^i, "
+        f"{cfg['dagger_episodes']} training episodes per round labelled by the expert, {cfg['dagger_epochs']} epochs on the aggregate), "
+        f"PPO {cfg['ppo_updates']} updates x {cfg['ppo_envs']} envs x {cfg['ppo_steps']} steps, SIL {cfg['sil_steps']} rounds. "
+        f"Wall time {report['wall_seconds'] / 60:.1f} min.",
         "",
-        "Mean [95% bootstrap interval] over evaluation episodes pooled across seeds. Models are IL then PPO "
-        "(rows marked (IL) stop after IL; + SIL continues on the val_unseen houses without labels). "
+        "Mean [95% bootstrap interval] over evaluation episodes pooled across seeds. Models are IL + DAgger then PPO "
+        "(rows marked (IL) stop after IL + DAgger; + SIL continues on the val_unseen houses without labels). "
         "Success = stopped in a room of the target type; non-stop = entered one at any step.",
         "",
         "| agent | SR | SPL | non-stop SPL | non-stop SR | steps | SR easy | SR medium | SR hard |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     order = ["random", "forward-only"]
-    for c in COMBINATIONS + tuple(f"{c} + SIL" for c in SIL_COMBINATIONS) + tuple(f"{c} (IL)" for c in COMBINATIONS + ("SU_PN+SU_RD",)):
+    for c in COMBINATIONS + tuple(f"{c} + SIL" for c in SIL_COMBINATIONS) + tuple(f"{c}{IL_SUFFIX}" for c in COMBINATIONS + ("SU_PN+SU_RD",)):
         if c in s and c not in order:
             order.append(c)
     for name in order:

@@ -61,12 +61,12 @@ class PPOConfig:
     """PPO hyperparameters (CPU-sized defaults)."""
 
     policy: ActorCriticConfig = field(default_factory=ActorCriticConfig)
-    total_steps: int = 150_000
+    total_steps: int = 500_000
     num_envs: int = 16
     rollout_steps: int = 64
     update_epochs: int = 3
     minibatches: int = 4  # split over environments
-    learning_rate: float = 2.5e-4
+    learning_rate: float = 1e-3  # measured: 2.5e-4 reached 0.08 sampled success after 150k steps, 1e-3 0.32 after 100k
     anneal_lr: bool = True
     gamma: float = 0.99
     gae_lambda: float = 0.95

@@ -23,6 +23,14 @@ distances and the rewards all use the nearest one (:func:`lingonav.tasks.roomnav
 ``L = w_a L_action + w_nxt L_CS_Nxt + w_rs L_CS_RS + w_rd L_SU_RD + w_cr L_SU_CR + w_pn L_SU_PN``
 (terms of modules the model lacks are left out; weights in :class:`LossWeights`).
 
+(i') DAgger, :func:`train_dagger` (Ross, Gordon & Bagnell 2011), an addition to IL: teacher
+forcing never shows the navigator its own mistakes, and closed loop the clone drifts into states
+the expert never visits (it turned in place). Round ``i = 1..N`` rolls out the mixture "expert
+with probability ``beta_i = 0.5^i``, else the greedy navigator" (:class:`MixtureController`) on
+training episodes, labels every visited state with ``GridTaskBatch.expert_actions()``, adds
+those episodes to the data (route labels CS_Nxt / CS_RS left out: the route is not the
+expert's; the semantic labels stay) and retrains with the IL losses on the aggregate.
+
 (ii) PPO, :func:`train_ppo` (Schulman et al. 2017; the loop follows CleanRL's
 ``ppo_atari_lstm.py``): after IL, CS and SU modules and the shared room embedding are frozen;
 the visual projection, LSTM, action and value heads are trained on the per-step reward
