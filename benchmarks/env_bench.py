@@ -3,7 +3,8 @@
 For PointNav with 64x64 RGB-D the raw baseline is what an env step must do at minimum:
 ``GridSim.step`` plus ``Renderer.render`` (rgb + depth) for the batch. For ObjectNav (graph,
 no images) it is ``GraphSim.step`` plus ``candidate_arrays``. Both are measured in the same
-run, on the same houses, with random actions, after a warm-up (numba compilation excluded).
+run, on the same houses, with random actions, after a warm-up (numba compilation excluded);
+each rate is the best of 5 blocks, env and raw blocks interleaved.
 Target: the env at least half the raw throughput (ratio >= 0.5).
 
     .venv/bin/python benchmarks/env_bench.py [--quick]
@@ -23,12 +24,22 @@ import numpy as np
 import lingonav.envs  # noqa: F401  (registers the ids)
 
 
-def _rate(fn, steps: int, batch: int) -> float:
-    fn()  # warm-up
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        fn()
-    return steps * batch / (time.perf_counter() - t0)
+REPEATS = 5
+
+
+def _rates(env_fn, raw_fn, steps: int, batch: int) -> tuple[float, float]:
+    """Best of :data:`REPEATS` timed blocks of ``steps`` calls each, env and raw interleaved so
+    that a background load slows both alike (the best block is the least disturbed one)."""
+    env_fn()  # warm-up (numba compilation, first renders)
+    raw_fn()
+    best = [float("inf"), float("inf")]
+    for _ in range(REPEATS):
+        for k, fn in enumerate((env_fn, raw_fn)):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return steps * batch / best[0], steps * batch / best[1]
 
 
 def bench_pointnav(batch: int, steps: int) -> dict:
@@ -42,9 +53,8 @@ def bench_pointnav(batch: int, steps: int) -> dict:
                        rooms=(6, 8), sensors=("rgb", "depth"), resolution=64)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    acts = rng.integers(1, 4, size=(steps + 1, batch))  # move and turn (no STOP: episodes stay long)
+    acts = rng.integers(1, 4, size=(REPEATS * steps + 1, batch))  # move and turn (no STOP: episodes stay long)
     it = iter(acts)
-    env_rate = _rate(lambda: env.step(next(it)), steps, batch)
 
     core = env.unwrapped if hasattr(env, "unwrapped") else env
     scene = next(iter(core.scenes.values()))
@@ -58,7 +68,7 @@ def bench_pointnav(batch: int, steps: int) -> dict:
         sim.step(next(it2))
         renderer.render(sim.positions, sim.headings, sim.pitches)
 
-    raw_rate = _rate(raw, steps, batch)
+    env_rate, raw_rate = _rates(lambda: env.step(next(it)), raw, steps, batch)
     env.close()
     return {"task": "PointNav 64x64 RGB-D", "batch": batch, "env_steps_per_s": env_rate, "raw_steps_per_s": raw_rate,
             "ratio": env_rate / raw_rate}
@@ -73,9 +83,8 @@ def bench_objectnav(batch: int, steps: int) -> dict:
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     k = env.single_action_space.n
-    acts = rng.integers(1, k, size=(steps + 1, batch))
+    acts = rng.integers(1, k, size=(REPEATS * steps + 1, batch))
     it = iter(acts)
-    env_rate = _rate(lambda: env.step(next(it)), steps, batch)
 
     core = env.unwrapped if hasattr(env, "unwrapped") else env
     scene = next(iter(core.scenes.values()))
@@ -90,7 +99,7 @@ def bench_objectnav(batch: int, steps: int) -> dict:
         sim.step(a)
         sim.candidate_arrays()
 
-    raw_rate = _rate(raw, steps, batch)
+    env_rate, raw_rate = _rates(lambda: env.step(next(it)), raw, steps, batch)
     env.close()
     return {"task": "ObjectNav graph", "batch": batch, "env_steps_per_s": env_rate, "raw_steps_per_s": raw_rate,
             "ratio": env_rate / raw_rate}

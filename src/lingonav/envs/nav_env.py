@@ -31,8 +31,13 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from lingonav.language.speaker import tokenize
-from lingonav.sim.graph_sim import GraphSim
-from lingonav.tasks.batch import GRAPH_TASKS, GRID_TASKS, GraphTaskBatch, TaskBatchLike, VisualConfig, make_batch
+from lingonav.tasks.batch import (
+    GRAPH_TASKS,
+    GRID_TASKS,
+    TaskBatchLike,
+    VisualConfig,
+    make_batch,
+)
 from lingonav.tasks.episode import Episode
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPES
@@ -82,6 +87,28 @@ class InstructionVocab:
         return out
 
 
+class SlotDraws:
+    """Which episode each slot plays next: slot ``i`` draws uniformly from its own generator
+    seeded ``seeds[i]``, in blocks of :attr:`BLOCK` (one generator call per block instead of one
+    per autoreset; the single and the vector env draw the same way, so they agree)."""
+
+    BLOCK = 64
+
+    def __init__(self, seeds: Sequence[int], n: int) -> None:
+        self.n = int(n)
+        self.rngs = [np.random.default_rng(int(s)) for s in seeds]
+        self._blocks: list[list[int]] = [[] for _ in self.rngs]
+        self._pos = [0] * len(self.rngs)
+
+    def next(self, slot: int) -> int:
+        """The next episode index of ``slot``."""
+        if self._pos[slot] >= len(self._blocks[slot]):
+            self._blocks[slot] = self.rngs[slot].integers(self.n, size=self.BLOCK).tolist()
+            self._pos[slot] = 0
+        self._pos[slot] += 1
+        return self._blocks[slot][self._pos[slot] - 1]
+
+
 class _NavCore:
     """Spaces, episode choice and observation assembly shared by the single and vector envs."""
 
@@ -93,12 +120,13 @@ class _NavCore:
         if task not in GRID_TASKS + GRAPH_TASKS:
             raise gym.error.Error(f"unknown task {task!r}")
         self.task = task
+        self._graph = task in GRAPH_TASKS
         self.episodes, self.scenes = load_episodes(task, data, split, seed, houses, episodes_per_house, rooms)
         if not self.episodes:
             raise gym.error.Error(f"no {task} episodes in split {split!r}")
         self.visual = VisualConfig(sensors=tuple(sensors), width=resolution, height=resolution)
         self.batch: TaskBatchLike = make_batch(task, self.scenes, num_slots, visual=self.visual, seed=seed)
-        self.rngs = [np.random.default_rng(seed + i) for i in range(num_slots)]
+        self.draws = SlotDraws([seed + i for i in range(num_slots)], len(self.episodes))
         if task in GRID_TASKS:
             n_actions = 6 if task == "pointnav" else 4
             self.single_action = spaces.Discrete(n_actions)
@@ -119,8 +147,10 @@ class _NavCore:
             self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
             self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
             self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
+            self._node_scratch = np.empty((num_slots, 0), dtype=np.int64)  # candidate node ids (not observed)
             degree = max(s.navgraph.adjacency.getnnz(axis=1).max() for s in self.scenes.values())  # type: ignore[union-attr]
             self.k = int(max(max_candidates, degree))
+            self._node_scratch = np.empty((num_slots, self.k), dtype=np.int64)
             self.single_action = spaces.Discrete(self.k + 1)
             obs = {
                 "instruction": spaces.Box(0, len(self.vocab), (MAX_INSTRUCTION_TOKENS,), np.int64),
@@ -132,31 +162,39 @@ class _NavCore:
 
     def _load(self, slot: int) -> Episode:
         """Start a new episode in ``slot``, drawn by that slot's generator."""
-        ep = self.episodes[int(self.rngs[slot].integers(len(self.episodes)))]
+        ep = self.episodes[self.draws.next(slot)]
         self.batch.load(slot, ep)
         if self.task in GRAPH_TASKS:
             self._instructions[slot] = self._encoded[ep.episode_id]
         return ep
 
     def _observe(self) -> dict[str, np.ndarray]:
-        if self.task in GRID_TASKS:
+        if not self._graph:
             obs = self.batch.observe()
             return {k: obs[k] for k in self.single_obs.spaces}
-        c = self.batch.candidate_arrays(self.k)  # type: ignore[union-attr]
+        b = self.batch.num_slots
+        # Fresh arrays every step (callers may keep observations); the kernel fills every row.
+        c = self.batch.candidate_arrays(  # type: ignore[union-attr]
+            self.k,
+            out={
+                "node": self._node_scratch,
+                "heading": np.empty((b, self.k), dtype=np.float32),
+                "distance": np.empty((b, self.k), dtype=np.float32),
+                "mask": np.empty((b, self.k), dtype=np.int8),
+            },
+        )
         return {
             "instruction": self._instructions.copy(),
-            "candidate_heading": c["heading"].astype(np.float32),
-            "candidate_distance": c["distance"].astype(np.float32),
-            "candidate_mask": c["mask"].astype(np.int8),
+            "candidate_heading": c["heading"],
+            "candidate_distance": c["distance"],
+            "candidate_mask": c["mask"],
         }
 
-    def _to_batch_actions(self, actions: np.ndarray) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.int64)
-        if self.task in GRAPH_TASKS:
-            n = self.batch.num_candidates()  # type: ignore[union-attr]
-            k = a - 1
-            return np.where(a == 0, GraphSim.STOP, np.where(k < n, k, GraphTaskBatch.NOOP))
-        return a
+    def _batch_step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step the task batch with actions in this env's convention."""
+        if self._graph:
+            return self.batch.step(actions, mask, gym_actions=True)  # type: ignore[call-arg]
+        return self.batch.step(actions, mask)
 
     def _stop_code(self) -> int:
         return 0
@@ -181,15 +219,14 @@ class NavEnv(_NavCore, gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         super().reset(seed=seed)
         if seed is not None:
-            self.rngs = [np.random.default_rng(seed)]
+            self.draws = SlotDraws([seed], len(self.episodes))
         ep = self._load(0)
         return {k: v[0] for k, v in self._observe().items()}, {"episode_id": ep.episode_id}
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
         if not self.action_space.contains(np.int64(action)):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        a = self._to_batch_actions(np.array([action]))
-        rewards, ended, success = self.batch.step(a)
+        rewards, ended, success = self._batch_step(np.array([action], dtype=np.int64))
         terminated = bool(ended[0] and int(action) == self._stop_code())
         truncated = bool(ended[0] and not terminated)
         info: dict[str, Any] = {"success": bool(success[0])}
@@ -224,7 +261,7 @@ class NavVectorEnv(_NavCore, VectorEnv):
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
-            self.rngs = [np.random.default_rng(s) for s in seeds]
+            self.draws = SlotDraws(seeds, len(self.episodes))
         ids = []
         for b in range(self.num_envs):
             ids.append(self._load(b).episode_id)
@@ -234,13 +271,12 @@ class NavVectorEnv(_NavCore, VectorEnv):
     def step(self, actions: Any) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         a = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
         # Next-step autoreset: envs that ended last step start a new episode now, ignoring the action.
-        for b in np.flatnonzero(self._autoreset):
-            self._load(int(b))
-        live = ~self._autoreset
-        rewards, ended, success = self.batch.step(self._to_batch_actions(a), mask=live)
-        rewards = rewards.astype(np.float64)
+        if self._autoreset.any():
+            for b in np.flatnonzero(self._autoreset).tolist():
+                self._load(b)
+        rewards, ended, success = self._batch_step(a, ~self._autoreset)
         terminated = ended & (a == self._stop_code())
-        truncated = ended & ~terminated
-        self._autoreset = ended.copy()
-        infos: dict[str, Any] = {"success": success & live}
+        truncated = ended ^ terminated
+        self._autoreset = ended  # a fresh array each step; ended (and success) only where live
+        infos: dict[str, Any] = {"success": success}
         return self._observe(), rewards, terminated, truncated, infos

@@ -22,10 +22,22 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lingonav.envs.nav_env import MAX_DISTANCE, MAX_INSTRUCTION_TOKENS, InstructionVocab, NavEnv, NavVectorEnv
+from lingonav.envs.nav_env import (
+    MAX_DISTANCE,
+    MAX_INSTRUCTION_TOKENS,
+    InstructionVocab,
+    NavEnv,
+    NavVectorEnv,
+    SlotDraws,
+)
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import Episode
-from lingonav.tasks.navnf import NavNFDatasetSpec, NavNFTaskBatch, generate_navnf, read_navnf_dataset
+from lingonav.tasks.navnf import (
+    NavNFDatasetSpec,
+    NavNFTaskBatch,
+    generate_navnf,
+    read_navnf_dataset,
+)
 
 ENV_ID = "lingonav/NavNF-v0"
 STOP_ACTION, NOT_FOUND_ACTION, FIRST_MOVE = 0, 1, 2
@@ -51,7 +63,7 @@ class _NavNFCore:
         if not self.episodes:
             raise gym.error.Error(f"no navnf episodes in split {split!r}")
         self.batch = NavNFTaskBatch(self.scenes, num_slots)
-        self.rngs = [np.random.default_rng(seed + i) for i in range(num_slots)]
+        self.draws = SlotDraws([seed + i for i in range(num_slots)], len(self.episodes))
         self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
         self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
         self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
@@ -67,7 +79,7 @@ class _NavNFCore:
         self.visual = None
 
     def _load(self, slot: int) -> Episode:
-        ep = self.episodes[int(self.rngs[slot].integers(len(self.episodes)))]
+        ep = self.episodes[self.draws.next(slot)]
         self.batch.load(slot, ep)
         self._instructions[slot] = self._encoded[ep.episode_id]
         return ep

@@ -464,6 +464,19 @@ class GraphSim:
         self.forward_blocked[idx] = False
         self._initialised[idx] = True
 
+    def place(self, agent: int, node: int, heading: float) -> None:
+        """:meth:`reset` of one agent without the checks, for callers that hold a valid agent
+        index, node index and finite heading (the task batches, once per autoreset)."""
+        self.nodes[agent] = node
+        h = heading % TWO_PI
+        self.headings[agent] = 0.0 if h >= TWO_PI else h  # % may give exactly 2 pi for a tiny negative
+        self.path_length[agent] = 0.0
+        self.steps[agent] = 0
+        self.done[agent] = False
+        self.outcome[agent] = self.RUNNING
+        self.forward_blocked[agent] = False
+        self._initialised[agent] = True
+
     # --- candidates ------------------------------------------------------------------------
     @property
     def num_candidates(self) -> np.ndarray:

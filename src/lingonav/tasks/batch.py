@@ -12,6 +12,7 @@ the next episode.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -22,10 +23,20 @@ from lingonav.evaluation import metrics as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.sim.grid_sim import GridAction, GridSim
-from lingonav.tasks.episode import Episode, ObjectNavEpisode, PointNavEpisode, RoomNavEpisode, VLNEpisode
+from lingonav.tasks.episode import (
+    Episode,
+    ObjectNavEpisode,
+    PointNavEpisode,
+    RoomNavEpisode,
+    VLNEpisode,
+)
 from lingonav.tasks.pointnav import PointNavConfig, goal_field, pointgoal_polar
-from lingonav.tasks.rewards import step_reward
 from lingonav.tasks.roomnav import RoomNavConfig, in_target_room, room_type_field
+from lingonav.tasks.step_kernels import (
+    candidate_rows_kernel,
+    graph_task_step_kernel,
+    grid_task_record_kernel,
+)
 from lingonav.tasks.vln import GraphTaskConfig
 from lingonav.world.geodesic import DistanceField, distance_field
 from lingonav.world.scene import Scene
@@ -207,46 +218,39 @@ class GridTaskBatch(_SlotBatch):
         a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
         rewards = np.zeros(self.num_slots)
         ended = np.zeros(self.num_slots, dtype=bool)
+        success = np.zeros(self.num_slots, dtype=bool)
         active = ~self.done if mask is None else ~self.done & np.asarray(mask, dtype=bool)
         stop = int(GridAction.STOP)
+        rc = self.config.rewards
         for sid, idx in self._groups().items():
             live = idx[active[idx]]
             if len(live) == 0:
                 continue
             sim = self._sims[sid]
-            act = np.full(self.num_slots, stop, dtype=np.int64)
-            act[live] = a[live]
-            # Every other slot gets STOP here (a no-op move); their stopped flags are restored
-            # so that a masked slot of this scene is not stopped by it.
-            saved = sim.stopped.copy()
-            res = sim.step(act)
-            keep = np.ones(self.num_slots, dtype=bool)
-            keep[live] = False
-            sim.stopped[keep] = saved[keep]
+            if len(live) == self.num_slots:  # every slot acts in this scene: no placeholders
+                res = sim.step(a)
+                xy, heading, collided = sim.positions, sim.headings, res.collided
+            else:
+                act = np.full(self.num_slots, stop, dtype=np.int64)
+                act[live] = a[live]
+                # Every other slot gets STOP here (a no-op move); their stopped flags are restored
+                # so that a masked slot of this scene is not stopped by it.
+                saved = sim.stopped.copy()
+                res = sim.step(act)
+                keep = np.ones(self.num_slots, dtype=bool)
+                keep[live] = False
+                sim.stopped[keep] = saved[keep]
+                xy, heading, collided = sim.positions[live], sim.headings[live], res.collided[live]
             scene = self.scenes[sid]
-            xy = sim.positions[live]
             d_new = self._field_values(scene, live, xy)
-            stopped_now = a[live] == stop
-            success = stopped_now & self._success_rule(scene, live, xy, d_new)
-            collided = res.collided[live]
-            r = step_reward(self.config.rewards, self.distance[live], d_new, collided, success)
-            self.steps[live] += 1
-            t = self.steps[live]
-            self._traj[live, t, 0] = xy[:, 0]
-            self._traj[live, t, 1] = xy[:, 1]
-            self._traj[live, t, 2] = sim.headings[live]
-            self._dist_log[live, t] = d_new
-            self._action_log[live, t - 1] = a[live]
-            self.collisions[live] += collided
-            self.distance[live] = d_new
-            rewards[live] = r
-            self.rewards[live] += r
-            end = stopped_now | (t >= self.config.max_steps)
-            fin = live[end]
-            self.done[fin] = True
-            self.success[fin] = success[end]
-            ended[fin] = True
-        return rewards, ended, self.success & ended
+            ok = self._success_rule(scene, live, xy, d_new)
+            grid_task_record_kernel(
+                live, a, stop, xy, heading, d_new, collided, ok, self.config.max_steps,
+                rc.progress_scale, rc.slack, rc.collision, rc.success_bonus,
+                self.steps, self._traj, self._dist_log, self._action_log, self.collisions, self.distance,
+                self.rewards, self.done, self.success, rewards, ended, success,
+            )  # fmt: skip
+        return rewards, ended, success
 
     def _success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
         if self.task == "pointnav":
@@ -407,6 +411,8 @@ class GraphTaskBatch(_SlotBatch):
         self._path = np.zeros((b, t), dtype=np.int64)  # node indices visited (moves only)
         self._path_len = np.zeros(b, dtype=np.int64)
         self._action_log = np.zeros((b, t - 1), dtype=np.int64)
+        self._rows_cache: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]] = {}
+        self._all_slots = np.ones(b, dtype=bool)
 
     def sim(self, scene_id: str) -> GraphSim:
         if scene_id not in self._sims:
@@ -426,24 +432,43 @@ class GraphTaskBatch(_SlotBatch):
     def max_candidates(self) -> int:
         return max((s.max_candidates for s in self._sims.values()), default=0)
 
+    def _goal_rows(self, episode: VLNEpisode, g: Any) -> tuple[int, np.ndarray, np.ndarray]:
+        """Start node index, goal distance per node and STOP-succeeds flag per node of
+        ``episode``, computed once per episode (autoresets load the same episodes again)."""
+        key = (episode.scene_id, episode.episode_id)
+        rows = self._rows_cache.get(key)
+        if rows is None:
+            goals = [g.index(n) for n in (episode.goal_nodes if isinstance(episode, ObjectNavEpisode) else [episode.goal_node])]
+            d = g.distances[:, goals].min(axis=1)
+            if isinstance(episode, ObjectNavEpisode):
+                is_goal = np.zeros(len(g), dtype=bool)
+                is_goal[goals] = True
+            else:
+                is_goal = d < self.config.success_distance
+            rows = (g.index(episode.start_node), d, is_goal)
+            self._rows_cache[key] = rows
+        return rows
+
     def load(self, slot: int, episode: Episode) -> None:
         if episode.task != self.task:
             raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not {self.task}")
         assert isinstance(episode, VLNEpisode)
+        if not 0 <= slot < self.num_slots:
+            raise ValueError(f"slot {slot} out of range 0..{self.num_slots - 1}")
         sim = self.sim(episode.scene_id)
         g = sim.graph
-        sim.reset([episode.start_node], np.array([episode.start_heading]), agents=np.array([slot]))
-        goals = [g.index(n) for n in (episode.goal_nodes if isinstance(episode, ObjectNavEpisode) else [episode.goal_node])]
-        d = g.distances[:, goals].min(axis=1)
-        self._goal_dist[slot] = np.inf
-        self._goal_dist[slot, : len(g)] = d
-        self._is_goal[slot] = False
-        if isinstance(episode, ObjectNavEpisode):
-            self._is_goal[slot, goals] = True
-        else:
-            self._is_goal[slot, : len(g)] = d < self.config.success_distance
+        start, d, is_goal = self._goal_rows(episode, g)
+        if not math.isfinite(episode.start_heading):
+            raise ValueError(f"episode {episode.episode_id!r}: start heading {episode.start_heading} is not finite")
+        sim.place(slot, start, float(episode.start_heading))
+        n = len(g)
+        self._goal_dist[slot, :n] = d
+        self._is_goal[slot, :n] = is_goal
+        if n < self._goal_dist.shape[1]:
+            self._goal_dist[slot, n:] = np.inf
+            self._is_goal[slot, n:] = False
         self._assign(slot, episode)
-        self._path[slot, 0] = g.index(episode.start_node)
+        self._path[slot, 0] = start
         self._path_len[slot] = 1
 
     def num_candidates(self) -> np.ndarray:
@@ -453,80 +478,85 @@ class GraphTaskBatch(_SlotBatch):
             out[idx] = self._sims[sid].num_candidates[idx]
         return out
 
-    def candidate_arrays(self, k: int | None = None) -> dict[str, np.ndarray]:
-        """Padded candidate tables for all slots: ``node`` (-1 pad), ``heading``, ``distance``, ``mask``."""
+    def candidate_arrays(self, k: int | None = None, out: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Padded candidate tables for all slots: ``node`` (-1 pad), ``heading``, ``distance``, ``mask``.
+
+        Args:
+            k: width (default: the widest graph's maximum degree).
+            out: arrays to fill instead of new ones (same keys, ``(B, k)``; any numeric
+                dtypes, e.g. an ``int8`` mask for a Gymnasium observation). Rows of empty
+                slots are left as they are.
+        """
         k = k or max(1, self.max_candidates)
-        groups = self._groups()
-        if len(groups) == 1:
-            sid, idx = next(iter(groups.items()))
-            if len(idx) == self.num_slots and self._sims[sid].max_candidates == k:
-                nodes, rel, dist, mask = self._sims[sid].candidate_arrays()
-                return {"node": nodes, "heading": rel.astype(np.float32), "distance": dist.astype(np.float32), "mask": mask}
-        out = {
-            "node": np.full((self.num_slots, k), -1, dtype=np.int64),
-            "heading": np.zeros((self.num_slots, k), dtype=np.float32),
-            "distance": np.zeros((self.num_slots, k), dtype=np.float32),
-            "mask": np.zeros((self.num_slots, k), dtype=bool),
-        }
-        for sid, idx in groups.items():
-            nodes, rel, dist, mask = self._sims[sid].candidate_arrays()
-            w = min(k, nodes.shape[1])
-            out["node"][idx, :w] = nodes[idx, :w]
-            out["heading"][idx, :w] = rel[idx, :w]
-            out["distance"][idx, :w] = dist[idx, :w]
-            out["mask"][idx, :w] = mask[idx, :w]
+        if out is None:
+            out = {
+                "node": np.full((self.num_slots, k), -1, dtype=np.int64),
+                "heading": np.zeros((self.num_slots, k), dtype=np.float32),
+                "distance": np.zeros((self.num_slots, k), dtype=np.float32),
+                "mask": np.zeros((self.num_slots, k), dtype=bool),
+            }
+        for sid, idx in self._groups().items():
+            sim = self._sims[sid]
+            t = sim.tables
+            candidate_rows_kernel(
+                t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, idx, sim.nodes, sim.headings,
+                out["node"], out["heading"], out["distance"], out["mask"],
+            )  # fmt: skip
         return out
 
     def observe(self) -> dict[str, np.ndarray]:
         """Candidate tables of every slot (``candidate_node``, ``_heading``, ``_distance``, ``_mask``)."""
         return {f"candidate_{k}": v for k, v in self.candidate_arrays().items()}
 
-    def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, actions: np.ndarray, mask: np.ndarray | None = None, *, gym_actions: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply one action per slot (not where ``mask`` is False); returns ``(rewards, done, success)``.
 
         Reward: progress in graph distance to the goal, plus 2.5 for a successful STOP.
+        With ``gym_actions`` the actions are in the Gymnasium env's convention (0 = STOP,
+        ``k + 1`` = candidate ``k``, beyond the viewpoint's candidates = NOOP).
+
+        Raises:
+            ValueError: naming the slot, for an action its viewpoint does not offer (no slot
+                of that scene has moved then).
         """
-        a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
+        a = actions
+        if not (isinstance(a, np.ndarray) and a.dtype == np.int64 and a.shape == (self.num_slots,)):
+            a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
         rewards = np.zeros(self.num_slots)
         ended = np.zeros(self.num_slots, dtype=bool)
-        active = ~self.done if mask is None else ~self.done & np.asarray(mask, dtype=bool)
+        success = np.zeros(self.num_slots, dtype=bool)
+        if mask is None:
+            m = self._all_slots
+        elif isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_slots,):
+            m = mask
+        else:
+            m = np.asarray(mask, dtype=bool).reshape(self.num_slots)
         for sid, idx in self._groups().items():
-            live = idx[active[idx]]
-            if len(live) == 0:
-                continue
             sim = self._sims[sid]
-            act = np.full(self.num_slots, GraphSim.STOP, dtype=np.int64)
-            act[live] = a[live]
-            before = sim.nodes[live].copy()
-            # GraphSim ignores actions of agents that are done; mark the others (other scenes,
-            # masked slots, no-ops) done for this call so that the STOP placeholder ends none of them.
-            frozen = np.ones(self.num_slots, dtype=bool)
-            frozen[live] = False
-            frozen |= act == self.NOOP
-            act[act == self.NOOP] = GraphSim.STOP
-            saved = sim.done.copy()
-            sim.done |= frozen
-            sim.step(act)
-            sim.done[frozen] = saved[frozen]
-            after = sim.nodes[live]
-            self.steps[live] += 1
-            self._action_log[live, self.steps[live] - 1] = a[live]
-            moved = after != before
-            mv = live[moved]
-            self._path[mv, self._path_len[mv]] = after[moved]
-            self._path_len[mv] += 1
-            stopped = (a[live] == GraphSim.STOP) | (a[live] == GraphSim.NOT_FOUND)
-            success = stopped & self._is_goal[live, after]
-            d0 = self._goal_dist[live, before]
-            d1 = self._goal_dist[live, after]
-            progress = np.where(np.isfinite(d0) & np.isfinite(d1), d0 - d1, 0.0)
-            rewards[live] = progress + 2.5 * success
-            end = stopped | (self.steps[live] >= self.config.max_steps)
-            fin = live[end]
-            self.done[fin] = True
-            self.success[fin] = success[end]
-            ended[fin] = True
-        return rewards, ended, self.success & ended
+            t = sim.tables
+            bad = graph_task_step_kernel(
+                t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, sim.allow_not_found,
+                idx, m, a, gym_actions, sim.nodes, sim.headings, sim.path_length, sim.steps, sim.done, sim.outcome,
+                self.steps, self.done, self.success, self._goal_dist, self._is_goal, self._path, self._path_len,
+                self._action_log, self.config.max_steps, rewards, ended, success,
+            )  # fmt: skip
+            if bad >= 0:
+                self._raise_bad_action(sim, bad, int(a[bad]), gym_actions)
+        return rewards, ended, success
+
+    def _raise_bad_action(self, sim: GraphSim, slot: int, action: int, gym_actions: bool) -> None:
+        if gym_actions:
+            raise ValueError(f"slot {slot}: action {action} is negative; 0 = STOP, k + 1 = candidate k")
+        node = sim.graph.node_ids[int(sim.nodes[slot])]
+        deg = int(sim.tables.degree[sim.nodes[slot]])
+        if action == GraphSim.NOT_FOUND:
+            raise ValueError(f"slot {slot}: NOT_FOUND ({GraphSim.NOT_FOUND}) is not an action of the {self.task} task")
+        raise ValueError(
+            f"slot {slot}: candidate k={action} out of range; viewpoint {node!r} has {deg} candidates "
+            f"(0..{deg - 1}), STOP={GraphSim.STOP}, NOOP={self.NOOP}"
+        )
 
     def expert_actions(self) -> np.ndarray:
         """Candidate index of the next node on the shortest path to the goal; STOP at the goal."""

@@ -1,0 +1,222 @@
+"""Compiled inner loops of the task batches (:mod:`lingonav.tasks.batch`).
+
+A task step is the simulator's step plus a little bookkeeping per slot (the step counter,
+the trajectory logs, the progress reward, success and the step limit). Done as a dozen
+numpy calls per scene, that bookkeeping cost up to ten times the graph simulator's step
+itself; one numba loop over the live slots costs about as much as the step
+(``benchmarks/env_bench.py`` measures the ratio). The graph kernel also does the move itself,
+with GraphSim's candidate-order helpers.
+
+Graph action codes (batch convention): ``k >= 0`` candidate ``k``, ``-1`` STOP, ``-2`` NOT_FOUND,
+``-3`` NOOP (stay put for a step). With ``gym_actions`` the kernels read the Gymnasium
+env's convention instead: ``0`` STOP, ``k + 1`` candidate ``k``, a candidate index beyond
+the viewpoint's candidates NOOP.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from lingonav.sim.graph_sim import _order_candidates, _rotation_start
+
+STOP = -1
+NOT_FOUND = -2
+NOOP = -3
+#: Reward bonus of a successful STOP.
+SUCCESS_BONUS = 2.5
+
+
+@numba.njit(cache=True, inline="always")
+def _batch_action(a: int, degree: int, gym_actions: bool) -> int:
+    if not gym_actions:
+        return a
+    if a == 0:
+        return STOP
+    if a < 0:
+        return -100  # invalid
+    return a - 1 if a - 1 < degree else NOOP
+
+
+@numba.njit(cache=True)
+def graph_task_step_kernel(
+    neighbors: np.ndarray,
+    headings: np.ndarray,
+    distances: np.ndarray,
+    degree: np.ndarray,
+    ranks: np.ndarray,
+    allow_not_found: bool,
+    slots: np.ndarray,
+    mask: np.ndarray,
+    actions: np.ndarray,
+    gym_actions: bool,
+    sim_nodes: np.ndarray,
+    sim_headings: np.ndarray,
+    sim_path_length: np.ndarray,
+    sim_steps: np.ndarray,
+    sim_done: np.ndarray,
+    sim_outcome: np.ndarray,
+    steps: np.ndarray,
+    done: np.ndarray,
+    success: np.ndarray,
+    goal_dist: np.ndarray,
+    is_goal: np.ndarray,
+    path: np.ndarray,
+    path_len: np.ndarray,
+    action_log: np.ndarray,
+    max_steps: int,
+    rewards: np.ndarray,
+    ended: np.ndarray,
+    success_now: np.ndarray,
+) -> int:
+    """One step of the ``slots`` of one scene that are running and where ``mask``, in place
+    (see the module docstring); ``rewards``, ``ended`` and ``success_now`` are this step's.
+
+    Returns -1, or the first slot whose action is invalid (then nothing has changed).
+    """
+    for m in range(slots.shape[0]):
+        i = slots[m]
+        if done[i] or not mask[i]:
+            continue
+        a = _batch_action(actions[i], degree[sim_nodes[i]], gym_actions)
+        if not (a == STOP or a == NOOP or (a == NOT_FOUND and allow_not_found) or (a >= 0 and a < degree[sim_nodes[i]])):
+            return i
+    width = neighbors.shape[1]
+    cols = np.empty(width, dtype=np.int64)
+    rels = np.empty(width)
+    for m in range(slots.shape[0]):
+        i = slots[m]
+        if done[i] or not mask[i]:
+            continue
+        before = sim_nodes[i]
+        a = _batch_action(actions[i], degree[before], gym_actions)
+        if a >= 0:
+            d = degree[before]
+            start = _rotation_start(headings, ranks, d, before, sim_headings[i], rels)
+            if start >= 0:
+                c = start + a
+                if c >= d:
+                    c -= d
+            else:
+                _order_candidates(headings, ranks, degree, before, sim_headings[i], cols, rels)
+                c = cols[a]
+            sim_path_length[i] += distances[before, c]
+            sim_headings[i] = headings[before, c]
+            sim_nodes[i] = neighbors[before, c]
+            sim_steps[i] += 1
+        elif a == STOP or a == NOT_FOUND:
+            sim_done[i] = True
+            sim_outcome[i] = 1 if a == STOP else 2
+            sim_steps[i] += 1
+        after = sim_nodes[i]
+        steps[i] += 1
+        action_log[i, steps[i] - 1] = a
+        if after != before:
+            path[i, path_len[i]] = after
+            path_len[i] += 1
+        stopped = a == STOP or a == NOT_FOUND
+        hit = stopped and is_goal[i, after]
+        d0 = goal_dist[i, before]
+        d1 = goal_dist[i, after]
+        progress = d0 - d1 if (np.isfinite(d0) and np.isfinite(d1)) else 0.0
+        rewards[i] = progress + (SUCCESS_BONUS if hit else 0.0)
+        if stopped or steps[i] >= max_steps:
+            done[i] = True
+            success[i] = hit
+            success_now[i] = hit
+            ended[i] = True
+    return -1
+
+
+@numba.njit(cache=True)
+def candidate_rows_kernel(
+    neighbors: np.ndarray,
+    headings: np.ndarray,
+    distances: np.ndarray,
+    degree: np.ndarray,
+    ranks: np.ndarray,
+    slots: np.ndarray,
+    sim_nodes: np.ndarray,
+    sim_headings: np.ndarray,
+    out_index: np.ndarray,
+    out_rel: np.ndarray,
+    out_dist: np.ndarray,
+    out_mask: np.ndarray,
+) -> None:
+    """Rows ``slots`` of the padded candidate tables (GraphSim's candidate order)."""
+    width = neighbors.shape[1]
+    cols = np.empty(width, dtype=np.int64)
+    rels = np.empty(width)
+    k_out = out_index.shape[1]
+    for m in range(slots.shape[0]):
+        i = slots[m]
+        node = sim_nodes[i]
+        d = _order_candidates(headings, ranks, degree, node, sim_headings[i], cols, rels)
+        for k in range(k_out):
+            if k < d:
+                out_index[i, k] = neighbors[node, cols[k]]
+                out_rel[i, k] = rels[cols[k]]
+                out_dist[i, k] = distances[node, cols[k]]
+                out_mask[i, k] = 1
+            else:
+                out_index[i, k] = -1
+                out_rel[i, k] = 0.0
+                out_dist[i, k] = 0.0
+                out_mask[i, k] = 0
+
+
+@numba.njit(cache=True)
+def grid_task_record_kernel(
+    live: np.ndarray,
+    actions: np.ndarray,
+    stop: int,
+    xy: np.ndarray,
+    heading: np.ndarray,
+    d_new: np.ndarray,
+    collided: np.ndarray,
+    success_ok: np.ndarray,
+    max_steps: int,
+    progress_scale: float,
+    slack: float,
+    collision_penalty: float,
+    success_bonus: float,
+    steps: np.ndarray,
+    traj: np.ndarray,
+    dist_log: np.ndarray,
+    action_log: np.ndarray,
+    collisions: np.ndarray,
+    distance: np.ndarray,
+    total_rewards: np.ndarray,
+    done: np.ndarray,
+    success: np.ndarray,
+    rewards: np.ndarray,
+    ended: np.ndarray,
+    success_now: np.ndarray,
+) -> None:
+    """Record one GridSim step of the ``live`` slots (row ``m`` of ``xy`` ... ``success_ok``
+    belongs to slot ``live[m]``): reward (:func:`lingonav.tasks.rewards.step_reward`), logs,
+    the end of episodes by STOP or the step limit."""
+    for m in range(live.shape[0]):
+        i = live[m]
+        stopped = actions[i] == stop
+        hit = stopped and success_ok[m]
+        prev = distance[i]
+        cur = d_new[m]
+        progress = prev - cur if (np.isfinite(prev) and np.isfinite(cur)) else 0.0
+        r = progress_scale * progress + slack + collision_penalty * collided[m] + (success_bonus if hit else 0.0)
+        steps[i] += 1
+        t = steps[i]
+        traj[i, t, 0] = xy[m, 0]
+        traj[i, t, 1] = xy[m, 1]
+        traj[i, t, 2] = heading[m]
+        dist_log[i, t] = cur
+        action_log[i, t - 1] = actions[i]
+        collisions[i] += collided[m]
+        distance[i] = cur
+        rewards[i] = r
+        total_rewards[i] += r
+        if stopped or t >= max_steps:
+            done[i] = True
+            success[i] = hit
+            success_now[i] = hit
+            ended[i] = True
