@@ -48,7 +48,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cities", type=int, default=4, help="number of cities (styles), 1-4 (default 4)")
     parser.add_argument("--regions", type=int, default=10, help="regions per city (default 10: 7 train, 1 dev, 2 test)")
     parser.add_argument("--train-routes", type=int, default=100, help="routes per train region (default 100)")
-    parser.add_argument("--test-routes", type=int, default=100, help="routes per test region (default 100)")
+    parser.add_argument("--test-routes", type=int, default=400, help="routes per test region (default 400: at ~1%% success, 100 leave every interval touching 0)")
     parser.add_argument("--epochs", type=int, default=5, help="training epochs per agent (default 5)")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=0.001, help="SGD learning rate (default 0.001)")
