@@ -194,22 +194,43 @@ def build_navnf_pairs(
     ObjectNav episodes are drawn until ``count`` pairs are kept or ``4 * count`` were tried.
     """
     cfg = config or NavNFConfig()
+    if scene.navgraph is None:
+        raise ValueError(f"scene {scene.id!r} has no navigation graph")
+    rng = np.random.default_rng(seed)
+    try:
+        base = sample_objectnav_episodes(scene, 4 * count, seed=seed, config=cfg.graph, split=split)
+    except ValueError:
+        return [], BuildStats()
+    return navnf_pairs_from_objectnav(scene, base, count, rng=rng, split=split, rewriter=rewriter, verifier=verifier, config=cfg)
+
+
+def navnf_pairs_from_objectnav(
+    scene: Scene, base: Sequence[ObjectNavEpisode], count: int | None = None, *, rng: np.random.Generator, split: str = "train",
+    rewriter: Rewriter | None = None, verifier: Verifier | None = None, config: NavNFConfig | None = None,
+    pair_id: Callable[[ObjectNavEpisode, int], str] | None = None,
+) -> tuple[list[NavNFEpisode], BuildStats]:
+    """Feasible/infeasible pairs made from given ObjectNav episodes of ``scene`` (the pipeline of :func:`build_navnf_pairs`).
+
+    Each episode of ``base`` needs ``target_object`` (an id of ``scene.objects``),
+    ``target_room`` (the room its path ends in) and ``goal_nodes``; episodes are taken in
+    order until ``count`` pairs are kept (all of them when ``count`` is None). ``pair_id``
+    names pair ``k`` made from episode ``ep`` (default ``"<scene id>_nf<k:04d>"``); its
+    episodes are ``"<pair id>_f"`` and ``"<pair id>_i"``. Real data (REVERIE episodes on a
+    Matterport3D scan) comes in through here: see
+    :func:`lingonav.datasets.formats.reverie_navnf.navnf_pairs_from_reverie`.
+    """
+    cfg = config or NavNFConfig()
     rw = rewriter or OfflineRewriter()
     ver = verifier or Verifier()
     g = scene.navgraph
     if g is None:
         raise ValueError(f"scene {scene.id!r} has no navigation graph")
-    rng = np.random.default_rng(seed)
     visible, _ = object_visibility(scene, cfg.graph.visibility_distance)
     stats = BuildStats()
-    try:
-        base = sample_objectnav_episodes(scene, 4 * count, seed=seed, config=cfg.graph, split=split)
-    except ValueError:
-        return [], stats
     index_of = {o.id: k for k, o in enumerate(scene.objects)}
     out: list[NavNFEpisode] = []
     for ep in base:
-        if len(out) >= 2 * count:
+        if count is not None and len(out) >= 2 * count:
             break
         stats.sampled += 1
         room = ep.target_room
@@ -247,22 +268,23 @@ def build_navnf_pairs(
         stats.greedy_paths += int(how == "greedy")
         explore_ids = [g.node_ids[i] for i in walk]
         k = len(out) // 2
+        pid = f"{scene.id}_nf{k:04d}" if pair_id is None else pair_id(ep, k)
         common = dict(
             scene_id=scene.id, split=split, start_node=ep.start_node, start_heading=ep.start_heading,
-            target_room=room, target_room_type=ep.target_room_type, pair_id=f"{scene.id}_nf{k:04d}",
+            target_room=room, target_room_type=ep.target_room_type, pair_id=pid,
             original_object=ep.object_name, reach_path=reach, explore_path=explore_ids,
             reach_length=float(g.path_length(reach)), explore_length=_walk_length(scene, walk),
             room_objects=objs, room_nodes=[g.node_ids[i] for i in np.flatnonzero(g.node_rooms == room)],
             explore_coverage=cov, has_landmark=lm is not None, landmark_object=-1 if lm is None else scene.objects[lm].id,
         )  # fmt: skip
         out.append(NavNFEpisode(
-            episode_id=f"{scene.id}_nf{k:04d}_f", path=list(ep.path), instruction=instruction, distance=ep.distance,
+            episode_id=f"{pid}_f", path=list(ep.path), instruction=instruction, distance=ep.distance,
             target_object=ep.target_object, object_name=ep.object_name, goal_nodes=list(ep.goal_nodes),
             feasible=True, **common,  # type: ignore[arg-type]
         ))  # fmt: skip
         full = reach + explore_ids[1:]
         out.append(NavNFEpisode(
-            episode_id=f"{scene.id}_nf{k:04d}_i", path=full, instruction=inf.instruction,
+            episode_id=f"{pid}_i", path=full, instruction=inf.instruction,
             distance=float(g.path_length(full)), target_object=-1, object_name=inf.new_object, goal_nodes=[],
             feasible=False, rewrite_attempts=inf.attempts, **common,  # type: ignore[arg-type]
         ))  # fmt: skip

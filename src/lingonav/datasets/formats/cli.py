@@ -65,6 +65,77 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reverie_navnf(args: argparse.Namespace) -> int:
+    import json
+
+    from rich.table import Table
+
+    from lingonav.datasets.formats.mp3d import load_connectivity_dir
+    from lingonav.datasets.formats.mp3d_regions import load_regions
+    from lingonav.datasets.formats.reverie import load_bboxes, load_reverie_episodes
+    from lingonav.datasets.formats.reverie_navnf import build_reverie_navnf, split_of_file
+    from lingonav.language.rewriter import make_rewriter
+    from lingonav.tasks.navnf import NAVNF_SPLITS, NavNFConfig, write_navnf_dataset
+    from lingonav.ui import console as make_console
+
+    if args.split is not None and len(args.episodes) != 1:
+        raise OptionError("--split", "give it with exactly one --episodes file (otherwise the split comes from each file name)")
+    by_split: dict = {}
+    for f in args.episodes:
+        split = args.split or split_of_file(Path(f).name)
+        if split is None:
+            raise OptionError("--split", f"cannot tell the split of {f!r} from its name; give --split ({', '.join(NAVNF_SPLITS)})")
+        if split not in NAVNF_SPLITS:
+            raise OptionError("--split", f"unknown NAV-NF split {split!r}; choose from {', '.join(NAVNF_SPLITS)}")
+        by_split.setdefault(split, []).extend(load_reverie_episodes(f))
+    scans = sorted({e.scan for eps in by_split.values() for e in eps})
+    conn = Path(args.connectivity)
+    have_graph = [s for s in scans if (conn / f"{s}_connectivity.json").exists()] if args.skip_missing else scans
+    graphs = load_connectivity_dir(conn, have_graph)
+    if args.skip_missing and Path(args.regions).is_dir():
+        have = {p.name.removesuffix(".house") for p in Path(args.regions).rglob("*.house")}
+        regions = load_regions(args.regions, [s for s in scans if s in have])
+    else:
+        regions = load_regions(args.regions, scans if Path(args.regions).is_dir() else None)
+    objects = load_bboxes(args.bboxes, scans=scans)
+    if not 0.0 <= args.landmark_rate <= 1.0:
+        raise OptionError("--landmark-rate", f"must be in [0, 1], got {args.landmark_rate}")
+    config = NavNFConfig(landmark_rate=args.landmark_rate, min_coverage=args.min_coverage)
+    rewriter = None if args.rewriter == "offline" else make_rewriter(args.rewriter)
+    splits, scenes, stats = build_reverie_navnf(
+        by_split, graphs, regions, objects, seed=args.seed, rewriter=rewriter, config=config,
+        max_pairs_per_scan=args.max_pairs, skip_missing=args.skip_missing,
+    )  # fmt: skip
+    meta = {
+        "source": "reverie", "seed": args.seed, "stats": stats.to_dict(),
+        "inputs": {"episodes": [str(f) for f in args.episodes], "bboxes": str(args.bboxes), "regions": str(args.regions),
+                   "connectivity": str(args.connectivity)},
+    }  # fmt: skip
+    write_navnf_dataset(args.out, splits, scenes, meta)
+    con = make_console()
+    table = Table(title=f"NAV-NF from REVERIE: {args.out}")
+    table.add_column("split")
+    table.add_column("scans", justify="right")
+    table.add_column("pairs", justify="right")
+    for split in NAVNF_SPLITS:
+        eps = splits[split]
+        table.add_row(split, str(len({e.scene_id for e in eps})), str(len(eps) // 2))
+    con.print(table)
+    drops = Table(title="REVERIE instructions left out")
+    drops.add_column("reason")
+    drops.add_column("count", justify="right")
+    d = stats.to_dict()
+    build = d.pop("build")
+    for k in ("path_not_in_graph", "target_not_seen", "end_not_seeing_target", "goal_room_unknown", "scans_skipped"):
+        drops.add_row(k.replace("_", " "), str(d[k]))
+    for k in ("goal_outside_room", "low_coverage", "trivial_explore", "rewrite_failed"):
+        drops.add_row(k.replace("_", " "), str(build[k]))
+    con.print(drops)
+    if args.json:
+        print(json.dumps({"counts": {s: len(e) for s, e in splits.items()}, "stats": stats.to_dict()}))
+    return 0
+
+
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "check",
@@ -97,3 +168,27 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--feature-dim", type=int, default=None, help="zero-pad features to this size (2048 for ResNet-152 readers)")
     e.add_argument("--feature-format", default="tsv", choices=("tsv", "hdf5"), help="feature file format (default tsv)")
     e.set_defaults(func=_export)
+
+    r = subparsers.add_parser(
+        "reverie-navnf",
+        help="build a NAV-NF dataset from REVERIE episodes and boxes on Matterport3D scans",
+        description="Turn REVERIE episode files, REVERIE BBoxes, Matterport3D house segmentations (or a "
+        "{scan: {viewpoint: region label}} JSON file) and connectivity graphs into NAV-NF feasible/infeasible pairs, "
+        "written as a NAV-NF dataset directory (navnf.json, navnf/<split>.jsonl.gz, scenes/) that read_navnf_dataset reads.",
+    )
+    r.add_argument("--episodes", action="append", required=True,
+                   help="a REVERIE_<split>.json file (repeat for more splits; the split comes from the name)")
+    r.add_argument("--split", default=None, help="the split of a single --episodes file: train, val_seen or val_unseen")
+    r.add_argument("--bboxes", required=True, help="REVERIE's BBoxes/ directory (<scan>_<viewpoint>.json files)")
+    r.add_argument("--regions", required=True,
+                   help="a directory of <scan>.house files (any depth, e.g. v1/scans), one .house file, or a region JSON file")
+    r.add_argument("--connectivity", required=True, help="directory of <scan>_connectivity.json files")
+    r.add_argument("--out", required=True, help="output dataset directory")
+    r.add_argument("--seed", type=int, default=0, help="seed of the rewrites (default 0)")
+    r.add_argument("--max-pairs", type=int, default=None, help="at most this many pairs per scan and split (default all)")
+    r.add_argument("--landmark-rate", type=float, default=0.0, help="fraction of instructions given an extra landmark (default 0)")
+    r.add_argument("--min-coverage", type=float, default=0.85, help="drop pairs whose search sees less of the room (default 0.85)")
+    r.add_argument("--rewriter", default="offline", choices=("offline", "llm"), help="rewriter backend (default offline)")
+    r.add_argument("--skip-missing", action="store_true", help="leave out scans without a connectivity or house file")
+    r.add_argument("--json", action="store_true", help="also print the counts as one JSON line")
+    r.set_defaults(func=_reverie_navnf)
