@@ -14,12 +14,16 @@ from lingonav.agents.navnf_agents import (
     Perception,
     RandomNavNFAgent,
     ROAMAgent,
+    RoomExplorer,
     SupervisedNavNFAgent,
+    closeness,
     describe_observation,
     free_space,
     new_memory,
     parse_instruction,
     plan_from_text,
+    step_features,
+    update_memory,
 )
 from lingonav.agents.baselines import ExpertAgent
 from lingonav.datasets.episodes import read_episodes, write_episodes
@@ -46,6 +50,7 @@ from lingonav.tasks.navnf import (
 )
 from lingonav.training.navnf_trainer import NavNFTrainConfig, collect_demonstrations, rollout, rollout_metric, train_scorer
 from lingonav.world.priors import OBJECTS
+from lingonav.world.vocab import ROOM_TYPE_INDEX
 
 
 @pytest.fixture(scope="module")
@@ -248,12 +253,18 @@ def test_env_registers_and_steps():
 
 def test_parse_and_text_planner():
     p = parse_instruction("Exit the den, turn left down the hall and enter the kitchen and open the fridge next to the stove.")
-    assert p.target_room_type == "kitchen" and p.object_name == "refrigerator"
+    assert p.target_room_type == "kitchen" and p.object_name == "refrigerator" and p.landmark_name == "stove"
     assert {"family room", "hallway", "kitchen"} <= p.mentioned_types
-    text = ("You are in a kitchen.\nObjects within 3 m: stove, refrigerator.\nNavigable viewpoints:\n"
+    assert parse_instruction("Go into the kitchen and open the fridge.").landmark_name == ""
+    text = ("You are in a kitchen.\nObjects seen here: refrigerator (1.2 m), stove (2.0 m).\nNavigable viewpoints:\n"
             "  0: -90 degrees (left), 1.5 m, hallway")  # fmt: skip
     assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "stop"}
-    text = "You are in a kitchen.\nObjects within 3 m: stove.\nNavigable viewpoints:\n  0: 10 degrees (ahead), 1.5 m, kitchen, visited"
+    # Seen nearer from a kitchen viewpoint: go there first.
+    text = ("You are in a kitchen.\nObjects seen here: refrigerator (3.1 m).\nNavigable viewpoints:\n"
+            "  0: -90 degrees (left), 1.5 m, hallway, you see: refrigerator (0.5 m)\n"
+            "  1: 20 degrees (right), 1.2 m, kitchen, you see: refrigerator (1.4 m), stove (2.2 m), visited")  # fmt: skip
+    assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "move", "candidate": 1}
+    text = "You are in a kitchen.\nObjects seen here: stove (1.0 m).\nNavigable viewpoints:\n  0: 10 degrees (ahead), 1.5 m, kitchen, visited"
     assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "not_found"}
 
 
@@ -264,7 +275,7 @@ def test_text_observation_lists_candidates(data):
     b.load(0, e)
     text = describe_observation(b, 0, new_memory(e))
     n = len(b.sim(e.scene_id).candidates(0))
-    assert text.count(" m, ") == n and "You are in a" in text
+    assert text.count(" m, ") == n and "You are in a" in text and "Objects seen here: " in text
     plan = plan_from_text(e.instruction, text)
     assert plan["action"] in ("move", "stop", "not_found")
 
@@ -313,3 +324,90 @@ def test_tiny_training_end_to_end(data):
         recs = rollout(agent, splits["val_unseen"], scenes)
         assert len(recs) == len(splits["val_unseen"])
         assert {r["answer"] for r in recs} <= {"stop", "not_found", "none"}
+
+
+def test_detector_sightings_and_the_shared_features(data):
+    """Sightings list every detected name with its depths (nearest first); the features every agent gets carry them."""
+    splits, scenes, _ = data
+    e = next(x for x in splits["train"] if x.feasible)
+    scene = scenes[e.scene_id]
+    det = ObjectDetector(scene)
+    per = Perception.of(scene)
+    g = scene.navgraph
+    for i in range(len(g)):
+        assert set(det.sightings(i)) == det.detected_names(i) == per.detected[i]
+        for depths in det.sightings(i).values():
+            assert list(depths) == sorted(depths) and all(0.0 < d < 10.0 for d in depths)
+    b = NavNFTaskBatch(scenes, 1)
+    b.load(0, e)
+    mem = new_memory(e)
+    update_memory(b, 0, mem)
+    f = step_features(b, 0, mem)
+    here = int(b.sim(e.scene_id).nodes[0])
+    cands = b.sim(e.scene_id).candidates(0)
+    tgt = ROOM_TYPE_INDEX[e.target_room_type]
+    # Sightings of the instruction's object count in rooms of the target type only (the start is outside).
+    assert per.node_type[here] != tgt and f["glob"][6] == 0.0
+    want = [closeness(per, c.index, e.object_name) if per.node_type[c.index] == tgt else 0.0 for c in cands]
+    assert [float(x) for x in f["cand"][:, 8]] == pytest.approx(want)
+    inside = next(g.index(n) for n in e.room_nodes if e.object_name in per.sightings[g.index(n)])
+    b.sim(e.scene_id).reset([g.node_ids[inside]], np.zeros(1), agents=np.array([0]))
+    f = step_features(b, 0, mem)
+    assert f["glob"][0] == 1.0 and f["glob"][6] > 0.0
+    assert f["glob"][6] == pytest.approx(closeness(per, inside, e.object_name))
+    assert all(0.0 <= closeness(per, i, n) <= 1.0 for i in range(len(g)) for n in per.sightings[i])
+    assert closeness(per, here, "") == 0.0
+
+
+class _ReachThenExplore:
+    """The expert's reach path, then ROAM's stage 2 alone (isolates the explorer from the navigator)."""
+
+    def __init__(self) -> None:
+        self.explorer = RoomExplorer()
+        self.mem = {}
+
+    def reset(self, slots, episodes) -> None:
+        for s, e in zip(slots, episodes):
+            self.mem[int(s)] = new_memory(e)
+
+    def act(self, observations, batch):
+        expert = batch.expert_actions()
+        out = np.full(batch.num_slots, GraphSim.STOP, dtype=np.int64)
+        for b in range(batch.num_slots):
+            if batch.done[b] or b not in self.mem:
+                continue
+            mem = self.mem[b]
+            update_memory(batch, b, mem)
+            per = Perception.of(batch.scenes[batch.scene_of[b]])
+            if int(per.node_type[int(batch.sim(batch.scene_of[b]).nodes[b])]) == ROOM_TYPE_INDEX[mem.parsed.target_room_type]:
+                mem.stage = 2
+            out[b] = self.explorer.act(batch, b, mem) if mem.stage == 2 else expert[b]
+            mem.steps += 1
+        return out
+
+
+def test_room_explorer_stops_at_a_seen_object_and_answers_not_found_after_covering_the_room(data):
+    splits, scenes, _ = data
+    eps = [e for v in splits.values() for e in v]
+    recs = rollout(_ReachThenExplore(), eps, scenes, batch_size=3)
+    found = []
+    for e, r in zip(eps, recs):
+        scene = scenes[e.scene_id]
+        g = scene.navgraph
+        per = Perception.of(scene)
+        room = {g.index(n) for n in e.room_nodes}
+        walk = [g.index(n) for n in r["trajectory"]]
+        seen_in_room = [n for n in room if e.object_name in per.sightings[n]]
+        assert r["terms"]["reached"]
+        if not e.feasible:
+            # Absent: the whole room is searched (small rooms: every viewpoint visited), then NOT_FOUND.
+            assert r["answer"] == "not_found" and r["terms"]["correct"]
+            if len(room) <= 10:
+                assert room <= set(walk)
+        elif seen_in_room:
+            # Present and detectable: STOP at a room viewpoint where the detector sees it.
+            assert r["answer"] == "stop" and walk[-1] in room and e.object_name in per.sightings[walk[-1]]
+            found.append(r["terms"]["correct"])
+        else:
+            assert r["answer"] == "not_found"  # never detected: the explorer cannot know it is there
+    assert found and np.mean(found) >= 0.75

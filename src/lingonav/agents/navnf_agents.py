@@ -6,7 +6,10 @@ What the agents perceive (:class:`Perception`, computed once per scene and cache
 * the room type each candidate direction shows (the semantic label of the viewpoint it
   leads to, what a ``semantic_room`` view toward it shows) and the room type around the agent;
 * the object detector of :mod:`lingonav.language.verifier` on rendered panoramas: which
-  object names are detected at each viewpoint (confidence >= 0.7);
+  object names are detected at each viewpoint (confidence >= 0.7), each with the depth of
+  every detected object of that name (:attr:`Perception.sightings`; what a depth camera
+  beside the detector measures) -- at the agent's viewpoint and at the viewpoints its
+  candidates lead to;
 * **FREE** (free-space raycasting, :func:`free_space`): for each candidate direction, how
   far the agent could walk inside its current room before a wall, a piece of furniture or
   a door frame, read from a rendered depth + ``semantic_room`` view toward it: going up
@@ -16,8 +19,11 @@ What the agents perceive (:class:`Perception`, computed once per scene and cache
   semantic label is still the current room's type (not past a door).
 
 The instruction is parsed (:func:`parse_instruction`) into the target room type (the last
-room phrase before the goal clause), the target object name and the room types it mentions.
+room phrase before the goal clause), the target object name, the room types it mentions and
+the landmark of a "next to the ..." phrase.
 
+Every agent gets these same observations (the learned ones as the features of
+:func:`step_features`, the LLM-only agent as the text of :func:`describe_observation`).
 Agents never read the episode's reference paths, goal viewpoints or the room's object list.
 
 * :class:`RandomNavNFAgent`: a uniformly random candidate for ``moves`` steps, then STOP or
@@ -31,10 +37,12 @@ Agents never read the episode's reference paths, goal viewpoints or the room's o
   sends it to an OpenAI-compatible server (prompts ``prompts/navigate_*.txt``).
 * :class:`ROAMAgent`: stage 1, a :class:`CandidateScorer` trained on reach paths only, until
   the agent stands in a room of the target type; stage 2, the room explorer (:class:`RoomExplorer`):
-  it runs the detector at every step and STOPs when the object is detected, otherwise moves
-  to the unvisited viewpoint of the room in the direction with the most free space (FREE;
-  without FREE, the first unvisited candidate labelled with the room's type), walks back
-  to unvisited room viewpoints it saw earlier, and answers NOT_FOUND when none is left.
+  it explores the room (to the unvisited viewpoint in the direction with the most free
+  space, FREE; without FREE, the first unvisited candidate labelled with the room's type;
+  then back to room viewpoints it saw but did not visit), remembering where the detector
+  saw the instruction's object and how near; once the room is covered it walks to the
+  viewpoint where the object (and its landmark) was seen nearest and STOPs, or answers
+  NOT_FOUND if the object was never seen.
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ import numpy as np
 from lingonav.agents.baselines import episode_seed
 from lingonav.errors import OptionError
 from lingonav.language.lexicon import ROOM_SYNONYMS
-from lingonav.language.rewriter import RewriteError, extract_target
+from lingonav.language.rewriter import PHRASE_TO_NAME, RewriteError, extract_target
 from lingonav.language.verifier import DetectorConfig, ObjectDetector
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import Episode
@@ -58,19 +66,23 @@ from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
 
 N_TYPES = len(ROOM_TYPES)
 #: Per-candidate feature count of :func:`step_features`.
-CAND_FEATURES = 8
+CAND_FEATURES = 10
 #: Global feature count of :func:`step_features`.
-GLOBAL_FEATURES = 6
+GLOBAL_FEATURES = 8
+#: Depth (metres) at which a detection's closeness feature reaches 0 (the detector's range).
+SIGHTING_RANGE = 4.0
 
 
 # --- instructions ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ParsedInstruction:
-    """What the agents read from an instruction."""
+    """What the agents read from an instruction (``landmark_name``: the object of a "next to
+    the ..." / "by the ..." / "near the ..." phrase after the goal, or ``""``)."""
 
     target_room_type: str
     object_name: str
     mentioned_types: frozenset[str]
+    landmark_name: str = ""
 
 
 def _room_pattern() -> re.Pattern[str]:
@@ -82,16 +94,27 @@ _ROOMS = _room_pattern()
 _PHRASE_TYPE = {p: t for t, syns in ROOM_SYNONYMS.items() for p in syns} | {t: t for t in ROOM_TYPES}
 
 
+def _landmark_pattern() -> re.Pattern[str]:
+    phrases = sorted(PHRASE_TO_NAME, key=len, reverse=True)
+    return re.compile(r"\b(?:next to|by|near) the (" + "|".join(re.escape(p) for p in phrases) + r")\b", re.IGNORECASE)
+
+
+_LANDMARK = _landmark_pattern()
+
+
 def parse_instruction(text: str) -> ParsedInstruction:
-    """Target room type (last room phrase before the goal's verb), object name, mentioned room types."""
+    """Target room type (last room phrase before the goal's verb), object name, mentioned room
+    types and the landmark named after the goal ("... the fridge next to the stove")."""
     try:
         span = extract_target(text)
-        head, name = text[: span.start], span.name
+        head, name, tail = text[: span.start], span.name, text[span.end :]
     except RewriteError:
-        head, name = text, ""
+        head, name, tail = text, "", ""
     rooms = [_PHRASE_TYPE[m.group(1).lower()] for m in _ROOMS.finditer(head)]
     mentioned = frozenset(_PHRASE_TYPE[m.group(1).lower()] for m in _ROOMS.finditer(text))
-    return ParsedInstruction(rooms[-1] if rooms else "", name, mentioned)
+    lm = _LANDMARK.search(tail)
+    landmark = PHRASE_TO_NAME.get(lm.group(1).lower(), "") if lm else ""
+    return ParsedInstruction(rooms[-1] if rooms else "", name, mentioned, landmark)
 
 
 # --- perception -----------------------------------------------------------------------------
@@ -148,7 +171,9 @@ class Perception:
         types = {r.id: ROOM_TYPE_INDEX.get(r.type, ROOM_TYPE_INDEX["other room"]) for r in scene.rooms}
         self.node_type = np.array([types.get(int(r), ROOM_TYPE_INDEX["other room"]) for r in g.node_rooms], dtype=np.int64)
         det = ObjectDetector(scene, detector)
-        self.detected: list[frozenset[str]] = [frozenset(det.detected_names(i)) for i in range(len(g))]
+        #: per viewpoint, ``{name: depths}``: every detected object of each name, its depth in metres, nearest first
+        self.sightings: list[dict[str, tuple[float, ...]]] = [det.sightings(i) for i in range(len(g))]
+        self.detected: list[frozenset[str]] = [frozenset(s) for s in self.sightings]
         e = g.edge_list()
         d = g.positions[e[:, 1], :2] - g.positions[e[:, 0], :2]
         heading = np.arctan2(d[:, 0], d[:, 1])
@@ -173,10 +198,21 @@ class SlotMemory:
     steps_in_room: int = 0
     in_room_seen: set[int] = field(default_factory=set)  # room viewpoints seen as candidates
     stage: int = 1  # ROAM: 1 = room navigator, 2 = explorer
+    #: ROAM's explorer: room viewpoints (here or candidates) whose detector saw the target, and their rank key
+    sightings: dict[int, float] = field(default_factory=dict)
 
 
 def new_memory(episode: Episode) -> SlotMemory:
+    """A fresh :class:`SlotMemory` for ``episode`` (its instruction parsed)."""
     return SlotMemory(parse_instruction(getattr(episode, "instruction", "")))
+
+
+def closeness(per: Perception, node: int, name: str, *, total: bool = False) -> float:
+    """``1 - depth / SIGHTING_RANGE`` of the nearest object called ``name`` detected at viewpoint
+    ``node`` (0 when none is); ``total``: the sum over every detected object of that name."""
+    ds = per.sightings[node].get(name, ()) if name else ()
+    c = [max(0.0, 1.0 - d / SIGHTING_RANGE) for d in ds]
+    return float(sum(c) if total else max(c, default=0.0))
 
 
 def _slot_state(batch: Any, b: int) -> tuple[Scene, Perception, int, list[Any]]:
@@ -191,15 +227,22 @@ def step_features(batch: Any, b: int, mem: SlotMemory) -> dict[str, np.ndarray]:
 
     Per candidate (``cand``, ``(K, CAND_FEATURES)``): sin and cos of the relative heading,
     edge length / 3 m, visited, shows the target room type, shows a room type the
-    instruction mentions, shows the current room's type, FREE toward it / 5 m. ``cand_type``
-    the room type it shows. Global (``glob``): in a room of the target type, target object
-    detected here, steps / 40, steps in the target room / 10, unvisited candidates of the
-    target type left, number of candidates / 8. ``cur_type``, ``target_type``.
+    instruction mentions, shows the current room's type, FREE toward it / 5 m, and the
+    :func:`closeness` of the target object and of the instruction's landmark detected at the
+    viewpoint it leads to (0 unless that viewpoint shows the target room type: the
+    instruction places the object there). ``cand_type`` the room type it shows. Global
+    (``glob``): in a room of the target type, target object detected here, steps / 40, steps
+    in the target room / 10, unvisited candidates of the target type left, number of
+    candidates / 8, closeness of the target and of the landmark here (0 outside rooms of the
+    target type). ``cur_type``, ``target_type``. These are the
+    observations every NAV-NF agent gets (the LLM-only agent as text,
+    :func:`describe_observation`; ROAM's explorer reads the same tables).
     """
     _, per, here, cands = _slot_state(batch, b)
     tgt = ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
     mentioned = {ROOM_TYPE_INDEX[t] for t in mem.parsed.mentioned_types if t in ROOM_TYPE_INDEX}
     cur = int(per.node_type[here])
+    obj, lm = mem.parsed.object_name, mem.parsed.landmark_name
     k = len(cands)
     cand = np.zeros((k, CAND_FEATURES), dtype=np.float32)
     ctype = np.zeros(k, dtype=np.int64)
@@ -207,11 +250,13 @@ def step_features(batch: Any, b: int, mem: SlotMemory) -> dict[str, np.ndarray]:
         t = int(per.node_type[c.index])
         ctype[j] = t
         cand[j] = (np.sin(c.rel_heading), np.cos(c.rel_heading), c.distance / 3.0, float(c.index in mem.visited),
-                   float(t == tgt), float(t in mentioned), float(t == cur), per.free.get((here, c.index), 0.0) / 5.0)  # fmt: skip
+                   float(t == tgt), float(t in mentioned), float(t == cur), per.free.get((here, c.index), 0.0) / 5.0,
+                   float(t == tgt) * closeness(per, c.index, obj), float(t == tgt) * closeness(per, c.index, lm))  # fmt: skip
     in_room = cur == tgt
     unvisited_target = sum(1 for j, c in enumerate(cands) if ctype[j] == tgt and c.index not in mem.visited)
-    glob = np.array([float(in_room), float(mem.parsed.object_name in per.detected[here]), mem.steps / 40.0,
-                     mem.steps_in_room / 10.0, float(unvisited_target > 0), k / 8.0], dtype=np.float32)  # fmt: skip
+    glob = np.array([float(in_room), float(obj in per.detected[here]), mem.steps / 40.0,
+                     mem.steps_in_room / 10.0, float(unvisited_target > 0), k / 8.0,
+                     float(in_room) * closeness(per, here, obj), float(in_room) * closeness(per, here, lm)], dtype=np.float32)  # fmt: skip
     return {"cand": cand, "cand_type": ctype, "glob": glob, "cur_type": np.int64(cur), "target_type": np.int64(max(tgt, 0))}
 
 
@@ -415,19 +460,86 @@ class SupervisedNavNFAgent(_MemoryAgent):
 
 
 class RoomExplorer:
-    """ROAM's second stage (see the module docstring); ``use_free`` switches FREE on or off."""
+    """ROAM's second stage: search the room the navigator reached, then answer.
 
-    def __init__(self, use_free: bool = True, max_explore_steps: int = 12) -> None:
+    Every step it reads the detector at the current viewpoint and at the room viewpoints its
+    candidates lead to (the observations every agent gets, see :func:`step_features`) and
+    remembers the room viewpoints where the instruction's object was detected, ranked by the
+    :func:`closeness` of the object there (summed over every detected object of that name when
+    ``all_instances``: with four chairs in the room, the viewpoint near most of them is the
+    likeliest to see the one meant) plus ``landmark_weight`` times the closeness of the
+    instruction's landmark ("the chair next to the table" prefers the chairs seen together
+    with the table). Then:
+
+    * explore: the unvisited room viewpoint in the direction with the most free space (FREE,
+      ``use_free``; without FREE, the first unvisited candidate labelled with the room's
+      type), else walk back to a room viewpoint seen earlier but not visited;
+    * once the room is covered (nothing left to visit), or ``max_explore_steps`` were spent
+      in it, or the walk to the best sighting would use up the episode's remaining steps:
+      walk to the best-ranked sighting (shortest path over the viewpoints seen; the ranking is
+      updated at every step, so a better one seen on the way takes over) and STOP there, or
+      answer NOT_FOUND if the object was never seen;
+    * with ``stop_depth`` set, a sighting whose nearest object is at most that many metres
+      away ends the search at once (walk there and STOP) -- shorter walks, more wrong
+      instances (the default ``None`` searches the whole room first).
+    """
+
+    def __init__(
+        self, use_free: bool = True, max_explore_steps: int = 12, *, stop_depth: float | None = None,
+        landmark_weight: float = 0.5, all_instances: bool = True, max_steps: int = 40,
+    ) -> None:  # fmt: skip
         self.use_free = use_free
+        self.all_instances = all_instances
         self.max_explore_steps = max_explore_steps
+        self.stop_depth = stop_depth
+        self.landmark_weight = landmark_weight
+        self.max_steps = max_steps
+
+    def _rank(self, per: Perception, node: int, mem: SlotMemory) -> float:
+        score = closeness(per, node, mem.parsed.object_name, total=self.all_instances)
+        if mem.parsed.landmark_name:
+            score += self.landmark_weight * closeness(per, node, mem.parsed.landmark_name)
+        return -score
+
+    def _toward(self, scene: Scene, here: int, cands: list[Any], target: int) -> int:
+        g = scene.navgraph
+        assert g is not None
+        nxt = g.shortest_path_indices(here, target)[1]
+        return [c.index for c in cands].index(nxt)
 
     def act(self, batch: Any, b: int, mem: SlotMemory) -> int:
+        """The action of slot ``b`` (a candidate index, ``GraphSim.STOP`` or ``GraphSim.NOT_FOUND``)."""
         scene, per, here, cands = _slot_state(batch, b)
-        if mem.parsed.object_name and mem.parsed.object_name in per.detected[here]:
-            return GraphSim.STOP
+        g = scene.navgraph
+        assert g is not None
         tgt = ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
-        if mem.steps_in_room > self.max_explore_steps:
-            return GraphSim.NOT_FOUND
+        name = mem.parsed.object_name
+        for n in [here, *(c.index for c in cands)]:
+            if name and int(per.node_type[n]) == tgt and name in per.sightings[n]:
+                mem.sightings[n] = self._rank(per, n, mem)
+        best = min(mem.sightings, key=lambda n: (mem.sightings[n], n)) if mem.sightings else None
+        steps_left = self.max_steps - 1 - mem.steps  # moves still possible before the last step
+        if best is not None:
+            near_enough = self.stop_depth is not None and per.sightings[best][name][0] <= self.stop_depth
+            if near_enough or len(g.shortest_path_indices(here, best)) - 1 >= steps_left:
+                return self._go_and_stop(scene, here, cands, best, steps_left, mem)
+        explore = None if mem.steps_in_room > self.max_explore_steps or steps_left <= 0 else self._explore(scene, per, here, cands, mem, tgt)
+        if explore is not None:
+            return explore
+        if best is not None:
+            return self._go_and_stop(scene, here, cands, best, steps_left, mem)
+        return GraphSim.NOT_FOUND
+
+    def _go_and_stop(self, scene: Scene, here: int, cands: list[Any], best: int, steps_left: int, mem: SlotMemory) -> int:
+        g = scene.navgraph
+        assert g is not None
+        if best == here:
+            return GraphSim.STOP
+        if len(g.shortest_path_indices(here, best)) - 1 > steps_left:  # out of steps before getting there
+            return GraphSim.STOP if here in mem.sightings else GraphSim.NOT_FOUND
+        return self._toward(scene, here, cands, best)
+
+    def _explore(self, scene: Scene, per: Perception, here: int, cands: list[Any], mem: SlotMemory, tgt: int) -> int | None:
         options = []
         for j, c in enumerate(cands):
             if c.index in mem.visited:
@@ -449,9 +561,8 @@ class RoomExplorer:
             g = scene.navgraph
             assert g is not None
             target = min(left, key=lambda n: (float(g.distances[here, n]), n))
-            nxt = g.shortest_path_indices(here, target)[1]
-            return [c.index for c in cands].index(nxt)
-        return GraphSim.NOT_FOUND
+            return self._toward(scene, here, cands, target)
+        return None
 
 
 class ROAMAgent(_MemoryAgent):
@@ -466,7 +577,7 @@ class ROAMAgent(_MemoryAgent):
     def __init__(self, navigator: Any, seed: int = 0, *, use_free: bool = True, max_steps: int = 40) -> None:
         super().__init__(seed, max_steps)
         self.navigator = navigator.eval()
-        self.explorer = RoomExplorer(use_free=use_free)
+        self.explorer = RoomExplorer(use_free=use_free, max_steps=max_steps)
         self.name = "roam" if use_free else "roam_no_free"
 
     def decide(self, batch: Any, slots: list[int]) -> list[int]:
@@ -498,33 +609,45 @@ def _angle_words(rel: float) -> str:
     return f"{deg} degrees ({'left' if deg < 0 else 'right'})"
 
 
+def _seen_words(sightings: dict[str, tuple[float, ...]]) -> str:
+    return ", ".join(f"{n} ({d[0]:.1f} m)" for n, d in sorted(sightings.items()))
+
+
 def describe_observation(batch: Any, b: int, mem: SlotMemory) -> str:
-    """The text observation of slot ``b``: the room, objects within 3 m, and per direction
-    (one per navigable viewpoint) the angle, distance, room seen, objects seen there and
-    whether it was visited."""
+    """The text observation of slot ``b``: the room, the objects the detector sees here (each
+    name with the depth of its nearest detected object), and per direction (one per navigable
+    viewpoint) the angle, distance, room seen, objects detected there (with depths) and
+    whether it was visited -- the observations of :func:`step_features`, in words."""
     _, per, here, cands = _slot_state(batch, b)
     lines = [f"You are in a {ROOM_TYPES[per.node_type[here]]}."]
-    near = sorted(per.detected[here])
-    lines.append("Objects within 3 m: " + (", ".join(near) if near else "none") + ".")
+    near = _seen_words(per.sightings[here])
+    lines.append("Objects seen here: " + (near or "none") + ".")
     lines.append("Navigable viewpoints:")
     for j, c in enumerate(cands):
-        seen = sorted(per.detected[c.index])
+        seen = _seen_words(per.sightings[c.index])
         lines.append(
             f"  {j}: {_angle_words(c.rel_heading)}, {c.distance:.1f} m, {ROOM_TYPES[per.node_type[c.index]]}"
-            + (f", you see: {', '.join(seen)}" if seen else "") + (", visited" if c.index in mem.visited else "")
+            + (f", you see: {seen}" if seen else "") + (", visited" if c.index in mem.visited else "")
         )
     return "\n".join(lines)
 
 
 _CAND_LINE = re.compile(r"^\s+(\d+): (-?\d+) degrees \([a-z]+\), ([\d.]+) m, ([a-z /]+?)(?:, you see: ([^\n]*?))?(, visited)?$", re.M)
 _HERE = re.compile(r"You are in a ([a-z /]+)\.")
-_NEAR = re.compile(r"Objects within 3 m: ([^\n]*)\.")
+_NEAR = re.compile(r"Objects seen here: ([^\n]*)\.")
+_SEEN = re.compile(r"([a-z][a-z /'-]*?) \(([\d.]+) m\)")
+
+
+def _parse_seen(text: str | None) -> dict[str, float]:
+    return {m.group(1).strip(): float(m.group(2)) for m in _SEEN.finditer(text or "")}
 
 
 def plan_from_text(instruction: str, text: str, history: Sequence[str] = ()) -> dict[str, Any]:
     """The offline planner: a fixed rule set over the instruction and the text observation.
 
-    1. the instruction's object is within 3 m: stop;
+    1. the instruction's object is seen here or from a viewpoint listed, in a room of the
+       target type: stop if it is nearest from here, else move to the viewpoint it is
+       nearest from;
     2. in a room of the target type: move to an unvisited viewpoint of that room type (the
        first listed), else answer NOT_FOUND;
     3. elsewhere: an unvisited viewpoint showing the target room type, else one showing a
@@ -534,11 +657,16 @@ def plan_from_text(instruction: str, text: str, history: Sequence[str] = ()) -> 
     parsed = parse_instruction(instruction)
     here = _HERE.search(text)
     near_m = _NEAR.search(text)
-    near = {s.strip() for s in near_m.group(1).split(",")} if near_m else set()
-    if parsed.object_name and parsed.object_name in near:
-        return {"action": "stop"}
-    cands = [(int(m.group(1)), m.group(4), bool(m.group(6))) for m in _CAND_LINE.finditer(text)]
     room = here.group(1) if here else ""
+    lines = list(_CAND_LINE.finditer(text))
+    cands = [(int(m.group(1)), m.group(4), bool(m.group(6))) for m in lines]
+    obj, tgt = parsed.object_name, parsed.target_room_type
+    if obj:
+        seen = [(d, -1) for n, d in _parse_seen(near_m.group(1) if near_m else None).items() if n == obj and room == tgt]
+        seen += [(d, int(m.group(1))) for m in lines if m.group(4) == tgt for n, d in _parse_seen(m.group(5)).items() if n == obj]
+        if seen:
+            _, j = min(seen)
+            return {"action": "stop"} if j < 0 else {"action": "move", "candidate": j}
     unvisited = [c for c in cands if not c[2]]
     if room == parsed.target_room_type:
         same = [c for c in unvisited if c[1] == room]

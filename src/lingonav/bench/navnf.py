@@ -47,7 +47,7 @@ COLUMNS = (
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--houses", type=int, default=None, help="houses (default 30; --full 60)")
+    parser.add_argument("--houses", type=int, default=None, help="houses (default 100; --full 200)")
     parser.add_argument("--pairs", type=int, default=None, help="feasible/infeasible pairs per house (default 8; --full 12)")
     parser.add_argument("--epochs", type=int, default=None, help="training epochs per model (default 12; --full 25)")
     parser.add_argument("--seed", type=int, default=0)
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     from lingonav.ui import console
 
     con = console()
-    houses = args.houses or (60 if args.full else 30)
+    houses = args.houses or (200 if args.full else 100)
     pairs = args.pairs or (12 if args.full else 8)
     epochs = args.epochs or (25 if args.full else 12)
     t_start = time.perf_counter()
@@ -254,6 +254,13 @@ def _markdown(p: dict[str, Any]) -> str:
         "Definitions: `lingonav.evaluation.navnf_metrics` (Coverage, explore length and R&F SPL are over the infeasible "
         "episodes; R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones).",
         "",
+        "Every agent observes the same things (`lingonav.agents.navnf_agents`): the room type of its viewpoint and of each "
+        "candidate's, FREE toward each candidate, and the object detector's names (confidence >= 0.7) with their depths "
+        "at its viewpoint and at each candidate's -- the learned agents as features, the LLM-only agent as text. "
+        "ROAM's stage 2 explores the room it reached, remembering where the instruction's object (and landmark) was "
+        "detected and how near, then walks to the best such viewpoint and STOPs, or answers NOT_FOUND when the room "
+        "is covered without a sighting.",
+        "",
         "## Comparison",
         "",
         "| agent | stages | " + " | ".join(lab for _, lab in COLUMNS) + " | F1 found |",
@@ -301,7 +308,9 @@ def _markdown(p: dict[str, Any]) -> str:
         f"against the ground truth (same name or category in, or visible from, the room); a detector-only verifier "
         f"would have {a['detector_only_error_rate']:.3f}.",
         f"- ROAM above every single-stage baseline in R&F SR with non-overlapping intervals: "
-        f"**{t['roam_above_every_single_stage_rf_sr_non_overlapping']}** (best single-stage: {t['best_single_stage']}).",
+        f"**{t['roam_above_every_single_stage_rf_sr_non_overlapping']}** (best single-stage: {t['best_single_stage']}; "
+        f"ROAM {_fmt(s['roam']['reach_found_sr'])} vs "
+        + ", ".join(f"{k} {_fmt(s[k]['reach_found_sr'])}" for k, _, st in AGENT_ROWS if st == "1" and k in s) + ").",
         f"- FREE's effect (ROAM minus ROAM without FREE): coverage {t['free_effect_on_coverage']:+.3f}, "
         f"explore length {t['free_effect_on_explore_length']:+.2f} m.",
         f"- Always-NOT_FOUND R&F SPL: {t['always_not_found_rf_spl']:.3f}.",

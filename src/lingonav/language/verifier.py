@@ -75,8 +75,10 @@ def detection_confidence(pixel_fraction: np.ndarray | float, distance: np.ndarra
 class ObjectDetector:
     """Per-viewpoint object confidences of one scene from rendered panoramas (cached per scene).
 
-    ``scores(node)`` maps object ids to their best confidence over the node's views; the
-    whole graph is rendered once, on first use (a few tens of milliseconds per house).
+    ``scores(node)`` maps object ids to their best confidence over the node's views and
+    ``depths(node)`` to the median depth of their pixels in that view (what a depth camera
+    beside the detector reports); the whole graph is rendered once, on first use (a few tens
+    of milliseconds per house).
     """
 
     def __init__(self, scene: Scene, config: DetectorConfig | None = None) -> None:
@@ -85,10 +87,12 @@ class ObjectDetector:
         key = ("navnf_detector", self.config)
         if key not in scene.cache:
             scene.cache[key] = self._compute()
-        self._scores: list[dict[int, float]] = scene.cache[key]
+        self._scores: list[dict[int, float]]
+        self._depths: list[dict[int, float]]
+        self._scores, self._depths = scene.cache[key]
         self._names = {o.id: o.name for o in scene.objects}
 
-    def _compute(self) -> list[dict[int, float]]:
+    def _compute(self) -> tuple[list[dict[int, float]], list[dict[int, float]]]:
         from lingonav.sim.render import RenderConfig, Renderer
 
         g = self.scene.navgraph
@@ -101,6 +105,7 @@ class ObjectDetector:
                          outputs=("depth", "semantic_object")),
         )  # fmt: skip
         out: list[dict[int, float]] = []
+        depths: list[dict[int, float]] = []
         chunk = 64
         for s in range(0, len(g), chunk):
             pos = g.positions[s : s + chunk, :2]
@@ -108,17 +113,36 @@ class ObjectDetector:
             per_view = r.visible_objects(pano["semantic_object"], pano["depth"])
             for b in range(len(pos)):
                 best: dict[int, float] = {}
+                depth: dict[int, float] = {}
                 for view in per_view[b * c.n_views : (b + 1) * c.n_views]:
                     for oid, (frac, dist) in view.items():
                         conf = float(detection_confidence(frac, dist, c))
-                        if conf > best.get(oid, 0.0):
+                        prev = best.get(oid, 0.0)
+                        if conf > prev or (conf == prev > 0.0 and dist < depth[oid]):
                             best[oid] = conf
+                            depth[oid] = float(dist)
                 out.append(best)
-        return out
+                depths.append(depth)
+        return out, depths
 
     def scores(self, node: int) -> dict[int, float]:
         """``{object id: confidence}`` at node index ``node`` (objects never seen are absent)."""
         return self._scores[node]
+
+    def depths(self, node: int) -> dict[int, float]:
+        """``{object id: metres}``: the median depth of each object's pixels in the view that gave its score."""
+        return self._depths[node]
+
+    def sightings(self, node: int) -> dict[str, tuple[float, ...]]:
+        """``{name: depths}`` of the names detected at ``node`` (confidence at least the
+        threshold): the depth in metres of every detected object of that name, nearest first."""
+        t = self.config.threshold
+        out: dict[str, list[float]] = {}
+        for oid, c in self._scores[node].items():
+            name = self._names.get(oid)
+            if name is not None and c >= t:
+                out.setdefault(name, []).append(self._depths[node].get(oid, float("inf")))
+        return {n: tuple(sorted(d)) for n, d in out.items()}
 
     def name_confidence(self, node: int, name: str) -> float:
         """Best confidence of any object called ``name`` at node index ``node``."""

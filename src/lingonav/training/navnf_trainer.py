@@ -142,7 +142,7 @@ class NavNFTrainConfig:
     weight_decay: float = 1e-5
     grad_clip: float = 1.0
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # tiny MLPs: one thread is fastest, and two spin-wait badly on a shared 2-core machine
     select_metric: str = "reach_found_sr"  # metric of the validation rollout that picks the checkpoint
 
 
