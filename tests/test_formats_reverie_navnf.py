@@ -515,3 +515,21 @@ def test_reverie_objects_with_no_view_are_left_out(real):
     scene = scene_from_reverie(g, real["regions"][SCAN], objs)
     assert [o.id for o in scene.objects] == [8] and scene.objects[0].category == "chair"
     assert object_visibility(scene)[0][:, 0].tolist() == [v == vp for v in g.node_ids]
+
+
+def test_data_check_summarises_house_files(real, tmp_path, capsys):
+    from lingonav.datasets.formats.check import check_file, detect_kind
+
+    house = MR.write_house(real["regions"][SCAN], tmp_path / "scans" / SCAN / "house_segmentations" / f"{SCAN}.house")
+    assert detect_kind(house) == "mp3d_regions" and detect_kind(tmp_path / "scans") == "mp3d_regions"
+    h = real["regions"][SCAN]
+    s = check_file(tmp_path / "scans", connectivity=CONN).summary
+    assert s["scans"] == 1 and s["regions"] == len(h.regions) and s["objects"] == len(h.objects)
+    assert s["viewpoints with a region"] == sum(1 for r in h.viewpoint_region.values() if r >= 0)
+    g = load_connectivity(CONN / f"{SCAN}_connectivity.json")
+    assert s["graph viewpoints in no region"] == sum(1 for vp in g.node_ids if h.region_of(vp) < 0)
+    assert s["panoramas not in the graph"] == sum(1 for vp in h.viewpoint_region if vp not in g)
+    assert lingonav_main(["data", "check", str(house)]) == 0 and "regions" in capsys.readouterr().out
+    house.write_text(house.read_text().replace("\nR ", "\nR x", 1))
+    assert lingonav_main(["data", "check", str(house)]) == 1
+    assert f"{SCAN}.house, record 3, field 'region_index'" in capsys.readouterr().err

@@ -105,7 +105,10 @@ def check_paths_in_graphs(
 
 
 # --- file kinds ----------------------------------------------------------------------------
-KINDS = ("connectivity", "r2r", "r2r_results", "reverie", "reverie_results", "reverie_bboxes", "habitat_pointnav", "features", "lingonav_episodes")
+KINDS = (
+    "connectivity", "r2r", "r2r_results", "reverie", "reverie_results", "reverie_bboxes", "habitat_pointnav",
+    "features", "lingonav_episodes", "mp3d_regions",
+)  # fmt: skip
 
 
 def _peek_json(p: Path) -> Any:
@@ -159,10 +162,14 @@ def detect_kind(path: str | PathLike[str]) -> str:
     if p.is_dir():
         if any(p.glob("*_connectivity.json")):
             return "connectivity"
+        if any(p.rglob("*.house")):
+            return "mp3d_regions"
         if any(p.glob("*_*.json")):
             return "reverie_bboxes"
         raise FormatError("a directory with neither *_connectivity.json nor REVERIE <scan>_<viewpoint>.json files", path=p)
     name = p.name.lower()
+    if name.endswith(".house"):
+        return "mp3d_regions"
     if name.endswith((".tsv", ".h5", ".hdf5")):
         return "features"
     if name.endswith((".jsonl", ".jsonl.gz")):
@@ -249,6 +256,29 @@ def check_file(
         s["scans"] = len(objs.scans)
         s["viewpoints"] = objs.num_viewpoints
         s["objects"] = objs.num_objects
+    elif kind == "mp3d_regions":
+        from lingonav.datasets.formats.mp3d_regions import load_regions
+
+        houses = load_regions(p)
+        s["scans"] = len(houses)
+        s["regions"] = sum(len(h.regions) for h in houses.values())
+        s["viewpoints with a region"] = sum(sum(1 for r in h.viewpoint_region.values() if r >= 0) for h in houses.values())
+        s["objects"] = sum(len(h.objects) for h in houses.values())
+        types: dict[str, int] = {}
+        for h in houses.values():
+            for r in h.regions.values():
+                types[r.type] = types.get(r.type, 0) + 1
+        s["room types"] = ", ".join(f"{t}: {n}" for t, n in sorted(types.items(), key=lambda kv: (-kv[1], kv[0]))[:8])
+        graphs = _graphs_for(houses, connectivity)
+        if graphs is not None:
+            # Counted, not an error: the graphs leave out panoramas that are not `included`.
+            s["scans with a graph"] = sum(scan in graphs for scan in houses)
+            s["panoramas not in the graph"] = sum(
+                sum(1 for vp in h.viewpoint_region if vp not in graphs[scan]) for scan, h in houses.items() if scan in graphs
+            )
+            s["graph viewpoints in no region"] = sum(
+                sum(1 for vp in graphs[scan].node_ids if h.region_of(vp) < 0) for scan, h in houses.items() if scan in graphs
+            )
     elif kind == "habitat_pointnav":
         heps = habitat.load_habitat_pointnav(p, skip_bad=skip_bad, skipped=sk)
         s["episodes"] = len(heps)
