@@ -79,7 +79,9 @@ class BenchSize:
 
 SIZES: dict[str, BenchSize] = {
     "tiny": BenchSize(3, 1, 4, 4, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4, dagger_epochs=1),
-    "default": BenchSize(10, 3, 30, 20, (6, 10), 150, 250, 6, 8, 4, 16, 48, 3, 3, dagger_episodes=60),
+    # 30 training houses and 25 IL epochs: chosen on the houses of --seed 1 (baseline only, one
+    # seed): 10 houses / 8 epochs gave SR 0.07 after PPO (0.16 after IL), 30 / 25 gave 0.26 (0.28).
+    "default": BenchSize(30, 3, 30, 20, (6, 10), 150, 250, 6, 25, 4, 16, 48, 3, 3, dagger_episodes=60),
     "large": BenchSize(40, 8, 50, 40, (6, 12), 300, 400, 10, 20, 30, 32, 64, 10, 5, hidden=128),
 }
 
