@@ -147,10 +147,9 @@ class _NavCore:
             self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
             self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
             self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
-            self._node_scratch = np.empty((num_slots, 0), dtype=np.int64)  # candidate node ids (not observed)
             degree = max(s.navgraph.adjacency.getnnz(axis=1).max() for s in self.scenes.values())  # type: ignore[union-attr]
             self.k = int(max(max_candidates, degree))
-            self._node_scratch = np.empty((num_slots, self.k), dtype=np.int64)
+            self._node_scratch = np.empty((num_slots, self.k), dtype=np.int64)  # candidate node ids (not observed)
             self.single_action = spaces.Discrete(self.k + 1)
             obs = {
                 "instruction": spaces.Box(0, len(self.vocab), (MAX_INSTRUCTION_TOKENS,), np.int64),
@@ -164,7 +163,7 @@ class _NavCore:
         """Start a new episode in ``slot``, drawn by that slot's generator."""
         ep = self.episodes[self.draws.next(slot)]
         self.batch.load(slot, ep)
-        if self.task in GRAPH_TASKS:
+        if self._graph:
             self._instructions[slot] = self._encoded[ep.episode_id]
         return ep
 

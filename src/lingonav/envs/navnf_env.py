@@ -69,6 +69,8 @@ class _NavNFCore:
         self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
         degree = max(int(s.navgraph.adjacency.getnnz(axis=1).max()) for s in self.scenes.values())  # type: ignore[union-attr]
         self.k = int(max(max_candidates, degree))
+        self._graph = True  # the graph-task _load and _observe of _NavCore
+        self._node_scratch = np.empty((num_slots, self.k), dtype=np.int64)
         self.single_action = spaces.Discrete(self.k + FIRST_MOVE)
         self.single_obs = spaces.Dict({
             "instruction": spaces.Box(0, len(self.vocab), (MAX_INSTRUCTION_TOKENS,), np.int64),
@@ -77,21 +79,6 @@ class _NavNFCore:
             "candidate_mask": spaces.MultiBinary(self.k),
         })  # fmt: skip
         self.visual = None
-
-    def _load(self, slot: int) -> Episode:
-        ep = self.episodes[self.draws.next(slot)]
-        self.batch.load(slot, ep)
-        self._instructions[slot] = self._encoded[ep.episode_id]
-        return ep
-
-    def _observe(self) -> dict[str, np.ndarray]:
-        c = self.batch.candidate_arrays(self.k)
-        return {
-            "instruction": self._instructions.copy(),
-            "candidate_heading": c["heading"].astype(np.float32),
-            "candidate_distance": c["distance"].astype(np.float32),
-            "candidate_mask": c["mask"].astype(np.int8),
-        }
 
     def _to_batch_actions(self, actions: np.ndarray) -> np.ndarray:
         a = np.asarray(actions, dtype=np.int64)

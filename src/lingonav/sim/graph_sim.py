@@ -227,13 +227,30 @@ def _order_candidates(
     return d
 
 
+@numba.njit(cache=True, inline="always")
+def _candidate_column(
+    headings: np.ndarray, ranks: np.ndarray, degree: np.ndarray, node: int, heading: float, k: int,
+    cols: np.ndarray, rels: np.ndarray,
+) -> int:
+    """The table column of ``node``'s candidate ``k`` for an agent facing ``heading``
+    (``cols`` / ``rels``: scratch of the table's width)."""
+    d = degree[node]
+    start = _rotation_start(headings, ranks, d, node, heading, rels)
+    if start >= 0:
+        c = start + k
+        return c - d if c >= d else c
+    _order_candidates(headings, ranks, degree, node, heading, cols, rels)
+    return cols[k]
+
+
 @numba.njit(cache=True)
-def _candidate_arrays_kernel(
+def candidate_rows_kernel(
     neighbors: np.ndarray,
     headings: np.ndarray,
     distances: np.ndarray,
     degree: np.ndarray,
     ranks: np.ndarray,
+    rows: np.ndarray,
     nodes: np.ndarray,
     agent_headings: np.ndarray,
     out_index: np.ndarray,
@@ -241,11 +258,14 @@ def _candidate_arrays_kernel(
     out_dist: np.ndarray,
     out_mask: np.ndarray,
 ) -> None:
+    """Rows ``rows`` of the padded candidate tables (candidate order), for the agents at
+    ``nodes[i]`` facing ``agent_headings[i]``; outputs may have any numeric dtypes."""
     width = neighbors.shape[1]
     cols = np.empty(width, dtype=np.int64)
     rels = np.empty(width)
     k_out = out_index.shape[1]
-    for i in range(nodes.shape[0]):
+    for m in range(rows.shape[0]):
+        i = rows[m]
         node = nodes[i]
         d = _order_candidates(headings, ranks, degree, node, agent_headings[i], cols, rels)
         for k in range(k_out):
@@ -253,12 +273,12 @@ def _candidate_arrays_kernel(
                 out_index[i, k] = neighbors[node, cols[k]]
                 out_rel[i, k] = rels[cols[k]]
                 out_dist[i, k] = distances[node, cols[k]]
-                out_mask[i, k] = True
+                out_mask[i, k] = 1
             else:
                 out_index[i, k] = -1
                 out_rel[i, k] = 0.0
                 out_dist[i, k] = 0.0
-                out_mask[i, k] = False
+                out_mask[i, k] = 0
 
 
 @numba.njit(cache=True)
@@ -296,15 +316,7 @@ def _candidate_step_kernel(
         steps[i] += 1
         if a >= 0:
             node = nodes[i]
-            d = degree[node]
-            start = _rotation_start(headings, ranks, d, node, agent_headings[i], rels)
-            if start >= 0:
-                c = start + a
-                if c >= d:
-                    c -= d
-            else:
-                _order_candidates(headings, ranks, degree, node, agent_headings[i], cols, rels)
-                c = cols[a]
+            c = _candidate_column(headings, ranks, degree, node, agent_headings[i], a, cols, rels)
             path_length[i] += distances[node, c]
             agent_headings[i] = headings[node, c]
             nodes[i] = neighbors[node, c]
@@ -386,6 +398,7 @@ class GraphSim:
         self.forward_blocked = np.zeros(b, dtype=bool)
         self._initialised = np.zeros(b, dtype=bool)
         self._all_initialised = False
+        self._all_agents = np.arange(b, dtype=np.int64)  # the rows of candidate_arrays
 
     # --- episode control -----------------------------------------------------------------
     def _agent_indices(self, agents: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -503,9 +516,9 @@ class GraphSim:
         rel = np.empty((b, k))
         dist = np.empty((b, k))
         mask = np.empty((b, k), dtype=bool)
-        _candidate_arrays_kernel(
+        candidate_rows_kernel(
             t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks,
-            self.nodes, self.headings, idx, rel, dist, mask,
+            self._all_agents, self.nodes, self.headings, idx, rel, dist, mask,
         )  # fmt: skip
         return idx, rel, dist, mask
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from lingonav.evaluation import metrics as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
-from lingonav.sim.graph_sim import GraphSim
+from lingonav.sim.graph_sim import GraphSim, candidate_rows_kernel
 from lingonav.sim.grid_sim import GridAction, GridSim
 from lingonav.tasks.episode import (
     Episode,
@@ -33,7 +33,6 @@ from lingonav.tasks.episode import (
 from lingonav.tasks.pointnav import PointNavConfig, goal_field, pointgoal_polar
 from lingonav.tasks.roomnav import RoomNavConfig, in_target_room, room_type_field
 from lingonav.tasks.step_kernels import (
-    candidate_rows_kernel,
     graph_task_step_kernel,
     grid_task_record_kernel,
 )
@@ -438,16 +437,23 @@ class GraphTaskBatch(_SlotBatch):
         key = (episode.scene_id, episode.episode_id)
         rows = self._rows_cache.get(key)
         if rows is None:
-            goals = [g.index(n) for n in (episode.goal_nodes if isinstance(episode, ObjectNavEpisode) else [episode.goal_node])]
-            d = g.distances[:, goals].min(axis=1)
-            if isinstance(episode, ObjectNavEpisode):
-                is_goal = np.zeros(len(g), dtype=bool)
-                is_goal[goals] = True
-            else:
+            goals, stop_nodes = self._goal_targets(episode)
+            d = g.distances[:, [g.index(n) for n in goals]].min(axis=1)
+            if stop_nodes is None:
                 is_goal = d < self.config.success_distance
+            else:
+                is_goal = np.zeros(len(g), dtype=bool)
+                is_goal[[g.index(n) for n in stop_nodes]] = True
             rows = (g.index(episode.start_node), d, is_goal)
             self._rows_cache[key] = rows
         return rows
+
+    def _goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
+        """The viewpoints the reward measures progress to, and those where STOP succeeds
+        (``None``: within ``success_distance`` of the first, as VLN scores it)."""
+        if isinstance(episode, ObjectNavEpisode):
+            return list(episode.goal_nodes), list(episode.goal_nodes)
+        return [episode.goal_node], None
 
     def load(self, slot: int, episode: Episode) -> None:
         if episode.task != self.task:

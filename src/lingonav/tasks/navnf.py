@@ -42,13 +42,23 @@ import numpy as np
 
 from lingonav.errors import FormatError, OptionError
 from lingonav.evaluation.navnf_metrics import EpisodeTerms, episode_terms
-from lingonav.experts.exploration import MAX_HELD_KARP, coverage, expand_tour, greedy_coverage_path, shortest_tour
+from lingonav.experts.exploration import (
+    MAX_HELD_KARP,
+    coverage,
+    expand_tour,
+    greedy_coverage_path,
+    shortest_tour,
+)
 from lingonav.language.lexicon import object_phrase
 from lingonav.language.rewriter import OfflineRewriter, RewriteError, Rewriter
-from lingonav.language.verifier import Verifier, make_infeasible_instruction, room_object_indices
+from lingonav.language.verifier import (
+    Verifier,
+    make_infeasible_instruction,
+    room_object_indices,
+)
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.batch import GraphTaskBatch
-from lingonav.tasks.episode import EPISODE_TYPES, Episode, ObjectNavEpisode
+from lingonav.tasks.episode import EPISODE_TYPES, Episode, ObjectNavEpisode, VLNEpisode
 from lingonav.tasks.vln import GraphTaskConfig, sample_objectnav_episodes
 from lingonav.world.scene import Scene
 from lingonav.world.visibility import object_visibility
@@ -417,21 +427,17 @@ class NavNFTaskBatch(GraphTaskBatch):
     def load(self, slot: int, episode: Episode) -> None:
         if not isinstance(episode, NavNFEpisode):
             raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not navnf")
-        sim = self.sim(episode.scene_id)
-        g = sim.graph
-        sim.reset([episode.start_node], np.array([episode.start_heading]), agents=np.array([slot]))
-        goal_ids = episode.goal_nodes if episode.feasible else episode.room_nodes
-        goals = [g.index(n) for n in goal_ids]
-        self._goal_dist[slot] = np.inf
-        self._goal_dist[slot, : len(g)] = g.distances[:, goals].min(axis=1)
-        self._is_goal[slot] = False
-        if episode.feasible:
-            self._is_goal[slot, goals] = True
-        self._assign(slot, episode)
+        super().load(slot, episode)
         self.answers[slot] = "none"
         self._ptr[slot] = 0
-        self._path[slot, 0] = g.index(episode.start_node)
-        self._path_len[slot] = 1
+
+    def _goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
+        # Feasible: STOP at a goal viewpoint; infeasible: progress toward the target room, and
+        # no STOP succeeds (the answer is NOT_FOUND, scored in step()).
+        assert isinstance(episode, NavNFEpisode)
+        if episode.feasible:
+            return list(episode.goal_nodes), list(episode.goal_nodes)
+        return list(episode.room_nodes), []
 
     def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)

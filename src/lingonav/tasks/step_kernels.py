@@ -5,7 +5,7 @@ the trajectory logs, the progress reward, success and the step limit). Done as a
 numpy calls per scene, that bookkeeping cost up to ten times the graph simulator's step
 itself; one numba loop over the live slots costs about as much as the step
 (``benchmarks/env_bench.py`` measures the ratio). The graph kernel also does the move itself,
-with GraphSim's candidate-order helpers.
+with GraphSim's candidate-order helper; candidate rows come from GraphSim's own kernel.
 
 Graph action codes (batch convention): ``k >= 0`` candidate ``k``, ``-1`` STOP, ``-2`` NOT_FOUND,
 ``-3`` NOOP (stay put for a step). With ``gym_actions`` the kernels read the Gymnasium
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from lingonav.sim.graph_sim import _order_candidates, _rotation_start
+from lingonav.sim.graph_sim import _candidate_column
 
 STOP = -1
 NOT_FOUND = -2
@@ -91,15 +91,7 @@ def graph_task_step_kernel(
         before = sim_nodes[i]
         a = _batch_action(actions[i], degree[before], gym_actions)
         if a >= 0:
-            d = degree[before]
-            start = _rotation_start(headings, ranks, d, before, sim_headings[i], rels)
-            if start >= 0:
-                c = start + a
-                if c >= d:
-                    c -= d
-            else:
-                _order_candidates(headings, ranks, degree, before, sim_headings[i], cols, rels)
-                c = cols[a]
+            c = _candidate_column(headings, ranks, degree, before, sim_headings[i], a, cols, rels)
             sim_path_length[i] += distances[before, c]
             sim_headings[i] = headings[before, c]
             sim_nodes[i] = neighbors[before, c]
@@ -126,43 +118,6 @@ def graph_task_step_kernel(
             success_now[i] = hit
             ended[i] = True
     return -1
-
-
-@numba.njit(cache=True)
-def candidate_rows_kernel(
-    neighbors: np.ndarray,
-    headings: np.ndarray,
-    distances: np.ndarray,
-    degree: np.ndarray,
-    ranks: np.ndarray,
-    slots: np.ndarray,
-    sim_nodes: np.ndarray,
-    sim_headings: np.ndarray,
-    out_index: np.ndarray,
-    out_rel: np.ndarray,
-    out_dist: np.ndarray,
-    out_mask: np.ndarray,
-) -> None:
-    """Rows ``slots`` of the padded candidate tables (GraphSim's candidate order)."""
-    width = neighbors.shape[1]
-    cols = np.empty(width, dtype=np.int64)
-    rels = np.empty(width)
-    k_out = out_index.shape[1]
-    for m in range(slots.shape[0]):
-        i = slots[m]
-        node = sim_nodes[i]
-        d = _order_candidates(headings, ranks, degree, node, sim_headings[i], cols, rels)
-        for k in range(k_out):
-            if k < d:
-                out_index[i, k] = neighbors[node, cols[k]]
-                out_rel[i, k] = rels[cols[k]]
-                out_dist[i, k] = distances[node, cols[k]]
-                out_mask[i, k] = 1
-            else:
-                out_index[i, k] = -1
-                out_rel[i, k] = 0.0
-                out_dist[i, k] = 0.0
-                out_mask[i, k] = 0
 
 
 @numba.njit(cache=True)

@@ -39,7 +39,6 @@ line number of a ``.house`` file; ``"<scan>/<viewpoint>"`` in JSON) and the fiel
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Iterable, Mapping
@@ -50,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from lingonav.datasets.formats.mp3d import _read_json
 from lingonav.errors import FormatError
 from lingonav.world.navgraph import NavGraph
 from lingonav.world.vocab import MP3D_CODE_TO_ROOM, ROOM_TYPE_INDEX
@@ -453,15 +453,7 @@ def parse_region_json(data: Any, *, source: str = "<memory>") -> dict[str, House
 def load_region_json(path: str | PathLike[str]) -> dict[str, HouseRegions]:
     """Read a ``{scan: {viewpoint: label_or_type}}`` file."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FormatError("file not found", path=p) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})", path=p) from None
-    except UnicodeDecodeError as e:
-        raise FormatError(f"not UTF-8 text ({e.reason})", path=p) from None
-    return parse_region_json(data, source=str(p))
+    return parse_region_json(_read_json(p), source=str(p))
 
 
 def load_regions(path: str | PathLike[str], scans: Iterable[str] | None = None) -> dict[str, HouseRegions]:
