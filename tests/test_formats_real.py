@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from lingonav.tasks.registry import make_batch
+
 from lingonav.datasets.formats.check import Skipped, check_paths_in_graphs
 from lingonav.datasets.formats.mp3d import load_connectivity_dir, scene_from_graph
 from lingonav.datasets.formats.r2r import parse_r2r_episodes, vln_episodes_from_r2r
@@ -19,7 +21,6 @@ from lingonav.datasets.formats.reverie import (
     objectnav_episodes_from_reverie,
 )
 from lingonav.errors import FormatError
-from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.vln import GraphTaskConfig
 from shared_data import MP3D
 
@@ -39,7 +40,7 @@ def real():
 
 
 def run_expert(task: str, episodes, scenes, slots: int = 64):
-    batch = GraphTaskBatch(task, scenes, slots, config=GraphTaskConfig(max_steps=40))
+    batch = make_batch(task, scenes, slots, config=GraphTaskConfig(max_steps=40))
     results = []
     for start in range(0, len(episodes), slots):
         chunk = episodes[start : start + slots]

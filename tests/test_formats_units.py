@@ -10,6 +10,8 @@ import string
 
 import numpy as np
 import pytest
+
+from lingonav.tasks.registry import make_batch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -104,12 +106,11 @@ def test_tsv_and_hdf5_read_back_exactly_and_feed_a_batch(tmp_path):
 
 def test_batch_view_features_follow_the_agents(tmp_path):
     from lingonav.datasets.formats.mp3d import scene_from_graph
-    from lingonav.tasks.batch import GraphTaskBatch
     from lingonav.tasks.episode import VLNEpisode
 
     g = NavGraph(["vp0", "vp1", "vp2"], np.array([[0, 0, 1.5], [1, 0, 1.5], [2, 0, 1.5]]), [(0, 1), (1, 2)], symmetric=True)
     store = F.ArrayFeatures({(s, v): a for s, v, a in _rows()})
-    batch = GraphTaskBatch("vln", {"scanA": scene_from_graph(g, "scanA")}, 2)
+    batch = make_batch("vln", {"scanA": scene_from_graph(g, "scanA")}, 2)
     batch.load(0, VLNEpisode("e", "scanA", start_node="vp0", path=["vp0", "vp1", "vp2"], distance=2.0))
     obs = F.batch_view_features(batch, store)
     np.testing.assert_array_equal(obs[0], store.get("scanA", "vp0"))

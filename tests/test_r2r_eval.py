@@ -119,7 +119,8 @@ def test_shortest_agent_scores_perfectly_through_the_cli(world, tmp_path):
     assert out["num_scored"] == 2349 and not out["rejected"] and not out["missing"] and not out["unknown"]
     s = out["summary"]
     for key in ("SR", "OSR", "nDTW", "SDTW"):
-        assert s[key] == {"mean": 1.0, "lo": 1.0, "hi": 1.0}, key
+        # 2349 of 2349: the bootstrap gives [1, 1], a Wilson interval (binary rates) a lower end just below 1
+        assert s[key]["mean"] == 1.0 and s[key]["hi"] == 1.0 and 0.99 < s[key]["lo"] <= 1.0, key
     assert s["SPL"]["mean"] == pytest.approx(1.0, abs=1e-12)
     assert s["CLS"]["mean"] == pytest.approx(1.0, abs=1e-12)
     assert s["NE"]["mean"] == 0.0

@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lingonav.tasks.registry import make_batch
+
 from lingonav.datasets.generate import sample_episodes
 from lingonav.envs.nav_env import SlotDraws
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.sim.grid_sim import GridSim
-from lingonav.tasks.batch import GraphTaskBatch, GridTaskBatch
+from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.episode import ObjectNavEpisode
 from lingonav.tasks.pointnav import goal_field
 from lingonav.tasks.rewards import step_reward
@@ -61,7 +63,7 @@ class _GraphReference:
 def test_graph_batch_step_matches_a_graphsim_reference(scenes, task):
     eps = [e for sid, s in scenes.items() for e in sample_episodes(task, s, 6, seed=5, split="val")]
     b = 5
-    batch = GraphTaskBatch(task, scenes, b)
+    batch = make_batch(task, scenes, b)
     cfg = batch.config
     rng = np.random.default_rng(0)
     queue = list(eps)
@@ -104,7 +106,7 @@ def test_graph_batch_step_matches_a_graphsim_reference(scenes, task):
 
 def test_graph_batch_rejects_bad_actions_before_moving(scenes):
     ep = sample_episodes("objectnav", next(iter(scenes.values())), 2, seed=1, split="val")
-    batch = GraphTaskBatch("objectnav", scenes, 2)
+    batch = make_batch("objectnav", scenes, 2)
     batch.load(0, ep[0])
     batch.load(1, ep[1])
     nodes = [batch.path(0), batch.path(1)]
@@ -124,7 +126,7 @@ def test_graph_batch_rejects_bad_actions_before_moving(scenes):
 def test_grid_batch_rewards_match_step_reward(scenes):
     scene = next(iter(scenes.values()))
     ep = sample_episodes("pointnav", scene, 3, seed=2, split="val")[0]
-    batch = GridTaskBatch("pointnav", scenes, 2, seed=4)
+    batch = make_batch("pointnav", scenes, 2, seed=4)
     batch.load(0, ep)
     batch.load(1, sample_episodes("pointnav", list(scenes.values())[1], 1, seed=3, split="val")[0])
     cfg = batch.config

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from lingonav.tasks.registry import get_task
+
 DEMO_TASKS = ("pointnav", "roomnav", "objectnav")
 DEMO_AGENTS = ("expert", "random")
 
@@ -32,26 +34,10 @@ def trajectory_points(scene: Any, record: dict[str, Any]) -> np.ndarray:
 
 def reference_points(scene: Any, episode: Any) -> tuple[np.ndarray | None, tuple[float, float] | None]:
     """The reference route (graph path, or the geodesic route on the grid) and the goal point."""
-    from lingonav.world.geodesic import descent_path
-
-    if hasattr(episode, "path"):
-        g = scene.navgraph
-        pts = np.array([g.positions[g.index(n), :2] for n in episode.path])
-        return pts, (float(pts[-1, 0]), float(pts[-1, 1]))
-    if episode.task == "pointnav":
-        from lingonav.tasks.pointnav import PointNavConfig, goal_field
-
-        field = goal_field(scene, episode, PointNavConfig())
-        goal = tuple(episode.goal_position)
-    else:
-        from lingonav.tasks.roomnav import RoomNavConfig, room_type_field
-
-        field = room_type_field(scene, episode.target_room_type, RoomNavConfig().agent_radius)
-        goal = None
-    r, c = scene.world_to_cell(*episode.start_position)
-    cells = descent_path(field, (int(r), int(c)))
-    xs, ys = scene.cell_to_world(np.array([a for a, _ in cells]), np.array([b for _, b in cells]))
-    return np.stack([xs, ys], axis=1), goal  # type: ignore[return-value]
+    route = get_task(episode.task).reference_route
+    if route is None:
+        return None, None
+    return route(scene, episode)
 
 
 def run_demo(out: str, houses: int = 20, episodes: int = 15, seed: int = 0, maps: int = 3) -> dict[str, Any]:
@@ -96,7 +82,7 @@ def run_demo(out: str, houses: int = 20, episodes: int = 15, seed: int = 0, maps
                 ok = "success" if rec["metrics"]["success"] else "failure"
                 save_topdown(
                     scene, run_dir / "maps" / f"{rec['episode_id']}.png", trajectory=trajectory_points(scene, rec),
-                    reference=ref, goal=goal, show_graph=task == "objectnav",
+                    reference=ref, goal=goal, show_graph=get_task(task).kind == "graph",
                     title=f"{task} / {agent_name}: {rec['episode_id']} ({ok}, SPL {rec['metrics']['spl']:.2f})",
                 )
     console.print(metrics_table(summaries, title="lingonav demo: val_unseen houses"))

@@ -11,10 +11,10 @@ def _generate(args: argparse.Namespace) -> int:
     from rich.progress import Progress
     from rich.table import Table
 
-    from lingonav.datasets.generate import TASK_NAMES, DatasetSpec, generate_dataset, split_scenes
+    from lingonav.datasets.generate import DatasetSpec, dataset_tasks, generate_dataset, split_scenes
     from lingonav.world.cli import parse_range
 
-    tasks = TASK_NAMES if args.task == "all" else tuple(t.strip() for t in args.task.split(","))
+    tasks = dataset_tasks() if args.task == "all" else tuple(t.strip() for t in args.task.split(","))
     spec = DatasetSpec(tasks=tasks, houses=args.houses, episodes=args.episodes, seed=args.seed, rooms=parse_range(args.rooms))
     split_scenes(spec.houses)  # validate before starting work
     from lingonav.parallel import Executor

@@ -27,7 +27,13 @@ from lingonav.tasks.episode import Episode
 from lingonav.world.scene import Scene
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
-TASK_NAMES = ("pointnav", "roomnav", "vln", "objectnav")
+
+
+def dataset_tasks() -> tuple[str, ...]:
+    """The tasks ``--task all`` generates: every registered task with a per-house sampler."""
+    from lingonav.tasks.registry import task_names
+
+    return task_names(in_datasets=True)
 
 
 def split_scenes(n_houses: int) -> dict[str, list[int]]:
@@ -47,24 +53,13 @@ def derived_seed(*parts: object) -> int:
 
 
 def sample_episodes(task: str, scene: Scene, count: int, *, seed: int, split: str) -> list[Episode]:
-    """``count`` episodes of ``task`` in ``scene``."""
-    if task == "pointnav":
-        from lingonav.tasks.pointnav import sample_pointnav_episodes
+    """``count`` episodes of ``task`` in ``scene`` (the task's registered sampler)."""
+    from lingonav.tasks.registry import task_names, tasks
 
-        return list(sample_pointnav_episodes(scene, count, seed=seed, split=split))
-    if task == "roomnav":
-        from lingonav.tasks.roomnav import sample_roomnav_episodes
-
-        return list(sample_roomnav_episodes(scene, count, seed=seed, split=split))
-    if task == "vln":
-        from lingonav.tasks.vln import sample_vln_episodes
-
-        return list(sample_vln_episodes(scene, count, seed=seed, split=split))
-    if task == "objectnav":
-        from lingonav.tasks.vln import sample_objectnav_episodes
-
-        return list(sample_objectnav_episodes(scene, count, seed=seed, split=split))
-    raise OptionError("--task", f"unknown task {task!r}; choose from {', '.join(TASK_NAMES)}")
+    spec = tasks().get(task)
+    if spec is None or spec.sample is None:
+        raise OptionError("--task", f"unknown task {task!r}; choose from {', '.join(task_names(sampled=True))}")
+    return list(spec.sample(scene, count, seed=seed, split=split))
 
 
 @dataclass(frozen=True)
@@ -146,10 +141,11 @@ def generate_dataset(
     """
     from lingonav.parallel import Executor
     from lingonav.tasks.episode import episode_from_dict
+    from lingonav.tasks.registry import task_names
 
     for t in spec.tasks:
-        if t not in TASK_NAMES:
-            raise OptionError("--task", f"unknown task {t!r}; choose from {', '.join(TASK_NAMES)}")
+        if t not in task_names(sampled=True):
+            raise OptionError("--task", f"unknown task {t!r}; choose from {', '.join(task_names(sampled=True))}")
     if spec.episodes < 1:
         raise OptionError("--episodes", f"must be at least 1, got {spec.episodes}")
     root = Path(out)
@@ -168,12 +164,13 @@ def generate_dataset(
                 per_split[task][split] += [episode_from_dict(d, path=str(shard_path), record=i) for i, d in enumerate(dicts)]
     scene_ids["val_seen"] = list(scene_ids["train"])
     counts: dict[str, dict[str, int]] = {}
-    for task in spec.tasks:
-        if task == "roomnav":
-            from lingonav.tasks.roomnav import assign_difficulty
+    from lingonav.tasks.registry import get_task
 
+    for task in spec.tasks:
+        finalize = get_task(task).finalize
+        if finalize is not None:
             for split in SPLITS:
-                assign_difficulty(per_split[task][split])  # type: ignore[arg-type]
+                finalize(per_split[task][split])
         counts[task] = {}
         for split in SPLITS:
             write_episodes(root / task / f"{split}.jsonl.gz", per_split[task][split])
@@ -183,7 +180,7 @@ def generate_dataset(
     language = {
         task: instruction_stats([e.instruction for s in SPLITS for e in per_split[task][s]])  # type: ignore[attr-defined]
         for task in spec.tasks
-        if task in ("vln", "objectnav")
+        if any(getattr(e, "instruction", "") for s in SPLITS for e in per_split[task][s]) and get_task(task).kind == "graph"
     }
     manifest = {
         "format": "lingonav.dataset",

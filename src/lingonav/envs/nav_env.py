@@ -14,6 +14,20 @@ Spaces:
 - grid tasks: ``Discrete(6)`` (PointNav: STOP, FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP,
   LOOK_DOWN) or ``Discrete(4)`` (RoomNav, no looking up or down); observations
   ``pointgoal`` (rho, phi) or ``target_room`` (room-type index) plus the rendered sensors.
+
+PointNav ``pointgoal`` = ``(rho, phi)``: ``rho`` the Euclidean distance to the goal in metres,
+``phi`` its bearing from the agent's heading in radians, with the sign chosen by the
+``pointgoal_convention`` keyword (``gym.make("lingonav/PointNav-v0", pointgoal_convention=...)``):
+
+- ``"lingonav"`` (the default): ``phi > 0`` = goal to the agent's **right** (clockwise, like
+  lingonav headings), ``phi = wrap(atan2(dx, dy) - heading)`` in ``[-pi, pi)`` (``x`` east,
+  ``y`` north, headings clockwise from north).
+- ``"habitat"``: ``phi > 0`` = goal to the agent's **left** (counter-clockwise), ``phi =
+  atan2(left, forward)`` in ``[-pi, pi]``, exactly habitat-lab's ``PointGoalWithGPSCompassSensor``
+  (``goal_format="POLAR"``, ``dimensionality=2``), so a policy trained on habitat-lab reads it
+  unchanged. The two differ only in the sign of ``phi``.
+
+It is a PointNav config field; other tasks reject it, like any unknown keyword. See :func:`lingonav.tasks.pointnav.pointgoal_polar`.
 - graph tasks: ``Discrete(K + 1)``: 0 = STOP, ``k + 1`` = move to candidate ``k`` (an index
   beyond the current viewpoint's candidates, see ``candidate_mask``, stays put for a step);
   observations ``instruction`` (token ids, 0-padded), ``candidate_heading``,
@@ -31,14 +45,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from lingonav.language.speaker import tokenize
-from lingonav.tasks.batch import (
-    GRAPH_TASKS,
-    GRID_TASKS,
-    TaskBatchLike,
-    VisualConfig,
-    make_batch,
-)
+from lingonav.tasks.batch import TaskBatchLike, VisualConfig
 from lingonav.tasks.episode import Episode
+from lingonav.tasks.registry import TaskSpec, get_task
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPES
 
@@ -59,6 +68,9 @@ def load_episodes(
         return eps, ds.scenes_for(eps)
     from lingonav.datasets.generate import derived_seed, sample_episodes
     from lingonav.world.house import generate_house
+
+    if get_task(task).sample is None:
+        raise gym.error.Error(f"task {task!r} has no per-house sampler; pass data=DIR (a dataset with {task} episodes)")
 
     eps: list[Episode] = []
     scenes: dict[str, Scene] = {}
@@ -109,34 +121,66 @@ class SlotDraws:
         return self._blocks[slot][self._pos[slot] - 1]
 
 
+def task_config(spec: TaskSpec, options: dict[str, Any], *, where: str) -> Any:
+    """The task's config built from keyword ``options`` (its fields, and reward fields by name).
+
+    ``config=`` passes a whole config object; a field name (``success_distance=0.2``) sets
+    that field; a field of the config's ``rewards`` (``success_bonus=10``) sets the reward.
+    Anything else is an error naming the accepted names: nothing is silently ignored.
+    """
+    import dataclasses
+
+    cfg = options.pop("config", None)
+    if cfg is None:
+        cfg = spec.config_type()
+    elif not isinstance(cfg, spec.config_type):
+        raise TypeError(f"{where}: config must be a {spec.config_type.__name__}, not {type(cfg).__name__}")
+    if not options:
+        return cfg
+    fields = {f.name for f in dataclasses.fields(cfg)} if dataclasses.is_dataclass(cfg) else set()
+    rewards = getattr(cfg, "rewards", None)
+    reward_fields = {f.name for f in dataclasses.fields(rewards)} if dataclasses.is_dataclass(rewards) else set()
+    unknown = sorted(set(options) - fields - reward_fields)
+    if unknown:
+        accepted = sorted(fields | reward_fields)
+        raise TypeError(
+            f"{where}: unknown keyword argument(s) {', '.join(unknown)} for task {spec.name!r}; "
+            f"env arguments are data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, "
+            f"max_candidates; task settings are {', '.join(accepted)}"
+        )
+    mine = {k: v for k, v in options.items() if k in fields}
+    theirs = {k: v for k, v in options.items() if k not in fields}
+    if theirs:
+        mine["rewards"] = dataclasses.replace(rewards, **theirs)
+    return dataclasses.replace(cfg, **mine)
+
+
 class _NavCore:
     """Spaces, episode choice and observation assembly shared by the single and vector envs."""
 
     def _setup(
         self, task: str, num_slots: int, data: str | None, split: str, seed: int, houses: int,
         episodes_per_house: int, rooms: tuple[int, int], sensors: Sequence[str], resolution: int,
-        max_candidates: int,
+        max_candidates: int, options: dict[str, Any] | None = None,
     ) -> None:
-        if task not in GRID_TASKS + GRAPH_TASKS:
-            raise gym.error.Error(f"unknown task {task!r}")
+        try:
+            self.spec = get_task(task)
+        except KeyError as e:
+            raise gym.error.Error(str(e.args[0])) from None
         self.task = task
-        self._graph = task in GRAPH_TASKS
+        self._graph = self.spec.kind == "graph"
+        config = task_config(self.spec, dict(options or {}), where=f"lingonav env {task!r}")
         self.episodes, self.scenes = load_episodes(task, data, split, seed, houses, episodes_per_house, rooms)
         if not self.episodes:
             raise gym.error.Error(f"no {task} episodes in split {split!r}")
         self.visual = VisualConfig(sensors=tuple(sensors), width=resolution, height=resolution)
-        self.batch: TaskBatchLike = make_batch(task, self.scenes, num_slots, visual=self.visual, seed=seed)
+        self.batch: TaskBatchLike = self.spec.make_batch(  # type: ignore[misc]
+            self.scenes, num_slots, config=config, visual=self.visual, seed=seed
+        )
         self.draws = SlotDraws([seed + i for i in range(num_slots)], len(self.episodes))
-        if task in GRID_TASKS:
-            n_actions = 6 if task == "pointnav" else 4
-            self.single_action = spaces.Discrete(n_actions)
-            obs: dict[str, spaces.Space] = {}
-            if task == "pointnav":
-                obs["pointgoal"] = spaces.Box(
-                    np.array([0.0, -np.pi], np.float32), np.array([MAX_DISTANCE, np.pi], np.float32), (2,), np.float32
-                )
-            else:
-                obs["target_room"] = spaces.Discrete(len(ROOM_TYPES))
+        if not self._graph:
+            self.single_action = spaces.Discrete(len(self.spec.actions))
+            obs: dict[str, spaces.Space] = dict(self.batch.goal_observation_space())  # type: ignore[union-attr]
             if "rgb" in sensors:
                 obs["rgb"] = spaces.Box(0, 255, (resolution, resolution, 3), np.uint8)
             if "depth" in sensors:
@@ -208,9 +252,12 @@ class NavEnv(_NavCore, gym.Env):
         self, task: str = "pointnav", *, data: str | None = None, split: str = "train", seed: int = 0,
         houses: int = 2, episodes_per_house: int = 4, rooms: tuple[int, int] = (4, 6),
         sensors: Sequence[str] = ("rgb", "depth"), resolution: int = 64, max_candidates: int = 12,
-        render_mode: str | None = None,
+        render_mode: str | None = None, **task_options: Any,
     ) -> None:
-        self._setup(task, 1, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, max_candidates)
+        self._setup(
+            task, 1, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, max_candidates,
+            task_options,
+        )
         self.action_space = self.single_action
         self.observation_space = self.single_obs
         self.render_mode = render_mode
@@ -234,7 +281,7 @@ class NavEnv(_NavCore, gym.Env):
         return {k: v[0] for k, v in self._observe().items()}, float(rewards[0]), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
-        if self.task in GRID_TASKS and "rgb" in self.visual.sensors:
+        if not self._graph and "rgb" in self.visual.sensors:
             return self.batch.observe()["rgb"][0]
         return None
 
@@ -247,10 +294,15 @@ class NavVectorEnv(_NavCore, VectorEnv):
     def __init__(
         self, task: str = "pointnav", num_envs: int = 4, *, data: str | None = None, split: str = "train",
         seed: int = 0, houses: int = 2, episodes_per_house: int = 4, rooms: tuple[int, int] = (4, 6),
-        sensors: Sequence[str] = ("rgb", "depth"), resolution: int = 64, max_candidates: int = 12, **_: Any,
+        sensors: Sequence[str] = ("rgb", "depth"), resolution: int = 64, max_candidates: int = 12,
+        render_mode: str | None = None, **task_options: Any,
     ) -> None:
         self.num_envs = int(num_envs)
-        self._setup(task, self.num_envs, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution, max_candidates)
+        self.render_mode = render_mode
+        self._setup(
+            task, self.num_envs, data, split, seed, houses, episodes_per_house, rooms, sensors, resolution,
+            max_candidates, task_options,
+        )
         self.single_action_space = self.single_action
         self.single_observation_space = self.single_obs
         self.action_space = gym.vector.utils.batch_space(self.single_action, self.num_envs)

@@ -29,10 +29,13 @@ from lingonav.envs.nav_env import (
     NavEnv,
     NavVectorEnv,
     SlotDraws,
+    task_config,
 )
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import Episode
+from lingonav.tasks.registry import get_task
 from lingonav.tasks.navnf import (
+    NavNFConfig,
     NavNFDatasetSpec,
     NavNFTaskBatch,
     generate_navnf,
@@ -49,8 +52,13 @@ class _NavNFCore:
     def _setup(  # type: ignore[override]
         self, task: str, num_slots: int, data: str | None, split: str, seed: int, houses: int,
         episodes_per_house: int, rooms: tuple[int, int], sensors: Sequence[str], resolution: int, max_candidates: int,
+        options: dict[str, Any] | None = None,
     ) -> None:
         self.task = "navnf"
+        self.spec = get_task("navnf")
+        opts = dict(options or {})
+        opts.setdefault("config", NavNFConfig().graph)
+        config = task_config(self.spec, opts, where="lingonav env 'navnf'")
         if data is not None:
             splits, scenes = read_navnf_dataset(data)
         else:
@@ -62,7 +70,7 @@ class _NavNFCore:
         self.scenes = {sid: scenes[sid] for sid in sorted({e.scene_id for e in self.episodes})}
         if not self.episodes:
             raise gym.error.Error(f"no navnf episodes in split {split!r}")
-        self.batch = NavNFTaskBatch(self.scenes, num_slots)
+        self.batch = NavNFTaskBatch(self.scenes, num_slots, config=config)
         self.draws = SlotDraws([seed + i for i in range(num_slots)], len(self.episodes))
         self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
         self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
@@ -129,17 +137,3 @@ class NavNFVectorEnv(_NavNFCore, NavVectorEnv):
         truncated = ended & ~terminated
         self._autoreset = ended.copy()
         return self._observe(), rewards.astype(np.float64), terminated, truncated, {"success": success & live}
-
-
-def register() -> None:
-    """Register ``lingonav/NavNF-v0`` with Gymnasium (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(
-            id=ENV_ID,
-            entry_point="lingonav.envs.navnf_env:NavNFEnv",
-            vector_entry_point="lingonav.envs.navnf_env:NavNFVectorEnv",
-            max_episode_steps=None,
-        )
-
-
-register()

@@ -15,7 +15,11 @@ Trajectories are checked the way ``eval.py`` checks them, but reported instead o
 the run: a trajectory that does not start at the episode's start, visits a viewpoint that is
 not in the scan, or jumps between viewpoints that are not adjacent is rejected with its
 ``instr_id``; expected ``instr_id``\\ s without a trajectory are listed as missing, and
-results for unknown ``instr_id``\\ s as unknown.
+results for unknown ``instr_id``\\ s as unknown. A results file may list its trajectories in
+any order, scans interleaved: they are scored in the episode file's order, so every number
+(intervals included) is the same for any order. An ``instr_id`` given twice is an error
+(:class:`~lingonav.errors.FormatError` naming the file and the id). Step pairs are only
+formed within one trajectory, never across the boundary between two.
 
 Command line: ``lingonav eval r2r --episodes R2R_val_unseen.json --connectivity DIR
 --results results.json [--out metrics.json]``.
@@ -105,7 +109,7 @@ class R2REvaluation:
     """What :func:`evaluate_r2r` found.
 
     Attributes:
-        instr_ids: the scored trajectories, in results-file order.
+        instr_ids: the scored trajectories, in episode-file order (not results-file order).
         per_episode: metric key -> array aligned with ``instr_ids``.
         summary: metric key -> mean with bootstrap interval (empty when nothing was scored).
         rejected: ``(instr_id, reason)`` of trajectories that could not be scored.
@@ -139,13 +143,16 @@ class R2REvaluation:
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
 
+        def entry(x: Any) -> Any:  # a summary's numbers, and its interval method (a string) as it is
+            return x if isinstance(x, str) else num(x)
+
         keys = list(self.per_episode)
         return {
             "format": "lingonav.r2r_eval",
             "version": 1,
             "config": asdict(self.config),
             "num_scored": len(self.instr_ids),
-            "summary": {k: {n: num(v) for n, v in s.to_dict().items()} for k, s in self.summary.items()},
+            "summary": {k: {n: entry(v) for n, v in s.to_dict().items()} for k, s in self.summary.items()},
             "rejected": [{"instr_id": i, "reason": r} for i, r in self.rejected],
             "missing": list(self.missing),
             "unknown": list(self.unknown),
@@ -180,6 +187,180 @@ def _segment_starts(lengths: np.ndarray) -> np.ndarray:
     return starts
 
 
+def inner_steps(lengths: np.ndarray) -> np.ndarray:
+    """Indices ``t`` of the concatenated steps that have a predecessor in the same trajectory.
+
+    Step ``t`` and ``t - 1`` then belong to one trajectory (one scan), so ``row[t - 1] +
+    node[t]`` is a valid index into the distance bank. Pairs across the boundary between
+    two trajectories are never formed: their scans may differ, and an index built from one
+    scan's row and another scan's node can lie outside the bank.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    total = int(lengths.sum())
+    first = np.zeros(total, dtype=bool)
+    first[_segment_starts(lengths)[lengths > 0]] = True
+    first[:1] = True
+    return np.flatnonzero(~first)
+
+
+def step_values(values: np.ndarray, row: np.ndarray, node: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``values[row[t - 1] + node[t]]`` within each trajectory, ``0`` at every trajectory's first step."""
+    out = np.zeros(len(node), dtype=values.dtype)
+    t = inner_steps(lengths)
+    out[t] = values[row[t - 1] + node[t]]
+    return out
+
+
+@dataclass
+class GraphTrajectories:
+    """Submitted trajectories matched to their episodes, as node indices into a :class:`_DistanceBank`.
+
+    What :func:`gather_trajectories` returns; shared by the R2R and REVERIE evaluations.
+
+    Attributes:
+        scans: the episodes' scans, sorted (bank order).
+        bank: their distance and adjacency matrices.
+        ep_scan: bank index of every episode's scan.
+        ref_nodes: every episode's reference path as node indices.
+        results: the valid trajectories in canonical order (episode-file order, then
+            instruction order), whatever the order of the results.
+        ep_idx: episode index of each of ``results``.
+        node: their steps' node indices, concatenated.
+        lengths: number of steps of each.
+        rejected: ``(instr_id, reason)`` of trajectories that could not be scored, in canonical order.
+        missing: expected ``instr_id``\\ s without a trajectory (sorted).
+        unknown: results whose ``instr_id`` no episode has (sorted).
+    """
+
+    scans: list[str]
+    bank: _DistanceBank
+    ep_scan: np.ndarray
+    ref_nodes: list[list[int]]
+    results: list[Any]
+    ep_idx: np.ndarray
+    node: np.ndarray
+    lengths: np.ndarray
+    rejected: list[tuple[str, str]]
+    missing: list[str]
+    unknown: list[str]
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Bank row of every step (``base[scan] + node * n[scan]``)."""
+        s = np.repeat(self.ep_scan[self.ep_idx], self.lengths)
+        return self.bank.base[s] + self.node * self.bank.n[s]
+
+
+def gather_trajectories(
+    episodes: Sequence[Any],
+    results: Sequence[Any],
+    graphs: Mapping[str, NavGraph],
+    units: str = "metres",
+    *,
+    episodes_source: str = "<episodes>",
+    results_source: str = "<results>",
+) -> GraphTrajectories:
+    """Match results to episodes and check them the way ``eval.py`` does, reporting instead of crashing.
+
+    ``episodes`` need ``scan``, ``path`` and ``instr_ids`` (R2R and REVERIE episodes);
+    ``results`` need ``instr_id`` and ``trajectory`` (``[(viewpoint, heading, elevation), ...]``).
+    Results may come in any order, scans interleaved; the valid ones are returned in the
+    canonical order of the episodes, so nothing downstream depends on the file's order.
+    A trajectory that does not start at the episode's start, visits a viewpoint that is not
+    in the scan, or jumps between viewpoints that are not adjacent is rejected with its
+    ``instr_id``.
+
+    Raises:
+        FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
+            two results share an ``instr_id`` (which one to score would be arbitrary); two
+            episodes share an ``instr_id``.
+    """
+    scans = sorted({e.scan for e in episodes})
+    for s in scans:
+        if s not in graphs:
+            rec = next(getattr(e, "path_id", None) for e in episodes if e.scan == s)
+            raise FormatError(f"scan {s!r} has no connectivity graph", path=episodes_source, record=rec, field="scan",
+                              hint=f"add {s}_connectivity.json to the connectivity directory")
+    scan_no = {s: k for k, s in enumerate(scans)}
+    index = [{vp: i for i, vp in enumerate(graphs[s].node_ids)} for s in scans]
+    bank = _DistanceBank([graphs[s] for s in scans], units)
+
+    # Reference paths as node indices, validated once per episode; the canonical rank of every instr_id.
+    expected: dict[str, tuple[int, int]] = {}
+    ep_scan_list = [scan_no[ep.scan] for ep in episodes]
+    ep_scan = np.asarray(ep_scan_list, dtype=np.int64)
+    ref_nodes: list[list[int]] = []
+    for k, ep in enumerate(episodes):
+        s = ep_scan_list[k]
+        rec = getattr(ep, "path_id", k)
+        try:
+            ref_nodes.append([index[s][vp] for vp in ep.path])
+        except KeyError as err:
+            raise FormatError(f"viewpoint {err.args[0]!r} is not in scan {ep.scan!r}", path=episodes_source,
+                              record=rec, field="path") from None
+        for iid in ep.instr_ids:
+            if iid in expected:
+                raise FormatError(f"instr_id {iid!r} belongs to two episodes", path=episodes_source, record=rec, field="id")
+            expected[iid] = (k, len(expected))
+
+    # Submitted trajectories -> node indices; per-trajectory problems are rejections.
+    rejected: list[tuple[int, str, str]] = []
+    unknown: list[str] = []
+    seen: dict[str, int] = {}
+    kept: list[tuple[int, Any, list[int]]] = []
+    for pos, r in enumerate(results):
+        if r.instr_id in seen:
+            raise FormatError(f"duplicate instr_id {r.instr_id!r} (first at record {seen[r.instr_id]})",
+                              path=results_source, record=pos, field="instr_id",
+                              hint="submit one trajectory per instruction")
+        seen[r.instr_id] = pos
+        hit = expected.get(r.instr_id)
+        if hit is None:
+            unknown.append(r.instr_id)
+            continue
+        k, rank = hit
+        lookup = index[ep_scan_list[k]]
+        try:
+            traj = [lookup[step[0]] for step in r.trajectory]
+        except KeyError as err:
+            rejected.append((rank, r.instr_id, f"viewpoint {err.args[0]!r} is not in scan {episodes[k].scan!r}"))
+            continue
+        if traj[0] != ref_nodes[k][0]:
+            start_vp = episodes[k].path[0]
+            rejected.append((rank, r.instr_id, f"starts at {r.trajectory[0][0]!r}, not at the episode's start {start_vp!r}"))
+            continue
+        kept.append((rank, r, traj))
+    missing = sorted(set(expected) - set(seen))
+    kept.sort(key=lambda x: x[0])
+    ranks = np.fromiter((x[0] for x in kept), dtype=np.int64, count=len(kept))
+    kept_results = [x[1] for x in kept]
+    ep_idx = np.fromiter((expected[r.instr_id][0] for r in kept_results), dtype=np.int64, count=len(kept))
+    T = np.fromiter((len(x[2]) for x in kept), dtype=np.int64, count=len(kept))
+    node = np.fromiter((v for x in kept for v in x[2]), dtype=np.int64, count=int(T.sum()))
+
+    if len(T):
+        # Jumps: consecutive distinct viewpoints of one trajectory that are not joined by an edge.
+        s_of_step = np.repeat(ep_scan[ep_idx], T)
+        row = bank.base[s_of_step] + node * bank.n[s_of_step]
+        t = inner_steps(T)
+        bad_step = np.zeros(len(node), dtype=bool)
+        bad_step[t] = (node[t] != node[t - 1]) & ~bank.adjacent[row[t - 1] + node[t]]
+        starts = _segment_starts(T)
+        bad_ep = np.logical_or.reduceat(bad_step, starts)
+        for e in np.flatnonzero(bad_ep):
+            step = int(np.flatnonzero(bad_step[starts[e] : starts[e] + T[e]])[0])
+            vps = kept_results[e].viewpoints
+            rejected.append((int(ranks[e]), kept_results[e].instr_id,
+                             f"step {step} jumps from {vps[step - 1]!r} to {vps[step]!r}, which are not adjacent"))
+        if bad_ep.any():
+            keep_step = np.repeat(~bad_ep, T)
+            kept_results = [r for r, b in zip(kept_results, bad_ep) if not b]
+            ep_idx, node, T = ep_idx[~bad_ep], node[keep_step], T[~bad_ep]
+    rejected.sort(key=lambda x: x[0])
+    return GraphTrajectories(scans, bank, ep_scan, ref_nodes, kept_results, ep_idx, node, T,
+                             [(i, why) for _, i, why in rejected], missing, sorted(unknown))
+
+
 def evaluate_r2r(
     episodes: Sequence[R2REpisode],
     results: Sequence[R2RResult],
@@ -187,9 +368,13 @@ def evaluate_r2r(
     config: R2REvalConfig | None = None,
     *,
     episodes_source: str = "<episodes>",
+    results_source: str = "<results>",
     intervals: bool = True,
 ) -> R2REvaluation:
     """Score R2R results against episodes on their scans' navigation graphs.
+
+    The results may be in any order (scans interleaved): the evaluation, its intervals
+    and its JSON form do not depend on it (trajectories are scored in episode-file order).
 
     Args:
         episodes: the R2R episodes (reference paths); their ``instr_ids`` are the expected results.
@@ -197,100 +382,22 @@ def evaluate_r2r(
         graphs: scan id -> :class:`NavGraph` for every scan the episodes use.
         config: conventions (:class:`R2REvalConfig`; official by default).
         episodes_source: the episode file's name for error messages.
+        results_source: the results file's name for error messages.
         intervals: compute the bootstrap summary; ``False`` leaves ``summary`` empty (the
             per-episode values and :meth:`R2REvaluation.means` are still there).
 
     Raises:
-        FormatError: an episode names a scan without a graph or a viewpoint not in its scan.
+        FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
+            an ``instr_id`` appears twice in the results.
     """
     cfg = config or R2REvalConfig()
-    scans = sorted({e.scan for e in episodes})
-    for s in scans:
-        if s not in graphs:
-            rec = next(e.path_id for e in episodes if e.scan == s)
-            raise FormatError(f"scan {s!r} has no connectivity graph", path=episodes_source, record=rec, field="scan",
-                              hint=f"add {s}_connectivity.json to the connectivity directory")
-    scan_no = {s: k for k, s in enumerate(scans)}
-    index = [{vp: i for i, vp in enumerate(graphs[s].node_ids)} for s in scans]
-    bank = _DistanceBank([graphs[s] for s in scans], cfg.units)
-
-    # Reference paths as node indices, validated once per episode.
-    expected: dict[str, int] = {}
-    ep_scan_list = [scan_no[ep.scan] for ep in episodes]
-    ep_scan = np.asarray(ep_scan_list, dtype=np.int64)
-    ref_nodes: list[list[int]] = []
-    for k, ep in enumerate(episodes):
-        s = ep_scan_list[k]
-        try:
-            ref_nodes.append([index[s][vp] for vp in ep.path])
-        except KeyError as err:
-            raise FormatError(f"viewpoint {err.args[0]!r} is not in scan {ep.scan!r}", path=episodes_source,
-                              record=ep.path_id, field="path") from None
-        for iid in ep.instr_ids:
-            expected[iid] = k
-
-    # Submitted trajectories -> node indices; per-trajectory problems are rejections.
-    rejected: list[tuple[str, str]] = []
-    unknown: list[str] = []
-    seen: set[str] = set()
-    kept: list[R2RResult] = []
-    kept_ep: list[int] = []
-    nodes: list[int] = []
-    lengths: list[int] = []
-    for r in results:
-        k = expected.get(r.instr_id)
-        if k is None:
-            unknown.append(r.instr_id)
-            continue
-        if r.instr_id in seen:
-            rejected.append((r.instr_id, "duplicate instr_id (the first trajectory is scored)"))
-            continue
-        seen.add(r.instr_id)
-        lookup = index[ep_scan_list[k]]
-        try:
-            traj = [lookup[step[0]] for step in r.trajectory]
-        except KeyError as err:
-            rejected.append((r.instr_id, f"viewpoint {err.args[0]!r} is not in scan {episodes[k].scan!r}"))
-            continue
-        if traj[0] != ref_nodes[k][0]:
-            start_vp = episodes[k].path[0]
-            rejected.append((r.instr_id, f"starts at {r.trajectory[0][0]!r}, not at the episode's start {start_vp!r}"))
-            continue
-        kept.append(r)
-        kept_ep.append(k)
-        nodes.extend(traj)
-        lengths.append(len(traj))
-    missing = sorted(set(expected) - seen)
-
-    ep_idx = np.asarray(kept_ep, dtype=np.int64)
-    node = np.asarray(nodes, dtype=np.int64)
-    T = np.asarray(lengths, dtype=np.int64)
-    if len(T):
-        # Jumps: consecutive distinct viewpoints that are not joined by an edge.
-        s_of_step = np.repeat(ep_scan[ep_idx], T)
-        row = bank.base[s_of_step] + node * bank.n[s_of_step]
-        starts = _segment_starts(T)
-        first = np.zeros(len(node), dtype=bool)
-        first[starts] = True
-        moved = np.zeros(len(node), dtype=bool)
-        moved[1:] = (node[1:] != node[:-1]) & ~first[1:]
-        bad_step = np.zeros(len(node), dtype=bool)
-        bad_step[1:] = moved[1:] & ~bank.adjacent[row[:-1] + node[1:]]
-        bad_ep = np.logical_or.reduceat(bad_step, starts)
-        for e in np.flatnonzero(bad_ep):
-            t = int(np.flatnonzero(bad_step[starts[e] : starts[e] + T[e]])[0])
-            traj = kept[e].viewpoints
-            rejected.append((kept[e].instr_id, f"step {t} jumps from {traj[t - 1]!r} to {traj[t]!r}, which are not adjacent"))
-        if bad_ep.any():
-            keep_step = np.repeat(~bad_ep, T)
-            kept = [r for r, b in zip(kept, bad_ep) if not b]
-            ep_idx, node, T = ep_idx[~bad_ep], node[keep_step], T[~bad_ep]
-
-    per_episode = _score(bank, ep_scan, ref_nodes, ep_idx, node, T, cfg)
+    g = gather_trajectories(episodes, results, graphs, cfg.units, episodes_source=episodes_source,
+                            results_source=results_source)
+    per_episode = _score(g.bank, g.ep_scan, g.ref_nodes, g.ep_idx, g.node, g.lengths, cfg)
     summary = {}
-    if intervals and len(T):
+    if intervals and len(g.lengths):
         summary = M.summarize_many(per_episode, n_boot=cfg.n_boot, seed=cfg.seed, confidence=cfg.confidence)
-    return R2REvaluation([r.instr_id for r in kept], per_episode, summary, rejected, missing, unknown, cfg)
+    return R2REvaluation([r.instr_id for r in g.results], per_episode, summary, g.rejected, g.missing, g.unknown, cfg)
 
 
 def _score(
@@ -319,9 +426,7 @@ def _score(
     starts = _segment_starts(T)
     row = np.repeat(base, T) + node * np.repeat(n_nodes, T)
     goal_d = bank.dist[row + np.repeat(goal, T)]
-    steps = np.zeros(len(node))
-    steps[1:] = bank.dist[row[:-1] + node[1:]]
-    steps[starts] = 0.0  # a new episode starts; nothing was walked yet
+    steps = step_values(bank.dist, row, node, T)  # 0 at each first step: nothing walked yet
 
     ne = M.navigation_error(goal_d, T)
     tl = M.trajectory_length(steps, T)
@@ -329,9 +434,7 @@ def _score(
     osr = M.oracle_success(goal_d, cfg.threshold, inclusive=cfg.success_inclusive, lengths=T)
 
     ref_row = np.repeat(base, ref_len) + ref * np.repeat(n_nodes, ref_len)
-    ref_steps = np.zeros(len(ref))
-    ref_steps[1:] = bank.dist[ref_row[:-1] + ref[1:]]
-    ref_steps[ref_starts] = 0.0
+    ref_steps = step_values(bank.dist, ref_row, ref, ref_len)
     ref_pl = M.trajectory_length(ref_steps, ref_len)
     shortest = bank.dist[base + start * n_nodes + goal] if cfg.spl_length == "shortest" else ref_pl
     spl = M.spl(sr, shortest, tl)
@@ -377,7 +480,8 @@ def evaluate_r2r_files(
     results = load_r2r_results(results_path)
     scans = sorted({e.scan for e in episodes})
     graphs = load_connectivity_dir(connectivity_dir, scans=scans) if scans else {}
-    return evaluate_r2r(episodes, results, graphs, config, episodes_source=str(episodes_path))
+    return evaluate_r2r(episodes, results, graphs, config, episodes_source=str(episodes_path),
+                        results_source=str(results_path))
 
 
 # --- reporting and command line ---------------------------------------------------------------

@@ -57,7 +57,7 @@ class ReportOptions:
         frames: egocentric frames per episode; ``frames.max_frames == 0`` leaves them out.
         page_size: rows per page of the episode browser.
         data: dataset directory, overriding the runs' ``meta.data``.
-        seed: seeds the bootstrap intervals that the report computes itself.
+        seed: seeds the bootstrap intervals that the report computes itself (rates get Wilson intervals, no seed).
     """
 
     details: int | None = 100
@@ -151,7 +151,8 @@ class Report:
         """Per run: metric -> mean, lo, hi, n on the report's episodes.
 
         A run whose ``metrics.json`` covers exactly these episodes keeps its own numbers;
-        otherwise they are recomputed (95% bootstrap) on the shared episodes.
+        otherwise they are recomputed on the shared episodes (95%: Wilson score intervals for 0/1
+        rates such as success, percentile bootstrap otherwise; ``method`` in each entry).
         """
         from lingonav.evaluation.runner import summarize_results
 
@@ -183,8 +184,12 @@ class Report:
         return out
 
     def paired_differences(self) -> dict[str, list[dict[str, float]]]:
-        """Run ``r`` minus the first run, per episode, for :data:`PAIRED_METRICS`: mean and 95% bootstrap CI."""
-        from lingonav.evaluation.metrics import summarize
+        """Run ``r`` minus the first run, per episode, for :data:`PAIRED_METRICS`: mean and 95% bootstrap CI.
+
+        :func:`lingonav.evaluation.metrics.paired_difference`: percentile bootstrap over the
+        shared episodes, never a Wilson interval (a difference is not a rate).
+        """
+        from lingonav.evaluation.metrics import paired_difference
 
         out: dict[str, list[dict[str, float]]] = {}
         if len(self.runs) < 2 or self.n_episodes == 0:
@@ -196,10 +201,10 @@ class Report:
             a = np.array([float(rec["metrics"][m]) for rec in base])
             rows = []
             for r in range(1, len(self.runs)):
-                d = np.array([float(rec["metrics"][m]) for rec in self.alignment.records[r]]) - a
-                if not np.all(np.isfinite(d)):
+                b = np.array([float(rec["metrics"][m]) for rec in self.alignment.records[r]])
+                if not np.all(np.isfinite(b - a)):
                     break
-                rows.append(summarize(d, seed=self.options.seed).to_dict())
+                rows.append(paired_difference(b, a, seed=self.options.seed).to_dict())
             else:
                 out[m] = rows
         return out
@@ -314,7 +319,7 @@ class Report:
         i = self._scene_index[scene_id]
         p = self.assets / "scenes" / f"{i}.js"
         if not p.exists():
-            payload = scene_outline(self.dataset.scene(scene_id), with_graph=self.task in ("vln", "objectnav")) | {"si": i}
+            payload = scene_outline(self.dataset.scene(scene_id), with_graph=_is_graph_task(self.task)) | {"si": i}
             _atomic_write(p, self._script("onScene", payload))
         return p
 
@@ -449,3 +454,10 @@ def build_report(
     rep = Report(run_dirs, options)
     rep.write(out_html)
     return rep
+
+
+def _is_graph_task(task: str) -> bool:
+    from lingonav.tasks.registry import tasks
+
+    spec = tasks().get(task)
+    return spec is not None and spec.kind == "graph"

@@ -111,10 +111,9 @@ def _sample(n: int, k: int) -> list[int]:
 def _grid_pitches(actions: Sequence[int], n_poses: int, task: str) -> np.ndarray:
     """Camera pitch at each logged pose, replayed from LOOK_UP / LOOK_DOWN (poses log no pitch)."""
     from lingonav.sim.grid_sim import GridAction
-    from lingonav.tasks.pointnav import PointNavConfig
-    from lingonav.tasks.roomnav import RoomNavConfig
+    from lingonav.tasks.registry import get_task
 
-    cfg = (PointNavConfig() if task == "pointnav" else RoomNavConfig()).sim_config(0)
+    cfg = get_task(task).config_type().sim_config(0)
     step, top = math.radians(cfg.pitch_step_deg), math.radians(cfg.max_pitch_deg)
     out = np.zeros(n_poses)
     p = 0.0

@@ -23,7 +23,7 @@ def play(
 
     from lingonav.agents.baselines import ExpertAgent
     from lingonav.sim.render import RenderConfig, Renderer
-    from lingonav.tasks.batch import GridTaskBatch
+    from lingonav.tasks.pointnav import PointNavBatch
     from lingonav.tasks.pointnav import PointNavConfig, sample_pointnav_episodes
     from lingonav.world.io import load_scene
     from lingonav.world.topdown import plot_topdown
@@ -31,7 +31,7 @@ def play(
     scene = load_scene(scene_path)
     cfg = PointNavConfig(turn_angle_deg=10.0, min_geodesic=4.0)
     episode = sample_pointnav_episodes(scene, 1, seed=seed, config=cfg)[0]
-    batch = GridTaskBatch("pointnav", {scene.id: scene}, 1, config=cfg)
+    batch = PointNavBatch({scene.id: scene}, 1, config=cfg)
     batch.load(0, episode)
     agent = ExpertAgent()
     poses = [batch.pose(0)]

@@ -8,6 +8,10 @@ thin layers over it, so both see exactly the same task logic.
 Life of a slot: :meth:`load` an episode, then :meth:`step` all slots together until
 ``done[slot]``, then :meth:`result` gives its trajectory and per-episode metrics, then load
 the next episode.
+
+The classes here hold the mechanics only (Minigrid-style); each task's module subclasses one
+of them and overrides a few hooks (its goal, success rule, goal observation, extra metrics),
+and registers the subclass in :mod:`lingonav.tasks.registry`. No task name is tested here.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -23,27 +27,13 @@ from lingonav.evaluation import metrics as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
 from lingonav.sim.graph_sim import GraphSim, candidate_rows_kernel
 from lingonav.sim.grid_sim import GridAction, GridSim
-from lingonav.tasks.episode import (
-    Episode,
-    ObjectNavEpisode,
-    PointNavEpisode,
-    RoomNavEpisode,
-    VLNEpisode,
-)
-from lingonav.tasks.pointnav import PointNavConfig, goal_field, pointgoal_polar
-from lingonav.tasks.roomnav import RoomNavConfig, in_target_room, room_type_field
+from lingonav.tasks.episode import Episode, VLNEpisode
 from lingonav.tasks.step_kernels import (
     graph_task_step_kernel,
     grid_task_record_kernel,
 )
-from lingonav.tasks.vln import GraphTaskConfig
-from lingonav.world.geodesic import DistanceField, distance_field
+from lingonav.world.geodesic import DistanceField
 from lingonav.world.scene import Scene
-from lingonav.world.vocab import ROOM_TYPE_INDEX
-
-GRID_TASKS = ("pointnav", "roomnav")
-GRAPH_TASKS = ("vln", "objectnav")
-TASKS = GRID_TASKS + GRAPH_TASKS
 
 
 @dataclass
@@ -59,6 +49,11 @@ class VisualConfig:
 
 class _SlotBatch:
     """What both batch types share: episode slots, their scenes, counters and scene groups."""
+
+    #: The task's name (``Episode.task`` of the episodes it runs); set by each task's subclass.
+    task: ClassVar[str] = ""
+    #: The task's config dataclass, instantiated when no config is given.
+    config_type: ClassVar[type] = object
 
     def _init_slots(self, scenes: Mapping[str, Scene], num_slots: int) -> None:
         self.scenes = dict(scenes)
@@ -93,35 +88,37 @@ class _SlotBatch:
 
 
 class GridTaskBatch(_SlotBatch):
-    """PointNav or RoomNav episodes on GridSim, ``num_slots`` at a time.
+    """Episodes of a grid task on GridSim, ``num_slots`` at a time (the mechanics).
 
     Per-slot state lives in arrays (positions in the simulators, trajectories in
     preallocated ``(B, max_steps + 1)`` logs), so a step costs a few vectorised operations
     per scene plus one distance-field lookup per slot.
 
+    A task subclasses it and overrides the hooks :meth:`goal_field`, :meth:`expert_field`,
+    :meth:`on_load`, :meth:`success_rule`, :meth:`goal_observation` and :meth:`extra_metrics`.
+    Its config needs ``agent_radius``, ``forward_step``, ``turn_angle_deg``, ``max_steps``,
+    ``rewards`` and ``sim_config(seed)`` (``success_distance`` where STOP succeeds by distance).
+
     Args:
-        task: ``"pointnav"`` or ``"roomnav"``.
         scenes: every scene an episode may name, by id.
         num_slots: batch width.
-        config: the task's config (defaults per task).
+        config: the task's config (default: ``config_type()``).
         visual: images to render into the observations.
         seed: seeds the simulators' actuation noise.
     """
 
     def __init__(
         self,
-        task: str,
         scenes: Mapping[str, Scene],
         num_slots: int,
-        config: PointNavConfig | RoomNavConfig | None = None,
+        config: Any = None,
         visual: VisualConfig | None = None,
         seed: int = 0,
     ) -> None:
-        if task not in GRID_TASKS:
-            raise ValueError(f"GridTaskBatch runs {GRID_TASKS}, not {task!r}")
-        self.task = task
+        if not self.task:
+            raise TypeError("GridTaskBatch is the shared mechanics; use a task's batch (lingonav.tasks.registry.make_batch)")
         self._init_slots(scenes, num_slots)
-        self.config = config or (PointNavConfig() if task == "pointnav" else RoomNavConfig())
+        self.config = config if config is not None else self.config_type()
         self.visual = visual or VisualConfig()
         self.seed = seed
         success_distance = getattr(self.config, "success_distance", 0.0)
@@ -140,8 +137,8 @@ class GridTaskBatch(_SlotBatch):
         self.distance = np.full(b, np.inf)
         self.collisions = np.zeros(b, dtype=np.int64)
         self.rewards = np.zeros(b)
-        self.goals = np.zeros((b, 2))  # PointNav goal positions
-        self.target_types = np.zeros(b, dtype=np.int64)  # RoomNav target room-type index
+        self.goals = np.zeros((b, 2))  # goal positions, for tasks with a goal point
+        self.target_types = np.zeros(b, dtype=np.int64)  # target room-type index, for tasks with a target room
         self._traj = np.zeros((b, t, 3))  # x, y, heading after each step (index 0 = start)
         self._dist_log = np.zeros((b, t))
         self._action_log = np.zeros((b, t - 1), dtype=np.int64)
@@ -186,19 +183,14 @@ class GridTaskBatch(_SlotBatch):
         if scene is None:
             raise KeyError(f"episode {episode.episode_id!r} names unknown scene {episode.scene_id!r}")
         sim = self.sim(episode.scene_id)
-        assert isinstance(episode, (PointNavEpisode, RoomNavEpisode))
         sim.reset(
-            np.asarray([episode.start_position], dtype=float),
-            np.asarray([episode.start_heading]),
+            np.asarray([episode.start_position], dtype=float),  # type: ignore[attr-defined]
+            np.asarray([episode.start_heading]),  # type: ignore[attr-defined]
             np.zeros(1),
             agents=np.array([slot]),
         )
-        if isinstance(episode, PointNavEpisode):
-            self.fields[slot] = goal_field(scene, episode, self.config)  # type: ignore[arg-type]
-            self.goals[slot] = episode.goal_position
-        else:
-            self.fields[slot] = room_type_field(scene, episode.target_room_type, self.config.agent_radius)
-            self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]
+        self.fields[slot] = self.goal_field(scene, episode)
+        self.on_load(slot, episode)
         self.plan_fields[slot] = None  # computed on first use by expert_actions
         self._assign(slot, episode)
         self.collisions[slot] = 0
@@ -242,7 +234,7 @@ class GridTaskBatch(_SlotBatch):
                 xy, heading, collided = sim.positions[live], sim.headings[live], res.collided[live]
             scene = self.scenes[sid]
             d_new = self._field_values(scene, live, xy)
-            ok = self._success_rule(scene, live, xy, d_new)
+            ok = self.success_rule(scene, live, xy, d_new)
             grid_task_record_kernel(
                 live, a, stop, xy, heading, d_new, collided, ok, self.config.max_steps,
                 rc.progress_scale, rc.slack, rc.collision, rc.success_bonus,
@@ -251,22 +243,40 @@ class GridTaskBatch(_SlotBatch):
             )  # fmt: skip
         return rewards, ended, success
 
-    def _success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
-        if self.task == "pointnav":
-            return distance < self.config.success_distance  # type: ignore[union-attr]
-        return np.array(
-            [bool(in_target_room(scene, self.episodes[b], p)[0]) for b, p in zip(slots, xy)], dtype=bool  # type: ignore[arg-type]
-        )
+    # --- the task's hooks -----------------------------------------------------------
+    def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
+        """Geodesic distance field to the episode's goal (rewards, success, metrics)."""
+        raise NotImplementedError
+
+    def expert_field(self, scene: Scene, episode: Episode, radius: float) -> DistanceField:
+        """The expert's steering field to the goal for an agent of ``radius`` (extra clearance)."""
+        raise NotImplementedError
+
+    def on_load(self, slot: int, episode: Episode) -> None:
+        """Per-slot goal state of a freshly loaded episode (e.g. ``self.goals[slot]``)."""
+
+    def success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """Whether STOP at ``xy`` succeeds, per slot of ``slots`` (``distance``: to the goal)."""
+        return distance < self.config.success_distance
+
+    def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        """The goal part of the observations of every slot."""
+        return {}
+
+    @classmethod
+    def goal_observation_space(cls) -> dict[str, Any]:
+        """Gymnasium spaces of :meth:`goal_observation`'s keys (one slot)."""
+        return {}
+
+    def extra_metrics(self, episode: Episode, poses: np.ndarray, step_lengths: np.ndarray) -> dict[str, float]:
+        """Task-specific per-episode metrics beyond success, SPL, distance and steps."""
+        return {}
 
     # --- observations ----------------------------------------------------------------
     def observe(self) -> dict[str, np.ndarray]:
         """Observations of every slot (zeros for empty slots)."""
         pos, hd, pt = self.poses()
-        obs: dict[str, np.ndarray] = {}
-        if self.task == "pointnav":
-            obs["pointgoal"] = pointgoal_polar(pos, hd, self.goals).astype(np.float32)
-        else:
-            obs["target_room"] = self.target_types.copy()
+        obs = self.goal_observation(pos, hd)
         if self.visual.sensors:
             obs.update(self._render(pos, hd, pt))
         return obs
@@ -317,14 +327,7 @@ class GridTaskBatch(_SlotBatch):
             ep = self.episodes[slot]
             scene = self.scenes[ep.scene_id]  # type: ignore[union-attr]
             radius = self.config.agent_radius + self.EXPERT_CLEARANCE
-            if isinstance(ep, PointNavEpisode):
-                key = ("expert_goal", tuple(round(v, 4) for v in ep.goal_position), radius)
-                cache = scene.cache.setdefault("pointnav_fields", {})
-                if key not in cache:
-                    cache[key] = distance_field(scene, ep.goal_position, radius)
-                self.plan_fields[slot] = cache[key]
-            else:
-                self.plan_fields[slot] = room_type_field(scene, ep.target_room_type, radius)  # type: ignore[union-attr]
+            self.plan_fields[slot] = self.expert_field(scene, ep, radius)  # type: ignore[arg-type]
         return self.plan_fields[slot]  # type: ignore[return-value]
 
     def expert_actions(self) -> np.ndarray:
@@ -360,12 +363,7 @@ class GridTaskBatch(_SlotBatch):
             "collisions": int(self.collisions[slot]),
             "return": float(self.rewards[slot]),
         }
-        if isinstance(ep, RoomNavEpisode):
-            inside = in_target_room(self.scenes[ep.scene_id], ep, poses[:, :2])
-            step_lengths = np.concatenate([[0.0], seg])
-            # "Inside the target room" as a 0/1 distance under a 0.5 threshold.
-            metrics["non_stop_spl"] = float(M.nonstop_spl(np.where(inside, 0.0, 1.0), step_lengths, shortest, 0.5))
-            metrics["non_stop_success"] = float(inside.any())
+        metrics.update(self.extra_metrics(ep, poses, seg))
         return {
             "episode_id": ep.episode_id,
             "scene_id": ep.scene_id,
@@ -378,7 +376,11 @@ class GridTaskBatch(_SlotBatch):
 
 
 class GraphTaskBatch(_SlotBatch):
-    """VLN or ObjectNav episodes on GraphSim, ``num_slots`` at a time.
+    """Episodes of a graph task on GraphSim, ``num_slots`` at a time (the mechanics).
+
+    A task subclasses it and overrides :meth:`goal_targets`, :meth:`extra_metrics` and, for
+    answers other than STOP, :meth:`score_endings`; ``allow_not_found`` turns on GraphSim's
+    NOT_FOUND action. The config needs ``success_distance``, ``max_steps`` and ``success_bonus``.
 
     Actions follow GraphSim's candidate mode: ``k >= 0`` moves to candidate ``k``,
     ``GraphSim.STOP`` (-1) stops, and :attr:`NOOP` stays put for a step (what the Gymnasium
@@ -389,19 +391,23 @@ class GraphTaskBatch(_SlotBatch):
     """
 
     NOOP = -3
+    #: Whether the task has GraphSim's NOT_FOUND answer.
+    allow_not_found: ClassVar[bool] = False
 
     def __init__(
         self,
-        task: str,
         scenes: Mapping[str, Scene],
         num_slots: int,
-        config: GraphTaskConfig | None = None,
+        config: Any = None,
+        visual: VisualConfig | None = None,
+        seed: int = 0,
     ) -> None:
-        if task not in GRAPH_TASKS:
-            raise ValueError(f"GraphTaskBatch runs {GRAPH_TASKS}, not {task!r}")
-        self.task = task
+        if not self.task:
+            raise TypeError("GraphTaskBatch is the shared mechanics; use a task's batch (lingonav.tasks.registry.make_batch)")
         self._init_slots(scenes, num_slots)
-        self.config = config or GraphTaskConfig()
+        self.config = config if config is not None else self.config_type()
+        self.visual = visual or VisualConfig()
+        self.seed = seed
         self._sims: dict[str, GraphSim] = {}
         b, t = self.num_slots, self.config.max_steps + 1
         n_max = max((len(s.navgraph) for s in self.scenes.values() if s.navgraph is not None), default=1)
@@ -420,7 +426,7 @@ class GraphTaskBatch(_SlotBatch):
             g = self.scenes[scene_id].navgraph
             if g is None:
                 raise ValueError(f"scene {scene_id!r} has no navigation graph")
-            sim = GraphSim(g, self.num_slots)
+            sim = GraphSim(g, self.num_slots, allow_not_found=self.allow_not_found)
             # Park every slot on node 0, finished; a slot acts here only after load().
             sim.reset(np.zeros(self.num_slots, dtype=np.int64), np.zeros(self.num_slots))
             sim.done[:] = True
@@ -437,7 +443,7 @@ class GraphTaskBatch(_SlotBatch):
         key = (episode.scene_id, episode.episode_id)
         rows = self._rows_cache.get(key)
         if rows is None:
-            goals, stop_nodes = self._goal_targets(episode)
+            goals, stop_nodes = self.goal_targets(episode)
             d = g.distances[:, [g.index(n) for n in goals]].min(axis=1)
             if stop_nodes is None:
                 is_goal = d < self.config.success_distance
@@ -448,14 +454,26 @@ class GraphTaskBatch(_SlotBatch):
             self._rows_cache[key] = rows
         return rows
 
-    def _goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
+    # --- the task's hooks -----------------------------------------------------------
+    def goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
         """The viewpoints the reward measures progress to, and those where STOP succeeds
         (``None``: within ``success_distance`` of the first, as VLN scores it)."""
-        if isinstance(episode, ObjectNavEpisode):
-            return list(episode.goal_nodes), list(episode.goal_nodes)
         return [episode.goal_node], None
 
+    def success_bonus(self) -> float:
+        """Reward added on the step that STOPs at a goal (``config.success_bonus``); a task that
+        scores its answers itself in :meth:`score_endings` returns 0 here."""
+        return float(self.config.success_bonus)
+
+    def score_endings(self, ended: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
+        """Adjust ``self.success`` and ``rewards`` of the slots that ended this step (in place)."""
+
+    def extra_metrics(self, episode: VLNEpisode, path: np.ndarray) -> dict[str, float]:
+        """Task-specific per-episode metrics of a finished walk (node indices ``path``)."""
+        return {}
+
     def load(self, slot: int, episode: Episode) -> None:
+        """Start ``episode`` in ``slot``."""
         if episode.task != self.task:
             raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not {self.task}")
         assert isinstance(episode, VLNEpisode)
@@ -546,10 +564,13 @@ class GraphTaskBatch(_SlotBatch):
                 t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, sim.allow_not_found,
                 idx, m, a, gym_actions, sim.nodes, sim.headings, sim.path_length, sim.steps, sim.done, sim.outcome,
                 self.steps, self.done, self.success, self._goal_dist, self._is_goal, self._path, self._path_len,
-                self._action_log, self.config.max_steps, rewards, ended, success,
+                self._action_log, self.config.max_steps, self.success_bonus(), rewards, ended, success,
             )  # fmt: skip
             if bad >= 0:
                 self._raise_bad_action(sim, bad, int(a[bad]), gym_actions)
+        if ended.any():
+            self.score_endings(ended, a, rewards)
+            success = self.success & ended
         return rewards, ended, success
 
     def _raise_bad_action(self, sim: GraphSim, slot: int, action: int, gym_actions: bool) -> None:
@@ -606,8 +627,7 @@ class GraphTaskBatch(_SlotBatch):
             "steps": int(self.steps[slot]),
             "oracle_success": float(self._is_goal[slot, idx].any()),
         }
-        if not isinstance(ep, ObjectNavEpisode):
-            metrics["ndtw"] = M.ndtw_on_graph(idx, [g.index(n) for n in ep.path], g.distances)
+        metrics.update(self.extra_metrics(ep, idx))
         return {
             "episode_id": ep.episode_id,
             "scene_id": ep.scene_id,
@@ -626,9 +646,7 @@ def make_batch(
     task: str, scenes: Mapping[str, Scene], num_slots: int, *, visual: VisualConfig | None = None, seed: int = 0,
     config: Any = None,
 ) -> GridTaskBatch | GraphTaskBatch:
-    """The right batch type for ``task``."""
-    if task in GRID_TASKS:
-        return GridTaskBatch(task, scenes, num_slots, config=config, visual=visual, seed=seed)
-    if task in GRAPH_TASKS:
-        return GraphTaskBatch(task, scenes, num_slots, config=config)
-    raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    """The batch of ``task`` (its registered subclass; see :mod:`lingonav.tasks.registry`)."""
+    from lingonav.tasks.registry import make_batch as _make
+
+    return _make(task, scenes, num_slots, config=config, visual=visual, seed=seed)

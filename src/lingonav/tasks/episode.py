@@ -102,15 +102,18 @@ class ObjectNavEpisode(VLNEpisode):
     task: ClassVar[str] = "objectnav"
 
 
-EPISODE_TYPES: dict[str, type[Episode]] = {
-    cls.task: cls for cls in (PointNavEpisode, RoomNavEpisode, VLNEpisode, ObjectNavEpisode)
-}
+#: Episode class by task name; filled by :func:`lingonav.tasks.registry.register_task` as each
+#: task module registers (``episode_from_dict`` loads them all first).
+EPISODE_TYPES: dict[str, type[Episode]] = {}
 
 
 def episode_from_dict(d: Any, *, path: str | None = None, record: int | None = None) -> Episode:
     """Rebuild an episode from its JSON form; :class:`FormatError` names the record and field."""
     if not isinstance(d, dict):
         raise FormatError("expected a JSON object", path=path, record=record)
+    from lingonav.tasks.registry import load_all
+
+    load_all()  # every registered task's episodes parse, whatever the caller imported
     task = d.get("task")
     if task not in EPISODE_TYPES:
         raise FormatError(

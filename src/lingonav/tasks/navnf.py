@@ -58,8 +58,9 @@ from lingonav.language.verifier import (
 )
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.batch import GraphTaskBatch
-from lingonav.tasks.episode import EPISODE_TYPES, Episode, ObjectNavEpisode, VLNEpisode
-from lingonav.tasks.vln import GraphTaskConfig, sample_objectnav_episodes
+from lingonav.tasks.episode import Episode, ObjectNavEpisode, VLNEpisode
+from lingonav.tasks.registry import TaskSpec, register_task
+from lingonav.tasks.vln import GraphTaskConfig, graph_route, sample_objectnav_episodes
 from lingonav.world.scene import Scene
 from lingonav.world.visibility import object_visibility
 
@@ -87,9 +88,6 @@ class NavNFEpisode(ObjectNavEpisode):
     landmark_object: int = -1
     rewrite_attempts: int = 0
     task: ClassVar[str] = "navnf"
-
-
-EPISODE_TYPES.setdefault(NavNFEpisode.task, NavNFEpisode)
 
 
 @dataclass
@@ -405,24 +403,17 @@ class NavNFTaskBatch(GraphTaskBatch):
     target room (infeasible), plus 2.5 for a correct answer.
     """
 
-    def __init__(self, scenes: Mapping[str, Scene], num_slots: int, config: GraphTaskConfig | None = None) -> None:
-        super().__init__("objectnav", scenes, num_slots, config=config or NavNFConfig().graph)
-        self.task = "navnf"
+    task = "navnf"
+    config_type = GraphTaskConfig
+    allow_not_found = True
+
+    def __init__(
+        self, scenes: Mapping[str, Scene], num_slots: int, config: GraphTaskConfig | None = None,
+        visual: Any = None, seed: int = 0,
+    ) -> None:
+        super().__init__(scenes, num_slots, config=config or NavNFConfig().graph, visual=visual, seed=seed)
         self.answers: list[str] = ["none"] * self.num_slots
         self._ptr = np.zeros(self.num_slots, dtype=np.int64)  # expert: index of the last reference node reached
-
-    def sim(self, scene_id: str) -> GraphSim:
-        if scene_id not in self._sims:
-            if scene_id not in self.scenes:
-                raise KeyError(f"unknown scene {scene_id!r}")
-            g = self.scenes[scene_id].navgraph
-            if g is None:
-                raise ValueError(f"scene {scene_id!r} has no navigation graph")
-            sim = GraphSim(g, self.num_slots, allow_not_found=True)
-            sim.reset(np.zeros(self.num_slots, dtype=np.int64), np.zeros(self.num_slots))
-            sim.done[:] = True
-            self._sims[scene_id] = sim
-        return self._sims[scene_id]
 
     def load(self, slot: int, episode: Episode) -> None:
         if not isinstance(episode, NavNFEpisode):
@@ -431,7 +422,7 @@ class NavNFTaskBatch(GraphTaskBatch):
         self.answers[slot] = "none"
         self._ptr[slot] = 0
 
-    def _goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
+    def goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
         # Feasible: STOP at a goal viewpoint; infeasible: progress toward the target room, and
         # no STOP succeeds (the answer is NOT_FOUND, scored in step()).
         assert isinstance(episode, NavNFEpisode)
@@ -439,15 +430,14 @@ class NavNFTaskBatch(GraphTaskBatch):
             return list(episode.goal_nodes), list(episode.goal_nodes)
         return list(episode.room_nodes), []
 
-    def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
-        rewards, ended, _ = super().step(a, mask)
+    def success_bonus(self) -> float:
+        return 0.0  # answers are scored in score_endings (NOT_FOUND can be the right one)
+
+    def score_endings(self, ended: np.ndarray, a: np.ndarray, rewards: np.ndarray) -> None:
         for b in np.flatnonzero(ended):
             ep = self.episodes[b]
             assert isinstance(ep, NavNFEpisode)
             g = self._sims[ep.scene_id].graph
-            # The parent scored NOT_FOUND like STOP: undo its bonus and score this task's rule.
-            rewards[b] -= 2.5 * float(self.success[b])
             here = int(self._path[b, self._path_len[b] - 1])
             if a[b] == GraphSim.NOT_FOUND:
                 self.answers[b] = "not_found"
@@ -459,8 +449,7 @@ class NavNFTaskBatch(GraphTaskBatch):
                 correct = False
             reached = bool((g.node_rooms[self._path[b, : self._path_len[b]]] == ep.target_room).any())
             self.success[b] = correct and reached
-            rewards[b] += 2.5 * float(self.success[b])
-        return rewards, ended, self.success & ended
+            rewards[b] += self.config.success_bonus * float(self.success[b])
 
     def expert_actions(self) -> np.ndarray:
         """Along the episode's reference ``path`` (reach, then the rest to the goal or the
@@ -506,7 +495,6 @@ class NavNFTaskBatch(GraphTaskBatch):
         ep = self.episodes[slot]
         assert isinstance(ep, NavNFEpisode)
         t = self.terms(slot)
-        rec["task"] = "navnf"
         rec["feasible"] = ep.feasible
         rec["answer"] = t.answer
         rec["terms"] = t.as_dict()
@@ -516,3 +504,22 @@ class NavNFTaskBatch(GraphTaskBatch):
             p_reach=t.p_reach, p_explore=t.p_explore,
         )  # fmt: skip
         return rec
+
+
+NAVNF = register_task(TaskSpec(
+    name="navnf",
+    episode_type=NavNFEpisode,
+    config_type=GraphTaskConfig,
+    make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: NavNFTaskBatch(
+        scenes, n, config=config, visual=visual, seed=seed),
+    sample=None,  # pairs come from generate_navnf (rewriter + verifier), not a per-scene sampler
+    kind="graph",
+    actions=("STOP", "NOT_FOUND", "MOVE_TO_CANDIDATE_k"),
+    success="Reach&Found: the walk entered the target room and the answer is right "
+            "(STOP at a goal viewpoint if the object exists, NOT_FOUND if not)",
+    sensors=("instruction", "candidate_heading", "candidate_distance", "candidate_mask"),
+    env_id="lingonav/NavNF-v0",
+    env_entry_point="lingonav.envs.navnf_env:NavNFEnv",
+    vector_entry_point="lingonav.envs.navnf_env:NavNFVectorEnv",
+    reference_route=graph_route,  # type: ignore[arg-type]
+))  # fmt: skip

@@ -1,9 +1,18 @@
 """PointNav on GridSim: reach a point given as GPS+compass.
 
 Observation of the goal: ``pointgoal`` = (rho, phi), the distance in metres and the angle in
-radians of the goal relative to the agent's current pose (Habitat's
-``PointGoalWithGPSCompassSensor`` in polar form; phi > 0 means the goal is to the right,
-following lingonav's clockwise heading convention).
+radians of the goal relative to the agent's current pose (what Habitat's
+``PointGoalWithGPSCompassSensor`` observes in polar form, 2-D). The sign of ``phi`` is a
+convention, :attr:`PointNavConfig.pointgoal_convention`:
+
+* ``"lingonav"`` (default): ``phi > 0`` means the goal is to the agent's **right** (clockwise,
+  like lingonav headings), ``phi = wrap(atan2(dx, dy) - heading)`` in ``[-pi, pi)``.
+* ``"habitat"``: ``phi > 0`` means the goal is to the agent's **left** (counter-clockwise), as
+  habitat-lab's ``PointGoalSensor._compute_pointgoal`` with ``goal_format="POLAR"``,
+  ``dimensionality=2``: with the goal in the agent frame (forward = -z, right = +x) it returns
+  ``(rho, -atan2(x, -z))`` = ``(rho, atan2(left, forward))``, in ``[-pi, pi]``. Only the sign
+  differs: ``phi_habitat = -phi_lingonav``, except for a goal exactly behind the agent, where
+  either is ``-pi`` or ``pi``.
 
 Actions: STOP, FORWARD 0.25 m, TURN_LEFT / TURN_RIGHT 30 degrees, LOOK_UP / LOOK_DOWN 30 degrees.
 
@@ -19,19 +28,33 @@ geodesic distance in ``[min_geodesic, max_geodesic]`` and geodesic / Euclidean r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from lingonav.sim.grid_sim import GridSimConfig
-from lingonav.tasks.episode import PointNavEpisode
+from lingonav.sim.sensors import VECTOR_CONVENTIONS, VectorConvention, check_convention, goal_polar
+from lingonav.tasks.batch import GridTaskBatch
+from lingonav.tasks.episode import Episode, PointNavEpisode
+from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.geodesic import DistanceField, distance_field, traversable_mask
 from lingonav.world.scene import Scene
 
 
+#: Sign conventions of the pointgoal bearing (see :func:`pointgoal_polar`).
+PointGoalConvention = VectorConvention
+POINTGOAL_CONVENTIONS: tuple[str, ...] = VECTOR_CONVENTIONS
+
+
 @dataclass
 class PointNavConfig:
-    """PointNav task parameters (Habitat PointNav defaults where they exist)."""
+    """PointNav task parameters (Habitat PointNav defaults where they exist).
+
+    ``pointgoal_convention`` is the sign of the observed bearing ``phi`` (see the module
+    docstring and :func:`pointgoal_polar`): ``"lingonav"`` (default, positive = goal to the
+    right) or ``"habitat"`` (positive = goal to the left, habitat-lab's ``PointGoalSensor``).
+    """
 
     agent_radius: float = 0.18
     success_distance: float = 0.36
@@ -45,6 +68,10 @@ class PointNavConfig:
     max_tries: int = 200
     start_clearance: float = 0.1
     rewards: RewardConfig = field(default_factory=RewardConfig)
+    pointgoal_convention: PointGoalConvention = "lingonav"
+
+    def __post_init__(self) -> None:
+        check_pointgoal_convention(self.pointgoal_convention)
 
     def sim_config(self, seed: int = 0) -> GridSimConfig:
         return GridSimConfig(
@@ -56,17 +83,29 @@ class PointNavConfig:
         )
 
 
-def pointgoal_polar(positions: np.ndarray, headings: np.ndarray, goals: np.ndarray) -> np.ndarray:
+def check_pointgoal_convention(convention: str) -> str:
+    """``convention`` if it is one of :data:`POINTGOAL_CONVENTIONS`, else an :class:`OptionError`."""
+    return check_convention(convention, "pointgoal_convention")
+
+
+def pointgoal_polar(
+    positions: np.ndarray, headings: np.ndarray, goals: np.ndarray, convention: PointGoalConvention = "lingonav"
+) -> np.ndarray:
     """``(B, 2)`` array of (rho, phi): goal distance and bearing relative to each agent.
 
-    phi = wrap(atan2(dx, dy) - heading) in (-pi, pi]; positive = goal to the right.
+    Positions are ``(x, y)`` with ``+y`` north and headings clockwise from ``+y`` (forward is
+    ``(sin h, cos h)``, right ``(cos h, -sin h)``); ``d = goal - position``, ``rho = |d|``.
+
+    * ``convention="lingonav"`` (default): ``phi = wrap(atan2(d_x, d_y) - h)`` in ``[-pi, pi)``;
+      positive = goal to the **right** (clockwise).
+    * ``convention="habitat"``: ``phi = atan2(left, forward)`` with ``forward = d . (sin h, cos h)``
+      and ``left = -d . (cos h, -sin h)``, in ``[-pi, pi]``; positive = goal to the **left**, as
+      habitat-lab's ``PointGoalSensor`` / ``PointGoalWithGPSCompassSensor`` (``POLAR``, 2-D:
+      ``cartesian_to_polar(-z, x)`` of the goal in the agent frame, angle negated).
+
+    ``phi = 0`` when the agent is on the goal (``rho = 0``) in both conventions.
     """
-    d = np.asarray(goals, dtype=float).reshape(-1, 2) - np.asarray(positions, dtype=float).reshape(-1, 2)
-    rho = np.hypot(d[:, 0], d[:, 1])
-    phi = np.arctan2(d[:, 0], d[:, 1]) - np.asarray(headings, dtype=float)
-    phi = (phi + np.pi) % (2 * np.pi) - np.pi
-    phi = np.where(rho > 0, phi, 0.0)
-    return np.stack([rho, phi], axis=1)
+    return goal_polar(positions, headings, goals, check_pointgoal_convention(convention))
 
 
 def start_heading(rng: np.random.Generator, turn_angle_deg: float) -> float:
@@ -142,3 +181,71 @@ def sample_pointnav_episodes(
             f"in [{cfg.min_geodesic}, {cfg.max_geodesic}] m and ratio > {cfg.min_geo_euclid_ratio}"
         )
     return episodes
+
+
+def grid_route(scene: Scene, field: DistanceField, start: Any) -> np.ndarray:
+    """The shortest route from ``start`` down ``field`` as an ``(N, 2)`` array of cell centres."""
+    from lingonav.world.geodesic import descent_path
+
+    r, c = scene.world_to_cell(*start)
+    cells = descent_path(field, (int(r), int(c)))
+    xs, ys = scene.cell_to_world(np.array([a for a, _ in cells]), np.array([b for _, b in cells]))
+    return np.stack([xs, ys], axis=1)
+
+
+#: Upper bound of the ``pointgoal`` distance observation, metres.
+MAX_POINTGOAL_DISTANCE = 100.0
+
+
+class PointNavBatch(GridTaskBatch):
+    """PointNav episodes on GridSim: STOP within ``success_distance`` (geodesic) of the goal.
+
+    Goal observation: ``pointgoal`` (rho, phi), see :func:`pointgoal_polar`.
+    """
+
+    task = "pointnav"
+    config_type = PointNavConfig
+
+    def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
+        assert isinstance(episode, PointNavEpisode)
+        return goal_field(scene, episode, self.config)
+
+    def expert_field(self, scene: Scene, episode: Episode, radius: float) -> DistanceField:
+        assert isinstance(episode, PointNavEpisode)
+        key = ("expert_goal", tuple(round(v, 4) for v in episode.goal_position), radius)
+        cache = scene.cache.setdefault("pointnav_fields", {})
+        if key not in cache:
+            cache[key] = distance_field(scene, episode.goal_position, radius)
+        return cache[key]
+
+    def on_load(self, slot: int, episode: Episode) -> None:
+        self.goals[slot] = episode.goal_position  # type: ignore[attr-defined]
+
+    def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        convention = self.config.pointgoal_convention  # type: ignore[union-attr]
+        return {"pointgoal": pointgoal_polar(pos, headings, self.goals, convention).astype(np.float32)}
+
+    @classmethod
+    def goal_observation_space(cls) -> dict[str, Any]:
+        from gymnasium import spaces
+
+        lo, hi = np.array([0.0, -np.pi], np.float32), np.array([MAX_POINTGOAL_DISTANCE, np.pi], np.float32)
+        return {"pointgoal": spaces.Box(lo, hi, (2,), np.float32)}
+
+
+POINTNAV = register_task(TaskSpec(
+    name="pointnav",
+    episode_type=PointNavEpisode,
+    config_type=PointNavConfig,
+    make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: PointNavBatch(
+        scenes, n, config=config, visual=visual, seed=seed),
+    sample=lambda scene, count, *, seed, split: list(sample_pointnav_episodes(scene, count, seed=seed, split=split)),
+    kind="grid",
+    actions=("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN"),
+    success="STOP within 0.36 m geodesic of the goal (two agent radii, strict <, as habitat-lab)",
+    sensors=("pointgoal", "rgb", "depth", "semantic"),
+    env_id="lingonav/PointNav-v0",
+    in_datasets=True,
+    reference_route=lambda scene, ep: (
+        grid_route(scene, goal_field(scene, ep, PointNavConfig()), ep.start_position), tuple(ep.goal_position)),
+))  # fmt: skip

@@ -17,15 +17,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from lingonav.evaluation.metrics import nonstop_spl
 from lingonav.sim.grid_sim import GridSimConfig
-from lingonav.tasks.episode import RoomNavEpisode
-from lingonav.tasks.pointnav import start_heading
+from lingonav.tasks.batch import GridTaskBatch
+from lingonav.tasks.episode import Episode, RoomNavEpisode
+from lingonav.tasks.pointnav import grid_route, start_heading
+from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.geodesic import DistanceField, descent_path, distance_field, traversable_mask
 from lingonav.world.scene import Scene
+from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
 
 #: Room types that make sensible targets (transit spaces such as hallways are excluded).
 DEFAULT_TARGET_TYPES: tuple[str, ...] = (
@@ -155,3 +160,66 @@ def in_target_room(scene: Scene, episode: RoomNavEpisode, positions: np.ndarray)
     rid = np.full(len(p), -1)
     rid[inside] = scene.room_ids[r[inside], c[inside]]
     return np.isin(rid, episode.target_rooms)
+
+
+class RoomNavBatch(GridTaskBatch):
+    """RoomNav episodes on GridSim: STOP inside any room of the target type.
+
+    Goal observation: ``target_room`` (index into :data:`lingonav.world.vocab.ROOM_TYPES`).
+    Extra metrics: ``non_stop_spl`` and ``non_stop_success`` (the walk entered a target room).
+    """
+
+    task = "roomnav"
+    config_type = RoomNavConfig
+
+    def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
+        assert isinstance(episode, RoomNavEpisode)
+        return room_type_field(scene, episode.target_room_type, self.config.agent_radius)
+
+    def expert_field(self, scene: Scene, episode: Episode, radius: float) -> DistanceField:
+        return room_type_field(scene, episode.target_room_type, radius)  # type: ignore[attr-defined]
+
+    def on_load(self, slot: int, episode: Episode) -> None:
+        self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]  # type: ignore[attr-defined]
+
+    def success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        return np.array(
+            [bool(in_target_room(scene, self.episodes[b], p)[0]) for b, p in zip(slots, xy)], dtype=bool  # type: ignore[arg-type]
+        )
+
+    def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        return {"target_room": self.target_types.copy()}
+
+    @classmethod
+    def goal_observation_space(cls) -> dict[str, Any]:
+        from gymnasium import spaces
+
+        return {"target_room": spaces.Discrete(len(ROOM_TYPES))}
+
+    def extra_metrics(self, episode: Episode, poses: np.ndarray, step_lengths: np.ndarray) -> dict[str, float]:
+        assert isinstance(episode, RoomNavEpisode)
+        inside = in_target_room(self.scenes[episode.scene_id], episode, poses[:, :2])
+        lengths = np.concatenate([[0.0], step_lengths])
+        # "Inside the target room" as a 0/1 distance under a 0.5 threshold.
+        nss = nonstop_spl(np.where(inside, 0.0, 1.0), lengths, float(episode.geodesic_distance), 0.5)
+        return {"non_stop_spl": float(nss), "non_stop_success": float(inside.any())}
+
+
+ROOMNAV = register_task(TaskSpec(
+    name="roomnav",
+    episode_type=RoomNavEpisode,
+    config_type=RoomNavConfig,
+    make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: RoomNavBatch(
+        scenes, n, config=config, visual=visual, seed=seed),
+    sample=lambda scene, count, *, seed, split: list(sample_roomnav_episodes(scene, count, seed=seed, split=split)),
+    kind="grid",
+    actions=("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT"),
+    success="STOP inside any room of the target type",
+    sensors=("target_room", "rgb", "depth", "semantic"),
+    env_id="lingonav/RoomNav-v0",
+    in_datasets=True,
+    finalize=lambda eps: assign_difficulty(eps),  # type: ignore[arg-type,return-value]
+    reference_route=lambda scene, ep: (
+        grid_route(scene, room_type_field(scene, ep.target_room_type, RoomNavConfig().agent_radius), ep.start_position),
+        None),
+))  # fmt: skip

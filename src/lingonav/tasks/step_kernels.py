@@ -23,8 +23,6 @@ from lingonav.sim.graph_sim import _candidate_column
 STOP = -1
 NOT_FOUND = -2
 NOOP = -3
-#: Reward bonus of a successful STOP.
-SUCCESS_BONUS = 2.5
 
 
 @numba.njit(cache=True, inline="always")
@@ -65,6 +63,7 @@ def graph_task_step_kernel(
     path_len: np.ndarray,
     action_log: np.ndarray,
     max_steps: int,
+    success_bonus: float,
     rewards: np.ndarray,
     ended: np.ndarray,
     success_now: np.ndarray,
@@ -111,7 +110,7 @@ def graph_task_step_kernel(
         d0 = goal_dist[i, before]
         d1 = goal_dist[i, after]
         progress = d0 - d1 if (np.isfinite(d0) and np.isfinite(d1)) else 0.0
-        rewards[i] = progress + (SUCCESS_BONUS if hit else 0.0)
+        rewards[i] = progress + (success_bonus if hit else 0.0)
         if stopped or steps[i] >= max_steps:
             done[i] = True
             success[i] = hit

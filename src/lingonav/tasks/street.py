@@ -47,7 +47,8 @@ from lingonav.language.route_instructions import PARTS, describe_route
 from lingonav.language.speaker import tokenize
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.sim.render import RenderConfig, Renderer
-from lingonav.tasks.episode import EPISODE_TYPES, VLNEpisode
+from lingonav.tasks.episode import VLNEpisode
+from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.world.city import CityRegion
 
 __all__ = [
@@ -94,10 +95,6 @@ class StreetEpisode(VLNEpisode):
         return " ".join(chosen[p] for p in PARTS if p in parts and chosen[p])
 
 
-# Episode files name their task; make "street" readable by lingonav.tasks.episode_from_dict.
-EPISODE_TYPES.setdefault(StreetEpisode.task, StreetEpisode)
-
-
 def sample_routes(
     region: CityRegion,
     n: int,
@@ -113,7 +110,6 @@ def sample_routes(
     ``(region, n, seed)``."""
     g = region.graph
     rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, zlib.crc32(region.id.encode())])
-    dist = g.distances
     xy = g.positions[:, :2]
     out: list[StreetEpisode] = []
     tries = 0
@@ -122,7 +118,8 @@ def sample_routes(
         if tries > 50 * n + 100:
             raise OptionError("min_length/max_length", f"region {region.id} has too few routes in [{min_length}, {max_length}] m")
         a = int(rng.integers(len(g)))
-        ok = (np.linalg.norm(xy - xy[a], axis=1) >= min_distance) & (dist[a] >= min_length) & (dist[a] <= max_length)
+        dist_a = g.distances_from(a)  # per source: no all-pairs table on a city-scale graph
+        ok = (np.linalg.norm(xy - xy[a], axis=1) >= min_distance) & (dist_a >= min_length) & (dist_a <= max_length)
         cand = np.flatnonzero(ok)
         if len(cand) == 0:
             continue
@@ -137,7 +134,7 @@ def sample_routes(
             StreetEpisode(
                 episode_id=f"{region.id}_{len(out):05d}", scene_id=region.id, split=region.split,
                 start_node=g.node_ids[a], start_heading=heading, path=[g.node_ids[k] for k in path],
-                instruction=ins.text, distance=float(dist[a, b]), city=region.city,
+                instruction=ins.text, distance=float(dist_a[b]), city=region.city,
                 orientation=ins.orientation, route_text=ins.route, goal_text=ins.goal,
             )
         )  # fmt: skip
@@ -431,3 +428,17 @@ def random_walk_policy(seed: int, stop_probability: float) -> tuple[Callable[[Se
 
     return start, step
 
+
+
+STREET = register_task(TaskSpec(
+    name="street",
+    episode_type=StreetEpisode,
+    config_type=ViewConfig,
+    make_batch=None,
+    sample=None,  # routes are sampled per city region (sample_routes), not per house
+    kind="graph",
+    world="city",
+    actions=("STOP", "MOVE_TO_CANDIDATE_k"),
+    success="STOP within 40 m of the goal node (Touchdown's rule)",
+    sensors=("instruction", "panorama_features", "candidate_heading"),
+))  # fmt: skip

@@ -15,11 +15,15 @@ room, and the shortest path to the nearest goal viewpoint. Both get a template i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from lingonav.evaluation.metrics import ndtw_on_graph
 from lingonav.language.speaker import TemplateSpeaker
+from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.episode import ObjectNavEpisode, VLNEpisode
+from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.world.scene import Scene
 from lingonav.world.visibility import object_visibility
 
@@ -28,8 +32,9 @@ from lingonav.world.visibility import object_visibility
 class GraphTaskConfig:
     """Parameters of the graph tasks."""
 
-    success_distance: float = 3.0
+    success_distance: float = 3.0  # metres along the graph; nDTW's threshold too
     max_steps: int = 30
+    success_bonus: float = 2.5  # reward on the step that stops successfully
     min_length: float = 5.0
     max_length: float = 20.0
     min_nodes: int = 4
@@ -118,3 +123,73 @@ def sample_objectnav_episodes(
     if len(out) < count:
         raise ValueError(f"scene {scene.id!r}: found only {len(out)} of {count} ObjectNav episodes")
     return out
+
+
+class VLNBatch(GraphTaskBatch):
+    """VLN episodes on GraphSim: STOP within ``success_distance`` of the path's last viewpoint.
+
+    Extra metric: ``ndtw`` against the reference path (its success radius is the task's).
+    """
+
+    task = "vln"
+    config_type = GraphTaskConfig
+
+    def extra_metrics(self, episode: VLNEpisode, path: np.ndarray) -> dict[str, float]:
+        g = self.scenes[episode.scene_id].navgraph
+        assert g is not None
+        ref = [g.index(n) for n in episode.path]
+        return {"ndtw": ndtw_on_graph(path, ref, g.distances, self.config.success_distance)}
+
+
+class ObjectNavBatch(GraphTaskBatch):
+    """ObjectNav episodes on GraphSim: STOP at a viewpoint that sees the object (``goal_nodes``)."""
+
+    task = "objectnav"
+    config_type = GraphTaskConfig
+
+    def goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
+        assert isinstance(episode, ObjectNavEpisode)
+        return list(episode.goal_nodes), list(episode.goal_nodes)
+
+
+def graph_route(scene: Scene, episode: VLNEpisode) -> tuple[np.ndarray, tuple[float, float]]:
+    """The reference path's viewpoints as ``(N, 2)`` points, and its last one as the goal."""
+    g = scene.navgraph
+    assert g is not None
+    pts = np.array([g.positions[g.index(n), :2] for n in episode.path])
+    return pts, (float(pts[-1, 0]), float(pts[-1, 1]))
+
+
+def _graph_batch(cls: type[GraphTaskBatch]) -> Any:
+    return lambda scenes, n, *, config=None, visual=None, seed=0: cls(scenes, n, config=config, visual=visual, seed=seed)
+
+
+VLN = register_task(TaskSpec(
+    name="vln",
+    episode_type=VLNEpisode,
+    config_type=GraphTaskConfig,
+    make_batch=_graph_batch(VLNBatch),
+    sample=lambda scene, count, *, seed, split: list(sample_vln_episodes(scene, count, seed=seed, split=split)),
+    kind="graph",
+    actions=("STOP", "MOVE_TO_CANDIDATE_k"),
+    success="final viewpoint within 3 m of the goal along the graph (strict <, as R2R's eval.py)",
+    sensors=("instruction", "candidate_heading", "candidate_distance", "candidate_mask"),
+    env_id="lingonav/VLN-v0",
+    in_datasets=True,
+    reference_route=graph_route,  # type: ignore[arg-type]
+))  # fmt: skip
+
+OBJECTNAV = register_task(TaskSpec(
+    name="objectnav",
+    episode_type=ObjectNavEpisode,
+    config_type=GraphTaskConfig,
+    make_batch=_graph_batch(ObjectNavBatch),
+    sample=lambda scene, count, *, seed, split: list(sample_objectnav_episodes(scene, count, seed=seed, split=split)),
+    kind="graph",
+    actions=("STOP", "MOVE_TO_CANDIDATE_k"),
+    success="final viewpoint sees the target object within 3 m (REVERIE's rule)",
+    sensors=("instruction", "candidate_heading", "candidate_distance", "candidate_mask"),
+    env_id="lingonav/ObjectNav-v0",
+    in_datasets=True,
+    reference_route=graph_route,  # type: ignore[arg-type]
+))  # fmt: skip

@@ -32,9 +32,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from lingonav.errors import FormatError
-from lingonav.tasks.batch import GridTaskBatch, VisualConfig
+from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
-from lingonav.tasks.pointnav import PointNavConfig
+from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
 from lingonav.world.scene import Scene
 
 #: Observation keys a PointNav trajectory may hold.
@@ -124,7 +124,7 @@ def rollout_trajectories(
     n = min(config.num_slots, len(episodes))
     if n == 0:
         return
-    batch = GridTaskBatch("pointnav", scenes, n, config=task_config, visual=config.visual(), seed=config.seed)
+    batch = PointNavBatch(scenes, n, config=task_config, visual=config.visual(), seed=config.seed)
     queue = list(reversed(list(episodes)))
     bufs: list[dict[str, list[Any]]] = [{} for _ in range(n)]
 

@@ -49,9 +49,9 @@ from torch import nn
 
 from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
 from lingonav.training.distributed import DistContext, average_gradients
-from lingonav.tasks.batch import GridTaskBatch, VisualConfig
+from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
-from lingonav.tasks.pointnav import PointNavConfig
+from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.scene import Scene
 
@@ -140,7 +140,7 @@ def train_ppo(
         raise ValueError(f"num_envs ({n}) must be divisible by minibatches ({cfg.minibatches})")
     inputs = cfg.policy.inputs
     visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
-    batch = GridTaskBatch("pointnav", scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
+    batch = PointNavBatch(scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
     model = RecurrentActorCritic(cfg.policy)
     torch.manual_seed(cfg.seed + 1000 * ctx.rank)  # ranks sample their own actions
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)

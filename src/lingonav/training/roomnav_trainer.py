@@ -72,6 +72,7 @@ from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, Panorama
 from lingonav.errors import OptionError
 from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import GridTaskBatch
+from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.tasks.roomnav import DEFAULT_TARGET_TYPES, RoomNavConfig
@@ -239,7 +240,7 @@ def rollout(
     n = min(num_slots, len(episodes))
     if n == 0:
         return []
-    batch = GridTaskBatch("roomnav", scenes, n, config=task_config)
+    batch = RoomNavBatch(scenes, n, config=task_config)
     queue = list(reversed(list(episodes)))
     bufs: list[dict[str, Any]] = [{} for _ in range(n)]
     done_records: dict[str, EpisodeRecord] = {}
@@ -667,7 +668,7 @@ def train_ppo(
     params = freeze_for_ppo(model)
     opt = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
     n, t_len = cfg.num_envs, cfg.rollout_steps
-    batch = GridTaskBatch("roomnav", scenes, n, config=ppo_task_config(task_config, cfg.success_bonus), seed=cfg.seed)
+    batch = RoomNavBatch(scenes, n, config=ppo_task_config(task_config, cfg.success_bonus), seed=cfg.seed)
     for s in range(n):
         batch.load(s, episodes[int(rng.integers(len(episodes)))])
     state = model.initial_state(n)

@@ -20,10 +20,13 @@ within 3 m of that viewpoint::
 
 ``visible_pos`` are indices (0-35) of the discretised views (see
 :mod:`lingonav.datasets.formats.views`) that contain the object and ``bbox2d`` its box in each
-of them, in pixels of the 640 x 480 view. Results files are R2R results plus ``predObjId``.
+of them, in pixels of the 640 x 480 view. Results files are R2R results plus ``predObjId``,
+with the official ``instr_id`` ``"<path_id>_<objId>_<k>"`` (the short ``"<path_id>_<k>"`` is
+read where the path has one target object; see :func:`resolve_reverie_instr_ids`).
 
 REVERIE's success rule: the final viewpoint is one whose box file lists the target object
-(it is visible within 3 m). See :func:`evaluate_reverie` for SR, OSR, SPL, RGS and RGSPL.
+(it is visible within 3 m). See :func:`evaluate_reverie` for SR, OSR, SPL, RGS and RGSPL, and
+:mod:`lingonav.evaluation.reverie_eval` (``lingonav eval reverie``) for the full evaluation.
 """
 
 from __future__ import annotations
@@ -73,7 +76,14 @@ class ReverieEpisode:
 
     @property
     def instr_ids(self) -> list[str]:
-        """``"<id>_<k>"`` for every instruction, as the official evaluation indexes them."""
+        """``"<id>_<k>"`` for every instruction, as the official evaluation indexes them.
+
+        A one-instruction record that carries its own ``instr_id`` (the per-instruction
+        files of the HAMT / DUET codebases) keeps it.
+        """
+        own = self.extra.get("instr_id")
+        if len(self.instructions) == 1 and isinstance(own, str):
+            return [own]
         return [f"{self.id}_{k}" for k in range(len(self.instructions))]
 
     def to_dict(self) -> dict[str, Any]:
@@ -210,20 +220,128 @@ def write_reverie_episodes(episodes: Iterable[ReverieEpisode], path: str | PathL
     _write_json(Path(path), [e.to_dict() for e in episodes])
 
 
+def parse_reverie_instr_id(instr_id: str) -> tuple[int, int | None, int]:
+    """Split a REVERIE ``instr_id`` into ``(path_id, objId, k)``.
+
+    The official form is ``"<path_id>_<objId>_<k>"`` (``eval_release.py`` builds it as
+    ``'%d_%d_%d' % (path_id, objId, k)``; :attr:`ReverieEpisode.instr_ids` gives the same);
+    the short R2R form ``"<path_id>_<k>"`` gives ``objId = None`` (see
+    :func:`resolve_reverie_instr_ids`). ``ValueError`` when it is neither.
+    """
+    parts = instr_id.split("_")
+    ok = len(parts) in (2, 3) and all(q.isdigit() for q in parts[1:]) and parts[0].lstrip("-").isdigit()
+    if not ok:
+        raise ValueError(f"instr_id {instr_id!r} is not '<path_id>_<objId>_<k>' (or the short '<path_id>_<k>')")
+    if len(parts) == 3:
+        return int(parts[0]), int(parts[1]), int(parts[2])
+    return int(parts[0]), None, int(parts[1])
+
+
+def grounding_success(pred_obj_id: int | None, obj_id: int) -> bool:
+    """REVERIE's remote grounding success: the predicted object is the target (``predObjId == objId``).
+
+    Source: Qi et al., 2020, Sec. 5 (RGS); DUET's ``reverie/env.py`` compares the ids as
+    strings, which equals integer comparison for the integer ids both sides carry. No
+    prediction (``None``) is a failure.
+    """
+    return pred_obj_id is not None and int(pred_obj_id) == int(obj_id)
+
+
 def parse_reverie_results(data: Any, *, source: str = "<memory>") -> list[ReverieResult]:
-    """R2R results (``instr_id``, ``trajectory``) with an optional integer ``predObjId``."""
-    base = parse_r2r_results(data, source=source)
+    """R2R results (``instr_id``, ``trajectory``) with an optional integer ``predObjId``.
+
+    ``instr_id`` is the official ``"<path_id>_<objId>_<k>"`` or the short ``"<path_id>_<k>"``
+    (kept as given; :func:`resolve_reverie_instr_ids` maps it to the official form where that
+    is unambiguous). A repeated ``instr_id`` is an error naming the file and the id.
+    """
+    if not isinstance(data, list):
+        raise FormatError("expected a JSON array of results", path=source)
+    seen: dict[str, int] = {}
+    ids: list[str] = []
+    for k, item in enumerate(data):
+        if not isinstance(item, dict):
+            raise FormatError("expected an object", path=source, record=k)
+        for key in ("instr_id", "trajectory"):
+            if key not in item:
+                raise FormatError("missing field", path=source, record=k, field=key)
+        iid = item["instr_id"]
+        if not isinstance(iid, str):
+            raise FormatError(f"expected a string, got {iid!r}", path=source, record=k, field="instr_id")
+        try:
+            parse_reverie_instr_id(iid)
+        except ValueError as e:
+            raise FormatError(str(e), path=source, record=k, field="instr_id") from None
+        if iid in seen:
+            raise FormatError(f"duplicate instr_id {iid!r} (first at record {seen[iid]})", path=source, record=k, field="instr_id")
+        seen[iid] = k
+        ids.append(iid)
+    # The trajectories are R2R's: validate them with the R2R reader under placeholder ids
+    # (record k -> "k_0"), so its errors name the same record and field.
+    base = parse_r2r_results([{"instr_id": f"{k}_0", "trajectory": item["trajectory"]} for k, item in enumerate(data)],
+                             source=source)
     out = []
-    for k, (r, item) in enumerate(zip(base, data)):
+    for k, (iid, r, item) in enumerate(zip(ids, base, data)):
         pred = item.get("predObjId")
         pred_id = None if pred is None else _int_id(pred, source=source, record=k, fld="predObjId")
-        out.append(ReverieResult(r.instr_id, r.trajectory, pred_id))
+        out.append(ReverieResult(iid, r.trajectory, pred_id))
     return out
 
 
-def load_reverie_results(path: str | PathLike[str]) -> list[ReverieResult]:
+def resolve_reverie_instr_ids(
+    results: Sequence[ReverieResult], episodes: Sequence[ReverieEpisode], *, source: str = "<memory>"
+) -> list[ReverieResult]:
+    """The results with every short ``"<path_id>_<k>"`` ``instr_id`` written in the official form.
+
+    A short id names instruction ``k`` of the path; it is unambiguous only when exactly one
+    target object (``objId``) of ``episodes`` uses that ``path_id``, and then becomes that
+    episode's ``"<path_id>_<objId>_<k>"``. A short id whose path has several targets is an
+    error; one whose path is in no episode is left as it is (the evaluation lists it as
+    unknown). Official ids are unchanged.
+
+    Raises:
+        FormatError: an ambiguous short id, or two results naming the same instruction (one
+            short, one official), naming the file, the record and ``instr_id``.
+    """
+    by_path: dict[int, dict[int, ReverieEpisode]] = {}
+    for e in episodes:
+        by_path.setdefault(e.path_id, {}).setdefault(e.obj_id, e)
+    out: list[ReverieResult] = []
+    seen: dict[str, int] = {}
+    for k, r in enumerate(results):
+        iid = r.instr_id
+        try:
+            pid, obj, n = parse_reverie_instr_id(iid)
+        except ValueError as e:
+            raise FormatError(str(e), path=source, record=k, field="instr_id") from None
+        targets = by_path.get(pid, {})
+        if obj is None and targets:
+            if len(targets) > 1:
+                objs = sorted(targets)
+                raise FormatError(
+                    f"instr_id {iid!r} is ambiguous: path {pid} has {len(objs)} target objects "
+                    f"(objId {', '.join(map(str, objs))})", path=source, record=k, field="instr_id",
+                    hint=f"write the official '<path_id>_<objId>_<k>', e.g. '{pid}_{objs[0]}_{n}'")
+            (ep,) = targets.values()
+            iid = f"{ep.id}_{n}"
+        if iid in seen:
+            raise FormatError(f"duplicate instr_id {iid!r} (first at record {seen[iid]}, as {results[seen[iid]].instr_id!r})",
+                              path=source, record=k, field="instr_id")
+        seen[iid] = k
+        out.append(r if iid == r.instr_id else ReverieResult(iid, r.trajectory, r.pred_obj_id))
+    return out
+
+
+def load_reverie_results(
+    path: str | PathLike[str], episodes: Sequence[ReverieEpisode] | None = None
+) -> list[ReverieResult]:
+    """Read a REVERIE results file (optionally ``.gz``).
+
+    With ``episodes``, short ``"<path_id>_<k>"`` ids are resolved to the official
+    ``"<path_id>_<objId>_<k>"`` (:func:`resolve_reverie_instr_ids`).
+    """
     p = Path(path)
-    return parse_reverie_results(_read_json(p), source=str(p))
+    results = parse_reverie_results(_read_json(p), source=str(p))
+    return results if episodes is None else resolve_reverie_instr_ids(results, episodes, source=str(p))
 
 
 def write_reverie_results(results: Iterable[ReverieResult], path: str | PathLike[str]) -> None:
@@ -262,6 +380,19 @@ class ReverieObjects:
     def viewpoints_seeing(self, scan: str, obj_id: int) -> list[str]:
         """Every viewpoint of ``scan`` that sees ``obj_id`` (the goal set), sorted."""
         return sorted(vp for vp, objs in self.boxes.get(scan, {}).items() if int(obj_id) in objs and objs[int(obj_id)].visible_pos)
+
+    def seen_from(self, scan: str) -> dict[int, list[str]]:
+        """``objId -> viewpoints that see it`` for every object of ``scan`` (one pass over its box files).
+
+        The same rule as :meth:`sees`: an object listed with an empty ``visible_pos`` is not
+        seen from that viewpoint. Viewpoints are sorted.
+        """
+        out: dict[int, list[str]] = {}
+        for vp, objs in sorted(self.boxes.get(scan, {}).items()):
+            for oid, box in objs.items():
+                if box.visible_pos:
+                    out.setdefault(int(oid), []).append(vp)
+        return out
 
     def name_of(self, scan: str, obj_id: int) -> str:
         """The object's name with REVERIE's ``#`` separators as spaces ("" when unknown)."""
@@ -484,7 +615,7 @@ def evaluate_reverie(
         shortest = float(dist[start, goal])
         weight = shortest / max(length, shortest) if max(length, shortest) > 0 else 1.0
         success = float(objects.sees(e.scan, vps[-1], e.obj_id))
-        rgs = float(r.pred_obj_id is not None and int(r.pred_obj_id) == e.obj_id)
+        rgs = float(grounding_success(r.pred_obj_id, e.obj_id))
         per[r.instr_id] = {
             "success": success,
             "oracle_success": float(any(objects.sees(e.scan, v, e.obj_id) for v in vps)),
