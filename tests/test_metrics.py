@@ -325,3 +325,142 @@ def test_property_reference_scores_one_and_nonstop_spl_bounds_spl(gw, collapse):
     assert M.nonstop_spl(d, steps, shortest) >= stop_spl - 1e-12
     other = [walk[0]] + list(g.shortest_path_indices(walk[0], (goal + 1) % len(g)))[1:]
     assert 0.0 <= M.ndtw_on_graph(other, walk, g.distances, collapse=collapse) <= 1.0
+
+
+# --- Wilson intervals for rates -----------------------------------------------------------------
+Z95 = 1.959963984540054  # Phi^-1(0.975)
+
+
+def wilson_by_hand(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+def test_wilson_interval_hand_computed():
+    lo, hi = M.wilson_interval(0, 120)
+    assert lo == 0.0 and hi == pytest.approx(Z95**2 / (120 + Z95**2)) and hi == pytest.approx(0.0310, abs=5e-5)
+    assert M.wilson_interval(60, 120) == pytest.approx(wilson_by_hand(60, 120))
+    assert M.wilson_interval(60, 120) == pytest.approx((0.41194, 0.58806), abs=1e-5)
+    assert M.wilson_interval(120, 120) == pytest.approx((120 / (120 + Z95**2), 1.0))
+    # A published value: 1 of 10 gives [0.018, 0.404] (Brown, Cai & DasGupta, 2001; Newcombe, 1998).
+    assert M.wilson_interval(1, 10) == pytest.approx((0.0179, 0.4042), abs=1e-4)
+    assert M.wilson_interval(7, 31, 0.9) == pytest.approx(wilson_by_hand(7, 31, 1.6448536269514722))
+    # Symmetric in successes and failures; wider with more confidence, narrower with more trials.
+    lo, hi = M.wilson_interval(3, 40)
+    assert (1 - hi, 1 - lo) == pytest.approx(M.wilson_interval(37, 40))
+    assert M.wilson_interval(3, 40, 0.99)[1] > hi and M.wilson_interval(30, 400)[1] < hi
+    for bad in ((1, 0), (-1, 5), (6, 5), (1.5, 5), (1, 2.5)):
+        with pytest.raises(ValueError):
+            M.wilson_interval(*bad)
+    with pytest.raises(ValueError):
+        M.wilson_interval(1, 5, confidence=1.0)
+
+
+def test_summarize_uses_wilson_for_rates_and_bootstrap_otherwise():
+    s = M.summarize(np.zeros(120))  # the percentile bootstrap would say [0, 0]
+    assert s.method == "wilson" and s.mean == 0.0 and s.lo == 0.0 and s.hi == pytest.approx(0.0310, abs=5e-5)
+    mean, lo, hi = s  # still unpacks as (mean, lo, hi)
+    assert (mean, lo, hi) == s and s.to_dict() == {"mean": 0.0, "lo": 0.0, "hi": s.hi, "method": "wilson"}
+    half = M.summarize(np.r_[np.ones(60), np.zeros(60)])
+    assert tuple(half) == pytest.approx((0.5, *wilson_by_hand(60, 120)))
+    assert M.summarize(np.zeros(120), method="bootstrap") == (0.0, 0.0, 0.0)
+    assert M.summarize(np.zeros(120), method="bootstrap").method == "bootstrap"
+    assert M.summarize([0.5, 1.0, 0.0]).method == "bootstrap"
+    with pytest.raises(ValueError, match="'value'"):
+        M.summarize([0.5, 1.0], method="wilson")
+    with pytest.raises(ValueError):
+        M.summarize([1.0], method="clopper")
+    # Mixed columns: the rate gets Wilson; the bootstrapped column is the same with or without it.
+    rng = np.random.default_rng(3)
+    sr, ne = (rng.uniform(size=80) < 0.2).astype(float), rng.exponential(3.0, 80)
+    both = M.summarize_many({"SR": sr, "NE": ne}, n_boot=300, seed=2)
+    assert both["SR"].method == "wilson" and both["NE"].method == "bootstrap"
+    assert tuple(both["SR"]) == pytest.approx((sr.mean(), *wilson_by_hand(int(sr.sum()), 80)))
+    assert tuple(both["NE"]) == pytest.approx(tuple(M.summarize(ne, n_boot=300, seed=2)), rel=1e-12)
+    forced = M.summarize_many({"SR": sr, "NE": ne}, n_boot=300, seed=2, method={"SR": "bootstrap"})
+    assert forced["SR"].method == "bootstrap" and tuple(forced["NE"]) == pytest.approx(tuple(both["NE"]), rel=1e-12)
+
+
+def test_metric_summary_keeps_its_method():
+    import copy
+    import pickle
+
+    s = M.MetricSummary(0.25, 0.1, 0.4, "wilson")
+    assert pickle.loads(pickle.dumps(s)).method == "wilson" and copy.deepcopy(s).method == "wilson"
+    assert s._replace(hi=0.5) == (0.25, 0.1, 0.5) and s._replace(hi=0.5).method == "wilson"
+    assert M.MetricSummary(1.0, 1.0, 1.0).method == "bootstrap" and "wilson" in repr(s)
+    with pytest.raises(ValueError):
+        M.MetricSummary(0.0, 0.0, 0.0, "normal")
+
+
+def test_navnf_rates_get_wilson_intervals():
+    from lingonav.evaluation.navnf_metrics import summarize_navnf
+
+    rows = []
+    for i in range(40):
+        feasible = i % 2 == 0
+        rows.append({"feasible": feasible, "answer": "stop" if feasible or i % 4 == 1 else "not_found",
+                     "reached": i % 5 != 0, "correct": i % 3 == 0, "p_reach": 1.0 + i % 3, "l_reach": 1.0,
+                     "p_explore": 2.0, "l_explore": 2.0, "coverage": 0.5})  # fmt: skip
+    s = summarize_navnf(rows, n_boot=100)
+    assert s["reach_sr"].method == "wilson" and tuple(s["reach_sr"]) == pytest.approx((32 / 40, *wilson_by_hand(32, 40)))
+    n_found = sum(1 for r in rows if not r["feasible"] and r["answer"] == "not_found")  # over the 20 infeasible
+    assert tuple(s["found_sr"]) == pytest.approx((n_found / 20, *wilson_by_hand(n_found, 20)))
+    k = sum(1 for r in rows if r["reached"] and r["correct"])
+    assert tuple(s["reach_found_sr"]) == pytest.approx((k / 40, *wilson_by_hand(k, 40)))
+    assert s["reach_spl"].method == "bootstrap" and s["coverage"].method == "bootstrap"
+
+
+# --- paired differences over clusters --------------------------------------------------------------
+def naive_cluster_bootstrap(a, b, clusters, n_boot, seed, confidence=0.95):
+    """Resample whole clusters with replacement, pool their paired differences, take quantiles."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    labels = sorted(set(clusters))
+    members = [np.flatnonzero(np.asarray(clusters) == c) for c in labels]
+    draws = np.random.default_rng(seed).integers(0, len(labels), size=(n_boot, len(labels)))
+    stats = [np.concatenate([d[members[c]] for c in row]).mean() for row in draws]
+    alpha = (1 - confidence) / 2
+    return d.mean(), np.quantile(stats, alpha), np.quantile(stats, 1 - alpha)
+
+
+def test_cluster_bootstrap_diff_hand_computed():
+    # House A: a beats b on both episodes (d = 1, 1); house B: no difference (d = 0, 0).
+    a, b, houses = [1, 1, 0, 1], [0, 0, 0, 1], ["A", "A", "B", "B"]
+    s = M.cluster_bootstrap_diff(a, b, houses, n_boot=2000, seed=0)
+    # Resamples are AA (1), AB or BA (0.5), BB (0): the 2.5% / 97.5% quantiles are 0 and 1.
+    assert s.method == "cluster_bootstrap" and tuple(s) == (0.5, 0.0, 1.0)
+    # Unequal house sizes: the resampled statistic is the episode mean over the drawn houses.
+    rng = np.random.default_rng(4)
+    houses = rng.choice(["h0", "h1", "h2", "h3", "h4"], size=60)
+    a, b = rng.uniform(size=60), rng.uniform(size=60) * 0.8
+    got = M.cluster_bootstrap_diff(a, b, houses, n_boot=300, seed=11)
+    assert tuple(got) == pytest.approx(naive_cluster_bootstrap(a, b, list(houses), 300, 11))
+    assert M.paired_difference(a, b, houses, n_boot=300, seed=11) == got
+    assert M.cluster_bootstrap_diff(a, b, houses, n_boot=300, seed=11) == got  # deterministic
+    for bad in (([1.0], [1.0], ["A"]), ([1.0, 2.0], [1.0], ["A", "B"]), ([np.inf, 1.0], [np.inf, 1.0], ["A", "B"])):
+        with pytest.raises(ValueError):
+            M.cluster_bootstrap_diff(*bad)
+
+
+def test_cluster_bootstrap_is_wider_when_houses_differ():
+    # Ten houses, each with its own effect of a over b: episodes within a house are correlated,
+    # so resampling episodes understates the uncertainty that resampling houses shows.
+    rng = np.random.default_rng(0)
+    houses = np.repeat(np.arange(10), 30)
+    effect = rng.normal(0.1, 0.3, 10)[houses]
+    b = rng.uniform(size=300)
+    a = b + effect + rng.normal(0, 0.01, 300)
+    per_house = M.cluster_bootstrap_diff(a, b, houses, n_boot=500, seed=1)
+    per_episode = M.paired_difference(a, b, n_boot=500, seed=1)
+    assert per_house.mean == pytest.approx(per_episode.mean)
+    assert per_house.hi - per_house.lo > 3 * (per_episode.hi - per_episode.lo)
+
+
+def test_paired_difference_is_never_a_wilson_interval():
+    same = np.r_[np.ones(30), np.zeros(30)]
+    s = M.paired_difference(same, same)  # every difference is 0 (all in {0, 1}), still not a rate
+    assert s.method == "bootstrap" and tuple(s) == (0.0, 0.0, 0.0)
+    a = (np.random.default_rng(2).uniform(size=50) < 0.5).astype(float)
+    assert M.paired_difference(a, 1 - a, n_boot=200, seed=3) == M.summarize(2 * a - 1, n_boot=200, seed=3, method="bootstrap")

@@ -153,3 +153,128 @@ def test_bad_episode_files_name_the_record_and_field(tmp_path, houses):
     r.write_text(json.dumps([dict(good[0], task="teleport")]))
     with pytest.raises(FormatError, match="unknown task 'teleport'"):
         read_episodes(r)
+
+
+# --- pointgoal conventions: lingonav's vs habitat-lab's --------------------------------------
+# An independent reimplementation of habitat-lab's sensors (habitat/tasks/nav/nav.py), with
+# quaternions (w, x, y, z) by hand. lingonav (x east, y north, heading h clockwise from north)
+# maps to habitat as X = x, Y = 0 (up), Z = -y, and a yaw of -h about +Y (forward is -Z).
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])  # fmt: skip
+
+
+def _qinv(q):
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def _rotate(q, v):  # habitat.utils.geometry_utils.quaternion_rotate_vector
+    return _qmul(_qmul(q, np.array([0.0, *v])), _qinv(q))[1:]
+
+
+def _habitat_rotation(h):
+    yaw = -h
+    return np.array([np.cos(yaw / 2), 0.0, np.sin(yaw / 2), 0.0])
+
+
+def _habitat_xyz(p):
+    return np.array([p[0], 0.0, -p[1]])
+
+
+def _habitat_pointgoal(pos, h, goal):
+    """PointGoalSensor._compute_pointgoal, goal_format POLAR, dimensionality 2."""
+    v = _rotate(_qinv(_habitat_rotation(h)), _habitat_xyz(goal) - _habitat_xyz(pos))
+    x, y = -v[2], v[0]  # cartesian_to_polar(-direction_vector_agent[2], direction_vector_agent[0])
+    rho, phi = np.sqrt(x**2 + y**2), np.arctan2(y, x)
+    return np.array([rho, -phi])
+
+
+def _habitat_gps(pos, start, h0):
+    """EpisodicGPSSensor, dimensionality 2."""
+    v = _rotate(_qinv(_habitat_rotation(h0)), _habitat_xyz(pos) - _habitat_xyz(start))
+    return np.array([-v[2], v[0]])
+
+
+def _habitat_compass(h, h0):
+    """EpisodicCompassSensor: _quat_to_xy_heading(rotation_world_agent.inverse() * rotation_world_start)."""
+    q = _qmul(_qinv(_habitat_rotation(h)), _habitat_rotation(h0))
+    hv = _rotate(q, np.array([0.0, 0.0, -1.0]))
+    return np.arctan2(hv[0], -hv[2])  # cartesian_to_polar(-heading_vector[2], heading_vector[0])[1]
+
+
+def test_pointgoal_conventions_hand_computed():
+    at, north, east = np.array([[1.0, 1.0]]), np.array([0.0]), np.array([np.pi / 2])
+    # Facing north, goal 2 m west = to the agent's left: habitat +90 degrees, lingonav -90 degrees.
+    west = np.array([[-1.0, 1.0]])
+    np.testing.assert_allclose(pointgoal_polar(at, north, west, "habitat"), [[2.0, np.pi / 2]], atol=1e-12)
+    np.testing.assert_allclose(pointgoal_polar(at, north, west, "lingonav"), [[2.0, -np.pi / 2]], atol=1e-12)
+    np.testing.assert_allclose(pointgoal_polar(at, north, west), [[2.0, -np.pi / 2]], atol=1e-12)  # the default
+    # Facing east, a goal 2 m north is to the left as well; ahead-left at 45 degrees.
+    np.testing.assert_allclose(pointgoal_polar(at, east, [[1.0, 3.0]], "habitat"), [[2.0, np.pi / 2]], atol=1e-12)
+    np.testing.assert_allclose(pointgoal_polar(at, north, [[0.0, 2.0]], "habitat"), [[np.sqrt(2), np.pi / 4]], atol=1e-12)
+    np.testing.assert_allclose(pointgoal_polar(at, north, [[0.0, 2.0]], "lingonav"), [[np.sqrt(2), -np.pi / 4]], atol=1e-12)
+    # Straight ahead is 0 in both; on the goal the bearing is 0.
+    assert pointgoal_polar(at, east, [[4.0, 1.0]], "habitat")[0, 1] == pytest.approx(0.0, abs=1e-12)
+    assert pointgoal_polar(at, east, at, "habitat")[0].tolist() == [0.0, 0.0]
+    from lingonav.errors import OptionError
+
+    with pytest.raises(OptionError, match="pointgoal_convention"):
+        pointgoal_polar(at, north, west, "clockwise")  # type: ignore[arg-type]
+    with pytest.raises(OptionError, match="pointgoal_convention"):
+        PointNavConfig(pointgoal_convention="ccw")  # type: ignore[arg-type]
+
+
+def test_pointgoal_habitat_convention_matches_habitat_lab_formula():
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(-10, 10, (200, 2))
+    goals = rng.uniform(-10, 10, (200, 2))
+    hd = rng.uniform(-2 * np.pi, 2 * np.pi, 200)
+    got = pointgoal_polar(pos, hd, goals, "habitat")
+    want = np.array([_habitat_pointgoal(p, h, g) for p, h, g in zip(pos, hd, goals)])
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    lingo = pointgoal_polar(pos, hd, goals, "lingonav")
+    np.testing.assert_allclose(lingo[:, 1], -want[:, 1], atol=1e-9)  # only the sign differs (none is exactly behind)
+
+
+def test_vector_sensors_habitat_convention_match_habitat_lab():
+    from lingonav.sim.sensors import SensorSuite, observe, vector_sensor
+
+    rng = np.random.default_rng(9)
+    n = 50
+    pos, start, goals = rng.uniform(-5, 5, (n, 2)), rng.uniform(-5, 5, (n, 2)), rng.uniform(-5, 5, (n, 2))
+    hd, h0 = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    suite = SensorSuite((vector_sensor("gps", "gps"), vector_sensor("compass", "compass"), vector_sensor("pointgoal", "pointgoal")))
+    kw = dict(start_positions=start, start_headings=h0, goals=goals)
+    hab = observe(None, pos, hd, None, suite, convention="habitat", **kw)
+    np.testing.assert_allclose(hab["gps"], [_habitat_gps(p, s, a) for p, s, a in zip(pos, start, h0)], atol=1e-5)
+    np.testing.assert_allclose(hab["compass"][:, 0], [_habitat_compass(h, a) for h, a in zip(hd, h0)], atol=1e-5)
+    np.testing.assert_allclose(hab["pointgoal"], [_habitat_pointgoal(p, h, g) for p, h, g in zip(pos, hd, goals)], atol=1e-5)
+    own = observe(None, pos, hd, None, suite, **kw)  # lingonav's: (right, ahead), clockwise
+    np.testing.assert_allclose(own["gps"], hab["gps"][:, ::-1], atol=1e-5)
+    np.testing.assert_allclose(np.cos(own["compass"]), np.cos(hab["compass"]), atol=1e-5)
+    np.testing.assert_allclose(np.sin(own["compass"]), -np.sin(hab["compass"]), atol=1e-5)
+    np.testing.assert_allclose(own["pointgoal"], pointgoal_polar(pos, hd, goals), atol=1e-5)
+
+
+def test_env_pointgoal_convention_habitat_matches_habitat_lab():
+    from lingonav.envs.nav_env import NavEnv, NavVectorEnv
+
+    kw = dict(sensors=(), houses=1, episodes_per_house=3, seed=3)
+    hab, own = NavEnv("pointnav", pointgoal_convention="habitat", **kw), NavEnv("pointnav", **kw)
+    oh, _ = hab.reset(seed=0)
+    ol, _ = own.reset(seed=0)
+    for action in (None, 2, 1, 1, 3, 3, 3, 1, 2):  # turns and moves: the bearing changes sign along the way
+        if action is not None:
+            oh, *_ = hab.step(action)
+            ol, *_ = own.step(action)
+        pos, hd, _ = hab.batch.poses()
+        want = _habitat_pointgoal(pos[0], hd[0], hab.batch.goals[0])
+        np.testing.assert_allclose(oh["pointgoal"], want, atol=1e-5)
+        np.testing.assert_allclose(ol["pointgoal"], [want[0], -want[1]], atol=1e-5)  # default: lingonav, opposite sign
+        assert hab.observation_space.contains(oh)
+    vec = NavVectorEnv("pointnav", num_envs=2, pointgoal_convention="habitat", **kw)
+    ov, _ = vec.reset(seed=0)
+    pos, hd, _ = vec.batch.poses()
+    np.testing.assert_allclose(ov["pointgoal"], [_habitat_pointgoal(p, h, g) for p, h, g in zip(pos, hd, vec.batch.goals)], atol=1e-5)

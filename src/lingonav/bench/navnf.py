@@ -7,7 +7,8 @@ val_seen), evaluates every agent on val_unseen and writes
 ``benchmarks/results/navnf.{md,json}`` and ``navnf.png``:
 
 * the comparison table (Coverage, reach and explore lengths, Reach SR, Found SR, R&F SR,
-  Reach SPL, R&F SPL, 95% bootstrap intervals);
+  Reach SPL, R&F SPL; 95% intervals: Wilson for the rates Reach / Found / R&F SR, percentile
+  bootstrap for the rest, see :func:`~lingonav.evaluation.navnf_metrics.summarize_navnf`);
 * the ablation (one stage vs two stages, without vs with FREE);
 * the same agents on the feasible episodes alone, scored as ObjectNav (SR, SPL).
 
@@ -73,7 +74,8 @@ def _feasible_objectnav(records: list[dict[str, Any]], episodes: dict[str, Any],
     sr = np.array([float(r["answer"] == "stop" and r["terms"]["correct"]) for r in feas])
     length = np.array([r["metrics"]["path_length"] for r in feas])
     ref = np.array([episodes[r["episode_id"]].distance for r in feas])
-    out = summarize_many({"sr": sr, "spl": np.asarray(spl(sr, ref, length), dtype=float)}, n_boot=n_boot, seed=seed)
+    out = summarize_many({"sr": sr, "spl": np.asarray(spl(sr, ref, length), dtype=float)}, n_boot=n_boot, seed=seed,
+                         method={"sr": "wilson", "spl": "bootstrap"})
     return {k: v.to_dict() | {"n": len(feas)} for k, v in out.items()}
 
 
@@ -226,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "navnf.md").write_text(_markdown(payload) + "\n")
     from rich.table import Table
 
-    table = Table(title="NAV-NF, val_unseen (mean [95% bootstrap interval])")
+    table = Table(title="NAV-NF, val_unseen (mean [95% interval: Wilson for SR, bootstrap otherwise])")
     table.add_column("agent")
     for _, lab in COLUMNS:
         table.add_column(lab, justify="right")
@@ -250,7 +252,8 @@ def _markdown(p: dict[str, Any]) -> str:
         f"Wall time {p['timings_s']['total']:.0f} s on a shared 2-core CPU machine ({p['machine']['platform']}).",
         "",
         f"All numbers are on **val_unseen** ({n_unseen} episodes, half infeasible, in houses never trained on), "
-        "mean [95% percentile bootstrap interval, episodes resampled within feasible / infeasible]. "
+        "mean [95% interval: Wilson score interval for the rates Reach SR, Found SR, R&F SR and ObjectNav SR; percentile "
+        "bootstrap for the other metrics, episodes resampled within feasible / infeasible]. "
         "Definitions: `lingonav.evaluation.navnf_metrics` (Coverage, explore length and R&F SPL are over the infeasible "
         "episodes; R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones).",
         "",

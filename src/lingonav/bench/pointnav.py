@@ -11,7 +11,8 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 5. closed-loop evaluation of BC, BC+DAgger, PPO, the classical D* Lite agent
    (:mod:`lingonav.agents.classical`), random and forward-only with
    :func:`lingonav.evaluation.runner.evaluate`: Success, SPL, distance to goal, mean and 95%
-   bootstrap interval, on the same val_unseen episodes;
+   interval (Wilson score interval for a 0/1 rate such as success, percentile bootstrap
+   otherwise; each summary's ``method`` says which), on the same val_unseen episodes;
 6. ``pointnav.md`` / ``pointnav.json`` and learning-curve PNGs.
 """
 
@@ -267,7 +268,8 @@ def _markdown(doc: dict[str, Any]) -> str:
         "",
         f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
         f"seen in training ({d['train_episodes']} training episodes in the other houses). Every agent runs the same "
-        "episodes; values are means with 95% bootstrap intervals (1000 resamples). Learned agents see depth "
+        "episodes; values are means with 95% intervals: Wilson score intervals for success (and any other metric whose "
+        "per-episode values are all 0 or 1), percentile bootstrap with 1000 resamples otherwise. Learned agents see depth "
         f"({doc['demonstrations']['resolution']}x{doc['demonstrations']['resolution']}) and GPS+compass only; the "
         "classical agent sees depth and its pose from the simulator.",
         "",

@@ -12,7 +12,8 @@ Pipeline (one seed of everything per ``--seeds``):
    greedily on val_unseen after IL + DAgger and after PPO; SIL (on the val_unseen houses, from SU_RD's pseudo
    labels) for the SU_CR+SU_RD and SU_PN+SU_RD models;
 5. random and forward-only agents on the same episodes;
-6. the ablation table (95% bootstrap intervals over episodes pooled across seeds), the four
+6. the ablation table (95% intervals over episodes pooled across seeds: Wilson for the success
+   rates, percentile bootstrap otherwise), the four
    findings of the source paper as paired differences with intervals, PPO curves and the
    room-embedding figure (before / after SIL, beside the house map).
 
@@ -260,7 +261,7 @@ def run_bench(
 
 
 def _summarize_runs(runs: Sequence[Sequence[dict[str, Any]]], seed: int) -> dict[str, Any]:
-    """Metrics of episodes pooled over seeds (mean, 95% bootstrap interval), overall and per difficulty."""
+    """Metrics of episodes pooled over seeds (mean, 95% interval: Wilson for 0/1 rates, bootstrap otherwise), overall and per difficulty."""
     from lingonav.training.roomnav_trainer import summarize_roomnav
 
     pooled = [r for run in runs for r in run]
@@ -281,11 +282,11 @@ def _group(results: dict[str, list[list[dict[str, Any]]]], names: Sequence[str],
 
 
 def _diff(a: np.ndarray | None, b: np.ndarray | None, seed: int) -> dict[str, Any] | None:
-    from lingonav.evaluation.metrics import summarize
+    from lingonav.evaluation.metrics import paired_difference
 
     if a is None or b is None:
         return None
-    s = summarize(a - b, seed=seed)
+    s = paired_difference(a, b, seed=seed)  # percentile bootstrap over episodes, never Wilson
     return {"mean": s.mean, "lo": s.lo, "hi": s.hi, "n": len(a), "holds": bool(s.lo > 0)}
 
 
@@ -381,7 +382,8 @@ def _markdown(report: dict[str, Any]) -> str:
         f"PPO {cfg['ppo_updates']} updates x {cfg['ppo_envs']} envs x {cfg['ppo_steps']} steps, SIL {cfg['sil_steps']} rounds. "
         f"Wall time {report['wall_seconds'] / 60:.1f} min.",
         "",
-        "Mean [95% bootstrap interval] over evaluation episodes pooled across seeds. Models are IL + DAgger then PPO "
+        "Mean [95% interval: Wilson score interval for SR and non-stop SR, percentile bootstrap otherwise] over evaluation "
+        "episodes pooled across seeds. Models are IL + DAgger then PPO "
         "(rows marked (IL) stop after IL + DAgger; + SIL continues on the val_unseen houses without labels). "
         "Success = stopped in a room of the target type; non-stop = entered one at any step.",
         "",

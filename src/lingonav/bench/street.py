@@ -18,8 +18,10 @@ What the default run does (every number in the outputs comes from it):
 
 Outputs in ``--out`` (default ``benchmarks/results``): ``street.md``, ``street.json`` and
 ``street_heatmap_{success,oracle_success,action_accuracy,error_distance}.png``,
-``street_stats.png``. Intervals are 95% percentile bootstrap over test episodes
-(:func:`lingonav.evaluation.metrics.summarize`).
+``street_stats.png``. Intervals are 95%: Wilson score intervals for the binary rates (success,
+oracle success, TC; :data:`RATE_METRICS`), percentile bootstrap over test episodes for the
+other metrics and for the paired differences (:func:`lingonav.evaluation.metrics.summarize`,
+:func:`~lingonav.evaluation.metrics.paired_difference`).
 """
 
 from __future__ import annotations
@@ -60,10 +62,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=run)
 
 
-def _summ(values: Any, seed: int) -> dict[str, float]:
+#: Per-episode 0/1 outcomes, summarized with Wilson intervals; every other metric is bootstrapped.
+RATE_METRICS = frozenset({"success", "oracle_success", "tc"})
+INTERVALS = ("95%: Wilson score intervals for success, oracle success and TC; percentile bootstrap over test "
+             "episodes (1000 resamples) for the other metrics and the paired differences "
+             "(lingonav.evaluation.metrics.summarize / paired_difference)")  # fmt: skip
+
+
+def _summ(values: Any, seed: int, metric: str) -> dict[str, float]:
     from lingonav.evaluation.metrics import summarize
 
-    return summarize(np.asarray(values, dtype=float), seed=seed).to_dict()
+    method = "wilson" if metric in RATE_METRICS else "bootstrap"
+    return summarize(np.asarray(values, dtype=float), seed=seed, method=method).to_dict()
+
+
+def _diff(a: Any, b: Any, seed: int) -> dict[str, float]:
+    from lingonav.evaluation.metrics import paired_difference
+
+    return paired_difference(np.asarray(a, dtype=float), np.asarray(b, dtype=float), seed=seed).to_dict()
 
 
 def _fmt(s: dict[str, float], pct: bool = True, digits: int = 1) -> str:
@@ -167,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         for r in c.split("test"):
             eps = [e for e in test_eps[n] if e.scene_id == r.id]
             per += score_trajectories(r, eps, run_policy(r, eps, start, step, max_steps=80))
-        random_rows[n] = {k: _summ([m[k] for m in per], args.seed) for k in per[0]}
+        random_rows[n] = {k: _summ([m[k] for m in per], args.seed, k) for k in per[0]}
 
     # 3. Cross-city matrix.
     def train(city: str, parts: tuple[str, ...]) -> Any:
@@ -187,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
         _, per = evaluate_student_forcing(agent, regions, test_eps[city], tables[city])
         values = {k: np.array([m[k] for m in per]) for k in per[0]}
         values["action_accuracy"] = acc
-        return {k: _summ(v, args.seed) for k, v in values.items()}, values
+        return {k: _summ(v, args.seed, k) for k, v in values.items()}, values
 
     matrix: dict[str, dict[str, Any]] = {}
     diag_values: dict[str, dict[str, np.ndarray]] = {}
@@ -219,9 +235,9 @@ def run(args: argparse.Namespace) -> int:
             v = values_by[label]
             ablation[label] = {
                 "parts": list(PART_VARIANTS[label]),
-                **{k: _summ(v[k], args.seed) for k in ("success", "oracle_success", "action_accuracy", "error_distance", "ndtw")},
-                "success_minus_route_only": _summ(v["success"] - base["success"], args.seed),
-                "oracle_success_minus_route_only": _summ(v["oracle_success"] - base["oracle_success"], args.seed),
+                **{k: _summ(v[k], args.seed, k) for k in ("success", "oracle_success", "action_accuracy", "error_distance", "ndtw")},
+                "success_minus_route_only": _diff(v["success"], base["success"], args.seed),
+                "oracle_success_minus_route_only": _diff(v["oracle_success"], base["oracle_success"], args.seed),
             }
 
     timings["total_s"] = time.perf_counter() - t_start
@@ -255,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
         ),
         "options": {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")},
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-        "intervals": "95% percentile bootstrap over test episodes, 1000 resamples (lingonav.evaluation.metrics.summarize)",
+        "intervals": INTERVALS,
         "stats": stats,
         "random_walk": random_rows,
         "cross_city": matrix,

@@ -27,21 +27,26 @@ one-step path, no STOP) give defined finite-or-``inf`` values, never NaN.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.special import ndtri
 
 #: Success radius of R2R and most Matterport3D graph tasks, metres (Anderson et al., 2018).
 R2R_SUCCESS_DISTANCE = 3.0
 
 __all__ = [
+    "INTERVAL_METHODS",
     "R2R_SUCCESS_DISTANCE",
+    "IntervalMethod",
     "MetricSummary",
     "action_accuracy",
     "cls",
+    "cluster_bootstrap_diff",
     "collapse_repeats",
     "distance_to_goal",
     "dtw",
@@ -51,9 +56,12 @@ __all__ = [
     "ndtw_on_graph",
     "cls_on_graph",
     "nonstop_spl",
+    "is_binary",
     "oracle_error",
     "oracle_success",
+    "paired_difference",
     "path_coverage",
+    "rate_summary",
     "sdtw",
     "soft_spl",
     "spl",
@@ -62,6 +70,8 @@ __all__ = [
     "summarize",
     "summarize_many",
     "trajectory_length",
+    "wilson_interval",
+    "wilson_summary",
 ]
 
 
@@ -492,15 +502,120 @@ def action_accuracy(
 
 
 # --- confidence intervals --------------------------------------------------------------------
-class MetricSummary(NamedTuple):
-    """Mean of a per-episode metric with a percentile-bootstrap confidence interval."""
+#: How an interval was computed: ``"wilson"`` (score interval of a binary rate),
+#: ``"bootstrap"`` (percentile bootstrap over episodes) or ``"cluster_bootstrap"`` (percentile
+#: bootstrap over clusters, e.g. houses, of paired differences).
+IntervalMethod = Literal["wilson", "bootstrap", "cluster_bootstrap"]
+INTERVAL_METHODS: tuple[str, ...] = ("wilson", "bootstrap", "cluster_bootstrap")
 
+
+class _Interval(NamedTuple):
     mean: float
     lo: float
     hi: float
 
-    def to_dict(self) -> dict[str, float]:
-        return {"mean": self.mean, "lo": self.lo, "hi": self.hi}
+
+class MetricSummary(_Interval):
+    """Mean of a per-episode metric with a confidence interval ``[lo, hi]`` and its ``method``.
+
+    A 3-tuple: it unpacks as ``mean, lo, hi = summary`` and compares equal to
+    ``(mean, lo, hi)``; :attr:`method` (one of :data:`INTERVAL_METHODS`, default
+    ``"bootstrap"``) says how the interval was computed and is kept by pickling and
+    :meth:`_replace`.
+    """
+
+    def __new__(cls, mean: float, lo: float, hi: float, method: str = "bootstrap") -> "MetricSummary":
+        if method not in INTERVAL_METHODS:
+            raise ValueError(f"unknown interval method {method!r}; choose from {', '.join(INTERVAL_METHODS)}")
+        self = super().__new__(cls, mean, lo, hi)
+        self.__dict__["method"] = method
+        return self
+
+    @property
+    def method(self) -> str:  # type: ignore[override]
+        return self.__dict__.get("method", "bootstrap")
+
+    def __getnewargs__(self) -> tuple[float, float, float, str]:  # type: ignore[override]
+        return (self.mean, self.lo, self.hi, self.method)
+
+    def __repr__(self) -> str:
+        return f"MetricSummary(mean={self.mean!r}, lo={self.lo!r}, hi={self.hi!r}, method={self.method!r})"
+
+    def _replace(self, **changes: object) -> "MetricSummary":  # type: ignore[override]
+        method = str(changes.pop("method", self.method))
+        return MetricSummary(*_Interval(*self)._replace(**changes), method=method)  # type: ignore[arg-type]
+
+    def to_dict(self) -> dict[str, float | str]:
+        """``{"mean", "lo", "hi", "method"}`` (JSON-ready apart from non-finite numbers)."""
+        return {"mean": self.mean, "lo": self.lo, "hi": self.hi, "method": self.method}
+
+
+def _z(confidence: float) -> float:
+    """The two-sided standard-normal quantile ``z = Phi^-1((1 + confidence) / 2)``."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"need 0 < confidence < 1, got {confidence}")
+    return float(ndtri(0.5 + confidence / 2.0))
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval ``(lo, hi)`` of a binomial proportion: ``successes`` out of ``n`` trials.
+
+    With ``p = k / n`` and ``z = Phi^-1((1 + confidence) / 2)`` (1.96 for 95%)::
+
+        centre    = (p + z^2 / (2n)) / (1 + z^2 / n)
+        half      = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / (4 n^2))
+        [lo, hi]  = [centre - half, centre + half]
+
+    the set of proportions ``p0`` that a two-sided score test at level ``1 - confidence`` does
+    not reject. Unlike the percentile bootstrap (which gives ``[0, 0]`` for 0 of 120) or the
+    Wald interval, it never collapses at ``k = 0`` or ``k = n``: ``0 / n`` gives
+    ``[0, z^2 / (n + z^2)]`` (``[0, 0.0310]`` for 0 of 120), ``n / n`` gives ``[n / (n + z^2), 1]``.
+    Its coverage stays close to nominal for small ``n`` and extreme rates (Brown, Cai &
+    DasGupta, 2001, who recommend it over Wald and, as less conservative, over
+    Clopper-Pearson). Source: E. B. Wilson, 1927, "Probable inference, the law of succession,
+    and statistical inference", JASA 22(158); L. D. Brown, T. T. Cai & A. DasGupta, 2001,
+    "Interval estimation for a binomial proportion", Statistical Science 16(2). Equal to
+    ``statsmodels.stats.proportion.proportion_confint(k, n, alpha, method="wilson")``.
+    """
+    k = float(successes)
+    m = float(n)
+    if m < 1 or m != int(m):
+        raise ValueError(f"need a whole number of trials n >= 1, got {n}")
+    if not 0 <= k <= m or k != int(k):
+        raise ValueError(f"successes must be a whole number in [0, n={int(m)}], got {successes}")
+    z = _z(confidence)
+    p = k / m
+    z2 = z * z
+    denom = 1.0 + z2 / m
+    centre = (p + z2 / (2.0 * m)) / denom
+    half = z / denom * math.sqrt(p * (1.0 - p) / m + z2 / (4.0 * m * m))
+    lo = 0.0 if k == 0 else max(0.0, centre - half)
+    hi = 1.0 if k == m else min(1.0, centre + half)
+    return lo, hi
+
+
+def wilson_summary(successes: int, n: int, confidence: float = 0.95) -> MetricSummary:
+    """``MetricSummary(k / n, lo, hi, method="wilson")`` with :func:`wilson_interval`.
+
+    The one helper every report of a binary rate uses (success rates, oracle success, NAV-NF's
+    Reach / Found / Reach&Found SR, ...), from counts; :func:`rate_summary` from 0/1 values.
+    """
+    lo, hi = wilson_interval(successes, n, confidence)
+    return MetricSummary(float(successes) / float(n), lo, hi, "wilson")
+
+
+def is_binary(values: ArrayLike) -> bool:
+    """Whether ``values`` is non-empty and every value is 0 or 1 (a per-episode rate such as success)."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    return len(v) > 0 and bool(np.all((v == 0.0) | (v == 1.0)))
+
+
+def rate_summary(values: ArrayLike, confidence: float = 0.95) -> MetricSummary:
+    """Mean and Wilson interval (:func:`wilson_interval`) of per-episode 0/1 outcomes."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    if not is_binary(v):
+        raise ValueError("a Wilson interval needs per-episode values that are all 0 or 1")
+    return wilson_summary(int(v.sum()), len(v), confidence)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -530,16 +645,55 @@ def _quantiles(boot_means: np.ndarray, confidence: float) -> tuple[np.ndarray, n
     return lo, hi
 
 
+def _column_methods(names: list[str], cols: list[np.ndarray], method: str | Mapping[str, str]) -> list[str]:
+    """The interval method of every column: ``"wilson"`` or ``"bootstrap"``."""
+    out = []
+    for name, col in zip(names, cols):
+        want = method.get(name, "auto") if isinstance(method, Mapping) else method
+        if want not in ("auto", "wilson", "bootstrap"):
+            raise ValueError(f"metric {name!r}: method must be 'auto', 'wilson' or 'bootstrap', not {want!r}")
+        binary = is_binary(col)
+        if want == "wilson" and not binary:
+            raise ValueError(f"metric {name!r}: a Wilson interval needs per-episode values that are all 0 or 1")
+        out.append("wilson" if want == "wilson" or (want == "auto" and binary and is_rate_name(name)) else "bootstrap")
+    return out
+
+
+#: Per-episode metric names that are rates (0/1 per episode), as lingonav and the official scripts name them.
+RATE_NAMES = frozenset({"sr", "osr", "rgs", "success", "correct", "found", "reached", "oracle_success"})
+
+
+def is_rate_name(name: str) -> bool:
+    """Whether ``name`` names a rate (``success``, ``oracle_success``, ``SR``, ``reach_success``, ...).
+
+    ``"auto"`` intervals give Wilson only to binary columns with such a name, so that a
+    metric which merely happens to be all 0 or 1 (a perfect agent's navigation error, nDTW of 1
+    everywhere) keeps its bootstrap interval.
+    """
+    n = name.lower()
+    return n in RATE_NAMES or n.endswith(("success", "_sr", " sr", "_rate"))
+
+
 def summarize_many(
     metrics: Mapping[str, ArrayLike],
     n_boot: int = 1000,
     seed: int = 0,
     confidence: float = 0.95,
+    method: str | Mapping[str, str] = "auto",
 ) -> dict[str, MetricSummary]:
     """:func:`summarize` for several metrics of the same episodes with shared resamples.
 
-    Every metric is resampled with the same ``n_boot`` draws of episodes (a paired bootstrap,
-    so differences between metrics are consistent), computed as one matrix product.
+    ``method`` (one string for all, or ``{metric: method}``, missing metrics ``"auto"``):
+    ``"auto"`` gives a column whose values are all 0 or 1 and whose name names a rate
+    (:func:`is_rate_name`: success, oracle_success, SR, OSR, ...) the Wilson score interval
+    (:func:`wilson_interval`) and every other column the percentile bootstrap; ``"wilson"``
+    insists on Wilson (an error for a non-binary column); ``"bootstrap"`` always resamples.
+    Paired differences (which can be all 0) use :func:`paired_difference`. Every
+    bootstrapped metric is resampled with the same ``n_boot`` draws of episodes (a paired
+    bootstrap, so differences between metrics are consistent), computed as one matrix
+    product; the draws do not depend on which columns are binary, so a bootstrapped
+    metric's interval is the same (up to rounding) whatever else is summarized with it.
+    Each summary's ``method`` records which interval it got.
     """
     names = list(metrics)
     if not names:
@@ -552,27 +706,117 @@ def summarize_many(
         raise ValueError("cannot summarize zero episodes")
     if n_boot < 1 or not 0 < confidence < 1:
         raise ValueError("need n_boot >= 1 and 0 < confidence < 1")
+    methods = _column_methods(names, cols, method)
     values = np.stack(cols, axis=1)  # (n, K)
     means = values.mean(axis=0)
     counts = _bootstrap_counts(n, n_boot, np.random.default_rng(seed))
+    boot_cols = np.array([m == "bootstrap" for m in methods])
     finite = np.all(np.isfinite(values), axis=0)
-    boot = np.empty((n_boot, len(names)))
-    boot[:, finite] = counts @ values[:, finite] / n
-    for k in np.flatnonzero(~finite):
+    boot = np.zeros((n_boot, len(names)))
+    boot[:, finite & boot_cols] = counts @ values[:, finite & boot_cols] / n
+    for k in np.flatnonzero(~finite & boot_cols):
         # 0 * inf is NaN in a matrix product; sum only the drawn episodes instead.
         col = values[:, k]
         boot[:, k] = [col[row > 0] @ row[row > 0] / n for row in counts]
     lo, hi = _quantiles(boot, confidence)
-    return {k: MetricSummary(float(means[i]), float(lo[i]), float(hi[i])) for i, k in enumerate(names)}
+    out = {}
+    for i, k in enumerate(names):
+        if methods[i] == "wilson":
+            out[k] = wilson_summary(int(cols[i].sum()), n, confidence)
+        else:
+            out[k] = MetricSummary(float(means[i]), float(lo[i]), float(hi[i]), "bootstrap")
+    return out
 
 
-def summarize(values: ArrayLike, n_boot: int = 1000, seed: int = 0, confidence: float = 0.95) -> MetricSummary:
-    """Mean and percentile-bootstrap confidence interval (95% by default) of per-episode values.
+def summarize(
+    values: ArrayLike, n_boot: int = 1000, seed: int = 0, confidence: float = 0.95, method: str = "auto"
+) -> MetricSummary:
+    """Mean and confidence interval (95% by default) of per-episode values.
 
-    Draws ``n_boot`` resamples of the episodes with replacement (``numpy.random.default_rng(seed)``,
-    so results are reproducible) and reports the ``(1 - confidence)/2`` and
-    ``(1 + confidence)/2`` quantiles of the resampled means (Efron & Tibshirani, 1993).
-    Returns ``MetricSummary(mean, lo, hi)``, which unpacks as a tuple.
+    ``method="auto"`` (default): values that are all 0 or 1 (taken as a rate: pass
+    ``method="bootstrap"`` for a non-rate that may be all 0 or 1) get the Wilson score
+    interval (:func:`wilson_interval`; Wilson, 1927; Brown, Cai & DasGupta, 2001), anything
+    else the percentile bootstrap: ``n_boot`` resamples of the episodes with replacement
+    (``numpy.random.default_rng(seed)``, so results are reproducible), reporting the
+    ``(1 - confidence)/2`` and ``(1 + confidence)/2`` quantiles of the resampled means
+    (Efron & Tibshirani, 1993). ``"wilson"`` / ``"bootstrap"`` force one (see
+    :func:`summarize_many`). Returns ``MetricSummary(mean, lo, hi)``, which unpacks as a
+    tuple and carries ``method``.
     """
-    return summarize_many({"value": values}, n_boot=n_boot, seed=seed, confidence=confidence)["value"]
+    if method == "auto":  # an unnamed column is judged by its values alone
+        method = "wilson" if is_binary(np.asarray(values, dtype=np.float64).reshape(-1)) else "bootstrap"
+    return summarize_many({"value": values}, n_boot=n_boot, seed=seed, confidence=confidence, method=method)["value"]
 
+
+def cluster_bootstrap_diff(
+    values_a: ArrayLike,
+    values_b: ArrayLike,
+    clusters: ArrayLike,
+    n_boot: int = 1000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> MetricSummary:
+    """Mean paired difference ``a - b`` with a cluster (e.g. house) bootstrap interval.
+
+    Episode ``i`` was played by both systems: ``d_i = a_i - b_i``; ``clusters[i]`` is its
+    cluster (the house or scene, any hashable labels), since episodes of one house are not
+    independent. The point estimate is ``mean_i d_i``. Each of ``n_boot`` resamples draws the
+    ``C`` clusters with replacement (``numpy.random.default_rng(seed)``) and keeps every
+    episode of each drawn cluster, paired (so a cluster drawn twice counts twice); its
+    statistic is the mean ``d`` over the kept episodes, ``sum_c w_c S_c / sum_c w_c N_c`` with
+    ``w_c`` the times cluster ``c`` was drawn, ``S_c`` its sum of ``d`` and ``N_c`` its episode
+    count. ``[lo, hi]`` are the ``(1 -+ confidence)/2`` quantiles of the resampled statistics
+    (the percentile cluster bootstrap; Davison & Hinkley, 1997, sec. 3.8; Field & Welsh,
+    2007, "Bootstrapping clustered data", JRSS-B 69(3)). A finding "a beats b" holds when
+    ``lo > 0``. Needs at least two clusters (one cluster gives no between-cluster spread)
+    and finite values. Returns ``MetricSummary(mean, lo, hi, method="cluster_bootstrap")``.
+    """
+    a = np.asarray(values_a, dtype=np.float64).reshape(-1)
+    b = np.asarray(values_b, dtype=np.float64).reshape(-1)
+    c = np.asarray(clusters).reshape(-1)
+    if not len(a) == len(b) == len(c):
+        raise ValueError(f"values_a ({len(a)}), values_b ({len(b)}) and clusters ({len(c)}) need one entry per episode")
+    if len(a) == 0:
+        raise ValueError("cannot compare zero episodes")
+    if n_boot < 1 or not 0 < confidence < 1:
+        raise ValueError("need n_boot >= 1 and 0 < confidence < 1")
+    with np.errstate(invalid="ignore"):
+        d = a - b
+    if not np.all(np.isfinite(d)):
+        raise ValueError("paired differences must be finite (an infinite value on both sides has no difference)")
+    _, which = np.unique(c, return_inverse=True)
+    which = which.reshape(-1)
+    n_clusters = int(which.max()) + 1
+    if n_clusters < 2:
+        raise ValueError("a cluster bootstrap needs at least two clusters")
+    sums = np.bincount(which, weights=d, minlength=n_clusters)
+    sizes = np.bincount(which, minlength=n_clusters).astype(np.float64)
+    counts = _bootstrap_counts(n_clusters, n_boot, np.random.default_rng(seed))
+    boot = (counts @ sums) / (counts @ sizes)
+    lo, hi = _quantiles(boot[:, None], confidence)
+    return MetricSummary(float(d.mean()), float(lo[0]), float(hi[0]), "cluster_bootstrap")
+
+
+def paired_difference(
+    values_a: ArrayLike,
+    values_b: ArrayLike,
+    clusters: ArrayLike | None = None,
+    n_boot: int = 1000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> MetricSummary:
+    """Mean of the paired per-episode differences ``a - b`` with a bootstrap interval.
+
+    Without ``clusters``: the percentile bootstrap over episodes of ``d_i = a_i - b_i``
+    (:func:`summarize` with ``method="bootstrap"``: a difference is never given a Wilson
+    interval, even when every ``d_i`` happens to be 0 or 1). With ``clusters`` (one house
+    or scene label per episode): :func:`cluster_bootstrap_diff`, which resamples whole
+    clusters and is the honest choice when episodes share houses.
+    """
+    if clusters is not None:
+        return cluster_bootstrap_diff(values_a, values_b, clusters, n_boot=n_boot, seed=seed, confidence=confidence)
+    a = np.asarray(values_a, dtype=np.float64).reshape(-1)
+    b = np.asarray(values_b, dtype=np.float64).reshape(-1)
+    if len(a) != len(b):
+        raise ValueError(f"values_a ({len(a)}) and values_b ({len(b)}) need one entry per episode")
+    return summarize(a - b, n_boot=n_boot, seed=seed, confidence=confidence, method="bootstrap")

@@ -37,9 +37,13 @@ limit):
     NOT_FOUND always (its precision is the infeasible share, and without moving its
     ``S_reach`` is 0 too).
 
-Confidence intervals: percentile bootstrap over episodes (95%), one set of resamples shared
-by every metric; dataset-level terms (``F1_found``, the infeasible-only means) are recomputed
-inside every resample, so the interval of R&F SPL includes the F1's uncertainty.
+Confidence intervals (95%): the three binary rates (Reach SR, Found SR over the infeasible
+episodes, Reach&Found SR) get Wilson score intervals from their counts
+(:func:`lingonav.evaluation.metrics.wilson_summary`), which stay informative at 0 or 100%;
+every other metric a percentile bootstrap over episodes, one set of resamples shared by all
+of them; dataset-level terms (``F1_found``, the infeasible-only means) are recomputed inside
+every resample, so the interval of R&F SPL includes the F1's uncertainty. Each summary's
+``method`` says which.
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.evaluation.metrics import MetricSummary, spl
+from lingonav.evaluation.metrics import MetricSummary, spl, wilson_summary
 
 #: Answers an episode can end with.
 ANSWER_NONE, ANSWER_STOP, ANSWER_NOT_FOUND = "none", "stop", "not_found"
@@ -177,10 +181,13 @@ def _metrics_from_columns(c: dict[str, np.ndarray], idx: np.ndarray | None) -> d
 def summarize_navnf(
     terms: Sequence[EpisodeTerms | Mapping[str, Any]], n_boot: int = 1000, seed: int = 0, confidence: float = 0.95
 ) -> dict[str, MetricSummary]:
-    """Every metric of :func:`navnf_metrics` with a percentile-bootstrap interval over episodes.
+    """Every metric of :func:`navnf_metrics` with a 95% (``confidence``) interval.
 
-    Resamples are stratified by feasibility (each draws as many feasible and infeasible
-    episodes as the data has), so the infeasible-only means and F1 are defined in every one.
+    Reach SR, Found SR and Reach&Found SR (rates of 0/1 outcomes) get Wilson score intervals
+    from their counts (Found SR over the infeasible episodes); the other metrics a
+    percentile bootstrap over episodes. Resamples are stratified by feasibility (each draws
+    as many feasible and infeasible episodes as the data has), so the infeasible-only means
+    and F1 are defined in every one. Undefined metrics (no infeasible episode) are NaN.
     """
     c = _columns(terms)
     point = _metrics_from_columns(c, None)
@@ -194,11 +201,19 @@ def summarize_navnf(
         for k, v in _metrics_from_columns(c, idx).items():
             boots[k].append(v)
     lo_q, hi_q = (1 - confidence) / 2, (1 + confidence) / 2
+    inf = ~c["feasible"]
+    rates = {  # binary rate -> (successes, trials)
+        "reach_sr": (c["reached"].sum(), len(inf)),
+        "found_sr": (c["not_found"][inf].sum(), int(inf.sum())),
+        "reach_found_sr": ((c["reached"] * c["correct"]).sum(), len(inf)),
+    }
     out = {}
     for k, v in point.items():
         b = np.asarray(boots[k])
         if not np.isfinite(v):
             out[k] = MetricSummary(v, v, v)
-            continue
-        out[k] = MetricSummary(float(v), float(np.quantile(b, lo_q)), float(np.quantile(b, hi_q)))
+        elif k in rates:
+            out[k] = wilson_summary(int(rates[k][0]), rates[k][1], confidence)
+        else:
+            out[k] = MetricSummary(float(v), float(np.quantile(b, lo_q)), float(np.quantile(b, hi_q)))
     return out

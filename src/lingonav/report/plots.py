@@ -38,7 +38,7 @@ def length_bins(lengths: np.ndarray, max_bins: int = 6) -> np.ndarray:
 def success_by_length(
     lengths: np.ndarray, success: Sequence[np.ndarray], labels: Sequence[str], seed: int = 0
 ) -> tuple[str, list[dict[str, object]]]:
-    """Success rate per shortest-path-length bin with 95% bootstrap intervals, one line per run.
+    """Success rate per shortest-path-length bin with 95% Wilson score intervals, one line per run.
 
     Returns the PNG (data URL) and the plotted numbers (bin edges, n, mean, lo, hi per run).
     """
@@ -61,7 +61,7 @@ def success_by_length(
             v = s[(which == b) & np.isfinite(lengths)]
             if v.size == 0:
                 continue
-            m = summarize(v, seed=seed)
+            m = summarize(v, seed=seed)  # Wilson for 0/1 success values (bootstrap for anything else)
             means.append(m.mean)
             lo.append(m.lo)
             hi.append(m.hi)
@@ -75,7 +75,7 @@ def success_by_length(
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("shortest path length (m), quantile bins")
     ax.set_ylabel("success rate")
-    ax.set_title("Success by shortest path length (95% bootstrap CI)", fontsize=10)
+    ax.set_title("Success by shortest path length (95% Wilson CI)", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     return _png(fig), table

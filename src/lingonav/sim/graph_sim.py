@@ -12,12 +12,29 @@ Two action modes:
   simulator's "teleport and face the new viewpoint". :attr:`GraphSim.STOP` (``-1``) ends the
   episode (outcome 1); :attr:`GraphSim.NOT_FOUND` (``-2``) ends it with outcome 2 (NAV-NF:
   "the target is not here"), only when ``allow_not_found``.
-* ``"heading"`` (Touchdown / StreetLearn street graphs): :attr:`H_FORWARD` moves to the
-  neighbour whose direction is closest to the current heading, if that is within
-  ``heading_tolerance_deg`` (else nothing happens and :attr:`forward_blocked` is set);
-  :attr:`H_TURN_LEFT` / :attr:`H_TURN_RIGHT` snap the heading to the next outgoing edge
-  direction counter-clockwise / clockwise; :attr:`H_STOP` (or ``STOP``) ends the episode;
-  ``NOT_FOUND`` as above.
+* ``"heading"`` (Touchdown / StreetLearn street graphs): :attr:`H_FORWARD`,
+  :attr:`H_TURN_LEFT`, :attr:`H_TURN_RIGHT`; :attr:`H_STOP` (or ``STOP``) ends the episode;
+  ``NOT_FOUND`` as above. Two rules for the moves (``heading_rule``):
+
+  - ``"touchdown"`` (the default on graphs that carry the link headings of a Touchdown
+    ``links.txt``, :meth:`NavGraph.link_headings`): the rules of Touchdown's
+    ``base_navigator.py`` (lil-lab/touchdown), on the links file's own headings (degrees),
+    each node's links in the file's order. FORWARD: when the heading is one of the node's link
+    headings (to within 1e-6 degrees), go along that link, then face the new node's link
+    heading closest to the heading travelled (``180 - ||h - c| - 180|``); when it is not (only
+    possible at the start), stay and face the node's link heading closest to it. TURN_LEFT /
+    TURN_RIGHT: face the node's link heading with the smallest ``(c - h) mod 360`` /
+    ``(h - c) mod 360``, the current heading excluded (no other link: no change). Ties go to
+    the link that comes first. When the node the move ends on (the current node for a turn)
+    has fewer than 2 link headings, the action does nothing (the border of the graph).
+    :attr:`forward_blocked` is set for a FORWARD that did not change the node. On graphs
+    without link headings the link headings are the position bearings.
+  - ``"bearing"`` (the default on other graphs, lingonav's earlier rule): headings are the
+    bearings between node positions. FORWARD moves to the neighbour whose bearing is closest
+    to the current heading, if that is within ``heading_tolerance_deg`` (else nothing happens
+    and :attr:`forward_blocked` is set) and keeps the direction of travel; TURN_LEFT /
+    TURN_RIGHT snap the heading to the next outgoing edge bearing counter-clockwise /
+    clockwise.
 
 Candidate order (both modes, :meth:`GraphSim.candidates` and
 :meth:`GraphSim.candidate_arrays`): by relative heading ascending over ``(-pi, pi]``, from
@@ -108,7 +125,21 @@ class GraphTables:
     max_degree: int  # the graph's true maximum out-degree (may be 0)
 
 
+@dataclass(frozen=True)
+class LinkTables:
+    """Heading-mode ``"touchdown"`` tables: each node's links, padded to K columns, in the
+    order of the node's link map (:class:`~lingonav.world.navgraph.LinkHeadings`)."""
+
+    heading: np.ndarray  # (N, K) float64, degrees as in links.txt
+    target: np.ndarray  # (N, K) int64, -1 padding
+    length: np.ndarray  # (N, K) float64, metres (0 for a link back to the node itself)
+    valid: np.ndarray  # (N, K) bool
+    count: np.ndarray  # (N,) int64, number of distinct link headings
+    from_links_file: bool  # False: headings are the position bearings
+
+
 _TABLES: weakref.WeakKeyDictionary[NavGraph, GraphTables] = weakref.WeakKeyDictionary()
+_LINK_TABLES: weakref.WeakKeyDictionary[NavGraph, LinkTables] = weakref.WeakKeyDictionary()
 
 
 def graph_tables(graph: NavGraph) -> GraphTables:
@@ -145,6 +176,39 @@ def graph_tables(graph: NavGraph) -> GraphTables:
     neighbor_ranks = np.where(valid, id_rank[np.maximum(neighbors, 0)], -1)
     tables = GraphTables(neighbors, headings, elevations, distances, valid, degree, id_rank, neighbor_ranks, max_degree)
     _TABLES[graph] = tables
+    return tables
+
+
+def link_tables(graph: NavGraph) -> LinkTables:
+    """The :class:`LinkTables` of ``graph`` (its links file's headings, else the position
+    bearings in degrees), built on first use and cached per graph object."""
+    cached = _LINK_TABLES.get(graph)
+    if cached is not None:
+        return cached
+    n = len(graph)
+    links = graph.link_headings()
+    if links is None:
+        t = graph_tables(graph)
+        tables = LinkTables(
+            np.where(t.valid, np.degrees(t.headings), 0.0), t.neighbors.copy(), t.distances.copy(), t.valid.copy(),
+            t.degree.copy(), False,
+        )  # fmt: skip
+    else:
+        count = np.diff(links.indptr)
+        k = max(int(count.max()) if n else 0, 1)
+        src = np.repeat(np.arange(n, dtype=np.int64), count)
+        col = np.arange(len(src)) - np.repeat(links.indptr[:-1], count)
+        heading = np.zeros((n, k))
+        target = np.full((n, k), -1, dtype=np.int64)
+        length = np.zeros((n, k))
+        valid = np.zeros((n, k), dtype=bool)
+        heading[src, col] = links.heading
+        target[src, col] = links.target
+        valid[src, col] = True
+        if len(src):
+            length[src, col] = np.asarray(graph.adjacency[src, links.target]).reshape(-1)
+        tables = LinkTables(heading, target, length, valid, count.astype(np.int64), True)
+    _LINK_TABLES[graph] = tables
     return tables
 
 
@@ -337,8 +401,13 @@ class GraphSim:
         num_agents: batch size B.
         allow_not_found: accept :attr:`NOT_FOUND` (NAV-NF); otherwise it raises ``ValueError``.
         action_mode: ``"candidates"`` or ``"heading"`` (see the module docstring).
-        heading_tolerance_deg: in heading mode, FORWARD moves only along an edge within this
-            many degrees of the current heading.
+        heading_rule: heading mode's rule, ``"touchdown"`` (Touchdown's ``base_navigator``
+            on the links file's headings), ``"bearing"`` (position bearings, FORWARD within
+            ``heading_tolerance_deg``) or ``"auto"`` (default: ``"touchdown"`` when the graph
+            carries link headings, i.e. it was read from Touchdown files, else ``"bearing"``).
+            Resolved in :attr:`heading_rule`.
+        heading_tolerance_deg: heading mode, ``"bearing"`` rule: FORWARD moves only along an
+            edge within this many degrees of the current heading.
 
     State (arrays of length B, updated in place):
         nodes: node index of each agent.
@@ -348,7 +417,8 @@ class GraphSim:
             NOT_FOUND all count; actions sent after the episode ended do not).
         done: the episode has ended.
         outcome: ``RUNNING`` (0), ``STOPPED`` (1) or ``FOUND_NOTHING`` (2, NOT_FOUND).
-        forward_blocked: heading mode, the last step was a FORWARD with no edge in tolerance.
+        forward_blocked: heading mode, the last step was a FORWARD that did not move the agent
+            (``"bearing"``: no edge in tolerance; ``"touchdown"``: see the module docstring).
     """
 
     STOP = -1
@@ -371,11 +441,14 @@ class GraphSim:
         allow_not_found: bool = False,
         action_mode: Literal["candidates", "heading"] = "candidates",
         heading_tolerance_deg: float = 45.0,
+        heading_rule: Literal["auto", "touchdown", "bearing"] = "auto",
     ) -> None:
         if int(num_agents) < 1:
             raise OptionError("num_agents", f"must be >= 1, got {num_agents}")
         if action_mode not in ("candidates", "heading"):
             raise OptionError("action_mode", f"must be 'candidates' or 'heading', got {action_mode!r}")
+        if heading_rule not in ("auto", "touchdown", "bearing"):
+            raise OptionError("heading_rule", f"must be 'auto', 'touchdown' or 'bearing', got {heading_rule!r}")
         if not (0.0 <= heading_tolerance_deg <= 180.0):
             raise OptionError("heading_tolerance_deg", f"must be in [0, 180], got {heading_tolerance_deg}")
         if len(graph) == 0:
@@ -386,6 +459,14 @@ class GraphSim:
         self.action_mode = action_mode
         self.heading_tolerance = math.radians(heading_tolerance_deg)
         self.tables = graph_tables(graph)
+        #: Heading mode's rule, resolved (``"touchdown"`` or ``"bearing"``; see the module docstring).
+        self.heading_rule: str = heading_rule
+        self._links: LinkTables | None = None
+        if action_mode == "heading":
+            if heading_rule == "auto":
+                self.heading_rule = "touchdown" if graph.link_headings() is not None else "bearing"
+            if self.heading_rule == "touchdown":
+                self._links = link_tables(graph)
         #: K, the width of :meth:`candidate_arrays` (the graph's maximum out-degree).
         self.max_candidates = self.tables.max_degree
         b = self.num_agents
@@ -631,7 +712,60 @@ class GraphSim:
         self.headings[agents] = t.headings[nodes, cols]
         self.nodes[agents] = t.neighbors[nodes, cols]
 
+    def _step_touchdown(self, running: np.ndarray, a: np.ndarray) -> None:
+        """Heading mode, ``"touchdown"`` rule (see the module docstring), vectorised over agents."""
+        lt = self._links
+        assert lt is not None
+        act = np.flatnonzero(running & (a >= self.H_FORWARD) & (a <= self.H_TURN_RIGHT))
+        if len(act) == 0:
+            return
+        acts = a[act]
+        node = self.nodes[act]
+        rows = np.arange(len(act))
+        # The heading in degrees; rounded so a link heading that went through radians compares exactly.
+        c = np.round(np.degrees(self.headings[act]), 9)
+        head, valid = lt.heading[node], lt.valid[node]
+        same = valid & (np.abs(np.mod(head - c[:, None] + 180.0, 360.0) - 180.0) < 1e-6)
+        matched = same.any(axis=1)
+        mcol = same.argmax(axis=1)
+        c = np.where(matched, head[rows, mcol], c)  # the link's own value
+        new_node = node.copy()
+        new_head = c.copy()
+        length = np.zeros(len(act))
+        f = np.flatnonzero(acts == self.H_FORWARD)
+        if len(f):
+            go = f[matched[f]]
+            new_node[go] = lt.target[node[go], mcol[go]]
+            length[go] = lt.length[node[go], mcol[go]]
+            hn, vn = lt.heading[new_node[f]], lt.valid[new_node[f]]
+            diff = 180.0 - np.abs(np.abs(hn - c[f, None]) - 180.0)
+            diff[~vn] = np.inf
+            col = diff.argmin(axis=1)
+            has = vn.any(axis=1)
+            new_head[f[has]] = hn[has, col[has]]
+        for action, sign in ((self.H_TURN_LEFT, -1.0), (self.H_TURN_RIGHT, 1.0)):
+            t = np.flatnonzero(acts == action)
+            if len(t) == 0:
+                continue
+            ht = head[t]
+            sweep = np.mod(c[t, None] - ht, 360.0) if sign < 0 else np.mod(ht - c[t, None], 360.0)
+            usable = valid[t] & ~same[t]
+            sweep[~usable] = np.inf
+            col = sweep.argmin(axis=1)
+            has = usable.any(axis=1)
+            new_head[t[has]] = ht[has, col[has]]
+        ok = lt.count[new_node] >= 2  # the border rule: a node with fewer than 2 links refuses the move
+        fwd = acts == self.H_FORWARD
+        self.forward_blocked[act[fwd & ~(ok & (new_node != node))]] = True
+        moved = act[ok]
+        self.nodes[moved] = new_node[ok]
+        self.headings[moved] = wrap_to_2pi(np.radians(new_head[ok]))
+        self.path_length[moved] += length[ok]
+
     def _step_headings(self, running: np.ndarray, a: np.ndarray) -> None:
+        if self._links is not None:
+            self._step_touchdown(running, a)
+            return
         t = self.tables
         fwd = np.flatnonzero(running & (a == self.H_FORWARD))
         if len(fwd):

@@ -13,12 +13,29 @@ Kinds:
 * ``panorama_rgb`` (n, H, W, 3), ``panorama_depth`` (n, H, W, 1), ``panorama_semantic_room``
   and ``panorama_semantic_object`` (n, H, W): ``n`` views in the order of
   :func:`lingonav.sim.render.panorama_view_angles`.
-* ``gps`` (2,) float32: position relative to the episode start, in the start frame
-  (x = metres to the start heading's right, y = metres ahead), as Habitat's GPS sensor.
-* ``compass`` (1,) float32: heading relative to the start heading, wrapped to [-pi, pi).
-* ``pointgoal`` (2,) float32: the goal in the agent's frame in polar form
-  ``(rho, phi)`` = (Euclidean distance, clockwise bearing from the heading in [-pi, pi)),
-  as Habitat's ``PointGoalWithGPSCompassSensor`` (polar coordinates).
+Vector kinds, in one of two conventions (:func:`observe`'s ``convention``, see
+:data:`VECTOR_CONVENTIONS`). lingonav positions are ``(x, y)`` with ``+y`` north and headings
+clockwise from ``+y`` (forward ``(sin h, cos h)``, right ``(cos h, -sin h)``).
+
+* ``gps`` (2,) float32: position relative to the episode start, in the start frame.
+  ``"lingonav"`` (default): ``(right, ahead)``, metres to the start heading's right and ahead.
+  ``"habitat"``: ``(ahead, right)``, as habitat-lab's ``GPSSensor`` (2-D), which returns
+  ``[-z, x]`` of the position in the start frame (forward = -z, right = +x).
+* ``compass`` (1,) float32: heading relative to the start heading. ``"lingonav"``:
+  ``wrap(h - h_start)`` in ``[-pi, pi)``, positive = turned **clockwise** (right).
+  ``"habitat"``: positive = turned **counter-clockwise** (left), in ``[-pi, pi]``, as
+  habitat-lab's ``CompassSensor`` (a yaw about +y, which turns -z towards -x).
+* ``pointgoal`` (2,) float32: the goal in the agent's frame in polar form ``(rho, phi)``,
+  ``rho`` the Euclidean distance, the quantity habitat-lab's ``PointGoalWithGPSCompassSensor``
+  observes (``goal_format="POLAR"``, 2-D). ``"lingonav"``: ``phi = wrap(atan2(dx, dy) - h)`` in
+  ``[-pi, pi)``, positive = goal to the **right** (clockwise). ``"habitat"``:
+  ``phi = atan2(left, forward)`` in ``[-pi, pi]``, positive = goal to the **left**, as
+  habitat-lab (``cartesian_to_polar(-z, x)`` of the goal in the agent frame, angle negated).
+  ``phi = 0`` on the goal. See :func:`goal_polar`.
+
+So the default (lingonav) convention has the opposite sign of Habitat's for ``compass`` and
+``pointgoal`` and the other component order for ``gps``; pass ``convention="habitat"`` to
+feed a policy trained on habitat-lab.
 """
 
 from __future__ import annotations
@@ -35,7 +52,18 @@ from lingonav.world.vocab import ROOM_TYPES
 if TYPE_CHECKING:
     from lingonav.sim.render import Renderer
 
-__all__ = ["SENSOR_KINDS", "SensorKind", "SensorSpec", "SensorSuite", "observe", "vector_sensor"]
+__all__ = [
+    "SENSOR_KINDS",
+    "VECTOR_CONVENTIONS",
+    "SensorKind",
+    "SensorSpec",
+    "SensorSuite",
+    "VectorConvention",
+    "check_convention",
+    "goal_polar",
+    "observe",
+    "vector_sensor",
+]
 
 SensorKind = Literal[
     "rgb", "depth", "semantic_room", "semantic_object",
@@ -47,6 +75,10 @@ SENSOR_KINDS: tuple[str, ...] = (
     "panorama_rgb", "panorama_depth", "panorama_semantic_room", "panorama_semantic_object",
     "gps", "compass", "pointgoal",
 )  # fmt: skip
+
+#: Conventions of the vector sensors (gps, compass, pointgoal): lingonav's own or habitat-lab's.
+VectorConvention = Literal["lingonav", "habitat"]
+VECTOR_CONVENTIONS: tuple[str, ...] = ("lingonav", "habitat")
 
 # Renderer output behind each image kind.
 _IMAGE_OUTPUT = {
@@ -236,6 +268,37 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def check_convention(convention: str, option: str = "convention") -> str:
+    """``convention`` if it is one of :data:`VECTOR_CONVENTIONS`, else an :class:`OptionError` naming ``option``."""
+    if convention not in VECTOR_CONVENTIONS:
+        raise OptionError(option, f"unknown convention {convention!r}; choose from {', '.join(VECTOR_CONVENTIONS)}")
+    return convention
+
+
+def goal_polar(
+    positions: np.ndarray, headings: np.ndarray, goals: np.ndarray, convention: VectorConvention = "lingonav"
+) -> np.ndarray:
+    """``(B, 2)`` float64 ``(rho, phi)`` of ``goals`` relative to agents at ``positions`` facing ``headings``.
+
+    ``d = goal - position``, ``rho = |d|``. ``convention="lingonav"``: ``phi = wrap(atan2(d_x,
+    d_y) - h)`` in ``[-pi, pi)``, positive = goal to the right. ``"habitat"``: ``phi =
+    atan2(left, forward)`` with ``forward = d . (sin h, cos h)``, ``left = -d . (cos h, -sin h)``,
+    in ``[-pi, pi]``, positive = goal to the left (habitat-lab's ``PointGoalSensor``, polar, 2-D).
+    ``phi = 0`` where ``rho = 0``.
+    """
+    check_convention(convention)
+    d = np.asarray(goals, dtype=np.float64).reshape(-1, 2) - np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    h = np.asarray(headings, dtype=np.float64).reshape(-1)
+    rho = np.hypot(d[:, 0], d[:, 1])
+    if convention == "habitat":
+        forward = d[:, 0] * np.sin(h) + d[:, 1] * np.cos(h)
+        right = d[:, 0] * np.cos(h) - d[:, 1] * np.sin(h)
+        phi = -np.arctan2(right, forward)
+    else:
+        phi = _wrap(np.arctan2(d[:, 0], d[:, 1]) - h)  # clockwise from +y, like headings
+    return np.stack([rho, np.where(rho > 0, phi, 0.0)], axis=1)
+
+
 def observe(
     renderer: "Renderer | None",
     positions: np.ndarray,
@@ -247,14 +310,18 @@ def observe(
     start_headings: np.ndarray | None = None,
     goals: np.ndarray | None = None,
     panorama_elevation: float = 0.0,
+    convention: VectorConvention = "lingonav",
 ) -> dict[str, np.ndarray]:
     """Read every sensor of ``suite`` for B agents: ``{name: (B, *spec.shape) array}``.
 
     Calls ``renderer.render`` once for the per-view images (only the outputs needed) and
     ``renderer.render_panorama`` once if there are panorama sensors. ``gps`` and ``compass``
     need ``start_positions``/``start_headings``; ``pointgoal`` needs ``goals`` (B, 2).
-    ``renderer`` may be ``None`` for a suite without image sensors.
+    ``renderer`` may be ``None`` for a suite without image sensors. ``convention`` picks
+    lingonav's or habitat-lab's axes and signs for ``gps``, ``compass`` and ``pointgoal``
+    (see the module docstring).
     """
+    check_convention(convention)
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     hd = np.asarray(headings, dtype=np.float64).reshape(-1)
     nb = pos.shape[0]
@@ -287,19 +354,23 @@ def observe(
             # Start frame: forward (sin h, cos h), right (cos h, -sin h).
             right = d[:, 0] * np.cos(sh) - d[:, 1] * np.sin(sh)
             ahead = d[:, 0] * np.sin(sh) + d[:, 1] * np.cos(sh)
-            obs[s.name] = np.stack([right, ahead], axis=1).astype(np.float32)
+            pair = (ahead, right) if convention == "habitat" else (right, ahead)
+            obs[s.name] = np.stack(pair, axis=1).astype(np.float32)
         elif s.kind == "compass":
             if start_headings is None:
                 raise OptionError(s.name, "compass needs start_headings")
             sh = np.asarray(start_headings, dtype=np.float64).reshape(nb)
-            obs[s.name] = _wrap(hd - sh).astype(np.float32)[:, None]
+            if convention == "habitat":  # counter-clockwise turn from the start heading
+                turn = sh - hd
+                compass = np.arctan2(np.sin(turn), np.cos(turn))
+            else:
+                compass = _wrap(hd - sh)
+            obs[s.name] = compass.astype(np.float32)[:, None]
         elif s.kind == "pointgoal":
             if goals is None:
                 raise OptionError(s.name, "pointgoal needs goals (B, 2)")
-            g = np.asarray(goals, dtype=np.float64).reshape(nb, 2) - pos
-            rho = np.hypot(g[:, 0], g[:, 1])
-            bearing = np.arctan2(g[:, 0], g[:, 1])  # clockwise from +y, like headings
-            obs[s.name] = np.stack([rho, _wrap(bearing - hd)], axis=1).astype(np.float32)
+            g = np.asarray(goals, dtype=np.float64).reshape(nb, 2)
+            obs[s.name] = goal_polar(pos, hd, g, convention).astype(np.float32)
     return {s.name: obs[s.name] for s in suite}
 
 

@@ -12,13 +12,21 @@ longitude** of the nodes: ``x = R cos(lat0) (lng - lng0)``, ``y = R (lat - lat0)
 radians, ``R`` = 6,371,008.8 m, the IUGG mean Earth radius), ``z = 0``; x east, y north as
 everywhere in lingonav. Over a city (a few km) the error against geodesic distances is well
 under 0.1%. Edge weights are the projected Euclidean lengths. Each link's own heading and each
-node's yaw are kept in ``graph.meta`` (``"link_headings"``, ``"yaw"``); GraphSim uses the
-headings implied by the positions.
+node's yaw are kept in ``graph.meta`` (``"link_headings"``, ``"yaw"``;
+:meth:`~lingonav.world.navgraph.NavGraph.link_headings` gives the per-node table). The link
+headings are not the bearings between the projected positions (on the real Manhattan graph they
+differ by more than 45 degrees on over a thousand links): GraphSim's heading mode navigates by
+them, with Touchdown's own rules, on graphs read here (``heading_rule="touchdown"``).
 
 Route files (Touchdown ``train.json`` / ``dev.json`` / ``test.json``): JSON Lines, one route
 per line, with ``route_panoids`` (the panorama ids from start to end), ``navigation_text``,
 ``start_heading`` (degrees), optional ``end_heading``, ``route_id`` and ``city``. A whole-file
-JSON list of the same objects is accepted too. :func:`load_touchdown_routes` returns
+JSON list of the same objects is accepted too. Touchdown-derived files such as manh50 carry only
+``route_panoids``, ``navigation_text``, ``start_pano`` and ``end_pano``: without
+``start_heading`` the start heading is **derived from the first link**, the heading in
+``links.txt`` of the link from the first panorama to the next different one on the route (so
+the graph is needed), and ``start_pano`` / ``end_pano``, when present, must be the route's
+first and last panoramas. :func:`load_touchdown_routes` returns
 :class:`~lingonav.tasks.street.StreetEpisode` s (the text is the whole instruction: real
 instructions are not split into parts) and, given the graph, checks every panorama and link.
 """
@@ -175,12 +183,52 @@ def _records(path: Path) -> list[tuple[int, Any]]:
     return out
 
 
+def _first_link_heading(graph: NavGraph | None, route: list[str], path: Path, record: int) -> float:
+    """Radians in ``[0, 2 pi)`` of the route's first link (see :func:`load_touchdown_routes`)."""
+    if graph is None:
+        raise FormatError(
+            "missing field", path=path, record=record, field="start_heading",
+            hint="pass the graph to derive the start heading from the route's first link",
+        )  # fmt: skip
+    a = route[0]
+    b = next((x for x in route[1:] if x != a), None)
+    if b is None:
+        raise FormatError(
+            "missing field, and a route of one panorama has no first link to derive it from",
+            path=path, record=record, field="start_heading",
+        )  # fmt: skip
+    i, j = graph.index(a), graph.index(b)
+    links = graph.link_headings()
+    if links is not None:
+        heads, targets = links.of(i)
+        hit = np.flatnonzero(targets == j)
+        if len(hit):
+            return math.radians(float(heads[hit[0]])) % (2 * math.pi)
+        for x, y, h in graph.meta["link_headings"]:  # the line's heading was overridden by a later line
+            if x == a and y == b:
+                return math.radians(float(h)) % (2 * math.pi)
+    d = graph.positions[j] - graph.positions[i]
+    return math.atan2(float(d[0]), float(d[1])) % (2 * math.pi)
+
+
 def load_touchdown_routes(path: str | PathLike[str], graph: NavGraph | None = None, *, split: str | None = None, scene_id: str = "touchdown") -> list[StreetEpisode]:
     """Read a Touchdown route file into StreetEpisodes (see the module docstring).
 
     ``split`` defaults to the file's stem (``train``, ``dev``, ``test``). With ``graph`` every
     panorama must be a node and consecutive panoramas must be linked. Records are numbered
     by line (JSON Lines) or by position (a JSON list), from 1.
+
+    A record without ``start_heading`` (manh50 and other Touchdown-derived files) starts facing
+    along its first link: the heading that ``links.txt`` gives the link from ``route_panoids[0]``
+    to the next different panorama of the route (the first heading of the start node's link
+    table that leads there, see :meth:`~lingonav.world.navgraph.NavGraph.link_headings`; on a
+    graph that carries no link headings, the bearing between the two positions). This needs
+    ``graph``; ``start_pano`` / ``end_pano``, when given, must equal the route's ends.
+
+    Raises:
+        FormatError: naming the file, the record and the field: a missing or mistyped field,
+            a panorama or link not in the graph, no ``start_heading`` and no graph (or a route
+            of one panorama), ``start_pano`` / ``end_pano`` not the route's ends.
     """
     p = Path(path)
     split = p.stem if split is None else split
@@ -188,7 +236,7 @@ def load_touchdown_routes(path: str | PathLike[str], graph: NavGraph | None = No
     for k, rec in _records(p):
         if not isinstance(rec, dict):
             raise FormatError("expected a JSON object", path=p, record=k)
-        for name in ("route_panoids", "navigation_text", "start_heading"):
+        for name in ("route_panoids", "navigation_text"):
             if name not in rec:
                 raise FormatError("missing field", path=p, record=k, field=name)
         route = rec["route_panoids"]
@@ -196,10 +244,12 @@ def load_touchdown_routes(path: str | PathLike[str], graph: NavGraph | None = No
             raise FormatError("expected a non-empty list of panorama ids", path=p, record=k, field="route_panoids")
         if not isinstance(rec["navigation_text"], str):
             raise FormatError("expected a string", path=p, record=k, field="navigation_text")
-        try:
-            heading = math.radians(float(rec["start_heading"])) % (2 * math.pi)
-        except (TypeError, ValueError):
-            raise FormatError(f"not a number: {rec['start_heading']!r}", path=p, record=k, field="start_heading") from None
+        for name, want in (("start_pano", route[0]), ("end_pano", route[-1])):
+            if name in rec and rec[name] != want:
+                raise FormatError(
+                    f"{rec[name]!r} is not the route's {'first' if name == 'start_pano' else 'last'} panorama {want!r}",
+                    path=p, record=k, field=name,
+                )  # fmt: skip
         distance = 0.0
         if graph is not None:
             for pid in route:
@@ -209,6 +259,13 @@ def load_touchdown_routes(path: str | PathLike[str], graph: NavGraph | None = No
                 if a != b and b not in graph.neighbors(a):
                     raise FormatError(f"{a!r} -> {b!r} is not a link of the graph", path=p, record=k, field="route_panoids")
             distance = graph.path_length(route)
+        if "start_heading" in rec:
+            try:
+                heading = math.radians(float(rec["start_heading"])) % (2 * math.pi)
+            except (TypeError, ValueError):
+                raise FormatError(f"not a number: {rec['start_heading']!r}", path=p, record=k, field="start_heading") from None
+        else:
+            heading = _first_link_heading(graph, route, p, k)
         eps.append(
             StreetEpisode(
                 episode_id=str(rec.get("route_id", k)), scene_id=str(rec.get("city", scene_id)) if graph is None else scene_id,
