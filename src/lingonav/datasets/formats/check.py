@@ -7,9 +7,13 @@ Two parts:
   :func:`check_paths_in_graphs`, the check that every viewpoint an episode names exists
   in its scan's graph.
 * :func:`detect_kind` and :func:`check_file`: find out what a file is (connectivity graph,
-  R2R or REVERIE episodes, R2R results, REVERIE object boxes, Habitat PointNav episodes,
-  view features, lingonav episodes), validate it with the matching loader and return a
-  summary (what :func:`print_summary` shows as a table).
+  R2R or REVERIE episodes, R2R results, REVERIE object boxes, Habitat PointNav and
+  ObjectNav episodes, VLN-CE episodes, RxR guide annotations, view features, lingonav
+  episodes), validate it with the matching loader and return a summary (what
+  :func:`print_summary` shows as a table). Files of a known format lingonav does not read
+  (RxR follower annotations and pose traces, VLN-CE ground-truth action files, Habitat
+  EQA / ImageNav / rearrangement episodes) raise a :class:`FormatError` that names the
+  format and says it is not supported, rather than being read as something else.
 """
 
 from __future__ import annotations
@@ -107,8 +111,75 @@ def check_paths_in_graphs(
 # --- file kinds ----------------------------------------------------------------------------
 KINDS = (
     "connectivity", "r2r", "r2r_results", "reverie", "reverie_results", "reverie_bboxes", "habitat_pointnav",
-    "features", "lingonav_episodes", "mp3d_regions",
+    "habitat_objectnav", "vlnce", "rxr", "features", "lingonav_episodes", "mp3d_regions",
 )  # fmt: skip
+
+
+def _unsupported(p: Path | str | None, what: str, hint: str) -> FormatError:
+    return FormatError(f"this is {what}, which lingonav does not read (not supported)", path=p, hint=hint)
+
+
+def habitat_kind(data: Any, path: Path | str | None = None) -> str:
+    """Which Habitat-style episode file a parsed ``{"episodes": [...], ...}`` object is.
+
+    ``"vlnce"`` (VLN-CE R2R-CE / RxR-CE: an ``instruction_vocab``, or episodes with an
+    ``instruction`` object, ``reference_path`` or ``trajectory_id``), ``"habitat_objectnav"``
+    (``goals_by_category`` / ``category_to_task_category_id``, or episodes with an
+    ``object_category``), ``"lingonav_episodes"`` (episodes with a ``task``) or
+    ``"habitat_pointnav"``. Habitat EQA (``question``), ImageNav / InstanceImageNav
+    (``goal_image_id``, ``goal_object_id``) and rearrangement (``rigid_objs``, ``ao_states``)
+    files raise a :class:`FormatError` saying they are not supported.
+    """
+    eps = data.get("episodes") if isinstance(data, dict) else None
+    first = eps[0] if isinstance(eps, list) and eps and isinstance(eps[0], dict) else {}
+    if "task" in first:
+        return "lingonav_episodes"
+    if "instruction_vocab" in data or isinstance(first.get("instruction"), dict) or "reference_path" in first or "trajectory_id" in first:
+        return "vlnce"
+    if "goals_by_category" in data or "category_to_task_category_id" in data or "object_category" in first:
+        return "habitat_objectnav"
+    if "question" in first:
+        raise _unsupported(path, "a Habitat EQA episode file (episodes with a 'question')", "lingonav reads Habitat PointNav and ObjectNav")
+    if "goal_image_id" in first or "goal_object_id" in first:
+        raise _unsupported(path, "a Habitat (Instance)ImageNav episode file", "lingonav reads Habitat PointNav and ObjectNav")
+    if "rigid_objs" in first or "ao_states" in first or "targets" in first:
+        raise _unsupported(path, "a Habitat rearrangement episode file", "lingonav reads Habitat PointNav and ObjectNav")
+    return "habitat_pointnav"
+
+
+def _peek_first_jsonl(p: Path) -> Any:
+    """The first non-empty line of a (gzipped) JSON Lines file, parsed (``None`` if there is none)."""
+    try:
+        opener = gzip.open if p.name.lower().endswith(".gz") else open
+        with opener(p, "rt", encoding="utf-8") as f:  # type: ignore[operator]
+            for line in f:
+                if line.strip():
+                    return json.loads(line)
+    except FileNotFoundError:
+        raise FormatError("file not found", path=p) from None
+    except (OSError, EOFError, gzip.BadGzipFile) as e:
+        raise FormatError(f"corrupt or truncated gzip data ({e})", path=p) from None
+    except UnicodeDecodeError as e:
+        raise FormatError(f"not UTF-8 text ({e.reason})", path=p) from None
+    except json.JSONDecodeError as e:
+        raise FormatError(f"not valid JSON ({e.msg} at line 1 column {e.colno})", path=p) from None
+    return None
+
+
+def _rxr_kind(first: Any, p: Path) -> str | None:
+    """``"rxr"`` for an RxR guide record; an error for an RxR follower record; else ``None``."""
+    if not isinstance(first, dict):
+        return None
+    if "demonstration_id" in first and "instruction_id" in first:
+        raise _unsupported(p, "an RxR follower annotation file", "read the guide file rxr_<split>_guide.jsonl.gz instead")
+    if "instruction_id" in first and "language" in first and ("path" in first or "scan" in first):
+        return "rxr"
+    return None
+
+
+def _is_bbox_value(v: Any) -> bool:
+    """A box-file value: ``{objId: {..., "visible_pos": ...}}`` (or an empty object)."""
+    return isinstance(v, dict) and all(isinstance(o, dict) and "visible_pos" in o for o in v.values())
 
 
 def _peek_json(p: Path) -> Any:
@@ -130,14 +201,18 @@ def _peek_json(p: Path) -> Any:
 def _kind_of_json(data: Any, p: Path) -> str:
     if isinstance(data, dict):
         if "episodes" in data:
-            eps = data["episodes"]
-            first = eps[0] if isinstance(eps, list) and eps else {}
-            if isinstance(first, dict) and "task" in first:
-                return "lingonav_episodes"
-            return "habitat_pointnav"
-        if len(data) == 1 and isinstance(next(iter(data.values())), dict):
-            return "reverie_bboxes"
-        raise FormatError("a JSON object that is neither Habitat episodes nor a REVERIE box file", path=p)
+            return habitat_kind(data, p)
+        values = list(data.values())
+        first = values[0] if values else None
+        if isinstance(first, dict) and ("locations" in first or "forward_steps" in first) and "actions" in first:
+            raise _unsupported(p, "a VLN-CE ground-truth actions file (<split>_gt.json.gz)", "read the episode file <split>.json.gz instead")
+        if len(data) == 1 and isinstance(first, dict):
+            return "reverie_bboxes"  # one <scan>_<viewpoint>.json
+        if values and all(_is_bbox_value(v) for v in values[:20]) and all("_" in k for k in list(data)[:20]):
+            return "reverie_bboxes"  # the merged BBoxes.json, keyed "<scan>_<viewpoint>"
+        raise FormatError("a JSON object that is neither Habitat / VLN-CE episodes nor a REVERIE box file", path=p)
+    if isinstance(data, list) and not data and p.name.upper().startswith(("R2R_", "REVERIE_")):
+        return "reverie" if p.name.upper().startswith("REVERIE_") else "r2r"  # an empty split file, told by its name
     if not isinstance(data, list) or not data:
         raise FormatError("expected a non-empty JSON array or object", path=p)
     first = data[0]
@@ -151,6 +226,9 @@ def _kind_of_json(data: Any, p: Path) -> str:
         return "reverie"
     if "task" in first:
         return "lingonav_episodes"
+    rxr = _rxr_kind(first, p)
+    if rxr is not None:
+        return rxr
     if "path_id" in first or "scan" in first:
         return "r2r"
     raise FormatError("cannot tell the format of this array (no 'image_id', 'instr_id', 'objId', 'task' or 'path_id')", path=p, record=0)
@@ -172,9 +250,42 @@ def detect_kind(path: str | PathLike[str]) -> str:
         return "mp3d_regions"
     if name.endswith((".tsv", ".h5", ".hdf5")):
         return "features"
+    if name.endswith("_pose_trace.npz"):
+        raise _unsupported(p, "an RxR pose trace", "lingonav reads the pose-free guide annotations rxr_<split>_guide.jsonl.gz")
+    if name.endswith("_text_features.npz"):
+        raise _unsupported(p, "an RxR BERT text-feature file", "lingonav reads the guide annotations rxr_<split>_guide.jsonl.gz")
     if name.endswith((".jsonl", ".jsonl.gz")):
-        return "lingonav_episodes"
+        return _rxr_kind(_peek_first_jsonl(p), p) or "lingonav_episodes"
     return _kind_of_json(_peek_json(p), p)
+
+
+def _has_reverie_instr_ids(data: Any) -> bool:
+    """True when the first result's ``instr_id`` is REVERIE's official ``"<path_id>_<objId>_<k>"``.
+
+    R2R ids have two parts; a results file with three-part ids is a REVERIE one even
+    without ``predObjId`` (navigation-only submissions).
+    """
+    first = data[0] if isinstance(data, list) and data else None
+    iid = first.get("instr_id") if isinstance(first, dict) else None
+    if not isinstance(iid, str):
+        return False
+    parts = iid.split("_")
+    return len(parts) == 3 and all(q.lstrip("-").isdigit() for q in parts)
+
+
+def _load_box_file(p: Path) -> Any:
+    """One REVERIE box file: a per-viewpoint ``<scan>_<viewpoint>.json`` or the merged ``BBoxes.json``."""
+    from lingonav.datasets.formats import duet, reverie
+
+    data = _peek_json(p)
+    stem = p.name.removesuffix(".gz").removesuffix(".json")
+    if isinstance(data, dict) and len(data) == 1:
+        vp = next(iter(data))
+        if stem.endswith("_" + vp) and len(stem) > len(vp) + 1:
+            objs = reverie.ReverieObjects()
+            objs.boxes[stem[: -len(vp) - 1]] = reverie.parse_bbox_file(data, source=str(p), viewpoint=vp)
+            return objs
+    return duet.parse_bboxes_json(data, source=str(p))
 
 
 @dataclass
@@ -247,12 +358,24 @@ def check_file(
         if kind == "reverie":
             s["target objects"] = len({(e.scan, e.obj_id) for e in eps})
     elif kind in ("r2r_results", "reverie_results"):
-        res = r2r.load_r2r_results(p) if kind == "r2r_results" else reverie.load_reverie_results(p)
+        data = _peek_json(p)
+        if kind == "r2r_results" and _has_reverie_instr_ids(data):
+            kind = "reverie_results"  # navigation-only REVERIE results: official ids, no predObjId
+        res: list[Any]
+        if kind == "r2r_results":
+            res = r2r.parse_r2r_results(data, source=str(p))
+        else:
+            res = reverie.parse_reverie_results(data, source=str(p))
         s["trajectories"] = len(res)
         if res:
             s["mean steps"] = round(sum(len(r.trajectory) for r in res) / len(res), 2)
+        if kind == "reverie_results":
+            short = sum(reverie.parse_reverie_instr_id(r.instr_id)[1] is None for r in res)
+            s["official instr_ids (<path_id>_<objId>_<k>)"] = len(res) - short
+            s["short instr_ids (<path_id>_<k>)"] = short
+            s["with predObjId"] = sum(r.pred_obj_id is not None for r in res)
     elif kind == "reverie_bboxes":
-        objs = reverie.load_bboxes(p, skip_bad=skip_bad, skipped=sk)
+        objs = _load_box_file(p) if p.is_file() else reverie.load_bboxes(p, skip_bad=skip_bad, skipped=sk)
         s["scans"] = len(objs.scans)
         s["viewpoints"] = objs.num_viewpoints
         s["objects"] = objs.num_objects
@@ -285,6 +408,43 @@ def check_file(
         s["scenes"] = len({e.scene_id for e in heps})
         if heps:
             s["mean geodesic distance (m)"] = round(sum(e.geodesic_distance for e in heps) / len(heps), 2)
+    elif kind == "habitat_objectnav":
+        onav = habitat.load_habitat_objectnav(p, skip_bad=skip_bad, skipped=sk)
+        s["episodes"] = len(onav.episodes)
+        s["scenes"] = len({e.scene_id for e in onav.episodes})
+        s["categories"] = len(onav.categories)
+        s["goal objects"] = sum(len(g) for g in onav.goals_by_category.values())
+        if onav.episodes:
+            s["mean geodesic distance (m)"] = round(sum(e.geodesic_distance for e in onav.episodes) / len(onav.episodes), 2)
+    elif kind == "vlnce":
+        from lingonav.datasets.formats.vlnce import load_vlnce_episodes
+
+        vce = load_vlnce_episodes(p, skip_bad=skip_bad, skipped=sk)
+        s["episodes"] = len(vce.episodes)
+        s["scenes"] = len({e.scene_id for e in vce.episodes})
+        s["trajectories"] = len({e.trajectory_id for e in vce.episodes if e.trajectory_id is not None})
+        if vce.word_list is not None:
+            s["vocabulary"] = len(vce.word_list)
+        if vce.languages:
+            s["languages"] = ", ".join(f"{k}: {n}" for k, n in vce.languages.items())
+        if vce.episodes:
+            s["mean geodesic distance (m)"] = round(sum(e.geodesic_distance for e in vce.episodes) / len(vce.episodes), 2)
+    elif kind == "rxr":
+        from lingonav.datasets.formats.rxr import load_rxr_guide
+
+        reps: list[Any] = load_rxr_guide(p, skip_bad=skip_bad, skipped=sk)
+        graphs = _graphs_for((e.scan for e in reps), connectivity)
+        if graphs is not None:
+            reps = check_paths_in_graphs(reps, graphs, source=str(p), skip_bad=skip_bad, skipped=sk)
+        s["instructions"] = len(reps)
+        s["paths"] = len({e.path_id for e in reps})
+        s["scans"] = len({e.scan for e in reps})
+        langs: dict[str, int] = {}
+        for e in reps:
+            langs[e.language] = langs.get(e.language, 0) + 1
+        s["languages"] = ", ".join(f"{k}: {n}" for k, n in sorted(langs.items()))
+        if reps:
+            s["mean path length (viewpoints)"] = round(sum(len(e.path) for e in reps) / len(reps), 2)
     elif kind == "features":
         store = features.open_features(p)
         s["format"] = type(store).__name__

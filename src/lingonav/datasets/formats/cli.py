@@ -28,23 +28,19 @@ def _export(args: argparse.Namespace) -> int:
         from lingonav.datasets.generate import SPLITS, Dataset
 
         ds = Dataset(args.dataset)
-        episodes = [e for t in ds.tasks() for s in SPLITS for e in ds.episodes(t, s)]
+        episodes = [e for t in ds.tasks for s in SPLITS for e in ds.episodes(t, s)]
         scenes = ds.scenes_for(episodes)
     else:
-        from lingonav.datasets.generate import sample_episodes
+        from lingonav.datasets.formats.export import sample_export_episodes
         from lingonav.world.cli import parse_range
         from lingonav.world.house import generate_house
 
         if args.houses < 1:
             raise OptionError("--houses", f"must be >= 1, got {args.houses}")
         rooms = parse_range(args.rooms)
-        scenes = {}
-        episodes = []
-        for k in range(args.houses):
-            scene = generate_house(args.seed + k, rooms=rooms)
-            scenes[scene.id] = scene
-            for t, task in enumerate(("vln", "objectnav", "pointnav")):
-                episodes += sample_episodes(task, scene, args.episodes, seed=(args.seed + k) * 10 + t, split="train")
+        houses = [generate_house(args.seed + k, rooms=rooms) for k in range(args.houses)]
+        scenes = {h.id: h for h in houses}
+        episodes = sample_export_episodes(houses, args.episodes, seed=args.seed)
     features = None if args.features == "none" else args.features
     manifest = export_dataset(
         scenes, episodes, Path(args.out), features=features, feature_dim=args.feature_dim, feature_format=args.feature_format
@@ -54,6 +50,7 @@ def _export(args: argparse.Namespace) -> int:
     table.add_column("records", justify="right")
     table.add_row("connectivity/*_connectivity.json", str(len(manifest["scan_of"])))
     table.add_row("BBoxes/*.json", str(manifest["box_files"]))
+    table.add_row(manifest["bboxes_json"], str(manifest["box_files"]))
     for name, n in manifest["episode_files"].items():
         table.add_row(name, str(n))
     if manifest["features"]:
@@ -61,7 +58,12 @@ def _export(args: argparse.Namespace) -> int:
         table.add_row(f["file"], f"{manifest['viewpoints']} x {f['views']} x {f['dim']}")
     for name, n in manifest["not_exported"].items():
         table.add_row(f"{name} (no real format; not exported)", str(n))
-    make_console().print(table)
+    con = make_console()
+    con.print(table)
+    if args.houses == 1:
+        con.print("[yellow]one house: val_unseen is empty (it needs a house never used in train); give --houses 2 or more[/yellow]")
+    if any(name.startswith("habitat/") for name in manifest["episode_files"]):
+        con.print("Habitat files have no scene asset: scene_id names the lingonav scene; no .glb/.navmesh is written.")
     return 0
 
 
@@ -140,13 +142,15 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "check",
         help="validate a dataset file and print a summary",
-        description="Detect the kind of file (MP3D connectivity, R2R / REVERIE episodes or results, REVERIE BBoxes, "
-        "Habitat PointNav, view features, lingonav episodes), validate it and print a summary, or the first error "
-        "with its file, record and field.",
+        description="Detect the kind of file (MP3D connectivity, R2R / REVERIE episodes or results, REVERIE BBoxes "
+        "(per viewpoint or merged BBoxes.json), Habitat PointNav / ObjectNav, VLN-CE (R2R-CE, RxR-CE), RxR guide "
+        "annotations, view features, lingonav episodes), validate it and print a summary, or the first error with its "
+        "file, record and field. Known formats lingonav does not read (RxR follower files and pose traces, VLN-CE "
+        "ground-truth actions, Habitat EQA / ImageNav / rearrangement) are named and refused.",
     )
     p.add_argument("path", help="a file, or a directory of connectivity or REVERIE box files")
     p.add_argument("--kind", default=None, help="skip detection: connectivity, r2r, r2r_results, reverie, reverie_results, "
-                   "reverie_bboxes, habitat_pointnav, features, lingonav_episodes")
+                   "reverie_bboxes, habitat_pointnav, habitat_objectnav, vlnce, rxr, features, lingonav_episodes, mp3d_regions")
     p.add_argument("--connectivity", default=None, help="directory of *_connectivity.json to check episode viewpoints against")
     p.add_argument("--skip-bad", action="store_true", help="count bad records instead of stopping at the first")
     p.set_defaults(func=_check)
@@ -154,12 +158,14 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     e = subparsers.add_parser(
         "export",
         help="export lingonav houses and episodes as MP3D / R2R / REVERIE / Habitat files",
-        description="Write connectivity graphs, R2R and REVERIE episode files, REVERIE object boxes, Habitat PointNav "
-        "episodes and a view-feature file, so an R2R or REVERIE codebase trains on lingonav worlds unchanged.",
+        description="Write connectivity graphs, R2R and REVERIE episode files (train, val_seen, val_unseen), REVERIE "
+        "object boxes (per viewpoint and merged BBoxes.json), Habitat PointNav episodes (no scene asset) and a view-feature "
+        "file, so an R2R / REVERIE codebase (DUET, HAMT) trains on lingonav worlds. Scan and viewpoint ids have no '_'. "
+        "With --houses N the last max(1, round(N/5)) houses give val_unseen, the others train and val_seen.",
     )
     e.add_argument("--dataset", default=None, help="a dataset directory from 'lingonav dataset generate'")
     e.add_argument("--houses", type=int, default=None, help="or: generate this many houses")
-    e.add_argument("--episodes", type=int, default=5, help="with --houses: episodes per task and house (default 5)")
+    e.add_argument("--episodes", type=int, default=5, help="with --houses: train / val_unseen episodes per task and house; val_seen gets a fifth (default 5)")
     e.add_argument("--rooms", default="5-8", help="with --houses: rooms per house, A-B (default 5-8)")
     e.add_argument("--seed", type=int, default=0, help="with --houses: seed of the first house (default 0)")
     e.add_argument("--out", required=True, help="output directory")
