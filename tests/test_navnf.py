@@ -362,15 +362,20 @@ def test_detector_sightings_and_the_shared_features(data):
 class _ReachThenExplore:
     """The expert's reach path, then ROAM's stage 2 alone (isolates the explorer from the navigator)."""
 
+    privileged = ("expert_actions", "scene")
+
     def __init__(self) -> None:
         self.explorer = RoomExplorer()
         self.mem = {}
+        self.pending = set()
 
-    def reset(self, slots, episodes) -> None:
-        for s, e in zip(slots, episodes):
-            self.mem[int(s)] = new_memory(e)
+    def reset(self, mask, episode_ids) -> None:
+        self.pending |= {int(s) for s in np.flatnonzero(mask)}
 
     def act(self, observations, batch):
+        for s in self.pending:
+            self.mem[s] = new_memory(batch.episodes[s])
+        self.pending.clear()
         expert = batch.expert_actions()
         out = np.full(batch.num_slots, GraphSim.STOP, dtype=np.int64)
         for b in range(batch.num_slots):

@@ -154,7 +154,7 @@ def test_llm_navigation_agent_against_the_server(server):
     agent = LLMNavNFAgent(planner="llm", llm_config=LLMConfig(base_url=server.url, model="m", timeout=0.5, retries=0))
     b = NavNFTaskBatch(scenes, 1)
     b.load(0, ep)
-    agent.reset([0], [ep])
+    agent.reset(np.ones(1, dtype=bool), [ep.episode_id])
     # The scripted "good" answer is a rewrite, not an action: invalid for the agent, so it falls back.
     a = agent.act({}, b)
     assert agent.fallbacks == 1 and agent.chat.counters.invalid_answers == 1

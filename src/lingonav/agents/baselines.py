@@ -1,37 +1,27 @@
-"""The Agent protocol and the baselines every table starts with: random, forward-only, expert.
+"""The baselines every table starts with: random, forward-only, and the (privileged) expert.
 
-Agents are batched: ``reset`` is told which slots start which episodes, ``act`` returns one
-action per slot of the :class:`~lingonav.tasks.batch.TaskBatch`. An agent may read the
-batch (the expert does: it is privileged); learned agents use only the observations.
-Random agents draw from a generator seeded per episode, so an episode's actions do not
-depend on which other episodes share the batch, and a resumed evaluation reproduces them.
+Agents follow :mod:`lingonav.tasks.loop`'s protocol: ``reset(mask, episode_ids)`` and
+``act(observations)``. Random agents draw from a generator seeded per episode, so an
+episode's actions do not depend on which other episodes share the batch, and a resumed
+evaluation reproduces them. The expert is privileged (it reads the batch's goal fields) and
+says so.
 """
 
 from __future__ import annotations
 
 import zlib
-from collections.abc import Callable, Sequence
-from typing import Any, Protocol, runtime_checkable
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from lingonav.errors import OptionError
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.sim.grid_sim import GridAction
-from lingonav.tasks.episode import Episode
+from lingonav.tasks.loop import Agent, PrivilegedAgent, is_privileged
 
-
-@runtime_checkable
-class Agent(Protocol):
-    """What the evaluation runner drives."""
-
-    name: str
-
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        """``episodes[i]`` starts in slot ``slots[i]``."""
-
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        """One action per slot (actions for done or empty slots are ignored)."""
+__all__ = ["AGENTS", "Agent", "ExpertAgent", "ForwardOnlyAgent", "PrivilegedAgent", "RandomAgent", "episode_seed",
+           "is_privileged", "make_agent"]  # fmt: skip
 
 
 def episode_seed(seed: int, episode_id: str) -> int:
@@ -39,14 +29,23 @@ def episode_seed(seed: int, episode_id: str) -> int:
     return (zlib.crc32(episode_id.encode("utf-8")) ^ (seed * 0x9E3779B1)) & 0xFFFFFFFF
 
 
+def num_slots(observations: Mapping[str, np.ndarray]) -> int:
+    """The batch width of ``observations`` (the length of any of its arrays)."""
+    for v in observations.values():
+        return len(v)
+    raise ValueError("empty observations")
+
+
 class _PerSlotRng:
     def __init__(self, seed: int) -> None:
         self.seed = seed
         self.rngs: dict[int, np.random.Generator] = {}
+        self.count: dict[int, int] = {}
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        for s, e in zip(slots, episodes):
-            self.rngs[int(s)] = np.random.default_rng(episode_seed(self.seed, e.episode_id))
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        for s in np.flatnonzero(mask):
+            self.rngs[int(s)] = np.random.default_rng(episode_seed(self.seed, str(episode_ids[s])))
+            self.count[int(s)] = 0
 
 
 class RandomAgent(_PerSlotRng):
@@ -55,7 +54,7 @@ class RandomAgent(_PerSlotRng):
     Grid tasks: FORWARD, TURN_LEFT or TURN_RIGHT uniformly, and STOP with probability
     ``stop_prob`` per step (default 0.02, so about 50 steps on average). Graph tasks (R2R's
     random baseline, Anderson et al. 2018): a uniformly random candidate for ``moves`` steps
-    (default 5), then STOP.
+    (default 5), then STOP. Reads only ``candidate_mask`` (graph tasks).
     """
 
     name = "random"
@@ -64,24 +63,15 @@ class RandomAgent(_PerSlotRng):
         super().__init__(seed)
         self.stop_prob = stop_prob
         self.moves = moves
-        self.count: dict[int, int] = {}
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        super().reset(slots, episodes)
-        for s in slots:
-            self.count[int(s)] = 0
-
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        out = np.zeros(batch.num_slots, dtype=np.int64)
-        graph = hasattr(batch, "candidate_arrays")
-        masks = batch.candidate_arrays()["mask"] if graph else None
-        for b in range(batch.num_slots):
-            if batch.done[b] or b not in self.rngs:
-                out[b] = GraphSim.STOP if graph else int(GridAction.STOP)
-                continue
-            rng = self.rngs[b]
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        n = num_slots(observations)
+        masks = observations.get("candidate_mask")
+        graph = masks is not None
+        out = np.full(n, GraphSim.STOP if graph else int(GridAction.STOP), dtype=np.int64)
+        for b, rng in self.rngs.items():
             if graph:
-                k = int(masks[b].sum())  # type: ignore[index]
+                k = int(np.asarray(masks[b]).sum())  # type: ignore[index]
                 out[b] = GraphSim.STOP if self.count[b] >= self.moves or k == 0 else int(rng.integers(k))
                 self.count[b] += 1
             else:
@@ -95,7 +85,7 @@ class ForwardOnlyAgent(_PerSlotRng):
     """Always forward.
 
     Grid tasks: FORWARD every step, never STOP (episodes end at the step limit). Graph tasks:
-    the candidate closest to straight ahead, for ``moves`` steps, then STOP.
+    the candidate closest to straight ahead (``candidate_heading``), for ``moves`` steps, then STOP.
     """
 
     name = "forward"
@@ -103,39 +93,35 @@ class ForwardOnlyAgent(_PerSlotRng):
     def __init__(self, seed: int = 0, moves: int = 5) -> None:
         super().__init__(seed)
         self.moves = moves
-        self.count: dict[int, int] = {}
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        super().reset(slots, episodes)
-        for s in slots:
-            self.count[int(s)] = 0
-
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        if not hasattr(batch, "candidate_arrays"):
-            return np.full(batch.num_slots, int(GridAction.FORWARD), dtype=np.int64)
-        c = batch.candidate_arrays()
-        score = np.where(c["mask"], np.abs(c["heading"]), np.inf)
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        n = num_slots(observations)
+        if "candidate_mask" not in observations:
+            return np.full(n, int(GridAction.FORWARD), dtype=np.int64)
+        mask = np.asarray(observations["candidate_mask"], dtype=bool)
+        score = np.where(mask, np.abs(observations["candidate_heading"]), np.inf)
         out = np.argmin(score, axis=1).astype(np.int64)
-        for b in range(batch.num_slots):
-            n = self.count.get(b, 0)
-            if n >= self.moves or not c["mask"][b].any():
+        for b in range(n):
+            k = self.count.get(b, 0)
+            if k >= self.moves or not mask[b].any():
                 out[b] = GraphSim.STOP
-            self.count[b] = n + 1
+            self.count[b] = k + 1
         return out
 
 
 class ExpertAgent:
-    """The task's shortest-path expert (privileged: it reads the batch's goal fields)."""
+    """The task's shortest-path expert. Privileged: it reads the batch's goal distance fields."""
 
     name = "expert"
+    privileged = ("expert_actions",)
 
     def __init__(self, seed: int = 0) -> None:
         self.seed = seed
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         return None
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
+    def act(self, observations: Mapping[str, np.ndarray], batch: Any) -> np.ndarray:
         return batch.expert_actions()
 
 

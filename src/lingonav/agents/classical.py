@@ -35,7 +35,6 @@ import numpy as np
 
 from lingonav.agents.dstar_lite import CostGrid, DStarLite
 from lingonav.sim.grid_sim import GridAction
-from lingonav.tasks.episode import Episode
 from lingonav.world.scene import Scene
 
 
@@ -152,22 +151,25 @@ class _Slot:
 
 
 class ClassicalAgent:
-    """Map-and-plan PointNav agent with D* Lite (see the module docstring); needs ``depth``."""
+    """Map-and-plan PointNav agent with D* Lite (see the module docstring); needs ``depth``.
+
+    Privileged: it reads the simulator's true pose (``batch.pose``) and the scene's map extent;
+    tables name it "classical (oracle pose)".
+    """
 
     name = "classical"
+    privileged = ("pose", "scene_extent")
 
     def __init__(self, config: ClassicalConfig | None = None, name: str = "classical") -> None:
         self.config = config or ClassicalConfig()
         self.name = name
         self.slots: dict[int, _Slot] = {}
-        self._pending: dict[int, Episode] = {}
         self.rng = np.random.default_rng(self.config.seed)
         #: D* Lite vertex expansions over all episodes (first searches and repairs).
         self.expansions = 0
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        for s, e in zip(slots, episodes):
-            self._pending[int(s)] = e
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        for s in np.flatnonzero(mask):
             self.slots.pop(int(s), None)
 
     def _pose(self, batch: Any, b: int) -> tuple[np.ndarray, float]:
@@ -189,7 +191,7 @@ class ClassicalAgent:
     def _act_one(self, b: int, obs: dict[str, np.ndarray], batch: Any) -> int:
         cfg = self.config
         if b not in self.slots:
-            ep = self._pending.pop(b, batch.episodes[b])
+            ep = batch.episodes[b]
             self.slots[b] = _Slot(batch.scenes[ep.scene_id], cfg)
         st = self.slots[b]
         xy, heading = self._pose(batch, b)

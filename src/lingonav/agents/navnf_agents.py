@@ -362,20 +362,37 @@ def label_of(action: int, k: int) -> int:
 
 # --- agents ---------------------------------------------------------------------------------
 class _MemoryAgent:
+    """Base of the NAV-NF agents.
+
+    Privileged (for now): they perceive through :class:`Perception`, built from the batch's
+    scene with the verifier's detector and ground-truth room labels, and read the instruction
+    from the batch's episodes. Reports mark them as such.
+    """
+
     name = "base"
+    privileged = ("scene", "room_labels", "verifier_detector", "episode")
 
     def __init__(self, seed: int = 0, max_steps: int = 40) -> None:
         self.seed = seed
         self.max_steps = max_steps
         self.mem: dict[int, SlotMemory] = {}
         self.rngs: dict[int, np.random.Generator] = {}
+        self._pending: set[int] = set()
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        for s, e in zip(slots, episodes):
-            self.mem[int(s)] = new_memory(e)
-            self.rngs[int(s)] = np.random.default_rng(episode_seed(self.seed, e.episode_id))
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        for s in np.flatnonzero(mask):
+            self.mem.pop(int(s), None)
+            self._pending.add(int(s))
+            self.rngs[int(s)] = np.random.default_rng(episode_seed(self.seed, str(episode_ids[s])))
+
+    def start(self, slot: int, episode: Episode) -> None:
+        """Per-episode memory of a slot that just started ``episode``."""
+        self.mem[slot] = new_memory(episode)
 
     def _live(self, batch: Any) -> list[int]:
+        for s in sorted(self._pending):
+            self.start(s, batch.episodes[s])
+        self._pending.clear()
         return [b for b in range(batch.num_slots) if not batch.done[b] and b in self.mem]
 
     def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
@@ -709,12 +726,11 @@ class LLMNavNFAgent(_MemoryAgent):
             self.system, self.user = load_prompt("navigate_system"), load_prompt("navigate_user")
         self.history: dict[int, list[str]] = {}
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        super().reset(slots, episodes)
+    def start(self, slot: int, episode: Episode) -> None:
+        super().start(slot, episode)
         self.instructions = getattr(self, "instructions", {})
-        for s, e in zip(slots, episodes):
-            self.instructions[int(s)] = getattr(e, "instruction", "")
-            self.history[int(s)] = []
+        self.instructions[slot] = getattr(episode, "instruction", "")
+        self.history[slot] = []
 
     def _ask(self, instruction: str, text: str, step: int, n_cands: int) -> dict[str, Any]:
         assert self.chat is not None

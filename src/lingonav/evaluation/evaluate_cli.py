@@ -45,17 +45,21 @@ def run_evaluation(
                 log_path=out_dir / "trajectories.jsonl", seed=seed, progress=lambda n: progress.advance(bar, n),
             )
         progress.update(bar, completed=len(episodes))
+    from lingonav.tasks.loop import describe_agent
+
+    who = describe_agent(agent)
     meta = {"data": str(data), "task": task, "agent": agent_name, "split": split, "episodes": len(episodes), "seed": seed,
-            "resumed_from": result.skipped}
+            "resumed_from": result.skipped, "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"]}
+    label = f"{agent_name} (privileged: {', '.join(who['privileged_inputs'])})" if who["privileged"] else agent_name
     if sharded:
         meta["backend"] = executor.backend
         meta["workers"] = executor.workers
     write_outputs(result, out_dir, meta)
     if not quiet:
         console = make_console()
-        console.print(metrics_table({agent_name: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
+        console.print(metrics_table({label: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
         for level, s in result.by_difficulty.items():
-            console.print(metrics_table({f"{agent_name} ({level})": s}, title=f"{task} / {split}: {level}"))
+            console.print(metrics_table({f"{label} ({level})": s}, title=f"{task} / {split}: {level}"))
         if result.skipped:
             console.print(f"resumed: {result.skipped} episode(s) were already in {out_dir / 'trajectories.jsonl'}")
         console.print(f"wrote {out_dir}/metrics.json, episodes.csv, trajectories.jsonl")
@@ -73,8 +77,11 @@ def _run(args: argparse.Namespace) -> int:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset directory from `lingonav dataset generate`")
-    p.add_argument("--task", required=True, help="pointnav, roomnav, vln or objectnav")
-    p.add_argument("--agent", default="random", help="random, forward or expert (default random)")
+    from lingonav.agents.baselines import AGENTS
+    from lingonav.tasks.registry import task_names
+
+    p.add_argument("--task", required=True, help=", ".join(task_names(sampled=True)))
+    p.add_argument("--agent", default="random", help=f"{', '.join(AGENTS)} (default random; the expert is privileged)")
     p.add_argument("--split", default="val_unseen", help="train, val_seen, val_unseen or test (default val_unseen)")
     p.add_argument("--out", help="run directory (default runs/<task>_<agent>_<split>); rerun to resume")
     p.add_argument("--batch-size", type=int, default=16, help="episodes run together (default 16)")

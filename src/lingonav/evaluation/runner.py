@@ -3,8 +3,10 @@
 Each finished episode's result (trajectory, actions, per-episode metrics) is appended to a
 JSON Lines log and flushed at once. A rerun with the same log reads it, drops a last line
 cut off by a crash, skips the episodes already finished, and runs only the rest, so no
-episode is lost or counted twice. Summaries are means with 95% bootstrap intervals
-(:func:`lingonav.evaluation.metrics.summarize_many`), overall and per difficulty.
+episode is lost or counted twice. Summaries are means with 95% intervals (Wilson for rates,
+percentile bootstrap otherwise: :func:`lingonav.evaluation.metrics.summarize_many`), overall
+and per difficulty. Agents are driven by :func:`lingonav.tasks.loop.run_episodes`: they see
+observations only, unless they declare privileged inputs.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.agents.baselines import Agent
 from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import VisualConfig, make_batch
+from lingonav.tasks.loop import Agent, run_episodes
 from lingonav.tasks.episode import Episode
 from lingonav.world.scene import Scene
 
@@ -72,7 +74,7 @@ class EvalResult:
 
 
 def summarize_results(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, dict[str, float]]:
-    """Mean and 95% bootstrap interval of every numeric per-episode metric."""
+    """Mean and 95% interval (Wilson for rates, bootstrap otherwise) of every numeric per-episode metric."""
     if not results:
         return {}
     names = [k for k, v in results[0]["metrics"].items() if isinstance(v, (int, float))]
@@ -110,39 +112,14 @@ def evaluate(
         batch = make_batch(task, scenes, min(batch_size, len(todo)), visual=visual, seed=seed)
         log = open(log_path, "a", encoding="utf-8") if log_path is not None else None
         try:
-            queue = list(reversed(todo))
-            new = 0
-
-            def fill(slots: list[int]) -> None:
-                started_slots, started = [], []
-                for s in slots:
-                    if not queue:
-                        break
-                    ep = queue.pop()
-                    batch.load(s, ep)
-                    started_slots.append(s)
-                    started.append(ep)
-                if started:
-                    agent.reset(started_slots, started)
-
-            fill(list(range(batch.num_slots)))
-            while not all(batch.done):
-                obs = batch.observe()
-                _, ended, _ = batch.step(agent.act(obs, batch))
-                freed = [int(b) for b in np.flatnonzero(ended)]
-                for b in freed:
-                    rec = batch.result(b)
-                    results.append(rec)
-                    if log is not None:
-                        log.write(json.dumps(rec, separators=(",", ":")) + "\n")
-                        log.flush()
-                    new += 1
-                    if progress is not None:
-                        progress(1)
-                if stop_after is not None and new >= stop_after:
-                    break
-                if freed:
-                    fill(freed)
+            for _slot, _ep, rec in run_episodes(batch, agent, todo, stop_after=stop_after):
+                assert rec is not None
+                results.append(rec)
+                if log is not None:
+                    log.write(json.dumps(rec, separators=(",", ":")) + "\n")
+                    log.flush()
+                if progress is not None:
+                    progress(1)
         finally:
             if log is not None:
                 log.close()
@@ -182,7 +159,7 @@ def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], ti
 
     present = {k for s in summaries.values() for k in s}
     names = [k for k in TABLE_METRICS if k in present]
-    table = Table(title=title, caption="mean [95% bootstrap interval]")
+    table = Table(title=title, caption="mean [95% interval: Wilson for rates, bootstrap otherwise]")
     table.add_column("run", no_wrap=True)
     table.add_column("n", justify="right")
     for k in names:

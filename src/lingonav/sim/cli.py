@@ -23,8 +23,8 @@ def play(
 
     from lingonav.agents.baselines import ExpertAgent
     from lingonav.sim.render import RenderConfig, Renderer
-    from lingonav.tasks.pointnav import PointNavBatch
-    from lingonav.tasks.pointnav import PointNavConfig, sample_pointnav_episodes
+    from lingonav.tasks.loop import Step, run_episodes
+    from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig, sample_pointnav_episodes
     from lingonav.world.io import load_scene
     from lingonav.world.topdown import plot_topdown
 
@@ -32,15 +32,21 @@ def play(
     cfg = PointNavConfig(turn_angle_deg=10.0, min_geodesic=4.0)
     episode = sample_pointnav_episodes(scene, 1, seed=seed, config=cfg)[0]
     batch = PointNavBatch({scene.id: scene}, 1, config=cfg)
-    batch.load(0, episode)
-    agent = ExpertAgent()
-    poses = [batch.pose(0)]
+    poses: list[Any] = []
     actions: list[int] = []
-    while not batch.done[0] and len(poses) < max_frames:
-        a = agent.act({}, batch)
-        batch.step(a)
-        actions.append(int(a[0]))
+
+    def record(step: Step) -> list[int]:
+        if not poses:
+            poses.append(start)
+        actions.append(int(step.actions[0]))
         poses.append(batch.pose(0))
+        return [0] if len(poses) >= max_frames else []
+
+    batch.load(0, episode)
+    start = batch.pose(0)
+    for _ in run_episodes(batch, ExpertAgent(), [episode], on_step=record):
+        pass
+    poses = poses or [start]
     renderer = Renderer(scene, RenderConfig(width=size, height=size, hfov_deg=hfov_deg, camera_height=1.25,
                                             outputs=("rgb", "depth")))
     pos = np.array([p[0] for p in poses])

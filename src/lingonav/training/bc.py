@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from lingonav.agents.baselines import num_slots
 from lingonav.agents.pointnav_models import BCPolicy, BCPolicyConfig, masked_nll, prepare_observations
 from lingonav.tasks.episode import Episode
 from lingonav.training.collate import TrajectoryDataset, pad_collate
@@ -227,31 +228,27 @@ class BCAgent:
             self.state = self.policy.initial_state(n)
             self.prev = torch.full((n,), self.policy.config.num_actions, dtype=torch.int64)
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
-        if not slots:
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        slots = np.flatnonzero(mask)
+        if len(slots) == 0:
             return
-        self._ensure(max(max(slots) + 1, self.state[0].shape[1] if self.state is not None else 0))
-        idx = torch.as_tensor(list(slots), dtype=torch.int64)
+        self._ensure(len(mask))
+        idx = torch.as_tensor(slots, dtype=torch.int64)
         assert self.state is not None and self.prev is not None
         self.state[0][:, idx] = 0.0
         self.state[1][:, idx] = 0.0
         self.prev[idx] = self.policy.config.num_actions
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        self._ensure(batch.num_slots)
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        self._ensure(num_slots(observations))
         assert self.state is not None and self.prev is not None
         self.policy.eval()
         with torch.no_grad():
             x = prepare_observations(observations, self.policy.config.inputs)
-            logp, new_state = self.policy.step(x["image"], x["goal"], self.prev, self.state)
-        # Slots that are done keep their state (they are reset before their next episode).
-        live = torch.as_tensor(~np.asarray(batch.done, dtype=bool))
-        self.state = (
-            torch.where(live[None, :, None], new_state[0], self.state[0]),
-            torch.where(live[None, :, None], new_state[1], self.state[1]),
-        )
+            logp, self.state = self.policy.step(x["image"], x["goal"], self.prev, self.state)
+        # Finished slots step too (their actions are ignored); reset() clears them before reuse.
         action = logp.argmax(-1)
-        self.prev = torch.where(live, action, self.prev)
+        self.prev = action
         return action.numpy().astype(np.int64)
 
     def record_taken(self, actions: np.ndarray) -> None:

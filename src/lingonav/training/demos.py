@@ -34,6 +34,7 @@ import numpy as np
 from lingonav.errors import FormatError
 from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
+from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
 from lingonav.world.scene import Scene
 
@@ -73,12 +74,13 @@ class CollectionStats:
 
 
 class StepActor(Protocol):
-    """A learner that can drive DAgger rollouts: an :class:`~lingonav.agents.baselines.Agent`
-    that is also told which action was actually executed (so its recurrent input is right)."""
+    """A learner that can drive DAgger rollouts: an observation-only agent
+    (:class:`lingonav.tasks.loop.Agent`) that is also told which action was actually executed
+    (so its recurrent input is right)."""
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None: ...
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None: ...
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray: ...
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray: ...
 
     def record_taken(self, actions: np.ndarray) -> None: ...
 
@@ -125,69 +127,62 @@ def rollout_trajectories(
     if n == 0:
         return
     batch = PointNavBatch(scenes, n, config=task_config, visual=config.visual(), seed=config.seed)
-    queue = list(reversed(list(episodes)))
-    bufs: list[dict[str, list[Any]]] = [{} for _ in range(n)]
+    bufs: list[dict[str, list[Any]]] = [{"obs": [], "expert": [], "taken": []} for _ in range(n)]
+    expert = np.zeros(n, dtype=np.int64)
 
-    def start(slots: list[int]) -> None:
-        started, eps = [], []
-        for s in slots:
-            if not queue:
-                continue
-            ep = queue.pop()
-            batch.load(s, ep)
-            bufs[s] = {"obs": [], "expert": [], "taken": [], "id": ep.episode_id}
-            started.append(s)
-            eps.append(ep)
-        if learner is not None and started:
-            learner.reset(started, eps)
+    def choose(obs: Mapping[str, np.ndarray], proposed: np.ndarray, batch: Any) -> np.ndarray:
+        expert[:] = batch.expert_actions()  # the label of this state, whoever acts
+        if learner is None:
+            return expert.copy()
+        use_learner = rng.random(n) >= beta
+        return np.where(use_learner, proposed, expert)
 
-    start(list(range(n)))
-    while not batch.done.all():
-        obs = batch.observe()
-        expert = batch.expert_actions()
-        actions = expert.copy()
-        if learner is not None:
-            proposed = np.asarray(learner.act(obs, batch), dtype=np.int64)
-            use_learner = rng.random(n) >= beta
-            actions = np.where(use_learner, proposed, expert)
-            learner.record_taken(actions)
-        live = np.flatnonzero(~batch.done)
-        for s in live:
+    def record(step: Step) -> list[int]:
+        over = []
+        for s in np.flatnonzero(step.live):
             buf = bufs[s]
-            buf["obs"].append({k: obs[k][s] for k in keys})
+            buf["obs"].append({k: step.observations[k][s] for k in keys})
             buf["expert"].append(int(expert[s]))
-            buf["taken"].append(int(actions[s]))
-        _, ended, success = batch.step(actions)
-        freed = []
-        for s in live:
-            s = int(s)
-            over = len(bufs[s]["expert"]) >= config.max_steps and not ended[s]
-            if not (ended[s] or over):
-                continue
-            if over:
-                batch.done[s] = True  # abandon the episode at the cap
-            freed.append(s)
-            stats.episodes += 1
-            if progress is not None:
-                progress(1)
-            if over and drop_over_cap:
-                stats.dropped_over_cap += 1
-                continue
-            buf = bufs[s]
-            traj = Trajectory(
-                episode_id=buf["id"],
-                observations={k: np.stack([o[k] for o in buf["obs"]]) for k in keys},
-                expert_actions=np.asarray(buf["expert"], dtype=np.int64),
-                taken_actions=np.asarray(buf["taken"], dtype=np.int64),
-                success=bool(success[s]),
-            )
-            stats.kept += 1
-            stats.truncated += int(over)
-            stats.steps += len(traj)
-            stats.expert_steps += int(np.sum(traj.expert_actions == traj.taken_actions))
-            stats.successes += int(traj.success)
-            yield traj
-        start(freed)
+            buf["taken"].append(int(step.actions[s]))
+            if len(buf["expert"]) >= config.max_steps and not step.ended[s]:
+                over.append(int(s))  # abandon the episode at the cap
+        return over
+
+    actor = learner if learner is not None else _ExpertProposer()
+    for s, ep, result in run_episodes(batch, actor, episodes, choose=choose, on_step=record):
+        buf, bufs[s] = bufs[s], {"obs": [], "expert": [], "taken": []}
+        stats.episodes += 1
+        if progress is not None:
+            progress(1)
+        over = result is None
+        if over and drop_over_cap:
+            stats.dropped_over_cap += 1
+            continue
+        traj = Trajectory(
+            episode_id=ep.episode_id,
+            observations={k: np.stack([o[k] for o in buf["obs"]]) for k in keys},
+            expert_actions=np.asarray(buf["expert"], dtype=np.int64),
+            taken_actions=np.asarray(buf["taken"], dtype=np.int64),
+            success=bool(result is not None and result["metrics"]["success"]),
+        )
+        stats.kept += 1
+        stats.truncated += int(over)
+        stats.steps += len(traj)
+        stats.expert_steps += int(np.sum(traj.expert_actions == traj.taken_actions))
+        stats.successes += int(traj.success)
+        yield traj
+
+
+class _ExpertProposer:
+    """Proposes nothing (STOP); ``choose`` executes the expert's labels instead."""
+
+    name = "expert"
+
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        return None
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        return np.zeros(len(next(iter(observations.values()))), dtype=np.int64)
 
 
 def _key(episodes: Sequence[Episode], config: DemoConfig, task_config: PointNavConfig | None) -> str:

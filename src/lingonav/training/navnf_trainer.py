@@ -38,6 +38,7 @@ from lingonav.agents.navnf_agents import (
 )
 from lingonav.evaluation.navnf_metrics import navnf_metrics
 from lingonav.sim.graph_sim import GraphSim
+from lingonav.tasks.loop import run_episodes
 from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
@@ -49,30 +50,8 @@ def rollout(agent: Any, episodes: Sequence[NavNFEpisode], scenes: Mapping[str, S
     if not episodes:
         return []
     batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)))
-    queue = list(reversed(list(episodes)))
-    results: dict[str, dict[str, Any]] = {}
-
-    def fill(slots: Sequence[int]) -> None:
-        started, eps = [], []
-        for s in slots:
-            if not queue:
-                break
-            e = queue.pop()
-            batch.load(s, e)
-            started.append(s)
-            eps.append(e)
-        if started:
-            agent.reset(started, eps)
-
-    fill(list(range(batch.num_slots)))
-    while not all(batch.done):
-        _, ended, _ = batch.step(agent.act({}, batch))
-        freed = [int(b) for b in np.flatnonzero(ended)]
-        for b in freed:
-            rec = batch.result(b)
-            results[rec["episode_id"]] = rec
-        fill(freed)
-    return [results[e.episode_id] for e in episodes]
+    results = {ep.episode_id: rec for _s, ep, rec in run_episodes(batch, agent, episodes)}
+    return [results[e.episode_id] for e in episodes]  # type: ignore[misc]
 
 
 # --- demonstrations -------------------------------------------------------------------------

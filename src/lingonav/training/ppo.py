@@ -41,12 +41,12 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from lingonav.agents.baselines import num_slots
 from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
 from lingonav.training.distributed import DistContext, average_gradients
 from lingonav.tasks.batch import VisualConfig
@@ -302,15 +302,15 @@ class PPOAgent:
             self.prev = torch.full((n,), self.model.config.num_actions, dtype=torch.int64)
             self.starts = torch.ones(n)
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Episode]) -> None:
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         if self.state is None:
             return  # sized on the first act(); every slot starts fresh then
-        for s in slots:
+        for s in np.flatnonzero(mask):
             self.prev[int(s)] = self.model.config.num_actions  # type: ignore[index]
             self.starts[int(s)] = 1.0  # type: ignore[index]
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        self._ensure(batch.num_slots)
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        self._ensure(num_slots(observations))
         assert self.state is not None and self.prev is not None and self.starts is not None
         x = prepare_observations(observations, self.model.config.inputs)
         with torch.no_grad():
@@ -320,11 +320,8 @@ class PPOAgent:
                 action = logits.argmax(-1)
             else:
                 action = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen)[:, 0]
-        live = torch.as_tensor(~np.asarray(batch.done, dtype=bool))
-        self.state = (
-            torch.where(live[None, :, None], new_state[0], self.state[0]),
-            torch.where(live[None, :, None], new_state[1], self.state[1]),
-        )
-        self.prev = torch.where(live, action, self.prev)
-        self.starts = torch.where(live, torch.zeros_like(self.starts), self.starts)
+        # Finished slots step too (their actions are ignored); reset() marks a new start.
+        self.state = new_state
+        self.prev = action
+        self.starts = torch.zeros_like(self.starts)
         return action.numpy().astype(np.int64)

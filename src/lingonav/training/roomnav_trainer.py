@@ -72,6 +72,7 @@ from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, Panorama
 from lingonav.errors import OptionError
 from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import GridTaskBatch
+from lingonav.tasks.loop import agent_actions
 from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
@@ -169,9 +170,14 @@ class NavigatorController:
 
 
 class RoomNavAgent:
-    """A trained navigator as an :class:`~lingonav.agents.baselines.Agent` for the evaluation
-    runner: it renders its own three views from the batch's poses (its camera) and reads the
-    instruction's room type from the observations."""
+    """A trained navigator as an agent for the evaluation runner.
+
+    Privileged for now: it renders its own three views from the batch's poses and scenes (its
+    camera) instead of reading a panorama sensor; it reads the target room type from the
+    observations.
+    """
+
+    privileged = ("pose", "scene_render")
 
     def __init__(self, model: RoomNavNavigator, featurizer: PanoramaFeaturizer, *, name: str = "roomnav", deterministic: bool = True, seed: int = 0) -> None:
         self.model = model.eval()
@@ -181,10 +187,10 @@ class RoomNavAgent:
         self.seed = seed
         self._controller: NavigatorController | None = None
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[Any]) -> None:
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         if self._controller is None:
             return
-        self._controller.reset(slots, episodes)
+        self._controller.reset(list(np.flatnonzero(mask)), [])
 
     def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
         if self._controller is None or len(self._controller.prev) != batch.num_slots:
@@ -578,10 +584,17 @@ class AgentController:
         self.agent = agent
 
     def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
-        self.agent.reset(slots, episodes)
+        self._pending = getattr(self, "_pending", []) + [(int(s), e.episode_id) for s, e in zip(slots, episodes)]
 
     def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
-        return self.agent.act(batch.observe(), batch)
+        if getattr(self, "_pending", None):  # the agent protocol resets by mask, on the batch's width
+            mask = np.zeros(batch.num_slots, dtype=bool)
+            ids: list[str | None] = [None] * batch.num_slots
+            for s, eid in self._pending:
+                mask[s], ids[s] = True, eid
+            self.agent.reset(mask, ids)
+            self._pending = []
+        return agent_actions(self.agent, batch.observe(), batch)
 
 
 def summarize_roomnav(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, Any]:
