@@ -18,26 +18,10 @@ from typing import Any
 import numpy as np
 
 from lingonav.tasks.registry import get_task
+from lingonav.tasks.routes import reference_points, trajectory_points
 
 DEMO_TASKS = ("pointnav", "roomnav", "objectnav")
 DEMO_AGENTS = ("expert", "random")
-
-
-def trajectory_points(scene: Any, record: dict[str, Any]) -> np.ndarray:
-    """World ``(x, y)`` points of a logged trajectory (grid poses or graph viewpoints)."""
-    traj = record["trajectory"]
-    if traj and isinstance(traj[0], str):
-        g = scene.navgraph
-        return np.array([g.positions[g.index(n), :2] for n in traj])
-    return np.array([[p[0], p[1]] for p in traj])
-
-
-def reference_points(scene: Any, episode: Any) -> tuple[np.ndarray | None, tuple[float, float] | None]:
-    """The reference route (graph path, or the geodesic route on the grid) and the goal point."""
-    route = get_task(episode.task).reference_route
-    if route is None:
-        return None, None
-    return route(scene, episode)
 
 
 def run_demo(out: str, houses: int = 20, episodes: int = 15, seed: int = 0, maps: int = 3) -> dict[str, Any]:

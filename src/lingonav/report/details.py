@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from lingonav.tasks.routes import reference_points, trajectory_points
+
 from lingonav.tasks.episode import Episode, ObjectNavEpisode, PointNavEpisode, RoomNavEpisode, VLNEpisode
 from lingonav.world.scene import Scene
 
@@ -206,16 +208,12 @@ class FrameRenderer:
 
 def trajectory_xy(scene: Scene, record: dict[str, Any]) -> list[list[float]]:
     """World ``(x, y)`` of every logged pose or viewpoint, rounded for JSON."""
-    from lingonav.demo import trajectory_points
-
     pts = trajectory_points(scene, record)
     return [[_r(x), _r(y)] for x, y in np.asarray(pts).reshape(-1, 2)]
 
 
 def reference_xy(scene: Scene, episode: Episode) -> tuple[list[list[float]], list[float] | None, list[list[float]]]:
     """Reference route, goal point and (ObjectNav) goal viewpoints, in world ``(x, y)``."""
-    from lingonav.demo import reference_points
-
     ref, goal = reference_points(scene, episode)
     goals: list[list[float]] = []
     if isinstance(episode, ObjectNavEpisode) and scene.navgraph is not None:

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lingonav.evaluation import metrics as M
+from lingonav.metrics import core as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
 from lingonav.sim.graph_sim import GraphSim, candidate_rows_kernel
 from lingonav.sim.grid_sim import GridAction, GridSim
@@ -278,8 +278,16 @@ class GridTaskBatch(_SlotBatch):
         pos, hd, pt = self.poses()
         obs = self.goal_observation(pos, hd)
         if self.visual.sensors:
-            obs.update(self._render(pos, hd, pt))
+            obs.update(self.apply_sensor_noise(self._render(pos, hd, pt)))
         return obs
+
+    def apply_sensor_noise(self, frames: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Hook: the rendered images as the agent's sensors read them (e.g. :mod:`lingonav.tasks.noise`).
+
+        ``frames`` may be the renderer's own buffers: return new arrays, never write into them.
+        Default: unchanged (perfect sensors).
+        """
+        return frames
 
     def _renderer(self, scene_id: str) -> Any:
         if scene_id not in self._renderers:

@@ -120,10 +120,18 @@ def load_all() -> None:
         importlib.import_module(name)
 
 
+def _home(spec: TaskSpec) -> str:
+    """The module a spec comes from: where its batch factory (else its episode type) is defined."""
+    return getattr(spec.make_batch, "__module__", None) or spec.episode_type.__module__
+
+
 def tasks() -> dict[str, TaskSpec]:
-    """Every registered task, by name, in registration order."""
+    """Every registered task, by name: those of :data:`TASK_MODULES` in its order, then any others
+    in registration order (so the order does not depend on which module was imported first)."""
     load_all()
-    return dict(_TASKS)
+    rank = {m: k for k, m in enumerate(TASK_MODULES)}
+    order = sorted(_TASKS.values(), key=lambda s: rank.get(_home(s), len(rank)))
+    return {s.name: s for s in order}
 
 
 def task_names(

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.evaluation.metrics import ndtw_on_graph
+from lingonav.metrics.core import ndtw_on_graph
 from lingonav.language.speaker import TemplateSpeaker
 from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.episode import ObjectNavEpisode, VLNEpisode

@@ -20,131 +20,28 @@ from __future__ import annotations
 
 import gzip
 import json
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
+from lingonav.datasets.formats.records import (  # noqa: F401  (re-exported: the checker's public names)
+    Skipped,
+    check_paths_in_graphs,
+    habitat_kind,
+    parse_records,
+    read_json,
+    unsupported_format,
+)
 from lingonav.errors import FormatError
 from lingonav.world.navgraph import NavGraph
-
-T = TypeVar("T")
-
-
-@dataclass
-class Skipped:
-    """Bad records a loader skipped (``skip_bad=True``), each as the error it would have raised."""
-
-    errors: list[FormatError] = field(default_factory=list)
-
-    def add(self, error: FormatError) -> None:
-        self.errors.append(error)
-
-    @property
-    def count(self) -> int:
-        return len(self.errors)
-
-    def __len__(self) -> int:
-        return len(self.errors)
-
-    def by_field(self) -> dict[str, int]:
-        """How many skipped records failed on each field (``"-"`` where no field is known)."""
-        out: dict[str, int] = {}
-        for e in self.errors:
-            key = e.field or "-"
-            out[key] = out.get(key, 0) + 1
-        return out
-
-
-def parse_records(
-    items: Iterable[Any],
-    parse_one: Callable[[int, Any], T],
-    *,
-    skip_bad: bool = False,
-    skipped: Skipped | None = None,
-) -> list[T]:
-    """Apply ``parse_one(index, item)`` to every record; on :class:`FormatError` raise or skip.
-
-    Any other exception from ``parse_one`` is a bug in the parser, not bad data, and propagates.
-    """
-    out: list[T] = []
-    for k, item in enumerate(items):
-        try:
-            out.append(parse_one(k, item))
-        except FormatError as e:
-            if not skip_bad:
-                raise
-            if skipped is not None:
-                skipped.add(e)
-    return out
-
-
-def check_paths_in_graphs(
-    episodes: Sequence[T],
-    graphs: Mapping[str, NavGraph],
-    *,
-    source: str | None = None,
-    skip_bad: bool = False,
-    skipped: Skipped | None = None,
-) -> list[T]:
-    """The episodes whose ``scan`` has a graph holding every viewpoint of their ``path``.
-
-    Works on anything with ``scan`` and ``path`` attributes (R2R and REVERIE episodes) or
-    ``scene_id`` and ``path`` (lingonav graph episodes). The error names the record index and
-    the field (``scan`` or ``path[k]``).
-    """
-
-    def one(k: int, ep: Any) -> Any:
-        scan = getattr(ep, "scan", None) or getattr(ep, "scene_id")
-        g = graphs.get(scan)
-        if g is None:
-            raise FormatError(f"scan {scan!r} has no connectivity graph", path=source, record=k, field="scan")
-        for t, vp in enumerate(ep.path):
-            if vp not in g:
-                raise FormatError(f"viewpoint {vp!r} is not in the graph of {scan}", path=source, record=k, field=f"path[{t}]")
-        return ep
-
-    return parse_records(episodes, one, skip_bad=skip_bad, skipped=skipped)
-
 
 # --- file kinds ----------------------------------------------------------------------------
 KINDS = (
     "connectivity", "r2r", "r2r_results", "reverie", "reverie_results", "reverie_bboxes", "habitat_pointnav",
     "habitat_objectnav", "vlnce", "rxr", "features", "lingonav_episodes", "mp3d_regions",
 )  # fmt: skip
-
-
-def _unsupported(p: Path | str | None, what: str, hint: str) -> FormatError:
-    return FormatError(f"this is {what}, which lingonav does not read (not supported)", path=p, hint=hint)
-
-
-def habitat_kind(data: Any, path: Path | str | None = None) -> str:
-    """Which Habitat-style episode file a parsed ``{"episodes": [...], ...}`` object is.
-
-    ``"vlnce"`` (VLN-CE R2R-CE / RxR-CE: an ``instruction_vocab``, or episodes with an
-    ``instruction`` object, ``reference_path`` or ``trajectory_id``), ``"habitat_objectnav"``
-    (``goals_by_category`` / ``category_to_task_category_id``, or episodes with an
-    ``object_category``), ``"lingonav_episodes"`` (episodes with a ``task``) or
-    ``"habitat_pointnav"``. Habitat EQA (``question``), ImageNav / InstanceImageNav
-    (``goal_image_id``, ``goal_object_id``) and rearrangement (``rigid_objs``, ``ao_states``)
-    files raise a :class:`FormatError` saying they are not supported.
-    """
-    eps = data.get("episodes") if isinstance(data, dict) else None
-    first = eps[0] if isinstance(eps, list) and eps and isinstance(eps[0], dict) else {}
-    if "task" in first:
-        return "lingonav_episodes"
-    if "instruction_vocab" in data or isinstance(first.get("instruction"), dict) or "reference_path" in first or "trajectory_id" in first:
-        return "vlnce"
-    if "goals_by_category" in data or "category_to_task_category_id" in data or "object_category" in first:
-        return "habitat_objectnav"
-    if "question" in first:
-        raise _unsupported(path, "a Habitat EQA episode file (episodes with a 'question')", "lingonav reads Habitat PointNav and ObjectNav")
-    if "goal_image_id" in first or "goal_object_id" in first:
-        raise _unsupported(path, "a Habitat (Instance)ImageNav episode file", "lingonav reads Habitat PointNav and ObjectNav")
-    if "rigid_objs" in first or "ao_states" in first or "targets" in first:
-        raise _unsupported(path, "a Habitat rearrangement episode file", "lingonav reads Habitat PointNav and ObjectNav")
-    return "habitat_pointnav"
 
 
 def _peek_first_jsonl(p: Path) -> Any:
@@ -171,7 +68,7 @@ def _rxr_kind(first: Any, p: Path) -> str | None:
     if not isinstance(first, dict):
         return None
     if "demonstration_id" in first and "instruction_id" in first:
-        raise _unsupported(p, "an RxR follower annotation file", "read the guide file rxr_<split>_guide.jsonl.gz instead")
+        raise unsupported_format(p, "an RxR follower annotation file", "read the guide file rxr_<split>_guide.jsonl.gz instead")
     if "instruction_id" in first and "language" in first and ("path" in first or "scan" in first):
         return "rxr"
     return None
@@ -205,7 +102,7 @@ def _kind_of_json(data: Any, p: Path) -> str:
         values = list(data.values())
         first = values[0] if values else None
         if isinstance(first, dict) and ("locations" in first or "forward_steps" in first) and "actions" in first:
-            raise _unsupported(p, "a VLN-CE ground-truth actions file (<split>_gt.json.gz)", "read the episode file <split>.json.gz instead")
+            raise unsupported_format(p, "a VLN-CE ground-truth actions file (<split>_gt.json.gz)", "read the episode file <split>.json.gz instead")
         if len(data) == 1 and isinstance(first, dict):
             return "reverie_bboxes"  # one <scan>_<viewpoint>.json
         if values and all(_is_bbox_value(v) for v in values[:20]) and all("_" in k for k in list(data)[:20]):
@@ -251,9 +148,9 @@ def detect_kind(path: str | PathLike[str]) -> str:
     if name.endswith((".tsv", ".h5", ".hdf5")):
         return "features"
     if name.endswith("_pose_trace.npz"):
-        raise _unsupported(p, "an RxR pose trace", "lingonav reads the pose-free guide annotations rxr_<split>_guide.jsonl.gz")
+        raise unsupported_format(p, "an RxR pose trace", "lingonav reads the pose-free guide annotations rxr_<split>_guide.jsonl.gz")
     if name.endswith("_text_features.npz"):
-        raise _unsupported(p, "an RxR BERT text-feature file", "lingonav reads the guide annotations rxr_<split>_guide.jsonl.gz")
+        raise unsupported_format(p, "an RxR BERT text-feature file", "lingonav reads the guide annotations rxr_<split>_guide.jsonl.gz")
     if name.endswith((".jsonl", ".jsonl.gz")):
         return _rxr_kind(_peek_first_jsonl(p), p) or "lingonav_episodes"
     return _kind_of_json(_peek_json(p), p)

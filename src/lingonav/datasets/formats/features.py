@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from lingonav.datasets.formats.check import Skipped, parse_records
+from lingonav.datasets.formats.records import Skipped, parse_records
 from lingonav.datasets.formats.views import IMAGE_HEIGHT, IMAGE_WIDTH, NUM_VIEWS, VFOV_DEG
 from lingonav.errors import FormatError
 

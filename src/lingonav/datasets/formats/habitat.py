@@ -56,7 +56,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lingonav.datasets.episodes import read_text, write_text
-from lingonav.datasets.formats.check import Skipped, habitat_kind, parse_records
+from lingonav.datasets.formats.records import Skipped, habitat_kind, parse_records
 from lingonav.errors import FormatError
 from lingonav.tasks.episode import PointNavEpisode
 

@@ -16,21 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from lingonav.datasets.formats.records import read_json
 from lingonav.errors import FormatError
 from lingonav.world.navgraph import NavGraph
 from lingonav.world.scene import Scene
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise FormatError("file not found", path=path) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})", path=path) from None
-    except UnicodeDecodeError as e:
-        raise FormatError(f"not UTF-8 text ({e.reason})", path=path) from None
+_read_json = read_json  # the one gzip-aware reader (datasets.formats.records)
 
 
 def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None = None) -> NavGraph:

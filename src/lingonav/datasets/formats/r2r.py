@@ -27,7 +27,8 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-from lingonav.datasets.formats.check import Skipped, parse_records
+from lingonav.datasets.formats.records import Skipped, parse_records
+from lingonav.datasets.formats.records import read_json
 from lingonav.errors import FormatError
 from lingonav.tasks.episode import VLNEpisode
 from lingonav.world.navgraph import NavGraph
@@ -103,19 +104,7 @@ def parse_instr_id(instr_id: str) -> tuple[int, int]:
 
 
 # --- reading -------------------------------------------------------------------------
-def _read_json(path: Path) -> Any:
-    try:
-        if path.suffix == ".gz":
-            with gzip.open(path, "rt", encoding="utf-8") as f:
-                return json.load(f)
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise FormatError("file not found", path=path) from None
-    except json.JSONDecodeError as e:
-        raise FormatError(f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})", path=path) from None
-    except (UnicodeDecodeError, gzip.BadGzipFile, EOFError) as e:
-        raise FormatError(f"cannot be decoded ({e})", path=path) from None
+_read_json = read_json  # the one gzip-aware reader (datasets.formats.records)
 
 
 def _number(value: Any, *, path: str, record: int | str, fld: str) -> float:

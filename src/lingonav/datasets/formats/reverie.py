@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.datasets.formats.check import Skipped, parse_records
+from lingonav.datasets.formats.records import Skipped, parse_records
 from lingonav.datasets.formats.r2r import LINGONAV_KEY, R2RResult, _read_json, _write_json, parse_r2r_results
 from lingonav.datasets.formats.views import NUM_VIEWS
 from lingonav.errors import FormatError

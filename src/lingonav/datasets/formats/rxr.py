@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from lingonav.datasets.episodes import read_text
-from lingonav.datasets.formats.check import Skipped, parse_records
+from lingonav.datasets.formats.records import Skipped, parse_records
 from lingonav.errors import FormatError
 from lingonav.tasks.episode import VLNEpisode
 from lingonav.world.navgraph import NavGraph

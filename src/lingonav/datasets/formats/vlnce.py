@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from lingonav.datasets.episodes import read_text
-from lingonav.datasets.formats.check import Skipped, habitat_kind, parse_records
+from lingonav.datasets.formats.records import Skipped, habitat_kind, parse_records
 from lingonav.datasets.formats.habitat import _vec, from_habitat_position, quaternion_to_heading, scene_name
 from lingonav.datasets.formats.r2r import R2REpisode
 from lingonav.errors import FormatError
