@@ -141,3 +141,9 @@ def test_no_task_name_branches_outside_task_modules() -> None:
             if _BRANCH.search(line) and not line.lstrip().startswith("#"):
                 hits.append(f"{rel}:{n}: {line.strip()}")
     assert not hits, "task-name branches outside the task modules:\n" + "\n".join(hits)
+
+
+def test_sampling_settings_reach_the_in_memory_episodes() -> None:
+    env = gym.make("lingonav/PointNav-v0", max_geodesic=3.0, min_geodesic=2.0, **SMALL).unwrapped
+    d = [e.geodesic_distance for e in env.episodes]
+    assert d and all(2.0 <= x <= 3.0 for x in d)

@@ -9,6 +9,12 @@ Layout of a dataset directory::
 Splits: ``train`` and ``val_seen`` use the training houses (different episodes),
 ``val_unseen`` and ``test`` use houses never seen in training. The same arguments give the
 same bytes.
+
+Reusing ``--out``: the directory records its spec in ``settings.json``
+(:mod:`lingonav.outdir`); rerunning the same spec finishes an interrupted run, another spec
+is refused (``force=True`` deletes the old dataset first), so shards of other settings are
+never merged (no house listed as train while its episodes sit in val_unseen). A lock stops
+two runs writing one directory; stale temporary files are removed.
 """
 
 from __future__ import annotations
@@ -52,14 +58,19 @@ def derived_seed(*parts: object) -> int:
     return zlib.crc32("/".join(map(str, parts)).encode("utf-8")) & 0x7FFFFFFF
 
 
-def sample_episodes(task: str, scene: Scene, count: int, *, seed: int, split: str) -> list[Episode]:
+def sample_episodes(task: str, scene: Scene, count: int, *, seed: int, split: str, config: Any = None) -> list[Episode]:
     """``count`` episodes of ``task`` in ``scene`` (the task's registered sampler)."""
     from lingonav.tasks.registry import task_names, tasks
 
     spec = tasks().get(task)
     if spec is None or spec.sample is None:
         raise OptionError("--task", f"unknown task {task!r}; choose from {', '.join(task_names(sampled=True))}")
-    return list(spec.sample(scene, count, seed=seed, split=split))
+    try:
+        return list(spec.sample(scene, count, seed=seed, split=split, config=config))
+    except ValueError as e:  # a sampler that cannot find `count` episodes here: the options ask too much
+        if isinstance(e, (OptionError, FormatError)):
+            raise
+        raise OptionError("--episodes/--rooms", f"{task} in {scene.id}: {e}") from None
 
 
 @dataclass(frozen=True)
@@ -72,6 +83,48 @@ class DatasetSpec:
     seed: int = 0
     rooms: tuple[int, int] = (5, 10)
     house_options: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    def validate(self) -> None:
+        """:class:`OptionError` naming the option of any value no dataset can be made with."""
+        from lingonav.tasks.registry import task_names
+        from lingonav.world.priors import MAX_ROOMS, MIN_ROOMS
+
+        if isinstance(self.tasks, str) or not self.tasks:
+            raise OptionError("--task", f"expected a list of task names, got {self.tasks!r}")
+        known = task_names(sampled=True)
+        for t in self.tasks:
+            if t not in known:
+                raise OptionError("--task", f"unknown task {t!r}; choose from {', '.join(known)}")
+        if len(set(self.tasks)) != len(self.tasks):
+            raise OptionError("--task", f"a task is named twice: {', '.join(self.tasks)}")
+        for name, v, lo, hi in (("--houses", self.houses, 3, MAX_HOUSES), ("--episodes", self.episodes, 1, MAX_EPISODES),
+                                ("--seed", self.seed, 0, 2**31 - 1)):
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise OptionError(name, f"expected an integer, got {v!r}")
+            if not lo <= v <= hi:
+                raise OptionError(name, f"must be within {lo}..{hi}, got {v}")
+        r = self.rooms
+        if (not isinstance(r, (tuple, list)) or len(r) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) for x in r)
+                or not MIN_ROOMS <= r[0] <= r[1] <= MAX_ROOMS):
+            raise OptionError("--rooms", f"expected A-B with {MIN_ROOMS} <= A <= B <= {MAX_ROOMS}, got {r!r}")
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the dataset's content (recorded in ``settings.json``)."""
+        return {"command": "dataset generate", "tasks": list(self.tasks), "houses": self.houses,
+                "episodes_per_house": self.episodes, "seed": self.seed, "rooms": list(self.rooms),
+                "house_options": dict(self.house_options)}
+
+
+#: Largest ``--houses`` and ``--episodes`` (per house) a dataset may ask for.
+MAX_HOUSES = 100_000
+MAX_EPISODES = 100_000
+
+
+def estimate_seconds(spec: DatasetSpec, workers: int = 1) -> float:
+    """A rough wall-clock estimate of :func:`generate_dataset` (measured on one laptop core:
+    about 0.015 s per room of the largest house size and 0.015 s per grid episode)."""
+    per_house = 0.015 * spec.rooms[1] + 0.015 * 1.2 * spec.episodes * len(spec.tasks)
+    return spec.houses * per_house / max(1, min(workers, spec.houses))
 
 
 @dataclass(frozen=True)
@@ -101,7 +154,7 @@ def run_house_job(job: HouseJob) -> str:
     spec, root = job.spec, Path(job.root)
     scene_id = house_id(house_seed(spec, job.index))
     shard = root / "shards" / f"{scene_id}.json"
-    if shard.exists():
+    if shard.exists() and _shard_matches(shard, scene_id, job.split, spec.tasks):
         return scene_id
     scene = generate_house(house_seed(spec, job.index), rooms=spec.rooms, **spec.house_options)
     assert scene.id == scene_id, (scene.id, scene_id)
@@ -121,6 +174,16 @@ def run_house_job(job: HouseJob) -> str:
     return scene.id
 
 
+def _shard_matches(shard: Path, scene_id: str, split: str, tasks: Sequence[str]) -> bool:
+    """Whether a finished shard is this job's (same scene, split and tasks); a stranger is regenerated."""
+    try:
+        d = json.loads(shard.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+        return False
+    return (isinstance(d, dict) and d.get("scene_id") == scene_id and d.get("split") == split
+            and isinstance(d.get("episodes"), dict) and all(isinstance(d["episodes"].get(t), dict) for t in tasks))
+
+
 def house_id(seed: int) -> str:
     """The scene id ``generate_house`` gives the house of ``seed``."""
     return f"house_{seed:06d}"
@@ -131,6 +194,9 @@ def generate_dataset(
     out: str | PathLike[str],
     progress: Callable[[str], None] | None = None,
     executor: Any = None,
+    *,
+    force: bool = False,
+    notice: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Generate houses and episodes for every task in ``spec`` under ``out``; returns the manifest.
 
@@ -138,19 +204,63 @@ def generate_dataset(
     (:class:`lingonav.parallel.Executor`; in-process by default) and then merged in house
     order, so every backend and worker count gives the same bytes. Shards already present
     are reused: rerunning after a crash finishes the rest.
-    """
-    from lingonav.parallel import Executor
-    from lingonav.tasks.episode import episode_from_dict
-    from lingonav.tasks.registry import task_names
 
-    for t in spec.tasks:
-        if t not in task_names(sampled=True):
-            raise OptionError("--task", f"unknown task {t!r}; choose from {', '.join(task_names(sampled=True))}")
-    if spec.episodes < 1:
-        raise OptionError("--episodes", f"must be at least 1, got {spec.episodes}")
-    root = Path(out)
+    Args:
+        force: ``out`` holds a dataset of other settings: delete it and start clean
+            (otherwise that is an :class:`~lingonav.errors.OutputError`).
+        notice: called with a line for each thing worth telling (resumed, cleaned, removed).
+
+    Raises:
+        OptionError: a value of ``spec`` no dataset can be made with.
+        OutputError: ``out`` is not a writable directory, holds another dataset, or
+            another run is writing it.
+    """
+    from lingonav.outdir import check_output_dir, lock_dir
+
+    spec.validate()
+    root = check_output_dir(out)
+    with lock_dir(root):
+        return _generate_locked(spec, root, progress, executor, force, notice)
+
+
+def _legacy_settings(root: Path) -> dict[str, Any] | None:
+    """The settings of a dataset written before ``settings.json`` existed (from its manifest)."""
+    mpath = root / "dataset.json"
+    if mpath.exists():
+        try:
+            m = json.loads(mpath.read_text(encoding="utf-8"))
+            return {"command": "dataset generate", "tasks": m["tasks"], "houses": m["houses"],
+                    "episodes_per_house": m["episodes_per_house"], "seed": m["seed"], "rooms": m["rooms"],
+                    "house_options": m.get("house_options", {})}
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            return {"command": "unknown (unreadable dataset.json)"}
+    if (root / "shards").is_dir() and any((root / "shards").glob("*.json")):
+        return {"command": "unknown (shards without settings.json)"}
+    return None
+
+
+def _generate_locked(
+    spec: DatasetSpec, root: Path, progress: Callable[[str], None] | None, executor: Any, force: bool,
+    notice: Callable[[str], None] | None,
+) -> dict[str, Any]:
+    from lingonav.outdir import claim
+    from lingonav.parallel import Executor, atomic_write_bytes
+    from lingonav.tasks.episode import episode_from_dict
+
+    owned = ["dataset.json", "shards", "scenes", *sorted({*spec.tasks, *_tasks_in(root)})]
+    c = claim(root, "dataset", spec.settings(), force=force, owned=owned, legacy=_legacy_settings(root),
+              tmp_dirs=("shards", "scenes", *spec.tasks))
+    if notice is not None:
+        if c.removed:
+            notice(f"--force: removed the earlier dataset in {root} ({', '.join(c.removed)})")
+        if c.cleaned:
+            notice(f"removed {len(c.cleaned)} temporary file(s) left by an interrupted run")
     splits = split_scenes(spec.houses)
     jobs = [HouseJob(spec, k, split, str(root)) for split, idxs in splits.items() for k in idxs]
+    if notice is not None and c.resumed:
+        have = sum((root / "shards" / f"{house_id(house_seed(spec, j.index))}.json").exists() for j in jobs)
+        if have:
+            notice(f"resuming: {have} of {len(jobs)} houses were already generated in {root / 'shards'}")
     ex = executor or Executor("inprocess")
     scene_list = ex.map(run_house_job, jobs, on_done=(lambda _i, sid: progress(sid)) if progress else None)
     scene_ids: dict[str, list[str]] = {s: [] for s in SPLITS}
@@ -158,9 +268,14 @@ def generate_dataset(
     for job, sid in zip(jobs, scene_list):
         scene_ids[job.split].append(sid)
         shard_path = root / "shards" / f"{sid}.json"
-        shard = json.loads(shard_path.read_text())
+        try:
+            shard = json.loads(shard_path.read_text(encoding="utf-8"))
+            parts = {task: shard["episodes"][task].items() for task in spec.tasks}
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, AttributeError) as e:
+            raise FormatError(f"unreadable shard ({type(e).__name__}: {e})", path=shard_path,
+                              hint="delete it and rerun, or rerun with --force") from None
         for task in spec.tasks:
-            for split, dicts in shard["episodes"][task].items():
+            for split, dicts in parts[task]:
                 per_split[task][split] += [episode_from_dict(d, path=str(shard_path), record=i) for i, d in enumerate(dicts)]
     scene_ids["val_seen"] = list(scene_ids["train"])
     counts: dict[str, dict[str, int]] = {}
@@ -195,8 +310,15 @@ def generate_dataset(
         "episodes": counts,
         "instructions": language,
     }
-    (root / "dataset.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    atomic_write_bytes(root / "dataset.json", (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
+
+
+def _tasks_in(root: Path) -> list[str]:
+    """Task folders of an earlier dataset in ``root`` (what ``--force`` removes beside the new ones)."""
+    from lingonav.tasks.registry import task_names
+
+    return [t for t in task_names() if (root / t).is_dir() and any((root / t).glob("*.jsonl*"))]
 
 
 class Dataset:
@@ -205,16 +327,20 @@ class Dataset:
     def __init__(self, root: str | PathLike[str]) -> None:
         self.root = Path(root)
         mpath = self.root / "dataset.json"
+        if not self.root.is_dir():
+            raise FormatError("not a dataset directory" if self.root.exists() else "no such dataset directory",
+                              path=self.root, hint="create one with `lingonav dataset generate --out DIR`")
         try:
-            self.manifest: dict[str, Any] = json.loads(mpath.read_text())
+            self.manifest: dict[str, Any] = json.loads(mpath.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise FormatError(
                 "no dataset.json here", path=mpath, hint="create one with `lingonav dataset generate --out DIR`"
             ) from None
-        except json.JSONDecodeError as e:
-            raise FormatError(f"not valid JSON ({e.msg})", path=mpath) from None
-        if self.manifest.get("format") != "lingonav.dataset":
-            raise FormatError("not a lingonav dataset manifest", path=mpath, field="format")
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise FormatError(f"not valid JSON ({e})", path=mpath) from None
+        from lingonav.datasets.validate import check_manifest
+
+        check_manifest(self.manifest, mpath)  # tasks, splits without shared houses, counts
         self._scenes: dict[str, Scene] = {}
 
     @property
@@ -226,9 +352,17 @@ class Dataset:
             raise OptionError("--task", f"dataset {self.root} has tasks {self.tasks}, not {task!r}")
         if split not in SPLITS:
             raise OptionError("--split", f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
-        return read_episodes(self.root / task / f"{split}.jsonl.gz")
+        from lingonav.datasets.validate import check_split_membership
+
+        path = self.root / task / f"{split}.jsonl.gz"
+        eps = read_episodes(path)
+        check_split_membership(eps, self.manifest, split, path=path, task=task)
+        return eps
 
     def scene(self, scene_id: str) -> Scene:
+        known = {s for ids in self.manifest["scenes"].values() for s in ids}
+        if scene_id not in known:
+            raise FormatError(f"scene {scene_id!r} is not in this dataset", path=self.root / "dataset.json", field="scenes")
         if scene_id not in self._scenes:
             from lingonav.world.io import load_scene
 

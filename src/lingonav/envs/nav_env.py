@@ -231,8 +231,10 @@ ENV_ARGUMENTS = (
 
 def load_episodes(
     task: str, data: str | None, split: str, seed: int, houses: int, episodes_per_house: int, rooms: tuple[int, int],
+    config: Any = None,
 ) -> tuple[list[Episode], dict[str, Scene]]:
-    """Episodes and their scenes, from a dataset directory or generated in memory."""
+    """Episodes and their scenes, from a dataset directory or generated in memory (with the
+    task config's sampling settings, e.g. PointNav's ``max_geodesic``)."""
     if data is not None:
         from lingonav.datasets.generate import Dataset
 
@@ -250,7 +252,9 @@ def load_episodes(
     for k in range(houses):
         scene = generate_house(seed * 1_000_003 + k, rooms=rooms)
         scenes[scene.id] = scene
-        eps += sample_episodes(task, scene, episodes_per_house, seed=derived_seed(seed, task, scene.id), split=split)
+        eps += sample_episodes(
+            task, scene, episodes_per_house, seed=derived_seed(seed, task, scene.id), split=split, config=config
+        )
     return eps, scenes
 
 
@@ -396,7 +400,9 @@ class _NavCore:
         config = task_config(spec, dict(options or {}), where=where)
         config = episode_cap(config, self.default_config(spec).max_steps, max_episode_steps, where=where)
         world_seed, self.draw_seed = resolve_seed(seed)
-        self.episodes, self.scenes = load_episodes(task, data, split, world_seed, houses, episodes_per_house, rooms)
+        self.episodes, self.scenes = load_episodes(
+            task, data, split, world_seed, houses, episodes_per_house, rooms, config
+        )
         if not self.episodes:
             raise gym.error.Error(f"no {task} episodes in split {split!r}")
         self.visual = VisualConfig(sensors=tuple(sensors), width=resolution, height=resolution)

@@ -114,7 +114,8 @@ IMAGENAV = register_task(TaskSpec(
     config_type=ImageNavConfig,
     make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: ImageNavBatch(
         scenes, n, config=config, visual=visual, seed=seed),
-    sample=lambda scene, count, *, seed, split: list(sample_imagenav_episodes(scene, count, seed=seed, split=split)),
+    sample=lambda scene, count, *, seed, split, config=None: list(
+        sample_imagenav_episodes(scene, count, seed=seed, split=split, config=config)),
     kind="grid",
     actions=("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN"),
     success="STOP within 1 m geodesic of the goal position (habitat-lab's ImageNav, strict <)",

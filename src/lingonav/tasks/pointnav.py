@@ -32,10 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from lingonav.errors import OptionError
 from lingonav.sim.grid_sim import GridSimConfig
 from lingonav.sim.sensors import VECTOR_CONVENTIONS, VectorConvention, check_convention, goal_polar
 from lingonav.tasks.batch import GridTaskBatch
 from lingonav.tasks.episode import Episode, PointNavEpisode
+from lingonav.tasks.noise import NoiseSettings, SensorNoise, episode_seed, resolve_noise
 from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.geodesic import DistanceField, distance_field, traversable_mask
@@ -54,6 +56,20 @@ class PointNavConfig:
     ``pointgoal_convention`` is the sign of the observed bearing ``phi`` (see the module
     docstring and :func:`pointgoal_polar`): ``"lingonav"`` (default, positive = goal to the
     right) or ``"habitat"`` (positive = goal to the left, habitat-lab's ``PointGoalSensor``).
+
+    ``goal_sensor``: ``"gps_compass"`` (default) observes the goal relative to the current pose
+    every step (habitat's ``PointGoalWithGPSCompassSensor``); ``"start_only"`` observes it
+    relative to the *start* pose, the same reading all episode (habitat's static
+    ``PointGoalSensor``; the Habitat Challenge 2020 setting), so an agent must localise itself.
+
+    Noise (:mod:`lingonav.tasks.noise`): ``noise`` names a preset, ``"clean"`` (default) or
+    ``"noisy"`` (Habitat Challenge 2020: LoCoBot Proportional actuation x0.5, Redwood depth,
+    gaussian RGB 0.1); ``actuation_noise`` (``"none"`` or ``"locobot-ilqr"`` /
+    ``"locobot-proportional"`` / ``"locobot-movebase"``), ``actuation_noise_multiplier``,
+    ``depth_noise_multiplier`` and ``rgb_noise_intensity`` override the preset one by one
+    (``None`` = the preset's). All are keywords of ``gym.make("lingonav/PointNav-v0", ...)``.
+    Every draw is seeded: per slot, restarted from the batch seed and the episode id on each
+    load (:func:`lingonav.tasks.noise.episode_seed`).
     """
 
     agent_radius: float = 0.18
@@ -69,9 +85,25 @@ class PointNavConfig:
     start_clearance: float = 0.1
     rewards: RewardConfig = field(default_factory=RewardConfig)
     pointgoal_convention: PointGoalConvention = "lingonav"
+    goal_sensor: str = "gps_compass"
+    noise: str = "clean"
+    actuation_noise: str | None = None
+    actuation_noise_multiplier: float | None = None
+    depth_noise_multiplier: float | None = None
+    rgb_noise_intensity: float | None = None
 
     def __post_init__(self) -> None:
         check_pointgoal_convention(self.pointgoal_convention)
+        if self.goal_sensor not in GOAL_SENSORS:
+            raise OptionError("goal_sensor", f"must be one of {', '.join(GOAL_SENSORS)}, got {self.goal_sensor!r}")
+        self.noise_settings()  # validates the noise fields
+
+    def noise_settings(self) -> NoiseSettings:
+        """The concrete noise settings: the ``noise`` preset with the per-setting overrides."""
+        return resolve_noise(
+            self.noise, actuation=self.actuation_noise, actuation_multiplier=self.actuation_noise_multiplier,
+            depth_multiplier=self.depth_noise_multiplier, rgb_intensity=self.rgb_noise_intensity,
+        )
 
     def sim_config(self, seed: int = 0) -> GridSimConfig:
         return GridSimConfig(
@@ -79,8 +111,13 @@ class PointNavConfig:
             turn_angle_deg=self.turn_angle_deg,
             pitch_step_deg=self.pitch_step_deg,
             agent_radius=self.agent_radius,
+            actuation_noise=self.noise_settings().actuation_model(),
             seed=seed,
         )
+
+
+#: Values of :attr:`PointNavConfig.goal_sensor`.
+GOAL_SENSORS: tuple[str, ...] = ("gps_compass", "start_only")
 
 
 def check_pointgoal_convention(convention: str) -> str:
@@ -200,11 +237,22 @@ MAX_POINTGOAL_DISTANCE = 100.0
 class PointNavBatch(GridTaskBatch):
     """PointNav episodes on GridSim: STOP within ``success_distance`` (geodesic) of the goal.
 
-    Goal observation: ``pointgoal`` (rho, phi), see :func:`pointgoal_polar`.
+    Goal observation: ``pointgoal`` (rho, phi), see :func:`pointgoal_polar`; relative to the
+    start pose with ``goal_sensor="start_only"``. Sensor and actuation noise as the config's
+    :meth:`PointNavConfig.noise_settings` say, reseeded per episode on :meth:`on_load`.
     """
 
     task = "pointnav"
     config_type = PointNavConfig
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        b = self.num_slots
+        self.start_poses = np.zeros((b, 3))  # x, y, heading of each slot's start
+        settings = self.config.noise_settings()
+        self.sensor_noise = SensorNoise(settings, b, self.seed) if settings.any_sensor_noise else None
+        self._noisy_actuation = settings.actuation_model() is not None
+        self._loads: dict[str, int] = {}  # times each episode was loaded (fresh noise on replays)
 
     def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
         assert isinstance(episode, PointNavEpisode)
@@ -219,11 +267,26 @@ class PointNavBatch(GridTaskBatch):
         return cache[key]
 
     def on_load(self, slot: int, episode: Episode) -> None:
-        self.goals[slot] = episode.goal_position  # type: ignore[attr-defined]
+        assert isinstance(episode, PointNavEpisode)
+        self.goals[slot] = episode.goal_position
+        self.start_poses[slot] = (*episode.start_position, episode.start_heading)
+        if self.sensor_noise is not None or self._noisy_actuation:
+            k = self._loads.get(episode.episode_id, 0)
+            self._loads[episode.episode_id] = k + 1
+            seed = episode_seed(episode.episode_id, k)
+            if self._noisy_actuation:
+                self.sim(episode.scene_id).reseed_noise(np.array([slot]), np.array([seed]))
+            if self.sensor_noise is not None:
+                self.sensor_noise.reseed(slot, seed)
 
     def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
         convention = self.config.pointgoal_convention  # type: ignore[union-attr]
+        if self.config.goal_sensor == "start_only":  # type: ignore[union-attr]
+            pos, headings = self.start_poses[:, :2], self.start_poses[:, 2]
         return {"pointgoal": pointgoal_polar(pos, headings, self.goals, convention).astype(np.float32)}
+
+    def apply_sensor_noise(self, frames: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return frames if self.sensor_noise is None else self.sensor_noise.apply(frames)
 
     @classmethod
     def goal_observation_space(cls) -> dict[str, Any]:
@@ -239,7 +302,8 @@ POINTNAV = register_task(TaskSpec(
     config_type=PointNavConfig,
     make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: PointNavBatch(
         scenes, n, config=config, visual=visual, seed=seed),
-    sample=lambda scene, count, *, seed, split: list(sample_pointnav_episodes(scene, count, seed=seed, split=split)),
+    sample=lambda scene, count, *, seed, split, config=None: list(
+        sample_pointnav_episodes(scene, count, seed=seed, split=split, config=config)),
     kind="grid",
     actions=("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN"),
     success="STOP within 0.36 m geodesic of the goal (two agent radii, strict <, as habitat-lab)",

@@ -43,8 +43,9 @@ class TaskSpec:
             the task's batch (a :class:`~lingonav.tasks.batch.GridTaskBatch` or
             :class:`~lingonav.tasks.batch.GraphTaskBatch` subclass with the task's hooks);
             ``None`` for a task that has no batch yet (asking for one is then an error).
-        sample: ``sample(scene, count, *, seed, split)`` -> episodes in ``scene`` (dataset
-            generation); ``None`` for tasks whose episodes come from their own pipeline.
+        sample: ``sample(scene, count, *, seed, split, config=None)`` -> episodes in ``scene``
+            (dataset generation; ``config`` is the task's config, whose sampling fields apply);
+            ``None`` for tasks whose episodes come from their own pipeline.
         kind: ``"grid"`` (continuous poses on GridSim) or ``"graph"`` (viewpoints on GraphSim).
         world: the procedural world its scenes come from: ``"house"`` or ``"city"``.
         actions: the names of the batch's actions, in the batch's convention.

@@ -7,6 +7,12 @@ Success rule: the agent calls STOP while standing inside any room of the target 
 several rooms of that type (three bedrooms) any of them counts, and distances (geodesic
 distance, SPL's shortest length) are to the nearest cell of any of them.
 
+Observations: ``target_room`` (the room-type index), and with ``RoomNavConfig.panorama`` set, the
+agent's own camera: ``panorama_rgb`` ``(V, H, W, 3)`` uint8 (and ``panorama_depth`` ``(V, H, W, 1)``
+float32 metres with ``depth=True``), the ``V`` level views around the agent at its pose --
+for ``V = 3`` left, front and right at 90 degrees (:func:`lingonav.sim.render.panorama_view_angles`),
+the views RoomNav's navigator reads (:class:`PanoramaSensorConfig`).
+
 Episodes start in a room of another type; ``rooms_passed`` counts the rooms that the
 shortest route enters between the start room and the target; ``difficulty`` is easy /
 medium / hard by the terciles of geodesic distance over the episodes given to
@@ -21,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.evaluation.metrics import nonstop_spl
+from lingonav.metrics.core import nonstop_spl
 from lingonav.sim.grid_sim import GridSimConfig
+from lingonav.sim.sensors import SensorSuite, observe
 from lingonav.tasks.batch import GridTaskBatch
 from lingonav.tasks.episode import Episode, RoomNavEpisode
 from lingonav.tasks.pointnav import grid_route, start_heading
@@ -32,6 +39,11 @@ from lingonav.world.geodesic import DistanceField, descent_path, distance_field,
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
 
+#: The Matterport3D region labels that name a room with a function: all of
+#: :data:`~lingonav.world.vocab.ROOM_TYPES` but ``"other room"`` (function unclear) and
+#: ``"outdoor"`` (not a room) -- 27 types, the size of the source paper's target set.
+MP3D_TARGET_TYPES: tuple[str, ...] = tuple(t for t in ROOM_TYPES if t not in ("other room", "outdoor"))
+
 #: Room types that make sensible targets (transit spaces such as hallways are excluded).
 DEFAULT_TARGET_TYPES: tuple[str, ...] = (
     "bathroom", "bedroom", "dining room", "family room", "garage", "gym", "kitchen", "laundry room",
@@ -39,9 +51,45 @@ DEFAULT_TARGET_TYPES: tuple[str, ...] = (
 )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class PanoramaSensorConfig:
+    """The RoomNav agent's camera: ``views`` level views around it, rendered at its pose.
+
+    Attributes:
+        views: number of views (3: left, front, right at 90 degrees; other counts as
+            :func:`lingonav.sim.render.panorama_view_angles`).
+        width, height: pixels of each view.
+        hfov_deg: horizontal field of view of each view.
+        camera_height: metres above the floor.
+        depth: also observe ``panorama_depth`` (z-depth, metres, clipped to ``far``).
+        far: depth clip plane (metres).
+    """
+
+    views: int = 3
+    width: int = 32
+    height: int = 32
+    hfov_deg: float = 90.0
+    camera_height: float = 1.25
+    depth: bool = False
+    far: float = 15.0
+
+    def suite(self) -> SensorSuite:
+        """The sensors, with their shapes and bounds (``panorama_rgb`` and maybe ``panorama_depth``)."""
+        return SensorSuite.panorama(self.height, self.width, self.views, depth=self.depth, far=self.far)
+
+    def render_config(self) -> Any:
+        """The renderer settings of these views."""
+        from lingonav.sim.render import RenderConfig
+
+        outputs = ("rgb", "depth") if self.depth else ("rgb",)
+        return RenderConfig(width=self.width, height=self.height, hfov_deg=self.hfov_deg,
+                            camera_height=self.camera_height, far=self.far, outputs=outputs)  # fmt: skip
+
+
 @dataclass
 class RoomNavConfig:
-    """RoomNav task parameters."""
+    """RoomNav task parameters (``panorama``: the agent's camera, see :class:`PanoramaSensorConfig`;
+    ``None`` observes the target room only)."""
 
     agent_radius: float = 0.18
     forward_step: float = 0.25
@@ -51,6 +99,7 @@ class RoomNavConfig:
     min_geodesic: float = 1.0
     start_clearance: float = 0.1
     rewards: RewardConfig = field(default_factory=RewardConfig)
+    panorama: PanoramaSensorConfig | None = None
 
     def sim_config(self, seed: int = 0) -> GridSimConfig:
         return GridSimConfig(
@@ -165,12 +214,25 @@ def in_target_room(scene: Scene, episode: RoomNavEpisode, positions: np.ndarray)
 class RoomNavBatch(GridTaskBatch):
     """RoomNav episodes on GridSim: STOP inside any room of the target type.
 
-    Goal observation: ``target_room`` (index into :data:`lingonav.world.vocab.ROOM_TYPES`).
+    Observations: ``target_room`` (index into :data:`lingonav.world.vocab.ROOM_TYPES`) and, with
+    ``config.panorama``, the panorama sensor (``panorama_rgb``, maybe ``panorama_depth``) of every
+    loaded slot, rendered at its pose (zeros for empty slots); see :meth:`panorama_observation`.
     Extra metrics: ``non_stop_spl`` and ``non_stop_success`` (the walk entered a target room).
     """
 
     task = "roomnav"
     config_type = RoomNavConfig
+
+    def __init__(self, scenes: Any, num_slots: int, config: Any = None, visual: Any = None, seed: int = 0) -> None:
+        super().__init__(scenes, num_slots, config=config, visual=visual, seed=seed)
+        cam = self.config.panorama
+        self._pano_suite = cam.suite() if cam is not None else None
+        self._pano: dict[str, np.ndarray] = {
+            s.name: np.zeros((self.num_slots, *s.shape), dtype=s.dtype) for s in (self._pano_suite or ())
+        }
+        self._pano_key = np.full((self.num_slots, 3), np.nan)  # pose of each slot's last render
+        self._pano_scene: list[str | None] = [None] * self.num_slots
+        self._pano_renderers: dict[str, Any] = {}
 
     def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
         assert isinstance(episode, RoomNavEpisode)
@@ -188,13 +250,62 @@ class RoomNavBatch(GridTaskBatch):
         )
 
     def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
-        return {"target_room": self.target_types.copy()}
+        obs = {"target_room": self.target_types.copy()}
+        if self.config.panorama is not None:
+            obs.update(self.panorama_observation(pos, headings))
+        return obs
 
-    @classmethod
-    def goal_observation_space(cls) -> dict[str, Any]:
+    def goal_observation_space(self) -> dict[str, Any]:  # type: ignore[override]
+        """Spaces of one slot's ``target_room`` and, when configured, panorama sensor."""
         from gymnasium import spaces
 
-        return {"target_room": spaces.Discrete(len(ROOM_TYPES))}
+        out: dict[str, Any] = {"target_room": spaces.Discrete(len(ROOM_TYPES))}
+        if self.config.panorama is not None:
+            out.update(self.config.panorama.suite().to_gymnasium_space().spaces)
+        return out
+
+    # --- the panorama sensor -----------------------------------------------------------
+    def panorama_observation(
+        self, pos: np.ndarray | None = None, headings: np.ndarray | None = None, slots: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """The panorama sensor of every slot: ``(B, V, H, W, 3)`` ``panorama_rgb`` (and ``(B, V, H, W, 1)``
+        ``panorama_depth``), rendered at each slot's pose (``pos``/``headings``: the batch's poses).
+
+        Only ``slots`` (default: every loaded slot) are rendered; the rest are zeros. A slot
+        whose pose and scene are those of its last render reuses that render (the frames are a
+        deterministic function of the pose, so this is exact).
+        """
+        cam = self.config.panorama
+        if cam is None:
+            raise ValueError("this RoomNav batch has no panorama sensor; set RoomNavConfig(panorama=PanoramaSensorConfig(...))")
+        if pos is None or headings is None:
+            pos, headings, _ = self.poses()
+        want = np.zeros(self.num_slots, dtype=bool)
+        if slots is None:
+            want[[b for b in range(self.num_slots) if self.episodes[b] is not None]] = True
+        else:
+            want[np.asarray(slots, dtype=np.int64)] = True
+        key = np.concatenate([np.asarray(pos, dtype=float).reshape(-1, 2), np.asarray(headings, dtype=float).reshape(-1, 1)], axis=1)
+        same = np.all(key == self._pano_key, axis=1) & np.array([self._pano_scene[b] == self.scene_of[b] for b in range(self.num_slots)])
+        out = {k: v.copy() for k, v in self._pano.items()}
+        for sid, idx in self._groups().items():
+            todo = idx[want[idx] & ~same[idx]]
+            if len(todo) == 0:
+                continue
+            if sid not in self._pano_renderers:
+                from lingonav.sim.render import Renderer
+
+                self._pano_renderers[sid] = Renderer(self.scenes[sid], cam.render_config())
+            frames = observe(self._pano_renderers[sid], key[todo, :2], key[todo, 2], None, self._pano_suite)
+            for name, arr in frames.items():
+                self._pano[name][todo] = arr
+                out[name][todo] = arr
+            self._pano_key[todo] = key[todo]
+            for b in todo:
+                self._pano_scene[int(b)] = sid
+        for name in out:
+            out[name][~want] = 0
+        return out
 
     def extra_metrics(self, episode: Episode, poses: np.ndarray, step_lengths: np.ndarray) -> dict[str, float]:
         assert isinstance(episode, RoomNavEpisode)
@@ -211,11 +322,12 @@ ROOMNAV = register_task(TaskSpec(
     config_type=RoomNavConfig,
     make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: RoomNavBatch(
         scenes, n, config=config, visual=visual, seed=seed),
-    sample=lambda scene, count, *, seed, split: list(sample_roomnav_episodes(scene, count, seed=seed, split=split)),
+    sample=lambda scene, count, *, seed, split, config=None: list(
+        sample_roomnav_episodes(scene, count, seed=seed, split=split, config=config)),
     kind="grid",
     actions=("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT"),
     success="STOP inside any room of the target type",
-    sensors=("target_room", "rgb", "depth", "semantic"),
+    sensors=("target_room", "panorama_rgb", "panorama_depth", "rgb", "depth", "semantic"),
     env_id="lingonav/RoomNav-v0",
     in_datasets=True,
     finalize=lambda eps: assign_difficulty(eps),  # type: ignore[arg-type,return-value]

@@ -169,7 +169,8 @@ VLN = register_task(TaskSpec(
     episode_type=VLNEpisode,
     config_type=GraphTaskConfig,
     make_batch=_graph_batch(VLNBatch),
-    sample=lambda scene, count, *, seed, split: list(sample_vln_episodes(scene, count, seed=seed, split=split)),
+    sample=lambda scene, count, *, seed, split, config=None: list(
+        sample_vln_episodes(scene, count, seed=seed, split=split, config=config)),
     kind="graph",
     actions=("STOP", "MOVE_TO_CANDIDATE_k"),
     success="final viewpoint within 3 m of the goal along the graph (strict <, as R2R's eval.py)",
@@ -184,7 +185,8 @@ OBJECTNAV = register_task(TaskSpec(
     episode_type=ObjectNavEpisode,
     config_type=GraphTaskConfig,
     make_batch=_graph_batch(ObjectNavBatch),
-    sample=lambda scene, count, *, seed, split: list(sample_objectnav_episodes(scene, count, seed=seed, split=split)),
+    sample=lambda scene, count, *, seed, split, config=None: list(
+        sample_objectnav_episodes(scene, count, seed=seed, split=split, config=config)),
     kind="graph",
     actions=("STOP", "MOVE_TO_CANDIDATE_k"),
     success="final viewpoint sees the target object within 3 m (REVERIE's rule)",
