@@ -1,5 +1,5 @@
-"""Street route following: instructions, the rule-following agent, the task, the metrics,
-the Touchdown loader and a tiny seq2seq training run."""
+"""Street route following: instructions, the rule-following agent, the metrics, the Touchdown
+loader and a tiny seq2seq training run (the task batch, env and agents: test_street_task.py)."""
 
 from __future__ import annotations
 
@@ -12,15 +12,19 @@ import pytest
 
 from lingonav.errors import FormatError
 from lingonav.evaluation import street_metrics as SM
-from lingonav.language.route_instructions import PARTS, RouteFollower, compass, describe_route, turn_phrase
+from lingonav.language.route_instructions import (
+    PARTS,
+    RouteFollower,
+    compass,
+    describe_route,
+    turn_phrase,
+)
 from lingonav.tasks.episode import episode_from_dict
 from lingonav.tasks.street import (
     MAX_CANDIDATES,
     StreetEpisode,
-    random_walk_policy,
-    run_policy,
+    StreetTaskBatch,
     sample_routes,
-    score_trajectories,
     teacher_steps,
 )
 from lingonav.world.city import CITY_STYLES, CityStyle, generate_region
@@ -80,29 +84,29 @@ def test_compass_and_turns() -> None:
 
 
 def test_expert_replay_and_random_walk() -> None:
+    from lingonav.agents.baselines import ExpertAgent
+    from lingonav.agents.street_agents import RandomWalkAgent
+    from lingonav.tasks.loop import run_episodes
+
     r = generate_region(TINY, 2, 0)
     eps = sample_routes(r, 12, seed=1, min_length=150, max_length=600)
     recs = [teacher_steps(r, e) for e in eps]
     assert all(rec.action[-1] == MAX_CANDIDATES for rec in recs)
+    # The privileged expert replays every reference route through the batch, with perfect scores.
+    out = {ep.episode_id: res for _, ep, res in run_episodes(StreetTaskBatch({r.id: r}, 5), ExpertAgent(), eps)}
+    for e in eps:
+        m = out[e.episode_id]["metrics"]
+        assert out[e.episode_id]["trajectory"] == e.path
+        assert m["success"] == m["ndtw"] == m["sed"] == 1.0 and m["spd"] == 0.0 and m["moves"] == len(e.path) - 1
+        assert m["spl"] == pytest.approx(1.0)
+    # The random walk is seeded per episode: batching does not change a walk.
+    def walks(order, width):
+        got = run_episodes(StreetTaskBatch({r.id: r}, width), RandomWalkAgent(0, 0.05), order)
+        return {ep.episode_id: res["trajectory"] for _, ep, res in got}
 
-    def start(batch):
-        return {"t": 0}
-
-    def step(rec, state):
-        t = state["t"]
-        acts = np.array([x.action[t] if t < len(x) else MAX_CANDIDATES for x in recs])
-        return acts, {"t": t + 1}
-
-    traj = run_policy(r, eps, start, step)
-    for e, t in zip(eps, traj):
-        assert [r.graph.node_ids[k] for k in t] == e.path
-    scores = score_trajectories(r, eps, traj)
-    assert all(s["success"] == 1.0 and s["ndtw"] == 1.0 and s["sed"] == 1.0 and s["spd"] == 0.0 for s in scores)
-    st, sp = random_walk_policy(0, 0.05)
-    a = run_policy(r, eps, st, sp, max_steps=30)
-    b = run_policy(r, eps[::-1], st, sp, max_steps=30)[::-1]
-    assert a == b  # seeded per episode: batching does not change a walk
-    assert all(len(t) <= 31 for t in a)
+    a, b = walks(eps, 4), walks(eps[::-1], 7)
+    assert a == b and all(len(t) <= 81 for t in a.values())
+    assert len({tuple(t) for t in a.values()}) > 1
 
 
 def test_street_episode_json_roundtrip() -> None:
@@ -170,7 +174,11 @@ def _write_graph(tmp_path):
 
 
 def test_touchdown_graph_loader(tmp_path) -> None:
-    from lingonav.datasets.formats.touchdown import EARTH_RADIUS_M, load_touchdown_graph, write_touchdown_graph
+    from lingonav.datasets.formats.touchdown import (
+        EARTH_RADIUS_M,
+        load_touchdown_graph,
+        write_touchdown_graph,
+    )
     from lingonav.sim.graph_sim import GraphSim
 
     g = load_touchdown_graph(*_write_graph(tmp_path))
@@ -193,7 +201,10 @@ def test_touchdown_graph_loader(tmp_path) -> None:
 
 
 def test_touchdown_routes_loader_and_errors(tmp_path) -> None:
-    from lingonav.datasets.formats.touchdown import load_touchdown_graph, load_touchdown_routes
+    from lingonav.datasets.formats.touchdown import (
+        load_touchdown_graph,
+        load_touchdown_routes,
+    )
 
     g = load_touchdown_graph(*_write_graph(tmp_path))
     rows = [
@@ -230,24 +241,47 @@ def test_touchdown_routes_loader_and_errors(tmp_path) -> None:
 
 # --- seq2seq -----------------------------------------------------------------------------------
 def test_seq2seq_trains_end_to_end_and_is_deterministic() -> None:
+    import torch
+
     from lingonav.tasks.street import FeatureTable
     from lingonav.training.street_trainer import (
         StreetTrainConfig,
-        evaluate_student_forcing,
+        _batch_tensors,
+        _teacher_forced,
+        evaluate_street_agent,
         teacher_forced_accuracy,
         train_street_agent,
     )
 
     r = generate_region(replace(TINY, one_way_fraction=0.0), 3, 0)
-    eps = sample_routes(r, 16, seed=0, min_length=120, max_length=400)
+    eps = sample_routes(r, 12, seed=0, min_length=120, max_length=300)
     table = FeatureTable([r])
-    cfg = StreetTrainConfig(epochs=12, batch_size=8, learning_rate=0.01, momentum=0.9, hidden=32, word_dim=16)
+    cfg = StreetTrainConfig(epochs=3, batch_size=6, learning_rate=0.01, momentum=0.9, hidden=16, word_dim=8, select_on_dev=False)
     a = train_street_agent([r], eps, table, cfg)
     b = train_street_agent([r], eps, table, cfg)
     assert [row["loss"] for row in a.log] == [row["loss"] for row in b.log]
     assert a.log[-1]["loss"] < a.log[0]["loss"]  # it learns the training routes
-    acc = teacher_forced_accuracy(a, [r], eps, table)
-    assert acc.shape == (16,) and 0.0 <= acc.min() and acc.max() <= 1.0
-    traj, metrics = evaluate_student_forcing(a, [r], eps, table, max_steps=40)
-    assert len(traj) == 16 and all(t[0] == r.graph.index(e.start_node) for t, e in zip(traj, eps))
-    assert all(len(t) <= 41 for t in traj) and {"success", "oracle_success", "error_distance", "tc", "sed"} <= set(metrics[0])
+    acc = teacher_forced_accuracy(a.policy(), [r], eps)
+    assert acc.shape == (12,) and 0.0 <= acc.min() and acc.max() <= 1.0
+    # The policy on the batch's observations scores exactly what training computes on recorded steps.
+    with torch.no_grad():
+        logits, acts = _teacher_forced(a.model, a.vocab, [e.text(cfg.parts) for e in eps],
+                                       _batch_tensors(table.vectors, [teacher_steps(r, e) for e in eps]), 160)  # fmt: skip
+    valid = acts >= 0
+    np.testing.assert_allclose(acc, (((logits.argmax(-1) == acts) & valid).sum(1) / valid.sum(1)).numpy())
+    metrics = evaluate_street_agent(a.policy(), [r], eps)
+    assert len(metrics) == 12 and all(m["steps"] <= 80 for m in metrics)
+    assert {"success", "oracle_success", "error_distance", "tc", "sed", "spd", "ndtw"} <= set(metrics[0])
+    # Model selection on dev routes keeps the best epoch; the blind model reads no instruction.
+    sel = train_street_agent([r], eps[:4], table, replace(cfg, epochs=2, select_on_dev=True), dev_episodes=eps[4:6])
+    assert 1 <= sel.best_epoch <= 2 and "dev_success" in sel.log[0]
+    blind = train_street_agent([r], eps[:4], table, replace(cfg, epochs=1, blind=True)).policy()
+    obs = StreetTaskBatch({r.id: r}, 2)
+    obs.load(0, eps[0])
+    obs.load(1, eps[1])
+    o = obs.observe()
+    blind.reset(np.ones(2, bool), ["x", "y"])
+    first = blind.act(o)
+    o2 = dict(o, instruction_text=np.array(["", "something else entirely"], dtype=object))
+    blind.reset(np.ones(2, bool), ["x", "y"])
+    np.testing.assert_array_equal(blind.act(o2), first)

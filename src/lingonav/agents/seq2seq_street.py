@@ -18,21 +18,31 @@ Architecture (issue 8, item 5; after the Touchdown / StreetLearn seq2seq baselin
 
 The vocabulary (:class:`Vocab`) is built from the training instructions; unseen words map to
 ``<unk>``, which is what happens to another city's street names.
+
+:class:`Seq2SeqStreetPolicy` is the model as an agent of :mod:`lingonav.tasks.loop`'s
+protocol: it reads only the street task's observations (``instruction_text``,
+``panorama``, ``compass``, ``candidate_*``), keeps one decoder state per slot, and feeds back
+the action that was executed (``record_taken``: its own under student forcing, the expert's
+under teacher forcing). With ``blind=True`` it is the instruction-blind baseline: the same
+model reading a single padding token instead of the instruction (trained the same way).
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
 from lingonav.language.speaker import tokenize
+from lingonav.sim.graph_sim import GraphSim
+from lingonav.tasks.street import encode_directions
 
-__all__ = ["Seq2SeqConfig", "Seq2SeqStreetAgent", "Vocab", "DecoderState"]
+__all__ = ["DecoderState", "Seq2SeqConfig", "Seq2SeqStreetAgent", "Seq2SeqStreetPolicy", "Vocab"]
 
 PAD, UNK = 0, 1
 
@@ -56,14 +66,20 @@ class Vocab:
         ids = [self.index.get(t, UNK) for t in tokenize(text)][:max_len]
         return ids or [UNK]
 
-    def batch(self, texts: Sequence[str], max_len: int = 160) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(tokens (B, L) long, mask (B, L) bool)`` padded to the longest text."""
-        enc = [self.encode(t, max_len) for t in texts]
-        n = max(len(e) for e in enc)
+    def batch(
+        self, texts: Sequence[str], max_len: int = 160, *, length: int | None = None, blind: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(tokens (B, L) long, mask (B, L) bool)`` padded to the longest text (or to
+        ``length``). ``blind``: every instruction is one padding token (mask True there), the
+        instruction-blind baseline's input."""
+        enc = [[PAD] if blind else self.encode(t, max_len) for t in texts]
+        n = max(len(e) for e in enc) if length is None else int(length)
         tokens = torch.zeros((len(enc), n), dtype=torch.long)
+        mask = torch.zeros((len(enc), n), dtype=torch.bool)
         for i, e in enumerate(enc):
             tokens[i, : len(e)] = torch.tensor(e)
-        return tokens, tokens != PAD
+            mask[i, : len(e)] = True
+        return tokens, mask
 
 
 @dataclass(frozen=True)
@@ -72,7 +88,7 @@ class Seq2SeqConfig:
 
     vocab_size: int
     direction_dim: int
-    word_dim: int = 64
+    word_dim: int = 128
     hidden: int = 128
     encoder_layers: int = 2
     action_dim: int = 64
@@ -196,3 +212,80 @@ class Seq2SeqStreetAgent(nn.Module):
     def advance(self, state: DecoderState, candidates: torch.Tensor, actions: torch.Tensor) -> DecoderState:
         """Set the previous-action embedding from the chosen actions (index ``K`` = STOP)."""
         return DecoderState(state.h, state.c, self.embed_actions(candidates, actions), state.context, state.context_mask)
+
+
+class Seq2SeqStreetPolicy:
+    """A trained :class:`Seq2SeqStreetAgent` as an observation-only agent (module docstring).
+
+    Args:
+        model: the network (put in eval mode here).
+        vocab: its vocabulary.
+        blind: read one padding token instead of the instruction (the instruction-blind baseline).
+        max_tokens: instruction tokens kept.
+        name: what reports call it.
+    """
+
+    def __init__(self, model: Seq2SeqStreetAgent, vocab: Vocab, *, blind: bool = False, max_tokens: int = 160, name: str | None = None) -> None:
+        self.model = model.eval()
+        self.vocab = vocab
+        self.blind = bool(blind)
+        self.max_tokens = int(max_tokens)
+        self.name = name or ("seq2seq_blind" if blind else "seq2seq")
+        self.state: DecoderState | None = None
+        self._new = np.zeros(0, dtype=bool)
+        self._cands: torch.Tensor | None = None
+
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        m = np.asarray(mask, dtype=bool)
+        if len(self._new) != len(m):
+            self._new = np.zeros(len(m), dtype=bool)
+        self._new |= m
+
+    def _allocate(self, b: int) -> DecoderState:
+        c = self.model.config
+        length = 1 if self.blind else self.max_tokens
+        return DecoderState(
+            h=torch.zeros(b, c.hidden), c=torch.zeros(b, c.hidden), prev_action=torch.zeros(b, c.action_dim),
+            context=torch.zeros(b, length, c.hidden), context_mask=torch.ones(b, length, dtype=torch.bool),
+        )  # fmt: skip
+
+    @torch.no_grad()
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        mask = np.asarray(observations["candidate_mask"], dtype=bool)
+        b, k = mask.shape
+        if self.state is None or self.state.h.shape[0] != b:
+            self.state = self._allocate(b)
+        if len(self._new) != b:
+            self._new = np.resize(self._new, b)
+        new = np.flatnonzero(self._new)
+        if len(new):
+            texts = [str(t) for t in np.asarray(observations["instruction_text"])[new]]
+            length = self.state.context.shape[1]
+            tokens, tmask = self.vocab.batch(texts, self.max_tokens, length=length, blind=self.blind)
+            init = self.model.start(tokens, tmask)
+            rows = torch.from_numpy(new)
+            self.state.h[rows], self.state.c[rows] = init.h, init.c
+            self.state.prev_action[rows] = init.prev_action
+            self.state.context[rows], self.state.context_mask[rows] = init.context, init.context_mask
+            self._new[new] = False
+        compass = np.asarray(observations["compass"], dtype=np.float64).reshape(b)
+        rel = np.asarray(observations["candidate_heading"], dtype=np.float64)
+        cand, pano = encode_directions(
+            np.asarray(observations["candidate_features"]), rel, np.mod(compass[:, None] + rel, 2 * np.pi), mask,
+            np.asarray(observations["panorama"]), compass,
+        )  # fmt: skip
+        c = torch.from_numpy(cand)
+        logits, self.state = self.model.step(self.state, c, torch.from_numpy(mask), torch.from_numpy(pano))
+        self._cands = c
+        best = logits.argmax(dim=1).numpy().astype(np.int64)
+        return np.where(best >= k, GraphSim.STOP, best)
+
+    @torch.no_grad()
+    def record_taken(self, actions: np.ndarray) -> None:
+        """Feed back the executed actions (``STOP`` -> the STOP slot) as the previous action."""
+        if self._cands is None or self.state is None:
+            return
+        k = self._cands.shape[1]
+        a = np.asarray(actions, dtype=np.int64)
+        idx = torch.from_numpy(np.where((a < 0) | (a >= k), k, a))
+        self.state = self.model.advance(self.state, self._cands, idx)

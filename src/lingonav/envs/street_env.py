@@ -113,9 +113,24 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lingonav.envs.nav_env import InstructionVocab, NavEnv, NavVectorEnv, SlotDraws, episode_cap, resolve_seed, task_config
+from lingonav.envs.nav_env import (
+    InstructionVocab,
+    NavEnv,
+    NavVectorEnv,
+    SlotDraws,
+    episode_cap,
+    resolve_seed,
+    task_config,
+)
 from lingonav.tasks.registry import TaskSpec, get_task
-from lingonav.tasks.street import MAX_CANDIDATES, N_VIEWS, StreetConfig, StreetEpisode, StreetTaskBatch, sample_routes
+from lingonav.tasks.street import (
+    MAX_CANDIDATES,
+    N_VIEWS,
+    StreetConfig,
+    StreetEpisode,
+    StreetTaskBatch,
+    sample_routes,
+)
 from lingonav.world.city import CITY_STYLES, SPLITS, CityRegion, generate_region
 
 ENV_ID = "lingonav/Street-v0"

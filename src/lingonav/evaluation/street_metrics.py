@@ -5,7 +5,7 @@ in Visual Street Environments", CVPR) reports three navigation metrics; StreetLe
 following (Hermann et al., 2020) and later work add success within 40 m, oracle success and
 nDTW. Street papers count distance either in graph edges ("hops", Touchdown's panorama
 steps) or in metres; every function here takes ``units`` = ``"hops"`` or ``"metres"`` and
-the matching all-pairs matrix comes from :func:`distance_matrix`.
+the matching distances come from :func:`distance_matrix`.
 
 * **TC** (task completion): ``1[d(p_T, g) <= tau]``; Touchdown counts stopping at the goal
   panorama or one of its neighbours, i.e. ``tau = 1`` hop (:data:`TC_HOPS`).
@@ -17,6 +17,11 @@ the matching all-pairs matrix comes from :func:`distance_matrix`.
   threshold (:data:`STREET_SUCCESS_DISTANCE`) in metres, or ``tau`` hops.
 
 Pure functions of node-index paths and a distance matrix, like the rest of the metrics.
+Distances are read through the graph's per-source API (:meth:`NavGraph.distances_from`,
+:meth:`NavGraph.hops_from`), only for the nodes an episode visits, so the metrics work on a
+Touchdown-size graph (29,641 nodes) where the all-pairs tables would not fit
+(:class:`~lingonav.world.navgraph.GraphTooLargeError`). On a small graph the rows are those
+of the all-pairs tables, so the numbers are the same either way.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from lingonav.evaluation import metrics as M
+from lingonav.metrics import core as M
 from lingonav.world.navgraph import NavGraph
 
 __all__ = [
@@ -49,13 +54,23 @@ TC_HOPS = 1.0
 Units = Literal["hops", "metres"]
 
 
-def distance_matrix(graph: NavGraph, units: Units) -> np.ndarray:
-    """All-pairs shortest-path distances: ``hop_distances`` (edges) or ``distances`` (metres)."""
-    if units == "hops":
-        return graph.hop_distances
-    if units == "metres":
-        return graph.distances
-    raise ValueError(f"units must be 'hops' or 'metres', got {units!r}")
+def distance_matrix(graph: NavGraph, units: Units, nodes: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+    """Shortest-path distances between ``nodes`` (node indices; default every node), in
+    edges (``"hops"``) or metres (``"metres"``): ``D[a, b]`` is the distance from ``nodes[a]``
+    to ``nodes[b]`` (directed: one-way streets make it asymmetric).
+
+    One per-source row per node (:meth:`NavGraph.distances_from` / :meth:`NavGraph.hops_from`,
+    cached), so it works on graphs of any size; asking for every node of a lazy graph builds
+    an ``N x N`` matrix, which is what the lazy API exists to avoid: pass the nodes you need.
+    """
+    if units not in ("hops", "metres"):
+        raise ValueError(f"units must be 'hops' or 'metres', got {units!r}")
+    idx = np.arange(len(graph)) if nodes is None else np.asarray(nodes, dtype=np.int64).reshape(-1)
+    row = graph.hops_from if units == "hops" else graph.distances_from
+    out = np.empty((len(idx), len(idx)))
+    for k, i in enumerate(idx.tolist()):
+        out[k] = row(i)[idx]
+    return out
 
 
 def task_completion(final_distance: ArrayLike, tolerance: float = TC_HOPS) -> float | np.ndarray:
@@ -123,23 +138,30 @@ def street_episode_metrics(
     """
     if len(prediction) == 0 or len(reference) == 0:
         raise ValueError("prediction and reference need at least the start node")
-    dist = distance_matrix(graph, units)
-    metres = graph.distances
-    hops = graph.hop_distances
+    if units not in ("hops", "metres"):
+        raise ValueError(f"units must be 'hops' or 'metres', got {units!r}")
+    # Re-index both paths onto the nodes they visit, so that every formula below reads a small
+    # local matrix instead of the all-pairs tables (see the module docstring).
+    nodes, local = np.unique(np.concatenate([np.asarray(prediction, np.int64), np.asarray(reference, np.int64)]), return_inverse=True)
+    local = local.reshape(-1)
+    pred, ref = local[: len(prediction)], local[len(prediction) :]
+    metres = distance_matrix(graph, "metres", nodes)
+    hops = distance_matrix(graph, "hops", nodes)
+    dist = metres if units == "metres" else hops
     thr = (STREET_SUCCESS_DISTANCE if units == "metres" else TC_HOPS) if success_distance is None else float(success_distance)
     inclusive = units == "hops"
-    goal = int(reference[-1])
-    d_goal = M.distance_to_goal(prediction, [goal], dist)
+    goal = int(ref[-1])
+    d_goal = M.distance_to_goal(pred, [goal], dist)
     final = float(d_goal[-1])
-    tc = float(task_completion(hops[int(prediction[-1]), goal], tc_hops))
+    tc = float(task_completion(hops[int(pred[-1]), goal], tc_hops))
     return {
         "success": float(M.success(final, thr, inclusive=inclusive)),
         "oracle_success": float(M.oracle_success(d_goal, thr, inclusive=inclusive)),
-        "error_distance": float(metres[int(prediction[-1]), goal]),
-        "ndtw": float(M.ndtw_on_graph(prediction, reference, dist, thr, collapse=True)),
+        "error_distance": float(metres[int(pred[-1]), goal]),
+        "ndtw": float(M.ndtw_on_graph(pred, ref, dist, thr, collapse=True)),
         "tc": tc,
-        "spd": float(spd(int(prediction[-1]), goal, hops)),
+        "spd": float(spd(int(pred[-1]), goal, hops)),
         "sed": sed(prediction, reference, tc),
         "steps": float(len(M.collapse_repeats(np.asarray(prediction))) - 1),
-        "path_length": float(M.trajectory_length(M.step_distances(prediction, metres))),
+        "path_length": float(M.trajectory_length(M.step_distances(pred, metres))),
     }

@@ -1,23 +1,46 @@
-"""Formulaic, directions-service-style route instructions, and a rule-based follower.
+"""Formulaic, directions-service-style route instructions, their parser, and a rule-based follower.
 
-An instruction has three separately switchable parts (:data:`PARTS`):
+Two styles (:data:`STYLES`) describe a node path of a city region; both have three
+separately switchable parts (:data:`PARTS`):
 
-* ``"orientation"`` (start of path): ``"Head north on Elm St toward 3rd Ave."`` -- the
-  compass direction (8 points) of the first move, the street, and the next cross street;
-* ``"route"``: one sentence per leg, a leg being a maximal run of edges on one street:
-  ``"Continue for 180 m."`` for the first leg, then ``"Turn left onto 3rd Ave. Continue for
-  200 m."``; turns are classified by the angle between the incoming and outgoing edge
-  (``straight`` under 20 degrees, ``bear`` 20-60, ``turn`` 60-150, ``turn around`` above);
-  distances are rounded to 10 m;
-* ``"goal"`` (end of path): ``"The destination is on your right, past the bakery."`` -- the
-  nearest named place (shop category, landmark, park) within 40 m of the goal, its side with
-  respect to the final direction of travel, and whether the goal is past it, just before it
-  or at it.
+* ``"classic"`` (lingonav's first generator):
 
-:class:`RouteFollower` is a rule-following agent: it parses an instruction with all three
-parts and walks the street graph using the region's street names (a "GPS" that knows street
-names, not the route). The tests check that it reproduces every generated route exactly,
-which shows the templates describe the route they were generated from.
+  - ``"orientation"``: ``"Head north on Elm St toward 3rd Ave."`` -- the compass direction
+    (8 points) of the first move, the street, and the next cross street;
+  - ``"route"``: one sentence per leg, a leg being a maximal run of edges on one street:
+    ``"Continue for 180 m."`` for the first leg, then ``"Turn left onto 3rd Ave. Continue for
+    200 m."``; turns are classified by the angle between the incoming and outgoing edge
+    (``straight`` under 20 degrees, ``bear`` 20-60, ``turn`` 60-150, ``turn around`` above);
+    distances are rounded to 10 m;
+  - ``"goal"``: ``"The destination is on your right, past the bakery."`` -- the nearest named
+    place (shop category, landmark, park) within 40 m of the goal, its side with respect to the
+    final direction of travel, and whether the goal is past it, just before it or at it.
+
+* ``"google"`` (Google-Maps-style directions, issue 18 item 1): the same orientation sentence;
+  a route of one maneuver per leg, each preceded by the distance of the leg before it, in the
+  formats a directions service shows (``"in 90 m"``, ``"in 350 m"``, ``"in 1.2 km"``, ``"in
+  300 ft"``, ``"in 0.3 mi"``; metric or imperial, drawn per route): ``"In 90 m, turn right
+  onto 4th Ave."``, ``"turn left at the 2nd cross street onto Elm St"``, ``"turn right after the
+  bakery (on the left) onto Oak St"``, ``"slight left onto Broadway"``, ``"keep right onto
+  Broadway"`` (a fork), ``"continue onto 3rd St"`` (straight, the name changes), ``"make a
+  U-turn onto 5th Ave"``, ``"5th Ave turns right and becomes 2nd St"`` (a bend without a
+  choice), ending ``"In 170 m, arrive at the destination."``; and the goal ``"Destination
+  will be on the left, past the bakery."``. A cross street is counted where the walk has a
+  choice (a node with at least two ways on besides back), the same thing an agent sees as
+  candidates. Which optional phrase a turn gets is drawn from the route's seed: the ordinal
+  (when the turn is at the 2nd-4th cross street) with probability 0.4, else the landmark (when
+  a named place stands 5-45 m before the turn) with probability 0.25, else none. "Turn left to stay on X" never arises here: streets keep their names only
+  straight on. :func:`sentence_pattern` names each sentence's pattern (the pattern report).
+
+:func:`parse_directions` turns either style into a :class:`Maneuver` program (head, turns
+with their distances, tolerances, cross-street ordinals and fork sides, arrive), which
+:mod:`lingonav.agents.street_agents` executes from observations.
+
+:class:`RouteFollower` is a rule-following agent for the classic style: it parses an
+instruction with all three parts and walks the street graph using the region's street names
+(a "GPS" that knows street names, not the route). The tests check that it reproduces every
+generated route exactly, which shows the templates describe the route they were generated
+from.
 """
 
 from __future__ import annotations
@@ -25,24 +48,33 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from lingonav.errors import OptionError
 from lingonav.world.city import Building, CityRegion
+from lingonav.world.navgraph import NavGraph
 
 __all__ = [
     "PARTS",
-    "RouteInstruction",
+    "STYLES",
+    "Maneuver",
     "RouteFollower",
-    "describe_route",
+    "RouteInstruction",
     "compass",
+    "describe_route",
+    "format_distance",
+    "parse_directions",
+    "parse_distance",
+    "sentence_pattern",
     "turn_phrase",
 ]
 
 #: The instruction parts, in the order they appear in the text.
 PARTS: tuple[str, ...] = ("orientation", "route", "goal")
+#: The instruction styles of :func:`describe_route`.
+STYLES: tuple[str, ...] = ("classic", "google")
 _COMPASS = ("north", "northeast", "east", "southeast", "south", "southwest", "west", "northwest")
 #: Turn classes: (phrase, signed centre angle in degrees; negative = left).
 _TURNS: dict[str, float] = {
@@ -124,33 +156,36 @@ def _next_cross_street(region: CityRegion, street: str, nodes: Sequence[int]) ->
     return ""
 
 
-def _goal_sentence(region: CityRegion, path: Sequence[int]) -> str:
+def _goal_place(region: CityRegion, path: Sequence[int]) -> tuple[str, str, str] | None:
+    """``(side, relation, what)`` of the nearest named place within :data:`GOAL_RADIUS` of the
+    goal (relation ``past``, ``just before`` or ``at``), or ``None``."""
     pos = region.graph.positions
     g = pos[path[-1], :2]
-    if len(path) >= 2:
-        h = _heading(pos[path[-2]], pos[path[-1]])
-    else:
-        h = 0.0
+    h = _heading(pos[path[-2]], pos[path[-1]]) if len(path) >= 2 else 0.0
     fwd = np.array([math.sin(h), math.cos(h)])
     right = np.array([math.cos(h), -math.sin(h)])
-    named = region.named_places()
     best: Building | None = None
     best_d = GOAL_RADIUS
-    for b in named:
+    for b in region.named_places():
         d = float(np.linalg.norm(_nearest_point(b, g) - g))
         if d < best_d:
             best, best_d = b, d
     if best is None:
-        return "The destination is ahead."
+        return None
     c = np.asarray(best.center) - g
     side = "right" if float(np.dot(c, right)) > 0 else "left"
     along = float(np.dot(c, fwd))
     what = "the park" if best.kind == "park" else f"the {best.category}"
-    if along < -8.0:
-        return f"The destination is on your {side}, past {what}."
-    if along > 8.0:
-        return f"The destination is on your {side}, just before {what}."
-    return f"The destination is on your {side}, at {what}."
+    relation = "past" if along < -8.0 else "just before" if along > 8.0 else "at"
+    return side, relation, what
+
+
+def _goal_sentence(region: CityRegion, path: Sequence[int]) -> str:
+    place = _goal_place(region, path)
+    if place is None:
+        return "The destination is ahead."
+    side, relation, what = place
+    return f"The destination is on your {side}, {relation} {what}."
 
 
 def _nearest_point(b: Building, p: np.ndarray) -> np.ndarray:
@@ -158,17 +193,29 @@ def _nearest_point(b: Building, p: np.ndarray) -> np.ndarray:
     return np.array([min(max(p[0], x0), x1), min(max(p[1], y0), y1)])
 
 
-def describe_route(region: CityRegion, path: Sequence[int], parts: Sequence[str] = PARTS) -> RouteInstruction:
+def describe_route(
+    region: CityRegion, path: Sequence[int], parts: Sequence[str] = PARTS, *, style: str = "classic", seed: int = 0,
+    units: str | None = None,
+) -> RouteInstruction:
     """The instruction of a node-index ``path`` (at least one edge) in ``region``.
 
     ``parts`` selects which of :data:`PARTS` go into ``text``; the parts are always all
-    computed and returned, so one call serves every ablation.
+    computed and returned, so one call serves every ablation. ``style`` is one of
+    :data:`STYLES`; ``seed`` draws the google style's optional phrases and (when ``units`` is
+    ``None``) its units, ``"metric"`` or ``"imperial"`` with equal chance. The classic style
+    ignores both.
     """
     bad = [p for p in parts if p not in PARTS]
     if bad:
         raise OptionError("parts", f"unknown instruction parts {bad}; choose from {', '.join(PARTS)}")
+    if style not in STYLES:
+        raise OptionError("style", f"unknown instruction style {style!r}; choose from {', '.join(STYLES)}")
+    if units is not None and units not in UNITS:
+        raise OptionError("units", f"unknown units {units!r}; choose from {', '.join(UNITS)}")
     if len(path) < 2:
         raise ValueError("a route needs at least one edge")
+    if style == "google":
+        return _describe_google(region, path, parts, seed, units)
     pos = region.graph.positions
     legs = _legs(region, path)
     first_street, first_nodes = legs[0]
@@ -188,6 +235,294 @@ def describe_route(region: CityRegion, path: Sequence[int], parts: Sequence[str]
     goal = _goal_sentence(region, path)
     ins = RouteInstruction("", orientation, route, goal)
     return RouteInstruction(ins.with_parts(parts), orientation, route, goal)
+
+
+# --------------------------------------------------------------------------------------------
+# Google-Maps-style directions
+# --------------------------------------------------------------------------------------------
+#: Distance units of the google style.
+UNITS: tuple[str, ...] = ("metric", "imperial")
+_FOOT = 0.3048
+_MILE = 1609.344
+
+
+def format_distance(metres: float, units: str = "metric") -> str:
+    """A distance as a directions service shows it.
+
+    Metric: under 100 m to 10 m (``"90 m"``), under 500 m to 50 m (``"350 m"``), under 1 km
+    to 100 m (``"700 m"``), then kilometres to one decimal (``"1.2 km"``). Imperial: under
+    0.1 mi in feet to 50 ft (``"300 ft"``), then miles to one decimal (``"0.3 mi"``).
+    """
+    d = max(0.0, float(metres))
+    if units == "metric":
+        if d < 95.0:
+            return f"{max(10, int(round(d / 10.0)) * 10)} m"
+        if d < 475.0:
+            return f"{int(round(d / 50.0)) * 50} m"
+        if d < 950.0:
+            return f"{int(round(d / 100.0)) * 100} m"
+        return f"{d / 1000.0:.1f} km"
+    if units == "imperial":
+        if d < 0.095 * _MILE:
+            return f"{max(50, int(round(d / _FOOT / 50.0)) * 50)} ft"
+        return f"{d / _MILE:.1f} mi"
+    raise OptionError("units", f"unknown units {units!r}; choose from {', '.join(UNITS)}")
+
+
+_DIST = re.compile(r"(\d+(?:\.\d+)?) (m|km|ft|mi)\b")
+
+
+def parse_distance(text: str) -> tuple[float, float]:
+    """``(metres, tolerance)`` of a distance written by :func:`format_distance` (or the classic
+    style's ``"180 m"``): the value and half its rounding step, both in metres."""
+    m = _DIST.fullmatch(text.strip())
+    if m is None:
+        raise ValueError(f"not a distance: {text!r}")
+    v, unit = float(m.group(1)), m.group(2)
+    if unit == "m":
+        step = 10.0 if v < 100 else 50.0 if v < 500 else 100.0
+        return v, step / 2.0
+    if unit == "km":
+        return v * 1000.0, 50.0
+    if unit == "ft":
+        return v * _FOOT, 25.0 * _FOOT
+    return v * _MILE, 0.05 * _MILE
+
+
+def _ordinal_word(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
+def _ways_on(graph: NavGraph, prev: int, node: int) -> list[int]:
+    """Out-neighbours of ``node`` other than ``prev`` (where the walk came from)."""
+    return [int(j) for j in graph.neighbor_indices(node) if int(j) != prev]
+
+
+def _after_place(region: CityRegion, node: int, h_in: float) -> tuple[str, str] | None:
+    """``(what, side)`` of the nearest named place just before ``node`` along the incoming
+    direction (5-45 m before it, within 35 m of the street), or ``None``."""
+    pos = region.graph.positions[node, :2]
+    fwd = np.array([math.sin(h_in), math.cos(h_in)])
+    right = np.array([math.cos(h_in), -math.sin(h_in)])
+    best, best_d = None, math.inf
+    for b in region.named_places():
+        c = np.asarray(b.center) - pos
+        along, lateral = float(np.dot(c, fwd)), float(np.dot(c, right))
+        if -45.0 <= along <= -5.0 and abs(lateral) <= 35.0 and abs(along) < best_d:
+            best, best_d = (b, lateral), abs(along)
+    if best is None:
+        return None
+    b, lateral = best
+    what = "the park" if b.kind == "park" else f"the {b.category}"
+    return what, "right" if lateral > 0 else "left"
+
+
+def _maneuver_google(
+    region: CityRegion, prev: int, node: int, nxt: int, street_in: str, street_out: str, junctions: int, rng: np.random.Generator
+) -> str:
+    """The maneuver at ``node`` (reached from ``prev``, leaving to ``nxt``), lower-case."""
+    pos = region.graph.positions
+    h_in = _heading(pos[prev], pos[node])
+    rel = {j: _signed_deg(_heading(pos[node], pos[j]) - h_in) for j in _ways_on(region.graph, prev, node)}
+    d = rel[nxt]
+    a = abs(d)
+    side = "left" if d < 0 else "right"
+    others = [v for j, v in rel.items() if j != nxt]
+    if a < 60.0 and any(abs(v) < 60.0 for v in others):
+        fork = "left" if all(d < v for v in others if abs(v) < 60.0) else "right"
+        return f"keep {fork} onto {street_out}"
+    if a < 20.0:
+        return f"continue onto {street_out}"
+    if not others:
+        if a > 150.0:
+            return f"{street_in} makes a U-turn and becomes {street_out}"
+        return f"{street_in} turns {side} and becomes {street_out}"
+    if a < 60.0:
+        return f"slight {side} onto {street_out}"
+    if a > 150.0:
+        return f"make a U-turn onto {street_out}"
+    u = rng.random()
+    if 2 <= junctions <= 4 and u < 0.4:
+        return f"turn {side} at the {_ordinal_word(junctions)} cross street onto {street_out}"
+    place = _after_place(region, node, h_in)
+    if place is not None and u >= 0.75:
+        return f"turn {side} after {place[0]} (on the {place[1]}) onto {street_out}"
+    return f"turn {side} onto {street_out}"
+
+
+def _describe_google(region: CityRegion, path: Sequence[int], parts: Sequence[str], seed: int, units: str | None) -> RouteInstruction:
+    rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, 0x600613])
+    units = units or UNITS[int(rng.integers(2))]
+    g = region.graph
+    pos = g.positions
+    legs = _legs(region, path)
+    first_street, first_nodes = legs[0]
+    h0 = _heading(pos[first_nodes[0]], pos[first_nodes[1]])
+    toward = _next_cross_street(region, first_street, first_nodes)
+    orientation = f"Head {compass(h0)} on {first_street}" + (f" toward {toward}." if toward else ".")
+    sentences = []
+    for k in range(1, len(legs)):
+        street_in, nodes_in = legs[k - 1]
+        street_out, nodes_out = legs[k]
+        length = g.path_length([g.node_ids[i] for i in nodes_in])
+        junctions = sum(1 for a, b in zip(nodes_in[:-1], nodes_in[1:]) if len(_ways_on(g, a, b)) >= 2)
+        m = _maneuver_google(region, nodes_in[-2], nodes_in[-1], nodes_out[1], street_in, street_out, junctions, rng)
+        sentences.append(f"In {format_distance(length, units)}, {m}.")
+    last = g.path_length([g.node_ids[i] for i in legs[-1][1]])
+    sentences.append(f"In {format_distance(last, units)}, arrive at the destination.")
+    route = " ".join(sentences)
+    place = _goal_place(region, path)
+    goal = "Destination will be ahead." if place is None else f"Destination will be on the {place[0]}, {place[1]} {place[2]}."
+    ins = RouteInstruction("", orientation, route, goal)
+    return RouteInstruction(ins.with_parts(parts), orientation, route, goal)
+
+
+# --------------------------------------------------------------------------------------------
+# Parsing directions into a program
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Maneuver:
+    """One step of a parsed instruction (:func:`parse_directions`).
+
+    Attributes:
+        kind: ``"head"`` (face ``compass`` at the start), ``"turn"`` (after walking
+            ``distance`` metres since the previous maneuver, leave the junction in direction
+            ``angle``), or ``"arrive"`` (stop after ``distance`` metres).
+        distance: metres to walk before this maneuver (``None`` when the text gives none).
+        tolerance: half the rounding step of ``distance`` (metres).
+        angle: the turn's signed centre angle in degrees (negative = left): 0 straight on,
+            +-40 slight/bear, +-90 turn, 180 U-turn.
+        fork: ``"left"`` / ``"right"`` for "keep left/right" (take that branch of a fork).
+        nth: the cross street to turn at ("at the 2nd cross street"), counting junctions
+            (nodes with a choice) since the previous maneuver.
+        no_choice: the street bends without a junction ("X turns right and becomes Y").
+        compass: the heading's name for ``"head"`` (8 points).
+        street: the street named (informational: agents do not see street names).
+        side, relation, place: for ``"arrive"``, what the goal description says: the
+            destination is on the ``side`` (``"left"``/``"right"``), ``relation``
+            (``"past"``, ``"just before"``, ``"at"``) ``place`` (``"bakery"``, ``"park"``, ...);
+            ``None`` when the text has no goal description.
+    """
+
+    kind: str
+    distance: float | None = None
+    tolerance: float = 0.0
+    angle: float = 0.0
+    fork: str | None = None
+    nth: int | None = None
+    no_choice: bool = False
+    compass: str | None = None
+    street: str = ""
+    side: str | None = None
+    relation: str | None = None
+    place: str | None = None
+
+
+_GOAL = re.compile(r"(?:The destination is on your|Destination will be on the) (left|right), (past|just before|at) the (.+)\.")
+_SENT_BREAK = re.compile(r"(?<=\.)\s+(?=[A-Z])")
+_G_HEAD = re.compile(r"Head (\w+) on (.+?)(?: toward (.+?))?\.")
+_G_STEP = re.compile(r"In (\d+(?:\.\d+)? (?:m|km|ft|mi)), (.+)\.")
+_G_TURN = re.compile(r"turn (left|right)(?: at the (\d+)(?:st|nd|rd|th) cross street)?(?: after .+? \(on the (?:left|right)\))? onto (.+)")
+_G_BEND = re.compile(r"(.+?) (turns (left|right)|makes a U-turn) and becomes (.+)")
+_CLASSIC_ANGLE = {"Continue straight onto": 0.0, "Bear left onto": -40.0, "Bear right onto": 40.0,
+                  "Turn left onto": -90.0, "Turn right onto": 90.0, "Turn around onto": 180.0}  # fmt: skip
+
+
+def _sentences(text: str) -> list[str]:
+    """Sentences of an instruction (street names such as "St" carry no full stop)."""
+    return [p for p in _SENT_BREAK.split(text.strip()) if p]
+
+
+def sentence_pattern(sentence: str) -> str:
+    """The pattern name of one instruction sentence (either style), ``"other"`` if none.
+
+    Names: ``head``, ``head_toward``, ``turn``, ``turn_nth_cross_street``, ``turn_after_landmark``,
+    ``slight``, ``keep``, ``continue_onto``, ``u_turn``, ``turns_and_becomes``, ``arrive``,
+    ``destination_side``, ``destination_ahead`` (google); ``continue_for``, ``classic_turn``,
+    ``classic_destination`` (classic).
+    """
+    s = sentence.strip()
+    m = _G_HEAD.fullmatch(s)
+    if m:
+        return "head_toward" if m.group(3) else "head"
+    if _CONT.fullmatch(s):
+        return "continue_for"
+    if _TURN.fullmatch(s):
+        return "classic_turn"
+    if s.startswith("The destination"):
+        return "classic_destination"
+    if s.startswith("Destination will be"):
+        return "destination_ahead" if s == "Destination will be ahead." else "destination_side"
+    m = _G_STEP.fullmatch(s)
+    if not m:
+        return "other"
+    body = m.group(2)
+    if body == "arrive at the destination":
+        return "arrive"
+    if _G_BEND.fullmatch(body):
+        return "turns_and_becomes"
+    t = _G_TURN.fullmatch(body)
+    if t:
+        return "turn_nth_cross_street" if t.group(2) else "turn_after_landmark" if " after " in body else "turn"
+    for prefix, name in (("slight ", "slight"), ("keep ", "keep"), ("continue onto ", "continue_onto"), ("make a U-turn onto ", "u_turn")):
+        if body.startswith(prefix):
+            return name
+    return "other"
+
+
+def parse_directions(text: str) -> list[Maneuver]:
+    """The program of an instruction of either style: an optional ``head``, one ``turn`` per
+    maneuver, and a final ``arrive`` (the last distance, and the goal description's side,
+    relation and place when there is one). Sentences it does not recognise are skipped; text
+    without a head maneuver gives a program that starts facing wherever the agent faces."""
+    out: list[Maneuver] = []
+    pending: tuple[float, float] | None = None  # classic "Continue for D m." before the next turn
+    for s in _sentences(text):
+        m = _G_HEAD.fullmatch(s)
+        if m:
+            out.append(Maneuver("head", compass=m.group(1), street=m.group(2)))
+            continue
+        m = _CONT.fullmatch(s)
+        if m:
+            pending = (float(m.group(1)), 5.0)
+            continue
+        m = _TURN.fullmatch(s)
+        if m:
+            d, tol = pending if pending is not None else (None, 0.0)
+            out.append(Maneuver("turn", d, tol, angle=_CLASSIC_ANGLE[m.group(1)], street=m.group(2)))
+            pending = None
+            continue
+        m = _G_STEP.fullmatch(s)
+        if not m:
+            continue
+        d, tol = parse_distance(m.group(1))
+        body = m.group(2)
+        if body == "arrive at the destination":
+            out.append(Maneuver("arrive", d, tol))
+            continue
+        b = _G_BEND.fullmatch(body)
+        if b:
+            angle = 180.0 if b.group(2) == "makes a U-turn" else (-90.0 if b.group(3) == "left" else 90.0)
+            out.append(Maneuver("turn", d, tol, angle=angle, no_choice=True, street=b.group(4)))
+            continue
+        t = _G_TURN.fullmatch(body)
+        if t:
+            out.append(Maneuver("turn", d, tol, angle=-90.0 if t.group(1) == "left" else 90.0,
+                                nth=int(t.group(2)) if t.group(2) else None, street=t.group(3)))  # fmt: skip
+            continue
+        for prefix, angle, fork in (("slight left onto ", -40.0, None), ("slight right onto ", 40.0, None),
+                                    ("keep left onto ", -20.0, "left"), ("keep right onto ", 20.0, "right"),
+                                    ("continue onto ", 0.0, None), ("make a U-turn onto ", 180.0, None)):  # fmt: skip
+            if body.startswith(prefix):
+                out.append(Maneuver("turn", d, tol, angle=angle, fork=fork, street=body[len(prefix):]))
+                break
+    if pending is not None:
+        out.append(Maneuver("arrive", pending[0], pending[1]))
+    goal = next((m for m in (_GOAL.fullmatch(x) for x in _sentences(text)) if m), None)
+    if goal is not None and out and out[-1].kind == "arrive":
+        out[-1] = replace(out[-1], side=goal.group(1), relation=goal.group(2), place=goal.group(3))
+    return out
 
 
 _HEAD = re.compile(r"Head (\w+) on (.+?)(?: toward (.+?))?\.")

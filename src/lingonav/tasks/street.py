@@ -1,11 +1,14 @@
-"""Street route following: episodes, per-view features, and a batched task on GraphSim.
+"""Street route following: episodes, per-view features, and the task batch on GraphSim.
 
 The task (Touchdown / StreetLearn style): an agent on a street-graph node sees the
 instruction and an 8-view panorama (45 degrees per view) and either moves to one of the
-navigable directions or stops. It runs on :class:`~lingonav.sim.graph_sim.GraphSim` in
-candidate mode (action ``k`` = the ``k``-th navigable direction in GraphSim's candidate order,
-``STOP = -1``); success is stopping within 40 m of the target
-(:mod:`lingonav.evaluation.street_metrics`).
+navigable directions or stops. :class:`StreetTaskBatch` runs it on
+:class:`~lingonav.sim.graph_sim.GraphSim` in candidate mode (action ``k`` = the ``k``-th
+navigable direction in GraphSim's candidate order, ``STOP = -1``); success is stopping less
+than 40 m from the target along the graph (:mod:`lingonav.evaluation.street_metrics`). It is
+registered as the ``street`` task (Gymnasium id ``lingonav/Street-v0``,
+:mod:`lingonav.envs.street_env`); agents run through :func:`lingonav.tasks.loop.run_episodes`
+and see only :meth:`StreetTaskBatch.observe`.
 
 Views and features. View ``v`` of node ``n`` looks at the absolute heading ``v * 45``
 degrees (north, northeast, ...), rendered once per (node, view) by
@@ -23,7 +26,8 @@ view, camera 2.5 m high, 80 m far plane) and cached on the region. Two features 
 
 A direction's vector (what the seq2seq agent scores) is ``cnn ++ ocr ++ heading`` of the view
 nearest to the direction, ``heading = (sin, cos)`` of the relative and of the absolute
-heading: :func:`direction_vectors`.
+heading: :func:`encode_directions`, used both on the observations (evaluation) and by
+:func:`direction_vectors` on recorded steps (training), so both see the same numbers.
 
 For training, :func:`teacher_steps` walks each reference route through a GraphSim and records
 at every step the node, the candidates (node, view, relative and absolute heading) and the
@@ -34,39 +38,53 @@ copying them per step.
 from __future__ import annotations
 
 import math
+import weakref
 import zlib
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from lingonav.errors import OptionError
-from lingonav.evaluation.street_metrics import STREET_SUCCESS_DISTANCE, Units, street_episode_metrics
+from lingonav.evaluation.street_metrics import (
+    STREET_SUCCESS_DISTANCE,
+    street_episode_metrics,
+)
 from lingonav.language.route_instructions import PARTS, describe_route
 from lingonav.language.speaker import tokenize
+from lingonav.metrics import core as M
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.sim.render import RenderConfig, Renderer
-from lingonav.tasks.episode import VLNEpisode
+from lingonav.tasks.batch import GraphTaskBatch
+from lingonav.tasks.episode import Episode, VLNEpisode
 from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.world.city import CityRegion
+from lingonav.world.navgraph import NavGraph
 
 __all__ = [
     "MAX_CANDIDATES",
-    "STREET_SUCCESS_DISTANCE",
     "N_VIEWS",
+    "STREET",
+    "STREET_SENSORS",
+    "STREET_SUCCESS_DISTANCE",
     "FeatureTable",
     "StepRecords",
+    "StreetConfig",
     "StreetEpisode",
+    "StreetScene",
+    "StreetTaskBatch",
     "ViewConfig",
     "ViewFeatures",
     "direction_vectors",
+    "encode_directions",
     "ocr_vector",
-    "Policy",
-    "random_walk_policy",
-    "run_policy",
+    "pano_order",
+    "reversed_graph",
     "sample_routes",
-    "score_trajectories",
+    "street_route",
+    "street_scene",
     "teacher_steps",
     "view_features",
 ]
@@ -103,11 +121,13 @@ def sample_routes(
     min_distance: float = 100.0,
     min_length: float = 200.0,
     max_length: float = 1400.0,
+    style: str = "classic",
 ) -> list[StreetEpisode]:
     """``n`` routes in ``region``: start and goal at least ``min_distance`` metres apart (straight
     line), the shortest route between ``min_length`` and ``max_length`` metres, and a start
     heading along one of the start node's streets (chosen at random). Deterministic in
-    ``(region, n, seed)``."""
+    ``(region, n, seed)``. ``style`` is the instruction style
+    (:data:`~lingonav.language.route_instructions.STYLES`)."""
     g = region.graph
     rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, zlib.crc32(region.id.encode())])
     xy = g.positions[:, :2]
@@ -129,7 +149,7 @@ def sample_routes(
         first = int(nb[int(rng.integers(len(nb)))])
         d = g.positions[first] - g.positions[a]
         heading = float(math.atan2(d[0], d[1]) % (2 * math.pi))
-        ins = describe_route(region, path)
+        ins = describe_route(region, path, style=style, seed=zlib.crc32(f"{int(seed)}:{region.id}:{len(out)}".encode()))
         out.append(
             StreetEpisode(
                 episode_id=f"{region.id}_{len(out):05d}", scene_id=region.id, split=region.split,
@@ -326,119 +346,361 @@ def teacher_steps(region: CityRegion, episode: StreetEpisode, offset: int = 0) -
     return _stack(recs)
 
 
-def direction_vectors(table: np.ndarray, rec: StepRecords) -> tuple[np.ndarray, np.ndarray]:
-    """Candidate and panorama vectors of step records, numpy (see the module docstring).
+def encode_directions(
+    cand_features: np.ndarray,
+    cand_rel: np.ndarray,
+    cand_abs: np.ndarray,
+    cand_mask: np.ndarray,
+    pano_features: np.ndarray,
+    heading: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate and panorama vectors from view features (see the module docstring).
 
-    Returns ``(cand, pano)``: ``(S, K, D + 4)`` for the candidates (zeros where padded) and
-    ``(S, 8, D + 4)`` for the 8 views in agent-relative order (view ``k`` at ``k * 45``
-    degrees clockwise from the agent's heading, taken from the nearest absolute view).
+    Args:
+        cand_features: ``(S, K, D)`` features of the view nearest each candidate.
+        cand_rel, cand_abs: ``(S, K)`` relative and absolute candidate headings (radians).
+        cand_mask: ``(S, K)`` real candidates.
+        pano_features: ``(S, 8, D)`` views in agent-relative order (:func:`pano_order`).
+        heading: ``(S,)`` the agent's absolute heading.
+
+    Returns ``(cand, pano)``: ``(S, K, D + 4)`` (zeros where padded) and ``(S, 8, D + 4)``,
+    each feature followed by ``sin, cos`` of the relative and of the absolute heading.
     """
-    s = len(rec)
-    view = np.maximum(rec.cand_view, 0)
-    cand = table[rec.node[:, None], view]
-    enc = np.stack([np.sin(rec.cand_rel), np.cos(rec.cand_rel), np.sin(rec.cand_abs), np.cos(rec.cand_abs)], axis=2)
-    cand = np.concatenate([cand, enc], axis=2) * rec.cand_mask[:, :, None]
-    base = np.rint(rec.heading / VIEW_STEP).astype(np.int64)
-    pv = (base[:, None] + np.arange(N_VIEWS)[None, :]) % N_VIEWS
+    s = len(heading)
+    enc = np.stack([np.sin(cand_rel), np.cos(cand_rel), np.sin(cand_abs), np.cos(cand_abs)], axis=2)
+    cand = np.concatenate([cand_features, enc], axis=2) * np.asarray(cand_mask, dtype=bool)[:, :, None]
+    pv = pano_order(heading)
     rel = np.broadcast_to(np.arange(N_VIEWS) * VIEW_STEP, (s, N_VIEWS))
     absolute = pv * VIEW_STEP
     penc = np.stack([np.sin(rel), np.cos(rel), np.sin(absolute), np.cos(absolute)], axis=2)
-    pano = np.concatenate([table[rec.node[:, None], pv], penc], axis=2)
+    pano = np.concatenate([pano_features, penc], axis=2)
     return cand.astype(np.float32), pano.astype(np.float32)
 
 
+def direction_vectors(table: np.ndarray, rec: StepRecords) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`encode_directions` of recorded steps, the features gathered from ``table``
+    (a :class:`FeatureTable`'s ``vectors``): ``(cand (S, K, D + 4), pano (S, 8, D + 4))``."""
+    view = np.maximum(rec.cand_view, 0)
+    cand = table[rec.node[:, None], view] * rec.cand_mask[:, :, None]
+    pano = table[rec.node[:, None], pano_order(rec.heading)]
+    return encode_directions(cand, rec.cand_rel, rec.cand_abs, rec.cand_mask, pano, rec.heading)
+
+
 # --------------------------------------------------------------------------------------------
-# Running a policy and scoring it
+# The task batch
 # --------------------------------------------------------------------------------------------
-#: A policy: given the step records of the running agents, the previous actions and its
-#: state, return the actions (candidate index or MAX_CANDIDATES = STOP) and the new state.
-Policy = Callable[[StepRecords, Any], tuple[np.ndarray, Any]]
+@dataclass(frozen=True)
+class StreetConfig:
+    """Settings of the street task (:class:`StreetTaskBatch`, ``lingonav/Street-v0``).
 
-
-def run_policy(
-    region: CityRegion,
-    episodes: Sequence[StreetEpisode],
-    policy_start: Callable[[Sequence[StreetEpisode]], Any],
-    policy_step: Policy,
-    *,
-    offset: int = 0,
-    max_steps: int = 80,
-) -> list[list[int]]:
-    """Run a policy on ``episodes`` of one region together (student forcing: the agent moves
-    where it decides) and return each episode's node-index trajectory.
-
-    ``policy_start(episodes)`` makes the initial state; ``policy_step(records, state)`` gets
-    the :class:`StepRecords` of all B agents (finished ones included, their action ignored)
-    and returns ``(actions, state)``. An agent that has not stopped after ``max_steps`` moves
-    is stopped where it is.
+    Attributes:
+        success_distance: metres along the graph from the goal node within which STOP succeeds
+            (strict ``<``; 40 m, :data:`~lingonav.evaluation.street_metrics.STREET_SUCCESS_DISTANCE`).
+        max_steps: actions per episode (moves and the STOP); the episode is cut off after that.
+        success_bonus: reward on the step that ends successfully.
+        score_truncated: an episode cut off at ``max_steps`` is scored where the agent stands
+            (as Touchdown's evaluation scores the final panorama and as the seq2seq bench always
+            did); ``False`` counts only a STOP as an answer.
+        parts: the instruction parts the agent is given (:data:`PARTS`; the ablation).
+        views: how views are rendered and encoded into the panorama features.
     """
-    g = region.graph
-    b = len(episodes)
-    if b == 0:
-        return []
-    sim = GraphSim(g, b)
-    sim.reset([e.start_node for e in episodes], np.array([e.start_heading for e in episodes]))
-    traj = [[int(n)] for n in sim.nodes]
-    state = policy_start(episodes)
-    for t in range(max_steps + 1):
-        if sim.done.all():
-            break
-        rec = _records_from_sim(sim, offset)
-        actions, state = policy_step(rec, state)
-        a = np.asarray(actions, dtype=np.int64).copy()
-        a[a >= MAX_CANDIDATES] = STOP
-        a[(a >= 0) & (a >= sim.num_candidates)] = STOP  # no such direction here: treated as STOP
-        if t == max_steps:
-            a[:] = STOP
-        running = ~sim.done
-        sim.step(a)
-        for i in np.flatnonzero(running & (a >= 0)):
-            traj[i].append(int(sim.nodes[i]))
-    return traj
+
+    success_distance: float = STREET_SUCCESS_DISTANCE
+    max_steps: int = 80
+    success_bonus: float = 2.5
+    score_truncated: bool = True
+    parts: tuple[str, ...] = PARTS
+    views: ViewConfig = ViewConfig()
 
 
-def score_trajectories(
-    region: CityRegion,
-    episodes: Sequence[StreetEpisode],
-    trajectories: Sequence[Sequence[int]],
-    *,
-    units: Units = "metres",
-) -> list[dict[str, float]]:
-    """Per-episode street metrics (:func:`~lingonav.evaluation.street_metrics.street_episode_metrics`)."""
-    g = region.graph
-    return [
-        street_episode_metrics(t, [g.index(n) for n in e.path], g, units=units)
-        for e, t in zip(episodes, trajectories)
-    ]
+@dataclass
+class StreetScene:
+    """What :class:`StreetTaskBatch` plays on: a street graph (``navgraph``, the attribute the
+    shared graph mechanics read) and, for a procedural city region, the region (buildings,
+    rendered views). A graph without a region (a loaded Touchdown graph) has no views: its
+    panorama features are zeros."""
+
+    id: str
+    navgraph: NavGraph
+    region: CityRegion | None = None
 
 
-def random_walk_policy(seed: int, stop_probability: float) -> tuple[Callable[[Sequence[StreetEpisode]], Any], Policy]:
-    """The random-walk baseline: every step, STOP with ``stop_probability``, else a uniformly
-    random navigable direction. Seeded per episode id, so results do not depend on batching."""
+def street_scene(scene_id: str, scene: Any) -> StreetScene:
+    """A :class:`StreetScene` of a :class:`~lingonav.world.city.CityRegion`, a city
+    :class:`~lingonav.world.scene.Scene` (no views), a bare :class:`NavGraph` or a StreetScene."""
+    if isinstance(scene, StreetScene):
+        return scene
+    if isinstance(scene, CityRegion):
+        return StreetScene(scene_id, scene.graph, scene)
+    if isinstance(scene, NavGraph):
+        return StreetScene(scene_id, scene)
+    g = getattr(scene, "navgraph", None)
+    if isinstance(g, NavGraph):
+        return StreetScene(scene_id, g)
+    raise TypeError(f"street scene {scene_id!r}: expected a CityRegion, a Scene with a navgraph or a NavGraph, not {type(scene).__name__}")
 
-    def start(episodes: Sequence[StreetEpisode]) -> Any:
-        return [np.random.default_rng([int(seed), zlib.crc32(e.episode_id.encode())]) for e in episodes]
 
-    def step(rec: StepRecords, rngs: Any) -> tuple[np.ndarray, Any]:
-        out = np.empty(len(rec), dtype=np.int64)
-        for i, rng in enumerate(rngs):
-            n = int(rec.cand_mask[i].sum())
-            out[i] = MAX_CANDIDATES if (n == 0 or rng.random() < stop_probability) else int(rng.integers(n))
-        return out, rngs
+_REVERSED: weakref.WeakKeyDictionary[NavGraph, NavGraph] = weakref.WeakKeyDictionary()
 
-    return start, step
 
+def reversed_graph(graph: NavGraph) -> NavGraph:
+    """``graph`` with every edge reversed (the graph itself when it is symmetric), cached per
+    graph: single-source distances on it are distances *to* the source on ``graph``, which is
+    what a goal's distance field needs on one-way streets."""
+    cached = _REVERSED.get(graph)
+    if cached is not None:
+        return cached
+    adj = graph.adjacency
+    if (adj != adj.T).nnz == 0:
+        out = graph
+    else:
+        e = graph.edge_list()
+        out = NavGraph(
+            graph.node_ids, graph.positions, e[:, ::-1], graph.edge_weights(), meta={"source": f"reversed {graph.meta.get('source', '')}"},
+            lazy_threshold=graph.lazy_threshold, lazy_cache_size=graph.lazy_cache_size,
+        )  # fmt: skip
+    _REVERSED[graph] = out
+    return out
+
+
+def pano_order(heading: np.ndarray) -> np.ndarray:
+    """``(B, 8)`` absolute view indices of the agent-relative panorama: view ``k`` faces
+    ``k * 45`` degrees clockwise from the heading (the nearest absolute view)."""
+    base = np.rint(np.asarray(heading, dtype=np.float64) / VIEW_STEP).astype(np.int64)
+    return (base[:, None] + np.arange(N_VIEWS)[None, :]) % N_VIEWS
+
+
+class StreetTaskBatch(GraphTaskBatch):
+    """Street route following on GraphSim (candidate mode), ``num_slots`` episodes at a time.
+
+    Actions: ``k >= 0`` moves to candidate ``k`` (GraphSim's order: by relative heading from
+    just clockwise of behind through straight ahead to behind), ``GraphSim.STOP`` (-1) stops.
+    Success: STOP (or, with ``score_truncated``, the step limit) at a node less than
+    ``success_distance`` (40 m) from the goal node along the graph.
+
+    Observations (:meth:`observe`, ``(B, ...)`` arrays; the keys of the task's ``sensors``):
+
+    * ``instruction_text``: ``(B,)`` object array, the instruction made of ``config.parts``;
+    * ``panorama``: ``(B, 8, D)`` float32 view features (``cnn ++ ocr``, :func:`view_features`)
+      in agent-relative order (view ``k`` at ``k * 45`` degrees clockwise from the heading);
+    * ``compass``: ``(B,)`` float32 heading, radians clockwise from north in ``[0, 2 pi)`` (the
+      panoramas are north-aligned, as Touchdown's and StreetLearn's are);
+    * ``candidate_heading`` ``(B, K)`` relative headings (clockwise positive),
+      ``candidate_distance`` ``(B, K)`` metres, ``candidate_mask`` ``(B, K)`` bool, and
+      ``candidate_features`` ``(B, K, D)``: the features of the view nearest each candidate's
+      direction (zeros where padded). No node ids: the agent does not see the graph.
+
+    Distances to the goal are single-source rows of the reversed graph
+    (:func:`reversed_graph`, :meth:`NavGraph.distances_from`), so a Touchdown-size graph works;
+    the metrics (:meth:`result`) are :func:`~lingonav.evaluation.street_metrics.street_episode_metrics`
+    (SR, OSR, error distance, nDTW, TC, SPD, SED) plus SPL. The base class's ``_goal_rows`` is
+    overridden for that (a street graph may be above the all-pairs limit), and
+    :meth:`expert_actions` follows the reference path while the agent is on it (what
+    :func:`teacher_steps` records), else the shortest path to the goal.
+
+    Args:
+        scenes: by id, :class:`~lingonav.world.city.CityRegion` s (or anything
+            :func:`street_scene` takes).
+        num_slots: batch width.
+        config: a :class:`StreetConfig`.
+        max_candidates: the least candidate width ``K`` of the observations (at least the
+            largest out-degree).
+    """
+
+    task = "street"
+    config_type = StreetConfig
+    #: Episodes whose goal rows are kept (each ``9 N`` bytes).
+    ROWS_CACHE = 2048
+
+    def __init__(
+        self, scenes: Mapping[str, Any], num_slots: int, config: StreetConfig | None = None, visual: Any = None,
+        seed: int = 0, *, max_candidates: int = MAX_CANDIDATES,
+    ) -> None:
+        views = {sid: street_scene(sid, s) for sid, s in scenes.items()}
+        super().__init__(views, num_slots, config=config, seed=seed)  # type: ignore[arg-type]
+        self.street_scenes: dict[str, StreetScene] = views
+        cfg: StreetConfig = self.config
+        self.k = int(max(max_candidates, max((int(np.diff(v.navgraph.adjacency.indptr).max()) for v in views.values()), default=1)))
+        self.feature_dim = cfg.views.cnn_dim + cfg.views.ocr_dim
+        self._features: dict[str, np.ndarray] = {}
+        self._texts = np.full(self.num_slots, "", dtype=object)
+        self._refs: list[np.ndarray | None] = [None] * self.num_slots
+        self._rows: OrderedDict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]] = OrderedDict()
+
+    # --- scenes and features ---------------------------------------------------------------
+    def features(self, scene_id: str) -> np.ndarray:
+        """``(N, 8, D)`` view features of a scene (rendered on first use; zeros without a region)."""
+        f = self._features.get(scene_id)
+        if f is None:
+            sc = self.street_scenes[scene_id]
+            if sc.region is not None:
+                f = view_features(sc.region, self.config.views).vectors
+            else:
+                f = np.zeros((len(sc.navgraph), N_VIEWS, self.feature_dim), dtype=np.float32)
+            self._features[scene_id] = f
+        return f
+
+    # --- hooks and overrides of the graph mechanics ------------------------------------------
+    def _goal_rows(self, episode: VLNEpisode, g: Any) -> tuple[int, np.ndarray, np.ndarray]:
+        key = (episode.scene_id, episode.episode_id)
+        rows = self._rows.get(key)
+        if rows is not None:
+            self._rows.move_to_end(key)
+            return rows
+        d = np.array(reversed_graph(g).distances_from(g.index(episode.goal_node)))
+        rows = (g.index(episode.start_node), d, d < self.config.success_distance)
+        self._rows[key] = rows
+        while len(self._rows) > self.ROWS_CACHE:
+            self._rows.popitem(last=False)
+        return rows
+
+    def load(self, slot: int, episode: Episode) -> None:
+        """Start ``episode`` (a :class:`StreetEpisode`) in ``slot``."""
+        super().load(slot, episode)
+        assert isinstance(episode, StreetEpisode)
+        g = self.street_scenes[episode.scene_id].navgraph
+        self._texts[slot] = episode.text(self.config.parts)
+        self._refs[slot] = np.array([g.index(n) for n in episode.path], dtype=np.int64)
+
+    def score_endings(self, ended: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
+        """With ``score_truncated``, an episode cut off by the step limit succeeds where it stands."""
+        if not self.config.score_truncated:
+            return
+        for b in np.flatnonzero(ended).tolist():
+            sim = self._sims[self.scene_of[b]]  # type: ignore[index]
+            if not sim.done[b]:  # GraphSim marks only a STOP as done: this one hit the step limit
+                here = int(self._path[b, self._path_len[b] - 1])
+                self.success[b] = bool(self._is_goal[b, here])
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observations of every slot (see the class docstring; zeros for empty slots)."""
+        b, k, d = self.num_slots, self.k, self.feature_dim
+        c = self.candidate_arrays(k, out={
+            "node": np.full((b, k), -1, dtype=np.int64), "heading": np.zeros((b, k)), "distance": np.zeros((b, k), dtype=np.float32),
+            "mask": np.zeros((b, k), dtype=bool),
+        })  # fmt: skip
+        compass = np.zeros(b)
+        pano = np.zeros((b, N_VIEWS, d), dtype=np.float32)
+        cand = np.zeros((b, k, d), dtype=np.float32)
+        for sid, idx in self._groups().items():
+            sim = self._sims[sid]
+            feats = self.features(sid)
+            heading = sim.headings[idx]
+            compass[idx] = heading
+            nodes = sim.nodes[idx]
+            pano[idx] = feats[nodes[:, None], pano_order(heading)]
+            absolute = np.mod(heading[:, None] + c["heading"][idx], 2 * math.pi)
+            view = np.rint(absolute / VIEW_STEP).astype(np.int64) % N_VIEWS
+            cand[idx] = feats[nodes[:, None], view] * c["mask"][idx][:, :, None]
+        return {
+            "instruction_text": self._texts.copy(),
+            "panorama": pano,
+            "compass": compass.astype(np.float32),
+            "candidate_heading": c["heading"].astype(np.float32),
+            "candidate_distance": c["distance"],
+            "candidate_mask": c["mask"],
+            "candidate_features": cand,
+        }
+
+    def expert_actions(self) -> np.ndarray:
+        """The reference path's next move while the agent is on it (STOP at its end), else
+        the next move of a shortest path to the goal (STOP at the goal). Privileged."""
+        out = np.full(self.num_slots, GraphSim.STOP, dtype=np.int64)
+        cand = None
+        for b in range(self.num_slots):
+            ep, ref = self.episodes[b], self._refs[b]
+            if self.done[b] or ep is None or ref is None:
+                continue
+            n = int(self._path_len[b])
+            walked = self._path[b, :n]
+            g = self.street_scenes[ep.scene_id].navgraph
+            here = int(walked[-1])
+            if n <= len(ref) and np.array_equal(walked, ref[:n]):
+                if n == len(ref):
+                    continue
+                nxt = int(ref[n])
+            else:
+                goal = int(ref[-1])
+                if here == goal:
+                    continue
+                nxt = int(reversed_graph(g).predecessors_from(goal)[here])
+            if cand is None:
+                cand = self.candidate_arrays(self.k)["node"]
+            out[b] = int(np.flatnonzero(cand[b] == nxt)[0])
+        return out
+
+    def result(self, slot: int) -> dict[str, Any]:
+        """The finished episode's record: street metrics (SR, OSR, SPL, error distance, nDTW,
+        TC, SPD, SED, path length), ``steps`` (actions taken) and ``moves``, and its walk."""
+        ep = self.episodes[slot]
+        assert isinstance(ep, StreetEpisode)
+        g = self.street_scenes[ep.scene_id].navgraph
+        idx = self._path[slot, : self._path_len[slot]]
+        ref = self._refs[slot]
+        assert ref is not None
+        sm = street_episode_metrics(idx, ref, g, success_distance=self.config.success_distance)
+        success = bool(self.success[slot])
+        metrics: dict[str, Any] = {
+            "success": float(success),
+            "oracle_success": float(self._is_goal[slot, idx].any()),
+            "spl": float(M.spl(success, ep.distance, sm["path_length"])),
+            "distance_to_goal": float(self._goal_dist[slot, idx[-1]]),
+            "error_distance": sm["error_distance"],
+            "ndtw": sm["ndtw"],
+            "tc": sm["tc"],
+            "spd": sm["spd"],
+            "sed": sm["sed"],
+            "path_length": sm["path_length"],
+            "steps": int(self.steps[slot]),
+            "moves": int(sm["steps"]),
+        }
+        return {
+            "episode_id": ep.episode_id,
+            "scene_id": ep.scene_id,
+            "task": ep.task,
+            "difficulty": getattr(ep, "difficulty", ""),
+            "metrics": metrics,
+            "trajectory": [g.node_ids[i] for i in idx],
+            "actions": self._action_log[slot, : self.steps[slot]].tolist(),
+        }
+
+    @classmethod
+    def observation_keys(cls) -> tuple[str, ...]:
+        """The keys of :meth:`observe` (the task's sensors)."""
+        return STREET_SENSORS
+
+
+#: The observations of the street task (:meth:`StreetTaskBatch.observe`).
+STREET_SENSORS: tuple[str, ...] = (
+    "instruction_text", "panorama", "compass", "candidate_heading", "candidate_distance", "candidate_mask", "candidate_features",
+)  # fmt: skip
+
+
+def street_route(scene: Any, episode: Episode) -> tuple[np.ndarray, tuple[float, float]]:
+    """The reference path's nodes as ``(N, 2)`` points and its last one as the goal."""
+    g = scene.navgraph if hasattr(scene, "navgraph") else scene.graph
+    assert isinstance(episode, StreetEpisode)
+    pts = np.array([g.positions[g.index(n), :2] for n in episode.path])
+    return pts, (float(pts[-1, 0]), float(pts[-1, 1]))
+
+
+def _make_batch(scenes: Mapping[str, Any], num_slots: int, *, config: Any = None, visual: Any = None, seed: int = 0) -> StreetTaskBatch:
+    return StreetTaskBatch(scenes, num_slots, config=config, seed=seed)
 
 
 STREET = register_task(TaskSpec(
     name="street",
     episode_type=StreetEpisode,
-    config_type=ViewConfig,
-    make_batch=None,
+    config_type=StreetConfig,
+    make_batch=_make_batch,
     sample=None,  # routes are sampled per city region (sample_routes), not per house
     kind="graph",
     world="city",
     actions=("STOP", "MOVE_TO_CANDIDATE_k"),
-    success="STOP within 40 m of the goal node (Touchdown's rule)",
-    sensors=("instruction", "panorama_features", "candidate_heading"),
+    success="STOP (or the step limit) less than 40 m from the goal node along the graph (Touchdown's rule)",
+    sensors=STREET_SENSORS,
+    env_id="lingonav/Street-v0",
+    env_entry_point="lingonav.envs.street_env:StreetEnv",
+    vector_entry_point="lingonav.envs.street_env:StreetVectorEnv",
+    reference_route=street_route,
 ))  # fmt: skip

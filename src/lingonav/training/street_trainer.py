@@ -1,42 +1,52 @@
-"""Training the seq2seq street agent with teacher forcing; evaluating it with student forcing.
+"""Training the seq2seq street agent with teacher forcing; evaluating any street agent through the one loop.
 
 CleanRL-style: every hyperparameter is in :class:`StreetTrainConfig`, and
 :func:`train_street_agent` reads top to bottom -- build the vocabulary, record the expert's
 steps of every training route (:func:`lingonav.tasks.street.teacher_steps`), then for each
 epoch shuffle, and for each batch run the decoder along the reference path (teacher forcing:
 the previous action fed back is the expert's), sum the cross-entropy of the expert's action
-over the steps, average over the batch, and take an SGD step. Logged numbers per epoch:
+over the steps, average over the batch, and take an SGD step. After each epoch the model is
+scored on the dev routes (success under student forcing, then teacher-forced accuracy) and
+the best epoch is kept (model selection on the dev region). Logged numbers per epoch:
 ``loss`` (mean per-episode summed cross-entropy), ``action_accuracy`` (teacher-forced, on the
-training batches), ``seconds``.
+training batches), ``dev_success``, ``dev_action_accuracy``, ``seconds``.
 
-Evaluation: :func:`teacher_forced_accuracy` (per episode, the fraction of steps where the
-argmax is the expert's action, the agent kept on the reference path) and
-:func:`evaluate_student_forcing` (the agent acts greedily and goes where it decides, as in
-test conditions), scored with :func:`lingonav.tasks.street.score_trajectories`.
+Evaluation goes through :func:`lingonav.tasks.loop.run_episodes` on a
+:class:`~lingonav.tasks.street.StreetTaskBatch`, so every agent (the seq2seq policy, the
+instruction-blind one, go-straight, the random walk, the directions program) sees exactly the
+same observations: :func:`evaluate_street_agent` (student forcing: the agent goes where it
+decides) and :func:`teacher_forced_accuracy` (the expert's action is executed, the agent's
+proposal is scored, and recurrent agents are fed the executed action).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
-from lingonav.agents.seq2seq_street import DecoderState, Seq2SeqConfig, Seq2SeqStreetAgent, Vocab
+from lingonav.agents.seq2seq_street import (
+    Seq2SeqConfig,
+    Seq2SeqStreetAgent,
+    Seq2SeqStreetPolicy,
+    Vocab,
+)
 from lingonav.language.route_instructions import PARTS
+from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.street import (
-    MAX_CANDIDATES,
     FeatureTable,
     StepRecords,
+    StreetConfig,
     StreetEpisode,
+    StreetTaskBatch,
     direction_vectors,
-    run_policy,
-    score_trajectories,
     teacher_steps,
 )
 from lingonav.world.city import CityRegion
@@ -44,7 +54,8 @@ from lingonav.world.city import CityRegion
 __all__ = [
     "StreetTrainConfig",
     "TrainedStreetAgent",
-    "evaluate_student_forcing",
+    "evaluate_street_agent",
+    "mean_route_steps",
     "teacher_forced_accuracy",
     "train_street_agent",
 ]
@@ -55,8 +66,10 @@ class StreetTrainConfig:
     """Hyperparameters of seq2seq training (defaults: the issue's SGD at learning rate 0.001).
 
     ``momentum`` is SGD's classical momentum (0 = plain SGD). ``parts`` selects the
-    instruction parts the agent reads (the ablation). ``threads`` is passed to
-    ``torch.set_num_threads``.
+    instruction parts the agent reads (the ablation); ``blind`` trains the instruction-blind
+    baseline (one padding token instead of the instruction). ``threads`` is passed to
+    ``torch.set_num_threads``. ``select_on_dev``: keep the epoch with the best dev success
+    (ties: dev teacher-forced accuracy) instead of the last; needs dev routes.
     """
 
     epochs: int = 20
@@ -69,9 +82,11 @@ class StreetTrainConfig:
     parts: tuple[str, ...] = PARTS
     max_instruction_tokens: int = 160
     max_steps: int = 80
-    word_dim: int = 64
+    word_dim: int = 128
     hidden: int = 128
     dropout: float = 0.1
+    blind: bool = False
+    select_on_dev: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -79,12 +94,17 @@ class StreetTrainConfig:
 
 @dataclass
 class TrainedStreetAgent:
-    """A trained model with its vocabulary, configs and training log."""
+    """A trained model with its vocabulary, configs, training log and chosen epoch."""
 
     model: Seq2SeqStreetAgent
     vocab: Vocab
     config: StreetTrainConfig
     log: list[dict[str, float]]
+    best_epoch: int = 0
+
+    def policy(self) -> Seq2SeqStreetPolicy:
+        """The model as an observation-only agent (a fresh one each call)."""
+        return Seq2SeqStreetPolicy(self.model, self.vocab, blind=self.config.blind, max_tokens=self.config.max_instruction_tokens)
 
 
 def _batch_tensors(
@@ -115,11 +135,12 @@ def _batch_tensors(
 
 
 def _teacher_forced(
-    model: Seq2SeqStreetAgent, vocab: Vocab, texts: Sequence[str], batch: tuple[torch.Tensor, ...], max_tokens: int
+    model: Seq2SeqStreetAgent, vocab: Vocab, texts: Sequence[str], batch: tuple[torch.Tensor, ...], max_tokens: int,
+    blind: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Logits ``(B, T, K + 1)`` along the reference paths, feeding back the expert's actions."""
     cands, masks, panos, acts, _valid = batch
-    tokens, tmask = vocab.batch(texts, max_tokens)
+    tokens, tmask = vocab.batch(texts, max_tokens, blind=blind)
     state = model.start(tokens, tmask)
     # Nothing but the recurrence depends on the decoder state: project every step at once.
     views = model.project_views(panos)  # (B, T, 8, V)
@@ -139,10 +160,12 @@ def train_street_agent(
     table: FeatureTable,
     config: StreetTrainConfig = StreetTrainConfig(),
     *,
+    dev_episodes: Sequence[StreetEpisode] = (),
     log_fn: Any = None,
 ) -> TrainedStreetAgent:
     """Train a :class:`Seq2SeqStreetAgent` on ``episodes`` (of ``regions``, whose features are
-    in ``table``) with teacher forcing; see the module docstring."""
+    in ``table``) with teacher forcing, selecting the epoch on ``dev_episodes`` (also of
+    ``regions``); see the module docstring."""
     torch.manual_seed(config.seed)
     torch.set_num_threads(int(config.threads))
     rng = np.random.default_rng(config.seed)
@@ -157,6 +180,12 @@ def train_street_agent(
     optimizer = torch.optim.SGD(model.parameters(), lr=config.learning_rate, momentum=config.momentum)
     loss_fn = nn.CrossEntropyLoss(ignore_index=-100, reduction="sum")
     log: list[dict[str, float]] = []
+    select = config.select_on_dev and len(dev_episodes) > 0
+    best: tuple[float, float] = (-1.0, -1.0)
+    best_state: dict[str, Any] | None = None
+    best_epoch = config.epochs
+    dev_regions = {e.scene_id: by_id[e.scene_id] for e in dev_episodes}
+    street_cfg = StreetConfig(parts=config.parts, max_steps=config.max_steps)
     for epoch in range(config.epochs):
         t0 = time.perf_counter()
         model.train()
@@ -165,7 +194,7 @@ def train_street_agent(
         for s in range(0, len(order), config.batch_size):
             idx = order[s : s + config.batch_size]
             batch = _batch_tensors(table.vectors, [steps[i] for i in idx])
-            logits, acts = _teacher_forced(model, vocab, [texts[i] for i in idx], batch, config.max_instruction_tokens)
+            logits, acts = _teacher_forced(model, vocab, [texts[i] for i in idx], batch, config.max_instruction_tokens, config.blind)
             loss = loss_fn(logits.reshape(-1, logits.shape[-1]), acts.reshape(-1)) / len(idx)
             optimizer.zero_grad()
             loss.backward()
@@ -179,84 +208,91 @@ def train_street_agent(
             "epoch": float(epoch + 1),
             "loss": total_loss / max(1, len(episodes)),
             "action_accuracy": hits / max(1, counted),
-            "seconds": time.perf_counter() - t0,
         }
+        if select:
+            model.eval()
+            agent = TrainedStreetAgent(model, vocab, config, log)
+            per = evaluate_street_agent(agent.policy(), dev_regions, dev_episodes, street_cfg)
+            row["dev_success"] = float(np.mean([m["success"] for m in per]))
+            row["dev_action_accuracy"] = float(np.mean(teacher_forced_accuracy(agent.policy(), dev_regions, dev_episodes, street_cfg)))
+            score = (row["dev_success"], row["dev_action_accuracy"])
+            if score > best:
+                best, best_state, best_epoch = score, copy.deepcopy(model.state_dict()), epoch + 1
+        row["seconds"] = time.perf_counter() - t0
         log.append(row)
         if log_fn is not None:
             log_fn(row)
+    if best_state is not None:
+        model.load_state_dict(best_state)
     model.eval()
-    return TrainedStreetAgent(model, vocab, config, log)
+    return TrainedStreetAgent(model, vocab, config, log, best_epoch)
 
 
-@torch.no_grad()
-def teacher_forced_accuracy(
-    agent: TrainedStreetAgent,
-    regions: Sequence[CityRegion],
+def _street_batch(regions: Mapping[str, CityRegion], config: StreetConfig | None, width: int) -> StreetTaskBatch:
+    return StreetTaskBatch(dict(regions), width, config=config or StreetConfig())
+
+
+def evaluate_street_agent(
+    agent: Any,
+    regions: Mapping[str, CityRegion] | Sequence[CityRegion],
     episodes: Sequence[StreetEpisode],
-    table: FeatureTable,
-    batch_size: int = 32,
-) -> np.ndarray:
-    """Per-episode action accuracy under teacher forcing (fraction of the episode's steps
-    whose argmax action is the expert's)."""
-    by_id = {r.id: r for r in regions}
-    agent.model.eval()
-    out = np.zeros(len(episodes))
-    for s in range(0, len(episodes), batch_size):
-        chunk = episodes[s : s + batch_size]
-        steps = [teacher_steps(by_id[e.scene_id], e, table.offsets[e.scene_id]) for e in chunk]
-        batch = _batch_tensors(table.vectors, steps)
-        logits, acts = _teacher_forced(agent.model, agent.vocab, [e.text(agent.config.parts) for e in chunk], batch, agent.config.max_instruction_tokens)
-        valid = acts >= 0
-        hit = ((logits.argmax(-1) == acts) & valid).sum(1).double() / valid.sum(1).double()
-        out[s : s + len(chunk)] = hit.numpy()
+    config: StreetConfig | None = None,
+    *,
+    batch_size: int = 64,
+) -> list[dict[str, float]]:
+    """Per-episode street metrics of ``agent`` (student forcing: it goes where it decides),
+    in the order of ``episodes``, run through :func:`~lingonav.tasks.loop.run_episodes`."""
+    regs = _region_map(regions)
+    batch = _street_batch(regs, config, max(1, min(batch_size, len(episodes))))
+    order = {e.episode_id: i for i, e in enumerate(episodes)}
+    out: list[dict[str, float]] = [{} for _ in episodes]
+    for _, ep, res in run_episodes(batch, agent, episodes):
+        assert res is not None
+        out[order[ep.episode_id]] = res["metrics"]
     return out
 
 
-@torch.no_grad()
-def evaluate_student_forcing(
-    agent: TrainedStreetAgent,
-    regions: Sequence[CityRegion],
+def teacher_forced_accuracy(
+    agent: Any,
+    regions: Mapping[str, CityRegion] | Sequence[CityRegion],
     episodes: Sequence[StreetEpisode],
-    table: FeatureTable,
+    config: StreetConfig | None = None,
     *,
-    max_steps: int | None = None,
-) -> tuple[list[list[int]], list[dict[str, float]]]:
-    """Greedy decoding where the agent goes where it decides; returns per-episode node
-    trajectories and street metrics, in the order of ``episodes``."""
-    model = agent.model
-    model.eval()
-    limit = agent.config.max_steps if max_steps is None else int(max_steps)
-    traj_out: list[list[int]] = [[] for _ in episodes]
-    metrics_out: list[dict[str, float]] = [{} for _ in episodes]
-    for region in regions:
-        idx = [i for i, e in enumerate(episodes) if e.scene_id == region.id]
-        if not idx:
-            continue
-        eps = [episodes[i] for i in idx]
+    batch_size: int = 64,
+) -> np.ndarray:
+    """Per-episode action accuracy under teacher forcing: the expert's action (the next node of
+    the reference route, STOP at its end) is executed at every step, and the fraction of steps
+    where ``agent`` proposed the same action is the episode's accuracy (Hermann et al., 2020's
+    teacher-forced accuracy). Any agent of the loop's protocol; recurrent ones are fed the
+    executed action through ``record_taken``."""
+    regs = _region_map(regions)
+    cfg = replace(config or StreetConfig(), max_steps=max(200, (config or StreetConfig()).max_steps))
+    batch = _street_batch(regs, cfg, max(1, min(batch_size, len(episodes))))
+    hits = np.zeros(batch.num_slots)
+    steps = np.zeros(batch.num_slots)
 
-        def start(batch_eps: Sequence[StreetEpisode]) -> DecoderState:
-            tokens, tmask = agent.vocab.batch([e.text(agent.config.parts) for e in batch_eps], agent.config.max_instruction_tokens)
-            return model.start(tokens, tmask)
+    def choose(obs: Mapping[str, np.ndarray], proposed: np.ndarray, b: Any) -> np.ndarray:
+        return b.expert_actions()
 
-        def step(rec: StepRecords, state: DecoderState) -> tuple[np.ndarray, DecoderState]:
-            cand, pano = direction_vectors(table.vectors, rec)
-            c = torch.from_numpy(cand)
-            logits, state = model.step(state, c, torch.from_numpy(rec.cand_mask), torch.from_numpy(pano))
-            actions = logits.argmax(dim=1)
-            state = model.advance(state, c, actions)
-            return actions.numpy().astype(np.int64), state
+    def on_step(step: Step) -> None:
+        live = step.live
+        hits[live] += step.proposed[live] == step.actions[live]
+        steps[live] += 1
 
-        traj = run_policy(region, eps, start, step, offset=table.offsets[region.id], max_steps=limit)
-        scores = score_trajectories(region, eps, traj)
-        for i, t, m in zip(idx, traj, scores):
-            traj_out[i] = t
-            metrics_out[i] = m
-    return traj_out, metrics_out
+    order = {e.episode_id: i for i, e in enumerate(episodes)}
+    out = np.zeros(len(episodes))
+    for slot, ep, _ in run_episodes(batch, agent, episodes, choose=choose, on_step=on_step):
+        out[order[ep.episode_id]] = hits[slot] / max(1.0, steps[slot])
+        hits[slot] = steps[slot] = 0
+    return out
+
+
+def _region_map(regions: Mapping[str, CityRegion] | Sequence[CityRegion]) -> dict[str, CityRegion]:
+    return dict(regions) if isinstance(regions, Mapping) else {r.id: r for r in regions}
 
 
 def mean_route_steps(episodes: Sequence[StreetEpisode]) -> float:
-    """Mean number of moves of the reference routes (for the random walk's stop rate)."""
+    """Mean number of moves of the reference routes (the go-straight length, the random walk's stop rate)."""
     return float(np.mean([len(e.path) - 1 for e in episodes])) if episodes else math.nan
 
 
-__all__ += ["mean_route_steps", "MAX_CANDIDATES"]
