@@ -133,9 +133,24 @@ AGENTS: dict[str, Callable[..., Agent]] = {
 
 
 def make_agent(name: str, seed: int = 0) -> Agent:
-    """An agent from the registry by name; :class:`OptionError` listing the known names."""
+    """An agent from the registry by name, or from a checkpoint file (``PATH.pt``, see
+    :mod:`lingonav.agents.checkpoint`); :class:`OptionError` listing the known names.
+
+    A checkpoint's agent carries ``required_visual`` (the sensors it was trained on, which
+    the runner then renders) and ``trained_task``.
+    """
+    from lingonav.agents.checkpoint import is_checkpoint_path, load_agent
+
+    if is_checkpoint_path(name):
+        loaded = load_agent(name, seed=seed)
+        agent = loaded.agent
+        agent.required_visual = loaded.visual
+        agent.trained_task = loaded.task
+        return agent
     try:
         factory = AGENTS[name]
     except KeyError:
-        raise OptionError("--agent", f"unknown agent {name!r}; choose one of: {', '.join(sorted(AGENTS))}") from None
+        raise OptionError(
+            "--agent", f"unknown agent {name!r}; choose one of: {', '.join(sorted(AGENTS))}, or a checkpoint file PATH.pt"
+        ) from None
     return factory(seed=seed)

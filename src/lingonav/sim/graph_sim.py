@@ -53,6 +53,8 @@ those tables (a few dozen nanoseconds per agent); heading mode is numpy on ``(B,
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 import math
 import weakref
 from collections.abc import Sequence
@@ -81,6 +83,18 @@ def wrap_to_2pi(angle: np.ndarray | float) -> np.ndarray:
     """Wrap radians to ``[0, 2 pi)``."""
     m = np.mod(np.asarray(angle, dtype=np.float64), TWO_PI)
     return np.where(m >= TWO_PI, 0.0, m)
+
+
+class GraphAction(IntEnum):
+    """The graph tasks' non-move actions; ``k >= 0`` moves to candidate ``k``.
+
+    The one source of these codes: GraphSim, the compiled task step, the task batches and the
+    agents all use them.
+    """
+
+    STOP = -1  # end the episode here ("the goal is here")
+    NOT_FOUND = -2  # end the episode answering that the target is not there (NAV-NF)
+    NOOP = -3  # stay put for a step (a Gymnasium action beyond the viewpoint's candidates)
 
 
 @dataclass(frozen=True)
@@ -421,8 +435,8 @@ class GraphSim:
             (``"bearing"``: no edge in tolerance; ``"touchdown"``: see the module docstring).
     """
 
-    STOP = -1
-    NOT_FOUND = -2
+    STOP = GraphAction.STOP
+    NOT_FOUND = GraphAction.NOT_FOUND
     # Heading-mode actions (street graphs).
     H_FORWARD = 0
     H_TURN_LEFT = 1

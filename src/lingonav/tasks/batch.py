@@ -25,7 +25,7 @@ import numpy as np
 
 from lingonav.metrics import core as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
-from lingonav.sim.graph_sim import GraphSim, candidate_rows_kernel
+from lingonav.sim.graph_sim import GraphAction, GraphSim, candidate_rows_kernel
 from lingonav.sim.grid_sim import GridAction, GridSim
 from lingonav.tasks.episode import Episode, VLNEpisode
 from lingonav.tasks.step_kernels import (
@@ -398,7 +398,7 @@ class GraphTaskBatch(_SlotBatch):
     array, so rewards and success are vectorised gathers.
     """
 
-    NOOP = -3
+    NOOP = int(GraphAction.NOOP)
     #: Whether the task has GraphSim's NOT_FOUND answer.
     allow_not_found: ClassVar[bool] = False
 

@@ -18,11 +18,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from lingonav.sim.graph_sim import _candidate_column
+from lingonav.sim.graph_sim import GraphAction, _candidate_column
 
-STOP = -1
-NOT_FOUND = -2
-NOOP = -3
+# Plain ints of GraphAction (numba folds module-level ints into the compiled code).
+STOP = int(GraphAction.STOP)
+NOT_FOUND = int(GraphAction.NOT_FOUND)
+NOOP = int(GraphAction.NOOP)
 
 
 @numba.njit(cache=True, inline="always")
