@@ -499,12 +499,12 @@ def test_cli_writes_a_navnf_dataset_that_reads_back_and_runs(real, tmp_path, cap
     # Errors name the option or the file.
     assert lingonav_main(["data", "reverie-navnf", "--episodes", str(root / "REVERIE_val_unseen.json"), "--split", "test",
                           "--bboxes", str(root / "BBoxes"), "--regions", str(root), "--connectivity", str(CONN),
-                          "--out", str(tmp_path / "x")]) == 1  # fmt: skip
+                          "--out", str(tmp_path / "x")]) == 2  # fmt: skip
     bad = tmp_path / "bad.house"
     bad.write_text("R 0 0 0 0 q  0 0 0  0 0 0 1 1 1  2 0 0 0 0\n")
     assert lingonav_main(["data", "reverie-navnf", "--episodes", str(root / "REVERIE_val_unseen.json"),
                           "--bboxes", str(root / "BBoxes"), "--regions", str(bad), "--connectivity", str(CONN),
-                          "--out", str(tmp_path / "y")]) == 1  # fmt: skip
+                          "--out", str(tmp_path / "y")]) == 2  # fmt: skip
     assert "bad.house, record 1, field 'label'" in capsys.readouterr().err
 
 
@@ -531,5 +531,5 @@ def test_data_check_summarises_house_files(real, tmp_path, capsys):
     assert s["panoramas not in the graph"] == sum(1 for vp in h.viewpoint_region if vp not in g)
     assert lingonav_main(["data", "check", str(house)]) == 0 and "regions" in capsys.readouterr().out
     house.write_text(house.read_text().replace("\nR ", "\nR x", 1))
-    assert lingonav_main(["data", "check", str(house)]) == 1
+    assert lingonav_main(["data", "check", str(house)]) == 2
     assert f"{SCAN}.house, record 3, field 'region_index'" in capsys.readouterr().err

@@ -8,27 +8,34 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lingonav.agents.baselines import ExpertAgent
 from lingonav.agents.navnf_agents import (
     AlwaysNotFoundAgent,
     LLMNavNFAgent,
-    Perception,
+    ObservedPlanner,
+    OracleROAMAgent,
     RandomNavNFAgent,
     ROAMAgent,
     RoomExplorer,
     SupervisedNavNFAgent,
     closeness,
     describe_observation,
-    free_space,
     new_memory,
     parse_instruction,
     plan_from_text,
+    slot_view,
     step_features,
     update_memory,
 )
-from lingonav.agents.baselines import ExpertAgent
 from lingonav.datasets.episodes import read_episodes, write_episodes
 from lingonav.evaluation.navnf_metrics import navnf_metrics
-from lingonav.language.rewriter import OfflineRewriter, RewriteError, RewriteRequest, excluded_names, extract_target
+from lingonav.language.rewriter import (
+    OfflineRewriter,
+    RewriteError,
+    RewriteRequest,
+    excluded_names,
+    extract_target,
+)
 from lingonav.language.verifier import (
     DetectorConfig,
     ObjectDetector,
@@ -40,6 +47,12 @@ from lingonav.language.verifier import (
 )
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import episode_from_dict
+from lingonav.tasks.loop import (
+    agent_actions,
+    describe_agent,
+    is_privileged,
+    run_episodes,
+)
 from lingonav.tasks.navnf import (
     NavNFDatasetSpec,
     NavNFEpisode,
@@ -48,15 +61,49 @@ from lingonav.tasks.navnf import (
     read_navnf_dataset,
     write_navnf_dataset,
 )
-from lingonav.training.navnf_trainer import NavNFTrainConfig, collect_demonstrations, rollout, rollout_metric, train_scorer
+from lingonav.tasks.navnf_sensors import (
+    OBSERVATION_KEYS,
+    NavNFSensorConfig,
+    RoomRecognizer,
+    RoomRecognizerConfig,
+    node_room_types,
+    verifier_detections,
+)
+from lingonav.training.navnf_trainer import (
+    NavNFTrainConfig,
+    collect_demonstrations,
+    rollout,
+    rollout_metric,
+    train_scorer,
+)
 from lingonav.world.priors import OBJECTS
-from lingonav.world.vocab import ROOM_TYPE_INDEX
 
 
 @pytest.fixture(scope="module")
 def data():
     splits, scenes, stats = generate_navnf(NavNFDatasetSpec(houses=4, pairs_per_house=4, val_seen_pairs=1, seed=3))
     return splits, scenes, stats
+
+
+@pytest.fixture(scope="module")
+def sensors(data):
+    """The task's sensors with a room recogniser trained on the fixture's training houses."""
+    pytest.importorskip("torch")
+    splits, scenes, _ = data
+    train = [scenes[s] for s in sorted({e.scene_id for e in splits["train"]})]
+    return NavNFSensorConfig(recognizer=RoomRecognizer.train(train, RoomRecognizerConfig(epochs=10)))
+
+
+@pytest.fixture(scope="module")
+def trained(data, sensors):
+    """Tiny navigator (reach demonstrations) and supervised agent (full ones), two epochs each."""
+    splits, scenes, _ = data
+    reach = collect_demonstrations(splits["train"], scenes, stage="reach", sensors=sensors)
+    full = collect_demonstrations(splits["train"], scenes, stage="full", sensors=sensors)
+    cfg = NavNFTrainConfig(epochs=2, batch_size=32)
+    nav, log = train_scorer(reach, cfg, rollout_metric(lambda m: ROAMAgent(m), splits["val_seen"], scenes, "reach_sr", sensors=sensors))
+    sup, _ = train_scorer(full, cfg)
+    return {"reach": reach, "full": full, "nav": nav, "log": log, "sup": sup}
 
 
 def _all(splits):
@@ -219,17 +266,17 @@ def test_audit_samples_five_percent(data):
     assert full.sampled == n_inf and full.errors == 0
 
 
-# --- batch, env, agents ---------------------------------------------------------------------
-def test_batch_not_found_and_expert(data):
+# --- batch, env, sensors in the batch -------------------------------------------------------
+def test_batch_not_found_and_expert(data, sensors):
     splits, scenes, _ = data
     eps = splits["val_unseen"]
-    recs = rollout(ExpertAgent(), eps, scenes, batch_size=4)
+    recs = rollout(ExpertAgent(), eps, scenes, batch_size=4, sensors=sensors)
     m = navnf_metrics([r["terms"] for r in recs])
     assert m["reach_sr"] == m["reach_found_sr"] == m["reach_found_spl"] == m["found_f1"] == 1.0
     assert {r["answer"] for r in recs if not r["feasible"]} == {"not_found"}
     assert all(r["metrics"]["success"] == 1.0 for r in recs)
     # NOT_FOUND on the first step: an answer, but no Reach&Found success.
-    b = NavNFTaskBatch(scenes, 1)
+    b = NavNFTaskBatch(scenes, 1, sensors=sensors)
     inf = next(e for e in eps if not e.feasible)
     b.load(0, inf)
     _, ended, success = b.step(np.array([GraphSim.NOT_FOUND]))
@@ -251,168 +298,284 @@ def test_env_registers_and_steps():
     assert term[0] and term[1] and not term[2] and not trunc.any()
 
 
+def test_observations_are_the_sensors(data, sensors):
+    splits, scenes, _ = data
+    e = splits["val_unseen"][0]
+    b = NavNFTaskBatch(scenes, 2, sensors=sensors)
+    b.load(1, e)
+    obs = b.observe()
+    assert set(obs) == set(OBSERVATION_KEYS)
+    assert all(isinstance(v, np.ndarray) and len(v) == 2 for v in obs.values())
+    assert list(obs["active"]) == [False, True] and obs["instruction"][1] == e.instruction
+    sim = b.sim(e.scene_id)
+    assert obs["viewpoint_id"][1] == e.start_node and obs["viewpoint"][1] == sim.graph.index(e.start_node)
+    cands = sim.candidates(1)
+    assert list(obs["candidate_id"][1][: len(cands)]) == [c.node_id for c in cands]
+    assert list(obs["candidate_node"][1][: len(cands)]) == [c.index for c in cands]
+    assert np.allclose(obs["room_probs"][1].sum(), 1.0, atol=1e-4) and obs["room_type"][1] == obs["room_probs"][1].argmax()
+    m = obs["detection_mask"][1]
+    assert m.any() and (np.abs(obs["detection_heading"][1][m]) <= np.pi + 1e-6).all()
+    assert list(obs["detection_score"][1][m]) == sorted(obs["detection_score"][1][m], reverse=True)
+    assert (obs["detection_score"][1][m] >= 0.75).all() and obs["sensors_available"][1]
+
+
+def test_detections_are_seeded_per_episode_not_by_batching(data, sensors):
+    splits, scenes, _ = data
+    eps = splits["val_unseen"][:3]
+    one = NavNFTaskBatch(scenes, 1, sensors=sensors)
+    three = NavNFTaskBatch(scenes, 3, sensors=sensors)
+    one.load(0, eps[2])
+    for s, e in enumerate(eps):
+        three.load(s, e)
+    for _ in range(3):
+        a, c = one.observe(), three.observe()
+        for k in ("detection_name", "detection_score", "detection_depth", "room_type", "candidate_free"):
+            assert np.array_equal(a[k][0], c[k][2]), k
+        one.step(np.array([0]))
+        three.step(np.array([0, 0, 0]))
+    # Another episode at the same viewpoint draws its own detections.
+    twin = next(x for x in splits["val_unseen"] if x.pair_id == eps[2].pair_id and x.episode_id != eps[2].episode_id)
+    det = NavNFTaskBatch(scenes, 1, sensors=sensors).sensors.detector
+    g = scenes[twin.scene_id].navgraph
+    draws = [det.detect(scenes[twin.scene_id], g.index(n), key).scores.tolist() for n in twin.room_nodes for key in (twin.episode_id, eps[2].episode_id)]
+    assert any(draws[i] != draws[i + 1] for i in range(0, len(draws), 2))
+
+
+def test_observed_room_types_are_estimates_not_labels(data, sensors):
+    _, scenes, _ = data
+    hits = total = 0
+    for scene in scenes.values():
+        node_p, _ = sensors.recognizer.probabilities(scene)
+        truth = node_room_types(scene)
+        hits += int((node_p.argmax(axis=1) == truth).sum())
+        total += len(truth)
+    assert 0.3 < hits / total < 1.0
+
+
+# --- agents ---------------------------------------------------------------------------------
+class _NoBatch:
+    """Stands in for the batch where an observation-only agent must never look."""
+
+    def __getattr__(self, name: str):
+        raise AssertionError(f"a non-privileged agent read batch.{name}")
+
+
+def _honest_agents(trained):
+    return [RandomNavNFAgent(seed=1), AlwaysNotFoundAgent(), LLMNavNFAgent(), SupervisedNavNFAgent(trained["sup"]),
+            ROAMAgent(trained["nav"]), ROAMAgent(trained["nav"], use_free=False)]  # fmt: skip
+
+
+def test_navnf_rollout_passes_only_observations(data, sensors, trained):
+    """Every non-privileged NAV-NF agent runs the whole loop on observations alone."""
+    splits, scenes, _ = data
+    eps = splits["val_unseen"]
+    for agent in _honest_agents(trained):
+        assert not is_privileged(agent) and describe_agent(agent)["privileged"] is False
+        real = agent.act
+        calls = []
+
+        def act(*args, _real=real, _calls=calls):
+            assert len(args) == 1, "the loop handed a non-privileged agent more than its observations"
+            obs = args[0]
+            assert set(obs) == set(OBSERVATION_KEYS) and all(isinstance(v, np.ndarray) for v in obs.values())
+            _calls.append(1)
+            return _real(obs)
+
+        agent.act = act
+        batch = NavNFTaskBatch(scenes, 3, sensors=sensors)
+        recs = [r for _, _, r in run_episodes(batch, agent, eps)]
+        assert len(recs) == len(eps) and calls
+        assert {r["answer"] for r in recs} <= {"stop", "not_found", "none"}
+        assert agent_actions(agent, batch.observe(), _NoBatch()).shape == (3,)
+
+
+def test_agents_run_and_shortcut_agents_behave(data, sensors):
+    splits, scenes, _ = data
+    eps = splits["val_unseen"]
+    m = navnf_metrics([r["terms"] for r in rollout(AlwaysNotFoundAgent(), eps, scenes, sensors=sensors)])
+    assert m["found_sr"] == 1.0 and m["reach_found_spl"] == 0.0 and m["reach_sr"] == 0.0
+    for agent in (RandomNavNFAgent(seed=1), LLMNavNFAgent()):
+        recs = rollout(agent, eps, scenes, sensors=sensors)
+        assert len(recs) == len(eps) and all(r["metrics"]["steps"] <= 40 for r in recs)
+    assert LLMNavNFAgent().llm == "rule planner" and RandomNavNFAgent().llm == "none"
+
+
+def test_roam_plans_only_on_viewpoints_it_has_seen(data, sensors, trained, monkeypatch):
+    """Every path ROAM plans goes to a viewpoint it saw before, through viewpoints it saw."""
+    splits, scenes, _ = data
+    eps = [e for v in splits.values() for e in v]
+    routes = []
+    real = ObservedPlanner.route
+
+    def route(self, mem, source, target):
+        path = real(self, mem, source, target)
+        routes.append((target in mem.seen, path is None or set(path) <= mem.seen))
+        return path
+
+    monkeypatch.setattr(ObservedPlanner, "route", route)
+    agent = ROAMAgent(trained["nav"])
+    agent.keep_memories = True
+    rollout(agent, eps, scenes, sensors=sensors)
+    mems = agent.memories + list(agent.mem.values())
+    plans = [p for m in mems for p in m.plans]
+    assert plans and routes and all(seen for _, _, seen in plans)
+    assert all(a and b for a, b in routes)
+    # The memory is the observed subgraph: every remembered edge joins two seen viewpoints.
+    for m in mems:
+        assert set(m.edges) <= m.seen and all(set(v) <= m.seen for v in m.edges.values())
+        assert m.visited <= m.seen
+
+
+def test_oracle_roam_is_privileged_with_perfect_perception(data, sensors, trained):
+    splits, scenes, _ = data
+    agent = OracleROAMAgent(trained["nav"])
+    d = describe_agent(agent)
+    assert d["name"] == "roam (oracle perception)" and d["privileged"] and "verifier_detector" in d["privileged_inputs"]
+    from lingonav.tasks.navnf_sensors import oracle_observations
+
+    e = splits["val_unseen"][1]
+    b = NavNFTaskBatch(scenes, 1, sensors=sensors)
+    b.load(0, e)
+    obs = oracle_observations(b, b.observe())
+    scene = scenes[e.scene_id]
+    here = int(obs["viewpoint"][0])
+    assert obs["room_type"][0] == node_room_types(scene)[here]
+    names = [n for n, ok in zip(obs["detection_name"][0], obs["detection_mask"][0]) if ok]
+    assert set(names) == ObjectDetector(scene).detected_names(here) == set(verifier_detections(scene, here).names)
+    recs = rollout(agent, splits["val_unseen"], scenes, sensors=sensors)
+    assert len(recs) == len(splits["val_unseen"])
+
+
+def test_tiny_training_end_to_end(data, sensors, trained):
+    """Both learned agents train (tiny configuration) from observation features and run."""
+    splits, scenes, _ = data
+    reach, full, log = trained["reach"], trained["full"], trained["log"]
+    assert 0 < len(reach) < len(full)
+    assert GraphSim.NOT_FOUND in full.actions and GraphSim.STOP in full.actions
+    assert GraphSim.NOT_FOUND not in reach.actions and GraphSim.STOP not in reach.actions
+    assert len(log) == 2 and all(np.isfinite(r.train_loss) for r in log) and log[1].train_loss < log[0].train_loss
+    # The demonstrations carry the test-time features: the same ones an agent computes from the observations.
+    b = NavNFTaskBatch(scenes, 1, sensors=sensors)
+    e = splits["train"][0]
+    b.load(0, e)
+    mem = new_memory(e.instruction)
+    v = slot_view(b.observe(), 0)
+    update_memory(v, mem)
+    f = step_features(v, mem)
+    first = full.features[0]
+    assert all(np.array_equal(f[k], first[k]) for k in f)
+
+
+def test_shared_features_carry_detections_toward_candidates(data, sensors):
+    splits, scenes, _ = data
+    e = next(x for x in splits["train"] if x.feasible)
+    b = NavNFTaskBatch(scenes, 1, sensors=sensors)
+    b.load(0, e)
+    inside = None
+    for n in e.room_nodes:
+        b.sim(e.scene_id).reset([n], np.zeros(1), agents=np.array([0]))
+        v = slot_view(b.observe(), 0)
+        if closeness(v, e.object_name) > 0:
+            inside = v
+            break
+    assert inside is not None, "the target is detected from some viewpoint of its room"
+    mem = new_memory(e.instruction)
+    update_memory(inside, mem)
+    f = step_features(inside, mem)
+    assert f["cand"].shape == (len(inside.candidates), 11) and f["glob"].shape == (9,)
+    tgt = mem.target_type
+    for i, c in enumerate(inside.candidates):
+        want = closeness(inside, e.object_name, toward=c.j) if c.room_type == tgt else 0.0
+        assert f["cand"][i, 9] == pytest.approx(want)
+    assert f["glob"][1] == 1.0
+    assert f["glob"][6] == pytest.approx(closeness(inside, e.object_name) if inside.room_type == tgt else 0.0)
+    assert all(d.toward in {c.j for c in inside.candidates} | {-1} for d in inside.detections)
+
+
 def test_parse_and_text_planner():
     p = parse_instruction("Exit the den, turn left down the hall and enter the kitchen and open the fridge next to the stove.")
     assert p.target_room_type == "kitchen" and p.object_name == "refrigerator" and p.landmark_name == "stove"
     assert {"family room", "hallway", "kitchen"} <= p.mentioned_types
     assert parse_instruction("Go into the kitchen and open the fridge.").landmark_name == ""
+    go = "Go into the kitchen and open the fridge."
     text = ("You are in a kitchen.\nObjects seen here: refrigerator (1.2 m), stove (2.0 m).\nNavigable viewpoints:\n"
             "  0: -90 degrees (left), 1.5 m, hallway")  # fmt: skip
-    assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "stop"}
-    # Seen nearer from a kitchen viewpoint: go there first.
-    text = ("You are in a kitchen.\nObjects seen here: refrigerator (3.1 m).\nNavigable viewpoints:\n"
-            "  0: -90 degrees (left), 1.5 m, hallway, you see: refrigerator (0.5 m)\n"
-            "  1: 20 degrees (right), 1.2 m, kitchen, you see: refrigerator (1.4 m), stove (2.2 m), visited")  # fmt: skip
-    assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "move", "candidate": 1}
+    assert plan_from_text(go, text) == {"action": "stop"}
+    # Seen far from here, toward a kitchen viewpoint: go that way first.
+    text = ("You are in a kitchen.\nObjects seen here: refrigerator (3.9 m).\nNavigable viewpoints:\n"
+            "  0: -90 degrees (left), 1.5 m, hallway\n"
+            "  1: 20 degrees (right), 1.2 m, kitchen, you see: refrigerator (3.9 m), visited")  # fmt: skip
+    assert plan_from_text(go, text) == {"action": "move", "candidate": 1}
     text = "You are in a kitchen.\nObjects seen here: stove (1.0 m).\nNavigable viewpoints:\n  0: 10 degrees (ahead), 1.5 m, kitchen, visited"
-    assert plan_from_text("Go into the kitchen and open the fridge.", text) == {"action": "not_found"}
+    assert plan_from_text(go, text) == {"action": "not_found"}
+    text = "You are in a hallway.\nObjects seen here: none.\nNavigable viewpoints:\n  0: 10 degrees (ahead), 1.5 m, hallway\n  1: 80 degrees (right), 2.0 m, kitchen"
+    assert plan_from_text(go, text) == {"action": "move", "candidate": 1}
 
 
-def test_text_observation_lists_candidates(data):
+def test_text_observation_lists_candidates(data, sensors):
     splits, scenes, _ = data
     e = splits["val_unseen"][0]
-    b = NavNFTaskBatch(scenes, 1)
+    b = NavNFTaskBatch(scenes, 1, sensors=sensors)
     b.load(0, e)
-    text = describe_observation(b, 0, new_memory(e))
+    v = slot_view(b.observe(), 0)
+    text = describe_observation(v, new_memory(e.instruction))
     n = len(b.sim(e.scene_id).candidates(0))
     assert text.count(" m, ") == n and "You are in a" in text and "Objects seen here: " in text
     plan = plan_from_text(e.instruction, text)
     assert plan["action"] in ("move", "stop", "not_found")
 
 
-def test_free_space_stops_at_walls(data):
-    _, scenes, _ = data
-    scene = next(iter(scenes.values()))
-    g = scene.navgraph
-    p = Perception.of(scene)
-    assert all(0.0 <= f <= 15.0 for f in p.free.values())
-    # From a viewpoint, FREE toward a wall is at most the distance to the nearest wall cell that way.
-    room = scene.rooms[0]
-    x0, y0, x1, y1 = room.bbox
-    cx, cy = room.center
-    f = free_space(scene, np.array([[cx, cy]]), np.array([0.0]))[0]  # facing north
-    assert f <= (y1 - cy) + 0.3
-    assert len(p.detected) == len(g)
-
-
-def test_agents_run_and_shortcut_agents_behave(data):
-    splits, scenes, _ = data
-    eps = splits["val_unseen"]
-    m = navnf_metrics([r["terms"] for r in rollout(AlwaysNotFoundAgent(), eps, scenes)])
-    assert m["found_sr"] == 1.0 and m["reach_found_spl"] == 0.0 and m["reach_sr"] == 0.0
-    for agent in (RandomNavNFAgent(seed=1), LLMNavNFAgent()):
-        recs = rollout(agent, eps, scenes)
-        assert len(recs) == len(eps)
-        assert all(r["metrics"]["steps"] <= 40 for r in recs)
-
-
-def test_tiny_training_end_to_end(data):
-    """Both learned agents train (tiny configuration) and ROAM runs with and without FREE."""
-    splits, scenes, _ = data
-    train, val = splits["train"], splits["val_seen"]
-    reach = collect_demonstrations(train, scenes, stage="reach")
-    full = collect_demonstrations(train, scenes, stage="full")
-    assert 0 < len(reach) < len(full)
-    assert GraphSim.NOT_FOUND in full.actions and GraphSim.STOP in full.actions
-    assert GraphSim.NOT_FOUND not in reach.actions and GraphSim.STOP not in reach.actions
-    cfg = NavNFTrainConfig(epochs=2, batch_size=32)
-    nav, log = train_scorer(reach, cfg, rollout_metric(lambda m: ROAMAgent(m), val, scenes, "reach_sr"))
-    assert len(log) == 2 and all(np.isfinite(r.train_loss) for r in log)
-    assert log[1].train_loss < log[0].train_loss
-    sup, _ = train_scorer(full, cfg)
-    for agent in (SupervisedNavNFAgent(sup), ROAMAgent(nav), ROAMAgent(nav, use_free=False)):
-        recs = rollout(agent, splits["val_unseen"], scenes)
-        assert len(recs) == len(splits["val_unseen"])
-        assert {r["answer"] for r in recs} <= {"stop", "not_found", "none"}
-
-
-def test_detector_sightings_and_the_shared_features(data):
-    """Sightings list every detected name with its depths (nearest first); the features every agent gets carry them."""
-    splits, scenes, _ = data
-    e = next(x for x in splits["train"] if x.feasible)
-    scene = scenes[e.scene_id]
-    det = ObjectDetector(scene)
-    per = Perception.of(scene)
-    g = scene.navgraph
-    for i in range(len(g)):
-        assert set(det.sightings(i)) == det.detected_names(i) == per.detected[i]
-        for depths in det.sightings(i).values():
-            assert list(depths) == sorted(depths) and all(0.0 < d < 10.0 for d in depths)
-    b = NavNFTaskBatch(scenes, 1)
-    b.load(0, e)
-    mem = new_memory(e)
-    update_memory(b, 0, mem)
-    f = step_features(b, 0, mem)
-    here = int(b.sim(e.scene_id).nodes[0])
-    cands = b.sim(e.scene_id).candidates(0)
-    tgt = ROOM_TYPE_INDEX[e.target_room_type]
-    # Sightings of the instruction's object count in rooms of the target type only (the start is outside).
-    assert per.node_type[here] != tgt and f["glob"][6] == 0.0
-    want = [closeness(per, c.index, e.object_name) if per.node_type[c.index] == tgt else 0.0 for c in cands]
-    assert [float(x) for x in f["cand"][:, 8]] == pytest.approx(want)
-    inside = next(g.index(n) for n in e.room_nodes if e.object_name in per.sightings[g.index(n)])
-    b.sim(e.scene_id).reset([g.node_ids[inside]], np.zeros(1), agents=np.array([0]))
-    f = step_features(b, 0, mem)
-    assert f["glob"][0] == 1.0 and f["glob"][6] > 0.0
-    assert f["glob"][6] == pytest.approx(closeness(per, inside, e.object_name))
-    assert all(0.0 <= closeness(per, i, n) <= 1.0 for i in range(len(g)) for n in per.sightings[i])
-    assert closeness(per, here, "") == 0.0
-
-
 class _ReachThenExplore:
-    """The expert's reach path, then ROAM's stage 2 alone (isolates the explorer from the navigator)."""
+    """The expert's reach path, then ROAM's stage 2 on the observations (isolates the explorer)."""
 
-    privileged = ("expert_actions", "scene")
+    name = "reach expert + explorer"
+    privileged = ("expert_actions", "room_labels")
 
     def __init__(self) -> None:
         self.explorer = RoomExplorer()
         self.mem = {}
-        self.pending = set()
+        self.done = []
 
     def reset(self, mask, episode_ids) -> None:
-        self.pending |= {int(s) for s in np.flatnonzero(mask)}
+        for s in np.flatnonzero(mask):
+            if int(s) in self.mem:
+                self.done.append(self.mem.pop(int(s)))
 
     def act(self, observations, batch):
-        for s in self.pending:
-            self.mem[s] = new_memory(batch.episodes[s])
-        self.pending.clear()
         expert = batch.expert_actions()
         out = np.full(batch.num_slots, GraphSim.STOP, dtype=np.int64)
-        for b in range(batch.num_slots):
-            if batch.done[b] or b not in self.mem:
-                continue
-            mem = self.mem[b]
-            update_memory(batch, b, mem)
-            per = Perception.of(batch.scenes[batch.scene_of[b]])
-            if int(per.node_type[int(batch.sim(batch.scene_of[b]).nodes[b])]) == ROOM_TYPE_INDEX[mem.parsed.target_room_type]:
+        for b in np.flatnonzero(observations["active"]):
+            mem = self.mem.setdefault(int(b), new_memory(str(observations["instruction"][b])))
+            v = slot_view(observations, int(b))
+            update_memory(v, mem)
+            if node_room_types(batch.scenes[batch.scene_of[b]])[v.here] == mem.target_type:
                 mem.stage = 2
-            out[b] = self.explorer.act(batch, b, mem) if mem.stage == 2 else expert[b]
+            out[b] = self.explorer.act(v, mem, ObservedPlanner()) if mem.stage == 2 else expert[b]
             mem.steps += 1
         return out
 
 
-def test_room_explorer_stops_at_a_seen_object_and_answers_not_found_after_covering_the_room(data):
+def test_room_explorer_stops_where_it_detected_the_object_and_answers_not_found_otherwise(data, sensors):
     splits, scenes, _ = data
     eps = [e for v in splits.values() for e in v]
-    recs = rollout(_ReachThenExplore(), eps, scenes, batch_size=3)
-    found = []
+    agent = _ReachThenExplore()
+    recs = rollout(agent, eps, scenes, batch_size=3, sensors=sensors)
+    det = NavNFTaskBatch(scenes, 1, sensors=sensors).sensors.detector
+    nf_on_infeasible, stop_where_seen = [], []
     for e, r in zip(eps, recs):
         scene = scenes[e.scene_id]
         g = scene.navgraph
-        per = Perception.of(scene)
-        room = {g.index(n) for n in e.room_nodes}
         walk = [g.index(n) for n in r["trajectory"]]
-        seen_in_room = [n for n in room if e.object_name in per.sightings[n]]
-        assert r["terms"]["reached"]
+        assert r["terms"]["reached"]  # the expert's reach path enters the room
+        seen_on_walk = [n for n in walk if e.object_name in det.detect(scene, n, e.episode_id).names]
+        if r["answer"] == "stop":
+            # It stops only where its own detector reported the object, on this episode's draws.
+            assert walk[-1] in seen_on_walk
+            stop_where_seen.append(True)
         if not e.feasible:
-            # Absent: the whole room is searched (small rooms: every viewpoint visited), then NOT_FOUND.
-            assert r["answer"] == "not_found" and r["terms"]["correct"]
-            if len(room) <= 10:
-                assert room <= set(walk)
-        elif seen_in_room:
-            # Present and detectable: STOP at a room viewpoint where the detector sees it.
-            assert r["answer"] == "stop" and walk[-1] in room and e.object_name in per.sightings[walk[-1]]
-            found.append(r["terms"]["correct"])
-        else:
-            assert r["answer"] == "not_found"  # never detected: the explorer cannot know it is there
-    assert found and np.mean(found) >= 0.75
+            nf_on_infeasible.append(r["answer"] == "not_found")
+        elif not seen_on_walk:
+            assert r["answer"] != "stop"
+    assert np.mean(nf_on_infeasible) >= 0.7 and stop_where_seen
+    correct_feasible = [r["terms"]["correct"] for e, r in zip(eps, recs) if e.feasible]
+    assert np.mean(correct_feasible) >= 0.4

@@ -149,14 +149,18 @@ def test_llm_navigation_agent_against_the_server(server):
     from lingonav.agents.navnf_agents import LLMNavNFAgent
     from lingonav.tasks.navnf import NavNFDatasetSpec, NavNFTaskBatch, generate_navnf
 
+    from lingonav.tasks.navnf_sensors import NavNFSensorConfig, RoomRecognizer, RoomRecognizerConfig
+
     splits, scenes, _ = generate_navnf(NavNFDatasetSpec(houses=2, pairs_per_house=1, val_seen_pairs=0, seed=1))
     ep = splits["train"][0]
     agent = LLMNavNFAgent(planner="llm", llm_config=LLMConfig(base_url=server.url, model="m", timeout=0.5, retries=0))
-    b = NavNFTaskBatch(scenes, 1)
+    assert agent.llm == "m" and not agent.privileged
+    rec = RoomRecognizer.train([scenes[ep.scene_id]], RoomRecognizerConfig(epochs=2))
+    b = NavNFTaskBatch(scenes, 1, sensors=NavNFSensorConfig(recognizer=rec))
     b.load(0, ep)
     agent.reset(np.ones(1, dtype=bool), [ep.episode_id])
     # The scripted "good" answer is a rewrite, not an action: invalid for the agent, so it falls back.
-    a = agent.act({}, b)
+    a = agent.act(b.observe())
     assert agent.fallbacks == 1 and agent.chat.counters.invalid_answers == 1
     assert a[0] >= 0 or a[0] in (-1, -2)
     assert "Navigable viewpoints" in server.requests[-1]["body"]["messages"][1]["content"]

@@ -15,9 +15,13 @@ from lingonav.evaluation.navnf_metrics import (
     explore_efficiency,
     found_f1,
     navnf_metrics,
+    paired_cluster_difference,
     summarize_navnf,
+    verdict,
+    weighted_metrics,
 )
 from lingonav.experts.exploration import coverage, greedy_coverage_path, shortest_tour
+from lingonav.metrics.core import MetricSummary, cluster_bootstrap_diff
 from lingonav.world.navgraph import NavGraph
 
 # A line graph 0 - 1 - 2 - 3 - 4 with 1 m edges; nodes 2, 3, 4 form the target room.
@@ -126,6 +130,65 @@ def test_terms_round_trip_through_dicts():
     t = terms([0, 1, 2, 3], "not_found")
     assert navnf_metrics([t.as_dict()]) == navnf_metrics([t])
     assert isinstance(t, EpisodeTerms)
+
+
+def test_rf_spl_over_all_episodes_is_the_papers_option():
+    # Infeasible: full search (term 1); feasible: reached, searched half the room (term (2/3) * 0.5), STOP wrong place.
+    inf = terms([0, 1, 2, 3, 4], "not_found")
+    feas = terms([0, 1, 2, 3], "stop", feasible=True, goals=[4])
+    f1 = 1.0  # one NOT_FOUND, correct; one infeasible episode
+    assert navnf_metrics([inf, feas])["reach_found_spl"] == pytest.approx(f1 * 1.0)
+    assert navnf_metrics([inf, feas], rf_spl_over="all")["reach_found_spl"] == pytest.approx(f1 * (1.0 + (2 / 3) * 0.5) / 2)
+    assert summarize_navnf([inf, feas], n_boot=20, rf_spl_over="all")["reach_found_spl"].mean == pytest.approx(2 / 3)
+    with pytest.raises(Exception, match="rf_spl_over"):
+        navnf_metrics([inf], rf_spl_over="some")
+
+
+def _random_terms(seed: int, n: int) -> list[EpisodeTerms]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        walk = [0, 1, 2, 3, 4, 3][: int(rng.integers(1, 7))]
+        out.append(terms(walk, ("not_found", "stop", "none")[int(rng.integers(3))], feasible=bool(k % 2), goals=[4]))
+    return out
+
+
+def test_weighted_metrics_with_unit_weights_are_the_metrics():
+    ts = _random_terms(3, 30)
+    w = weighted_metrics(ts, np.ones((1, len(ts))))
+    for k, v in navnf_metrics(ts).items():
+        assert w[k][0] == pytest.approx(v, nan_ok=True), k
+    for over in ("infeasible", "all"):
+        assert weighted_metrics(ts, np.ones((1, len(ts))), over)["reach_found_spl"][0] == pytest.approx(navnf_metrics(ts, over)["reach_found_spl"])
+    # Doubling every weight changes nothing; weight 2 on one episode is that episode counted twice.
+    twice = weighted_metrics(ts, 2 * np.ones((1, len(ts))))
+    assert all(twice[k][0] == pytest.approx(w[k][0], nan_ok=True) for k in w)
+    dup = np.ones((1, len(ts)))
+    dup[0, 4] = 2.0
+    for k, v in navnf_metrics(ts + [ts[4]]).items():
+        assert weighted_metrics(ts, dup)[k][0] == pytest.approx(v, nan_ok=True), k
+
+
+def test_paired_cluster_difference_matches_the_cluster_bootstrap_on_means():
+    a, b = _random_terms(1, 40), _random_terms(2, 40)
+    b = [EpisodeTerms(**(t.as_dict() | {"feasible": u.feasible})) for t, u in zip(b, a)]
+    houses = [f"h{k % 5}" for k in range(40)]
+    d = paired_cluster_difference(a, b, houses, "reach_sr", n_boot=400, seed=7)
+    ref = cluster_bootstrap_diff([t.reached for t in a], [t.reached for t in b], houses, n_boot=400, seed=7)
+    assert (d.mean, d.lo, d.hi) == pytest.approx((ref.mean, ref.lo, ref.hi))
+    spl_d = paired_cluster_difference(a, b, houses, "reach_found_spl", n_boot=200, seed=7)
+    assert spl_d.mean == pytest.approx(navnf_metrics(a)["reach_found_spl"] - navnf_metrics(b)["reach_found_spl"])
+    assert spl_d.lo <= spl_d.mean <= spl_d.hi
+    same = paired_cluster_difference(a, a, houses, "coverage", n_boot=50)
+    assert (same.mean, same.lo, same.hi) == (0.0, 0.0, 0.0) and verdict(same) == "undecided"
+    with pytest.raises(ValueError, match="two clusters"):
+        paired_cluster_difference(a, b, ["h"] * 40, "reach_sr")
+
+
+def test_verdicts():
+    assert verdict(MetricSummary(0.2, 0.1, 0.3)) == "holds" and verdict(MetricSummary(0.2, 0.1, 0.3), -1) == "reversed"
+    assert verdict(MetricSummary(-0.2, -0.3, -0.1), -1) == "holds" and verdict(MetricSummary(-0.2, -0.3, -0.1)) == "reversed"
+    assert verdict(MetricSummary(0.1, -0.1, 0.3)) == "undecided" and verdict(MetricSummary(0.1, float("nan"), float("nan"))) == "undecided"
 
 
 # --- exact tours ----------------------------------------------------------------------------

@@ -1,54 +1,55 @@
 """NAV-NF agents: random, always-NOT_FOUND, a supervised graph agent with a NOT_FOUND class,
-an LLM-only agent on text observations (offline rule-based planner by default), and ROAM.
+an LLM-only agent on text observations (offline rule planner by default), ROAM with and
+without FREE, and one privileged oracle ROAM.
 
-What the agents perceive (:class:`Perception`, computed once per scene and cached):
+Every agent except the oracle is a function of its observations (``privileged = ()``,
+``act(observations)``): the NAV-NF task's sensors (:mod:`lingonav.tasks.navnf_sensors`) give
+per slot the instruction, the viewpoint and its candidates (ids, headings, distances, FREE),
+the agents' own imperfect object detector and the room recogniser's estimates. Nothing else:
+no ground-truth room label, no scene, no global shortest path.
 
-* the room type each candidate direction shows (the semantic label of the viewpoint it
-  leads to, what a ``semantic_room`` view toward it shows) and the room type around the agent;
-* the object detector of :mod:`lingonav.language.verifier` on rendered panoramas: which
-  object names are detected at each viewpoint (confidence >= 0.7), each with the depth of
-  every detected object of that name (:attr:`Perception.sightings`; what a depth camera
-  beside the detector measures) -- at the agent's viewpoint and at the viewpoints its
-  candidates lead to;
-* **FREE** (free-space raycasting, :func:`free_space`): for each candidate direction, how
-  far the agent could walk inside its current room before a wall, a piece of furniture or
-  a door frame, read from a rendered depth + ``semantic_room`` view toward it: going up
-  the image's centre column from the bottom row, each floor pixel ``r`` lies at ground
-  distance ``D_r = h / tan(angle below the horizon)``; the free distance is the farthest
-  ``D_r`` reached while the depth still equals ``D_r`` (floor, not an obstacle) and the
-  semantic label is still the current room's type (not past a door).
+What an agent remembers (:class:`SlotMemory`, built by :func:`update_memory` from the
+observations alone): the viewpoints it visited, every viewpoint it has *seen* (visited ones and
+their candidates), the edges between them with their lengths (the observed subgraph), the room
+type it estimates for each (the recogniser's estimate at a visited viewpoint, else the estimate
+of the view toward it), and where the detector reported the instruction's object. Every path an
+agent plans runs over that observed subgraph (:class:`ObservedPlanner`) to a viewpoint it has
+seen; :attr:`SlotMemory.plans` records each planned target with whether it had been seen.
 
 The instruction is parsed (:func:`parse_instruction`) into the target room type (the last
 room phrase before the goal clause), the target object name, the room types it mentions and
-the landmark of a "next to the ..." phrase.
-
-Every agent gets these same observations (the learned ones as the features of
-:func:`step_features`, the LLM-only agent as the text of :func:`describe_observation`).
-Agents never read the episode's reference paths, goal viewpoints or the room's object list.
+the landmark of a "next to the ..." phrase. A detection lies "toward" candidate ``j`` when its
+bearing is closer to ``j``'s heading than to any other candidate's and within 45 degrees.
 
 * :class:`RandomNavNFAgent`: a uniformly random candidate for ``moves`` steps, then STOP or
   NOT_FOUND with equal probability.
 * :class:`AlwaysNotFoundAgent`: NOT_FOUND at the first step.
 * :class:`SupervisedNavNFAgent`: :class:`CandidateScorer` (PyTorch) scoring every candidate
-  plus STOP and NOT_FOUND from the features of :func:`step_features`; one stage, trained by
-  behaviour cloning on reach + explore demonstrations (:mod:`lingonav.training.navnf_trainer`).
+  plus STOP and NOT_FOUND from :func:`step_features`; one stage, trained by behaviour cloning on
+  reach + explore demonstrations (:mod:`lingonav.training.navnf_trainer`) over the same features.
 * :class:`LLMNavNFAgent`: observations turned into text (:func:`describe_observation`); the
-  ``offline`` planner (default) is a fixed rule set over that same text, the ``llm`` planner
-  sends it to an OpenAI-compatible server (prompts ``prompts/navigate_*.txt``).
-* :class:`ROAMAgent`: stage 1, a :class:`CandidateScorer` trained on reach paths only, until
-  the agent stands in a room of the target type; stage 2, the room explorer (:class:`RoomExplorer`):
-  it explores the room (to the unvisited viewpoint in the direction with the most free
-  space, FREE; without FREE, the first unvisited candidate labelled with the room's type;
-  then back to room viewpoints it saw but did not visit), remembering where the detector
-  saw the instruction's object and how near; once the room is covered it walks to the
-  viewpoint where the object (and its landmark) was seen nearest and STOPs, or answers
-  NOT_FOUND if the object was never seen.
+  ``offline`` planner (default; "rule planner (no LLM)" in tables) is a fixed rule set over
+  that text, the ``llm`` planner sends it to an OpenAI-compatible server (prompts
+  ``prompts/navigate_*.txt``).
+* :class:`ROAMAgent`: stage 1, a :class:`CandidateScorer` trained on reach paths only, until the
+  room recogniser says the agent stands in a room of the target type; stage 2, the room explorer
+  (:class:`RoomExplorer`): it explores the room (to the unvisited candidate estimated to be of the
+  room's type, preferring one toward which the object was seen, then the one with the most free
+  space with FREE, else the first; then back to room viewpoints it saw but did not visit),
+  remembering where the detector saw the instruction's object and how near; once the room is
+  covered it walks back to the visited viewpoint where the object (and its landmark) was seen
+  nearest and STOPs, or answers NOT_FOUND if the object was never seen.
+* :class:`OracleROAMAgent` (``"roam (oracle perception)"``, privileged): ROAM with ground-truth
+  room types, the verifier's detector (:func:`lingonav.tasks.navnf_sensors.oracle_observations`)
+  and shortest paths over the whole graph -- the upper baseline honest perception is measured
+  against.
 """
 
 from __future__ import annotations
 
+import heapq
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,19 +59,21 @@ from lingonav.agents.baselines import episode_seed
 from lingonav.errors import OptionError
 from lingonav.language.lexicon import ROOM_SYNONYMS
 from lingonav.language.rewriter import PHRASE_TO_NAME, RewriteError, extract_target
-from lingonav.language.verifier import DetectorConfig, ObjectDetector
 from lingonav.sim.graph_sim import GraphSim
-from lingonav.tasks.episode import Episode
-from lingonav.world.scene import Scene
+from lingonav.tasks.navnf_sensors import oracle_observations
 from lingonav.world.vocab import ROOM_TYPE_INDEX, ROOM_TYPES
 
 N_TYPES = len(ROOM_TYPES)
 #: Per-candidate feature count of :func:`step_features`.
-CAND_FEATURES = 10
+CAND_FEATURES = 11
 #: Global feature count of :func:`step_features`.
-GLOBAL_FEATURES = 8
-#: Depth (metres) at which a detection's closeness feature reaches 0 (the detector's range).
-SIGHTING_RANGE = 4.0
+GLOBAL_FEATURES = 9
+#: Depth (metres) at which a detection's closeness reaches 0 (the agents' detector's range).
+SIGHTING_RANGE = 4.5
+#: Radians: a detection is toward a candidate when within this of its heading (and nearest to it).
+DIRECTION_WIDTH = np.pi / 4
+#: Metres: the LLM-only rule planner STOPs when the object is detected this near.
+STOP_DISTANCE = 3.0
 
 
 # --- instructions ---------------------------------------------------------------------------
@@ -117,159 +120,236 @@ def parse_instruction(text: str) -> ParsedInstruction:
     return ParsedInstruction(rooms[-1] if rooms else "", name, mentioned, landmark)
 
 
-# --- perception -----------------------------------------------------------------------------
+def type_name(t: int) -> str:
+    """The room-type name of an estimate (``"unknown"`` for -1, no estimate)."""
+    return ROOM_TYPES[t] if 0 <= t < N_TYPES else "unknown"
+
+
+# --- one slot's observations ----------------------------------------------------------------
 @dataclass(frozen=True)
-class FreeConfig:
-    """The view FREE reads: a tall, narrow level view toward the candidate direction."""
+class CandidateView:
+    """One candidate as observed: its column ``j``, node index, heading from the agent
+    (radians), distance and FREE (metres), estimated room type and its probabilities."""
 
-    width: int = 8
-    height: int = 64
-    hfov_deg: float = 20.0
-    camera_height: float = 1.5
-    depth_tolerance: float = 0.15  # relative: a floor pixel's depth is D_r within this fraction
-    far: float = 15.0
-
-
-def free_space(scene: Scene, positions: np.ndarray, headings: np.ndarray, config: FreeConfig | None = None) -> np.ndarray:
-    """FREE distances (metres) from ``(B, 2)`` positions along ``(B,)`` headings, inside the room
-    type standing at each position (see the module docstring)."""
-    from lingonav.sim.render import RenderConfig, Renderer
-
-    c = config or FreeConfig()
-    key = ("navnf_free_renderer", c)
-    if key not in scene.cache:
-        scene.cache[key] = Renderer(scene, RenderConfig(
-            width=c.width, height=c.height, hfov_deg=c.hfov_deg, camera_height=c.camera_height, far=c.far,
-            outputs=("depth", "semantic_room")))  # fmt: skip
-    r: Any = scene.cache[key]
-    out = r.render(np.asarray(positions, float).reshape(-1, 2), np.asarray(headings, float).reshape(-1))
-    h = c.height
-    tv = np.tan(np.radians(c.hfov_deg) / 2) * h / c.width
-    yn = (1.0 - 2.0 * (np.arange(h) + 0.5) / h) * tv  # normalised up-coordinate of each row
-    below = np.flatnonzero(yn < 0)[::-1]  # floor rows, nearest (bottom) first
-    ground = c.camera_height / -yn[below]
-    cols = [c.width // 2 - 1, c.width // 2]
-    depth = out["depth"][:, below][:, :, cols].min(axis=2)  # (B, rows)
-    sem = out["semantic_room"][:, below][:, :, cols[0]]
-    own = sem[:, 0:1]  # the floor at the agent's feet: its room type
-    ok = (np.abs(depth - ground[None, :]) <= c.depth_tolerance * ground[None, :]) & (sem == own) & (ground[None, :] < c.far)
-    # Contiguous run of floor-of-this-room pixels from the bottom row up.
-    run = np.cumprod(ok, axis=1).astype(bool)
-    n = run.sum(axis=1)
-    free = np.where(n > 0, ground[np.maximum(n - 1, 0)], 0.0)
-    return free
+    j: int
+    node: int
+    rel_heading: float
+    distance: float
+    free: float
+    room_type: int
+    room_probs: np.ndarray
 
 
-class Perception:
-    """Per-scene perception tables: node room types, detections, FREE per directed edge (cached)."""
+@dataclass(frozen=True)
+class Detection:
+    """One detection as observed: name, score, depth (metres), bearing from the agent (radians)
+    and ``toward``, the column of the candidate it lies toward (-1: none)."""
 
-    def __init__(self, scene: Scene, detector: DetectorConfig | None = None, free: FreeConfig | None = None) -> None:
-        g = scene.navgraph
-        if g is None:
-            raise ValueError(f"scene {scene.id!r} has no navigation graph")
-        self.scene = scene
-        types = {r.id: ROOM_TYPE_INDEX.get(r.type, ROOM_TYPE_INDEX["other room"]) for r in scene.rooms}
-        self.node_type = np.array([types.get(int(r), ROOM_TYPE_INDEX["other room"]) for r in g.node_rooms], dtype=np.int64)
-        det = ObjectDetector(scene, detector)
-        #: per viewpoint, ``{name: depths}``: every detected object of each name, its depth in metres, nearest first
-        self.sightings: list[dict[str, tuple[float, ...]]] = [det.sightings(i) for i in range(len(g))]
-        self.detected: list[frozenset[str]] = [frozenset(s) for s in self.sightings]
-        e = g.edge_list()
-        d = g.positions[e[:, 1], :2] - g.positions[e[:, 0], :2]
-        heading = np.arctan2(d[:, 0], d[:, 1])
-        fs = free_space(scene, g.positions[e[:, 0], :2], heading, free)
-        self.free: dict[tuple[int, int], float] = {(int(a), int(b)): float(f) for (a, b), f in zip(e, fs)}
-
-    @classmethod
-    def of(cls, scene: Scene) -> Perception:
-        if "navnf_perception" not in scene.cache:
-            scene.cache["navnf_perception"] = cls(scene)
-        return scene.cache["navnf_perception"]
+    name: str
+    score: float
+    depth: float
+    rel_heading: float
+    toward: int
 
 
-# --- per-slot memory and features -----------------------------------------------------------
-@dataclass
-class SlotMemory:
-    """What an agent remembers of its episode."""
+@dataclass(frozen=True)
+class StepView:
+    """Slot ``b``'s observations of one step, unpacked (:func:`slot_view`)."""
 
-    parsed: ParsedInstruction
-    visited: set[int] = field(default_factory=set)
-    steps: int = 0
-    steps_in_room: int = 0
-    in_room_seen: set[int] = field(default_factory=set)  # room viewpoints seen as candidates
-    stage: int = 1  # ROAM: 1 = room navigator, 2 = explorer
-    #: ROAM's explorer: room viewpoints (here or candidates) whose detector saw the target, and their rank key
-    sightings: dict[int, float] = field(default_factory=dict)
+    here: int
+    room_type: int
+    room_probs: np.ndarray
+    candidates: tuple[CandidateView, ...]
+    detections: tuple[Detection, ...]
+    instruction: str
 
 
-def new_memory(episode: Episode) -> SlotMemory:
-    """A fresh :class:`SlotMemory` for ``episode`` (its instruction parsed)."""
-    return SlotMemory(parse_instruction(getattr(episode, "instruction", "")))
+def _toward(rel: float, cands: Sequence[CandidateView]) -> int:
+    if not cands:
+        return -1
+    gaps = [abs((rel - c.rel_heading + np.pi) % (2 * np.pi) - np.pi) for c in cands]
+    j = int(np.argmin(gaps))
+    return cands[j].j if gaps[j] <= DIRECTION_WIDTH else -1
 
 
-def closeness(per: Perception, node: int, name: str, *, total: bool = False) -> float:
-    """``1 - depth / SIGHTING_RANGE`` of the nearest object called ``name`` detected at viewpoint
-    ``node`` (0 when none is); ``total``: the sum over every detected object of that name."""
-    ds = per.sightings[node].get(name, ()) if name else ()
-    c = [max(0.0, 1.0 - d / SIGHTING_RANGE) for d in ds]
+def slot_view(observations: Mapping[str, np.ndarray], b: int) -> StepView:
+    """Unpack slot ``b`` of the NAV-NF observations (:class:`lingonav.tasks.navnf_sensors.NavNFSensors`)."""
+    o = observations
+    mask = np.asarray(o["candidate_mask"][b], dtype=bool)
+    cands = tuple(
+        CandidateView(int(j), int(o["candidate_node"][b, j]), float(o["candidate_heading"][b, j]), float(o["candidate_distance"][b, j]),
+                      float(o["candidate_free"][b, j]), int(o["candidate_room_type"][b, j]), o["candidate_room_probs"][b, j])
+        for j in np.flatnonzero(mask)
+    )  # fmt: skip
+    dm = np.asarray(o["detection_mask"][b], dtype=bool)
+    dets = tuple(
+        Detection(str(o["detection_name"][b, i]), float(o["detection_score"][b, i]), float(o["detection_depth"][b, i]),
+                  float(o["detection_heading"][b, i]), _toward(float(o["detection_heading"][b, i]), cands))
+        for i in np.flatnonzero(dm)
+    )  # fmt: skip
+    return StepView(int(o["viewpoint"][b]), int(o["room_type"][b]), o["room_probs"][b], cands, dets, str(o["instruction"][b]))
+
+
+def closeness(view: StepView, name: str, *, toward: int | None = None, total: bool = False) -> float:
+    """``1 - depth / SIGHTING_RANGE`` of the nearest detection called ``name`` (only those toward
+    candidate column ``toward`` when given; 0 when there is none); ``total``: the sum over every
+    such detection."""
+    if not name:
+        return 0.0
+    c = [max(0.0, 1.0 - d.depth / SIGHTING_RANGE) for d in view.detections if d.name == name and (toward is None or d.toward == toward)]
     return float(sum(c) if total else max(c, default=0.0))
 
 
-def _slot_state(batch: Any, b: int) -> tuple[Scene, Perception, int, list[Any]]:
-    sid = batch.scene_of[b]
-    scene = batch.scenes[sid]
-    sim = batch.sim(sid)
-    return scene, Perception.of(scene), int(sim.nodes[b]), sim.candidates(b)
+def nearest_depth(view: StepView, name: str) -> float:
+    """Depth of the nearest detection called ``name`` (inf when none)."""
+    return min((d.depth for d in view.detections if d.name == name), default=float("inf"))
 
 
-def step_features(batch: Any, b: int, mem: SlotMemory) -> dict[str, np.ndarray]:
-    """Features of slot ``b``'s current step.
+# --- per-slot memory ------------------------------------------------------------------------
+@dataclass
+class SlotMemory:
+    """What an agent remembers of its episode (all of it from its observations)."""
 
-    Per candidate (``cand``, ``(K, CAND_FEATURES)``): sin and cos of the relative heading,
-    edge length / 3 m, visited, shows the target room type, shows a room type the
-    instruction mentions, shows the current room's type, FREE toward it / 5 m, and the
-    :func:`closeness` of the target object and of the instruction's landmark detected at the
-    viewpoint it leads to (0 unless that viewpoint shows the target room type: the
-    instruction places the object there). ``cand_type`` the room type it shows. Global
-    (``glob``): in a room of the target type, target object detected here, steps / 40, steps
-    in the target room / 10, unvisited candidates of the target type left, number of
-    candidates / 8, closeness of the target and of the landmark here (0 outside rooms of the
-    target type). ``cur_type``, ``target_type``. These are the
-    observations every NAV-NF agent gets (the LLM-only agent as text,
-    :func:`describe_observation`; ROAM's explorer reads the same tables).
+    parsed: ParsedInstruction
+    instruction: str = ""
+    here: int = -1
+    visited: set[int] = field(default_factory=set)
+    seen: set[int] = field(default_factory=set)  # visited viewpoints and their candidates
+    edges: dict[int, dict[int, float]] = field(default_factory=dict)  # observed edges, both ways, metres
+    node_type: dict[int, int] = field(default_factory=dict)  # estimated room type of each seen viewpoint
+    steps: int = 0
+    steps_in_room: int = 0
+    stage: int = 1  # ROAM: 1 = room navigator, 2 = explorer
+    #: visited viewpoints of the target room type where the object was detected: rank key (lower is better)
+    sightings: dict[int, float] = field(default_factory=dict)
+    sighting_depth: dict[int, float] = field(default_factory=dict)
+    leads: set[int] = field(default_factory=set)  # seen viewpoints toward which the object was detected
+    #: every planned path: (step, target viewpoint, whether the target had been seen when planned)
+    plans: list[tuple[int, int, bool]] = field(default_factory=list)
+    history: list[str] = field(default_factory=list)
+
+    @property
+    def target_type(self) -> int:
+        return ROOM_TYPE_INDEX.get(self.parsed.target_room_type, -1)
+
+
+def new_memory(instruction: str) -> SlotMemory:
+    """A fresh :class:`SlotMemory` for an episode with this instruction (parsed)."""
+    return SlotMemory(parse_instruction(instruction), instruction=instruction)
+
+
+def update_memory(view: StepView, mem: SlotMemory) -> None:
+    """Add this step's observations to the memory (call once per step, before acting)."""
+    here = view.here
+    mem.here = here
+    mem.visited.add(here)
+    mem.seen.add(here)
+    mem.node_type[here] = view.room_type
+    out = mem.edges.setdefault(here, {})
+    for c in view.candidates:
+        out[c.node] = c.distance
+        mem.edges.setdefault(c.node, {})[here] = c.distance
+        mem.seen.add(c.node)
+        if c.node not in mem.visited:
+            mem.node_type[c.node] = c.room_type
+    if view.room_type == mem.target_type:
+        mem.steps_in_room += 1
+
+
+# --- planning on the observed subgraph ------------------------------------------------------
+class ObservedPlanner:
+    """Shortest paths over the observed subgraph of a :class:`SlotMemory` (Dijkstra on its edges)."""
+
+    name = "observed subgraph"
+
+    def distances(self, mem: SlotMemory, source: int) -> tuple[dict[int, float], dict[int, int]]:
+        """Distances and predecessors from ``source`` over the observed edges."""
+        dist = {source: 0.0}
+        pred: dict[int, int] = {}
+        heap = [(0.0, source)]
+        while heap:
+            d, u = heapq.heappop(heap)
+            if d > dist.get(u, np.inf):
+                continue
+            for v, w in sorted(mem.edges.get(u, {}).items()):
+                nd = d + w
+                if nd < dist.get(v, np.inf) - 1e-12:
+                    dist[v] = nd
+                    pred[v] = u
+                    heapq.heappush(heap, (nd, v))
+        return dist, pred
+
+    def route(self, mem: SlotMemory, source: int, target: int) -> list[int] | None:
+        """The node path ``source .. target`` (None when the target is not reachable in the
+        observed subgraph); records the plan."""
+        mem.plans.append((mem.steps, target, target in mem.seen))
+        dist, pred = self.distances(mem, source)
+        if target not in dist:
+            return None
+        path = [target]
+        while path[-1] != source:
+            path.append(pred[path[-1]])
+        return path[::-1]
+
+    def nearest(self, mem: SlotMemory, source: int, targets: Sequence[int]) -> int | None:
+        """The target nearest ``source`` over the observed subgraph (ties: smaller index)."""
+        dist, _ = self.distances(mem, source)
+        ok = [t for t in targets if t in dist]
+        return min(ok, key=lambda t: (dist[t], t)) if ok else None
+
+
+class GlobalPlanner(ObservedPlanner):
+    """Shortest paths over the whole graph (privileged: the oracle baseline only)."""
+
+    name = "global shortest paths"
+
+    def __init__(self, graph: Any) -> None:
+        self.graph = graph
+
+    def route(self, mem: SlotMemory, source: int, target: int) -> list[int] | None:
+        mem.plans.append((mem.steps, target, target in mem.seen))
+        return [int(x) for x in self.graph.shortest_path_indices(source, target)]
+
+    def nearest(self, mem: SlotMemory, source: int, targets: Sequence[int]) -> int | None:
+        return min(targets, key=lambda t: (float(self.graph.distances[source, t]), t)) if targets else None
+
+
+# --- features -------------------------------------------------------------------------------
+def step_features(view: StepView, mem: SlotMemory) -> dict[str, np.ndarray]:
+    """Features of one slot's step, from its observations and memory.
+
+    Per candidate (``cand``, ``(K, CAND_FEATURES)``): sin and cos of the relative heading, edge
+    length / 3 m, visited, estimated to show the target room type, a room type the instruction
+    mentions, the current room's estimated type, FREE toward it / 5 m, the recogniser's
+    probability of the target type there, and the :func:`closeness` of the target object and of
+    the instruction's landmark detected toward it (0 unless it is estimated to show the target
+    type). ``cand_type`` the estimated room type. Global (``glob``): estimated to be in a room of
+    the target type, target detected here, steps / 40, steps in the target room / 10, unvisited
+    candidates of the target type left, number of candidates / 8, closeness of the target and of
+    the landmark here (0 outside rooms of the target type), the probability of the target type
+    here. ``cur_type``, ``target_type``. The LLM-only agent gets the same observations as text
+    (:func:`describe_observation`).
     """
-    _, per, here, cands = _slot_state(batch, b)
-    tgt = ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
+    tgt = mem.target_type
     mentioned = {ROOM_TYPE_INDEX[t] for t in mem.parsed.mentioned_types if t in ROOM_TYPE_INDEX}
-    cur = int(per.node_type[here])
+    cur = view.room_type
     obj, lm = mem.parsed.object_name, mem.parsed.landmark_name
-    k = len(cands)
+    k = len(view.candidates)
     cand = np.zeros((k, CAND_FEATURES), dtype=np.float32)
     ctype = np.zeros(k, dtype=np.int64)
-    for j, c in enumerate(cands):
-        t = int(per.node_type[c.index])
-        ctype[j] = t
-        cand[j] = (np.sin(c.rel_heading), np.cos(c.rel_heading), c.distance / 3.0, float(c.index in mem.visited),
-                   float(t == tgt), float(t in mentioned), float(t == cur), per.free.get((here, c.index), 0.0) / 5.0,
-                   float(t == tgt) * closeness(per, c.index, obj), float(t == tgt) * closeness(per, c.index, lm))  # fmt: skip
-    in_room = cur == tgt
-    unvisited_target = sum(1 for j, c in enumerate(cands) if ctype[j] == tgt and c.index not in mem.visited)
-    glob = np.array([float(in_room), float(obj in per.detected[here]), mem.steps / 40.0,
-                     mem.steps_in_room / 10.0, float(unvisited_target > 0), k / 8.0,
-                     float(in_room) * closeness(per, here, obj), float(in_room) * closeness(per, here, lm)], dtype=np.float32)  # fmt: skip
-    return {"cand": cand, "cand_type": ctype, "glob": glob, "cur_type": np.int64(cur), "target_type": np.int64(max(tgt, 0))}
-
-
-def update_memory(batch: Any, b: int, mem: SlotMemory) -> None:
-    """Record the current viewpoint (call once per step, before acting)."""
-    _, per, here, cands = _slot_state(batch, b)
-    tgt = ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
-    mem.visited.add(here)
-    if int(per.node_type[here]) == tgt:
-        mem.steps_in_room += 1
-        for c in cands:
-            if int(per.node_type[c.index]) == tgt:
-                mem.in_room_seen.add(c.index)
+    for i, c in enumerate(view.candidates):
+        t = c.room_type
+        ctype[i] = max(t, 0)
+        is_t = float(t == tgt)
+        cand[i] = (np.sin(c.rel_heading), np.cos(c.rel_heading), c.distance / 3.0, float(c.node in mem.visited), is_t,
+                   float(t in mentioned), float(t == cur), c.free / 5.0, float(c.room_probs[tgt]) if tgt >= 0 else 0.0,
+                   is_t * closeness(view, obj, toward=c.j), is_t * closeness(view, lm, toward=c.j))  # fmt: skip
+    in_room = float(cur == tgt)
+    unvisited_target = sum(1 for c in view.candidates if c.room_type == tgt and c.node not in mem.visited)
+    glob = np.array([in_room, float(closeness(view, obj) > 0), mem.steps / 40.0, mem.steps_in_room / 10.0,
+                     float(unvisited_target > 0), k / 8.0, in_room * closeness(view, obj), in_room * closeness(view, lm),
+                     float(view.room_probs[tgt]) if tgt >= 0 else 0.0], dtype=np.float32)  # fmt: skip
+    return {"cand": cand, "cand_type": ctype, "glob": glob, "cur_type": np.int64(max(cur, 0)), "target_type": np.int64(max(tgt, 0))}
 
 
 # --- the learned scorer ---------------------------------------------------------------------
@@ -362,53 +442,67 @@ def label_of(action: int, k: int) -> int:
 
 # --- agents ---------------------------------------------------------------------------------
 class _MemoryAgent:
-    """Base of the NAV-NF agents.
+    """Base of the NAV-NF agents: per-slot memory from the observations, then :meth:`decide`.
 
-    Privileged (for now): they perceive through :class:`Perception`, built from the batch's
-    scene with the verifier's detector and ground-truth room labels, and read the instruction
-    from the batch's episodes. Reports mark them as such.
+    ``act(observations)`` reads nothing but the observations (see the module docstring).
     """
 
     name = "base"
-    privileged = ("scene", "room_labels", "verifier_detector", "episode")
+    privileged: tuple[str, ...] = ()
+    #: What the agent's text planner is ("none" for no language model at all; reports print it).
+    llm = "none"
+
+    #: Keep the memory of every finished episode in :attr:`memories` (tests, analysis).
+    keep_memories = False
 
     def __init__(self, seed: int = 0, max_steps: int = 40) -> None:
         self.seed = seed
         self.max_steps = max_steps
         self.mem: dict[int, SlotMemory] = {}
+        self.memories: list[SlotMemory] = []
         self.rngs: dict[int, np.random.Generator] = {}
         self._pending: set[int] = set()
 
     def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         for s in np.flatnonzero(mask):
-            self.mem.pop(int(s), None)
+            old = self.mem.pop(int(s), None)
+            if old is not None and self.keep_memories:
+                self.memories.append(old)
             self._pending.add(int(s))
             self.rngs[int(s)] = np.random.default_rng(episode_seed(self.seed, str(episode_ids[s])))
 
-    def start(self, slot: int, episode: Episode) -> None:
-        """Per-episode memory of a slot that just started ``episode``."""
-        self.mem[slot] = new_memory(episode)
+    def planner(self, slot: int) -> ObservedPlanner:
+        """The path planner of ``slot`` (the observed subgraph)."""
+        return _OBSERVED
 
-    def _live(self, batch: Any) -> list[int]:
-        for s in sorted(self._pending):
-            self.start(s, batch.episodes[s])
-        self._pending.clear()
-        return [b for b in range(batch.num_slots) if not batch.done[b] and b in self.mem]
+    def _step(self, observations: Mapping[str, np.ndarray]) -> tuple[list[int], dict[int, StepView]]:
+        live, views = [], {}
+        for b in range(len(observations["active"])):
+            if not observations["active"][b]:
+                continue
+            if b in self._pending or b not in self.mem:
+                self.mem[b] = new_memory(str(observations["instruction"][b]))
+                self._pending.discard(b)
+            v = slot_view(observations, b)
+            update_memory(v, self.mem[b])
+            live.append(b)
+            views[b] = v
+        return live, views
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        out = np.full(batch.num_slots, GraphSim.STOP, dtype=np.int64)
-        live = self._live(batch)
-        for b in live:
-            update_memory(batch, b, self.mem[b])
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        out = np.full(len(observations["active"]), GraphSim.STOP, dtype=np.int64)
+        live, views = self._step(observations)
         if live:
-            acts = self.decide(batch, live)
-            for b, a in zip(live, acts):
+            for b, a in zip(live, self.decide(views, live)):
                 out[b] = a
                 self.mem[b].steps += 1
         return out
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         raise NotImplementedError
+
+
+_OBSERVED = ObservedPlanner()
 
 
 class RandomNavNFAgent(_MemoryAgent):
@@ -420,15 +514,15 @@ class RandomNavNFAgent(_MemoryAgent):
         super().__init__(seed)
         self.moves = moves
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
-        n = batch.num_candidates()
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         out = []
         for b in slots:
             rng = self.rngs[b]
-            if self.mem[b].steps >= self.moves or n[b] == 0:
+            n = len(views[b].candidates)
+            if self.mem[b].steps >= self.moves or n == 0:
                 out.append(GraphSim.STOP if rng.random() < 0.5 else GraphSim.NOT_FOUND)
             else:
-                out.append(int(rng.integers(n[b])))
+                out.append(int(views[b].candidates[int(rng.integers(n))].j))
         return out
 
 
@@ -437,7 +531,7 @@ class AlwaysNotFoundAgent(_MemoryAgent):
 
     name = "always_not_found"
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         return [GraphSim.NOT_FOUND] * len(slots)
 
 
@@ -453,6 +547,11 @@ def _greedy(logits: np.ndarray, k: int, allow_answers: bool) -> int:
     return j
 
 
+def _column(view: StepView, i: int) -> int:
+    """The candidate column of the ``i``-th listed candidate."""
+    return view.candidates[i].j
+
+
 class SupervisedNavNFAgent(_MemoryAgent):
     """One-stage learned agent: :class:`CandidateScorer` over candidates + STOP + NOT_FOUND, greedy."""
 
@@ -462,8 +561,8 @@ class SupervisedNavNFAgent(_MemoryAgent):
         super().__init__(seed, max_steps)
         self.model = model.eval()
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
-        feats = [step_features(batch, b, self.mem[b]) for b in slots]
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
+        feats = [step_features(views[b], self.mem[b]) for b in slots]
         logits = scorer_logits(self.model, feats)
         out = []
         for i, b in enumerate(slots):
@@ -472,33 +571,31 @@ class SupervisedNavNFAgent(_MemoryAgent):
             a = _greedy(row, k, True)
             if a >= 0 and self.mem[b].steps >= self.max_steps - 1:
                 a = GraphSim.STOP if row[k] >= row[k + 1] else GraphSim.NOT_FOUND
-            out.append(a)
+            out.append(_column(views[b], a) if a >= 0 else a)
         return out
 
 
 class RoomExplorer:
     """ROAM's second stage: search the room the navigator reached, then answer.
 
-    Every step it reads the detector at the current viewpoint and at the room viewpoints its
-    candidates lead to (the observations every agent gets, see :func:`step_features`) and
-    remembers the room viewpoints where the instruction's object was detected, ranked by the
-    :func:`closeness` of the object there (summed over every detected object of that name when
-    ``all_instances``: with four chairs in the room, the viewpoint near most of them is the
-    likeliest to see the one meant) plus ``landmark_weight`` times the closeness of the
-    instruction's landmark ("the chair next to the table" prefers the chairs seen together
-    with the table). Then:
+    Every step it reads the detector at the current viewpoint and, when the recogniser puts the
+    viewpoint in a room of the target type, remembers it if the instruction's object was
+    detected, ranked by the :func:`closeness` of the object there (summed over every detection of
+    that name when ``all_instances``: with four chairs in the room, the viewpoint near most of them
+    is the likeliest to see the one meant) plus ``landmark_weight`` times the closeness of the
+    instruction's landmark ("the chair next to the table" prefers the chairs seen together with the
+    table); candidates toward which the object was detected become leads. Then:
 
-    * explore: the unvisited room viewpoint in the direction with the most free space (FREE,
-      ``use_free``; without FREE, the first unvisited candidate labelled with the room's
-      type), else walk back to a room viewpoint seen earlier but not visited;
-    * once the room is covered (nothing left to visit), or ``max_explore_steps`` were spent
-      in it, or the walk to the best sighting would use up the episode's remaining steps:
-      walk to the best-ranked sighting (shortest path over the viewpoints seen; the ranking is
-      updated at every step, so a better one seen on the way takes over) and STOP there, or
-      answer NOT_FOUND if the object was never seen;
-    * with ``stop_depth`` set, a sighting whose nearest object is at most that many metres
-      away ends the search at once (walk there and STOP) -- shorter walks, more wrong
-      instances (the default ``None`` searches the whole room first).
+    * explore: an unvisited candidate estimated to be of the target type (with FREE,
+      ``use_free``, only one the free space reaches), a lead first, then the one with the most
+      free space (FREE) or the first listed; else walk back to the nearest viewpoint of the
+      target type seen but not visited (over the observed subgraph);
+    * once the room is covered (nothing left to visit), or ``max_explore_steps`` were spent in
+      it, or the walk to the best sighting would use up the episode's remaining steps: walk to
+      the best-ranked sighting and STOP there, or answer NOT_FOUND if the object was never seen;
+    * with ``stop_depth`` set, a sighting at most that many metres away ends the search at
+      once (STOP) -- shorter walks, more wrong instances (the default ``None`` searches the
+      whole room first).
     """
 
     def __init__(
@@ -512,81 +609,84 @@ class RoomExplorer:
         self.landmark_weight = landmark_weight
         self.max_steps = max_steps
 
-    def _rank(self, per: Perception, node: int, mem: SlotMemory) -> float:
-        score = closeness(per, node, mem.parsed.object_name, total=self.all_instances)
-        if mem.parsed.landmark_name:
-            score += self.landmark_weight * closeness(per, node, mem.parsed.landmark_name)
-        return -score
-
-    def _toward(self, scene: Scene, here: int, cands: list[Any], target: int) -> int:
-        g = scene.navgraph
-        assert g is not None
-        nxt = g.shortest_path_indices(here, target)[1]
-        return [c.index for c in cands].index(nxt)
-
-    def act(self, batch: Any, b: int, mem: SlotMemory) -> int:
-        """The action of slot ``b`` (a candidate index, ``GraphSim.STOP`` or ``GraphSim.NOT_FOUND``)."""
-        scene, per, here, cands = _slot_state(batch, b)
-        g = scene.navgraph
-        assert g is not None
-        tgt = ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
+    def observe(self, view: StepView, mem: SlotMemory) -> None:
+        """Record this step's sightings (call once per step in stage 2, before :meth:`act`)."""
+        tgt = mem.target_type
         name = mem.parsed.object_name
-        for n in [here, *(c.index for c in cands)]:
-            if name and int(per.node_type[n]) == tgt and name in per.sightings[n]:
-                mem.sightings[n] = self._rank(per, n, mem)
+        if not name or view.room_type != tgt:
+            return
+        c = closeness(view, name, total=self.all_instances)
+        if c > 0:
+            score = c + (self.landmark_weight * closeness(view, mem.parsed.landmark_name) if mem.parsed.landmark_name else 0.0)
+            mem.sightings[view.here] = -score
+            mem.sighting_depth[view.here] = nearest_depth(view, name)
+        for cv in view.candidates:
+            if cv.room_type == tgt and closeness(view, name, toward=cv.j) > 0:
+                mem.leads.add(cv.node)
+
+    def act(self, view: StepView, mem: SlotMemory, planner: ObservedPlanner) -> int:
+        """The action (a candidate column, ``GraphSim.STOP`` or ``GraphSim.NOT_FOUND``)."""
+        self.observe(view, mem)
+        here = view.here
         best = min(mem.sightings, key=lambda n: (mem.sightings[n], n)) if mem.sightings else None
         steps_left = self.max_steps - 1 - mem.steps  # moves still possible before the last step
         if best is not None:
-            near_enough = self.stop_depth is not None and per.sightings[best][name][0] <= self.stop_depth
-            if near_enough or len(g.shortest_path_indices(here, best)) - 1 >= steps_left:
-                return self._go_and_stop(scene, here, cands, best, steps_left, mem)
-        explore = None if mem.steps_in_room > self.max_explore_steps or steps_left <= 0 else self._explore(scene, per, here, cands, mem, tgt)
+            near_enough = self.stop_depth is not None and mem.sighting_depth[best] <= self.stop_depth
+            route = planner.route(mem, here, best) if best != here else [here]
+            if near_enough or route is None or len(route) - 1 >= steps_left:
+                return self._go_and_stop(view, mem, best, route, steps_left)
+        explore = None if mem.steps_in_room > self.max_explore_steps or steps_left <= 0 else self._explore(view, mem, planner)
         if explore is not None:
             return explore
         if best is not None:
-            return self._go_and_stop(scene, here, cands, best, steps_left, mem)
+            route = planner.route(mem, here, best) if best != here else [here]
+            return self._go_and_stop(view, mem, best, route, steps_left)
         return GraphSim.NOT_FOUND
 
-    def _go_and_stop(self, scene: Scene, here: int, cands: list[Any], best: int, steps_left: int, mem: SlotMemory) -> int:
-        g = scene.navgraph
-        assert g is not None
-        if best == here:
-            return GraphSim.STOP
-        if len(g.shortest_path_indices(here, best)) - 1 > steps_left:  # out of steps before getting there
-            return GraphSim.STOP if here in mem.sightings else GraphSim.NOT_FOUND
-        return self._toward(scene, here, cands, best)
+    @staticmethod
+    def _move_to(view: StepView, node: int) -> int:
+        for c in view.candidates:
+            if c.node == node:
+                return c.j
+        raise AssertionError(f"viewpoint {node} is not a candidate of {view.here}")  # a route's first hop always is
 
-    def _explore(self, scene: Scene, per: Perception, here: int, cands: list[Any], mem: SlotMemory, tgt: int) -> int | None:
+    def _go_and_stop(self, view: StepView, mem: SlotMemory, best: int, route: list[int] | None, steps_left: int) -> int:
+        if best == view.here:
+            return GraphSim.STOP
+        if route is None or len(route) - 1 > steps_left:  # out of steps before getting there
+            return GraphSim.STOP if view.here in mem.sightings else GraphSim.NOT_FOUND
+        return self._move_to(view, route[1])
+
+    def _explore(self, view: StepView, mem: SlotMemory, planner: ObservedPlanner) -> int | None:
+        tgt = mem.target_type
         options = []
-        for j, c in enumerate(cands):
-            if c.index in mem.visited:
+        for c in view.candidates:
+            if c.node in mem.visited or c.room_type != tgt:
                 continue
-            if self.use_free:
-                # Inside the room when the free space toward it reaches it.
-                inside = per.free.get((here, c.index), 0.0) + 0.25 >= c.distance and int(per.node_type[c.index]) == tgt
-            else:
-                inside = int(per.node_type[c.index]) == tgt
-            if inside:
-                options.append((j, per.free.get((here, c.index), 0.0)))
+            if self.use_free and c.free + 0.25 < c.distance:
+                continue  # FREE: something stands between here and there
+            options.append(c)
         if options:
             if self.use_free:
-                return max(options, key=lambda o: (o[1], -o[0]))[0]
-            return options[0][0]
-        # Walk back toward a room viewpoint seen earlier but not visited yet.
-        left = [n for n in mem.in_room_seen if n not in mem.visited]
+                return max(options, key=lambda c: (c.node in mem.leads, c.free, -c.j)).j
+            leads = [c for c in options if c.node in mem.leads]
+            return (leads or options)[0].j
+        # Walk back toward a viewpoint of the room seen earlier but not visited yet.
+        left = sorted(n for n in mem.seen if n not in mem.visited and mem.node_type.get(n) == tgt)
         if left:
-            g = scene.navgraph
-            assert g is not None
-            target = min(left, key=lambda n: (float(g.distances[here, n]), n))
-            return self._toward(scene, here, cands, target)
+            target = planner.nearest(mem, view.here, left)
+            if target is not None:
+                route = planner.route(mem, view.here, target)
+                if route is not None and len(route) > 1:
+                    return self._move_to(view, route[1])
         return None
 
 
 class ROAMAgent(_MemoryAgent):
     """Two stages: the learned room navigator (reach paths only), then :class:`RoomExplorer`.
 
-    ``two_stage=False`` is the one-stage ablation: the navigator's own STOP / NOT_FOUND head
-    (trained on the full paths) decides everything, no explorer.
+    The stage switch is the room recogniser's estimate: stage 2 starts at the first viewpoint it
+    puts in a room of the instruction's target type.
     """
 
     name = "roam"
@@ -597,25 +697,50 @@ class ROAMAgent(_MemoryAgent):
         self.explorer = RoomExplorer(use_free=use_free, max_steps=max_steps)
         self.name = "roam" if use_free else "roam_no_free"
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         out: dict[int, int] = {}
         nav = []
         for b in slots:
             mem = self.mem[b]
-            _, per, here, _ = _slot_state(batch, b)
-            if mem.stage == 1 and int(per.node_type[here]) == ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1):
+            if mem.stage == 1 and views[b].room_type == mem.target_type:
                 mem.stage = 2  # halt the navigator on entering the target room
             if mem.stage == 2:
-                out[b] = self.explorer.act(batch, b, mem)
+                out[b] = self.explorer.act(views[b], mem, self.planner(b))
             else:
                 nav.append(b)
         if nav:
-            feats = [step_features(batch, b, self.mem[b]) for b in nav]
+            feats = [step_features(views[b], self.mem[b]) for b in nav]
             logits = scorer_logits(self.navigator, feats)
             for i, b in enumerate(nav):
                 k = len(feats[i]["cand_type"])
-                out[b] = _greedy(np.concatenate([logits[i, :k], logits[i, -2:]]), k, False) if k else GraphSim.NOT_FOUND
+                a = _greedy(np.concatenate([logits[i, :k], logits[i, -2:]]), k, False) if k else GraphSim.NOT_FOUND
+                out[b] = _column(views[b], a) if a >= 0 else a
         return [out[b] for b in slots]
+
+
+class OracleROAMAgent(ROAMAgent):
+    """ROAM with perfect perception and global paths -- privileged, the upper baseline.
+
+    It reads the batch for ground-truth room types, the verifier's detector
+    (:func:`lingonav.tasks.navnf_sensors.oracle_observations`) and the whole graph's shortest
+    paths (:class:`GlobalPlanner`); the navigator and the explorer are ROAM's own.
+    """
+
+    privileged = ("room_labels", "verifier_detector", "global_paths")
+
+    def __init__(self, navigator: Any, seed: int = 0, *, use_free: bool = True, max_steps: int = 40) -> None:
+        super().__init__(navigator, seed, use_free=use_free, max_steps=max_steps)
+        self.name = "roam (oracle perception)"
+        self._planners: dict[int, GlobalPlanner] = {}
+
+    def planner(self, slot: int) -> ObservedPlanner:
+        return self._planners[slot]
+
+    def act(self, observations: Mapping[str, np.ndarray], batch: Any) -> np.ndarray:  # type: ignore[override]
+        for b in range(batch.num_slots):
+            if batch.episodes[b] is not None:
+                self._planners[b] = GlobalPlanner(batch.sim(batch.scene_of[b]).graph)
+        return super().act(oracle_observations(batch, observations))
 
 
 # --- the LLM-only agent ---------------------------------------------------------------------
@@ -626,25 +751,26 @@ def _angle_words(rel: float) -> str:
     return f"{deg} degrees ({'left' if deg < 0 else 'right'})"
 
 
-def _seen_words(sightings: dict[str, tuple[float, ...]]) -> str:
-    return ", ".join(f"{n} ({d[0]:.1f} m)" for n, d in sorted(sightings.items()))
+def _seen_words(dets: Sequence[Detection]) -> str:
+    best: dict[str, float] = {}
+    for d in dets:
+        best[d.name] = min(best.get(d.name, np.inf), d.depth)
+    return ", ".join(f"{n} ({d:.1f} m)" for n, d in sorted(best.items()))
 
 
-def describe_observation(batch: Any, b: int, mem: SlotMemory) -> str:
-    """The text observation of slot ``b``: the room, the objects the detector sees here (each
-    name with the depth of its nearest detected object), and per direction (one per navigable
-    viewpoint) the angle, distance, room seen, objects detected there (with depths) and
-    whether it was visited -- the observations of :func:`step_features`, in words."""
-    _, per, here, cands = _slot_state(batch, b)
-    lines = [f"You are in a {ROOM_TYPES[per.node_type[here]]}."]
-    near = _seen_words(per.sightings[here])
-    lines.append("Objects seen here: " + (near or "none") + ".")
+def describe_observation(view: StepView, mem: SlotMemory) -> str:
+    """The text observation of a slot: the estimated room, the objects detected here (each name
+    with the depth of its nearest detection), and per direction (one per navigable viewpoint)
+    the angle, distance, estimated room type, the objects detected toward it and whether it was
+    visited -- the observations of :func:`step_features`, in words."""
+    lines = [f"You are in a {type_name(view.room_type)}."]
+    lines.append("Objects seen here: " + (_seen_words(view.detections) or "none") + ".")
     lines.append("Navigable viewpoints:")
-    for j, c in enumerate(cands):
-        seen = _seen_words(per.sightings[c.index])
+    for i, c in enumerate(view.candidates):
+        seen = _seen_words([d for d in view.detections if d.toward == c.j])
         lines.append(
-            f"  {j}: {_angle_words(c.rel_heading)}, {c.distance:.1f} m, {ROOM_TYPES[per.node_type[c.index]]}"
-            + (f", you see: {seen}" if seen else "") + (", visited" if c.index in mem.visited else "")
+            f"  {i}: {_angle_words(c.rel_heading)}, {c.distance:.1f} m, {type_name(c.room_type)}"
+            + (f", you see: {seen}" if seen else "") + (", visited" if c.node in mem.visited else "")
         )
     return "\n".join(lines)
 
@@ -662,12 +788,13 @@ def _parse_seen(text: str | None) -> dict[str, float]:
 def plan_from_text(instruction: str, text: str, history: Sequence[str] = ()) -> dict[str, Any]:
     """The offline planner: a fixed rule set over the instruction and the text observation.
 
-    1. the instruction's object is seen here or from a viewpoint listed, in a room of the
-       target type: stop if it is nearest from here, else move to the viewpoint it is
-       nearest from;
-    2. in a room of the target type: move to an unvisited viewpoint of that room type (the
-       first listed), else answer NOT_FOUND;
-    3. elsewhere: an unvisited viewpoint showing the target room type, else one showing a
+    1. in a room of the target type, the instruction's object seen here within
+       :data:`STOP_DISTANCE`: stop;
+    2. the object seen toward a listed viewpoint of the target room type (or from inside the
+       target room): move to the one it is seen nearest toward;
+    3. in a room of the target type: move to an unvisited viewpoint of that room type (the
+       first listed), else stop if the object was seen here at all, else answer NOT_FOUND;
+    4. elsewhere: an unvisited viewpoint showing the target room type, else one showing a
        room type the instruction mentions, else a hallway, else any unvisited one, else the
        viewpoint least often passed (by its number in ``history``).
     """
@@ -678,18 +805,22 @@ def plan_from_text(instruction: str, text: str, history: Sequence[str] = ()) -> 
     lines = list(_CAND_LINE.finditer(text))
     cands = [(int(m.group(1)), m.group(4), bool(m.group(6))) for m in lines]
     obj, tgt = parsed.object_name, parsed.target_room_type
+    seen_here = _parse_seen(near_m.group(1) if near_m else None).get(obj) if obj else None
     if obj:
-        seen = [(d, -1) for n, d in _parse_seen(near_m.group(1) if near_m else None).items() if n == obj and room == tgt]
-        seen += [(d, int(m.group(1))) for m in lines if m.group(4) == tgt for n, d in _parse_seen(m.group(5)).items() if n == obj]
-        if seen:
-            _, j = min(seen)
-            return {"action": "stop"} if j < 0 else {"action": "move", "candidate": j}
+        if room == tgt and seen_here is not None and seen_here <= STOP_DISTANCE:
+            return {"action": "stop"}
+        toward = [(d, int(m.group(1))) for m in lines if (m.group(4) == tgt or room == tgt)
+                  for n, d in _parse_seen(m.group(5)).items() if n == obj]  # fmt: skip
+        if toward:
+            return {"action": "move", "candidate": min(toward)[1]}
     unvisited = [c for c in cands if not c[2]]
-    if room == parsed.target_room_type:
+    if room == tgt:
         same = [c for c in unvisited if c[1] == room]
-        return {"action": "move", "candidate": same[0][0]} if same else {"action": "not_found"}
+        if same:
+            return {"action": "move", "candidate": same[0][0]}
+        return {"action": "stop"} if seen_here is not None else {"action": "not_found"}
     for pick in (
-        [c for c in unvisited if c[1] == parsed.target_room_type],
+        [c for c in unvisited if c[1] == tgt],
         [c for c in unvisited if c[1] in parsed.mentioned_types and c[1] != room],
         [c for c in unvisited if c[1] == "hallway"],
         unvisited,
@@ -708,6 +839,7 @@ class LLMNavNFAgent(_MemoryAgent):
     server of :class:`lingonav.language.rewriter.LLMConfig` (environment variables); an
     answer that is not valid JSON or names no valid action is retried and counted, and after
     the last attempt the offline planner decides that step (counted in ``fallbacks``).
+    ``llm`` (what reports print): ``"rule planner"`` offline, else the server's model name.
     """
 
     name = "llm_only"
@@ -716,21 +848,16 @@ class LLMNavNFAgent(_MemoryAgent):
         super().__init__(seed, max_steps)
         if planner not in ("offline", "llm"):
             raise OptionError("planner", f"must be 'offline' or 'llm', got {planner!r}")
-        self.planner = planner
+        self.planner_kind = planner
         self.fallbacks = 0
         self.chat = None
+        self.llm = "rule planner"
         if planner == "llm":
             from lingonav.language.rewriter import ChatClient, LLMConfig, load_prompt
 
             self.chat = ChatClient(llm_config or LLMConfig.from_env())
+            self.llm = str(self.chat.config.model)
             self.system, self.user = load_prompt("navigate_system"), load_prompt("navigate_user")
-        self.history: dict[int, list[str]] = {}
-
-    def start(self, slot: int, episode: Episode) -> None:
-        super().start(slot, episode)
-        self.instructions = getattr(self, "instructions", {})
-        self.instructions[slot] = getattr(episode, "instruction", "")
-        self.history[slot] = []
 
     def _ask(self, instruction: str, text: str, step: int, n_cands: int) -> dict[str, Any]:
         assert self.chat is not None
@@ -749,26 +876,29 @@ class LLMNavNFAgent(_MemoryAgent):
         user = self.user.format(instruction=instruction, step=step + 1, max_steps=self.max_steps, observation=text)
         return self.chat.ask_json(self.system, user, validate)
 
-    def decide(self, batch: Any, slots: list[int]) -> list[int]:
+    def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         out = []
-        n = batch.num_candidates()
         for b in slots:
-            mem = self.mem[b]
-            text = describe_observation(batch, b, mem)
-            instr = self.instructions[b]
-            if self.planner == "llm":
+            mem, view = self.mem[b], views[b]
+            text = describe_observation(view, mem)
+            if self.planner_kind == "llm":
                 try:
-                    plan = self._ask(instr, text, mem.steps, int(n[b]))
+                    plan = self._ask(mem.instruction, text, mem.steps, len(view.candidates))
                 except RewriteError:
                     self.fallbacks += 1
-                    plan = plan_from_text(instr, text, self.history[b])
+                    plan = plan_from_text(mem.instruction, text, mem.history)
             else:
-                plan = plan_from_text(instr, text, self.history[b])
-            if plan["action"] == "move" and mem.steps < self.max_steps - 1:
-                self.history[b].append(str(plan["candidate"]))
-                out.append(int(plan["candidate"]))
+                plan = plan_from_text(mem.instruction, text, mem.history)
+            if plan["action"] == "move" and mem.steps < self.max_steps - 1 and 0 <= plan["candidate"] < len(view.candidates):
+                mem.history.append(str(plan["candidate"]))
+                out.append(view.candidates[int(plan["candidate"])].j)
             elif plan["action"] == "stop":
                 out.append(GraphSim.STOP)
             else:
                 out.append(GraphSim.NOT_FOUND)
         return out
+
+
+def agent_llm(agent: Any) -> str:
+    """What a report prints as an agent's language model: ``"none"``, ``"rule planner"`` or a model name."""
+    return str(getattr(agent, "llm", "none"))

@@ -1,19 +1,36 @@
-"""``lingonav bench navnf``: the NAV-NF benchmark.
+"""``lingonav bench navnf``: the NAV-NF benchmark, with honest perception.
 
 Generates a NAV-NF dataset (procedural houses; feasible/infeasible pairs by the offline
-rewriter and the verifier), audits 5% of the infeasible episodes, trains the supervised
-one-stage agent and ROAM's room navigator by behaviour cloning (checkpoints picked on
-val_seen), evaluates every agent on val_unseen and writes
+rewriter and the verifier), audits 5% of the infeasible episodes, trains the room recogniser
+on the training houses (:class:`lingonav.tasks.navnf_sensors.RoomRecognizer`), measures the
+agents' detector against the verifier's on val_unseen views, trains the supervised one-stage
+agent and ROAM's room navigator by behaviour cloning on observation features (checkpoints
+picked on val_seen), evaluates every agent on val_unseen and writes
 ``benchmarks/results/navnf.{md,json}`` and ``navnf.png``:
 
-* the comparison table (Coverage, reach and explore lengths, Reach SR, Found SR, R&F SR,
-  Reach SPL, R&F SPL; 95% intervals: Wilson for the rates Reach / Found / R&F SR, percentile
-  bootstrap for the rest, see :func:`~lingonav.evaluation.navnf_metrics.summarize_navnf`);
-* the ablation (one stage vs two stages, without vs with FREE);
-* the same agents on the feasible episodes alone, scored as ObjectNav (SR, SPL).
+* ``"detector"``: the agents' detector's threshold and its false-positive, false-negative and
+  false-discovery rates on the val_unseen viewpoints (:func:`~lingonav.tasks.navnf_sensors.measure_detector`),
+  beside the verifier's, and ``same_as_verifier``;
+* ``"infeasible_detectable_rate"``: the share of infeasible val_unseen episodes whose
+  substituted object the agents' detector reports at some viewpoint of the target room (with
+  that episode's own detector draws): how often hallucination is possible;
+* ``"room_recognizer"``: its top-1 accuracy on val_unseen viewpoints and candidate views;
+* the comparison table (Coverage, reach and explore lengths, Reach SR, Found SR, R&F SR, Reach
+  SPL, R&F SPL; 95% intervals: Wilson for the rates, percentile bootstrap for the rest), each
+  agent marked ``privileged`` and with its ``llm`` (``"none"``, ``"rule planner"`` or a model);
+* the ablation (one stage vs two stages, without vs with FREE) and the same agents on the
+  feasible episodes alone, scored as ObjectNav (SR, SPL);
+* ``"findings"``: each of the NAV-NF paper's findings as a paired difference between two agents
+  on the same episodes with a 95% cluster-bootstrap interval over houses
+  (:func:`~lingonav.evaluation.navnf_metrics.paired_cluster_difference`) and a verdict:
+  ``holds``, ``reversed`` or ``undecided``.
 
-``--full`` is the bigger configuration; ``--llm`` also runs the LLM-only agent on the
-``llm`` backend (the server named by ``LINGONAV_LLM_BASE_URL`` / ``LINGONAV_LLM_MODEL``).
+Sizes: ``--size small`` (24 houses, 6 pairs, 8 epochs), ``default`` (100 houses, 8 pairs, 12
+epochs), ``full`` (200, 12, 25); ``--houses`` / ``--pairs`` / ``--epochs`` override (the
+result's ``size`` says ``custom`` then). ``--rf-spl-over all`` reports R&F SPL averaged over all
+N episodes (the paper's eq. 3.2) instead of the infeasible ones (default); the JSON holds both.
+``--llm`` also runs the LLM-only agent on the ``llm`` backend (the server named by
+``LINGONAV_LLM_BASE_URL`` / ``LINGONAV_LLM_MODEL``).
 """
 
 from __future__ import annotations
@@ -35,9 +52,11 @@ AGENT_ROWS = (
     ("random", "Random", "1"),
     ("always_not_found", "Always NOT_FOUND", "1"),
     ("supervised", "Supervised graph agent (NOT_FOUND class)", "1"),
-    ("llm_only", "LLM-only (offline rule planner)", "1"),
+    ("llm_only", "LLM-only (rule planner, no LLM)", "1"),
+    ("llm_only_server", "LLM-only (LLM server)", "1"),
     ("roam_no_free", "ROAM without FREE", "2"),
     ("roam", "ROAM", "2"),
+    ("roam_oracle", "ROAM (oracle perception)", "2"),
     ("expert", "Expert (reference paths)", "-"),
 )
 COLUMNS = (
@@ -45,14 +64,29 @@ COLUMNS = (
     ("reach_sr", "Reach SR"), ("found_sr", "Found SR"), ("reach_found_sr", "R&F SR"),
     ("reach_spl", "Reach SPL"), ("reach_found_spl", "R&F SPL"),
 )  # fmt: skip
+#: ``--size`` presets: houses, pairs per house, epochs.
+SIZES = {"small": (24, 6, 8), "default": (100, 8, 12), "full": (200, 12, 25)}
+#: Non-privileged single-stage agents ROAM is compared with.
+SINGLE_STAGE = ("random", "always_not_found", "supervised", "llm_only")
+#: The paper's findings: (key, statement, agent a, agents b, metric, direction: +1 a > b, -1 a < b).
+FINDINGS = (
+    ("roam_best_rf_sr", "ROAM has the best R&F SR (above every single-stage agent)", "roam", SINGLE_STAGE, "reach_found_sr", 1),
+    ("roam_best_rf_spl", "ROAM has the best R&F SPL (above every single-stage agent)", "roam", SINGLE_STAGE, "reach_found_spl", 1),
+    ("llm_only_fails_to_reach", "The LLM-only agent reaches the target room less often than ROAM", "llm_only", ("roam",), "reach_sr", -1),
+    ("supervised_under_explores", "The supervised agent covers less of the room than ROAM", "supervised", ("roam",), "coverage", -1),
+    ("free_improves_coverage", "FREE improves ROAM's coverage", "roam", ("roam_no_free",), "coverage", 1),
+)  # fmt: skip
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--houses", type=int, default=None, help="houses (default 100; --full 200)")
-    parser.add_argument("--pairs", type=int, default=None, help="feasible/infeasible pairs per house (default 8; --full 12)")
-    parser.add_argument("--epochs", type=int, default=None, help="training epochs per model (default 12; --full 25)")
+    parser.add_argument("--size", choices=sorted(SIZES), default="default", help="preset size (default: default)")
+    parser.add_argument("--houses", type=int, default=None, help="houses (overrides --size)")
+    parser.add_argument("--pairs", type=int, default=None, help="feasible/infeasible pairs per house (overrides --size)")
+    parser.add_argument("--epochs", type=int, default=None, help="training epochs per model (overrides --size)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full", action="store_true", help="the bigger configuration")
+    parser.add_argument("--full", action="store_true", help="same as --size full")
+    parser.add_argument("--rf-spl-over", choices=("infeasible", "all"), default="infeasible",
+                        help="episodes R&F SPL averages over: infeasible (default) or all N (paper eq. 3.2)")  # fmt: skip
     parser.add_argument("--llm", action="store_true", help="also run the LLM-only agent on the llm backend")
     parser.add_argument("--work", default="out/bench_navnf", help="where the dataset is written")
     parser.add_argument("--out", default=str(RESULTS), help="results directory")
@@ -68,14 +102,14 @@ def _fmt(s: dict[str, float], digits: int = 2) -> str:
 
 def _feasible_objectnav(records: list[dict[str, Any]], episodes: dict[str, Any], n_boot: int, seed: int) -> dict[str, dict[str, float]]:
     """ObjectNav SR / SPL of the feasible episodes (STOP at a goal viewpoint; SPL against the reference path)."""
-    from lingonav.evaluation.metrics import spl, summarize_many
+    from lingonav.metrics.core import spl, summarize_many
 
     feas = [r for r in records if r["feasible"]]
     sr = np.array([float(r["answer"] == "stop" and r["terms"]["correct"]) for r in feas])
     length = np.array([r["metrics"]["path_length"] for r in feas])
     ref = np.array([episodes[r["episode_id"]].distance for r in feas])
     out = summarize_many({"sr": sr, "spl": np.asarray(spl(sr, ref, length), dtype=float)}, n_boot=n_boot, seed=seed,
-                         method={"sr": "wilson", "spl": "bootstrap"})
+                         method={"sr": "wilson", "spl": "bootstrap"})  # fmt: skip
     return {k: v.to_dict() | {"n": len(feas)} for k, v in out.items()}
 
 
@@ -102,19 +136,109 @@ def _plot(summaries: dict[str, dict[str, dict[str, float]]], path: Path) -> None
     plt.close(fig)
 
 
+def infeasible_detectable_rate(episodes: list[Any], scenes: dict[str, Any], sensors: Any) -> dict[str, Any]:
+    """Share of the infeasible ``episodes`` whose substituted object the agents' detector reports at
+    some viewpoint of the target room, with each episode's own detector draws (what an agent
+    walking the room would see)."""
+    from lingonav.tasks.navnf_sensors import AgentDetector
+
+    det = AgentDetector(sensors.detector, sensors.camera, sensors.free)
+    inf = [e for e in episodes if not e.feasible]
+    hits = []
+    for e in inf:
+        scene = scenes[e.scene_id]
+        g = scene.navgraph
+        hits.append(any(e.object_name in det.detect(scene, g.index(n), e.episode_id).names for n in e.room_nodes))
+    return {"rate": float(np.mean(hits)) if hits else float("nan"), "episodes": len(inf), "detectable": int(sum(hits)),
+            "examples": [e.episode_id for e, h in zip(inf, hits) if h][:10]}  # fmt: skip
+
+
+def _paired(terms_a: list[dict[str, Any]], terms_b: list[dict[str, Any]], clusters: list[str], metric: str, **kw: Any) -> Any:
+    """:func:`~lingonav.evaluation.navnf_metrics.paired_cluster_difference`, with a NaN interval
+    (so: undecided) when the episodes come from fewer than two houses."""
+    from lingonav.evaluation.navnf_metrics import (
+        navnf_metrics,
+        paired_cluster_difference,
+    )
+    from lingonav.metrics.core import MetricSummary
+
+    if len(set(clusters)) < 2:
+        over = kw.get("rf_spl_over", "infeasible")
+        diff = navnf_metrics(terms_a, over)[metric] - navnf_metrics(terms_b, over)[metric]
+        return MetricSummary(float(diff), float("nan"), float("nan"), "cluster_bootstrap")
+    return paired_cluster_difference(terms_a, terms_b, clusters, metric, **kw)
+
+
+def findings(per_episode_terms: dict[str, list[dict[str, Any]]], clusters: list[str], *, n_boot: int, seed: int,
+             rf_spl_over: str) -> dict[str, Any]:  # fmt: skip
+    """Each paper finding (:data:`FINDINGS`) decided by paired cluster-bootstrap differences."""
+    from lingonav.evaluation.navnf_metrics import verdict
+
+    out: dict[str, Any] = {}
+    for key, statement, a, bs, metric, direction in FINDINGS:
+        if a not in per_episode_terms or any(b not in per_episode_terms for b in bs):
+            continue
+        comps = []
+        for b in bs:
+            d = _paired(per_episode_terms[a], per_episode_terms[b], clusters, metric, n_boot=n_boot, seed=seed, rf_spl_over=rf_spl_over)
+            comps.append({"a": a, "b": b, "difference": d.mean, "lo": d.lo, "hi": d.hi, "verdict": verdict(d, direction)})
+        verdicts = [c["verdict"] for c in comps]
+        overall = "reversed" if "reversed" in verdicts else "holds" if all(v == "holds" for v in verdicts) else "undecided"
+        # The headline comparison: the hardest one (the smallest difference in the finding's direction).
+        head = min(comps, key=lambda c: direction * c["difference"])
+        out[key] = {
+            "statement": statement, "metric": metric, "direction": "a > b" if direction > 0 else "a < b",
+            "a": a, "b": head["b"], "difference": head["difference"], "interval": [head["lo"], head["hi"]],
+            "verdict": overall, "comparisons": comps, "method": "paired cluster bootstrap over houses, 95%",
+        }
+        # The same finding with ROAM's oracle perception in ROAM's place (same run, same episodes).
+        swap = {"roam": "roam_oracle"}
+        if key != "free_improves_coverage" and "roam_oracle" in per_episode_terms and ("roam" == a or "roam" in bs):
+            oa, obs_ = swap.get(a, a), [swap.get(b, b) for b in bs]
+            ov = [verdict(_paired(per_episode_terms[oa], per_episode_terms[b], clusters, metric, n_boot=n_boot, seed=seed,
+                                  rf_spl_over=rf_spl_over), direction) for b in obs_]  # fmt: skip
+            out[key]["verdict_with_oracle_roam"] = "reversed" if "reversed" in ov else "holds" if all(x == "holds" for x in ov) else "undecided"
+    return out
+
+
+def _previous(out_dir: Path) -> dict[str, Any] | None:
+    """Headline numbers of the result file this run replaces (to report what moved)."""
+    p = out_dir / "navnf.json"
+    if not p.exists():
+        return None
+    try:
+        old = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    rows = {k: {m: v[m]["mean"] for m in ("reach_sr", "found_sr", "reach_found_sr", "reach_found_spl", "coverage") if m in v}
+            for k, v in old.get("val_unseen", {}).items()}  # fmt: skip
+    return {"command": old.get("command"), "size": old.get("size", "default"), "perception": old.get("perception", "privileged (verifier detector, ground-truth rooms, global paths)"), "val_unseen": rows}
+
+
 def run(args: argparse.Namespace) -> int:
+    from lingonav.agents.baselines import ExpertAgent
     from lingonav.agents.navnf_agents import (
         AlwaysNotFoundAgent,
         LLMNavNFAgent,
-        Perception,
+        OracleROAMAgent,
         RandomNavNFAgent,
         ROAMAgent,
         SupervisedNavNFAgent,
+        agent_llm,
     )
-    from lingonav.agents.baselines import ExpertAgent
     from lingonav.evaluation.navnf_metrics import summarize_navnf
     from lingonav.language.verifier import audit
-    from lingonav.tasks.navnf import NavNFDatasetSpec, generate_navnf, write_navnf_dataset
+    from lingonav.tasks.loop import describe_agent
+    from lingonav.tasks.navnf import (
+        NavNFDatasetSpec,
+        generate_navnf,
+        write_navnf_dataset,
+    )
+    from lingonav.tasks.navnf_sensors import (
+        NavNFSensorConfig,
+        RoomRecognizer,
+        measure_detector,
+    )
     from lingonav.training.navnf_trainer import (
         NavNFTrainConfig,
         collect_demonstrations,
@@ -126,9 +250,13 @@ def run(args: argparse.Namespace) -> int:
     from lingonav.ui import console
 
     con = console()
-    houses = args.houses or (200 if args.full else 100)
-    pairs = args.pairs or (12 if args.full else 8)
-    epochs = args.epochs or (25 if args.full else 12)
+    size = "full" if args.full else args.size
+    h0, p0, e0 = SIZES[size]
+    houses, pairs, epochs = args.houses or h0, args.pairs or p0, args.epochs or e0
+    if (houses, pairs, epochs) != (h0, p0, e0):
+        size = "custom"
+    out = Path(args.out)
+    previous = _previous(out)
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
 
@@ -136,8 +264,6 @@ def run(args: argparse.Namespace) -> int:
     spec = NavNFDatasetSpec(houses=houses, pairs_per_house=pairs, val_seen_pairs=max(1, pairs // 4), seed=args.seed)
     splits, scenes, stats = generate_navnf(spec)
     write_navnf_dataset(args.work, splits, scenes, {"spec": asdict(spec), "stats": asdict(stats)})
-    for s in scenes.values():
-        Perception.of(s)
     timings["dataset"] = time.perf_counter() - t0
     counts = {k: len(v) for k, v in splits.items()}
     con.print(f"[bold]NAV-NF dataset[/]: {houses} houses, {counts} episodes, {stats}  ({timings['dataset']:.1f} s)")
@@ -145,27 +271,40 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     rep = audit([e for v in splits.values() for e in v], scenes, fraction=0.05, seed=args.seed)
     timings["audit"] = time.perf_counter() - t0
-    con.print(f"audit: {rep.sampled} of {rep.population} infeasible episodes, error rate {rep.error_rate:.3f} "
-              f"(detector alone {rep.detector_only_error_rate:.3f})")  # fmt: skip
 
     train, val_seen, val_unseen = splits["train"], splits["val_seen"], splits["val_unseen"]
+    train_scenes = [scenes[s] for s in sorted({e.scene_id for e in train})]
+    unseen_scenes = [scenes[s] for s in sorted({e.scene_id for e in val_unseen})]
+    t0 = time.perf_counter()
+    recognizer = RoomRecognizer.train(train_scenes)
+    sensors = NavNFSensorConfig(recognizer=recognizer)
+    rec_acc = recognizer.accuracy(unseen_scenes) | {"trained_on_houses": len(train_scenes)}
+    timings["room_recognizer"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    det = measure_detector(unseen_scenes, sensors.detector, camera=sensors.camera)
+    detectable = infeasible_detectable_rate(val_unseen, scenes, sensors)
+    timings["detector_measurement"] = time.perf_counter() - t0
+    con.print(f"room recogniser (val_unseen): viewpoints {rec_acc['viewpoint_accuracy']:.3f}, candidates "
+              f"{rec_acc['candidate_accuracy']:.3f}; detector FP {det['false_positive_rate']:.4f}, FN "
+              f"{det['false_negative_rate']:.3f}, FDR {det['false_discovery_rate']:.3f}; infeasible detectable "
+              f"{detectable['rate']:.3f} of {detectable['episodes']}")  # fmt: skip
+
     t0 = time.perf_counter()
     cfg = NavNFTrainConfig(epochs=epochs, seed=args.seed)
-    reach_demos = collect_demonstrations(train, scenes, stage="reach")
-    full_demos = collect_demonstrations(train, scenes, stage="full")
+    reach_demos = collect_demonstrations(train, scenes, stage="reach", sensors=sensors)
+    full_demos = collect_demonstrations(train, scenes, stage="full", sensors=sensors)
+    timings["demonstrations"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     navigator, nav_log = train_scorer(
         reach_demos, NavNFTrainConfig(**{**asdict(cfg), "scorer": cfg.scorer, "select_metric": "reach_sr"}),
-        rollout_metric(lambda m: ROAMAgent(m), val_seen, scenes, "reach_sr"),
+        rollout_metric(lambda m: ROAMAgent(m), val_seen, scenes, "reach_sr", sensors=sensors),
     )  # fmt: skip
     timings["train_navigator"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     supervised, sup_log = train_scorer(
-        full_demos, cfg, rollout_metric(lambda m: SupervisedNavNFAgent(m), val_seen, scenes, "reach_found_sr")
+        full_demos, cfg, rollout_metric(lambda m: SupervisedNavNFAgent(m), val_seen, scenes, "reach_found_sr", sensors=sensors)
     )
     timings["train_supervised"] = time.perf_counter() - t0
-    con.print(f"trained: navigator on {len(reach_demos)} reach steps (best val_seen Reach SR "
-              f"{max(r.val_metric for r in nav_log):.3f}), supervised on {len(full_demos)} steps (best val_seen R&F SR "
-              f"{max(r.val_metric for r in sup_log):.3f})")  # fmt: skip
 
     agents: dict[str, Any] = {
         "random": RandomNavNFAgent(seed=args.seed),
@@ -174,52 +313,68 @@ def run(args: argparse.Namespace) -> int:
         "llm_only": LLMNavNFAgent(seed=args.seed),
         "roam_no_free": ROAMAgent(navigator, seed=args.seed, use_free=False),
         "roam": ROAMAgent(navigator, seed=args.seed, use_free=True),
+        "roam_oracle": OracleROAMAgent(navigator, seed=args.seed),
         "expert": ExpertAgent(),
     }
     if args.llm:
         agents["llm_only_server"] = LLMNavNFAgent(seed=args.seed, planner="llm")
     by_id = {e.episode_id: e for e in val_unseen}
-    summaries: dict[str, dict[str, dict[str, float]]] = {}
+    clusters = [e.scene_id for e in val_unseen]
+    summaries: dict[str, dict[str, Any]] = {}
     feasible_tables: dict[str, dict[str, dict[str, float]]] = {}
     per_episode: dict[str, list[dict[str, Any]]] = {}
+    agent_info: dict[str, dict[str, Any]] = {}
     for key, agent in agents.items():
         t0 = time.perf_counter()
-        recs = rollout(agent, val_unseen, scenes)
+        recs = rollout(agent, val_unseen, scenes, sensors=sensors)
         timings[f"eval_{key}"] = time.perf_counter() - t0
-        summaries[key] = {k: v.to_dict() for k, v in summarize_navnf([r["terms"] for r in recs], n_boot=args.boot, seed=args.seed).items()}
+        terms = [r["terms"] for r in recs]
+        summaries[key] = {k: v.to_dict() for k, v in summarize_navnf(terms, n_boot=args.boot, seed=args.seed, rf_spl_over=args.rf_spl_over).items()}
+        other = "all" if args.rf_spl_over == "infeasible" else "infeasible"
+        summaries[key][f"reach_found_spl_over_{other}"] = summarize_navnf(terms, n_boot=args.boot, seed=args.seed, rf_spl_over=other)["reach_found_spl"].to_dict()
         feasible_tables[key] = _feasible_objectnav(recs, by_id, args.boot, args.seed)
         per_episode[key] = [{"episode_id": r["episode_id"], "answer": r["answer"], **r["terms"]} for r in recs]
-        if hasattr(agent, "chat") and agent.chat is not None:
-            summaries[key]["llm_counters"] = agent.chat.counters.to_dict()  # type: ignore[assignment]
+        d = describe_agent(agent)
+        agent_info[key] = {"name": d["name"], "privileged": d["privileged"], "privileged_inputs": d["privileged_inputs"],
+                           "llm": agent_llm(agent)}  # fmt: skip
+        if getattr(agent, "chat", None) is not None:
+            agent_info[key]["llm_report"] = agent.chat.report()
+            agent_info[key]["fallbacks"] = agent.fallbacks
+    timings["evaluation"] = sum(v for k, v in timings.items() if k.startswith("eval_"))
+    found = findings(per_episode, clusters, n_boot=args.boot, seed=args.seed, rf_spl_over=args.rf_spl_over)
+    gap = _paired(per_episode["roam_oracle"], per_episode["roam"], clusters, "reach_found_sr", n_boot=args.boot, seed=args.seed)
     timings["total"] = time.perf_counter() - t_start
-
-    # --- the targets, checked on the numbers just measured --------------------------------------
-    single = [k for k, _, st in AGENT_ROWS if st == "1" and k in summaries]
-    roam = summaries["roam"]["reach_found_sr"]
-    best_single = max(single, key=lambda k: summaries[k]["reach_found_sr"]["mean"])
-    targets = {
-        "roam_above_every_single_stage_rf_sr_non_overlapping": all(roam["lo"] > summaries[k]["reach_found_sr"]["hi"] for k in single),
-        "best_single_stage": best_single,
-        "free_effect_on_coverage": summaries["roam"]["coverage"]["mean"] - summaries["roam_no_free"]["coverage"]["mean"],
-        "free_effect_on_explore_length": summaries["roam"]["explore_length"]["mean"] - summaries["roam_no_free"]["explore_length"]["mean"],
-        "always_not_found_rf_spl": summaries["always_not_found"]["reach_found_spl"]["mean"],
-        "wall_seconds": timings["total"],
-    }
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     payload = {
         "benchmark": "navnf",
-        "command": "lingonav bench navnf" + (" --full" if args.full else "") + (f" --houses {args.houses}" if args.houses else "")
-        + (f" --pairs {args.pairs}" if args.pairs else "") + (f" --epochs {args.epochs}" if args.epochs else ""),
+        "command": "lingonav bench navnf" + (f" --size {args.size}" if args.size != "default" and not args.full else "")
+        + (" --full" if args.full else "") + (f" --houses {args.houses}" if args.houses else "")
+        + (f" --pairs {args.pairs}" if args.pairs else "") + (f" --epochs {args.epochs}" if args.epochs else "")
+        + (f" --rf-spl-over {args.rf_spl_over}" if args.rf_spl_over != "infeasible" else ""),
+        "size": size,
+        "perception": "honest: agents' own detector and a learned room recogniser; planning on the observed subgraph",
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
-        "config": {"houses": houses, "pairs_per_house": pairs, "epochs": epochs, "seed": args.seed, "bootstrap": args.boot},
+        "config": {"houses": houses, "pairs_per_house": pairs, "epochs": epochs, "seed": args.seed, "bootstrap": args.boot,
+                   "rf_spl_over": args.rf_spl_over, "detector": asdict(sensors.detector), "camera": asdict(sensors.camera)},
         "dataset": {"counts": counts, "build_stats": asdict(stats)},
         "audit": rep.to_dict(),
+        "detector": {"threshold": det["threshold"], "false_positive_rate": det["false_positive_rate"],
+                     "false_negative_rate": det["false_negative_rate"], "false_discovery_rate": det["false_discovery_rate"],
+                     "same_as_verifier": det["same_as_verifier"], "measured_on": f"val_unseen, {det['viewpoints']} viewpoints",
+                     "counts": {k: det[k] for k in ("absent_queries", "positives", "detections")}, "verifier": det["verifier"]},
+        "infeasible_detectable_rate": detectable["rate"],
+        "infeasible_detectable": detectable,
+        "room_recognizer": rec_acc,
+        "agents": agent_info,
         "training": {"navigator": log_rows(nav_log), "supervised": log_rows(sup_log),
                      "reach_steps": len(reach_demos), "full_steps": len(full_demos)},  # fmt: skip
         "val_unseen": summaries,
         "feasible_objectnav": feasible_tables,
-        "targets": targets,
+        "findings": found,
+        "infeasible_answers": {k: {a: sum(1 for r in v if not r["feasible"] and r["answer"] == a) for a in ("not_found", "stop", "none")}
+                               for k, v in per_episode.items()},
+        "perception_gap": {"metric": "reach_found_sr", "a": "roam_oracle", "b": "roam", "difference": gap.mean, "interval": [gap.lo, gap.hi]},
+        "previous_run": previous,
         "timings_s": timings,
         "episodes": per_episode,
     }
@@ -236,43 +391,120 @@ def run(args: argparse.Namespace) -> int:
         if key in summaries:
             table.add_row(lab, *[_fmt(summaries[key][c], 1 if "length" in c else 2) for c, _ in COLUMNS])
     con.print(table)
-    con.print(f"targets: {targets}")
+    for k, f in found.items():
+        con.print(f"{k}: {f['verdict']} ({f['a']} - {f['b']} {f['metric']} {f['difference']:+.3f} [{f['interval'][0]:+.3f}, {f['interval'][1]:+.3f}])")
     con.print(f"wrote {out / 'navnf.md'}, {out / 'navnf.json'}, {out / 'navnf.png'} in {timings['total']:.0f} s")
     return 0
 
 
 def _markdown(p: dict[str, Any]) -> str:
     s = p["val_unseen"]
+    info = p["agents"]
     n_unseen = p["dataset"]["counts"]["val_unseen"]
+    d = p["detector"]
+    v = d["verifier"]
+    r = p["room_recognizer"]
+    over = p["config"]["rf_spl_over"]
     lines = [
         "# NAV-NF benchmark",
         "",
-        f"`{p['command']}` -- {p['config']['houses']} procedural houses, {p['config']['pairs_per_house']} "
+        f"`{p['command']}` -- size **{p['size']}**: {p['config']['houses']} procedural houses, {p['config']['pairs_per_house']} "
         f"feasible/infeasible pairs per house, {p['config']['epochs']} epochs; episodes per split {p['dataset']['counts']}. "
         f"Wall time {p['timings_s']['total']:.0f} s on a shared 2-core CPU machine ({p['machine']['platform']}).",
         "",
         f"All numbers are on **val_unseen** ({n_unseen} episodes, half infeasible, in houses never trained on), "
         "mean [95% interval: Wilson score interval for the rates Reach SR, Found SR, R&F SR and ObjectNav SR; percentile "
         "bootstrap for the other metrics, episodes resampled within feasible / infeasible]. "
-        "Definitions: `lingonav.evaluation.navnf_metrics` (Coverage, explore length and R&F SPL are over the infeasible "
-        "episodes; R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones).",
+        "Definitions: `lingonav.evaluation.navnf_metrics` (Coverage and explore length are over the infeasible "
+        f"episodes, R&F SPL over the {'infeasible episodes' if over == 'infeasible' else 'all N episodes (paper eq. 3.2)'}; "
+        "R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones).",
         "",
-        "Every agent observes the same things (`lingonav.agents.navnf_agents`): the room type of its viewpoint and of each "
-        "candidate's, FREE toward each candidate, and the object detector's names (confidence >= 0.7) with their depths "
-        "at its viewpoint and at each candidate's -- the learned agents as features, the LLM-only agent as text. "
-        "ROAM's stage 2 explores the room it reached, remembering where the instruction's object (and landmark) was "
-        "detected and how near, then walks to the best such viewpoint and STOPs, or answers NOT_FOUND when the room "
-        "is covered without a sighting.",
+        "**Perception is honest now.** Every agent but the two marked privileged sees only the NAV-NF task's sensors "
+        "(`lingonav.tasks.navnf_sensors`): the instruction, its viewpoint and candidates (ids, headings, distances, FREE "
+        "from depth), the agents' own detector -- a separate, imperfect model with per-class confusions, distance- and "
+        "occlusion-dependent misses, score noise and threshold "
+        f"{d['threshold']} (the verifier's: {v['threshold']}) -- and a room recogniser trained on the training houses' "
+        "rendered views (no ground-truth room label). Agents plan only on the subgraph they have observed. "
+        "`ROAM (oracle perception)` keeps the old privileged perception (ground-truth rooms, the verifier's detector, "
+        "global shortest paths) as the upper baseline.",
+        "",
+        "## Perception, measured",
+        "",
+        "| sensor | measurement (val_unseen) | task sensor | verifier / ground truth |",
+        "|---|---|---|---|",
+        f"| detector | threshold | {d['threshold']} | {v['threshold']} |",
+        f"| | false-positive rate (absent name reported, per viewpoint and name) | {d['false_positive_rate']:.4f} | {v['false_positive_rate']:.4f} |",
+        f"| | false-negative rate (object within 3 m not reported) | {d['false_negative_rate']:.3f} | {v['false_negative_rate']:.3f} |",
+        f"| | false-discovery rate (reported names absent from the view) | {d['false_discovery_rate']:.3f} | {v['false_discovery_rate']:.3f} |",
+        f"| room recogniser | top-1 accuracy, viewpoint ({r['viewpoints']}) | {r['viewpoint_accuracy']:.3f} | (ground truth) |",
+        f"| | top-1 accuracy, view toward a candidate ({r['candidates']}) | {r['candidate_accuracy']:.3f} | (ground truth) |",
+        "",
+        f"Same detector as the verifier: **{d['same_as_verifier']}**. Infeasible episodes whose substituted object the "
+        f"agents' detector reports at some viewpoint of the target room (hallucination possible): "
+        f"**{p['infeasible_detectable_rate']:.3f}** ({p['infeasible_detectable']['detectable']} of {p['infeasible_detectable']['episodes']}).",
         "",
         "## Comparison",
         "",
-        "| agent | stages | " + " | ".join(lab for _, lab in COLUMNS) + " | F1 found |",
-        "|---|---|" + "---|" * (len(COLUMNS) + 1),
+        "| agent | stages | privileged | LLM | " + " | ".join(lab for _, lab in COLUMNS) + " | F1 found |",
+        "|---|---|---|---|" + "---|" * (len(COLUMNS) + 1),
     ]
     for key, lab, st in AGENT_ROWS:
         if key in s:
             cells = [_fmt(s[key][c], 1 if "length" in c else 2) for c, _ in COLUMNS]
-            lines.append(f"| {lab} | {st} | " + " | ".join(cells) + f" | {s[key]['found_f1']['mean']:.2f} |")
+            priv = "yes: " + ", ".join(info[key]["privileged_inputs"]) if info[key]["privileged"] else "no"
+            lines.append(f"| {lab} | {st} | {priv} | {info[key]['llm']} | " + " | ".join(cells) + f" | {s[key]['found_f1']['mean']:.2f} |")
+    lines += [
+        "",
+        "## The paper's findings, decided by paired intervals",
+        "",
+        "Paired difference a - b on the same val_unseen episodes, 95% cluster-bootstrap interval over houses "
+        "(`lingonav.evaluation.navnf_metrics.paired_cluster_difference`); for \"best\" findings the row shows the hardest "
+        "comparison, and the finding holds only if every comparison holds.",
+        "",
+        "| finding | metric | a - b | difference [95% CI] | verdict | with oracle ROAM | before (privileged run, point) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    prev = p.get("previous_run")
+    pv = (prev or {}).get("val_unseen") or {}
+
+    def before(f: dict[str, Any]) -> str:
+        a, b = pv.get(f["a"], {}), pv.get(f["b"], {})
+        if f["metric"] in a and f["metric"] in b:
+            return f"{a[f['metric']] - b[f['metric']]:+.3f}"
+        return "-"
+
+    for f in p["findings"].values():
+        lines.append(f"| {f['statement']} | {f['metric']} | {f['a']} - {f['b']} | {f['difference']:+.3f} "
+                     f"[{f['interval'][0]:+.3f}, {f['interval'][1]:+.3f}] | **{f['verdict']}** | "
+                     f"{f.get('verdict_with_oracle_roam', '-')} | {before(f)} |")  # fmt: skip
+    not_holding = [f for f in p["findings"].values() if f["verdict"] != "holds"]
+    g = p["perception_gap"]
+    lines.append("")
+    if not_holding:
+        lines.append("**With honest perception these findings do not hold:** " + "; ".join(
+            f"{f['statement']} ({f['verdict']}; with oracle perception: {f.get('verdict_with_oracle_roam', 'not run')}; "
+            f"privileged run's point difference {before(f)})" for f in not_holding) + ".")  # fmt: skip
+    else:
+        lines.append("Every finding still holds with honest perception.")
+    lines.append(f"Perception gap: oracle ROAM minus ROAM, R&F SR {g['difference']:+.3f} [{g['interval'][0]:+.3f}, {g['interval'][1]:+.3f}].")
+    ans = p.get("infeasible_answers", {})
+    if ans:
+        lines += ["", "Answers on the infeasible episodes (a STOP there is a hallucinated find; none = the step limit):", "",
+                  "| agent | NOT_FOUND | STOP | none |", "|---|---|---|---|"]  # fmt: skip
+        for key, lab, _ in AGENT_ROWS:
+            if key in ans:
+                lines.append(f"| {lab} | {ans[key].get('not_found', 0)} | {ans[key].get('stop', 0)} | {ans[key].get('none', 0)} |")
+    if prev and prev.get("val_unseen"):
+        lines += ["", f"Numbers that moved (the replaced result file: `{prev['command']}`, size {prev['size']}, "
+                  f"perception {prev['perception']}; a different size, so compare directions, not decimals):", "",
+                  "| agent | R&F SR before | now | Found SR before | now | Coverage before | now |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for key, lab, _ in AGENT_ROWS:
+            b = prev["val_unseen"].get(key)
+            if b is None or key not in s:
+                continue
+            lines.append(f"| {lab} | {b.get('reach_found_sr', float('nan')):.2f} | {s[key]['reach_found_sr']['mean']:.2f} | "
+                         f"{b.get('found_sr', float('nan')):.2f} | {s[key]['found_sr']['mean']:.2f} | "
+                         f"{b.get('coverage', float('nan')):.2f} | {s[key]['coverage']['mean']:.2f} |")  # fmt: skip
     lines += [
         "",
         "## Ablation",
@@ -281,7 +513,8 @@ def _markdown(p: dict[str, Any]) -> str:
         "|---|---|---|---|---|",
     ]
     for key, lab in (("supervised", "one stage (the scorer decides moves, STOP and NOT_FOUND)"),
-                     ("roam_no_free", "two stages, without FREE"), ("roam", "two stages, with FREE (ROAM)")):  # fmt: skip
+                     ("roam_no_free", "two stages, without FREE"), ("roam", "two stages, with FREE (ROAM)"),
+                     ("roam_oracle", "two stages, with FREE, oracle perception")):  # fmt: skip
         lines.append(f"| {lab} | {_fmt(s[key]['coverage'])} | {_fmt(s[key]['explore_length'], 1)} | "
                      f"{_fmt(s[key]['reach_found_sr'])} | {_fmt(s[key]['reach_found_spl'])} |")  # fmt: skip
     f = p["feasible_objectnav"]
@@ -295,12 +528,11 @@ def _markdown(p: dict[str, Any]) -> str:
     for key, lab, _ in AGENT_ROWS:
         if key in f:
             lines.append(f"| {lab} | {_fmt(f[key]['sr'])} | {_fmt(f[key]['spl'])} |")
-    t = p["targets"]
     a = p["audit"]
     b = p["dataset"]["build_stats"]
     lines += [
         "",
-        "## Dataset, audit, targets",
+        "## Dataset and audit",
         "",
         f"- Pipeline counts: {b['sampled']} ObjectNav episodes drawn, {b['pairs']} pairs kept; dropped: "
         f"{b['goal_outside_room']} whose reference path ends outside the target room, {b['low_coverage']} with explore coverage < 85%, "
@@ -309,14 +541,11 @@ def _markdown(p: dict[str, Any]) -> str:
         f"{b['verifier_rejections']} rewrites were rejected by the verifier and retried.",
         f"- Audit (5% of the infeasible episodes, {a['sampled']} of {a['population']}): error rate {a['error_rate']:.3f} "
         f"against the ground truth (same name or category in, or visible from, the room); a detector-only verifier "
-        f"would have {a['detector_only_error_rate']:.3f}.",
-        f"- ROAM above every single-stage baseline in R&F SR with non-overlapping intervals: "
-        f"**{t['roam_above_every_single_stage_rf_sr_non_overlapping']}** (best single-stage: {t['best_single_stage']}; "
-        f"ROAM {_fmt(s['roam']['reach_found_sr'])} vs "
-        + ", ".join(f"{k} {_fmt(s[k]['reach_found_sr'])}" for k, _, st in AGENT_ROWS if st == "1" and k in s) + ").",
-        f"- FREE's effect (ROAM minus ROAM without FREE): coverage {t['free_effect_on_coverage']:+.3f}, "
-        f"explore length {t['free_effect_on_explore_length']:+.2f} m.",
-        f"- Always-NOT_FOUND R&F SPL: {t['always_not_found_rf_spl']:.3f}.",
+        f"would have {a['detector_only_error_rate']:.3f}. (This audit checks against the annotations the avoid list was "
+        "built from; an independent audit is issue 17 item 6.)",
+        f"- R&F SPL over the other episode set ({'all N' if over == 'infeasible' else 'infeasible'}): "
+        + ", ".join(f"{k} {s[k]['reach_found_spl_over_' + ('all' if over == 'infeasible' else 'infeasible')]['mean']:.2f}"
+                    for k, _, _ in AGENT_ROWS if k in s) + ".",
         "",
         "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in p["timings_s"].items()) + ".",
         "",

@@ -28,14 +28,22 @@ limit):
   - ``F1_found``: F1 of NOT_FOUND as the positive class over *all* episodes (precision =
     correct NOT_FOUNDs / NOT_FOUND answers, recall = correct NOT_FOUNDs / infeasible
     episodes; 0 when there is no NOT_FOUND answer).
-  - choices: the mean runs over the **infeasible** episodes, where searching the room is
-    the task (on a feasible episode the searcher should stop at the object, which the
-    ObjectNav SR/SPL of the feasible subset measure); ``l/max(p, l)`` uses SPL's
+  - choices: the mean runs over the **infeasible** episodes by default
+    (``rf_spl_over="infeasible"``), where searching the room is the task (on a feasible episode
+    the searcher should stop at the object, which the ObjectNav SR/SPL of the feasible subset
+    measure); ``rf_spl_over="all"`` averages the same term over all ``N`` episodes, as the
+    NAV-NF paper's eq. 3.2 writes it (a feasible episode's ``l_e`` is its pair's explore path,
+    its ``C_i`` the same coverage); ``l/max(p, l)`` uses SPL's
     conventions (``0/0 = 1``); ``min(1, p/l)`` with ``l = 0`` is 1 (the datasets drop such
     episodes anyway). ``l/max(p,l)`` punishes wandering, ``min(1, p/l)`` an agent that
     answers NOT_FOUND on entering the room without searching, ``F1`` an agent that answers
     NOT_FOUND always (its precision is the infeasible share, and without moving its
     ``S_reach`` is 0 too).
+
+Paired comparisons of two agents on the same episodes (:func:`paired_cluster_difference`):
+the difference of any of these metrics with a 95% cluster-bootstrap interval over houses
+(episodes of one house are not independent), every dataset-level term recomputed in each
+resample.
 
 Confidence intervals (95%): the three binary rates (Reach SR, Found SR over the infeasible
 episodes, Reach&Found SR) get Wilson score intervals from their counts
@@ -54,10 +62,24 @@ from typing import Any
 
 import numpy as np
 
-from lingonav.evaluation.metrics import MetricSummary, spl, wilson_summary
+from lingonav.errors import OptionError
+from lingonav.metrics.core import (
+    MetricSummary,
+    _bootstrap_counts,
+    _quantiles,
+    spl,
+    wilson_summary,
+)
 
 #: Answers an episode can end with.
 ANSWER_NONE, ANSWER_STOP, ANSWER_NOT_FOUND = "none", "stop", "not_found"
+#: The episodes R&F SPL's mean runs over: the infeasible ones (default) or all N (the paper's eq. 3.2).
+RF_SPL_OVER = ("infeasible", "all")
+
+
+def _check_over(rf_spl_over: str) -> None:
+    if rf_spl_over not in RF_SPL_OVER:
+        raise OptionError("rf_spl_over", f"must be one of {RF_SPL_OVER}, got {rf_spl_over!r}")
 
 
 @dataclass(frozen=True)
@@ -152,25 +174,34 @@ def _columns(terms: Sequence[EpisodeTerms | Mapping[str, Any]]) -> dict[str, np.
     }
 
 
-def navnf_metrics(terms: Sequence[EpisodeTerms | Mapping[str, Any]]) -> dict[str, float]:
-    """Every NAV-NF metric of a set of episodes (see the module docstring), as plain numbers."""
-    return _metrics_from_columns(_columns(terms), None)
+def navnf_metrics(terms: Sequence[EpisodeTerms | Mapping[str, Any]], rf_spl_over: str = "infeasible") -> dict[str, float]:
+    """Every NAV-NF metric of a set of episodes (see the module docstring), as plain numbers.
+
+    ``rf_spl_over``: the episodes R&F SPL's mean runs over, ``"infeasible"`` (default) or
+    ``"all"`` (the paper's eq. 3.2).
+    """
+    _check_over(rf_spl_over)
+    return _metrics_from_columns(_columns(terms), None, rf_spl_over)
 
 
-def _metrics_from_columns(c: dict[str, np.ndarray], idx: np.ndarray | None) -> dict[str, float]:
+def _metrics_from_columns(c: dict[str, np.ndarray], idx: np.ndarray | None, rf_spl_over: str = "infeasible") -> dict[str, float]:
     if idx is not None:
         c = {k: v[idx] for k, v in c.items()}
     inf = ~c["feasible"]
     reach_spl = np.asarray(spl(c["reached"], c["l_reach"], c["p_reach"]), dtype=float)
     term = c["reached"] * c["coverage"] * explore_efficiency(c["p_explore"], c["l_explore"])
     f1 = found_f1(c["not_found"], c["feasible"])
+    if rf_spl_over == "all":
+        rf_spl = float(f1 * term.mean())
+    else:
+        rf_spl = float(f1 * term[inf].mean()) if inf.any() else float("nan")
     out = {
         "reach_sr": float(c["reached"].mean()),
         "found_sr": float(c["not_found"][inf].mean()) if inf.any() else float("nan"),
         "reach_found_sr": float((c["reached"] * c["correct"]).mean()),
         "reach_spl": float(reach_spl.mean()),
         "found_f1": f1,
-        "reach_found_spl": float(f1 * term[inf].mean()) if inf.any() else float("nan"),
+        "reach_found_spl": rf_spl,
         "coverage": float(c["coverage"][inf].mean()) if inf.any() else float("nan"),
         "reach_length": float(c["p_reach"].mean()),
         "explore_length": float(c["p_explore"][inf].mean()) if inf.any() else float("nan"),
@@ -178,8 +209,105 @@ def _metrics_from_columns(c: dict[str, np.ndarray], idx: np.ndarray | None) -> d
     return out
 
 
+def weighted_metrics(
+    terms: Sequence[EpisodeTerms | Mapping[str, Any]], weights: np.ndarray, rf_spl_over: str = "infeasible"
+) -> dict[str, np.ndarray]:
+    """Every metric of :func:`navnf_metrics` under ``(R, N)`` episode weights, one row per weighting.
+
+    Each mean becomes a weighted mean (``sum w x / sum w`` over the episodes it runs over) and
+    F1 is computed from weighted counts (``2 TP / (predicted + actual)``); a resample that draws
+    episode ``i`` ``w_i`` times is the weighting ``w``, and ``weights = ones((1, N))`` gives
+    :func:`navnf_metrics` exactly (up to rounding). A metric with no weight on its episodes is NaN.
+    """
+    _check_over(rf_spl_over)
+    c = _columns(terms)
+    w = np.atleast_2d(np.asarray(weights, dtype=float))
+    inf = (~c["feasible"]).astype(float)
+    nf = c["not_found"].astype(float)
+
+    def mean(x: np.ndarray, sub: np.ndarray | None = None) -> np.ndarray:
+        ww = w if sub is None else w * sub
+        tot = ww.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(tot > 0, (ww @ x) / np.where(tot > 0, tot, 1.0), np.nan)
+
+    reach_spl = np.asarray(spl(c["reached"], c["l_reach"], c["p_reach"]), dtype=float)
+    term = c["reached"] * c["coverage"] * explore_efficiency(c["p_explore"], c["l_explore"])
+    tp = w @ (nf * inf)
+    denom = w @ nf + w @ inf
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f1 = np.where(tp > 0, 2.0 * tp / np.where(denom > 0, denom, 1.0), 0.0)
+    return {
+        "reach_sr": mean(c["reached"]),
+        "found_sr": mean(nf, inf),
+        "reach_found_sr": mean(c["reached"] * c["correct"]),
+        "reach_spl": mean(reach_spl),
+        "found_f1": f1,
+        "reach_found_spl": f1 * (mean(term) if rf_spl_over == "all" else mean(term, inf)),
+        "coverage": mean(c["coverage"], inf),
+        "reach_length": mean(c["p_reach"]),
+        "explore_length": mean(c["p_explore"], inf),
+    }
+
+
+def paired_cluster_difference(
+    terms_a: Sequence[EpisodeTerms | Mapping[str, Any]], terms_b: Sequence[EpisodeTerms | Mapping[str, Any]],
+    clusters: Sequence[Any], metric: str, *, n_boot: int = 1000, seed: int = 0, confidence: float = 0.95,
+    rf_spl_over: str = "infeasible",
+) -> MetricSummary:
+    """``metric(a) - metric(b)`` of two agents on the same episodes, with a cluster-bootstrap interval.
+
+    ``terms_a[i]`` and ``terms_b[i]`` are the same episode, ``clusters[i]`` its house. Each of
+    ``n_boot`` resamples draws the houses with replacement (the generator and draws of
+    :func:`lingonav.evaluation.metrics.cluster_bootstrap_diff`, so for a mean metric such as
+    Reach SR the interval is exactly that function's on the per-episode differences) and weights
+    every episode by the times its house was drawn; the metric of both agents is recomputed under
+    that weighting (:func:`weighted_metrics`: F1 and the infeasible-only means included) and the
+    difference kept. ``[lo, hi]`` are the ``(1 -+ confidence)/2`` quantiles (percentile cluster
+    bootstrap; Field & Welsh 2007). "a beats b" holds when ``lo > 0``.
+    """
+    if not len(terms_a) == len(terms_b) == len(clusters):
+        raise ValueError(f"terms_a ({len(terms_a)}), terms_b ({len(terms_b)}) and clusters ({len(clusters)}) need one entry per episode")
+    if not len(terms_a):
+        raise ValueError("cannot compare zero episodes")
+    ca, cb = _columns(terms_a), _columns(terms_b)
+    if not np.array_equal(ca["feasible"], cb["feasible"]):
+        raise ValueError("terms_a and terms_b must be the same episodes (their feasibility differs)")
+    _, which = np.unique(np.asarray(clusters, dtype=object).astype(str), return_inverse=True)
+    which = which.reshape(-1)
+    n_clusters = int(which.max()) + 1
+    if n_clusters < 2:
+        raise ValueError("a cluster bootstrap needs at least two clusters")
+    point_a = weighted_metrics(terms_a, np.ones((1, len(which))), rf_spl_over)
+    if metric not in point_a:
+        raise OptionError("metric", f"unknown {metric!r}; choose from {', '.join(point_a)}")
+    point = float(point_a[metric][0] - weighted_metrics(terms_b, np.ones((1, len(which))), rf_spl_over)[metric][0])
+    counts = _bootstrap_counts(n_clusters, n_boot, np.random.default_rng(seed)).astype(float)
+    w = counts[:, which]
+    diff = weighted_metrics(terms_a, w, rf_spl_over)[metric] - weighted_metrics(terms_b, w, rf_spl_over)[metric]
+    diff = diff[np.isfinite(diff)]
+    if not len(diff):
+        return MetricSummary(point, float("nan"), float("nan"), "cluster_bootstrap")
+    lo, hi = _quantiles(diff[:, None], confidence)
+    return MetricSummary(point, float(lo[0]), float(hi[0]), "cluster_bootstrap")
+
+
+def verdict(difference: MetricSummary, direction: int = 1) -> str:
+    """``"holds"`` when the interval excludes 0 on the side of ``direction`` (+1: a > b, -1: a < b),
+    ``"reversed"`` when it excludes 0 on the other side, else ``"undecided"``."""
+    lo, hi = difference.lo, difference.hi
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "undecided"
+    if (direction > 0 and lo > 0) or (direction < 0 and hi < 0):
+        return "holds"
+    if (direction > 0 and hi < 0) or (direction < 0 and lo > 0):
+        return "reversed"
+    return "undecided"
+
+
 def summarize_navnf(
-    terms: Sequence[EpisodeTerms | Mapping[str, Any]], n_boot: int = 1000, seed: int = 0, confidence: float = 0.95
+    terms: Sequence[EpisodeTerms | Mapping[str, Any]], n_boot: int = 1000, seed: int = 0, confidence: float = 0.95,
+    rf_spl_over: str = "infeasible",
 ) -> dict[str, MetricSummary]:
     """Every metric of :func:`navnf_metrics` with a 95% (``confidence``) interval.
 
@@ -189,8 +317,9 @@ def summarize_navnf(
     as many feasible and infeasible episodes as the data has), so the infeasible-only means
     and F1 are defined in every one. Undefined metrics (no infeasible episode) are NaN.
     """
+    _check_over(rf_spl_over)
     c = _columns(terms)
-    point = _metrics_from_columns(c, None)
+    point = _metrics_from_columns(c, None, rf_spl_over)
     rng = np.random.default_rng(seed)
     feas = np.flatnonzero(c["feasible"])
     infs = np.flatnonzero(~c["feasible"])
@@ -198,7 +327,7 @@ def summarize_navnf(
     for _ in range(n_boot):
         idx = np.concatenate([feas[rng.integers(len(feas), size=len(feas))] if len(feas) else feas,
                               infs[rng.integers(len(infs), size=len(infs))] if len(infs) else infs])  # fmt: skip
-        for k, v in _metrics_from_columns(c, idx).items():
+        for k, v in _metrics_from_columns(c, idx, rf_spl_over).items():
             boots[k].append(v)
     lo_q, hi_q = (1 - confidence) / 2, (1 + confidence) / 2
     inf = ~c["feasible"]

@@ -16,6 +16,11 @@ Two checks, both must say "absent":
 * **Annotation**: no object of that name stands in the room or is visible within 3 m
   (:func:`lingonav.world.visibility.object_visibility`) from one of its viewpoints.
 
+This detector is the **verifier's** alone: NAV-NF agents never see it. They perceive through
+their own, separate and imperfect detector (:class:`lingonav.tasks.navnf_sensors.AgentDetector`:
+its own confidence model, threshold 0.75, confusions, misses and score noise); only the
+privileged oracle baseline reads this one.
+
 When either finds the object, :func:`make_infeasible_instruction` adds it to the avoid list
 and asks the rewriter again. :func:`audit` samples 5% of generated infeasible episodes and
 measures the error rate against the ground truth (an object of the same name *or the same

@@ -59,6 +59,11 @@ from lingonav.language.verifier import (
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.batch import GraphTaskBatch
 from lingonav.tasks.episode import Episode, ObjectNavEpisode, VLNEpisode
+from lingonav.tasks.navnf_sensors import (
+    OBSERVATION_KEYS,
+    NavNFSensorConfig,
+    NavNFSensors,
+)
 from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.vln import GraphTaskConfig, graph_route, sample_objectnav_episodes
 from lingonav.world.scene import Scene
@@ -401,6 +406,11 @@ class NavNFTaskBatch(GraphTaskBatch):
     and the answer is correct (STOP at a goal viewpoint on a feasible episode, NOT_FOUND on an
     infeasible one). Reward: progress in graph distance to the goal viewpoints (feasible) or to the
     target room (infeasible), plus 2.5 for a correct answer.
+
+    :meth:`observe` gives the task's sensors (:mod:`lingonav.tasks.navnf_sensors`: instruction,
+    viewpoint and candidate ids, FREE, the agents' detector, the room recogniser), configured by
+    ``sensors`` (default :class:`~lingonav.tasks.navnf_sensors.NavNFSensorConfig`, whose room
+    recogniser is trained on first use).
     """
 
     task = "navnf"
@@ -409,11 +419,16 @@ class NavNFTaskBatch(GraphTaskBatch):
 
     def __init__(
         self, scenes: Mapping[str, Scene], num_slots: int, config: GraphTaskConfig | None = None,
-        visual: Any = None, seed: int = 0,
+        visual: Any = None, seed: int = 0, sensors: NavNFSensorConfig | None = None,
     ) -> None:
         super().__init__(scenes, num_slots, config=config or NavNFConfig().graph, visual=visual, seed=seed)
         self.answers: list[str] = ["none"] * self.num_slots
         self._ptr = np.zeros(self.num_slots, dtype=np.int64)  # expert: index of the last reference node reached
+        self.sensors = NavNFSensors(sensors)
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Every NAV-NF observation of every slot (:meth:`lingonav.tasks.navnf_sensors.NavNFSensors.observe`)."""
+        return self.sensors.observe(self, self.candidate_arrays())
 
     def load(self, slot: int, episode: Episode) -> None:
         if not isinstance(episode, NavNFEpisode):
@@ -517,7 +532,7 @@ NAVNF = register_task(TaskSpec(
     actions=("STOP", "NOT_FOUND", "MOVE_TO_CANDIDATE_k"),
     success="Reach&Found: the walk entered the target room and the answer is right "
             "(STOP at a goal viewpoint if the object exists, NOT_FOUND if not)",
-    sensors=("instruction", "candidate_heading", "candidate_distance", "candidate_mask"),
+    sensors=OBSERVATION_KEYS,
     env_id="lingonav/NavNF-v0",
     env_entry_point="lingonav.envs.navnf_env:NavNFEnv",
     vector_entry_point="lingonav.envs.navnf_env:NavNFVectorEnv",

@@ -3,11 +3,15 @@
 Demonstrations (:func:`collect_demonstrations`): the NAV-NF expert
 (:meth:`lingonav.tasks.navnf.NavNFTaskBatch.expert_actions`) walks each training episode's
 reference path -- the reach path, then the rest of the path to the object and STOP
-(feasible) or the explore path and NOT_FOUND (infeasible) -- and every step is recorded as
-(:func:`lingonav.agents.navnf_agents.step_features`, the expert's action). ``stage="reach"``
-keeps only the steps before the agent first stands in a room of the target type (ROAM's room
-navigator learns from reach paths only); ``stage="full"`` keeps every step (the one-stage
-supervised agent).
+(feasible) or the explore path and NOT_FOUND (infeasible) -- through the one episode loop
+(:func:`lingonav.tasks.loop.run_episodes`), and every step is recorded as
+(:func:`lingonav.agents.navnf_agents.step_features` of the step's *observations*, the expert's
+action): the features a learned agent computes at test time, from the same sensors (the
+agents' detector, the room recogniser), so training and test inputs match. The expert's
+labels and the cut of the reach demonstrations are privileged training-time supervision:
+``stage="reach"`` keeps only the steps before the expert first stands in a room of the target
+type (ground truth; ROAM's room navigator learns from reach paths only); ``stage="full"`` keeps
+every step (the one-stage supervised agent).
 
 Training (:func:`train_scorer`), CleanRL style: one loop, hyperparameters in
 :class:`NavNFTrainConfig`, cross-entropy over candidates + STOP + NOT_FOUND, Adam, gradient
@@ -27,12 +31,12 @@ from typing import Any
 import numpy as np
 
 from lingonav.agents.navnf_agents import (
-    Perception,
     ScorerConfig,
     collate_features,
     label_of,
     make_scorer,
     new_memory,
+    slot_view,
     step_features,
     update_memory,
 )
@@ -40,16 +44,19 @@ from lingonav.evaluation.navnf_metrics import navnf_metrics
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.loop import run_episodes
 from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
+from lingonav.tasks.navnf_sensors import NavNFSensorConfig, node_room_types
 from lingonav.world.scene import Scene
-from lingonav.world.vocab import ROOM_TYPE_INDEX
 
 
 # --- rollouts -------------------------------------------------------------------------------
-def rollout(agent: Any, episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, batch_size: int = 16) -> list[dict[str, Any]]:
-    """Run ``agent`` on every episode (``batch_size`` at a time); one result record per episode, in order."""
+def rollout(
+    agent: Any, episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, batch_size: int = 16,
+    sensors: NavNFSensorConfig | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``agent`` on every episode (``batch_size`` at a time, the task's ``sensors``); one result record per episode, in order."""
     if not episodes:
         return []
-    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)))
+    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)), sensors=sensors)
     results = {ep.episode_id: rec for _s, ep, rec in run_episodes(batch, agent, episodes)}
     return [results[e.episode_id] for e in episodes]  # type: ignore[misc]
 
@@ -66,47 +73,55 @@ class Demonstrations:
         return len(self.actions)
 
 
+class _DemoRecorder:
+    """The expert, recording each step's observation features and its own action (privileged:
+    the expert's actions and, for ``stage="reach"``, the ground-truth room type it stands in)."""
+
+    name = "expert (demonstrations)"
+    privileged = ("expert_actions", "room_labels")
+
+    def __init__(self, stage: str, demos: Demonstrations) -> None:
+        self.stage = stage
+        self.demos = demos
+        self.mem: dict[int, Any] = {}
+
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        for s in np.flatnonzero(mask):
+            self.mem.pop(int(s), None)
+
+    def act(self, observations: Mapping[str, np.ndarray], batch: Any) -> np.ndarray:
+        expert = batch.expert_actions()
+        for b in np.flatnonzero(observations["active"]):
+            b = int(b)
+            mem = self.mem.get(b)
+            if mem is None:
+                mem = self.mem[b] = new_memory(str(observations["instruction"][b]))
+            view = slot_view(observations, b)
+            update_memory(view, mem)
+            if self.stage == "reach":
+                if int(node_room_types(batch.scenes[batch.scene_of[b]])[view.here]) == mem.target_type:
+                    expert[b] = GraphSim.STOP  # the navigator's demonstration ends on entering the room
+                    continue
+            self.demos.features.append(step_features(view, mem))
+            self.demos.actions.append(int(expert[b]))
+            mem.steps += 1
+        return expert
+
+
 def collect_demonstrations(
-    episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, stage: str = "full", batch_size: int = 32
+    episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, stage: str = "full", batch_size: int = 32,
+    sensors: NavNFSensorConfig | None = None,
 ) -> Demonstrations:
     """Expert steps on ``episodes`` (see the module docstring for ``stage``)."""
     if stage not in ("full", "reach"):
         raise ValueError(f"stage must be 'full' or 'reach', got {stage!r}")
-    feats: list[dict[str, np.ndarray]] = []
-    acts: list[int] = []
+    demos = Demonstrations([], [])
     if not episodes:
-        return Demonstrations(feats, acts)
-    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)))
-    queue = list(reversed(list(episodes)))
-    mems: dict[int, Any] = {}
-
-    def fill(slots: Sequence[int]) -> None:
-        for s in slots:
-            if queue:
-                e = queue.pop()
-                batch.load(s, e)
-                mems[s] = new_memory(e)
-
-    fill(list(range(batch.num_slots)))
-    while not all(batch.done):
-        expert = batch.expert_actions()
-        for b in range(batch.num_slots):
-            if batch.done[b]:
-                continue
-            mem = mems[b]
-            update_memory(batch, b, mem)
-            sid = batch.scene_of[b]
-            here = int(batch.sim(sid).nodes[b])
-            in_target = int(Perception.of(batch.scenes[sid]).node_type[here]) == ROOM_TYPE_INDEX.get(mem.parsed.target_room_type, -1)
-            if stage == "reach" and in_target:
-                expert[b] = GraphSim.STOP  # the navigator's demonstration ends on entering the room
-                continue
-            feats.append(step_features(batch, b, mem))
-            acts.append(int(expert[b]))
-            mem.steps += 1
-        _, ended, _ = batch.step(expert)
-        fill([int(b) for b in np.flatnonzero(ended)])
-    return Demonstrations(feats, acts)
+        return demos
+    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)), sensors=sensors)
+    for _ in run_episodes(batch, _DemoRecorder(stage, demos), episodes):
+        pass
+    return demos
 
 
 # --- training -------------------------------------------------------------------------------
@@ -190,11 +205,14 @@ def train_scorer(
     return best_model.eval(), rows
 
 
-def rollout_metric(make_agent: Callable[[Any], Any], episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], metric: str) -> Callable[[Any], float]:
+def rollout_metric(
+    make_agent: Callable[[Any], Any], episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], metric: str,
+    sensors: NavNFSensorConfig | None = None,
+) -> Callable[[Any], float]:
     """A ``validate`` for :func:`train_scorer`: build the agent around the model, roll it out, read ``metric``."""
 
     def validate(model: Any) -> float:
-        recs = rollout(make_agent(model), episodes, scenes)
+        recs = rollout(make_agent(model), episodes, scenes, sensors=sensors)
         return navnf_metrics([r["terms"] for r in recs])[metric]
 
     return validate
