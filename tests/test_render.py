@@ -272,22 +272,42 @@ def wall_patch(room_type: str, seed: int) -> np.ndarray:
     return render_one(r, 2.1, 3.1, NORTH)["rgb"].astype(float)  # the whole view is one wall
 
 
-def test_room_types_look_different_and_houses_vary() -> None:
-    patches = {t: wall_patch(t, seed=0) for t in ("bedroom", "kitchen", "bathroom", "hallway", "office")}
-    means = {t: p.reshape(-1, 3).mean(0) for t, p in patches.items()}
-    # Pattern statistics: variation along columns vs along rows differs by pattern family.
-    texture = {t: (p.std(axis=1).mean(), p.std(axis=0).mean()) for t, p in patches.items()}
-    types = list(patches)
-    for i, a in enumerate(types):
-        for b in types[i + 1 :]:
-            colour_gap = np.abs(means[a] - means[b]).max()
-            texture_gap = np.abs(np.subtract(texture[a], texture[b])).max()
-            assert colour_gap > 5 or texture_gap > 5, (a, b)
-    # The same type in different houses: not one fixed colour.
-    bedroom_means = np.array([wall_patch("bedroom", seed=s).reshape(-1, 3).mean(0) for s in range(4)])
-    assert np.ptp(bedroom_means, axis=0).max() > 5
+def test_same_room_type_looks_different_across_houses() -> None:
+    # Materials come from the house's scheme, not the room type: a bedroom is not one colour.
+    bedroom_means = np.array([wall_patch("bedroom", seed=s).reshape(-1, 3).mean(0) for s in range(6)])
+    assert np.ptp(bedroom_means, axis=0).max() > 20
     # ...but the same house renders the same.
     np.testing.assert_array_equal(wall_patch("bedroom", 2), wall_patch("bedroom", 2))
+
+
+def test_room_type_does_not_choose_the_colours() -> None:
+    from lingonav.sim.render import scene_tables
+
+    # The same house and room with another type: same paint and floor finish (only pattern odds differ).
+    for seed in range(5):
+        a = scene_tables(two_room_scene("bedroom", "kitchen", seed=seed))
+        b = scene_tables(two_room_scene("office", "bathroom", seed=seed))
+        np.testing.assert_array_equal(a.wall_a[:2], b.wall_a[:2])
+        np.testing.assert_array_equal(a.floor_a[:2], b.floor_a[:2])
+        np.testing.assert_array_equal(a.ceil[:2], b.ceil[:2])
+
+
+def test_two_room_types_share_a_paint_within_a_house() -> None:
+    from lingonav.sim.render import scene_tables
+    from lingonav.world.house import generate_house
+
+    shared = 0
+    for k in range(4):
+        house = generate_house(k, rooms=(6, 8))
+        t = scene_tables(house)
+        rooms = house.rooms
+        for i in range(len(rooms)):
+            for j in range(i + 1, len(rooms)):
+                if rooms[i].type != rooms[j].type and np.array_equal(t.wall_a[i], t.wall_a[j]):
+                    shared += 1
+        # Every paint in the house comes from its scheme: at most 4 distinct wall colours.
+        assert len({tuple(c) for c in t.wall_a[: len(rooms)]}) <= 4
+    assert shared > 0
 
 
 # --- configuration -----------------------------------------------------------------------

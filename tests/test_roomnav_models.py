@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba and torch share OpenMP: no spinning workers
+
 import numpy as np
 import pytest
 import torch
@@ -177,18 +181,28 @@ def test_encoder_and_featurizer_cache() -> None:
     enc = FrozenVisualEncoder(RoomObjectCNN(cfg))
     scene = generate_house(3, rooms=(5, 6))
     f = PanoramaFeaturizer(enc, cfg)
+    cam = f.sensor()
+    assert (cam.views, cam.width, cam.height, cam.hfov_deg, cam.camera_height, cam.depth) == (3, 16, 16, cfg.hfov_deg, cfg.camera_height, False)
     cells = np.argwhere((scene.occupancy == 0) & (scene.room_ids >= 0))[::200][:4]
     pos = np.stack(scene.cell_to_world(cells[:, 0], cells[:, 1]), axis=1)
     hd = np.deg2rad([0.0, 90.0, 180.0, 270.0])
     o = f.observe(scene, pos, hd)
     assert o.features.shape == (4, 3, 12) and o.view_rooms.shape == (4, 3) and o.current_room.shape == (4,)
-    assert f.misses == 4 and f.hits == 0
-    # Same buckets again (a little move inside the cell, a heading within the bin): cache hits.
-    o2 = f.observe(scene, pos + 0.01, hd + np.deg2rad(2.0))
-    assert f.hits == 4
-    np.testing.assert_array_equal(o.features, o2.features)
-    fresh = PanoramaFeaturizer(enc, cfg, cache=False).observe(scene, pos, hd)
-    np.testing.assert_allclose(fresh.features, o.features, rtol=1e-5, atol=1e-6)
+    # Features are the encoder's output on the sensor's images, nothing else.
+    images = f.render_sensor(scene, pos, hd)["panorama_rgb"]
+    np.testing.assert_allclose(o.features, enc.encode(images), rtol=1e-5, atol=1e-6)
+    assert f.misses == 12 and f.hits == 0 and len(f) == 12
+    # The same images again: cache hits, same features; a moved pose is a new image.
+    np.testing.assert_array_equal(f.features(images), o.features)
+    assert f.hits == 12
+    moved = f.features(f.render_sensor(scene, pos + 0.05, hd)["panorama_rgb"])
+    assert f.misses == 24 and not np.allclose(moved, o.features)
+    fresh = PanoramaFeaturizer(enc, cfg, cache=False).features(images)
+    np.testing.assert_allclose(fresh, o.features, rtol=1e-5, atol=1e-6)
+    small = PanoramaFeaturizer(enc, cfg, max_cache=5)
+    small.features(images)
+    assert len(small) == 5
+    np.testing.assert_allclose(small.features(images), o.features, rtol=1e-5, atol=1e-6)
     assert all(p.requires_grad is False for p in enc.module.parameters())
 
 
@@ -205,7 +219,7 @@ def test_featurizer_depth_profile_features() -> None:
     hd = np.deg2rad([0.0, 90.0, 180.0])
     plain = PanoramaFeaturizer(enc, cfg).observe(scene, pos, hd)
     f = PanoramaFeaturizer(enc, cfg, depth_bins=4)
-    assert f.dim == 16
+    assert f.dim == 16 and f.sensor().depth
     o = f.observe(scene, pos, hd)
     assert o.features.shape == (3, 3, 16)
     np.testing.assert_allclose(o.features[..., :12], plain.features, rtol=1e-5, atol=1e-6)  # encoder part unchanged
@@ -213,3 +227,5 @@ def test_featurizer_depth_profile_features() -> None:
     want = depth_profile(depth.reshape(-1, 16, 16), 4).reshape(3, 3, 4)
     np.testing.assert_allclose(o.features[..., 12:], want, rtol=1e-5, atol=1e-6)
     assert np.all(o.features[..., 12:] > 0)  # log(1 + depth) of a room interior
+    with pytest.raises(OptionError, match="panorama_depth"):
+        f.features(f.render_sensor(scene, pos, hd)["panorama_rgb"])  # depth features need the depth sensor

@@ -1,6 +1,11 @@
-"""RoomNav training end to end on a tiny configuration: labels, IL, PPO, SIL, embeddings, bench."""
+"""RoomNav training end to end on a tiny configuration: the panorama sensor, the observation-only
+agent, labels, IL, PPO, SIL, embeddings, the appearance probe and the bench."""
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba and torch share OpenMP: no spinning workers
 
 import json
 from pathlib import Path
@@ -13,7 +18,8 @@ from lingonav.agents.roomnav_models import END_TOKEN, IGNORE, MODULES, RoomNavMo
 from lingonav.agents.visual_encoder import FrozenVisualEncoder, PanoramaFeaturizer, PretrainConfig, RoomObjectCNN, VisualEncoderConfig, pretrain_visual_encoder
 from lingonav.errors import OptionError
 from lingonav.evaluation.embeddings import align_to_layout, embedding_correlation, embedding_report, plot_embeddings, room_layout
-from lingonav.tasks.roomnav import RoomNavConfig, sample_roomnav_episodes
+from lingonav.tasks.loop import agent_actions, describe_agent, is_privileged, run_episodes
+from lingonav.tasks.roomnav import PanoramaSensorConfig, RoomNavBatch, RoomNavConfig, sample_roomnav_episodes
 from lingonav.training import roomnav_trainer as RT
 from lingonav.world.house import generate_house
 from lingonav.world.vocab import ROOM_TYPE_INDEX
@@ -154,16 +160,156 @@ def test_room_layout_and_plot(tmp_path: Path) -> None:
 
 
 def test_bench_tiny_writes_table(tmp_path: Path) -> None:
-    from lingonav.bench.roomnav import SIZES, run_bench
+    from lingonav.bench.roomnav import CI_METHOD, POSE_CAMERA_ROW, SIZES, run_bench
 
-    report = run_bench(SIZES["tiny"], tmp_path, only=("baseline", "SU_PN+SU_RD"), log=lambda s: None)
+    report = run_bench(SIZES["tiny"], tmp_path, presets=("paper",), only=("baseline", "SU_PN+SU_RD"), log=lambda s: None, size_name="tiny")
     md = (tmp_path / "roomnav.md").read_text()
     data = json.loads((tmp_path / "roomnav.json").read_text())
-    for row in ("random", "forward-only", "baseline", "SU_PN+SU_RD", "SU_PN+SU_RD + SIL"):
-        assert f"| {row} |" in md and row in data["summaries"]
-    assert set(data["findings"]) >= {"cs_helps_long_routes", "su_helps_stopping", "combined_generalises_best", "sil_improves_unseen"}
+    assert data["size"] == "tiny" and data["test_houses"] == SIZES["tiny"].unseen_houses and data["ci_method"] == CI_METHOD
+    probe = data["appearance_probe"]
+    assert 0.0 <= probe["accuracy"] <= 1.0 and 0.0 < probe["chance"] <= 1.0 and probe["test_items"] > 0
+    summaries = data["results"]["paper"]["summaries"]
+    for row in ("random", "forward-only", "baseline", "baseline (IL)", "SU_PN+SU_RD", "SU_PN+SU_RD (IL)", "SU_PN+SU_RD + SIL", POSE_CAMERA_ROW):
+        assert f"| {row} |" in md and row in summaries
+    findings = data["findings"]["paper"]
+    assert set(findings) >= {"cs_helps_long_routes", "su_helps_stopping", "su_reduces_steps", "combined_generalises_best",
+                             "sil_improves_unseen", "embeddings_mimic_layout_after_sil", "privileged_camera_effect"}
+    for fd in findings.values():
+        d = fd["difference"]
+        assert d is None or (d["verdict"] in ("holds", "reversed", "undecided") and d["clusters"] >= 2)
+    assert findings["cs_helps_long_routes"]["difference"] is None  # no CS model ran
     assert (tmp_path / "roomnav_ppo.png").exists() and (tmp_path / "roomnav_embeddings.png").exists()
-    assert report["summaries"]["forward-only"]["overall"]["success"]["mean"] == 0.0  # never stops
+    assert summaries["forward-only"]["overall"]["success"]["mean"] == 0.0  # never stops
+    assert report["results"]["paper"]["task"]["turn_angle_deg"] == 10.0 and len(report["results"]["paper"]["task"]["target_types"]) == 27
+
+
+def test_verdicts_and_cluster_intervals() -> None:
+    from lingonav.bench.roomnav import _paired, _verdict
+
+    assert _verdict(0.1, 0.3) == "holds" and _verdict(-0.3, -0.1) == "reversed" and _verdict(-0.1, 0.2) == "undecided"
+    assert _verdict(0.0, 0.0) == "undecided" and _verdict(float("nan"), 1.0) == "undecided"
+    houses = np.repeat(np.arange(10), 6)
+    rng = np.random.default_rng(0)
+    a = rng.random(60) < 0.8
+    b = rng.random(60) < 0.2
+    d = _paired(a.astype(float), b.astype(float), houses, seed=0)
+    assert d["verdict"] == "holds" and d["clusters"] == 10 and d["lo"] < d["mean"] < d["hi"]
+    # One house carrying the whole effect: the cluster interval is far wider than an episode-level one.
+    c = np.zeros(60)
+    c[houses == 3] = 1.0
+    wide = _paired(c, np.zeros(60), houses, seed=0)
+    assert wide["lo"] <= 0.0 and wide["verdict"] == "undecided"
+
+
+def test_appearance_probe_near_chance_and_able_to_fail() -> None:
+    from lingonav.bench.roomnav import appearance_probe, appearance_statistics, probe_accuracy
+    from lingonav.sim.render import scene_tables
+
+    train = [generate_house(k, rooms=(6, 8)) for k in range(10)]
+    test = [generate_house(500 + k, rooms=(6, 8)) for k in range(6)]
+    x, y = appearance_statistics(train[0])
+    assert x.shape == (len(train[0].rooms), 15) and y.tolist() == [ROOM_TYPE_INDEX[r.type] for r in train[0].rooms]
+    p = appearance_probe(train, test)
+    assert p["test_items"] == sum(len(h.rooms) for h in test)
+    assert p["accuracy"] <= p["chance"] + 0.12, p  # colours do not give the room type away
+    # Positive control: paint each room type its own wall colour and the same probe reads it off.
+    for h in train + test:
+        t = scene_tables(h)
+        for i, room in enumerate(h.rooms):
+            t.wall_tex[i] = np.random.default_rng(ROOM_TYPE_INDEX[room.type]).integers(0, 255, 3).astype(np.uint8)
+    q = appearance_probe(train, test)
+    assert q["accuracy"] > q["chance"] + 0.4, q
+    # The classifier itself: separable synthetic data.
+    rng = np.random.default_rng(1)
+    yy = rng.integers(0, 3, 200)
+    xx = np.eye(3)[yy] * 4 + rng.normal(size=(200, 3))
+    assert probe_accuracy(xx[:150], yy[:150], xx[150:], yy[150:])["accuracy"] > 0.9
+
+
+def test_panorama_sensor_equals_rendering_at_the_agent_pose() -> None:
+    from gymnasium import spaces
+
+    from lingonav.sim.render import Renderer
+
+    house = generate_house(7, rooms=(5, 6))
+    cam = PanoramaSensorConfig(width=16, height=12, depth=True)
+    cfg = RoomNavConfig(max_steps=30, panorama=cam)
+    eps = sample_roomnav_episodes(house, 3, seed=4, config=cfg)
+    batch = RoomNavBatch({house.id: house}, 3, config=cfg)
+    batch.load(0, eps[0])
+    batch.load(1, eps[1])  # slot 2 stays empty
+    space = spaces.Dict(batch.goal_observation_space())
+    ref = Renderer(house, cam.render_config())
+    for actions in ([1, 2, 0], [3, 1, 0], [1, 1, 0], [0, 2, 0]):
+        obs = batch.observe()
+        pos, hd, _ = batch.poses()
+        want = ref.render_panorama(pos[:2], hd[:2], 3, outputs=("rgb", "depth"))
+        np.testing.assert_array_equal(obs["panorama_rgb"][:2], want["rgb"])
+        np.testing.assert_array_equal(obs["panorama_depth"][:2, ..., 0], want["depth"])
+        assert obs["panorama_rgb"].shape == (3, 3, 12, 16, 3) and not obs["panorama_rgb"][2].any()  # empty slot: zeros
+        assert space.contains({k: v[0] for k, v in obs.items()})
+        # left, front, right at 90 degrees: the front view is the plain camera at the pose
+        front = Renderer(house, cam.render_config()).render(pos[:2], hd[:2])["rgb"]
+        np.testing.assert_array_equal(obs["panorama_rgb"][:2, 1], front)
+        batch.step(np.array(actions))
+    assert "panorama_rgb" not in RoomNavBatch({house.id: house}, 1, config=RoomNavConfig()).goal_observation_space()
+    with pytest.raises(ValueError, match="panorama"):
+        RoomNavBatch({house.id: house}, 1).panorama_observation()
+
+
+class _NoBatch:
+    def __getattr__(self, name: str):
+        raise AssertionError(f"an observation-only agent read batch.{name}")
+
+
+def test_roomnav_agent_runs_on_observations_only(world) -> None:
+    _, scenes, train_eps, unseen_eps, feat, records = world
+    model = RoomNavNavigator(RoomNavModelConfig(modules=("su_rd", "cs_nxt"), feature_dim=feat.dim, hidden=8, visual_dim=8, room_embed=4))
+    agent = RT.RoomNavAgent(model, feat)
+    assert not is_privileged(agent) and describe_agent(agent)["privileged_inputs"] == []
+    batch = RoomNavBatch(scenes, 2, config=RT.sensor_task_config(TASK, feat))
+    seen: list[set[str]] = []
+    real = agent.act
+
+    def act(observations):  # the loop hands the observations and nothing else
+        seen.append(set(observations))
+        return real(observations)
+
+    agent.act = act  # type: ignore[method-assign]
+    results = [r for _, _, r in run_episodes(batch, agent, unseen_eps)]
+    assert len(results) == len(unseen_eps) and seen and all(s == {"target_room", "panorama_rgb"} for s in seen)
+    agent.reset(np.ones(2, dtype=bool), [None, None])
+    assert agent_actions(agent, batch.observe(), _NoBatch()).shape == (2,)
+    # evaluate_navigator is this agent through the same loop: the same results.
+    again = RT.evaluate_navigator(model, feat, unseen_eps, scenes, task_config=TASK, num_slots=2)
+    assert [r["actions"] for r in again] == [r["actions"] for r in sorted(results, key=lambda r: [e.episode_id for e in unseen_eps].index(r["episode_id"]))]
+    with pytest.raises(OptionError, match="panorama_rgb"):
+        agent.act({"target_room": np.zeros(2, dtype=np.int64)})
+
+
+def test_training_features_are_the_sensor_features(world) -> None:
+    # What IL trains on is what the agent computes from its sensor at the same poses.
+    _, scenes, train_eps, _, feat, _ = world
+
+    class Recording(RT.ExpertController):
+        poses: list = []
+
+        def act(self, obs, batch, live):
+            pos, hd, _ = batch.poses()
+            self.poses.append((pos[0].copy(), float(hd[0])))
+            return super().act(obs, batch, live)
+
+    ctrl = Recording()
+    (r,) = RT.rollout(train_eps[:1], scenes, feat, ctrl, task_config=TASK, num_slots=1)
+    scene = scenes[r.episode.scene_id]
+    pos = np.array([p for p, _ in ctrl.poses])
+    hd = np.array([h for _, h in ctrl.poses])
+    assert len(pos) == len(r)
+    obs = feat.render_sensor(scene, pos, hd)
+    np.testing.assert_allclose(r.features, feat.observation_features(obs), rtol=1e-5, atol=1e-6)
+    rooms, current = feat.labels(scene, pos, hd)
+    np.testing.assert_array_equal(r.view_rooms, rooms)
+    np.testing.assert_array_equal(r.current_room, current)
 
 
 def test_dagger_labels_learner_states_with_the_expert(world) -> None:

@@ -14,16 +14,21 @@ that reads RGB starts from :class:`RoomObjectCNN`, pre-trained here on views ren
   features also say where walls and door openings are (navigation needs that geometry; the
   room and object targets alone let the encoder discard it).
 
+Which targets are used is a choice (:class:`PretrainConfig` weights): ``room_weight = 0`` and
+``object_weight = 0`` leave only the free-space profile, a geometric task that names no room
+type (RoomNav's ``paper`` preset: frozen features without semantic pre-training).
+
 After :func:`pretrain_visual_encoder` the network is wrapped in :class:`FrozenVisualEncoder`
-(``eval()``, no gradients) and read through :class:`PanoramaFeaturizer`, which renders the
-three RoomNav views (left, front, right at 90 degrees) at a pose and caches their features per
-``(scene, pose bucket)``: the bucket is the scene's grid cell (``scene.resolution``, 0.1 m in
-procedural houses) and the heading rounded to ``heading_bins`` (36 = RoomNav's 10-degree
-turns). Views are rendered at the bucket's centre and heading, so a cached feature does not
-depend on which pose filled the bucket first. ``cache=False`` computes every view on the fly.
-With ``depth_bins > 0`` the featurizer also renders depth and appends each view's free-space
-profile (:func:`depth_profile`, the pre-training target above, but measured by the depth
-sensor rather than predicted) to that view's features, so ``dim = encoder.out_dim + depth_bins``.
+(``eval()``, no gradients) and read through :class:`PanoramaFeaturizer`, which turns the RoomNav
+task's panorama sensor (``panorama_rgb`` and ``panorama_depth`` observations, see
+:class:`lingonav.tasks.roomnav.PanoramaSensorConfig`; :meth:`PanoramaFeaturizer.sensor` is the
+camera it expects) into per-view features: the images are encoded, and with ``depth_bins > 0``
+each view's free-space profile (:func:`depth_profile`, the pre-training target above, but
+measured by the depth sensor rather than predicted) is appended, so ``dim = encoder.out_dim +
+depth_bins``. Features are a function of the images alone; with ``cache=True`` they are kept
+per distinct view image (keyed by a hash of its pixels) and reused, which is exact.
+:meth:`PanoramaFeaturizer.labels` gives the ground-truth semantic labels of the same views
+(room type each view faces, room the agent stands in) for training only.
 
 Real weights: :class:`TorchvisionEncoder` wraps a torchvision ResNet (``resnet18`` ...) with
 weights from a local file; torchvision is imported only when it is built (it is not a lingonav
@@ -34,6 +39,7 @@ dependency: ``pip install torchvision`` matching your torch). Anything with ``ou
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -48,6 +54,7 @@ from torch.nn import functional as F
 
 from lingonav.errors import OptionError
 from lingonav.sim.render import RenderConfig, Renderer
+from lingonav.tasks.roomnav import PanoramaSensorConfig
 from lingonav.world.geodesic import traversable_mask
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import MPCAT40, MPCAT40_INDEX, ROOM_TYPE_INDEX, ROOM_TYPES
@@ -262,6 +269,7 @@ class PretrainConfig:
     epochs: int = 8
     batch_size: int = 128
     lr: float = 2e-3
+    room_weight: float = 1.0  # weight of the room-type loss (0: no room labels reach the encoder)
     object_weight: float = 1.0  # weight of the object-presence loss beside the room-type loss
     depth_weight: float = 1.0  # weight of the free-space profile loss (0: room and objects only)
     min_object_pixels: int = 4
@@ -298,14 +306,15 @@ def _pretrain_loss(
     room_loss = F.cross_entropy(room_logits, room, ignore_index=NO_ROOM)
     obj_loss = F.binary_cross_entropy_with_logits(obj_logits, objects)
     depth_loss = F.mse_loss(depth_pred, depth)
-    return room_loss + cfg.object_weight * obj_loss + cfg.depth_weight * depth_loss, room_logits
+    return cfg.room_weight * room_loss + cfg.object_weight * obj_loss + cfg.depth_weight * depth_loss, room_logits
 
 
 def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | None = None) -> PretrainResult:
     """Pre-train :class:`RoomObjectCNN` on views of ``scenes`` (the training houses) and freeze it.
 
-    Loss per batch: ``CE(room type) + object_weight * BCE(object presence) + depth_weight *
-    MSE(free-space profile)`` (views of no room are left out of the CE). Adam, ``epochs`` passes; the last ``val_fraction`` of the shuffled
+    Loss per batch: ``room_weight * CE(room type) + object_weight * BCE(object presence) +
+    depth_weight * MSE(free-space profile)`` (views of no room are left out of the CE); with
+    ``room_weight = 0`` the logged room accuracies are NaN (the room head is untrained). Adam, ``epochs`` passes; the last ``val_fraction`` of the shuffled
     views is held out for the logged accuracy and object F1.
     """
     cfg = config or PretrainConfig()
@@ -343,7 +352,10 @@ def pretrain_visual_encoder(scenes: Sequence[Scene], config: PretrainConfig | No
             total += loss.item()
             batches += 1
         val_acc, val_f1 = _evaluate_views(net, images[val_idx], room[val_idx], objects[val_idx]) if n_val else (math.nan, math.nan)
-        log.append(PretrainLog(epoch, total / max(batches, 1), correct / max(counted, 1), val_acc, val_f1, time.perf_counter() - t0))
+        train_acc = correct / max(counted, 1)
+        if cfg.room_weight == 0:
+            train_acc = val_acc = math.nan
+        log.append(PretrainLog(epoch, total / max(batches, 1), train_acc, val_acc, val_f1, time.perf_counter() - t0))
     return PretrainResult(FrozenVisualEncoder(net), log, n)
 
 
@@ -386,21 +398,25 @@ class FrozenVisualEncoder:
 
 @dataclass
 class PanoramaObservation:
-    """What :meth:`PanoramaFeaturizer.observe` returns for B poses."""
+    """Features of B panoramas, with the training labels when they were asked for."""
 
-    features: np.ndarray  # (B, 3, D) float32: left, front, right
-    view_rooms: np.ndarray  # (B, 3) room type each view faces (semantic labels, training only)
+    features: np.ndarray  # (B, V, D) float32: left, front, right
+    view_rooms: np.ndarray  # (B, V) room type each view faces (semantic labels, training only)
     current_room: np.ndarray  # (B,) room type the agent stands in (semantic label, training only)
+    target_room: np.ndarray | None = None  # (B,) the target_room observation
 
 
 class PanoramaFeaturizer:
-    """Features of the three RoomNav views (left, front, right at 90 degrees) at any pose.
+    """Per-view features of the RoomNav panorama sensor's images (left, front, right at 90 degrees).
 
-    ``observe(scene, positions, headings)`` renders the views with ``Renderer.render_panorama(...,
-    n_views=3)`` and encodes them; with ``cache=True`` the result is kept per ``(scene id, grid
-    cell, heading bin)`` (see the module docstring) and reused. The semantic labels (room type
-    faced by each view, current room type) come with every observation; models may use them
-    as training targets only.
+    :meth:`features` encodes ``panorama_rgb`` (``(..., V, H, W, 3)`` uint8) with the frozen
+    encoder and, with ``depth_bins``, appends each view's free-space profile from
+    ``panorama_depth``; :meth:`sensor` is the camera those images must come from (the task's
+    ``RoomNavConfig.panorama``). With ``cache=True`` features are kept per distinct view image
+    (a hash of its pixels; at most ``max_cache`` views) -- the same image always gives the same
+    features, so this is exact. :meth:`labels` renders the ground-truth semantic labels of the
+    same views, for training targets only; :meth:`observe` renders the sensor at given poses
+    (what the task's sensor returns there) and encodes it.
     """
 
     VIEWS = 3
@@ -410,19 +426,19 @@ class PanoramaFeaturizer:
         encoder: FrozenVisualEncoder,
         config: VisualEncoderConfig | None = None,
         *,
-        heading_bins: int = 36,
         cache: bool = True,
         depth_bins: int = 0,
+        max_cache: int = 200_000,
     ) -> None:
         self.encoder = encoder
         self.config = config or VisualEncoderConfig()
         self.depth_bins = int(depth_bins)
-        self.heading_bins = int(heading_bins)
         self.cache_enabled = cache
-        self._renderers: dict[str, Renderer] = {}
-        self._index: dict[tuple[str, int, int, int], int] = {}
-        self._features: list[np.ndarray] = []
-        self._rooms: list[np.ndarray] = []
+        self.max_cache = int(max_cache)
+        self._label_renderers: dict[str, Renderer] = {}
+        self._sensor_renderers: dict[str, Renderer] = {}
+        self._index: dict[bytes, int] = {}
+        self._store = np.zeros((0, self.encoder.out_dim), dtype=np.float32)
         self.hits = 0
         self.misses = 0
 
@@ -434,56 +450,99 @@ class PanoramaFeaturizer:
     def __len__(self) -> int:
         return len(self._index)
 
-    def _renderer(self, scene: Scene) -> Renderer:
-        if scene.id not in self._renderers:
-            outputs = ("rgb", "semantic_room") + (("depth",) if self.depth_bins else ())
-            self._renderers[scene.id] = Renderer(scene, render_config(self.config, outputs))
-        return self._renderers[scene.id]
+    def sensor(self) -> PanoramaSensorConfig:
+        """The panorama sensor this featurizer reads: its encoder's view size, field of view and
+        camera height, three views, and depth when it appends free-space profiles."""
+        c = self.config
+        return PanoramaSensorConfig(views=self.VIEWS, width=c.resolution, height=c.resolution, hfov_deg=c.hfov_deg,
+                                    camera_height=c.camera_height, depth=self.depth_bins > 0)  # fmt: skip
 
-    def _bucket(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        r, c = scene.world_to_cell(positions[:, 0], positions[:, 1])
-        step = 2.0 * math.pi / self.heading_bins
-        hb = np.mod(np.round(np.asarray(headings, dtype=float) / step).astype(np.int64), self.heading_bins)
-        return r, c, hb
+    def encode_views(self, rgb: np.ndarray) -> np.ndarray:
+        """``(N, H, W, 3)`` uint8 views -> ``(N, out_dim)`` encoder features (cached per image)."""
+        views = np.ascontiguousarray(rgb)
+        n = len(views)
+        if not self.cache_enabled:
+            self.misses += n
+            return self.encoder.encode(views)
+        keys = [hashlib.blake2b(v.tobytes(), digest_size=16).digest() for v in views]
+        rows = np.array([self._index.get(k, -1) for k in keys], dtype=np.int64)
+        miss = np.flatnonzero(rows < 0)
+        out = np.empty((n, self.encoder.out_dim), dtype=np.float32)
+        if len(miss):
+            # Distinct missing images only (a view repeated in the batch is encoded once).
+            first: dict[bytes, int] = {}
+            for i in miss:
+                first.setdefault(keys[i], int(i))
+            uniq = np.fromiter(first.values(), dtype=np.int64)
+            enc = self.encoder.encode(views[uniq])
+            fresh = dict(zip(first, enc))
+            for i in miss:
+                out[i] = fresh[keys[i]]
+            room = self.max_cache - len(self._index)
+            if room > 0:
+                keep = list(first)[:room]
+                start = len(self._index)
+                need = start + len(keep)
+                if need > len(self._store):
+                    grown = np.zeros((max(need, 2 * len(self._store), 1024), self.encoder.out_dim), dtype=np.float32)
+                    grown[:start] = self._store[:start]
+                    self._store = grown
+                for j, k in enumerate(keep):
+                    self._index[k] = start + j
+                    self._store[start + j] = fresh[k]
+        hit = rows >= 0
+        out[hit] = self._store[rows[hit]]
+        self.hits += int(hit.sum())
+        self.misses += int(len(miss))
+        return out
 
-    def _compute(self, scene: Scene, r: np.ndarray, c: np.ndarray, hb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x, y = scene.cell_to_world(r, c)
-        heads = hb * (2.0 * math.pi / self.heading_bins)
-        out = self._renderer(scene).render_panorama(np.stack([x, y], axis=1), heads, self.VIEWS)
-        feats = self.encoder.encode(out["rgb"])
+    def features(self, panorama_rgb: np.ndarray, panorama_depth: np.ndarray | None = None) -> np.ndarray:
+        """Per-view features ``(..., V, dim)`` float32 of sensor images ``(..., V, H, W, 3)``
+        (and ``(..., V, H, W[, 1])`` depth when ``depth_bins > 0``)."""
+        rgb = np.asarray(panorama_rgb)
+        lead = rgb.shape[:-3]
+        feats = self.encode_views(rgb.reshape(-1, *rgb.shape[-3:])).reshape(*lead, self.encoder.out_dim)
         if self.depth_bins:
-            # The depth sensor's free-space profile per view: what the expert's geometry is about.
-            d = np.asarray(out["depth"])
-            prof = depth_profile(d.reshape(-1, *d.shape[-2:]), self.depth_bins).reshape(*d.shape[:-2], self.depth_bins)
+            if panorama_depth is None:
+                raise OptionError("panorama_depth", f"this featurizer appends {self.depth_bins} depth strips per view; observe panorama_depth (PanoramaSensorConfig(depth=True))")
+            d = np.asarray(panorama_depth, dtype=np.float32)
+            if d.ndim == rgb.ndim:  # (..., H, W, 1)
+                d = d[..., 0]
+            prof = depth_profile(d.reshape(-1, *d.shape[-2:]), self.depth_bins).reshape(*lead, self.depth_bins)
             feats = np.concatenate([feats, prof.astype(np.float32)], axis=-1)
-        return feats, view_room_types(out["semantic_room"])
+        return feats.astype(np.float32, copy=False)
+
+    def observation_features(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        """:meth:`features` of a RoomNav observation dict (``panorama_rgb``, ``panorama_depth``)."""
+        if "panorama_rgb" not in observations:
+            raise OptionError("observations", "no 'panorama_rgb': run the RoomNav task with RoomNavConfig(panorama=featurizer.sensor())")
+        return self.features(observations["panorama_rgb"], observations.get("panorama_depth"))
+
+    def labels(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth labels of the sensor's views at the given poses (training targets only):
+        ``(B, V)`` room type each view faces (:func:`view_room_types`) and ``(B,)`` room type
+        the agent stands in (:func:`current_room_types`)."""
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        if scene.id not in self._label_renderers:
+            self._label_renderers[scene.id] = Renderer(scene, render_config(self.config, ("semantic_room",)))
+        sem = self._label_renderers[scene.id].render_panorama(pos, np.asarray(headings, dtype=float).reshape(-1), self.VIEWS)
+        return view_room_types(sem["semantic_room"]), current_room_types(scene, pos)
+
+    def render_sensor(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        """What the task's panorama sensor (:meth:`sensor`) observes at these poses."""
+        from lingonav.sim.sensors import observe
+
+        cam = self.sensor()
+        if scene.id not in self._sensor_renderers:
+            self._sensor_renderers[scene.id] = Renderer(scene, cam.render_config())
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        return observe(self._sensor_renderers[scene.id], pos, np.asarray(headings, dtype=float).reshape(-1), None, cam.suite())
 
     def observe(self, scene: Scene, positions: np.ndarray, headings: np.ndarray) -> PanoramaObservation:
-        """Features and semantic labels of the panoramas at ``positions`` ``(B, 2)``, ``headings`` ``(B,)``."""
-        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
-        r, c, hb = self._bucket(scene, pos, headings)
-        current = current_room_types(scene, np.stack(scene.cell_to_world(r, c), axis=1))
-        if not self.cache_enabled:
-            feats, rooms = self._compute(scene, r, c, hb)
-            self.misses += len(pos)
-            return PanoramaObservation(feats, rooms, current)
-        keys = [(scene.id, int(a), int(b), int(h)) for a, b, h in zip(r, c, hb)]
-        missing = sorted({k for k in keys if k not in self._index})
-        if missing:
-            arr = np.array([k[1:] for k in missing], dtype=np.int64)
-            feats, rooms = self._compute(scene, arr[:, 0], arr[:, 1], arr[:, 2])
-            for k, f, rm in zip(missing, feats, rooms):
-                self._index[k] = len(self._features)
-                self._features.append(f)
-                self._rooms.append(rm)
-        self.misses += len(missing)
-        self.hits += len(keys) - len(missing)
-        rows = [self._index[k] for k in keys]
-        return PanoramaObservation(
-            np.stack([self._features[i] for i in rows]).astype(np.float32, copy=False),
-            np.stack([self._rooms[i] for i in rows]),
-            current,
-        )
+        """Features (of the sensor rendered at ``positions`` ``(B, 2)``, ``headings`` ``(B,)``) and labels."""
+        obs = self.render_sensor(scene, positions, headings)
+        rooms, current = self.labels(scene, positions, headings)
+        return PanoramaObservation(self.observation_features(obs), rooms, current)
 
     def observe_many(
         self, scenes: Mapping[str, Scene], scene_ids: Sequence[str], positions: np.ndarray, headings: np.ndarray

@@ -1,21 +1,40 @@
 """``lingonav bench roomnav``: the RoomNav ablation of common-sense and semantic modules.
 
-Pipeline (one seed of everything per ``--seeds``):
+Pipeline (per preset, one model per module combination and seed):
 
 1. procedural houses split by house: ``train`` (IL, PPO, encoder pre-training) and
    ``val_unseen`` (evaluation, and the label-free SIL rollouts); RoomNav episodes per house,
    difficulty terciles over the evaluation episodes;
-2. the shared visual encoder pre-trained on views of the training houses, then frozen;
-3. expert demonstrations (shortest-path follower with DART noise) on the training houses;
-4. per module combination and seed: IL, DAgger rounds on the training houses (the expert
-   labels the states the navigator visits), then PPO fine-tuning (CS/SU frozen), evaluated
-   greedily on val_unseen after IL + DAgger and after PPO; SIL (on the val_unseen houses, from SU_RD's pseudo
-   labels) for the SU_CR+SU_RD and SU_PN+SU_RD models;
-5. random and forward-only agents on the same episodes;
-6. the ablation table (95% intervals over episodes pooled across seeds: Wilson for the success
-   rates, percentile bootstrap otherwise), the four
-   findings of the source paper as paired differences with intervals, PPO curves and the
-   room-embedding figure (before / after SIL, beside the house map).
+2. the **appearance probe** (:func:`appearance_probe`): a classifier of room type from the
+   wall, floor and ceiling colour statistics alone, fitted on the training houses' rooms and
+   scored on the unseen houses' rooms, beside the majority-class chance rate -- the renderer
+   must not paint the room type on the walls, so it should sit near chance;
+3. the shared visual encoder pre-trained on views of the training houses, then frozen, and a
+   linear room-type probe of its features on unseen-house views (what the frozen features
+   know about room type);
+4. expert demonstrations (the shortest-path follower) on the training houses;
+5. per module combination and seed: IL (and DAgger rounds where the preset has them), then
+   PPO fine-tuning (CS/SU frozen), evaluated greedily on val_unseen after IL and after PPO; SIL
+   (on the val_unseen houses, from SU_RD's pseudo labels) for SU_CR+SU_RD and SU_PN+SU_RD.
+   Every learned agent is evaluated as :class:`~lingonav.training.roomnav_trainer.RoomNavAgent`
+   on its observations (``target_room`` and the task's panorama sensor) through
+   :func:`lingonav.tasks.loop.run_episodes`;
+6. random and forward-only agents on the same episodes, and one privileged diagnostic: the
+   baseline model driven by :class:`PoseCameraAgent`, which renders its views from the batch's
+   poses at the grid cell centre and 10-degree heading bin (what the RoomNav agent did before its
+   panorama became a sensor), paired with the same model on the sensor;
+7. the ablation table (mean over evaluation episodes, seed-averaged per episode; 95% interval
+   by a cluster bootstrap over houses, seeds being repeated measures of one episode, not extra
+   samples), the source paper's findings as paired per-episode differences with cluster
+   bootstrap intervals and a verdict (holds / reversed / undecided), PPO curves and the
+   room-embedding figure.
+
+Presets (:data:`PRESETS`): ``paper`` -- the source paper's configuration: RGB only, 10-degree
+turns, forward 0.25 m, the 27 Matterport3D target types, an encoder pre-trained without room or
+object labels (free-space profile from RGB only), pure teacher-forced IL, PPO with progress +
+10 x success (gamma 0.99), SIL from SU_RD labels on the first 20 steps; ``strong`` -- this
+project's stronger settings: a depth free-space profile beside each view, an encoder pre-trained
+on room, object and depth targets, 30-degree turns, 12 target types, DART noise and DAgger.
 
 Outputs: ``<out>/roomnav.md``, ``roomnav.json``, ``roomnav_ppo.png``, ``roomnav_embeddings.png``.
 No hyperparameter is chosen on the evaluation episodes.
@@ -25,8 +44,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -35,17 +57,66 @@ import numpy as np
 
 from lingonav.errors import OptionError
 
-#: Module combinations of the ablation (the issue's list), then SIL on two of them.
+#: Module combinations of the source paper's ablation table, then SIL on two of them.
 COMBINATIONS: tuple[str, ...] = (
-    "baseline", "CS_Nxt", "CS_RS", "CS_Nxt+CS_RS", "SU_CR", "SU_RD", "SU_PN", "SU_CR+SU_RD",
-    "CS_Nxt+SU_PN", "CS_Nxt+SU_CR",
+    "baseline", "CS_Nxt", "CS_RS", "CS_Nxt+CS_RS", "SU_CR", "SU_RD", "SU_PN", "SU_CR+SU_RD", "SU_PN+SU_RD",
+    "CS_Nxt+SU_PN", "CS_Nxt+SU_CR", "CS_Nxt+CS_RS+SU_CR",
 )  # fmt: skip
 SIL_COMBINATIONS: tuple[str, ...] = ("SU_CR+SU_RD", "SU_PN+SU_RD")
 CS_ONLY = ("CS_Nxt", "CS_RS", "CS_Nxt+CS_RS")
-SU_ONLY = ("SU_CR", "SU_RD", "SU_PN", "SU_CR+SU_RD")
-COMBINED = ("CS_Nxt+SU_PN", "CS_Nxt+SU_CR")
-#: Suffix of the rows evaluated before PPO (imitation, then DAgger when the size has rounds).
+SU_ONLY = ("SU_CR", "SU_RD", "SU_PN", "SU_CR+SU_RD", "SU_PN+SU_RD")
+COMBINED = ("CS_Nxt+SU_PN", "CS_Nxt+SU_CR", "CS_Nxt+CS_RS+SU_CR")
+#: Suffix of the rows evaluated before PPO (imitation, then DAgger where the preset has it).
 IL_SUFFIX = " (IL)"
+SIL_SUFFIX = " + SIL"
+#: Row of the privileged diagnostic (the baseline model on the pre-sensor pose camera).
+POSE_CAMERA_ROW = "baseline, pose camera (privileged)"
+CI_METHOD = "cluster bootstrap over houses"
+REPORT_METRICS = ("success", "spl", "non_stop_spl", "non_stop_success", "steps")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One training configuration of the ablation (see the module docstring)."""
+
+    name: str
+    description: str
+    turn_angle_deg: float
+    target_types: str  # "mp3d27" (the 27 MP3D region labels) or "default12"
+    depth_bins: int  # free-space strips appended to each view's RGB features (0: RGB only)
+    pretrain_room_weight: float  # encoder pre-training loss weights
+    pretrain_object_weight: float
+    pretrain_depth_weight: float
+    demo_noise: float  # DART noise of the expert demonstrations (0: pure teacher forcing on expert states)
+    dagger: bool  # DAgger rounds after IL (the size says how many)
+    sil_label_steps: int | None  # SIL pseudo-labels only the first steps of each rollout (None: all)
+    ppo_success_bonus: float = 10.0
+    ppo_gamma: float = 0.99
+
+    def targets(self) -> tuple[str, ...]:
+        from lingonav.tasks.roomnav import DEFAULT_TARGET_TYPES, MP3D_TARGET_TYPES
+
+        return MP3D_TARGET_TYPES if self.target_types == "mp3d27" else DEFAULT_TARGET_TYPES
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        "paper",
+        "the source paper's configuration: RGB only, 10-degree turns, forward 0.25 m, 27 MP3D target types, "
+        "encoder pre-trained without room or object labels (RGB -> free-space profile), pure teacher-forced IL, "
+        "PPO on progress + 10 x success (gamma 0.99), SIL from SU_RD labels on the first 20 steps",
+        turn_angle_deg=10.0, target_types="mp3d27", depth_bins=0, pretrain_room_weight=0.0,
+        pretrain_object_weight=0.0, pretrain_depth_weight=1.0, demo_noise=0.0, dagger=False, sil_label_steps=20,
+    ),
+    "strong": Preset(
+        "strong",
+        "this project's stronger settings: RGB + an 8-strip depth free-space profile per view, encoder pre-trained on "
+        "room, object and depth targets, 30-degree turns, 12 target types, DART noise 0.1 and DAgger after IL, "
+        "PPO as the paper, SIL on whole rollouts",
+        turn_angle_deg=30.0, target_types="default12", depth_bins=8, pretrain_room_weight=1.0,
+        pretrain_object_weight=1.0, pretrain_depth_weight=1.0, demo_noise=0.1, dagger=True, sil_label_steps=None,
+    ),
+}  # fmt: skip
 
 
 @dataclass
@@ -68,28 +139,32 @@ class BenchSize:
     seeds: int
     hidden: int = 64
     il_batch: int = 8  # episodes per IL batch (small: more gradient steps per epoch)
-    dagger_iterations: int = 2  # DAgger rounds after IL (0: IL only)
+    dagger_iterations: int = 2  # DAgger rounds after IL in presets that have DAgger
     dagger_episodes: int = 80  # training episodes rolled out per DAgger round
     dagger_epochs: int = 2  # epochs on the aggregate per DAgger round
-    depth_bins: int = 8  # free-space profile of each view appended to its RGB features (0: RGB only)
-    # 30-degree turns (Habitat's): with 10 the expert re-aims every few steps, which three
-    # 90-degree views cannot tell apart, and the clone turns in place.
-    turn_angle_deg: float = 30.0
-    demo_noise: float = 0.1  # DART noise of the expert demonstrations
+    sil_episodes: int = 32  # unseen-house rollouts per SIL round
+    probe_views: int = 40  # views per house for the encoder's room-type probe
 
 
 SIZES: dict[str, BenchSize] = {
-    "tiny": BenchSize(3, 1, 4, 4, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4, dagger_epochs=1),
+    "tiny": BenchSize(3, 2, 4, 2, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4,
+                      dagger_epochs=1, sil_episodes=4, probe_views=8),
+    # ~10 minutes on a shared 2-core machine for both presets: 20 unseen houses (the clusters of
+    # the bootstrap), few training houses and updates.
+    "small": BenchSize(8, 20, 12, 2, (5, 7), 80, 100, 3, 6, 2, 8, 32, 2, 1, hidden=32, il_batch=16, dagger_iterations=1,
+                       dagger_episodes=24, dagger_epochs=1, sil_episodes=16, probe_views=20),
     # 30 training houses and 25 IL epochs: chosen on the houses of --seed 1 (baseline only, one
-    # seed): 10 houses / 8 epochs gave SR 0.07 after PPO (0.16 after IL), 30 / 25 gave 0.26 (0.28).
-    "default": BenchSize(30, 3, 30, 20, (6, 10), 150, 250, 6, 25, 4, 16, 48, 3, 3, dagger_episodes=60),
-    "large": BenchSize(40, 8, 50, 40, (6, 12), 300, 400, 10, 20, 30, 32, 64, 10, 5, hidden=128),
-}
+    # seed); 20 unseen houses x 30 episodes: the power the findings need (issue 19).
+    "default": BenchSize(30, 20, 30, 30, (6, 10), 150, 250, 6, 25, 4, 16, 48, 3, 3, dagger_episodes=60),
+    "large": BenchSize(40, 30, 50, 40, (6, 12), 300, 400, 10, 20, 30, 32, 64, 10, 5, hidden=128),
+}  # fmt: skip
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Options of ``lingonav bench roomnav``."""
     parser.add_argument("--size", choices=sorted(SIZES), default="default", help="run size (default: %(default)s)")
+    parser.add_argument("--preset", choices=(*PRESETS, "both"), default="both",
+                        help="training configuration: the source paper's, this project's stronger one, or both (default: %(default)s)")  # fmt: skip
     parser.add_argument("--seeds", type=int, default=None, help="seeds per model (default: the size's)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of houses, episodes and training")
     parser.add_argument("--out", default="benchmarks/results", help="output directory (default: %(default)s)")
@@ -99,6 +174,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
+    _passive_openmp()  # before torch is imported
     from lingonav.ui import console
 
     con = console()
@@ -108,234 +184,577 @@ def _main(args: argparse.Namespace) -> int:
             raise OptionError("--seeds", f"must be at least 1, got {args.seeds}")
         size = replace(size, seeds=args.seeds)
     only = None if args.only is None else tuple(s.strip() for s in args.only.split(",") if s.strip())
-    report = run_bench(size, Path(args.out), seed=args.seed, threads=args.threads, only=only, log=con.print, size_name=args.size)
+    presets = tuple(PRESETS) if args.preset == "both" else (args.preset,)
+    report = run_bench(size, Path(args.out), presets=presets, seed=args.seed, threads=args.threads, only=only, log=con.print, size_name=args.size)
     con.print(f"wrote {report['outputs']} in {report['wall_seconds']:.0f} s")
     return 0
 
 
-def _per_episode(results: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
-    return np.array([float(r["metrics"][metric]) for r in results])
+def _passive_openmp() -> bool:
+    """Make idle OpenMP threads sleep instead of spinning (``OMP_WAIT_POLICY=PASSIVE``), unless set.
+
+    numba's parallel kernels share torch's OpenMP runtime; with the default policy their idle
+    workers spin after every render and starve torch's encoder calls on a 2-core machine (the
+    encoder then runs 10-50x slower). The runtime reads the variable when it loads, so this only
+    takes effect before torch is imported; returns whether the policy is in force.
+    """
+    if "torch" not in sys.modules:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    return os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE"
 
 
+# --------------------------------------------------------------------------------------------
+# The appearance probe
+# --------------------------------------------------------------------------------------------
+def appearance_statistics(scene: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Colour statistics of every room as the renderer paints it, and its room type.
+
+    Per room (in ``scene.rooms`` order): mean and standard deviation per RGB channel of its wall
+    texture and of its floor texture, and its ceiling colour -- 15 numbers that say everything
+    about a room's colours and nothing about its objects or shape. Returns ``(X (R, 15), types
+    (R,))`` with room-type indices of :data:`lingonav.world.vocab.ROOM_TYPES`.
+    """
+    from lingonav.sim.render import scene_tables
+
+    t = scene_tables(scene)
+    rows = []
+    for i in range(len(scene.rooms)):
+        w = t.wall_tex[i].reshape(-1, 3).astype(np.float64)
+        f = t.floor_tex[i].reshape(-1, 3).astype(np.float64)
+        rows.append(np.concatenate([w.mean(0), w.std(0), f.mean(0), f.std(0), np.asarray(t.ceil[i], dtype=np.float64)]))
+    return np.asarray(rows).reshape(len(scene.rooms), 15), np.asarray(t.style_type[: len(scene.rooms)], dtype=np.int64)
+
+
+def fit_softmax(x: np.ndarray, y: np.ndarray, classes: int, l2: float = 1.0) -> np.ndarray:
+    """Multinomial logistic regression: weights ``(D + 1, classes)`` (last row: biases) minimising
+    ``mean_i -log softmax(x_i W + b)[y_i] + l2 * |W|^2 / (2 n)`` (L-BFGS from zeros; deterministic)."""
+    from scipy.optimize import minimize
+
+    x = np.asarray(x, dtype=np.float64)
+    n, d = x.shape
+    onehot = np.eye(classes)[np.asarray(y, dtype=np.int64)]
+
+    def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
+        wm = w.reshape(d + 1, classes)
+        z = x @ wm[:-1] + wm[-1]
+        z -= z.max(axis=1, keepdims=True)
+        lse = np.log(np.exp(z).sum(axis=1, keepdims=True))
+        p = np.exp(z - lse)
+        value = -(onehot * (z - lse)).sum() / n + 0.5 * l2 * float((wm[:-1] ** 2).sum()) / n
+        grad = np.vstack([x.T @ (p - onehot) / n + l2 * wm[:-1] / n, (p - onehot).sum(axis=0, keepdims=True) / n])
+        return float(value), grad.ravel()
+
+    res = minimize(loss, np.zeros((d + 1) * classes), jac=True, method="L-BFGS-B", options={"maxiter": 500})
+    return res.x.reshape(d + 1, classes)
+
+
+def probe_accuracy(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray, *, l2: float = 1.0) -> dict[str, Any]:
+    """A standardised linear softmax probe fitted on ``(x_train, y_train)`` and scored on the test set.
+
+    ``accuracy`` = fraction of test items whose predicted class is right, with its 95% Wilson
+    interval; ``chance`` = the accuracy of always answering the training set's most frequent
+    class (the best answer that ignores ``x``). ``classes`` counts the distinct test labels.
+    """
+    from lingonav.evaluation.metrics import wilson_interval
+
+    x_train, x_test = np.asarray(x_train, dtype=np.float64), np.asarray(x_test, dtype=np.float64)
+    y_train, y_test = np.asarray(y_train, dtype=np.int64), np.asarray(y_test, dtype=np.int64)
+    mu, sd = x_train.mean(axis=0), x_train.std(axis=0) + 1e-9
+    k = int(max(y_train.max(), y_test.max())) + 1
+    w = fit_softmax((x_train - mu) / sd, y_train, k, l2=l2)
+    pred = (((x_test - mu) / sd) @ w[:-1] + w[-1]).argmax(axis=1)
+    majority = int(np.bincount(y_train, minlength=k).argmax())
+    correct = int((pred == y_test).sum())
+    lo, hi = wilson_interval(correct, len(y_test))
+    return {
+        "accuracy": correct / len(y_test), "accuracy_lo": lo, "accuracy_hi": hi,
+        "chance": float((y_test == majority).mean()), "chance_rule": "always the training set's most frequent class",
+        "train_items": int(len(y_train)), "test_items": int(len(y_test)), "classes": int(len(np.unique(y_test))),
+    }  # fmt: skip
+
+
+def appearance_probe(train_scenes: Sequence[Any], test_scenes: Sequence[Any]) -> dict[str, Any]:
+    """Room type from wall / floor / ceiling colour statistics alone (:func:`appearance_statistics`):
+    fitted on the rooms of ``train_scenes``, scored on those of ``test_scenes`` (other houses);
+    see :func:`probe_accuracy` for the fields. Near ``chance``: colours do not give the type away."""
+    xs, ys = zip(*[appearance_statistics(s) for s in train_scenes])
+    xt, yt = zip(*[appearance_statistics(s) for s in test_scenes])
+    out = probe_accuracy(np.concatenate(xs), np.concatenate(ys), np.concatenate(xt), np.concatenate(yt))
+    return out | {"features": "mean and std per RGB channel of each room's wall and floor texture, and its ceiling colour (15)",
+                  "classifier": "multinomial logistic regression (standardised, L2 = 1), rooms of the training houses -> rooms of the unseen houses"}  # fmt: skip
+
+
+def encoder_room_probe(encoder: Any, enc_cfg: Any, train_scenes: Sequence[Any], test_scenes: Sequence[Any], views: int, seed: int) -> dict[str, Any]:
+    """What the frozen encoder's features know about room type: a linear probe from the features of
+    views of the training houses to the room type each view faces, scored on views of the
+    unseen houses (views facing no room are left out)."""
+    from lingonav.agents.visual_encoder import NO_ROOM, render_training_views
+
+    def feats(scenes: Sequence[Any], s: int) -> tuple[np.ndarray, np.ndarray]:
+        v = render_training_views(scenes, views, enc_cfg, seed=s)
+        keep = v.room != NO_ROOM
+        return encoder.encode(v.rgb[keep]), v.room[keep]
+
+    xtr, ytr = feats(train_scenes, seed + 17)
+    xte, yte = feats(test_scenes, seed + 23)
+    return probe_accuracy(xtr, ytr, xte, yte) | {"views_per_house": views}
+
+
+# --------------------------------------------------------------------------------------------
+# The privileged diagnostic agent
+# --------------------------------------------------------------------------------------------
+class PoseCameraAgent:
+    """Diagnostic only, privileged: a trained RoomNav navigator that renders its own views from
+    the batch's poses, snapped to the grid cell centre and a 10-degree heading bin -- what the
+    RoomNav agent did before its panorama became a task sensor. Paired with the same model on
+    the sensor it measures what the privileged camera was worth."""
+
+    privileged = ("pose", "scene_render")
+
+    def __init__(self, model: Any, featurizer: Any, *, heading_bins: int = 36, name: str = "roomnav-pose-camera") -> None:
+        from lingonav.training.roomnav_trainer import RoomNavAgent
+
+        self._inner = RoomNavAgent(model, featurizer)
+        self.featurizer = featurizer
+        self.heading_bins = int(heading_bins)
+        self.name = name
+
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        self._inner.reset(mask, episode_ids)
+
+    def act(self, observations: Mapping[str, np.ndarray], batch: Any) -> np.ndarray:
+        pos, hd, _ = batch.poses()
+        step = 2.0 * math.pi / self.heading_bins
+        hq = np.round(hd / step) * step
+        obs = dict(observations)
+        frames: dict[str, np.ndarray] = {k: np.zeros_like(v) for k, v in observations.items() if k.startswith("panorama_")}
+        for sid, idx in batch._groups().items():
+            scene = batch.scenes[sid]
+            r, c = scene.world_to_cell(pos[idx, 0], pos[idx, 1])
+            centre = np.stack(scene.cell_to_world(r, c), axis=1)
+            for k, v in self.featurizer.render_sensor(scene, centre, hq[idx]).items():
+                frames[k][idx] = v
+        obs.update(frames)
+        return self._inner.act(obs)
+
+
+# --------------------------------------------------------------------------------------------
+# The bench
+# --------------------------------------------------------------------------------------------
 def run_bench(
     size: BenchSize,
     out: Path,
     *,
+    presets: Sequence[str] = tuple(PRESETS),
     seed: int = 0,
     threads: int = 1,
     only: Sequence[str] | None = None,
     log: Callable[[str], None] = print,
     size_name: str = "custom",
 ) -> dict[str, Any]:
-    """Run the ablation and write the table, JSON and figures under ``out``; returns the JSON report."""
+    """Run the ablation for each of ``presets`` and write the tables, JSON and figures under
+    ``out``; returns the JSON report."""
+    passive = _passive_openmp()
     import torch
 
-    from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
-    from lingonav.agents.roomnav_models import RoomNavModelConfig, modules_label, parse_modules
-    from lingonav.agents.visual_encoder import PanoramaFeaturizer, PretrainConfig, VisualEncoderConfig, pretrain_visual_encoder
-    from lingonav.datasets.generate import derived_seed
-    from lingonav.evaluation.embeddings import embedding_report, plot_embeddings
-    from lingonav.tasks.roomnav import RoomNavConfig, assign_difficulty, sample_roomnav_episodes
-    from lingonav.training import roomnav_trainer as RT
+    from lingonav.agents.roomnav_models import modules_label, parse_modules
     from lingonav.world.house import generate_house
 
+    unknown = [p for p in presets if p not in PRESETS]
+    if unknown or not presets:
+        raise OptionError("--preset", f"unknown presets {unknown}; choose from {', '.join(PRESETS)}")
     t_start = time.perf_counter()
     torch.set_num_threads(threads)
     combos = list(COMBINATIONS) if only is None else [c for c in COMBINATIONS if c in only or modules_label(parse_modules(c)) in only]
-    sil_combos = list(SIL_COMBINATIONS) if only is None else [c for c in SIL_COMBINATIONS if c in only]
-    for c in sil_combos:
-        if c not in combos:
-            combos.append(c)
+    sil_combos = [c for c in SIL_COMBINATIONS if c in combos]
     out.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
 
-    # 1. houses and episodes
     t0 = time.perf_counter()
-    task = RoomNavConfig(max_steps=size.max_steps, turn_angle_deg=size.turn_angle_deg)
     train_houses = [generate_house(seed * 1_000_003 + k, rooms=size.rooms) for k in range(size.train_houses)]
     unseen_houses = [generate_house(seed * 1_000_003 + 10_000 + k, rooms=size.rooms) for k in range(size.unseen_houses)]
-    scenes = {s.id: s for s in train_houses + unseen_houses}
+    probe = appearance_probe(train_houses, unseen_houses)
+    log(f"appearance probe: accuracy {probe['accuracy']:.3f} [{probe['accuracy_lo']:.3f}, {probe['accuracy_hi']:.3f}] vs chance {probe['chance']:.3f} ({probe['test_items']} rooms)")
+    houses_seconds = time.perf_counter() - t0
+
+    per_preset: dict[str, dict[str, Any]] = {}
+    for name in presets:
+        per_preset[name] = _run_preset(PRESETS[name], size, train_houses, unseen_houses, combos, sil_combos, seed=seed, threads=threads, log=log)
+    comparison = _preset_comparison(per_preset, seed)
+
+    outputs = {"markdown": str(out / "roomnav.md"), "json": str(out / "roomnav.json")}
+    curves = {f"{p}: {c}": runs for p, r in per_preset.items() for c, runs in r["ppo_curves"].items()}
+    if curves:
+        outputs["ppo_figure"] = str(_plot_ppo(curves, out / "roomnav_ppo.png"))
+    emb_source = next(((p, r) for p, r in per_preset.items() if r["embedding_tables"]), None)
+    if emb_source is not None:
+        p, r = emb_source
+        combo = "SU_PN+SU_RD" if "SU_PN+SU_RD" in r["embedding_tables"] else next(iter(r["embedding_tables"]))
+        from lingonav.evaluation.embeddings import plot_embeddings
+
+        outputs["embedding_figure"] = str(plot_embeddings(
+            unseen_houses[0], r["embedding_tables"][combo], out / "roomnav_embeddings.png",
+            title=f"{p} preset, {combo} (seed 0): room-type embeddings on unseen house {unseen_houses[0].id}",
+        ))  # fmt: skip
+    for r in per_preset.values():
+        r.pop("embedding_tables")
+        r.pop("results")
+    wall = time.perf_counter() - t_start
+    report = {
+        "bench": "roomnav",
+        "size": size_name,
+        "config": asdict(size) | {"seed": seed, "threads": threads, "omp_wait_policy_passive": passive},
+        "presets": {n: asdict(PRESETS[n]) | {"target_type_count": len(PRESETS[n].targets())} for n in presets},
+        "test_houses": len(unseen_houses),
+        "train_houses": len(train_houses),
+        "ci_method": CI_METHOD,
+        "ci_details": "95% percentile cluster bootstrap (1000 resamples of the unseen houses, lingonav.evaluation.metrics."
+                      "cluster_bootstrap_diff); per episode the metric is first averaged over seeds (repeated measures "
+                      "of one episode, not extra samples); a finding holds when its interval is above 0, is reversed "
+                      "when it is below 0, and is undecided otherwise",
+        "appearance_probe": probe,
+        "results": {n: r for n, r in per_preset.items()},
+        "findings": {n: r["findings"] for n, r in per_preset.items()},
+        "preset_comparison": comparison,
+        "timings_seconds": {"houses_and_probe": houses_seconds} | {f"{n}_{k}": v for n, r in per_preset.items() for k, v in r["timings_seconds"].items()} | {"wall": wall},
+        "outputs": outputs,
+        "wall_seconds": wall,
+    }  # fmt: skip
+    Path(outputs["json"]).write_text(json.dumps(report, indent=1, default=float) + "\n")
+    Path(outputs["markdown"]).write_text(_markdown(report))
+    return report
+
+
+def _run_preset(
+    preset: Preset,
+    size: BenchSize,
+    train_houses: Sequence[Any],
+    unseen_houses: Sequence[Any],
+    combos: Sequence[str],
+    sil_combos: Sequence[str],
+    *,
+    seed: int,
+    threads: int,
+    log: Callable[[str], None],
+) -> dict[str, Any]:
+    """Everything of one preset: data, encoder, demonstrations, baselines, models, summaries, findings."""
+    from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
+    from lingonav.agents.roomnav_models import RoomNavModelConfig, parse_modules
+    from lingonav.agents.visual_encoder import PanoramaFeaturizer, PretrainConfig, VisualEncoderConfig, pretrain_visual_encoder
+    from lingonav.datasets.generate import derived_seed
+    from lingonav.evaluation.embeddings import embedding_report
+    from lingonav.tasks.loop import run_episodes
+    from lingonav.tasks.roomnav import RoomNavBatch, RoomNavConfig, assign_difficulty, sample_roomnav_episodes
+    from lingonav.training import roomnav_trainer as RT
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    task = RoomNavConfig(max_steps=size.max_steps, turn_angle_deg=preset.turn_angle_deg, target_types=preset.targets())
+    scenes = {s.id: s for s in [*train_houses, *unseen_houses]}
     train_eps = [e for s in train_houses for e in sample_roomnav_episodes(s, size.train_episodes_per_house, seed=derived_seed(seed, "train", s.id), config=task)]
     eval_eps = [e for s in unseen_houses for e in sample_roomnav_episodes(s, size.eval_episodes_per_house, seed=derived_seed(seed, "val_unseen", s.id), config=task, split="val_unseen")]
     sil_eps = [e for s in unseen_houses for e in sample_roomnav_episodes(s, size.eval_episodes_per_house, seed=derived_seed(seed, "sil", s.id), config=task, split="val_unseen")]
     bounds = assign_difficulty(eval_eps)
+    eval_slots = min(100, len(eval_eps))  # one wave per 100 episodes (slots are cheap, waves are not)
     timings["data"] = time.perf_counter() - t0
-    log(f"houses: {len(train_houses)} train, {len(unseen_houses)} val_unseen; episodes: {len(train_eps)} train, {len(eval_eps)} eval")
+    log(f"{preset.name}: houses: {len(train_houses)} train, {len(unseen_houses)} val_unseen; episodes: {len(train_eps)} train, {len(eval_eps)} eval")
 
-    # 2. visual encoder
     t0 = time.perf_counter()
     enc_cfg = VisualEncoderConfig()
-    pre = pretrain_visual_encoder(train_houses, PretrainConfig(encoder=enc_cfg, views_per_scene=size.pretrain_views, epochs=size.pretrain_epochs, seed=seed, threads=threads))
-    featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg, depth_bins=size.depth_bins)
+    pre = pretrain_visual_encoder(train_houses, PretrainConfig(
+        encoder=enc_cfg, views_per_scene=size.pretrain_views, epochs=size.pretrain_epochs, seed=seed, threads=threads,
+        room_weight=preset.pretrain_room_weight, object_weight=preset.pretrain_object_weight, depth_weight=preset.pretrain_depth_weight,
+    ))  # fmt: skip
+    featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg, depth_bins=preset.depth_bins)
+    enc_probe = encoder_room_probe(pre.encoder, enc_cfg, train_houses, unseen_houses, size.probe_views, seed)
     timings["encoder"] = time.perf_counter() - t0
-    log(f"encoder: {pre.views} views, val room accuracy {pre.log[-1].val_room_accuracy:.3f} ({timings['encoder']:.0f} s)")
+    log(f"{preset.name}: encoder: {pre.views} views; room-type probe on unseen views {enc_probe['accuracy']:.3f} vs chance {enc_probe['chance']:.3f} ({timings['encoder']:.0f} s)")
 
-    # 3. demonstrations
     t0 = time.perf_counter()
-    demo_records = RT.rollout(train_eps, scenes, featurizer, RT.ExpertController(noise=size.demo_noise, seed=seed), task_config=task, num_slots=40)
+    demo_records = RT.rollout(train_eps, scenes, featurizer, RT.ExpertController(noise=preset.demo_noise, seed=seed), task_config=task, num_slots=40)
     samples = RT.make_samples(demo_records, scenes, seed=seed)
     timings["demos"] = time.perf_counter() - t0
-    log(f"demos: {len(samples)} of {len(demo_records)} expert episodes, {sum(len(s.labels.actions) for s in samples)} steps ({timings['demos']:.0f} s)")
+    log(f"{preset.name}: demos: {len(samples)} of {len(demo_records)} expert episodes, {sum(len(s.labels.actions) for s in samples)} steps ({timings['demos']:.0f} s)")
 
-    # 4. baselines
+    t0 = time.perf_counter()
     results: dict[str, list[list[dict[str, Any]]]] = {}
     for name, agent_cls in (("random", RandomAgent), ("forward-only", ForwardOnlyAgent)):
         runs = []
         for k in range(size.seeds):
-            ctrl = RT.AgentController(agent_cls(seed=seed + k))
-            runs.append([r.result for r in RT.rollout(eval_eps, scenes, featurizer, ctrl, task_config=task, num_slots=50, record=False)])
+            batch = RoomNavBatch(scenes, eval_slots, config=task)
+            got = {ep.episode_id: r for _, ep, r in run_episodes(batch, agent_cls(seed=seed + k), eval_eps)}
+            runs.append([got[e.episode_id] for e in eval_eps])
         results[name] = runs
+    timings["baselines"] = time.perf_counter() - t0
 
-    # 5. models
     ppo_curves: dict[str, list[list[dict[str, float]]]] = {}
     il_logs: dict[str, list[list[dict[str, float]]]] = {}
     sil_logs: dict[str, list[list[dict[str, float]]]] = {}
     dagger_logs: dict[str, list[list[dict[str, float]]]] = {}
-    embeddings: dict[str, dict[str, np.ndarray]] = {}
-    model_seconds: dict[str, float] = {}
+    embedding_tables: dict[str, dict[str, np.ndarray]] = {}
+    embedding_by_house: dict[str, list[dict[str, Any]]] = {}
+    model_seconds: dict[str, dict[str, float]] = {}
     for combo in combos:
         mods = parse_modules(combo)
         for k in range(size.seeds):
+            stage: dict[str, float] = {}
             t0 = time.perf_counter()
             s = seed * 100 + k
             mcfg = RoomNavModelConfig(modules=mods, feature_dim=featurizer.dim, hidden=size.hidden, visual_dim=size.hidden)
             il_cfg = RT.ILConfig(model=mcfg, epochs=size.il_epochs, batch_size=size.il_batch, seed=s, threads=threads)
             model, ilog = RT.train_il(samples, il_cfg)
             il_logs.setdefault(combo, []).append([asdict(x) for x in ilog])
-            if size.dagger_iterations > 0:
+            if preset.dagger and size.dagger_iterations > 0:
                 dcfg = RT.DAggerConfig(iterations=size.dagger_iterations, episodes_per_iteration=size.dagger_episodes, epochs_per_iteration=size.dagger_epochs, seed=s)
                 model, dlog = RT.train_dagger(model, featurizer, samples, train_eps, scenes, dcfg, il=il_cfg, task_config=task)
                 dagger_logs.setdefault(combo, []).append([asdict(x) for x in dlog])
-            results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
-            plog = RT.train_ppo(model, featurizer, train_eps, scenes, RT.PPOConfig(updates=size.ppo_updates, num_envs=size.ppo_envs, rollout_steps=size.ppo_steps, seed=s, threads=threads), task_config=task)
+            stage["il"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
+            stage["eval"] = time.perf_counter() - t1
+            t1 = time.perf_counter()
+            pcfg = RT.PPOConfig(updates=size.ppo_updates, num_envs=size.ppo_envs, rollout_steps=size.ppo_steps, seed=s, threads=threads,
+                                success_bonus=preset.ppo_success_bonus, gamma=preset.ppo_gamma)  # fmt: skip
+            plog = RT.train_ppo(model, featurizer, train_eps, scenes, pcfg, task_config=task)
             ppo_curves.setdefault(combo, []).append([asdict(x) for x in plog])
-            results.setdefault(combo, []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
+            stage["ppo"] = time.perf_counter() - t1
+            t1 = time.perf_counter()
+            results.setdefault(combo, []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
+            if combo == "baseline" and k == 0:
+                batch = RoomNavBatch(scenes, eval_slots, config=RT.sensor_task_config(task, featurizer))
+                got = {ep.episode_id: r for _, ep, r in run_episodes(batch, PoseCameraAgent(model, featurizer), eval_eps)}
+                results[POSE_CAMERA_ROW] = [[got[e.episode_id] for e in eval_eps]]
+            stage["eval"] += time.perf_counter() - t1
             if combo in sil_combos:
+                t1 = time.perf_counter()
                 before = model.room_embedding.weight.detach().numpy().copy()
-                slog = RT.train_sil(model, featurizer, sil_eps, scenes, RT.SILConfig(steps=size.sil_steps, seed=s, threads=threads), anchor_samples=samples, task_config=task)
+                scfg = RT.SILConfig(steps=size.sil_steps, episodes_per_step=size.sil_episodes, seed=s, threads=threads, label_steps=preset.sil_label_steps)
+                slog = RT.train_sil(model, featurizer, sil_eps, scenes, scfg, anchor_samples=samples, task_config=task)
                 sil_logs.setdefault(combo, []).append([asdict(x) for x in slog])
-                results.setdefault(f"{combo} + SIL", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task))
+                stage["sil"] = time.perf_counter() - t1
+                t1 = time.perf_counter()
+                results.setdefault(f"{combo}{SIL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
+                stage["eval"] += time.perf_counter() - t1
+                after = model.room_embedding.weight.detach().numpy().copy()
                 if k == 0:
-                    embeddings[combo] = {"before SIL": before, "after SIL": model.room_embedding.weight.detach().numpy().copy()}
-            model_seconds[f"{combo}/seed{k}"] = time.perf_counter() - t0
+                    embedding_tables[combo] = {"before SIL": before, "after SIL": after}
+                embedding_by_house.setdefault(combo, []).append(
+                    {h.id: embedding_report(h, {"before": before, "after": after}) for h in unseen_houses})
+            stage["total"] = time.perf_counter() - t0
+            model_seconds[f"{combo}/seed{k}"] = stage
             r = results[combo][-1]
-            log(f"{combo:>14} seed {k}: SR {np.mean(_per_episode(r, 'success')):.3f}  non-stop SR {np.mean(_per_episode(r, 'non_stop_success')):.3f}  ({model_seconds[f'{combo}/seed{k}']:.0f} s)")
-    timings["models"] = float(sum(model_seconds.values()))
+            log(f"{preset.name}: {combo:>18} seed {k}: SR {np.mean(_per_episode(r, 'success')):.3f}  non-stop SR "
+                f"{np.mean(_per_episode(r, 'non_stop_success')):.3f}  ({stage['total']:.0f} s)")  # fmt: skip
+    timings["models"] = float(sum(m["total"] for m in model_seconds.values()))
+    for part in ("il", "ppo", "sil", "eval"):
+        timings[f"models_{part}"] = float(sum(m.get(part, 0.0) for m in model_seconds.values()))
+    timings["featurizer_cache_hit_rate"] = featurizer.hits / max(1, featurizer.hits + featurizer.misses)
 
-    # 6. summaries, findings, figures
-    summaries = {name: _summarize_runs(runs, seed) for name, runs in results.items()}
-    findings = _findings(results, seed)
-    emb_house = unseen_houses[0]
-    emb_report = {c: embedding_report(emb_house, e) for c, e in embeddings.items()}
-    outputs = {"markdown": str(out / "roomnav.md"), "json": str(out / "roomnav.json")}
-    if ppo_curves:
-        outputs["ppo_figure"] = str(_plot_ppo(ppo_curves, out / "roomnav_ppo.png"))
-    if embeddings:
-        combo = "SU_PN+SU_RD" if "SU_PN+SU_RD" in embeddings else next(iter(embeddings))
-        outputs["embedding_figure"] = str(plot_embeddings(
-            emb_house, embeddings[combo], out / "roomnav_embeddings.png",
-            title=f"{combo} (seed 0): room-type embeddings on unseen house {emb_house.id}",
-        ))  # fmt: skip
-    wall = time.perf_counter() - t_start
-    report = {
-        "bench": "roomnav",
-        "size": size_name,
-        "config": asdict(size) | {"seed": seed, "threads": threads, "difficulty_bounds_m": list(bounds)},
+    t0 = time.perf_counter()
+    clusters = np.array([e.scene_id for e in eval_eps])
+    summaries = {name: _summarize_runs(runs, clusters, seed) for name, runs in results.items()}
+    findings = _findings(results, clusters, embedding_by_house, seed)
+    timings["summaries"] = time.perf_counter() - t0
+    return {
+        "task": {"turn_angle_deg": task.turn_angle_deg, "forward_step": task.forward_step, "max_steps": task.max_steps,
+                 "target_types": list(task.target_types), "difficulty_bounds_m": list(bounds)},
         "episodes": {"train": len(train_eps), "eval_val_unseen": len(eval_eps), "sil_val_unseen": len(sil_eps), "demos_kept": len(samples)},
-        "encoder": {"views": pre.views, "log": [asdict(x) for x in pre.log]},
+        "encoder": {"views": pre.views, "log": [asdict(x) for x in pre.log], "room_probe": enc_probe,
+                    "feature_dim": featurizer.dim, "depth_bins": preset.depth_bins},
         "summaries": summaries,
         "findings": findings,
-        "embeddings": {"house": emb_house.id, "report": emb_report},
+        "embeddings": {"figure_house": unseen_houses[0].id,
+                       "report": {c: {"by_house_seed0": runs[0]} for c, runs in embedding_by_house.items()}},
         "ppo_curves": ppo_curves,
         "il_logs": il_logs,
         "dagger_logs": dagger_logs,
         "sil_logs": sil_logs,
-        "timings_seconds": timings | {"wall": wall},
+        "timings_seconds": timings,
         "model_seconds": model_seconds,
-        "outputs": outputs,
-        "wall_seconds": wall,
-    }
-    Path(outputs["json"]).write_text(json.dumps(report, indent=1, default=float) + "\n")
-    Path(outputs["markdown"]).write_text(_markdown(report))
-    return report
+        "results": results,
+        "embedding_tables": embedding_tables,
+        "ppo_curves_steps": int(size.ppo_updates * size.ppo_envs * size.ppo_steps),
+    }  # fmt: skip
 
 
-def _summarize_runs(runs: Sequence[Sequence[dict[str, Any]]], seed: int) -> dict[str, Any]:
-    """Metrics of episodes pooled over seeds (mean, 95% interval: Wilson for 0/1 rates, bootstrap otherwise), overall and per difficulty."""
-    from lingonav.training.roomnav_trainer import summarize_roomnav
-
-    pooled = [r for run in runs for r in run]
-    return summarize_roomnav(pooled, seed=seed) | {"seeds": len(runs)}
+def _per_episode(results: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
+    return np.array([float(r["metrics"][metric]) for r in results])
 
 
-def _episode_means(runs: Sequence[Sequence[dict[str, Any]]], metric: str, difficulty: str | None = None) -> np.ndarray:
+def _episode_means(runs: Sequence[Sequence[dict[str, Any]]], metric: str) -> np.ndarray:
     """Per evaluation episode, the metric averaged over seeds (runs share the episode order)."""
-    keep = [i for i, r in enumerate(runs[0]) if difficulty is None or r.get("difficulty") == difficulty]
-    return np.mean([[float(run[i]["metrics"][metric]) for i in keep] for run in runs], axis=0)
+    return np.mean([[float(r["metrics"][metric]) for r in run] for run in runs], axis=0)
 
 
-def _group(results: dict[str, list[list[dict[str, Any]]]], names: Sequence[str], metric: str, difficulty: str | None = None) -> np.ndarray | None:
+def _cluster_summary(values: np.ndarray, clusters: np.ndarray, seed: int) -> dict[str, float]:
+    """Mean of ``values`` with the 95% cluster-bootstrap interval over ``clusters`` (NaN bounds
+    with fewer than two clusters)."""
+    from lingonav.evaluation.metrics import cluster_bootstrap_diff
+
+    v = np.asarray(values, dtype=float)
+    if len(v) == 0:
+        return {"mean": math.nan, "lo": math.nan, "hi": math.nan, "n": 0, "clusters": 0}
+    n_clusters = len(np.unique(clusters))
+    if n_clusters < 2:
+        return {"mean": float(v.mean()), "lo": math.nan, "hi": math.nan, "n": len(v), "clusters": n_clusters}
+    s = cluster_bootstrap_diff(v, np.zeros_like(v), clusters, seed=seed)
+    return {"mean": s.mean, "lo": s.lo, "hi": s.hi, "n": len(v), "clusters": n_clusters}
+
+
+def _summarize_runs(runs: Sequence[Sequence[dict[str, Any]]], clusters: np.ndarray, seed: int) -> dict[str, Any]:
+    """Per metric: mean over episodes (seed-averaged per episode) with the cluster-bootstrap
+    interval over houses, overall and per difficulty."""
+    difficulty = np.array([r.get("difficulty", "") for r in runs[0]])
+    out: dict[str, Any] = {"seeds": len(runs)}
+    for level in ("overall", "easy", "medium", "hard"):
+        keep = np.ones(len(difficulty), dtype=bool) if level == "overall" else difficulty == level
+        if not keep.any():
+            continue
+        out[level] = {m: _cluster_summary(_episode_means(runs, m)[keep], clusters[keep], seed) for m in REPORT_METRICS}
+    return out
+
+
+def _verdict(lo: float, hi: float) -> str:
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "undecided"
+    return "holds" if lo > 0 else ("reversed" if hi < 0 else "undecided")
+
+
+def _paired(a: np.ndarray | None, b: np.ndarray | None, clusters: np.ndarray, seed: int) -> dict[str, Any] | None:
+    """Paired per-episode difference ``a - b`` with its cluster-bootstrap interval and verdict."""
+    if a is None or b is None:
+        return None
+    s = _cluster_summary(np.asarray(a) - np.asarray(b), clusters, seed)
+    return s | {"verdict": _verdict(s["lo"], s["hi"])}
+
+
+def _group(results: Mapping[str, Sequence[Sequence[dict[str, Any]]]], names: Sequence[str], metric: str,
+           keep: np.ndarray | None = None) -> np.ndarray | None:  # fmt: skip
+    """Per episode, ``metric`` averaged over seeds and over the models ``names`` that ran."""
     present = [n for n in names if n in results]
     if not present:
         return None
-    return np.mean([_episode_means(results[n], metric, difficulty) for n in present], axis=0)
+    v = np.mean([_episode_means(results[n], metric) for n in present], axis=0)
+    return v if keep is None else v[keep]
 
 
-def _diff(a: np.ndarray | None, b: np.ndarray | None, seed: int) -> dict[str, Any] | None:
-    from lingonav.evaluation.metrics import paired_difference
-
-    if a is None or b is None:
-        return None
-    s = paired_difference(a, b, seed=seed)  # percentile bootstrap over episodes, never Wilson
-    return {"mean": s.mean, "lo": s.lo, "hi": s.hi, "n": len(a), "holds": bool(s.lo > 0)}
-
-
-def _findings(results: dict[str, list[list[dict[str, Any]]]], seed: int) -> dict[str, Any]:
-    """The source paper's four findings as paired differences (per episode, seed-averaged) with 95% intervals."""
+def _findings(
+    results: Mapping[str, Sequence[Sequence[dict[str, Any]]]],
+    clusters: np.ndarray,
+    embeddings_by_house: Mapping[str, Sequence[Mapping[str, Any]]],
+    seed: int,
+) -> dict[str, Any]:
+    """The source paper's findings as paired per-episode differences, cluster-bootstrapped over houses."""
     base = ("baseline",)
+    any_runs = next(iter(results.values()))
+    difficulty = np.array([r.get("difficulty", "") for r in any_runs[0]])
+    hard = difficulty == "hard"
     gap = {  # entered the target room but did not stop in it: non-stop success - success
         n: [[dict(r, metrics={"gap": r["metrics"]["non_stop_success"] - r["metrics"]["success"]}) for r in run] for run in runs]
         for n, runs in results.items()
     }
+
+    def diff(a: np.ndarray | None, b: np.ndarray | None, on: np.ndarray | None = None) -> dict[str, Any] | None:
+        if a is None or b is None:
+            return None
+        return _paired(a, b, clusters if on is None else clusters[on], seed)
+
+    sil_rows = [c for c in SIL_COMBINATIONS if f"{c}{SIL_SUFFIX}" in results]
     f: dict[str, Any] = {
         "cs_helps_long_routes": {
             "claim": "CS modules raise success on hard (long) episodes over the baseline",
-            "measure": "success on hard episodes: mean of CS_Nxt, CS_RS, CS_Nxt+CS_RS minus baseline",
-            "difference": _diff(_group(results, CS_ONLY, "success", "hard"), _group(results, base, "success", "hard"), seed),
+            "measure": "success on hard episodes: mean of the CS-only models (CS_Nxt, CS_RS, CS_Nxt+CS_RS) minus baseline",
+            "difference": diff(_group(results, CS_ONLY, "success", hard), _group(results, base, "success", hard), hard),
         },
         "su_helps_stopping": {
             "claim": "SU modules make the agent stop once it is in the target room",
-            "measure": "baseline minus SU models (SU_CR, SU_RD, SU_PN, SU_CR+SU_RD) in 'entered but did not stop there' (non-stop success - success)",
-            "difference": _diff(_group(gap, base, "gap"), _group(gap, SU_ONLY, "gap"), seed),
+            "measure": "baseline minus the SU-only models in 'entered but did not stop there' (non-stop success - success)",
+            "difference": diff(_group(gap, base, "gap"), _group(gap, SU_ONLY, "gap")),
+        },
+        "su_reduces_steps": {
+            "claim": "SU modules reduce the steps an episode takes",
+            "measure": "steps: baseline minus the mean of the SU-only models",
+            "difference": diff(_group(results, base, "steps"), _group(results, SU_ONLY, "steps")),
         },
         "combined_generalises_best": {
             "claim": "CS+SU models beat single-family models on unseen houses",
-            "measure": "success: mean of CS_Nxt+SU_PN, CS_Nxt+SU_CR minus mean of the CS-only and SU-only models",
-            "difference": _diff(_group(results, COMBINED, "success"), _group(results, CS_ONLY + SU_ONLY, "success"), seed),
+            "measure": "success: mean of CS_Nxt+SU_PN, CS_Nxt+SU_CR, CS_Nxt+CS_RS+SU_CR minus mean of the CS-only and SU-only models",
+            "difference": diff(_group(results, COMBINED, "success"), _group(results, CS_ONLY + SU_ONLY, "success")),
         },
         "sil_improves_unseen": {
             "claim": "self-supervised imitation on unseen houses raises success there",
-            "measure": "success: SU_CR+SU_RD and SU_PN+SU_RD after SIL minus the same models before SIL",
-            "difference": _diff(
-                _group(results, [f"{c} + SIL" for c in SIL_COMBINATIONS], "success"),
-                _group(results, [c for c in SIL_COMBINATIONS if f"{c} + SIL" in results], "success"), seed,
-            ),
+            "measure": "success: SU_CR+SU_RD and SU_PN+SU_RD after SIL minus the same models before SIL (after PPO)",
+            "difference": diff(_group(results, [f"{c}{SIL_SUFFIX}" for c in sil_rows], "success"), _group(results, sil_rows, "success")),
+        },
+        "embeddings_mimic_layout_after_sil": {
+            "claim": "after SIL the room-type embeddings come to mimic the house layout",
+            "measure": "per unseen house, Spearman correlation of embedding distances with walkable room distances: after SIL minus before "
+                       "(mean over the SIL models and seeds; houses with too few room types left out)",
+            "difference": _embedding_diff(embeddings_by_house, seed),
         },
         "baseline_vs_random": {
             "claim": "the LSTM baseline beats the random agent",
             "measure": "success: baseline minus random",
-            "difference": _diff(_group(results, base, "success"), _group(results, ("random",), "success"), seed),
+            "difference": diff(_group(results, base, "success"), _group(results, ("random",), "success")),
         },
         "baseline_vs_forward": {
             "claim": "the LSTM baseline beats the forward-only agent",
             "measure": "success: baseline minus forward-only",
-            "difference": _diff(_group(results, base, "success"), _group(results, ("forward-only",), "success"), seed),
+            "difference": diff(_group(results, base, "success"), _group(results, ("forward-only",), "success")),
         },
-    }
+        "privileged_camera_effect": {
+            "claim": "(diagnostic) the pre-sensor privileged camera (poses snapped to cell centre and 10-degree bin) changes nothing",
+            "measure": "success: the baseline model on the task's panorama sensor minus the same model on the privileged pose camera",
+            "difference": diff(_group(results, base, "success"), _group(results, (POSE_CAMERA_ROW,), "success")),
+        },
+    }  # fmt: skip
+    if POSE_CAMERA_ROW in results and "baseline" in results:
+        # the diagnostic ran on seed 0 only: pair it with seed 0 of the baseline
+        a, b = results["baseline"][0], results[POSE_CAMERA_ROW][0]
+        f["privileged_camera_effect"]["difference"] = diff(_episode_means([a], "success"), _episode_means([b], "success"))
+        f["privileged_camera_effect"]["identical_action_sequences"] = float(np.mean([x["actions"] == y["actions"] for x, y in zip(a, b)]))
     return f
 
 
-def _plot_ppo(curves: dict[str, list[list[dict[str, float]]]], path: Path) -> Path:
+def _embedding_diff(embeddings_by_house: Mapping[str, Sequence[Mapping[str, Any]]], seed: int) -> dict[str, Any] | None:
+    per_house: dict[str, list[float]] = {}
+    for runs in embeddings_by_house.values():
+        for by_house in runs:
+            for hid, rep in by_house.items():
+                d = rep["after"]["spearman"] - rep["before"]["spearman"]
+                if math.isfinite(d):
+                    per_house.setdefault(hid, []).append(d)
+    if len(per_house) < 2:
+        return None
+    ids = sorted(per_house)
+    vals = np.array([np.mean(per_house[h]) for h in ids])
+    return _paired(vals, np.zeros_like(vals), np.array(ids), seed) | {"unit": "house"}
+
+
+def _preset_comparison(per_preset: Mapping[str, Mapping[str, Any]], seed: int) -> dict[str, Any]:
+    """Strong minus paper, per unseen house (the presets' episodes differ; the houses are shared)."""
+    if not {"paper", "strong"} <= set(per_preset):
+        return {}
+    out: dict[str, Any] = {}
+    for row in ("baseline", "baseline (IL)"):
+        per = {}
+        for p in ("paper", "strong"):
+            runs = per_preset[p]["results"].get(row)
+            if runs is None:
+                break
+            ids = [r["scene_id"] for r in runs[0]]
+            v = _episode_means(runs, "success")
+            per[p] = {h: float(np.mean([x for x, i in zip(v, ids) if i == h])) for h in sorted(set(ids))}
+        if len(per) == 2:
+            houses = sorted(set(per["paper"]) & set(per["strong"]))
+            a = np.array([per["strong"][h] for h in houses])
+            b = np.array([per["paper"][h] for h in houses])
+            out[row] = {"claim": f"the strong preset's {row} beats the paper preset's on unseen houses",
+                        "measure": "per-house success rate: strong minus paper (house = cluster and unit)",
+                        "difference": _paired(a, b, np.array(houses), seed)}  # fmt: skip
+    return out
+
+
+def _plot_ppo(curves: Mapping[str, list[list[dict[str, float]]]], path: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -352,7 +771,7 @@ def _plot_ppo(curves: dict[str, list[list[dict[str, float]]]], path: Path) -> Pa
     for ax in axes:
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7, ncol=2)
+    axes[1].legend(fontsize=6, ncol=2)
     fig.suptitle("RoomNav PPO fine-tuning after IL (CS/SU frozen), mean over seeds", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
@@ -360,65 +779,146 @@ def _plot_ppo(curves: dict[str, list[list[dict[str, float]]]], path: Path) -> Pa
     return path
 
 
-def _cell(m: dict[str, float] | None, digits: int = 3) -> str:
+# --------------------------------------------------------------------------------------------
+# Markdown
+# --------------------------------------------------------------------------------------------
+def _cell(m: Mapping[str, float] | None, digits: int = 3) -> str:
     if m is None:
         return "-"
+    if not (math.isfinite(m["lo"]) and math.isfinite(m["hi"])):
+        return f"{m['mean']:.{digits}f}"
     return f"{m['mean']:.{digits}f} [{m['lo']:.{digits}f}, {m['hi']:.{digits}f}]"
 
 
-def _markdown(report: dict[str, Any]) -> str:
-    s = report["summaries"]
-    cfg = report["config"]
+def _row_order(summaries: Mapping[str, Any]) -> list[str]:
+    order = ["random", "forward-only"]
+    for c in COMBINATIONS:
+        order += [f"{c}{IL_SUFFIX}", c] + ([f"{c}{SIL_SUFFIX}"] if c in SIL_COMBINATIONS else [])
+    order.append(POSE_CAMERA_ROW)
+    return [n for n in order if n in summaries]
+
+
+def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> list[str]:
+    p = PRESETS[name]
+    s = r["summaries"]
+    t = r["task"]
     lines = [
-        "# RoomNav: common sense and semantic understanding",
+        f"## Preset `{name}`", "",
+        f"{p.description}. Turns {t['turn_angle_deg']:g} degrees, forward {t['forward_step']:g} m, step limit {t['max_steps']}, "
+        f"{len(t['target_types'])} target types; features per view: {r['encoder']['feature_dim']} "
+        f"({'RGB only' if not r['encoder']['depth_bins'] else 'RGB + ' + str(r['encoder']['depth_bins']) + ' depth strips'}); "
+        f"{r['episodes']['eval_val_unseen']} evaluation episodes in {size['unseen_houses']} unseen houses x {size['seeds']} seed(s); "
+        f"IL {size['il_epochs']} epochs on {r['episodes']['demos_kept']} expert episodes"
+        + (f", DAgger {size['dagger_iterations']} round(s)" if p.dagger else "")
+        + f"; PPO {r['ppo_curves_steps']} environment steps; SIL {size['sil_steps']} rounds"
+        + (f" on the first {p.sil_label_steps} steps" if p.sil_label_steps else "") + ".",
         "",
-        f"`lingonav bench roomnav --size {report['size']}`: {cfg['train_houses']} training houses, {cfg['unseen_houses']} "
-        f"val_unseen houses ({cfg['rooms'][0]}-{cfg['rooms'][1]} rooms), {report['episodes']['eval_val_unseen']} evaluation "
-        f"episodes x {cfg['seeds']} seeds, step limit {cfg['max_steps']}, turns of {cfg['turn_angle_deg']:g} degrees; inputs: "
-        f"three RGB views through the frozen encoder plus a {cfg['depth_bins']}-strip depth free-space profile per view; "
-        f"IL {cfg['il_epochs']} epochs on {report['episodes']['demos_kept']} expert episodes (DART noise {cfg['demo_noise']:g}, "
-        f"{cfg['il_batch']} episodes per batch), then DAgger {cfg['dagger_iterations']} rounds (beta_i = 0.5^i, "
-        f"{cfg['dagger_episodes']} training episodes per round labelled by the expert, {cfg['dagger_epochs']} epochs on the aggregate), "
-        f"PPO {cfg['ppo_updates']} updates x {cfg['ppo_envs']} envs x {cfg['ppo_steps']} steps, SIL {cfg['sil_steps']} rounds. "
-        f"Wall time {report['wall_seconds'] / 60:.1f} min.",
-        "",
-        "Mean [95% interval: Wilson score interval for SR and non-stop SR, percentile bootstrap otherwise] over evaluation "
-        "episodes pooled across seeds. Models are IL + DAgger then PPO "
-        "(rows marked (IL) stop after IL + DAgger; + SIL continues on the val_unseen houses without labels). "
-        "Success = stopped in a room of the target type; non-stop = entered one at any step.",
+        f"Frozen encoder, linear room-type probe on unseen-house views: {r['encoder']['room_probe']['accuracy']:.3f} "
+        f"(chance {r['encoder']['room_probe']['chance']:.3f}, {r['encoder']['room_probe']['test_items']} views).",
         "",
         "| agent | SR | SPL | non-stop SPL | non-stop SR | steps | SR easy | SR medium | SR hard |",
         "|---|---|---|---|---|---|---|---|---|",
-    ]
-    order = ["random", "forward-only"]
-    for c in COMBINATIONS + tuple(f"{c} + SIL" for c in SIL_COMBINATIONS) + tuple(f"{c}{IL_SUFFIX}" for c in COMBINATIONS + ("SU_PN+SU_RD",)):
-        if c in s and c not in order:
-            order.append(c)
-    for name in order:
-        m = s[name]
+    ]  # fmt: skip
+    for row in _row_order(s):
+        m = s[row]
         o = m["overall"]
         lines.append(
-            f"| {name} | {_cell(o['success'])} | {_cell(o['spl'])} | {_cell(o['non_stop_spl'])} | {_cell(o['non_stop_success'])} "
+            f"| {row} | {_cell(o['success'])} | {_cell(o['spl'])} | {_cell(o['non_stop_spl'])} | {_cell(o['non_stop_success'])} "
             f"| {_cell(o['steps'], 1)} | {_cell(m.get('easy', {}).get('success'))} | {_cell(m.get('medium', {}).get('success'))} "
             f"| {_cell(m.get('hard', {}).get('success'))} |"
         )
-    lines += ["", "## The seed's findings on lingonav houses", "",
-              "Paired differences per evaluation episode (seed-averaged), 95% bootstrap interval; a finding holds when the interval is above 0.", "",
-              "| finding | measure | difference | holds |", "|---|---|---|---|"]  # fmt: skip
-    for key, fd in report["findings"].items():
+    lines += ["", f"### Findings (`{name}`)", "", "| finding | measure | difference [95% CI] | verdict |", "|---|---|---|---|"]
+    for fd in r["findings"].values():
         d = fd["difference"]
-        lines.append(f"| {fd['claim']} | {fd['measure']} | {_cell(d)} | {'yes' if d and d['holds'] else 'no'} |")
-    emb = report["embeddings"]
-    if emb["report"]:
-        lines += ["", f"## Room-type embeddings on unseen house {emb['house']}", "",
-                  "Correlation of pairwise embedding distances with walkable distances between the house's room types.", "",
-                  "| model | state | Spearman | Pearson | Procrustes disparity | pairs |", "|---|---|---|---|---|---|"]  # fmt: skip
-        for combo, states in emb["report"].items():
-            for state, r in states.items():
-                lines.append(f"| {combo} | {state} | {r['spearman']:.3f} | {r['pearson']:.3f} | {r['procrustes_disparity']:.3f} | {r['pairs']} |")
-    t = report["timings_seconds"]
-    lines += ["", "## Timings", "",
-              f"data {t['data']:.0f} s, encoder pre-training {t['encoder']:.0f} s, demonstrations {t['demos']:.0f} s, "
-              f"models {t['models']:.0f} s, wall {t['wall']:.0f} s.", "",
-              "Figures: `roomnav_ppo.png` (PPO curves), `roomnav_embeddings.png` (embeddings before / after SIL).", ""]  # fmt: skip
+        lines.append(f"| {fd['claim']} | {fd['measure']} | {_cell(d)} | {d['verdict'] if d else 'not run'} |")
+    tm = r["timings_seconds"]
+    lines += ["", f"Time: data {tm['data']:.0f} s, encoder {tm['encoder']:.0f} s, demonstrations {tm['demos']:.0f} s, baselines "
+              f"{tm['baselines']:.0f} s, models {tm['models']:.0f} s (IL/DAgger {tm['models_il']:.0f}, PPO {tm['models_ppo']:.0f}, "
+              f"SIL {tm['models_sil']:.0f}, evaluation {tm['models_eval']:.0f}); feature cache hit rate {tm['featurizer_cache_hit_rate']:.2f}.", ""]  # fmt: skip
+    return lines
+
+
+def _markdown(report: Mapping[str, Any]) -> str:
+    cfg = report["config"]
+    probe = report["appearance_probe"]
+    lines = [
+        f"# RoomNav: common sense and semantic understanding (`--size {report['size']}`, preset {' + '.join(report['results'])})",
+        "",
+        f"`lingonav bench roomnav --size {report['size']}` (size recorded in `roomnav.json`): {report['train_houses']} training houses, "
+        f"{report['test_houses']} unseen test houses ({cfg['rooms'][0]}-{cfg['rooms'][1]} rooms), {cfg['seeds']} seed(s). "
+        f"Wall time {report['wall_seconds'] / 60:.1f} min.",
+        "",
+        f"Every cell: mean over evaluation episodes (seed-averaged per episode) [95% interval, {report['ci_method']}]. "
+        "Rows marked (IL) stop after imitation (and DAgger in `strong`); unmarked rows continue with PPO; + SIL continues on "
+        "the unseen houses without labels. Success = stopped in a room of the target type; non-stop = entered one at any step. "
+        "Learned agents see only their observations (the target room and the task's panorama sensor); the one privileged "
+        f"row, *{POSE_CAMERA_ROW}*, is a diagnostic.",
+        "",
+        "## Appearance probe",
+        "",
+        f"Room type from wall, floor and ceiling colour statistics alone ({probe['features']}; {probe['classifier']}): "
+        f"accuracy **{probe['accuracy']:.3f}** [{probe['accuracy_lo']:.3f}, {probe['accuracy_hi']:.3f}] on {probe['test_items']} rooms "
+        f"of the unseen houses, chance (majority class) **{probe['chance']:.3f}**. Materials are drawn per house from palettes "
+        "every room type shares, with mild tendencies only (tiles likelier in wet rooms, concrete in garages, carpet in bedrooms). "
+        "On the previous renderer (per-type patterns and palettes, commit ec5bfe5) the same probe on 30 training and 20 unseen "
+        "houses scored 0.83 against a chance of 0.22, and the strong encoder's room-type accuracy was 0.90.",
+        "",
+    ]  # fmt: skip
+    lines += _floor_note(report)
+    for name, r in report["results"].items():
+        lines += _preset_table(name, r, cfg)
+    comp = report.get("preset_comparison") or {}
+    if comp:
+        lines += ["## Paper vs strong preset", "", "| comparison | measure | difference [95% CI] | verdict |", "|---|---|---|---|"]
+        for fd in comp.values():
+            d = fd["difference"]
+            lines.append(f"| {fd['claim']} | {fd['measure']} | {_cell(d)} | {d['verdict'] if d else '-'} |")
+        lines.append("")
+    lines += _what_moved(report)
+    lines += ["Figures: `roomnav_ppo.png` (PPO curves), `roomnav_embeddings.png` (embeddings before / after SIL).", ""]
     return "\n".join(lines)
+
+
+def _floor_note(report: Mapping[str, Any]) -> list[str]:
+    """A warning when no learned agent beats the trivial baselines (the size only checks the pipeline)."""
+    notes = []
+    for name, r in report["results"].items():
+        s = r["summaries"]
+        trivial = max(s[n]["overall"]["success"]["mean"] for n in ("random", "forward-only") if n in s)
+        learned = [v["overall"]["success"]["mean"] for k, v in s.items() if k not in ("random", "forward-only", POSE_CAMERA_ROW)]
+        if learned and max(learned) <= trivial + 0.02:
+            notes.append(name)
+    if not notes:
+        return []
+    return [f"**At this size no learned agent of the {' and '.join(f'`{n}`' for n in notes)} preset(s) succeeds more often than the "
+            "random and forward-only agents** (success within 0.02 of theirs): the run checks the pipeline, the appearance and "
+            "the intervals, and every finding below is undecided at this power; the default size is the one that can decide them.", ""]  # fmt: skip
+
+
+def _what_moved(report: Mapping[str, Any]) -> list[str]:
+    """Which numbers moved, and why (the agent lost its privileged camera; rooms lost their colour code)."""
+    probe = report["appearance_probe"]
+    lines = ["## What moved, and why", "",
+             "Two changes separate this table from the previous one (default size, 3 test houses, episode-level intervals):", ""]
+    for name, r in report["results"].items():
+        d = r["findings"].get("privileged_camera_effect", {}).get("difference")
+        if d:
+            lines.append(
+                f"- `{name}`, **the agent lost privileged input**: it used to render its own three views from the batch's poses "
+                "(snapped to the grid cell centre and a 10-degree bin); it now reads the task's panorama sensor at its exact pose, "
+                "and its training features are computed from the same sensor images. Measured directly, the same baseline model on "
+                f"the sensor minus on the old pose camera: {_cell(d)} in success ({d['verdict']}, paired per episode); "
+                f"{r['findings']['privileged_camera_effect'].get('identical_action_sequences', float('nan')):.2f} of the episodes "
+                "take the very same actions on both cameras."
+            )
+    lines.append(
+        f"- **Rooms are no longer coded by colour**: room type from wall/floor/ceiling colour statistics fell from 0.83 (chance 0.22, "
+        f"previous renderer) to {probe['accuracy']:.3f} (chance {probe['chance']:.3f}). What the frozen encoder knows about room type "
+        "now comes from objects and layout: its linear room-type probe on unseen-house views is "
+        + ", ".join(f"{r['encoder']['room_probe']['accuracy']:.3f} (`{n}`, chance {r['encoder']['room_probe']['chance']:.3f})" for n, r in report["results"].items())
+        + "; the previous strong encoder's room head scored 0.90 on held-out views with the colour code. Every row that leans on "
+        "room recognition (the SU modules, SU_RD's pseudo-labels for SIL, the CS modules' room predictions) moved for this reason; "
+        "SIL's pseudo-label agreement is in `sil_logs` (it was 0.92-0.98 with the colour code)."
+    )
+    lines.append("")
+    return lines

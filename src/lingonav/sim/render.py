@@ -35,14 +35,18 @@ Empty-space skipping: each open cell stores its Chebyshev distance (in cells) to
 solid cell; a ray standing in a cell with clearance ``k`` jumps ``k - 1`` cells at once,
 which is exact (it can only skip open cells) and makes long corridors cheap.
 
-Appearance: walls, floors and ceilings take a look from their room type -- a pattern (stripes,
-tiles, wainscot, bricks, checker, noise...) fixed by the type, and colours drawn from a
-per-type palette with per-house variation derived from ``scene.meta["seed"]`` (or the scene
-id), the room id and ``RenderConfig.seed`` -- so room type is learnable from pixels but not
-from one colour. Patterns are baked per room into 64 x 64 texture tiles (walls: wall height
-by 1 m; floors: 1 m x 1 m). Shading: brightness falls with z-depth (tabulated every 1/32 m),
-x-facing faces are darker than y-facing ones, box tops brighter than their sides. The same
-inputs always give identical frames, whatever the batch size or thread count.
+Appearance: room types share every material. A house draws its scheme -- a few paints and floor
+finishes -- from tables shared by all room types (seeded by ``scene.meta["seed"]`` or the scene
+id, and ``RenderConfig.seed``); each room then takes one paint, one floor finish and a wall and
+floor pattern (stripes, tiles, wainscot, bricks, planks, carpet...), seeded by the house and the
+room id, never by its type. The type only tilts the odds the way real houses do (tiles likelier
+in bathrooms and kitchens, concrete in garages, carpet in bedrooms), so one type looks different
+from house to house, two types can look the same within a house, and a room's type has to be
+told from its objects and layout, not its colours. Patterns are baked per room into 64 x 64
+texture tiles (walls: wall height by 1 m; floors: 1 m x 1 m). Shading: brightness falls with
+z-depth (tabulated every 1/32 m), x-facing faces are darker than y-facing ones, box tops
+brighter than their sides. The same inputs always give identical frames, whatever the batch
+size or thread count.
 
 Speed: numba kernels parallel over (frame, block of 8 columns) -- or (frame, row) with pitch
 -- with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses buffers.
@@ -105,25 +109,50 @@ _PIXELS_PER_THREAD = 32768
 # Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
 _LIGHT_RES = 32.0
 
-# Wall pattern of each room type (index into the patterns of `_wall_pattern`): fixed, so that
-# the pattern is a cue to the type; types sharing a pattern differ in palette.
-_WALL_PATTERN_BY_TYPE: dict[str, int] = {
-    "bathroom": 3, "bedroom": 1, "closet": 6, "dining room": 4, "entryway": 8,
-    "family room": 7, "garage": 8, "hallway": 2, "library": 1, "laundry room": 3,
-    "kitchen": 5, "living room": 4, "meeting room": 2, "lounge": 9, "office": 0,
-    "porch": 8, "rec room": 5, "stairs": 2, "toilet": 3, "utility room": 6,
-    "tv room": 0, "gym": 7, "outdoor": 6, "balcony": 9, "other room": 0,
-    "bar": 9, "classroom": 0, "dining booth": 4, "spa": 3,
+# Materials. Every room type draws from the same tables: a house picks a few paints and floor
+# finishes (its scheme), and each room takes one of them, so a colour or a pattern never names
+# a room type. Only realistic tendencies remain (tiles are likelier in wet rooms, bare concrete
+# in garages and utility rooms, carpet in bedrooms), each a weight, never a code.
+#
+# Wall patterns (index into `_wall_pattern`): 0 plain, 1 vertical stripes, 2 bands, 3 tiles,
+# 4 wainscot, 5 checker, 6 noise blocks, 7 diagonal stripes, 8 bricks, 9 dots.
+_WALL_PATTERN_WEIGHTS = np.array([6.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 0.8, 0.5])
+# Floor patterns (index into `_floor_pattern`): 0 plain (concrete), 1 planks, 2 tiles, 3 checker, 4 carpet.
+_FLOOR_PATTERN_WEIGHTS = np.array([1.0, 3.0, 1.5, 0.6, 2.0])
+# Tendencies: multipliers of those weights for some room types (absent types: 1).
+_WET_ROOMS = ("bathroom", "toilet", "kitchen", "laundry room", "spa")
+_WALL_TENDENCY: dict[str, dict[int, float]] = {t: {3: 2.0} for t in _WET_ROOMS}
+_FLOOR_TENDENCY: dict[str, dict[int, float]] = {
+    **{t: {2: 2.0, 4: 0.3} for t in _WET_ROOMS},
+    "garage": {0: 3.0, 4: 0.2}, "utility room": {0: 2.0},
+    "bedroom": {4: 1.5}, "closet": {4: 1.5},
 }  # fmt: skip
-# Floor patterns: 0 plain (concrete), 1 planks, 2 tiles, 3 checker, 4 carpet.
-_FLOOR_PATTERN_BY_TYPE: dict[str, int] = {
-    "bathroom": 2, "bedroom": 4, "closet": 4, "dining room": 1, "entryway": 2,
-    "family room": 1, "garage": 0, "hallway": 1, "library": 1, "laundry room": 2,
-    "kitchen": 3, "living room": 1, "meeting room": 4, "lounge": 4, "office": 4,
-    "porch": 1, "rec room": 4, "stairs": 1, "toilet": 2, "utility room": 0,
-    "tv room": 4, "gym": 0, "outdoor": 0, "balcony": 2, "other room": 0,
-    "bar": 3, "classroom": 2, "dining booth": 1, "spa": 2,
-}  # fmt: skip
+# Shared paints (HSV ranges): whites, creams, greys, muted pastels and a few stronger accents.
+_PAINT_HSV: tuple[tuple[tuple[float, float], tuple[float, float], tuple[float, float]], ...] = (
+    ((0.08, 0.14), (0.02, 0.10), (0.85, 0.96)),  # off-white
+    ((0.10, 0.16), (0.12, 0.25), (0.78, 0.92)),  # cream / beige
+    ((0.00, 1.00), (0.00, 0.05), (0.55, 0.85)),  # grey
+    ((0.52, 0.62), (0.15, 0.35), (0.65, 0.88)),  # pale blue
+    ((0.22, 0.38), (0.12, 0.30), (0.60, 0.85)),  # sage green
+    ((0.95, 1.05), (0.12, 0.30), (0.70, 0.90)),  # dusty pink
+    ((0.70, 0.80), (0.10, 0.25), (0.62, 0.85)),  # lavender
+    ((0.05, 0.10), (0.35, 0.60), (0.55, 0.80)),  # terracotta / ochre
+    ((0.45, 0.52), (0.25, 0.50), (0.45, 0.70)),  # teal
+    ((0.60, 0.68), (0.35, 0.55), (0.35, 0.55)),  # navy accent
+)
+# Shared floor finishes (HSV ranges): woods, stone greys, tans, dark slate.
+_FLOOR_HSV: tuple[tuple[tuple[float, float], tuple[float, float], tuple[float, float]], ...] = (
+    ((0.05, 0.10), (0.40, 0.65), (0.35, 0.60)),  # mid wood
+    ((0.07, 0.12), (0.25, 0.45), (0.60, 0.80)),  # light wood
+    ((0.03, 0.08), (0.45, 0.70), (0.20, 0.38)),  # dark wood
+    ((0.00, 1.00), (0.00, 0.06), (0.45, 0.75)),  # stone grey
+    ((0.09, 0.14), (0.15, 0.35), (0.55, 0.80)),  # tan / sand
+    ((0.55, 0.65), (0.05, 0.15), (0.25, 0.45)),  # slate
+    ((0.00, 1.00), (0.00, 0.04), (0.80, 0.92)),  # pale tile white
+)
+# Paints and floor finishes one house uses (its scheme), drawn from the shared tables.
+_HOUSE_PAINTS = 4
+_HOUSE_FLOORS = 3
 
 _SKY_RGB = (150.0, 185.0, 225.0)
 _GROUND_RGB = ((92.0, 120.0, 70.0), (70.0, 95.0, 55.0))
@@ -219,18 +248,35 @@ def _scene_seed(scene: Scene) -> int:
     return zlib.crc32(str(scene.id if seed is None else seed).encode()) & 0x7FFFFFFF
 
 
-def _type_palette(type_index: int) -> np.ndarray:
-    """Three candidate (primary, secondary) colour pairs of a room type, fixed across houses."""
-    rng = np.random.default_rng(10_007 + type_index)
-    hue_base = (type_index * 0.61803398875) % 1.0  # golden-ratio hues spread the types apart
-    pairs = np.empty((3, 2, 3))
-    for k in range(3):
-        hue = (hue_base + rng.uniform(-0.12, 0.12)) % 1.0
-        sat = rng.uniform(0.15, 0.55)
-        val = rng.uniform(0.55, 0.92)
-        pairs[k, 0] = _hsv_to_rgb(hue, sat, val)
-        pairs[k, 1] = _hsv_to_rgb((hue + rng.uniform(-0.08, 0.08)) % 1.0, min(1.0, sat + 0.2), val * rng.uniform(0.55, 0.8))
-    return pairs
+def _draw_hsv(rng: np.random.Generator, ranges: tuple[tuple[float, float], ...]) -> np.ndarray:
+    """One RGB colour (0..255) with hue, saturation and value drawn uniformly from ``ranges``."""
+    (h0, h1), (s0, s1), (v0, v1) = ranges
+    return _hsv_to_rgb(rng.uniform(h0, h1) % 1.0, rng.uniform(s0, s1), rng.uniform(v0, v1))
+
+
+def _house_scheme(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A house's materials, drawn from the tables every room type shares: ``(paints, floors, ceiling)``,
+    ``paints`` ``(_HOUSE_PAINTS, 2, 3)`` and ``floors`` ``(_HOUSE_FLOORS, 2, 3)`` (primary, secondary
+    RGB) and one ceiling RGB."""
+    paints = np.empty((_HOUSE_PAINTS, 2, 3))
+    for k, idx in enumerate(rng.choice(len(_PAINT_HSV), size=_HOUSE_PAINTS, replace=False)):
+        a = _draw_hsv(rng, _PAINT_HSV[int(idx)])
+        paints[k, 0] = a
+        paints[k, 1] = np.clip(a * rng.uniform(0.6, 0.82) + rng.uniform(-12, 12, size=3), 0, 255)
+    floors = np.empty((_HOUSE_FLOORS, 2, 3))
+    for k, idx in enumerate(rng.choice(len(_FLOOR_HSV), size=_HOUSE_FLOORS, replace=False)):
+        a = _draw_hsv(rng, _FLOOR_HSV[int(idx)])
+        floors[k, 0] = a
+        floors[k, 1] = a * rng.uniform(0.6, 0.85)
+    ceiling = np.full(3, rng.uniform(205, 240)) * np.array([1.0, rng.uniform(0.96, 1.0), rng.uniform(0.9, 1.0)])
+    return paints, floors, ceiling
+
+
+def _tendency_weights(base: np.ndarray, tendency: dict[int, float] | None) -> np.ndarray:
+    w = base.copy()
+    for k, m in (tendency or {}).items():
+        w[k] *= m
+    return w / w.sum()
 
 
 def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
@@ -340,24 +386,22 @@ def _build_tables(scene: Scene, seed: int, door_frames: bool) -> _SceneTables:
     wall_a, wall_b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
     floor_a, floor_b = np.empty((n_rows, 3)), np.empty((n_rows, 3))
     ceil = np.empty((n_rows, 3))
+    # The house's scheme, then per room (seeded by house and room id, never by type): a paint,
+    # a floor finish and patterns drawn with the type's tendencies only.
+    paints, floors, house_ceil = _house_scheme(np.random.default_rng([int(seed) & 0x7FFFFFFF, house_seed, 11]))
     for i, rm in enumerate(scene.rooms):
         tname = rm.type if rm.type in ROOM_TYPE_INDEX else "other room"
-        t = ROOM_TYPE_INDEX[tname]
-        style_type[i] = t
-        rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, house_seed, int(rm.id) & 0x7FFFFFFF, t])
-        pal = _type_palette(t)
-        pair = pal[int(rng.integers(3))]
-        jitter = rng.uniform(0.88, 1.12, size=3)
-        wall_a[i] = np.clip(pair[0] * jitter, 0, 255)
-        wall_b[i] = np.clip(pair[1] * jitter, 0, 255)
-        wall_pat[i] = _WALL_PATTERN_BY_TYPE.get(tname, 0)
+        style_type[i] = ROOM_TYPE_INDEX[tname]
+        rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, house_seed, int(rm.id) & 0x7FFFFFFF, 13])
+        paint = paints[int(rng.integers(len(paints)))]
+        wall_a[i], wall_b[i] = paint[0], paint[1]
+        wall_pat[i] = int(rng.choice(len(_WALL_PATTERN_WEIGHTS), p=_tendency_weights(_WALL_PATTERN_WEIGHTS, _WALL_TENDENCY.get(tname))))
         wall_freq[i] = float(rng.integers(2, 5))  # integer: patterns tile the 1 m texture
-        floor_pat[i] = _FLOOR_PATTERN_BY_TYPE.get(tname, 0)
+        finish = floors[int(rng.integers(len(floors)))]
+        floor_a[i], floor_b[i] = finish[0], finish[1]
+        floor_pat[i] = int(rng.choice(len(_FLOOR_PATTERN_WEIGHTS), p=_tendency_weights(_FLOOR_PATTERN_WEIGHTS, _FLOOR_TENDENCY.get(tname))))
         floor_freq[i] = float(rng.integers(1, 4))
-        fl = _hsv_to_rgb(rng.uniform(0.04, 0.12), rng.uniform(0.2, 0.6), rng.uniform(0.35, 0.75))
-        floor_a[i] = fl
-        floor_b[i] = fl * rng.uniform(0.6, 0.85)
-        ceil[i] = np.full(3, rng.uniform(205, 240)) * np.array([1.0, rng.uniform(0.96, 1.0), rng.uniform(0.9, 1.0)])
+        ceil[i] = house_ceil
     ext = n_rows - 1
     wall_a[ext], wall_b[ext] = _EXTERIOR_WALL_RGB
     wall_pat[ext], wall_freq[ext] = 8, 3.0

@@ -233,6 +233,9 @@ class RoomNavBatch(GridTaskBatch):
         self._pano_key = np.full((self.num_slots, 3), np.nan)  # pose of each slot's last render
         self._pano_scene: list[str | None] = [None] * self.num_slots
         self._pano_renderers: dict[str, Any] = {}
+        # Per slot, which room ids are target rooms (index = room id + 1; column 0: no room).
+        n_ids = 2 + max((r.id for sc in self.scenes.values() for r in sc.rooms), default=0)
+        self._target_rooms = np.zeros((self.num_slots, n_ids), dtype=bool)
 
     def goal_field(self, scene: Scene, episode: Episode) -> DistanceField:
         assert isinstance(episode, RoomNavEpisode)
@@ -242,12 +245,19 @@ class RoomNavBatch(GridTaskBatch):
         return room_type_field(scene, episode.target_room_type, radius)  # type: ignore[attr-defined]
 
     def on_load(self, slot: int, episode: Episode) -> None:
-        self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]  # type: ignore[attr-defined]
+        assert isinstance(episode, RoomNavEpisode)
+        self.target_types[slot] = ROOM_TYPE_INDEX[episode.target_room_type]
+        self._target_rooms[slot] = False
+        self._target_rooms[slot, np.asarray(episode.target_rooms, dtype=np.int64) + 1] = True
 
     def success_rule(self, scene: Scene, slots: np.ndarray, xy: np.ndarray, distance: np.ndarray) -> np.ndarray:
-        return np.array(
-            [bool(in_target_room(scene, self.episodes[b], p)[0]) for b, p in zip(slots, xy)], dtype=bool  # type: ignore[arg-type]
-        )
+        """Whether each slot stands inside one of its target rooms (:func:`in_target_room`, vectorised)."""
+        p = np.asarray(xy, dtype=float).reshape(-1, 2)
+        r, c = scene.world_to_cell(p[:, 0], p[:, 1])
+        inside = scene.in_bounds(r, c)
+        rid = np.full(len(p), -1, dtype=np.int64)
+        rid[inside] = scene.room_ids[r[inside], c[inside]]
+        return self._target_rooms[np.asarray(slots, dtype=np.int64), rid + 1] & (rid >= 0)
 
     def goal_observation(self, pos: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
         obs = {"target_room": self.target_types.copy()}

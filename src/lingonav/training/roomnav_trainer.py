@@ -1,9 +1,13 @@
 """Training the RoomNav navigator three ways: imitation (IL), PPO fine-tuning, self-supervised IL.
 
-Data. :func:`rollout` runs RoomNav episodes on :class:`~lingonav.tasks.batch.GridTaskBatch`
-with a controller (the shortest-path expert, or a navigator) and records per step the panorama
-features (:class:`~lingonav.agents.visual_encoder.PanoramaFeaturizer`), the semantic labels
-(room type each view faces, room the agent stands in) and the action taken.
+Data. :func:`rollout` runs RoomNav episodes on :class:`~lingonav.tasks.roomnav.RoomNavBatch`
+with a controller (the shortest-path expert, or a navigator) and records per step the features
+of the task's panorama sensor (``panorama_rgb`` / ``panorama_depth`` observations through
+:class:`~lingonav.agents.visual_encoder.PanoramaFeaturizer`: exactly what :class:`RoomNavAgent`
+computes from its observations at test time), the ground-truth semantic labels (room type each
+view faces, room the agent stands in; training targets only) and the action taken. The expert
+and the labels read the batch: rollouts are training-time code and privileged; the features are
+not.
 :func:`make_labels` turns a record into the six supervision signals:
 
 * action: the expert's action at every step;
@@ -37,7 +41,8 @@ the visual projection, LSTM, action and value heads are trained on the per-step 
 ``r_t = (d_{t-1} - d_t) + 10 * success_t`` (progress in geodesic distance to the nearest target
 room plus the success bonus; no slack or collision terms), ``gamma = 0.99``, GAE.
 
-(iii) SIL, :func:`train_sil`: on houses the model never saw, roll out the navigator, label its
+(iii) SIL, :func:`train_sil`: on houses the model never saw, roll out the navigator (optionally
+only its first ``label_steps`` steps, 20 in the source paper), label its
 own trajectories with SU_RD's predictions (its current-room head for SU_CR, everything it
 detected on the way for SU_PN's questions), and train on ``w_cr L_SU_CR + w_pn L_SU_PN`` for
 ``steps`` rounds; SU_RD is frozen (it makes the labels), and an IL batch from the training
@@ -68,11 +73,11 @@ from lingonav.agents.roomnav_models import (
     action_distribution,
     sequence_loss,
 )
-from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, PanoramaObservation
+from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, PanoramaObservation, current_room_types
 from lingonav.errors import OptionError
 from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import GridTaskBatch
-from lingonav.tasks.loop import agent_actions
+from lingonav.tasks.loop import agent_actions, run_episodes
 from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
@@ -86,13 +91,12 @@ REPORT_METRICS = ("success", "spl", "non_stop_spl", "non_stop_success", "steps")
 
 def ppo_task_config(base: RoomNavConfig | None = None, success_bonus: float = 10.0) -> RoomNavConfig:
     """``base`` with RoomNav's RL reward: progress + ``success_bonus`` on success, nothing else."""
-    b = base or RoomNavConfig()
-    return RoomNavConfig(
-        agent_radius=b.agent_radius, forward_step=b.forward_step, turn_angle_deg=b.turn_angle_deg,
-        max_steps=b.max_steps, target_types=b.target_types, min_geodesic=b.min_geodesic,
-        start_clearance=b.start_clearance,
-        rewards=RewardConfig(progress_scale=1.0, slack=0.0, collision=0.0, success_bonus=success_bonus),
-    )  # fmt: skip
+    return replace(base or RoomNavConfig(), rewards=RewardConfig(progress_scale=1.0, slack=0.0, collision=0.0, success_bonus=success_bonus))
+
+
+def sensor_task_config(base: RoomNavConfig | None, featurizer: PanoramaFeaturizer) -> RoomNavConfig:
+    """``base`` with the panorama sensor ``featurizer`` reads (its camera, and depth if it uses it)."""
+    return replace(base or RoomNavConfig(), panorama=featurizer.sensor())
 
 
 # --------------------------------------------------------------------------------------------
@@ -149,13 +153,15 @@ class NavigatorController:
         self.prev[idx] = START_ACTION
 
     @torch.no_grad()
-    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch | None, live: np.ndarray) -> np.ndarray:
+        """Actions of the ``live`` slots from their features and target rooms (the observations)."""
         idx = torch.as_tensor(live, dtype=torch.long)
-        out = np.zeros(batch.num_slots, dtype=np.int64)
+        out = np.zeros(len(self.prev), dtype=np.int64)
         if len(idx) == 0:
             return out
+        assert obs.target_room is not None, "NavigatorController reads the target_room observation"
         feats = torch.from_numpy(obs.features[live])
-        targets = torch.from_numpy(batch.target_types[live].astype(np.int64))
+        targets = torch.from_numpy(np.asarray(obs.target_room)[live].astype(np.int64))
         state = (self.state[0][:, idx], self.state[1][:, idx])
         res, (h, c) = self.model.step(feats, self.prev[idx], targets, state)
         if self.deterministic:
@@ -170,14 +176,17 @@ class NavigatorController:
 
 
 class RoomNavAgent:
-    """A trained navigator as an agent for the evaluation runner.
+    """A trained navigator as an agent: a function of its observations.
 
-    Privileged for now: it renders its own three views from the batch's poses and scenes (its
-    camera) instead of reading a panorama sensor; it reads the target room type from the
-    observations.
+    It reads ``target_room`` and the task's panorama sensor (``panorama_rgb``, and
+    ``panorama_depth`` when its featurizer appends depth profiles), encodes the views with its
+    frozen encoder (:meth:`PanoramaFeaturizer.observation_features`) and steps its LSTM; run it
+    on a RoomNav batch whose ``RoomNavConfig.panorama`` is ``featurizer.sensor()``
+    (:func:`sensor_task_config`). Slots that are finished or empty still get an action (ignored
+    by the batch).
     """
 
-    privileged = ("pose", "scene_render")
+    privileged = ()
 
     def __init__(self, model: RoomNavNavigator, featurizer: PanoramaFeaturizer, *, name: str = "roomnav", deterministic: bool = True, seed: int = 0) -> None:
         self.model = model.eval()
@@ -187,29 +196,40 @@ class RoomNavAgent:
         self.seed = seed
         self._controller: NavigatorController | None = None
 
+    def _ensure(self, width: int) -> NavigatorController:
+        if self._controller is None or len(self._controller.prev) != width:
+            self._controller = NavigatorController(self.model, width, deterministic=self.deterministic, seed=self.seed)
+        return self._controller
+
     def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
-        if self._controller is None:
-            return
-        self._controller.reset(list(np.flatnonzero(mask)), [])
+        self._ensure(len(mask)).reset(list(np.flatnonzero(mask)), [])
 
-    def act(self, observations: dict[str, np.ndarray], batch: Any) -> np.ndarray:
-        if self._controller is None or len(self._controller.prev) != batch.num_slots:
-            self._controller = NavigatorController(self.model, batch.num_slots, deterministic=self.deterministic, seed=self.seed)
-        live = np.flatnonzero(~batch.done)
-        obs = observe_batch(self.featurizer, batch, live)
-        return self._controller.act(obs, batch, live)
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        target = np.asarray(observations["target_room"], dtype=np.int64)
+        ctrl = self._ensure(len(target))
+        feats = self.featurizer.observation_features(observations)
+        obs = PanoramaObservation(feats, np.zeros((0,)), np.zeros((0,)), target)
+        return ctrl.act(obs, None, np.arange(len(target)))
 
 
-def observe_batch(featurizer: PanoramaFeaturizer, batch: GridTaskBatch, live: np.ndarray) -> PanoramaObservation:
-    """Panorama observations of every slot (zeros for slots not in ``live``)."""
-    pos, hd, _ = batch.poses()
+def observe_batch(featurizer: PanoramaFeaturizer, batch: RoomNavBatch, live: np.ndarray, *, labels: bool = False) -> PanoramaObservation:
+    """Features of the panorama sensor's observation of every slot (zeros for slots not in
+    ``live``), the ``target_room`` observation, and with ``labels`` the ground-truth semantic
+    labels of the live slots (training targets; :data:`NO_ROOM` elsewhere)."""
+    raw = batch.observe()
     feats = np.zeros((batch.num_slots, featurizer.VIEWS, featurizer.dim), dtype=np.float32)
     rooms = np.full((batch.num_slots, featurizer.VIEWS), NO_ROOM, dtype=np.int64)
     cur = np.full(batch.num_slots, NO_ROOM, dtype=np.int64)
+    live = np.asarray(live, dtype=np.int64)
     if len(live):
-        o = featurizer.observe_many(batch.scenes, [batch.scene_of[b] for b in live], pos[live], hd[live])
-        feats[live], rooms[live], cur[live] = o.features, o.view_rooms, o.current_room
-    return PanoramaObservation(feats, rooms, cur)
+        depth = raw.get("panorama_depth")
+        feats[live] = featurizer.features(raw["panorama_rgb"][live], None if depth is None else depth[live])
+        if labels:
+            pos, hd, _ = batch.poses()
+            for sid in sorted({batch.scene_of[b] for b in live}):  # type: ignore[type-var]
+                idx = live[[batch.scene_of[b] == sid for b in live]]
+                rooms[idx], cur[idx] = featurizer.labels(batch.scenes[sid], pos[idx], hd[idx])
+    return PanoramaObservation(feats, rooms, cur, raw["target_room"])
 
 
 @dataclass
@@ -238,18 +258,23 @@ def rollout(
     task_config: RoomNavConfig | None = None,
     num_slots: int = 32,
     record: bool = True,
+    labels: bool = True,
 ) -> list[EpisodeRecord]:
     """Run ``episodes`` with ``controller``, ``num_slots`` at a time, in episode order.
 
-    With ``record=False`` only ``result`` is kept (evaluation), which saves the per-step arrays.
+    The batch observes the panorama ``featurizer`` reads (:func:`sensor_task_config`). With
+    ``record=False`` only ``result`` is kept (evaluation), which saves the per-step arrays; with
+    ``labels=False`` the per-view room labels are not rendered (``view_rooms`` is
+    :data:`NO_ROOM`; the current room is always recorded).
     """
     n = min(num_slots, len(episodes))
     if n == 0:
         return []
-    batch = RoomNavBatch(scenes, n, config=task_config)
+    batch = RoomNavBatch(scenes, n, config=sensor_task_config(task_config, featurizer))
     queue = list(reversed(list(episodes)))
     bufs: list[dict[str, Any]] = [{} for _ in range(n)]
     done_records: dict[str, EpisodeRecord] = {}
+    uses_features = getattr(controller, "uses_features", True)
 
     def start(slots: list[int]) -> None:
         started, eps = [], []
@@ -267,7 +292,10 @@ def rollout(
     start(list(range(n)))
     while not batch.done.all():
         live = np.flatnonzero(~batch.done)
-        obs = observe_batch(featurizer, batch, live)
+        if uses_features:
+            obs = observe_batch(featurizer, batch, live, labels=record and labels)
+        else:  # an agent on its own observations (random, forward-only...)
+            obs = PanoramaObservation(np.zeros((n, 0, 0), np.float32), np.zeros((n, 0), np.int64), np.zeros(n, np.int64), batch.target_types.copy())
         actions = np.asarray(controller.act(obs, batch, live), dtype=np.int64)
         if record:
             pos, _, _ = batch.poses()
@@ -276,7 +304,7 @@ def rollout(
                 b = bufs[s]
                 b["f"].append(obs.features[s])
                 b["vr"].append(obs.view_rooms[s])
-                b["cr"].append(obs.current_room[s])
+                b["cr"].append(int(current_room_types(sc, pos[s : s + 1])[0]))
                 b["rid"].append(sc.room_at(float(pos[s, 0]), float(pos[s, 1])))
                 b["a"].append(int(actions[s]))
                 if getattr(controller, "labels", None) is not None:
@@ -571,14 +599,23 @@ def evaluate_navigator(
     task_config: RoomNavConfig | None = None,
     num_slots: int = 50,
 ) -> list[dict[str, Any]]:
-    """Greedy closed-loop results (``GridTaskBatch.result`` dicts) of ``model`` on ``episodes``."""
+    """Greedy closed-loop results (``GridTaskBatch.result`` dicts, in episode order) of ``model`` on
+    ``episodes``: :class:`RoomNavAgent` on its observations, through the one episode loop
+    (:func:`lingonav.tasks.loop.run_episodes`), exactly as ``lingonav evaluate`` runs it."""
     model.eval()
-    ctrl = NavigatorController(model, min(num_slots, len(episodes)))
-    return [r.result for r in rollout(episodes, scenes, featurizer, ctrl, task_config=task_config, num_slots=num_slots, record=False)]
+    n = min(num_slots, len(episodes))
+    if n == 0:
+        return []
+    batch = RoomNavBatch(scenes, n, config=sensor_task_config(task_config, featurizer))
+    agent = RoomNavAgent(model, featurizer)
+    by_id = {ep.episode_id: r for _, ep, r in run_episodes(batch, agent, episodes)}
+    return [by_id[ep.episode_id] for ep in episodes]
 
 
 class AgentController:
     """Any :class:`~lingonav.agents.baselines.Agent` (random, forward-only...) as a controller."""
+
+    uses_features = False  # the agent reads the batch's observations itself
 
     def __init__(self, agent: Any) -> None:
         self.agent = agent
@@ -681,7 +718,7 @@ def train_ppo(
     params = freeze_for_ppo(model)
     opt = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
     n, t_len = cfg.num_envs, cfg.rollout_steps
-    batch = RoomNavBatch(scenes, n, config=ppo_task_config(task_config, cfg.success_bonus), seed=cfg.seed)
+    batch = RoomNavBatch(scenes, n, config=sensor_task_config(ppo_task_config(task_config, cfg.success_bonus), featurizer), seed=cfg.seed)
     for s in range(n):
         batch.load(s, episodes[int(rng.integers(len(episodes)))])
     state = model.initial_state(n)
@@ -708,7 +745,7 @@ def train_ppo(
         for t in range(t_len):
             obs = observe_batch(featurizer, batch, all_envs)
             feats = torch.from_numpy(obs.features)
-            targets = torch.from_numpy(batch.target_types.astype(np.int64))
+            targets = torch.from_numpy(np.asarray(obs.target_room, dtype=np.int64))
             with torch.no_grad():
                 out, state = model.step(feats, prev, targets, state, starts)
                 dist = action_distribution(out.action_logits)
@@ -726,7 +763,7 @@ def train_ppo(
         env_steps += t_len * n
         with torch.no_grad():
             obs = observe_batch(featurizer, batch, all_envs)
-            out, _ = model.step(torch.from_numpy(obs.features), prev, torch.from_numpy(batch.target_types.astype(np.int64)),
+            out, _ = model.step(torch.from_numpy(obs.features), prev, torch.from_numpy(np.asarray(obs.target_room, dtype=np.int64)),
                                 (state[0].clone(), state[1].clone()), starts)  # fmt: skip
             next_value = out.value
         # GAE(lambda); b_done[t] = 1 means step t ended its episode (no bootstrap across it).
@@ -806,6 +843,9 @@ class SILConfig:
     lr: float = 5e-4
     grad_clip: float = 1.0
     sample: bool = True  # sample actions during SIL rollouts (else argmax)
+    # Pseudo-label only the first steps of each unseen-house rollout (rollouts stop there; None:
+    # the whole episode). The source paper's SIL uses the first 20 steps.
+    label_steps: int | None = None
     seed: int = 0
     threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
 
@@ -863,6 +903,9 @@ def train_sil(
     weights = il_weights or LossWeights()
     sil_weights = LossWeights(action=0.0, su_cr=cfg.su_cr, su_pn=cfg.su_pn)
     terms = [t for t in ("su_cr", "su_pn") if mc.has(t)]
+    sil_task = task_config or RoomNavConfig()
+    if cfg.label_steps is not None:
+        sil_task = replace(sil_task, max_steps=min(sil_task.max_steps, int(cfg.label_steps)))
     logs: list[SILLog] = []
     for step in range(cfg.steps):
         t0 = time.perf_counter()
@@ -870,7 +913,7 @@ def train_sil(
         eps = [unseen_episodes[int(i)] for i in pick]
         model.eval()
         ctrl = NavigatorController(model, len(eps), deterministic=not cfg.sample, seed=cfg.seed + step)
-        records = rollout(eps, scenes, featurizer, ctrl, task_config=task_config, num_slots=len(eps))
+        records = rollout(eps, scenes, featurizer, ctrl, task_config=sil_task, num_slots=len(eps), labels=False)
         samples = [Sample(r.features, pseudo_labels(model, r, cfg.seed)) for r in records]
         agree = np.concatenate([s.labels.current_room == r.current_room for s, r in zip(samples, records)])
         model.train()
