@@ -86,14 +86,14 @@ def test_evaluation_resumes_after_the_process_is_killed(roomnav_data, tmp_path):
 
 
 def test_unknown_agent_task_and_split_are_clear_errors(dataset, capsys):
-    assert main(["evaluate", "--data", str(dataset), "--task", "roomnav", "--agent", "oracle"]) == 1
+    assert main(["evaluate", "--data", str(dataset), "--task", "roomnav", "--agent", "oracle"]) == 2
     assert "unknown agent 'oracle'" in capsys.readouterr().err
-    assert main(["evaluate", "--data", str(dataset), "--task", "teleport"]) == 1
+    assert main(["evaluate", "--data", str(dataset), "--task", "teleport"]) == 2
     assert "teleport" in capsys.readouterr().err
-    assert main(["evaluate", "--data", str(dataset), "--task", "roomnav", "--split", "holdout"]) == 1
+    assert main(["evaluate", "--data", str(dataset), "--task", "roomnav", "--split", "holdout"]) == 2
     assert "holdout" in capsys.readouterr().err
-    assert main(["evaluate", "--data", str(dataset / "nope"), "--task", "roomnav"]) == 1
-    assert "dataset.json" in capsys.readouterr().err
+    assert main(["evaluate", "--data", str(dataset / "nope"), "--task", "roomnav"]) == 2
+    assert "no such directory" in capsys.readouterr().err
 
 
 def test_evaluate_writes_json_and_csv(dataset, tmp_path):

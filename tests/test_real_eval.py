@@ -150,7 +150,7 @@ def test_duplicate_instr_id_is_a_format_error_naming_file_and_id(r2r_case, graph
     rc = lingonav_main(["eval", "r2r", "--episodes", str(r2r_case.dir / "R2R_val_unseen.json"), "--connectivity", str(CONN),
                         "--results", str(p)])
     err = capsys.readouterr().err
-    assert rc == 1 and str(p) in err and "duplicate instr_id" in err and repr(r2r_case.results[3].instr_id) in err
+    assert rc == 2 and str(p) in err and "duplicate instr_id" in err and repr(r2r_case.results[3].instr_id) in err
     with pytest.raises(FormatError) as e:
         evaluate_r2r(r2r_case.episodes, dup, graphs, results_source="mine.json")
     assert e.value.path == "mine.json" and e.value.field == "instr_id" and r2r_case.results[3].instr_id in str(e.value)
@@ -306,7 +306,7 @@ def test_short_instr_ids_where_unambiguous_and_an_error_where_not(reverie_case, 
     assert json.loads(out.read_text())["episodes"] == json.loads(full.read_text())["episodes"]
     # Path 7 has objId 70 and 71: "7_0" cannot be placed.
     write_reverie_results([ReverieResult("7_0", reverie_case.results[0].trajectory, 70)], tmp_path / "amb.json")
-    assert run_reverie(reverie_case, tmp_path / "amb.json", tmp_path / "x.json") == 1
+    assert run_reverie(reverie_case, tmp_path / "amb.json", tmp_path / "x.json") == 2
     err = capsys.readouterr().err
     assert "amb.json" in err and "'7_0' is ambiguous" in err and "70, 71" in err and "7_70_0" in err
     # A short and an official id naming the same instruction are a duplicate.
@@ -335,7 +335,7 @@ def test_reverie_results_reader_accepts_official_ids_and_rejects_bad_ones(reveri
 def test_eval_reverie_duplicates_missing_and_wrong_box_dir(reverie_case, tmp_path, capsys):
     res = json.loads((reverie_case.dir / "results.json").read_text())
     (tmp_path / "dup.json").write_text(json.dumps([*res, res[4]]))
-    assert run_reverie(reverie_case, tmp_path / "dup.json", tmp_path / "x.json") == 1
+    assert run_reverie(reverie_case, tmp_path / "dup.json", tmp_path / "x.json") == 2
     err = capsys.readouterr().err
     assert "dup.json" in err and f"duplicate instr_id {res[4]['instr_id']!r}" in err
     (tmp_path / "missing.json").write_text(json.dumps(res[1:]))
@@ -346,7 +346,7 @@ def test_eval_reverie_duplicates_missing_and_wrong_box_dir(reverie_case, tmp_pat
     empty.mkdir()
     rc = lingonav_main(["eval", "reverie", "--episodes", str(reverie_case.dir / "REVERIE_val_unseen.json"), "--bboxes", str(empty),
                         "--connectivity", str(CONN), "--results", str(reverie_case.dir / "results.json")])
-    assert rc == 1 and "no box file for scan" in capsys.readouterr().err
+    assert rc == 2 and "no box file for scan" in capsys.readouterr().err
 
 
 def test_eval_reverie_reference_spl_length(reverie_case, tmp_path):

@@ -31,8 +31,20 @@ def runs(tmp_path_factory):
     generate_dataset(DatasetSpec(tasks=("roomnav", "vln"), houses=3, episodes=4, seed=1, rooms=(4, 6)), data)
     out = {"data": data}
     mixed = root / "roomnav_mixed"
-    run_evaluation(str(data), "roomnav", "expert", "train", str(mixed), limit=3, quiet=True)
-    run_evaluation(str(data), "roomnav", "random", "train", str(mixed), quiet=True)
+    expert3 = root / "roomnav_expert3"
+    run_evaluation(str(data), "roomnav", "expert", "train", str(expert3), limit=3, quiet=True)
+    # `lingonav evaluate` refuses to resume another agent's run directory; the runner API resumes any log.
+    from lingonav.agents.baselines import make_agent
+    from lingonav.datasets.generate import Dataset
+    from lingonav.evaluation.runner import evaluate, write_outputs
+
+    mixed.mkdir()
+    (mixed / "trajectories.jsonl").write_bytes((expert3 / "trajectories.jsonl").read_bytes())
+    ds = Dataset(data)
+    eps = ds.episodes("roomnav", "train")
+    res = evaluate(make_agent("random"), "roomnav", eps, ds.scenes_for(eps), log_path=mixed / "trajectories.jsonl")
+    write_outputs(res, mixed, {"data": str(data), "task": "roomnav", "agent": "random", "split": "train",
+                               "episodes": len(eps), "seed": 0, "resumed_from": res.skipped})
     out["mixed"] = mixed
     for task, agent in (("roomnav", "random"), ("vln", "random"), ("vln", "expert")):
         d = root / f"{task}_{agent}"
@@ -254,5 +266,5 @@ def test_cli_writes_the_report(runs, tmp_path, capsys):
     assert main(["report", str(runs["vln_random"]), str(runs["vln_expert"]), "--out", str(out), "--details", "2", "--frames", "2"]) == 0
     assert out.exists() and len(list((tmp_path / "cli_assets/episodes").iterdir())) == 2
     assert "wrote" in capsys.readouterr().out
-    assert main(["report", str(tmp_path / "missing")]) == 1
+    assert main(["report", str(tmp_path / "missing")]) == 2
     assert "RUN_DIR" in capsys.readouterr().err

@@ -56,6 +56,8 @@ def read_text(path: str | PathLike[str]) -> str:
         return raw.decode("utf-8")
     except FileNotFoundError:
         raise FormatError("file not found", path=p) from None
+    except IsADirectoryError:
+        raise FormatError("is a directory, expected an episode file", path=p) from None
     except (OSError, EOFError, gzip.BadGzipFile) as e:
         raise FormatError(f"corrupt or truncated gzip data ({e})", path=p) from None
     except UnicodeDecodeError as e:
@@ -110,15 +112,34 @@ def read_episodes(path: str | PathLike[str], *, skip_bad: bool = False) -> list[
     return read_episodes_counted(path, skip_bad=skip_bad)[0]
 
 
-def read_episodes_counted(path: str | PathLike[str], *, skip_bad: bool = False) -> tuple[list[Episode], int]:
-    """Like :func:`read_episodes`, also returning how many bad records were skipped."""
+def read_episodes_counted(
+    path: str | PathLike[str], *, skip_bad: bool = False, errors: list[FormatError] | None = None,
+) -> tuple[list[Episode], int]:
+    """Like :func:`read_episodes`, also returning how many bad records were skipped.
+
+    Every record is parsed (:func:`~lingonav.tasks.episode.episode_from_dict`) and checked on
+    its own (:func:`lingonav.datasets.validate.check_episode`: non-empty ids, finite numbers,
+    non-empty graph paths); an ``episode_id`` seen before is an error too (or, with
+    ``skip_bad``, a skipped record). ``errors`` (when given) collects the skipped records' errors.
+    """
+    from lingonav.datasets.validate import check_episode, check_episode_record
+
     episodes: list[Episode] = []
+    first: dict[str, int] = {}
     skipped = 0
     for k, d in enumerate(read_episode_dicts(path)):
         try:
-            episodes.append(episode_from_dict(d, path=str(path), record=k))
-        except FormatError:
+            check_episode_record(d, path=str(path), record=k)  # JSON types first: the builder converts what it gets
+            ep = check_episode(episode_from_dict(d, path=str(path), record=k), path=str(path), record=k)
+            if ep.episode_id in first:
+                raise FormatError(f"duplicate episode_id {ep.episode_id!r} (first at record {first[ep.episode_id]})",
+                                  path=str(path), record=k, field="episode_id")
+            first[ep.episode_id] = k
+            episodes.append(ep)
+        except FormatError as e:
             if not skip_bad:
                 raise
             skipped += 1
+            if errors is not None:
+                errors.append(e)
     return episodes, skipped

@@ -121,9 +121,10 @@ MAX_EPISODES = 100_000
 
 
 def estimate_seconds(spec: DatasetSpec, workers: int = 1) -> float:
-    """A rough wall-clock estimate of :func:`generate_dataset` (measured on one laptop core:
-    about 0.015 s per room of the largest house size and 0.015 s per grid episode)."""
-    per_house = 0.015 * spec.rooms[1] + 0.015 * 1.2 * spec.episodes * len(spec.tasks)
+    """A rough wall-clock estimate of :func:`generate_dataset`: per house 0.05 s, plus 0.004 s per
+    room of the largest house size, plus 0.001 s per episode and task (val_seen adds a fifth);
+    fitted to one uncontended core by ``benchmarks/bad_input_bench.py`` (a loaded machine is slower)."""
+    per_house = 0.05 + 0.004 * spec.rooms[1] + 0.001 * 1.2 * spec.episodes * len(spec.tasks)
     return spec.houses * per_house / max(1, min(workers, spec.houses))
 
 

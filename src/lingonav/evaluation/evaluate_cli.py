@@ -9,28 +9,55 @@ from typing import Any
 
 def run_evaluation(
     data: str, task: str, agent_name: str, split: str, out: str, *, batch_size: int = 16,
-    limit: int | None = None, seed: int = 0, quiet: bool = False, executor: Any = None,
+    limit: int | None = None, seed: int = 0, quiet: bool = False, executor: Any = None, force: bool = False,
 ) -> dict:
     """Evaluate ``agent_name`` on ``task``/``split`` of the dataset at ``data``; writes under ``out``.
 
     Returns the summary dict. In one process (``executor`` None or in-process) finished
     episodes already in ``out/trajectories.jsonl`` are not rerun; with several workers each
     scene is a shard with its own log under ``out/shards/``, resumed the same way.
+
+    ``out`` records the run's settings (task, agent, split, seed, data) in ``settings.json``:
+    a rerun with other settings is refused (:class:`~lingonav.errors.OutputError`) unless
+    ``force``, which deletes the earlier run first; a lock stops two runs writing ``out``.
     """
+    from lingonav.errors import OptionError
+    from lingonav.outdir import check_output_dir, lock_dir
+
+    for name, v, lo in (("--batch-size", batch_size, 1), ("--limit", 1 if limit is None else limit, 1), ("--seed", seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise OptionError(name, f"must be an integer >= {lo}, got {v!r}")
+    out_dir = check_output_dir(out)
+    with lock_dir(out_dir):
+        return _run_locked(data, task, agent_name, split, out_dir, batch_size=batch_size, limit=limit, seed=seed,
+                           quiet=quiet, executor=executor, force=force)
+
+
+def _run_locked(
+    data: str, task: str, agent_name: str, split: str, out_dir: Path, *, batch_size: int, limit: int | None,
+    seed: int, quiet: bool, executor: Any, force: bool,
+) -> dict:
     from lingonav.ui import console as make_console
     from rich.progress import Progress
 
     from lingonav.agents.baselines import make_agent
     from lingonav.datasets.generate import Dataset
-    from lingonav.evaluation.runner import evaluate, evaluate_sharded, metrics_table, write_outputs
+    from lingonav.evaluation.runner import claim_run_dir, evaluate, evaluate_sharded, metrics_table, run_settings, write_outputs
 
     ds = Dataset(data)
     episodes = ds.episodes(task, split)
     if limit is not None:
         episodes = episodes[:limit]
     agent = make_agent(agent_name, seed=seed)
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    scenes = ds.scenes_for(episodes)
+    from lingonav.datasets.validate import check_episodes_in_scenes
+
+    check_episodes_in_scenes(episodes, scenes, path=str(ds.root / task / f"{split}.jsonl.gz"))
+    claimed = claim_run_dir(out_dir, run_settings(data, task, agent_name, split, seed), force=force)
+    if not quiet and claimed.removed:
+        make_console().print(f"--force: removed the earlier run in {out_dir} ({', '.join(claimed.removed)})")
+    if not quiet and claimed.cleaned:
+        make_console().print(f"removed {len(claimed.cleaned)} temporary file(s) left by an interrupted run")
     sharded = executor is not None and not (executor.backend == "inprocess" or (executor.backend == "local" and executor.workers == 1))
     with Progress(transient=True, disable=quiet) as progress:
         bar = progress.add_task(f"{agent_name} on {task}/{split}", total=len(episodes))
@@ -41,7 +68,7 @@ def run_evaluation(
             )
         else:
             result = evaluate(
-                agent, task, episodes, ds.scenes_for(episodes), batch_size=batch_size,
+                agent, task, episodes, scenes, batch_size=batch_size,
                 log_path=out_dir / "trajectories.jsonl", seed=seed, progress=lambda n: progress.advance(bar, n),
             )
         progress.update(bar, completed=len(episodes))
@@ -60,8 +87,11 @@ def run_evaluation(
         console.print(metrics_table({label: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
         for level, s in result.by_difficulty.items():
             console.print(metrics_table({f"{label} ({level})": s}, title=f"{task} / {split}: {level}"))
+        for note in result.notes:
+            console.print(f"[yellow]repaired: {note}[/yellow]")
         if result.skipped:
-            console.print(f"resumed: {result.skipped} episode(s) were already in {out_dir / 'trajectories.jsonl'}")
+            where = out_dir / ("shards" if sharded else "trajectories.jsonl")
+            console.print(f"resumed: {result.skipped} episode(s) of {agent_name} on {task}/{split} were already in {where}")
         console.print(f"wrote {out_dir}/metrics.json, episodes.csv, trajectories.jsonl")
     return result.summary
 
@@ -70,23 +100,63 @@ def _run(args: argparse.Namespace) -> int:
     from lingonav.parallel import Executor
 
     executor = Executor(args.backend, args.workers, args.address)
-    run_evaluation(args.data, args.task, args.agent, args.split, args.out or f"runs/{args.task}_{args.agent}_{args.split}",
-                   batch_size=args.batch_size, limit=args.limit, seed=args.seed, executor=executor)
+    run_evaluation(args.data, args.task, args.agent, args.split, args.out or f"runs/{args.task}_{Path(args.agent).stem}_{args.split}",
+                   batch_size=args.batch_size, limit=args.limit, seed=args.seed, executor=executor, force=args.force)
     return 0
 
 
+def _choice(kind: str, names: Any) -> Any:
+    """An argparse type accepting one of ``names`` (listed in the message)."""
+    import argparse
+
+    def parse(text: str) -> str:
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"unknown {kind} {text!r}; choose from {', '.join(names)}")
+        return text
+
+    parse.__name__ = kind
+    return parse
+
+
+def _agent(text: str) -> str:
+    """``--agent``: a registered agent's name, or an existing checkpoint file."""
+    import argparse
+
+    from lingonav.agents.baselines import AGENTS
+    from lingonav.agents.checkpoint import is_checkpoint_path
+
+    if text in AGENTS:
+        return text
+    if is_checkpoint_path(text):
+        from pathlib import Path
+
+        if not Path(text).is_file():
+            raise argparse.ArgumentTypeError(f"checkpoint {text!r} does not exist")
+        return text
+    raise argparse.ArgumentTypeError(f"unknown agent {text!r}; choose from {', '.join(AGENTS)}, or a checkpoint PATH.pt")
+
+
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="dataset directory from `lingonav dataset generate`")
+    from lingonav.argtypes import MAX_SEED, existing_dir, integer, output_dir
+    from lingonav.datasets.generate import SPLITS
+
+    p.add_argument("--data", type=existing_dir, required=True, help="dataset directory from `lingonav dataset generate`")
     from lingonav.agents.baselines import AGENTS
     from lingonav.tasks.registry import task_names
 
-    p.add_argument("--task", required=True, help=", ".join(task_names(sampled=True)))
-    p.add_argument("--agent", default="random", help=f"{', '.join(AGENTS)} (default random; the expert is privileged)")
-    p.add_argument("--split", default="val_unseen", help="train, val_seen, val_unseen or test (default val_unseen)")
-    p.add_argument("--out", help="run directory (default runs/<task>_<agent>_<split>); rerun to resume")
-    p.add_argument("--batch-size", type=int, default=16, help="episodes run together (default 16)")
-    p.add_argument("--limit", type=int, help="only the first N episodes")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--task", type=_choice("task", task_names(sampled=True)), required=True, help=", ".join(task_names(sampled=True)))
+    p.add_argument("--agent", type=_agent, default="random",
+                   help=f"{', '.join(AGENTS)} (default random; the expert is privileged), or a trained agent's checkpoint PATH.pt")
+    p.add_argument("--split", type=_choice("split", SPLITS), default="val_unseen",
+                   help="train, val_seen, val_unseen or test (default val_unseen)")
+    p.add_argument("--out", type=output_dir,
+                   help="run directory (default runs/<task>_<agent>_<split>); rerun the same command to resume")
+    p.add_argument("--force", action="store_true",
+                   help="--out holds a run made with other settings (task, agent, split, seed, data): delete it and "
+                   "start clean (default: refuse)")
+    p.add_argument("--batch-size", type=integer(1, 65_536), default=16, help="episodes run together (default 16)")
+    p.add_argument("--limit", type=integer(1), help="only the first N episodes")
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0)
     from lingonav.datasets.cli import add_executor_args
 
     add_executor_args(p, default_backend="inprocess")

@@ -15,7 +15,7 @@ import csv
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,39 +28,48 @@ from lingonav.tasks.episode import Episode
 from lingonav.world.scene import Scene
 
 
-def read_log(path: str | os.PathLike[str], *, repair: bool = True) -> list[dict[str, Any]]:
-    """Results already in a JSON Lines log.
+def read_log(
+    path: str | os.PathLike[str], *, repair: bool = True, notes: list[str] | None = None,
+) -> list[dict[str, Any]]:
+    """Results already in a JSON Lines log (:func:`lingonav.outdir.read_log`).
 
     A last line cut off by a crash (no final newline, not valid JSON) is dropped and, with
-    ``repair``, cut from the file so that appending continues cleanly. A bad line anywhere
-    else is an error naming the line.
+    ``repair``, cut from the file so that appending continues cleanly; ``notes`` (when given)
+    gets one line saying so, for the command to print. A bad line anywhere else, or a record
+    that is not an object with an ``episode_id``, is an error naming the line.
     """
-    from lingonav.errors import FormatError
+    from lingonav.outdir import read_log as _read_log
 
+    return _read_log(path, repair=repair, notes=notes)
+
+
+def cut_off_tail(path: str | os.PathLike[str]) -> int:
+    """Bytes of a last line cut off by a crash (no final newline, not valid JSON) at the end of a
+    JSON Lines log, 0 if the log ends cleanly or does not exist. Reads only the end of the file."""
     p = Path(path)
-    if not p.exists():
-        return []
-    raw = p.read_bytes()
-    complete, sep, tail = raw.rpartition(b"\n")
-    body = complete.split(b"\n") if complete else []
-    out: list[dict[str, Any]] = []
-    for k, line in enumerate(body):
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                raise FormatError(f"line {k + 1} is not valid JSON", path=p, record=len(out)) from None
-    if tail.strip():
-        try:
-            out.append(json.loads(tail))
-            if repair:
-                with open(p, "ab") as f:
-                    f.write(b"\n")
-        except json.JSONDecodeError:
-            if repair:
-                with open(p, "r+b") as f:
-                    f.truncate(len(complete) + len(sep))
-    return out
+    try:
+        size = p.stat().st_size
+    except OSError:
+        return 0
+    with open(p, "rb") as f:
+        step = 1 << 16
+        tail = b""
+        pos = size
+        while pos > 0:
+            n = min(step, pos)
+            pos -= n
+            f.seek(pos)
+            tail = f.read(n) + tail
+            if b"\n" in tail:
+                break
+    last = tail.rpartition(b"\n")[2]
+    if not last.strip():
+        return 0
+    try:
+        json.loads(last)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return len(last)
+    return 0
 
 
 @dataclass
@@ -71,6 +80,7 @@ class EvalResult:
     summary: dict[str, dict[str, float]]
     by_difficulty: dict[str, dict[str, dict[str, float]]]
     skipped: int  # episodes found finished in the log
+    notes: list[str] = field(default_factory=list)  # repairs made to the logs (a cut-off last line)
 
 
 def summarize_results(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, dict[str, float]]:
@@ -104,7 +114,16 @@ def evaluate(
         progress: called with the number of episodes just finished.
         stop_after: end after this many newly finished episodes (used to test resumption).
     """
-    done_before = read_log(log_path) if log_path is not None else []
+    trained = getattr(agent, "trained_task", None)
+    if trained is not None and trained != task:
+        from lingonav.errors import OptionError
+
+        raise OptionError("--agent", f"the checkpoint's agent was trained on {trained!r}, not {task!r}")
+    if visual is None and getattr(agent, "required_visual", None):
+        # A checkpoint says what its agent must be shown: render those sensors.
+        visual = VisualConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in agent.required_visual.items()})
+    notes: list[str] = []
+    done_before = read_log(log_path, notes=notes) if log_path is not None else []
     finished = {r["episode_id"] for r in done_before}
     todo = [e for e in episodes if e.episode_id not in finished]
     results = list(done_before)
@@ -128,7 +147,54 @@ def evaluate(
     by_diff: dict[str, dict[str, dict[str, float]]] = {}
     for level in sorted({r.get("difficulty", "") for r in results} - {""}):
         by_diff[level] = summarize_results([r for r in results if r.get("difficulty") == level], seed)
-    return EvalResult(results, summarize_results(results, seed), by_diff, len(done_before))
+    return EvalResult(results, summarize_results(results, seed), by_diff, len(done_before), notes)
+
+
+#: What a run directory holds (what ``--force`` removes before starting clean).
+RUN_FILES = ("trajectories.jsonl", "shards", "metrics.json", "episodes.csv")
+
+
+def run_settings(data: str | os.PathLike[str], task: str, agent: str, split: str, seed: int) -> dict[str, Any]:
+    """What decides a run directory's content: task, agent, split, seed and the dataset (its
+    absolute path and a fingerprint of its manifest, so a regenerated dataset is not resumed)."""
+    import hashlib
+
+    d = Path(data)
+    try:
+        fingerprint = hashlib.sha256((d / "dataset.json").read_bytes()).hexdigest()[:16]
+    except OSError:
+        fingerprint = None
+    return {"command": "evaluate", "task": task, "agent": agent, "split": split, "seed": int(seed),
+            "data": str(d.resolve()), "dataset_sha256": fingerprint}
+
+
+def _legacy_run_settings(root: Path) -> dict[str, Any] | None:
+    """The settings of a run directory written before ``settings.json`` existed (its metrics meta)."""
+    mpath = root / "metrics.json"
+    if mpath.exists():
+        try:
+            meta = json.loads(mpath.read_text(encoding="utf-8"))["meta"]
+            return {"command": "evaluate", "task": meta["task"], "agent": meta["agent"], "split": meta["split"],
+                    "seed": meta.get("seed", 0), "data": str(Path(meta["data"]).resolve()), "dataset_sha256": "unknown"}
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            return {"command": "unknown (unreadable metrics.json)"}
+    if (root / "trajectories.jsonl").exists() or (root / "shards").is_dir():
+        return {"command": "unknown (a log without settings.json)"}
+    return None
+
+
+def claim_run_dir(root: Path, settings: dict[str, Any], *, force: bool = False) -> Any:
+    """Record or check ``settings`` in run directory ``root`` (:func:`lingonav.outdir.claim`; hold its lock).
+
+    A legacy run (no ``settings.json``) whose metrics meta names the same task, agent, split,
+    seed and data is resumed and given a settings file.
+    """
+    from lingonav.outdir import claim
+
+    legacy = _legacy_run_settings(root)
+    if legacy is not None and legacy.get("dataset_sha256") == "unknown":
+        legacy = {**legacy, "dataset_sha256": settings.get("dataset_sha256")}  # old runs did not record it
+    return claim(root, "run", settings, force=force, owned=RUN_FILES, legacy=legacy, tmp_dirs=("shards",))
 
 
 def write_outputs(result: EvalResult, out_dir: str | os.PathLike[str], meta: dict[str, Any]) -> dict[str, Path]:
@@ -136,8 +202,10 @@ def write_outputs(result: EvalResult, out_dir: str | os.PathLike[str], meta: dic
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mj = out / "metrics.json"
-    mj.write_text(
-        json.dumps({"meta": meta, "summary": result.summary, "by_difficulty": result.by_difficulty}, indent=2) + "\n"
+    from lingonav.parallel import atomic_write_bytes
+
+    atomic_write_bytes(
+        mj, (json.dumps({"meta": meta, "summary": result.summary, "by_difficulty": result.by_difficulty}, indent=2) + "\n").encode()
     )
     csv_path = out / "episodes.csv"
     names = sorted({k for r in result.results for k in r["metrics"]})
@@ -236,7 +304,8 @@ def evaluate_sharded(
         SceneJob(str(data), task, agent, split, sid, tuple(ids), str(run / "shards" / f"{sid}.jsonl"), batch_size, seed)
         for sid, ids in by_scene.items()
     ]
-    before = sum(len(read_log(j.log_path)) for j in jobs)
+    notes: list[str] = []
+    before = sum(len(read_log(j.log_path, notes=notes)) for j in jobs)  # repairs cut-off lines before the workers start
     executor.map(run_scene_job, jobs, on_done=(lambda _i, n: on_shard(n)) if on_shard else None)
     order = {e.episode_id: k for k, e in enumerate(episodes)}
     results = sorted(
@@ -251,4 +320,4 @@ def evaluate_sharded(
         level: summarize_results([r for r in results if r.get("difficulty") == level], seed)
         for level in sorted({r.get("difficulty", "") for r in results} - {""})
     }
-    return EvalResult(results, summarize_results(results, seed), by_diff, before)
+    return EvalResult(results, summarize_results(results, seed), by_diff, before, notes)

@@ -22,14 +22,24 @@ Two backends behind :class:`Rewriter`:
   to ``OPENAI_BASE_URL`` / ``OPENAI_API_KEY``); every request has a timeout; failed, timed
   out, non-JSON and rule-breaking answers are retried and counted in
   :class:`LLMCounters`. The prompts are ``lingonav/language/prompts/rewrite_*.txt``.
+
+Failures of the server are told apart and counted by kind (:data:`FAILURE_KINDS`: a refused
+connection, a timeout, an HTTP error status, a body or completion that is not JSON, JSON of
+the wrong shape, a refusal, an answer that breaks the task's rules); :meth:`ChatClient.report`
+gives them with the server URL for a command to print and save. After
+``LLMConfig.max_consecutive_failures`` failed requests in a row (default 10) the client stops
+with :class:`LLMUnavailable` instead of retrying for hours. An LLM rewrite must keep the
+route: the rewritten instruction equals the original except for the target's verb phrase
+(:func:`check_route_kept`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from importlib import resources
 from typing import Any, Protocol
@@ -43,6 +53,13 @@ from lingonav.world.priors import OBJECTS, ROOM_OBJECTS
 
 class RewriteError(LingonavError):
     """A rewriter could not produce a valid infeasible instruction."""
+
+
+class LLMUnavailable(LingonavError):
+    """The LLM server failed too many requests in a row: the run stops (not a per-item failure).
+
+    Not a :class:`RewriteError`, so callers that fall back per item do not swallow it.
+    """
 
 
 @dataclass(frozen=True)
@@ -199,6 +216,21 @@ class LLMConfig:
     retries: int = 2  # extra attempts after the first
     temperature: float = 0.0
     max_tokens: int = 256
+    #: Stop (:class:`LLMUnavailable`) after this many failed requests in a row; 0 never stops.
+    #: Environment: ``LINGONAV_LLM_MAX_FAILURES``.
+    max_consecutive_failures: int = 10
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base_url, str) or not self.base_url.startswith(("http://", "https://")):
+            raise OptionError("LINGONAV_LLM_BASE_URL", f"expected an http:// or https:// URL, got {self.base_url!r}")
+        for name, v, lo in (("timeout", self.timeout, 0.0), ("temperature", self.temperature, 0.0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < lo or (name == "timeout" and v == 0):
+                raise OptionError(f"LINGONAV_LLM_{name.upper()}", f"must be a finite number {'> 0' if name == 'timeout' else '>= 0'}, got {v!r}")
+        for name, v, lo in (("retries", self.retries, 0), ("max_tokens", self.max_tokens, 1),
+                            ("max_consecutive_failures", self.max_consecutive_failures, 0)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                env = "LINGONAV_LLM_MAX_FAILURES" if name == "max_consecutive_failures" else f"LINGONAV_LLM_{name.upper()}"
+                raise OptionError(env, f"must be an integer >= {lo}, got {v!r}")
 
     @classmethod
     def from_env(cls, **overrides: Any) -> LLMConfig:
@@ -213,27 +245,59 @@ class LLMConfig:
         try:
             timeout = float(overrides.pop("timeout", None) or env.get("LINGONAV_LLM_TIMEOUT", 30.0))
             retries = int(overrides.pop("retries", None) if "retries" in overrides else env.get("LINGONAV_LLM_RETRIES", 2))
+            if "max_consecutive_failures" not in overrides:
+                overrides["max_consecutive_failures"] = int(env.get("LINGONAV_LLM_MAX_FAILURES", 10))
         except ValueError as e:
-            raise OptionError("LINGONAV_LLM_TIMEOUT/RETRIES", f"must be numbers ({e})") from None
+            raise OptionError("LINGONAV_LLM_TIMEOUT/RETRIES/MAX_FAILURES", f"must be numbers ({e})") from None
         return cls(base_url=base, model=model, api_key=key, timeout=timeout, retries=retries, **overrides)
+
+
+#: The kinds of failed request :class:`LLMCounters` tells apart (keys of ``failures()``).
+FAILURE_KINDS = ("connect", "timeout", "http_status", "non_json", "schema", "refusal", "rules")
 
 
 @dataclass
 class LLMCounters:
-    """What happened to the requests of one client (every field is a count)."""
+    """What happened to the requests of one client (every field is a count).
+
+    The original fields keep their meaning: ``server_errors`` = ``connect_errors`` +
+    ``http_errors``; ``invalid_answers`` = ``schema_errors`` + answers that broke the
+    task's rules; ``malformed_json`` counts completions (and response bodies) that are not JSON.
+    """
 
     requests: int = 0  # HTTP requests sent
     answers: int = 0  # requests that returned a completion
     timeouts: int = 0
     server_errors: int = 0  # HTTP errors and refused connections
-    malformed_json: int = 0  # completions that were not one JSON object
-    invalid_answers: int = 0  # JSON that broke the task's rules
+    malformed_json: int = 0  # completions (or response bodies) that were not one JSON object
+    invalid_answers: int = 0  # JSON that broke the task's rules (or its schema)
     retries: int = 0  # attempts after a failed one
     accepted: int = 0  # calls that ended with a valid answer
     failed: int = 0  # calls that ran out of attempts
+    connect_errors: int = 0  # the server could not be reached
+    http_errors: int = 0  # the server answered an HTTP error status (by status in http_status)
+    schema_errors: int = 0  # JSON without the required keys, or of the wrong types
+    refusals: int = 0  # the model refused (a refusal field, a content filter, or "I can't ..." without JSON)
+    consecutive_failures: int = 0  # failed requests since the last accepted answer
+    http_status: dict[str, int] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, int]:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def failures(self) -> dict[str, int]:
+        """Failed requests by kind (:data:`FAILURE_KINDS`)."""
+        return {
+            "connect": self.connect_errors, "timeout": self.timeouts, "http_status": self.http_errors,
+            "non_json": self.malformed_json, "schema": self.schema_errors, "refusal": self.refusals,
+            "rules": self.invalid_answers - self.schema_errors,
+        }  # fmt: skip
+
+
+class SchemaError(ValueError):
+    """Raised by a ``validate`` callback for JSON of the wrong shape (counted as ``schema``)."""
+
+
+_REFUSAL = re.compile(r"^\W*(i'?m sorry|sorry|i can(?:no|')t|i cannot|i am unable|i'm unable|as an ai)\b", re.IGNORECASE)
 
 
 _JSON_OBJECT = re.compile(r"\{.*\}", re.DOTALL)
@@ -253,7 +317,12 @@ def parse_json_object(text: str) -> dict[str, Any] | None:
 
 
 class ChatClient:
-    """A counted, retried, timed-out JSON chat call to an OpenAI-compatible server."""
+    """A counted, retried, timed-out JSON chat call to an OpenAI-compatible server.
+
+    Public API (used by the NAV-NF agents as well): ``ChatClient(config)``, ``config``,
+    ``counters`` (:class:`LLMCounters`), :meth:`ask_json`; :meth:`report` and
+    :meth:`summary_line` describe what happened, with the server URL.
+    """
 
     def __init__(self, config: LLMConfig) -> None:
         try:
@@ -265,18 +334,54 @@ class ChatClient:
         # Retries are ours (so that they are counted and cover malformed answers too).
         self.client = openai.OpenAI(base_url=config.base_url, api_key=config.api_key, timeout=config.timeout, max_retries=0)
         self.counters = LLMCounters()
+        self.last_error: str | None = None
+        self.stopped = False
+
+    def report(self) -> dict[str, Any]:
+        """What happened, for a result file: server, model, counters, failures by kind, last error."""
+        return {"server": self.config.base_url, "model": self.config.model, "counters": self.counters.to_dict(),
+                "failures": self.counters.failures(), "last_error": self.last_error, "stopped_early": self.stopped}
+
+    def summary_line(self) -> str:
+        """One line: ``LLM http://...: 40 requests, 38 accepted; failures: timeout 2``."""
+        c = self.counters
+        kinds = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in c.failures().items() if n)
+        status = ", ".join(f"HTTP {k}: {n}" for k, n in sorted(c.http_status.items()))
+        return (f"LLM {self.config.base_url} ({self.config.model}): {c.requests} requests, {c.accepted} accepted answers, "
+                f"{c.failed} calls failed; failures: {kinds or 'none'}" + (f" ({status})" if status else "")
+                + (" - stopped early" if self.stopped else ""))
+
+    def _fail(self, kind: str, message: str) -> str:
+        self.counters.consecutive_failures += 1
+        self.last_error = f"{kind}: {message}"
+        return message
+
+    def _check_stop(self) -> None:
+        n = self.config.max_consecutive_failures
+        if self.stopped or (n and self.counters.consecutive_failures >= n):
+            self.stopped = True
+            kinds = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in self.counters.failures().items() if v)
+            raise LLMUnavailable(
+                f"LLM server {self.config.base_url}: stopped after {self.counters.consecutive_failures} failed requests in "
+                f"a row ({kinds}; last: {self.last_error}); check the server and LINGONAV_LLM_MODEL, or raise "
+                "LINGONAV_LLM_MAX_FAILURES (0 never stops)"
+            )
 
     def ask_json(self, system: str, user: str, validate: Any, *, seed: int | None = None) -> Any:
         """Send the prompt until ``validate(obj)`` accepts a parsed JSON answer (returns its value).
 
         ``validate`` returns the accepted value or raises ``ValueError`` (counted as an
-        invalid answer). Raises :class:`RewriteError` when every attempt failed.
+        invalid answer; :class:`SchemaError`, ``KeyError`` and ``TypeError`` also as a schema
+        error). Raises :class:`RewriteError` when every attempt failed, and
+        :class:`LLMUnavailable` once ``config.max_consecutive_failures`` requests in a row failed.
         """
         o = self._openai
         last = "no attempt"
+        self._check_stop()
         for attempt in range(self.config.retries + 1):
             if attempt:
                 self.counters.retries += 1
+                self._check_stop()
             self.counters.requests += 1
             try:
                 resp = self.client.chat.completions.create(
@@ -288,29 +393,112 @@ class ChatClient:
                 )
             except o.APITimeoutError:
                 self.counters.timeouts += 1
-                last = f"timed out after {self.config.timeout} s"
+                last = self._fail("timeout", f"timed out after {self.config.timeout} s")
                 continue
-            except (o.APIStatusError, o.APIConnectionError) as e:
+            except o.APIStatusError as e:
                 self.counters.server_errors += 1
-                last = f"server error: {type(e).__name__}"
+                self.counters.http_errors += 1
+                code = str(getattr(e, "status_code", "?"))
+                self.counters.http_status[code] = self.counters.http_status.get(code, 0) + 1
+                last = self._fail("http_status", f"HTTP {code} from the server")
+                continue
+            except o.APIConnectionError as e:
+                self.counters.server_errors += 1
+                self.counters.connect_errors += 1
+                cause = e.__cause__ or e.__context__
+                last = self._fail("connect", f"cannot connect ({type(cause).__name__ if cause else type(e).__name__})")
+                continue
+            except (ValueError, o.APIResponseValidationError) as e:  # HTTP 200 with a body that is not JSON (truncated, ...)
+                self.counters.malformed_json += 1
+                last = self._fail("non_json", f"the response body is not a JSON chat completion ({type(e).__name__})")
+                continue
+            choices = getattr(resp, "choices", None)
+            if not isinstance(choices, list) or not choices or getattr(choices[0], "message", None) is None:
+                self.counters.malformed_json += 1
+                kind = "not JSON (e.g. an HTML page)" if isinstance(resp, str) else "a JSON object without 'choices'"
+                last = self._fail("non_json", f"the response body is {kind}: {str(resp)[:80]!r}")
                 continue
             self.counters.answers += 1
-            content = (resp.choices[0].message.content or "") if resp.choices else ""
+            msg = choices[0].message
+            content = getattr(msg, "content", None) or ""
+            refusal = getattr(msg, "refusal", None)
+            if refusal or getattr(choices[0], "finish_reason", None) == "content_filter":
+                self.counters.refusals += 1
+                last = self._fail("refusal", f"the model refused: {str(refusal or content)[:80]!r}")
+                continue
             obj = parse_json_object(content)
             if obj is None:
-                self.counters.malformed_json += 1
-                last = f"answer is not a JSON object: {content[:80]!r}"
+                if _REFUSAL.match(content):
+                    self.counters.refusals += 1
+                    last = self._fail("refusal", f"the model refused: {content[:80]!r}")
+                else:
+                    self.counters.malformed_json += 1
+                    last = self._fail("non_json", f"answer is not a JSON object: {content[:80]!r}")
                 continue
             try:
                 value = validate(obj)
-            except (ValueError, KeyError, TypeError) as e:
+            except (SchemaError, KeyError, TypeError) as e:
                 self.counters.invalid_answers += 1
-                last = f"answer breaks the rules: {e}"
+                self.counters.schema_errors += 1
+                what = f"missing key {e}" if isinstance(e, KeyError) else str(e)
+                last = self._fail("schema", f"answer breaks the rules: {what}")
+                continue
+            except ValueError as e:
+                self.counters.invalid_answers += 1
+                last = self._fail("rules", f"answer breaks the rules: {e}")
                 continue
             self.counters.accepted += 1
+            self.counters.consecutive_failures = 0
             return value
         self.counters.failed += 1
+        self._check_stop()
         raise RewriteError(f"{self.config.base_url}: no valid answer in {self.config.retries + 1} attempts ({last})")
+
+
+_WORD_EDGE = re.compile(r"^\W+|\W+$")
+
+
+def _words(text: str) -> list[str]:
+    return [w for w in (_WORD_EDGE.sub("", t).lower() for t in text.split()) if w]
+
+
+#: Most words a rewrite may change beyond the target's verb phrase when the phrase is not known.
+MAX_CHANGED_WORDS = 6
+
+
+def check_route_kept(original: str, rewritten: str, new_object: str) -> None:
+    """``ValueError`` unless ``rewritten`` keeps ``original`` word for word except the target's verb phrase.
+
+    The words before the target's "<verb> the <object>" phrase (the route, any landmark) and
+    the words after it must be unchanged (case and punctuation aside), and the new words
+    must name ``new_object``. When the target phrase cannot be found in ``original`` (a human
+    instruction naming an object lingonav does not know), at most :data:`MAX_CHANGED_WORDS`
+    consecutive words may change.
+    """
+    o, r = _words(original), _words(rewritten)
+    p = 0
+    while p < min(len(o), len(r)) and o[p] == r[p]:
+        p += 1
+    q = 0
+    while q < min(len(o), len(r)) - p and o[len(o) - 1 - q] == r[len(r) - 1 - q]:
+        q += 1
+    removed, inserted = o[p : len(o) - q], r[p : len(r) - q]
+    try:
+        span = extract_target(original)
+        before, after = len(_words(original[: span.start])), len(_words(original[span.end :]))
+    except RewriteError:
+        span = None
+        before = after = 0
+    if span is not None:
+        if p < before or q < after:
+            raise ValueError(f"the rewrite changes the route, not only {span.verb!r} the {span.phrase!r}: "
+                             f"{' '.join(removed)!r} became {' '.join(inserted)!r}")
+    elif len(removed) > MAX_CHANGED_WORDS or len(inserted) > MAX_CHANGED_WORDS + 2:
+        raise ValueError(f"the rewrite changes {len(removed)} words ({' '.join(removed)!r}), more than the target's verb phrase")
+    if not inserted:
+        raise ValueError("the rewrite changes nothing")
+    if not set(_words(new_object)) <= set(inserted):
+        raise ValueError(f"the changed words {' '.join(inserted)!r} do not name {new_object!r}")
 
 
 class LLMRewriter:
@@ -338,10 +526,20 @@ class LLMRewriter:
     def counters(self) -> LLMCounters:
         return self.chat.counters
 
+    def report(self) -> dict[str, Any]:
+        """:meth:`ChatClient.report` plus the offline fallbacks taken."""
+        return self.chat.report() | {"fallbacks": self.fallbacks}
+
+    def summary_line(self) -> str:
+        return self.chat.summary_line() + (f"; {self.fallbacks} offline fallbacks" if self.fallbacks else "")
+
     def rewrite(self, request: RewriteRequest) -> Rewrite:
         banned = {a.lower() for a in request.avoid}
 
         def validate(obj: dict[str, Any]) -> Rewrite:
+            for key in ("replacement", "instruction"):
+                if not isinstance(obj.get(key), str):
+                    raise SchemaError(f"{key!r} must be a string, got {json.dumps(obj.get(key))[:40]}")
             new = str(obj["replacement"]).strip().lower()
             text = str(obj["instruction"]).strip()
             verb = str(obj.get("verb", "")).strip()
@@ -352,6 +550,7 @@ class LLMRewriter:
                 raise ValueError(f"{new!r} is on the avoid list")
             if new not in text.lower():
                 raise ValueError(f"the instruction does not mention {new!r}")
+            check_route_kept(request.instruction, text, new)
             return Rewrite(text, str(obj.get("target", "")), canonical, verb, self.name)
 
         user = self.user.format(instruction=request.instruction, room_type=request.room_type, avoid=", ".join(request.avoid) or "none")

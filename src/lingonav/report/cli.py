@@ -39,6 +39,20 @@ def _run(args: argparse.Namespace) -> int:
         raise OptionError("--page-size", f"must be >= 1, got {args.page_size}")
     opts = ReportOptions(details=args.details, frames=FrameOptions(max_frames=args.frames), page_size=args.page_size,
                          data=args.data, seed=args.seed)
+    from lingonav.evaluation.runner import cut_off_tail
+
+    from lingonav.datasets.validate import check_run_dir
+
+    c = console()
+    for d in args.run_dirs:
+        if not Path(d).is_dir():
+            raise OptionError("RUN_DIR", f"{d} is not a directory (expected the --out folder of `lingonav evaluate`)")
+        check_run_dir(d, counts=False)  # metrics.json, settings.json and the log's records, before any work
+        cut = cut_off_tail(Path(d) / "trajectories.jsonl")
+        if cut:
+            c.print(f"[yellow]{d}: the last line of trajectories.jsonl ({cut} bytes) was cut off by an interrupted run; "
+                    "the report leaves that episode out (rerun `lingonav evaluate` with this --out to repair and finish "
+                    "it)[/yellow]")
     t0 = time.perf_counter()
     rep = Report(args.run_dirs, opts)
     out = Path(args.out) if args.out else default_out(args.run_dirs)
@@ -46,7 +60,6 @@ def _run(args: argparse.Namespace) -> int:
     with Progress(transient=True) as progress:
         bar = progress.add_task("rendering episode details", total=n_pre)
         rep.write(out, progress=lambda n: progress.advance(bar, n))
-    c = console()
     c.print(f"wrote {out} ({rep.n_episodes} episodes, {n_pre} with maps and frames, assets in {rep.assets}) "
             f"in {time.perf_counter() - t0:.1f} s")
     if args.serve:
@@ -58,7 +71,10 @@ def _run(args: argparse.Namespace) -> int:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories of `lingonav evaluate`; several are compared")
-    p.add_argument("--out", help="the HTML file (default RUN_DIR/report.html, or ./report.html for several runs); "
+    from lingonav.argtypes import output_file_of
+
+    p.add_argument("--out", type=output_file_of(".html", ".htm"),
+                   help="the HTML file (default RUN_DIR/report.html, or ./report.html for several runs); "
                    "assets go to a sibling <name>_assets/ folder")
     p.add_argument("--data", help="dataset directory (default: the runs' metrics.json meta.data)")
     p.add_argument("--details", type=_details, default=100,

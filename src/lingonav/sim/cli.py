@@ -28,9 +28,27 @@ def play(
     from lingonav.world.io import load_scene
     from lingonav.world.topdown import plot_topdown
 
+    from lingonav.errors import FormatError, OptionError
+
+    for name, v, lo, hi in (("--size", size, 16, 1024), ("--fps", fps, 1, 60), ("max_frames", max_frames, 1, 100_000)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+            raise OptionError(name, f"must be an integer within {lo}..{hi}, got {v!r}")
+    if not (isinstance(hfov_deg, (int, float)) and 1.0 <= hfov_deg <= 179.0):
+        raise OptionError("hfov_deg", f"must be within 1..179 degrees, got {hfov_deg!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise OptionError("--seed", f"must be a non-negative integer, got {seed!r}")
+    if Path(out).suffix.lower() not in (".gif", ".mp4"):
+        raise OptionError("--out", f"expected a .gif or .mp4 file, got {out!r}")
+    if Path(out).suffix.lower() == ".mp4" and not animation.FFMpegWriter.isAvailable():
+        raise OptionError("--out", "writing .mp4 needs ffmpeg on the PATH; install it or write a .gif")
     scene = load_scene(scene_path)
     cfg = PointNavConfig(turn_angle_deg=10.0, min_geodesic=4.0)
-    episode = sample_pointnav_episodes(scene, 1, seed=seed, config=cfg)[0]
+    try:
+        episode = sample_pointnav_episodes(scene, 1, seed=seed, config=cfg)[0]
+    except ValueError as e:
+        if isinstance(e, (FormatError, OptionError)):
+            raise
+        raise FormatError(f"no walk to show in this scene ({e})", path=scene_path) from None
     batch = PointNavBatch({scene.id: scene}, 1, config=cfg)
     poses: list[Any] = []
     actions: list[int] = []
@@ -85,7 +103,9 @@ def play(
 
     anim = animation.FuncAnimation(fig, draw, frames=len(poses), blit=False)
     out_path = Path(out)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
+    from lingonav.outdir import check_output_dir
+
+    check_output_dir(out_path.parent if str(out_path.parent) else ".")
     writer = animation.FFMpegWriter(fps=fps) if out_path.suffix == ".mp4" else animation.PillowWriter(fps=fps)
     anim.save(out_path, writer=writer)
     plt.close(fig)
@@ -107,9 +127,11 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         description="Write a GIF (or .mp4 with ffmpeg) of the shortest-path expert walking a random PointNav "
         "episode of SCENE: its egocentric RGB and depth beside the top-down map.",
     )
-    p.add_argument("scene", help="scene .json written by `lingonav world generate`")
-    p.add_argument("--out", default="walk.gif", help="output .gif or .mp4 (default walk.gif)")
-    p.add_argument("--seed", type=int, default=0, help="which episode (default 0)")
-    p.add_argument("--size", type=int, default=128, help="view size in pixels (default 128)")
-    p.add_argument("--fps", type=int, default=8)
+    from lingonav.argtypes import MAX_SEED, existing_file, integer, output_file_of
+
+    p.add_argument("scene", type=existing_file, help="scene .json written by `lingonav world generate`")
+    p.add_argument("--out", type=output_file_of(".gif", ".mp4"), default="walk.gif", help="output .gif or .mp4 (default walk.gif)")
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0, help="which episode (default 0)")
+    p.add_argument("--size", type=integer(16, 1024), default=128, help="view size in pixels, 16..1024 (default 128)")
+    p.add_argument("--fps", type=integer(1, 60), default=8, help="frames per second, 1..60 (default 8)")
     p.set_defaults(func=_play)

@@ -9,18 +9,31 @@ from lingonav.errors import OptionError
 
 
 def parse_range(text: str, option: str = "--rooms") -> tuple[int, int]:
-    """Parse ``"A-B"`` or ``"A"`` into ``(A, B)``."""
+    """Parse ``"A-B"`` or ``"A"`` into ``(A, B)``; for ``--rooms`` also within the supported house sizes."""
     try:
-        if "-" in text:
-            a, b = text.split("-", 1)
-            lo, hi = int(a), int(b)
+        if "-" in text[1:]:
+            k = text.index("-", 1)
+            lo, hi = int(text[:k]), int(text[k + 1 :])
         else:
             lo = hi = int(text)
     except ValueError:
         raise OptionError(option, f"expected A-B or A with integers, got {text!r}") from None
     if lo > hi:
         raise OptionError(option, f"the minimum {lo} is above the maximum {hi}")
+    if option == "--rooms":
+        from lingonav.world.priors import MAX_ROOMS, MIN_ROOMS
+
+        if lo < MIN_ROOMS or hi > MAX_ROOMS:
+            raise OptionError(option, f"rooms must be within {MIN_ROOMS}-{MAX_ROOMS}, got {text!r}")
     return lo, hi
+
+
+def _rooms(text: str) -> tuple[int, int]:
+    """``--rooms`` as an argparse type."""
+    try:
+        return parse_range(text)
+    except OptionError as e:
+        raise argparse.ArgumentTypeError(e.message) from None
 
 
 def summary_table(scenes: list) -> "object":
@@ -48,10 +61,12 @@ def generate_houses(seed: int, count: int, rooms: tuple[int, int], out: Path, pn
     from lingonav.world.io import save_scene
     from lingonav.world.topdown import save_topdown
 
+    from lingonav.outdir import check_output_dir
+
     if count < 1:
         raise OptionError("--count", f"must be at least 1, got {count}")
     scenes = []
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out)
     with Progress(transient=True) as progress:
         task = progress.add_task("generating houses", total=count)
         for k in range(count):
@@ -67,7 +82,7 @@ def generate_houses(seed: int, count: int, rooms: tuple[int, int], out: Path, pn
 def _generate(args: argparse.Namespace) -> int:
     from lingonav.ui import console as make_console
 
-    rooms = parse_range(args.rooms)
+    rooms = args.rooms if isinstance(args.rooms, tuple) else parse_range(args.rooms)
     scenes = generate_houses(args.seed, args.count, rooms, Path(args.out), png=not args.no_png)
     console = make_console()
     console.print(summary_table(scenes))
@@ -97,15 +112,17 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         help="generate procedural houses",
         description="Generate procedural houses (scene JSON + grids .npz, and a top-down PNG each).",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the first house; house k uses seed+k (default 0)")
-    p.add_argument("--rooms", default="5-10", help="room count or range A-B (default 5-10)")
-    p.add_argument("--count", type=int, default=1, help="number of houses (default 1)")
-    p.add_argument("--out", default="out/houses", help="output directory (default out/houses)")
+    from lingonav.argtypes import MAX_SEED, existing_file, integer, output_dir, output_file_of
+
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0, help="seed of the first house; house k uses seed+k (default 0)")
+    p.add_argument("--rooms", type=_rooms, default="5-10", help="room count or range A-B, within 3-32 (default 5-10)")
+    p.add_argument("--count", type=integer(1, 10_000), default=1, help="number of houses (default 1)")
+    p.add_argument("--out", type=output_dir, default="out/houses", help="output directory (default out/houses)")
     p.add_argument("--no-png", action="store_true", help="skip the top-down maps")
     p.set_defaults(func=_generate)
 
     s = subparsers.add_parser("show", help="draw a scene's top-down map", description="Draw a saved scene's top-down map to PNG.")
-    s.add_argument("scene", help="scene .json written by `lingonav world generate`")
-    s.add_argument("--png", help="output PNG (default: beside the scene)")
+    s.add_argument("scene", type=existing_file, help="scene .json written by `lingonav world generate`")
+    s.add_argument("--png", type=output_file_of(".png"), help="output PNG (default: beside the scene)")
     s.add_argument("--no-graph", action="store_true", help="hide the navigation graph")
     s.set_defaults(func=_show)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import gzip
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -41,6 +41,7 @@ from lingonav.world.navgraph import NavGraph
 KINDS = (
     "connectivity", "r2r", "r2r_results", "reverie", "reverie_results", "reverie_bboxes", "habitat_pointnav",
     "habitat_objectnav", "vlnce", "rxr", "features", "lingonav_episodes", "mp3d_regions",
+    "lingonav_scene", "lingonav_dataset", "lingonav_run",
 )  # fmt: skip
 
 
@@ -97,6 +98,10 @@ def _peek_json(p: Path) -> Any:
 
 def _kind_of_json(data: Any, p: Path) -> str:
     if isinstance(data, dict):
+        if data.get("format") == "lingonav.scene":
+            return "lingonav_scene"
+        if data.get("format") == "lingonav.dataset":
+            return "lingonav_dataset"
         if "episodes" in data:
             return habitat_kind(data, p)
         values = list(data.values())
@@ -134,6 +139,10 @@ def _kind_of_json(data: Any, p: Path) -> str:
 def detect_kind(path: str | PathLike[str]) -> str:
     """Which of :data:`KINDS` the file (or directory) at ``path`` is, from its name and content."""
     p = Path(path)
+    if p.is_dir() and (p / "dataset.json").exists():
+        return "lingonav_dataset"
+    if p.is_dir() and ((p / "metrics.json").exists() or (p / "trajectories.jsonl").exists()):
+        return "lingonav_run"
     if p.is_dir():
         if any(p.glob("*_connectivity.json")):
             return "connectivity"
@@ -201,8 +210,33 @@ def _graphs_for(scans: Iterable[str], connectivity: str | PathLike[str] | None) 
     from lingonav.datasets.formats.mp3d import load_connectivity_dir
 
     d = Path(connectivity)
+    if not d.is_dir():
+        raise FormatError("no such directory of connectivity files" if not d.exists() else "not a directory",
+                          path=d, field="--connectivity")
     wanted = sorted({s for s in scans if (d / f"{s}_connectivity.json").exists()})
     return load_connectivity_dir(d, wanted) if wanted else {}
+
+
+def _check_results_in_graphs(res: Sequence[Any], connectivity: str | PathLike[str], source: str) -> int:
+    """Every viewpoint of every result trajectory is in one of the graphs of ``connectivity``; returns the count checked."""
+    from lingonav.datasets.formats.mp3d import load_connectivity_dir
+
+    d = Path(connectivity)
+    if not d.is_dir():
+        raise FormatError("no such directory of connectivity files" if not d.exists() else "not a directory",
+                          path=d, field="--connectivity")
+    known: set[str] = set()
+    for g in load_connectivity_dir(d).values():
+        known.update(g.node_ids)
+    n = 0
+    for k, r in enumerate(res):
+        for t, step in enumerate(r.trajectory):
+            vp = step[0] if isinstance(step, (tuple, list)) else step
+            if vp not in known:
+                raise FormatError(f"viewpoint {vp!r} is in none of the graphs of {d}", path=source, record=k,
+                                  field=f"trajectory[{t}]")
+            n += 1
+    return n
 
 
 def check_file(
@@ -266,6 +300,8 @@ def check_file(
         s["trajectories"] = len(res)
         if res:
             s["mean steps"] = round(sum(len(r.trajectory) for r in res) / len(res), 2)
+        if connectivity is not None:
+            s["viewpoints checked in the graphs"] = _check_results_in_graphs(res, connectivity, str(p))
         if kind == "reverie_results":
             short = sum(reverie.parse_reverie_instr_id(r.instr_id)[1] is None for r in res)
             s["official instr_ids (<path_id>_<objId>_<k>)"] = len(res) - short
@@ -352,12 +388,35 @@ def check_file(
         checked = features.validate_all(store, skip_bad=skip_bad, skipped=sk)
         s["decoded and checked"] = checked
         store.close()
+    elif kind == "lingonav_scene":
+        from lingonav.world.io import load_scene
+
+        scene = load_scene(p)  # every field and the semantic checks (ids, references, extents, room types)
+        s.update({k: v for k, v in scene.summary().items() if k != "room_types"})
+        s["room types"] = ", ".join(f"{t}: {n}" for t, n in sorted(scene.summary()["room_types"].items()))
+    elif kind == "lingonav_dataset":
+        from lingonav.datasets.validate import check_dataset
+
+        s.update(check_dataset(p.parent if p.is_file() else p))
+    elif kind == "lingonav_run":
+        from lingonav.datasets.validate import check_run_dir
+
+        s.update(check_run_dir(p))
     else:
         from lingonav.datasets.episodes import read_episodes_counted
 
-        leps, n_bad = read_episodes_counted(p, skip_bad=skip_bad)
-        for _ in range(n_bad):
-            sk.add(FormatError("bad record", path=p))
+        errs: list[FormatError] = []
+        leps, n_bad = read_episodes_counted(p, skip_bad=skip_bad, errors=errs)
+        for e in errs:
+            sk.add(e)
+        root = p.parent.parent
+        if (root / "dataset.json").exists() and (root / "scenes").is_dir():
+            from lingonav.datasets.generate import Dataset
+            from lingonav.datasets.validate import check_episodes_in_scenes
+
+            ds = Dataset(root)  # the dataset this file belongs to: check every episode against its scene
+            check_episodes_in_scenes(leps, ds.scenes_for(leps), path=p)
+            s["checked against the scenes of"] = str(root)
         s["episodes"] = len(leps)
         tasks: dict[str, int] = {}
         for e in leps:

@@ -113,8 +113,12 @@ def _reverie_navnf(args: argparse.Namespace) -> int:
         "inputs": {"episodes": [str(f) for f in args.episodes], "bboxes": str(args.bboxes), "regions": str(args.regions),
                    "connectivity": str(args.connectivity)},
     }  # fmt: skip
+    if rewriter is not None and hasattr(rewriter, "report"):
+        meta["llm"] = rewriter.report()  # server, failures by kind, counters: saved with the dataset
     write_navnf_dataset(args.out, splits, scenes, meta)
     con = make_console()
+    if rewriter is not None and hasattr(rewriter, "summary_line"):
+        con.print(rewriter.summary_line())
     table = Table(title=f"NAV-NF from REVERIE: {args.out}")
     table.add_column("split")
     table.add_column("scans", justify="right")
@@ -144,13 +148,15 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         help="validate a dataset file and print a summary",
         description="Detect the kind of file (MP3D connectivity, R2R / REVERIE episodes or results, REVERIE BBoxes "
         "(per viewpoint or merged BBoxes.json), Habitat PointNav / ObjectNav, VLN-CE (R2R-CE, RxR-CE), RxR guide "
-        "annotations, view features, lingonav episodes), validate it and print a summary, or the first error with its "
+        "annotations, view features, lingonav episodes, scenes, dataset and run directories), validate it and print a "
+        "summary, or the first error with its "
         "file, record and field. Known formats lingonav does not read (RxR follower files and pose traces, VLN-CE "
         "ground-truth actions, Habitat EQA / ImageNav / rearrangement) are named and refused.",
     )
     p.add_argument("path", help="a file, or a directory of connectivity or REVERIE box files")
     p.add_argument("--kind", default=None, help="skip detection: connectivity, r2r, r2r_results, reverie, reverie_results, "
-                   "reverie_bboxes, habitat_pointnav, habitat_objectnav, vlnce, rxr, features, lingonav_episodes, mp3d_regions")
+                   "reverie_bboxes, habitat_pointnav, habitat_objectnav, vlnce, rxr, features, lingonav_episodes, mp3d_regions, "
+                   "lingonav_scene, lingonav_dataset (a dataset directory), lingonav_run (a run directory)")
     p.add_argument("--connectivity", default=None, help="directory of *_connectivity.json to check episode viewpoints against")
     p.add_argument("--skip-bad", action="store_true", help="count bad records instead of stopping at the first")
     p.set_defaults(func=_check)
