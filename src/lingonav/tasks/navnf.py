@@ -41,7 +41,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from lingonav.errors import FormatError, OptionError
-from lingonav.evaluation.navnf_metrics import EpisodeTerms, episode_terms
+from lingonav.metrics.navnf import EpisodeTerms, episode_terms
 from lingonav.experts.exploration import (
     MAX_HELD_KARP,
     coverage,

@@ -48,7 +48,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from lingonav.errors import OptionError
-from lingonav.evaluation.street_metrics import (
+from lingonav.metrics.street import (
     STREET_SUCCESS_DISTANCE,
     street_episode_metrics,
 )
