@@ -105,17 +105,16 @@ class R2REvalConfig:
 
 
 @dataclass
-class R2REvaluation:
-    """What :func:`evaluate_r2r` found.
+class ScoredTrajectories:
+    """What an official-style evaluation found (the shared part of R2R's and REVERIE's results).
 
     Attributes:
         instr_ids: the scored trajectories, in episode-file order (not results-file order).
         per_episode: metric key -> array aligned with ``instr_ids``.
-        summary: metric key -> mean with bootstrap interval (empty when nothing was scored).
+        summary: metric key -> mean with its interval (empty when nothing was scored).
         rejected: ``(instr_id, reason)`` of trajectories that could not be scored.
         missing: expected ``instr_id``\\ s without a trajectory (sorted).
         unknown: results whose ``instr_id`` is not in the episodes.
-        config: the conventions used.
     """
 
     instr_ids: list[str]
@@ -124,10 +123,9 @@ class R2REvaluation:
     rejected: list[tuple[str, str]] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     unknown: list[str] = field(default_factory=list)
-    config: R2REvalConfig = field(default_factory=R2REvalConfig)
 
     def means(self) -> dict[str, float]:
-        """Plain mean of every metric over the scored trajectories (what ``eval.py`` reports); ``{}`` if none."""
+        """Plain mean of every metric over the scored trajectories (what the official scripts report); ``{}`` if none."""
         if not self.instr_ids:
             return {}
         return {k: float(v.mean()) for k, v in self.per_episode.items()}
@@ -137,7 +135,7 @@ class R2REvaluation:
         """True when every expected trajectory was present and valid."""
         return not self.rejected and not self.missing
 
-    def to_dict(self) -> dict[str, Any]:
+    def _json(self, fmt: str, config: dict[str, Any], **extra: Any) -> dict[str, Any]:
         """JSON-ready form; non-finite numbers (an unreachable goal) become ``null``."""
 
         def num(x: float) -> float | None:
@@ -148,18 +146,30 @@ class R2REvaluation:
 
         keys = list(self.per_episode)
         return {
-            "format": "lingonav.r2r_eval",
+            "format": fmt,
             "version": 1,
-            "config": asdict(self.config),
+            "config": config,
             "num_scored": len(self.instr_ids),
             "summary": {k: {n: entry(v) for n, v in s.to_dict().items()} for k, s in self.summary.items()},
             "rejected": [{"instr_id": i, "reason": r} for i, r in self.rejected],
             "missing": list(self.missing),
             "unknown": list(self.unknown),
+            **extra,
             "episodes": {
                 iid: {k: num(float(self.per_episode[k][e])) for k in keys} for e, iid in enumerate(self.instr_ids)
             },
         }
+
+
+@dataclass
+class R2REvaluation(ScoredTrajectories):
+    """What :func:`evaluate_r2r` found (see :class:`ScoredTrajectories`); ``config``: the conventions used."""
+
+    config: R2REvalConfig = field(default_factory=R2REvalConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form; non-finite numbers (an unreachable goal) become ``null``."""
+        return self._json("lingonav.r2r_eval", asdict(self.config))
 
 
 class _DistanceBank:

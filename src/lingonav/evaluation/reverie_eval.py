@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -60,7 +59,7 @@ from lingonav.datasets.formats.reverie import (
 )
 from lingonav.errors import FormatError, OptionError
 from lingonav.evaluation import metrics as M
-from lingonav.evaluation.r2r import _segment_starts, gather_trajectories, step_values
+from lingonav.evaluation.r2r import ScoredTrajectories, _segment_starts, gather_trajectories, step_values
 from lingonav.world.navgraph import NavGraph
 
 #: Reported metrics in table order: key -> (label, description).
@@ -114,65 +113,23 @@ class ReverieEvalConfig:
 
 
 @dataclass
-class ReverieEvalResult:
-    """What :func:`evaluate_reverie_results` found.
+class ReverieEvalResult(ScoredTrajectories):
+    """What :func:`evaluate_reverie_results` found (see :class:`~lingonav.evaluation.r2r.ScoredTrajectories`).
 
     Attributes:
-        instr_ids: the scored trajectories, in episode-file order (not results-file order).
-        per_episode: metric key -> array aligned with ``instr_ids``.
-        summary: metric key -> mean with interval (empty when nothing was scored).
-        rejected: ``(instr_id, reason)`` of trajectories that could not be scored.
-        missing: expected ``instr_id``\\ s without a trajectory (sorted).
-        unknown: results whose ``instr_id`` is not in the episodes (sorted).
         unseen_targets: episode ids whose target no viewpoint of the graph sees (success is
             impossible; usually a box directory that does not match the episodes).
         config: the options used.
     """
 
-    instr_ids: list[str]
-    per_episode: dict[str, np.ndarray]
-    summary: dict[str, M.MetricSummary]
-    rejected: list[tuple[str, str]] = field(default_factory=list)
-    missing: list[str] = field(default_factory=list)
-    unknown: list[str] = field(default_factory=list)
     unseen_targets: list[str] = field(default_factory=list)
     config: ReverieEvalConfig = field(default_factory=ReverieEvalConfig)
 
-    def means(self) -> dict[str, float]:
-        """Plain mean of every metric over the scored trajectories (what the official scripts report); ``{}`` if none."""
-        if not self.instr_ids:
-            return {}
-        return {k: float(v.mean()) for k, v in self.per_episode.items()}
-
-    @property
-    def complete(self) -> bool:
-        """True when every expected trajectory was present and valid."""
-        return not self.rejected and not self.missing
-
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form; non-finite numbers (an unreachable goal) become ``null``."""
-
-        def num(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
-        def entry(x: Any) -> Any:  # a summary's numbers, and its interval method (a string) as it is
-            return x if isinstance(x, str) else num(x)
-
-        keys = list(self.per_episode)
-        return {
-            "format": "lingonav.reverie_eval",
-            "version": 1,
-            "config": {**asdict(self.config), **CONVENTIONS},
-            "num_scored": len(self.instr_ids),
-            "summary": {k: {n: entry(v) for n, v in s.to_dict().items()} for k, s in self.summary.items()},
-            "rejected": [{"instr_id": i, "reason": r} for i, r in self.rejected],
-            "missing": list(self.missing),
-            "unknown": list(self.unknown),
-            "unseen_targets": list(self.unseen_targets),
-            "episodes": {
-                iid: {k: num(float(self.per_episode[k][e])) for k in keys} for e, iid in enumerate(self.instr_ids)
-            },
-        }
+        return self._json(
+            "lingonav.reverie_eval", {**asdict(self.config), **CONVENTIONS}, unseen_targets=list(self.unseen_targets)
+        )
 
 
 def evaluate_reverie_results(
