@@ -3,8 +3,10 @@
 Two networks share one image encoder:
 
 * :class:`BCPolicy` -- the behaviour-cloning model of the PointNav benchmark: a small
-  ResNet-shaped CNN encoder trained from scratch, a linear block (Linear, ReLU, BatchNorm,
-  dropout) over [image features, point goal, previous action], a 3-layer LSTM decoder
+  ResNet-shaped CNN encoder trained from scratch (or, with ``sensors=("rgb_features",)``, the
+  features of a frozen :class:`ResNet18` from :func:`pretrain_rgb_encoder`), ``fc_layers``
+  linear blocks (Linear, ReLU, BatchNorm; then dropout) over [image features, point goal,
+  previous action], a 3-layer LSTM decoder
   (hidden 140, embedding 300, dropout 0.3 by default) and a linear head with log-softmax
   over the 6 PointNav actions, trained with the NLL loss. Padded steps of a batch never reach
   the encoder, the BatchNorm statistics, the LSTM (packed sequences) or the loss.
@@ -28,6 +30,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -35,8 +38,12 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
-#: PointNav actions (``GridAction``): STOP, FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN.
-NUM_POINTNAV_ACTIONS = 6
+from lingonav.tasks.pointnav import POINTNAV
+
+#: PointNav actions (``GridAction``): STOP, FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN --
+#: the task's registered action set, which the Gymnasium env, behaviour cloning and PPO all use
+#: by default. ``num_actions=4`` restricts a policy to the first four (no LOOK_UP / LOOK_DOWN).
+NUM_POINTNAV_ACTIONS = len(POINTNAV.actions)
 
 
 @dataclass
@@ -58,13 +65,22 @@ class EncoderConfig:
 class PolicyInputConfig:
     """Which observations a policy reads and how they are scaled."""
 
-    sensors: tuple[str, ...] = ("depth",)  # "depth" and/or "rgb"
+    sensors: tuple[str, ...] = ("depth",)  # "depth" and/or "rgb", or ("rgb_features",) alone
     resolution: int = 32
     max_depth: float = 10.0
+    #: Width of ``rgb_features`` (a frozen encoder's output, :class:`FrozenRGBEncoder`).
+    feature_dim: int = 512
 
     @property
     def in_channels(self) -> int:
         return ("depth" in self.sensors) * 1 + ("rgb" in self.sensors) * 3
+
+    @property
+    def uses_features(self) -> bool:
+        """Whether the policy reads precomputed ``rgb_features`` instead of images."""
+        if "rgb_features" in self.sensors and len(self.sensors) != 1:
+            raise ValueError(f"rgb_features replaces the images: use sensors=('rgb_features',), got {self.sensors}")
+        return "rgb_features" in self.sensors
 
 
 def _norm(kind: str, channels: int) -> nn.Module:
@@ -141,6 +157,9 @@ def prepare_observations(obs: dict[str, np.ndarray], inputs: PolicyInputConfig) 
 
     Works for any leading shape: ``(B, H, W, C)`` images give ``(B, C, H, W)``.
     """
+    if inputs.uses_features:  # (B, F) features of a frozen encoder stand in for the image
+        goal = encode_pointgoal(torch.as_tensor(np.asarray(obs["pointgoal"], dtype=np.float32)))
+        return {"image": torch.as_tensor(np.asarray(obs["rgb_features"], dtype=np.float32)), "goal": goal}
     parts = []
     if "depth" in inputs.sensors:
         d = torch.as_tensor(np.asarray(obs["depth"], dtype=np.float32))
@@ -172,6 +191,19 @@ class BCPolicyConfig:
     dropout: float = 0.3
     action_embed: int = 16
     num_actions: int = NUM_POINTNAV_ACTIONS
+    #: Linear + ReLU + BatchNorm layers before the LSTM (2 in the seed's frozen-ResNet model).
+    fc_layers: int = 1
+
+
+class _Features(nn.Module):
+    """The image input of a policy on precomputed features: ``(N, F)`` passed through."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.out_dim = int(dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x
 
 
 class BCPolicy(nn.Module):
@@ -184,15 +216,18 @@ class BCPolicy(nn.Module):
     def __init__(self, config: BCPolicyConfig | None = None) -> None:
         super().__init__()
         self.config = cfg = config or BCPolicyConfig()
-        self.encoder = ImageEncoder(cfg.inputs.in_channels, cfg.inputs.resolution, cfg.encoder)
+        if cfg.inputs.uses_features:
+            self.encoder: nn.Module = _Features(cfg.inputs.feature_dim)
+        else:
+            self.encoder = ImageEncoder(cfg.inputs.in_channels, cfg.inputs.resolution, cfg.encoder)
         self.prev_action = nn.Embedding(cfg.num_actions + 1, cfg.action_embed)
         self.goal = nn.Linear(3, 32)
-        self.block = nn.Sequential(
-            nn.Linear(self.encoder.out_dim + 32 + cfg.action_embed, cfg.embed),
-            nn.ReLU(),
-            nn.BatchNorm1d(cfg.embed),
-            nn.Dropout(cfg.dropout),
-        )
+        layers: list[nn.Module] = []
+        width = self.encoder.out_dim + 32 + cfg.action_embed
+        for _ in range(max(1, cfg.fc_layers)):
+            layers += [nn.Linear(width, cfg.embed), nn.ReLU(), nn.BatchNorm1d(cfg.embed)]
+            width = cfg.embed
+        self.block = nn.Sequential(*layers, nn.Dropout(cfg.dropout))
         self.lstm = nn.LSTM(cfg.embed, cfg.hidden, cfg.layers, batch_first=True, dropout=cfg.dropout if cfg.layers > 1 else 0.0)
         self.head = nn.Linear(cfg.hidden, cfg.num_actions)
 
@@ -256,7 +291,7 @@ class ActorCriticConfig:
     embed: int = 128
     hidden: int = 128
     action_embed: int = 16
-    num_actions: int = 4  # STOP, FORWARD, TURN_LEFT, TURN_RIGHT (Habitat PointNav's action set)
+    num_actions: int = NUM_POINTNAV_ACTIONS  # the task's actions, as the env and BC (4 drops LOOK_UP / LOOK_DOWN)
     # Initial logit of STOP (action 0) relative to the others. 0 gives a uniform first policy,
     # which stops within ~4 steps and takes tens of thousands of steps to learn to move at all.
     stop_logit_init: float = 0.0
@@ -350,3 +385,228 @@ def count_parameters(module: nn.Module) -> int:
 def select(obs: dict[str, np.ndarray], keys: Sequence[str]) -> dict[str, np.ndarray]:
     """The observation arrays a policy needs (the rest are not copied around)."""
     return {k: obs[k] for k in keys if k in obs}
+
+
+# --- RGB with a frozen ResNet-18 ------------------------------------------------------------
+#: ImageNet channel statistics (what torchvision's ResNet weights expect); used for our own
+#: pre-training too, so that a user's local ImageNet weights and ours read the same input.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class _TVBlock(nn.Module):
+    """ResNet's BasicBlock with torchvision's parameter names (so its state dicts load as they are)."""
+
+    def __init__(self, cin: int, cout: int, stride: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.downsample = (
+            nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+            if stride != 1 or cin != cout else None
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = F.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return F.relu(y + (x if self.downsample is None else self.downsample(x)))
+
+
+class ResNet18(nn.Module):
+    """ResNet-18 (He et al., CVPR 2016) without its classifier: 7x7/2 stem, 3x3/2 max-pool, four
+    stages of two BasicBlocks (64, 128, 256, 512 channels), global average pooling -> 512.
+
+    Parameter names follow ``torchvision.models.resnet18``, so :meth:`load_weights` reads a
+    torchvision checkpoint (e.g. ImageNet weights saved with ``torch.save(model.state_dict())``)
+    without torchvision installed; its ``fc.*`` entries are ignored.
+    """
+
+    out_dim = 512
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(64)
+        widths = (64, 128, 256, 512)
+        cin = 64
+        for k, w in enumerate(widths, start=1):
+            setattr(self, f"layer{k}", nn.Sequential(_TVBlock(cin, w, 1 if k == 1 else 2), _TVBlock(w, w, 1)))
+            cin = w
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """``(N, 3, H, W)`` normalised images -> ``(N, 512)``."""
+        x = F.max_pool2d(F.relu(self.bn1(self.conv1(images))), 3, 2, 1)
+        for k in range(1, 5):
+            x = getattr(self, f"layer{k}")(x)
+        return x.mean(dim=(2, 3))
+
+    def load_weights(self, path: str | os.PathLike[str]) -> None:
+        """Load a local torchvision-format ResNet-18 state dict (a bare dict, or one under
+        ``"state_dict"``/``"model"``); raises ``ValueError`` naming the file when keys do not match."""
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        if isinstance(ck, dict) and not any(k.startswith("conv1") for k in ck):
+            ck = ck.get("state_dict", ck.get("model", ck))
+        state = {k.removeprefix("module."): v for k, v in ck.items() if not k.startswith(("fc.", "module.fc."))}
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise ValueError(
+                f"{path}: not a ResNet-18 state dict (missing {sorted(missing)[:3]}, unexpected {sorted(unexpected)[:3]})"
+            )
+
+
+def normalise_rgb(rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """uint8 ``(N, H, W, 3)`` -> ImageNet-normalised float ``(N, 3, H, W)``."""
+    x = torch.as_tensor(np.asarray(rgb)).float().div_(255.0).movedim(-1, -3)
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    return ((x - mean) / std).contiguous()
+
+
+class FrozenRGBEncoder:
+    """A :class:`ResNet18` in ``eval()`` mode with gradients off: RGB observations -> features.
+
+    :meth:`encode` is a function of the images alone (BatchNorm uses its running statistics).
+    """
+
+    def __init__(self, backbone: ResNet18, batch_size: int = 256) -> None:
+        self.backbone = backbone.eval()
+        for p in self.backbone.parameters():
+            p.requires_grad_(False)
+        self.batch_size = int(batch_size)
+        self.out_dim = backbone.out_dim
+
+    def encode(self, rgb: np.ndarray) -> np.ndarray:
+        """uint8 ``(N, H, W, 3)`` -> float32 ``(N, 512)``."""
+        rgb = np.asarray(rgb)
+        out = np.zeros((len(rgb), self.out_dim), dtype=np.float32)
+        with torch.no_grad():
+            for i in range(0, len(rgb), self.batch_size):
+                out[i : i + self.batch_size] = self.backbone(normalise_rgb(rgb[i : i + self.batch_size])).numpy()
+        return out
+
+
+@dataclass
+class RGBPretrainConfig:
+    """Label-free pre-training of :class:`ResNet18` on rendered views (:func:`pretrain_rgb_encoder`)."""
+
+    views: int = 4000  # rendered views, uniformly over the houses' traversable cells and headings
+    resolution: int = 64
+    steps: int = 400
+    batch_size: int = 64
+    lr: float = 1e-3
+    temperature: float = 0.2
+    projection: int = 128
+    hfov_deg: float = 90.0
+    camera_height: float = 0.88
+    seed: int = 0
+    threads: int = 1
+
+
+@dataclass
+class RGBPretrainLog:
+    """One logged step of :func:`pretrain_rgb_encoder`."""
+
+    step: int
+    loss: float
+    pair_accuracy: float  # fraction of views whose nearest neighbour in the batch is their other augmentation
+    seconds: float
+
+
+def _augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    """A random view of each normalised image: resized crop (scale 0.5-1), flip, brightness /
+    contrast / per-channel gain, gaussian noise (SimCLR's recipe, sized for small renders)."""
+    n = x.shape[0]
+    r = torch.rand((n, 8), generator=gen)
+    scale = 0.5 + 0.5 * r[:, 0]
+    side = scale.sqrt()
+    tx = (1.0 - side) * (2.0 * r[:, 1] - 1.0)
+    ty = (1.0 - side) * (2.0 * r[:, 2] - 1.0)
+    flip = torch.where(r[:, 3] < 0.5, -1.0, 1.0)
+    theta = torch.zeros((n, 2, 3))
+    theta[:, 0, 0] = side * flip
+    theta[:, 1, 1] = side
+    theta[:, 0, 2] = tx
+    theta[:, 1, 2] = ty
+    grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+    y = F.grid_sample(x, grid, mode="bilinear", padding_mode="reflection", align_corners=False)
+    bright = (0.6 * r[:, 4] - 0.3).view(n, 1, 1, 1)
+    contrast = (0.6 + 0.8 * r[:, 5]).view(n, 1, 1, 1)
+    mean = y.mean(dim=(1, 2, 3), keepdim=True)
+    y = (y - mean) * contrast + mean + bright
+    gain = 1.0 + 0.2 * (torch.rand((n, 3, 1, 1), generator=gen) - 0.5)
+    return y * gain + 0.05 * torch.randn(y.shape, generator=gen)
+
+
+def render_rgb_views(scenes: Sequence[Any], count: int, resolution: int, *, seed: int, hfov_deg: float = 90.0,
+                     camera_height: float = 0.88) -> np.ndarray:
+    """``count`` uint8 RGB views ``(count, R, R, 3)`` at random traversable poses of ``scenes``
+    (round-robin over the scenes), level camera; ``numpy.random.default_rng(seed)``."""
+    from lingonav.sim.render import RenderConfig, Renderer
+    from lingonav.world.geodesic import traversable_mask
+
+    rng = np.random.default_rng(seed)
+    scenes = list(scenes)
+    per = [count // len(scenes) + (1 if k < count % len(scenes) else 0) for k in range(len(scenes))]
+    out = []
+    for scene, n in zip(scenes, per):
+        if n == 0:
+            continue
+        cells = np.argwhere(traversable_mask(scene, 0.18))
+        pick = cells[rng.integers(len(cells), size=n)]
+        xs, ys = scene.cell_to_world(pick[:, 0], pick[:, 1])
+        pos = np.stack([xs, ys], axis=1)
+        heads = rng.uniform(0.0, 2.0 * np.pi, n)
+        r = Renderer(scene, RenderConfig(width=resolution, height=resolution, hfov_deg=hfov_deg,
+                                         camera_height=camera_height, outputs=("rgb",)))  # fmt: skip
+        for i in range(0, n, 256):
+            out.append(r.render(pos[i : i + 256], heads[i : i + 256], np.zeros(len(heads[i : i + 256])))["rgb"])
+    return np.concatenate(out)
+
+
+def pretrain_rgb_encoder(
+    scenes: Sequence[Any], config: RGBPretrainConfig | None = None, *, log: Any = None
+) -> tuple[FrozenRGBEncoder, list[RGBPretrainLog]]:
+    """Pre-train a :class:`ResNet18` on views rendered in ``scenes`` with no labels, then freeze it.
+
+    Objective: SimCLR's NT-Xent (Chen et al., ICML 2020): two random augmentations
+    (:func:`_augment`) of each of ``batch_size`` views go through the backbone and a 2-layer
+    projection head (512 -> 512 -> ``projection``, discarded afterwards); with ``z`` the
+    L2-normalised projections and ``tau = temperature``, the loss of view ``i`` with positive
+    ``j`` is ``-log(exp(z_i . z_j / tau) / sum_{k != i} exp(z_i . z_k / tau))``, averaged over
+    the ``2 * batch_size`` views. Adam, ``steps`` updates, seeded end to end.
+    """
+    import time as _time
+
+    cfg = config or RGBPretrainConfig()
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    views = normalise_rgb(render_rgb_views(scenes, cfg.views, cfg.resolution, seed=cfg.seed, hfov_deg=cfg.hfov_deg,
+                                           camera_height=cfg.camera_height))  # fmt: skip
+    backbone = ResNet18()
+    head = nn.Sequential(nn.Linear(512, 512), nn.ReLU(), nn.Linear(512, cfg.projection))
+    opt = torch.optim.Adam([*backbone.parameters(), *head.parameters()], lr=cfg.lr)
+    history: list[RGBPretrainLog] = []
+    t0 = _time.perf_counter()
+    backbone.train()
+    b = min(cfg.batch_size, len(views))
+    for step in range(1, cfg.steps + 1):
+        idx = torch.randint(len(views), (b,), generator=gen)
+        x = views[idx]
+        z = F.normalize(head(backbone(torch.cat([_augment(x, gen), _augment(x, gen)]))), dim=1)
+        sim = z @ z.T / cfg.temperature
+        sim.fill_diagonal_(-1e9)
+        target = torch.cat([torch.arange(b, 2 * b), torch.arange(0, b)])
+        loss = F.cross_entropy(sim, target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % 20 == 0 or step == cfg.steps:
+            acc = float((sim.argmax(1) == target).float().mean())
+            row = RGBPretrainLog(step, float(loss.detach()), acc, _time.perf_counter() - t0)
+            history.append(row)
+            if log is not None:
+                log(row)
+    return FrozenRGBEncoder(backbone), history

@@ -1,4 +1,4 @@
-"""``lingonav bench pointnav``: BC, BC+DAgger, PPO, the classical planner and two baselines on the same episodes.
+"""``lingonav bench pointnav``: BC, BC+DAgger, PPO, the classical planners and baselines on the same episodes.
 
 Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 
@@ -7,13 +7,24 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 2. expert demonstrations of the train episodes and of the val_unseen episodes (the latter
    only to measure step accuracy under teacher forcing);
 3. behaviour cloning (:mod:`lingonav.training.bc`), then DAgger starting from a copy of it;
-4. recurrent PPO (:mod:`lingonav.training.ppo`) on depth + GPS+compass;
-5. closed-loop evaluation of BC, BC+DAgger, PPO, the classical D* Lite agent
-   (:mod:`lingonav.agents.classical`), random and forward-only with
-   :func:`lingonav.evaluation.runner.evaluate`: Success, SPL, distance to goal, mean and 95%
-   interval (Wilson score interval for a 0/1 rate such as success, percentile bootstrap
-   otherwise; each summary's ``method`` says which), on the same val_unseen episodes;
-6. ``pointnav.md`` / ``pointnav.json`` and learning-curve PNGs.
+4. recurrent PPO (:mod:`lingonav.training.ppo`) on depth + GPS+compass, the same 6 actions;
+   then the seed's RGB model: BC on a frozen ResNet-18 pre-trained without labels on rendered
+   views (SimCLR) or loaded from ``--rgb-weights``, 2 FC + ReLU + BN, the 3-layer LSTM;
+5. closed-loop evaluation on the same val_unseen episodes under each noise setting
+   (``--noise-settings``; :mod:`lingonav.tasks.noise`: ``clean``, and ``noisy`` = Habitat
+   Challenge 2020 actuation and sensors): BC, BC+DAgger, PPO, ``classical_estimated_pose``
+   (:class:`~lingonav.agents.classical.EstimatedPoseClassicalAgent`, observations only),
+   ``classical_oracle_pose`` (:class:`~lingonav.agents.classical.ClassicalAgent`, privileged:
+   the simulator's pose), random and forward-only: Success, SPL, distance to goal, mean and
+   95% interval (Wilson score interval for a 0/1 rate, percentile bootstrap otherwise);
+6. the data-size curve: BC trained on the first N demonstrations of one shuffled pool for each
+   N in ``--data-sizes`` (the seed's "more data would help"), evaluated closed loop, clean;
+7. findings decided by paired differences on the same episodes with a cluster (house)
+   bootstrap: holds (interval above 0), reversed (below 0) or undecided;
+8. ``pointnav.md`` / ``pointnav.json`` (with the run's ``size`` and settings) and figures.
+
+``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
+of the pipeline, not results); the default size is the benchmark.
 """
 
 from __future__ import annotations
@@ -24,7 +35,9 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see lingonav.training.ppo
 
 import argparse
 import copy
+import dataclasses
 import json
+import math
 import platform
 import time
 from dataclasses import asdict
@@ -33,9 +46,81 @@ from typing import Any
 
 TABLE = ("success", "spl", "soft_spl", "distance_to_goal", "steps", "collisions")
 
+#: Option values of ``--size small`` (applied to the options left at their defaults).
+SIZES: dict[str, dict[str, Any]] = {
+    "default": {},
+    "small": {
+        "houses": 30, "episodes": 6, "bc_epochs": 2, "dagger_iterations": 1, "dagger_episodes": 20, "dagger_epochs": 1,
+        "ppo_steps": 16384, "data_sizes": "25,50,100", "data_size_min_updates": 20, "rgb_pretrain_views": 400,
+        "rgb_pretrain_steps": 10,
+    },
+}
+
+#: Display names of the rows; the classical oracle is privileged and says so.
+LABELS = {
+    "bc": "BC", "bc_dagger": "BC + DAgger", "bc_rgb_frozen": "BC (RGB, frozen ResNet-18)", "ppo": "PPO (sampled)", "ppo_greedy": "PPO (greedy)",
+    "classical_estimated_pose": "classical (estimated pose)", "classical_oracle_pose": "classical (oracle pose) [privileged]",
+    "random": "random", "forward": "forward only",
+}
+
 
 def _fmt(s: dict[str, float], digits: int = 3) -> str:
     return f"{s['mean']:.{digits}f} [{s['lo']:.{digits}f}, {s['hi']:.{digits}f}]"
+
+
+def _apply_size(args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` with the ``--size`` preset filling every option left at its default."""
+    p = argparse.ArgumentParser()
+    configure(p)
+    defaults = vars(p.parse_args([]))
+    out = copy.copy(args)
+    for k, v in SIZES[args.size].items():
+        if getattr(args, k) == defaults[k]:
+            setattr(out, k, v)
+    return out
+
+
+def _int_list(text: str) -> list[int]:
+    vals = [int(v) for v in str(text).split(",") if v.strip()]
+    if not vals or any(v <= 0 for v in vals):
+        raise ValueError(f"--data-sizes needs positive integers separated by commas, got {text!r}")
+    return sorted(set(vals))
+
+
+def _evaluate(
+    agent: Any, episodes: list[Any], scenes: dict[str, Any], visual: Any, task_config: Any, batch_size: int, seed: int,
+    run_dir: Path, meta: dict[str, Any],
+) -> Any:
+    """Run ``agent`` on ``episodes`` under ``task_config`` (the runner's loop and summaries), write its run dir."""
+    from lingonav.evaluation.runner import EvalResult, summarize_results, write_outputs
+    from lingonav.tasks.loop import describe_agent, run_episodes
+    from lingonav.tasks.registry import make_batch
+
+    batch = make_batch("pointnav", scenes, min(batch_size, len(episodes)), visual=visual, seed=seed, config=task_config)
+    results = [rec for _, _, rec in run_episodes(batch, agent, episodes) if rec is not None]
+    order = {e.episode_id: k for k, e in enumerate(episodes)}
+    results.sort(key=lambda r: order[r["episode_id"]])
+    res = EvalResult(results, summarize_results(results, seed), {}, 0)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_outputs(res, run_dir, {**meta, **describe_agent(agent)})
+    return res
+
+
+def _finding(name: str, claim: str, a: list[dict[str, Any]], b: list[dict[str, Any]], metric: str, seed: int) -> dict[str, Any]:
+    """A paired comparison of two runs on the same episodes: ``a - b`` on ``metric``, cluster bootstrap over houses."""
+    from lingonav.evaluation.metrics import paired_difference
+
+    by_b = {r["episode_id"]: r for r in b}
+    pairs = [(r, by_b[r["episode_id"]]) for r in a if r["episode_id"] in by_b]
+    va = [float(x["metrics"][metric]) for x, _ in pairs]
+    vb = [float(y["metrics"][metric]) for _, y in pairs]
+    houses = [x["scene_id"] for x, _ in pairs]
+    out: dict[str, Any] = {"finding": name, "claim": claim, "metric": metric, "episodes": len(pairs), "houses": len(set(houses))}
+    if len(set(houses)) < 2:
+        return {**out, "verdict": "undecided", "reason": "fewer than two houses"}
+    d = paired_difference(va, vb, clusters=houses, seed=seed)
+    verdict = "holds" if d.lo > 0 else "reversed" if d.hi < 0 else "undecided"
+    return {**out, "difference": {"mean": d.mean, "lo": d.lo, "hi": d.hi, "method": d.method}, "verdict": verdict}
 
 
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
@@ -43,18 +128,41 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
-    from lingonav.agents.classical import ClassicalAgent, ClassicalConfig
+    from lingonav.agents.classical import (
+        ClassicalAgent,
+        ClassicalConfig,
+        EstimatedPoseClassicalAgent,
+    )
     from lingonav.agents.pointnav_models import (
-        ActorCriticConfig, BCPolicyConfig, PolicyInputConfig, count_parameters,
+        ActorCriticConfig,
+        BCPolicyConfig,
+        PolicyInputConfig,
+        count_parameters,
     )
     from lingonav.datasets.generate import Dataset, DatasetSpec, generate_dataset
-    from lingonav.evaluation.runner import evaluate, write_outputs
     from lingonav.tasks.batch import VisualConfig
-    from lingonav.training.bc import BCAgent, BCConfig, DAggerConfig, run_epoch, train_bc, train_dagger
+    from lingonav.tasks.loop import describe_agent
+    from lingonav.tasks.pointnav import (
+        POINTNAV,
+        PointNavConfig,
+        sample_pointnav_episodes,
+    )
+    from lingonav.training.bc import (
+        BCAgent,
+        BCConfig,
+        DAggerConfig,
+        run_epoch,
+        train_bc,
+        train_dagger,
+    )
     from lingonav.training.demos import DemoConfig, collect_demonstrations
     from lingonav.training.ppo import PPOAgent, PPOConfig, train_ppo
     from lingonav.ui import console as make_console
 
+    args = _apply_size(args)
+    data_sizes = _int_list(args.data_sizes)
+    settings = [s.strip() for s in str(args.noise_settings).split(",") if s.strip()]
+    task_configs = {name: PointNavConfig(noise=name) for name in settings}  # validates the names
     console = make_console()
     out = Path(args.out)
     results_dir = Path(args.results)
@@ -123,7 +231,6 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     # 4. PPO ---------------------------------------------------------------------------------
     t0 = time.perf_counter()
     ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
-    ppo_visual = VisualConfig(sensors=tuple(inputs.sensors), width=args.resolution, height=args.resolution)
 
     def log_ppo(r: Any) -> None:
         if r.update % 10 == 0:
@@ -135,45 +242,104 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo)
     stage("train_ppo", t0)
 
-    # 5. evaluation ------------------------------------------------------------------------
-    agents: list[tuple[str, Any, VisualConfig | None]] = [
-        ("bc", BCAgent(bc.policy, "bc"), visual),
-        ("bc_dagger", BCAgent(dagger.policy, "bc_dagger"), visual),
-        # Sampled actions, as habitat-baselines evaluates PPO; argmax actions as a second row
-        # (a greedy recurrent policy can loop, e.g. never pick STOP).
-        ("ppo", PPOAgent(ppo.model, deterministic=False, seed=args.seed), ppo_visual),
-        ("ppo_greedy", PPOAgent(ppo.model, deterministic=True, name="ppo_greedy"), ppo_visual),
-        ("classical", ClassicalAgent(ClassicalConfig(seed=args.seed)),
-         VisualConfig(sensors=("depth",), width=args.classical_resolution, height=args.classical_resolution)),
-        ("random", RandomAgent(seed=args.seed), None),
-        ("forward", ForwardOnlyAgent(seed=args.seed), None),
-    ]
-    runs: dict[str, Any] = {}
-    for name, agent, vis in agents:
-        t0 = time.perf_counter()
-        run_dir = out / "runs" / name
-        log_path = run_dir / "trajectories.jsonl"
-        if log_path.exists():
-            log_path.unlink()  # a fresh model each run: never resume another model's log
-        run_dir.mkdir(parents=True, exist_ok=True)
-        res = evaluate(agent, "pointnav", val_eps, val_scenes, batch_size=args.eval_batch, log_path=log_path, visual=vis, seed=args.seed)
-        write_outputs(res, run_dir, {"task": "pointnav", "agent": name, "split": "val_unseen"})
-        runs[name] = res.summary
-        stage(f"eval_{name}", t0)
-        console.print("  " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
+    # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
+    t0 = time.perf_counter()
+    rgb = _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)
+    stage("train_bc_rgb_frozen", t0)
 
-    # 6. outputs ---------------------------------------------------------------------------
+    # 5. evaluation under each noise setting -------------------------------------------------------
+    classical_visual = VisualConfig(sensors=("depth",), width=args.classical_resolution, height=args.classical_resolution)
+
+    def agents_for(setting: str) -> list[tuple[str, Any, Any]]:
+        rows: list[tuple[str, Any, Any]] = [
+            ("bc", BCAgent(bc.policy, "bc"), visual),
+            ("bc_dagger", BCAgent(dagger.policy, "bc_dagger"), visual),
+            # Sampled actions, as habitat-baselines evaluates PPO; argmax actions as a second row
+            # (a greedy recurrent policy can loop, e.g. never pick STOP).
+            ("ppo", PPOAgent(ppo.model, deterministic=False, seed=args.seed), visual),
+            ("ppo_greedy", PPOAgent(ppo.model, deterministic=True, name="ppo_greedy"), visual),
+            ("bc_rgb_frozen", BCAgent(rgb["policy"], "bc_rgb_frozen", encoder=rgb["encoder"]), rgb["visual"]),
+            ("classical_estimated_pose", EstimatedPoseClassicalAgent(ClassicalConfig(seed=args.seed)), classical_visual),
+            ("classical_oracle_pose", ClassicalAgent(ClassicalConfig(seed=args.seed)), classical_visual),
+            ("random", RandomAgent(seed=args.seed), None),
+            ("forward", ForwardOnlyAgent(seed=args.seed), None),
+        ]
+        return rows
+
+    runs: dict[str, dict[str, Any]] = {}
+    records: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for setting in settings:
+        runs[setting] = {}
+        for name, agent, vis in agents_for(setting):
+            t0 = time.perf_counter()
+            res = _evaluate(
+                agent, val_eps, val_scenes, vis, task_configs[setting], args.eval_batch, args.seed,
+                out / "runs" / setting / name, {"task": "pointnav", "agent": name, "split": "val_unseen", "noise": setting},
+            )
+            who = describe_agent(agent)
+            runs[setting][name] = {
+                "label": LABELS[name], "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"],
+                **res.summary,
+            }
+            records[(setting, name)] = res.results
+            stage(f"eval_{setting}_{name}", t0)
+            console.print("  " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
+
+    # 6. data-size curve ------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    curve = _data_size_curve(
+        args, data_sizes, train_eps, train_scenes, val_eps, val_scenes, val_demos.trajectories, inputs, visual,
+        task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
+    )
+    stage("data_size", t0)
+
+    # 7. findings --------------------------------------------------------------------------------
+    findings: list[dict[str, Any]] = []
+    for setting in settings:
+        for metric in ("success", "spl"):
+            est, orc = records[(setting, "classical_estimated_pose")], records[(setting, "classical_oracle_pose")]
+            findings.append(_finding(
+                f"oracle_pose_beats_estimated_pose_{setting}_{metric}",
+                f"{setting}: the oracle pose is worth {metric} to the classical planner (oracle - estimated)", orc, est, metric, args.seed))
+            for learned in ("bc", "ppo"):
+                findings.append(_finding(
+                    f"classical_estimated_beats_{learned}_{setting}_{metric}",
+                    f"{setting}: the classical planner with estimated pose beats {learned} on {metric}",
+                    est, records[(setting, learned)], metric, args.seed))
+    if "clean" in settings and "noisy" in settings:
+        for name in ("classical_estimated_pose", "classical_oracle_pose", "bc", "ppo"):
+            findings.append(_finding(
+                f"noise_hurts_{name}_spl", f"actuation and sensor noise lower {name}'s SPL (clean - noisy)",
+                records[("clean", name)], records[("noisy", name)], "spl", args.seed))
+    if len(curve["rows"]) >= 2:
+        small, large = curve["rows"][0], curve["rows"][-1]
+        for metric in ("success", "spl"):
+            findings.append(_finding(
+                f"more_demonstrations_help_{metric}",
+                f"BC on {large['demonstrations']} demonstrations beats BC on {small['demonstrations']} on {metric}",
+                curve["records"][large["demonstrations"]], curve["records"][small["demonstrations"]], metric, args.seed))
+    curve.pop("records")
+    for f in findings:
+        console.print(f"  finding {f['finding']}: {f['verdict']}" + (
+            f" ({f['difference']['mean']:+.3f} [{f['difference']['lo']:+.3f}, {f['difference']['hi']:+.3f}])" if "difference" in f else ""))
+
+    # 8. outputs ---------------------------------------------------------------------------
     curves = _plots(results_dir, bc.history, dagger.history, ppo.history)
+    curves.append(_plot_data_size(results_dir, curve))
     total = round(time.perf_counter() - t_all, 1)
     doc: dict[str, Any] = {
         "benchmark": "pointnav",
+        "size": args.size,
         "command": _command(args),
+        "settings": {k: v for k, v in vars(args).items() if k != "func"},
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__, "torch_threads": 1},
         "dataset": {
             "houses": spec.houses, "episodes_per_house": spec.episodes, "seed": spec.seed, "rooms": list(spec.rooms),
             "train_episodes": len(train_eps), "val_unseen_episodes": len(val_eps),
             "val_unseen_scenes": sorted(val_scenes),
         },
+        "actions": list(POINTNAV.actions),
+        "noise": {name: cfg.noise_settings().describe() for name, cfg in task_configs.items()},
         "demonstrations": {
             "train": train_demos.stats.to_dict(), "val_unseen": val_demos.stats.to_dict(), "cap": args.demo_cap,
             "resolution": args.resolution, "sensors": ["depth"],
@@ -190,7 +356,11 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             "config": asdict(ppo_cfg), "parameters": count_parameters(ppo.model),
             "final_fps": ppo.history[-1].fps, "history": [asdict(r) for r in ppo.history],
         },
+        "bc_rgb_frozen": rgb["report"],
+        "classical": {"config": asdict(ClassicalConfig(seed=args.seed)), "resolution": args.classical_resolution},
         "results": runs,
+        "data_size": curve,
+        "findings": findings,
         "wall_seconds": {**timings, "total": total},
         "figures": curves,
     }
@@ -198,6 +368,154 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     (results_dir / "pointnav.md").write_text(_markdown(doc))
     console.print(f"wrote {results_dir / 'pointnav.md'} and .json ({total:.0f} s in all)")
     return doc
+
+
+def _train_bc_rgb_frozen(
+    args: argparse.Namespace, train_eps: list[Any], train_scenes: dict[str, Any], val_eps: list[Any],
+    val_scenes: dict[str, Any], out: Path, console: Any,
+) -> dict[str, Any]:
+    """The seed's RGB model: a ResNet-18 frozen after label-free pre-training on rendered views of
+    the training houses (or loaded from ``--rgb-weights``), 2 FC + ReLU + BN, the 3-layer LSTM;
+    trained by BC on precomputed features. Returns the policy, encoder, visual config and report."""
+    from lingonav.agents.pointnav_models import (
+        BCPolicyConfig,
+        FrozenRGBEncoder,
+        PolicyInputConfig,
+        ResNet18,
+        RGBPretrainConfig,
+        count_parameters,
+        pretrain_rgb_encoder,
+    )
+    from lingonav.tasks.batch import VisualConfig
+    from lingonav.training.bc import BCConfig, run_epoch, train_bc
+    from lingonav.training.demos import (
+        DemoConfig,
+        collect_demonstrations,
+        with_features,
+    )
+
+    res_ = args.rgb_resolution
+    demo_cfg = DemoConfig(sensors=("rgb",), resolution=res_, max_steps=args.demo_cap, seed=args.seed)
+    train_demos = collect_demonstrations(train_eps, train_scenes, out / "demos" / "train_rgb", demo_cfg)
+    val_demos = collect_demonstrations(val_eps, val_scenes, out / "demos" / "val_unseen_rgb", demo_cfg)
+    pre_cfg = RGBPretrainConfig(views=args.rgb_pretrain_views, resolution=res_, steps=args.rgb_pretrain_steps, seed=args.seed)
+    history: list[Any] = []
+    if args.rgb_weights:
+        backbone = ResNet18()
+        backbone.load_weights(args.rgb_weights)
+        encoder = FrozenRGBEncoder(backbone)
+        source = f"local weights {args.rgb_weights}"
+    else:
+        encoder, history = pretrain_rgb_encoder(
+            [train_scenes[k] for k in sorted(train_scenes)], pre_cfg,
+            log=lambda r: console.print(f"  rgb pretrain step {r.step}: loss {r.loss:.3f}, pair accuracy {r.pair_accuracy:.2f}"),
+        )
+        source = "SimCLR on rendered views of the training houses (no labels)"
+    train_f = with_features(train_demos.trajectories, encoder.encode)
+    val_f = with_features(val_demos.trajectories, encoder.encode)
+    inputs = PolicyInputConfig(sensors=("rgb_features",), resolution=res_, feature_dim=encoder.out_dim)
+    cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs, fc_layers=2), epochs=args.bc_epochs, seed=args.seed)
+    bc = train_bc(train_f, val_f, cfg, out / "bc_rgb_frozen")
+    _, tf_acc, _ = run_epoch(bc.policy, val_f, cfg.batch_size)
+    console.print(f"  bc_rgb_frozen: teacher-forced step accuracy (val_unseen) {tf_acc:.3f}")
+    report = {
+        "encoder": "ResNet-18 (frozen)", "encoder_weights": source, "pretrain": asdict(pre_cfg) if not args.rgb_weights else None,
+        "pretrain_history": [asdict(r) for r in history], "config": asdict(cfg), "parameters": count_parameters(bc.policy),
+        "frozen_encoder_parameters": sum(p.numel() for p in encoder.backbone.parameters()),
+        "teacher_forcing_step_accuracy_val_unseen": tf_acc, "history": [asdict(r) for r in bc.history],
+        "resolution": res_,
+    }
+    return {"policy": bc.policy, "encoder": encoder, "visual": VisualConfig(sensors=("rgb",), width=res_, height=res_), "report": report}
+
+
+def _data_size_curve(
+    args: argparse.Namespace, sizes: list[int], train_eps: list[Any], train_scenes: dict[str, Any], val_eps: list[Any],
+    val_scenes: dict[str, Any], val_trajs: list[Any], inputs: Any, visual: Any, task_config: Any, out: Path, console: Any,
+    sampler: Any,
+) -> dict[str, Any]:
+    """BC success and SPL against the number of demonstrations (nested subsets of one pool).
+
+    The pool is the training episodes, topped up with extra episodes sampled in the same
+    training houses (ids suffixed ``_ds``) when the largest size needs more, shuffled once
+    (``numpy.random.default_rng(seed)``), so every size's demonstrations contain the smaller
+    sizes'. Each model trains for ``max(bc_epochs, ceil(min_updates * batch / N))`` epochs, so
+    the smallest sets still get ``min_updates`` optimiser steps.
+    """
+    import numpy as np
+
+    from lingonav.agents.pointnav_models import BCPolicyConfig
+    from lingonav.training.bc import BCAgent, BCConfig, run_epoch, train_bc
+    from lingonav.training.demos import DemoConfig, collect_demonstrations
+
+    need = max(sizes)
+    pool = list(train_eps)
+    if len(pool) < need:
+        houses = sorted(train_scenes)
+        per_house = int(math.ceil((need - len(pool)) / len(houses))) + 1
+        for k, sid in enumerate(houses):
+            extra = sampler(train_scenes[sid], per_house, seed=args.seed * 7919 + 100_003 + k, split="train")
+            pool += [dataclasses.replace(e, episode_id=f"{e.episode_id}_ds") for e in extra]
+    order = np.random.default_rng(args.seed).permutation(len(pool))
+    pool = [pool[int(i)] for i in order][: int(need * 1.15) + 8]  # headroom for demonstrations over the cap
+    demo_cfg = DemoConfig(sensors=tuple(inputs.sensors), resolution=inputs.resolution, max_steps=args.demo_cap, seed=args.seed)
+    demos = collect_demonstrations(pool, train_scenes, out / "demos" / "data_size_pool", demo_cfg)
+    by_id = {t.episode_id: t for t in demos.trajectories}
+    kept = [by_id[e.episode_id] for e in pool if e.episode_id in by_id]
+    rows: list[dict[str, Any]] = []
+    recs: dict[int, list[dict[str, Any]]] = {}
+    for n in sizes:
+        trajs = kept[:n]
+        batch = BCConfig().batch_size
+        epochs = max(args.bc_epochs, int(math.ceil(args.data_size_min_updates * batch / max(1, len(trajs)))))
+        cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs), epochs=epochs, seed=args.seed)
+        t0 = time.perf_counter()
+        res = train_bc(trajs, val_trajs, cfg, None)
+        _, tf_acc, _ = run_epoch(res.policy, val_trajs, cfg.batch_size)
+        ev = _evaluate(
+            BCAgent(res.policy, f"bc_{n}"), val_eps, val_scenes, visual, task_config, args.eval_batch, args.seed,
+            out / "runs" / "data_size" / f"bc_{n}", {"task": "pointnav", "agent": f"bc_{n}", "split": "val_unseen"},
+        )
+        row = {
+            "demonstrations": n, "trajectories": len(trajs), "steps": int(sum(len(t) for t in trajs)), "epochs": epochs,
+            "updates": epochs * int(math.ceil(len(trajs) / batch)), "teacher_forcing_step_accuracy_val_unseen": tf_acc,
+            "seconds": round(time.perf_counter() - t0, 1),
+            **{k: ev.summary[k] for k in ("success", "spl", "distance_to_goal")},
+        }
+        rows.append(row)
+        recs[n] = ev.results
+        console.print(f"  data size {n}: success {_fmt(row['success'])}, spl {_fmt(row['spl'])}, TF acc {tf_acc:.3f}")
+    return {
+        "sizes": sizes, "pool_episodes": len(pool), "pool_demonstrations": len(kept),
+        "pool_dropped_over_cap": demos.stats.dropped_over_cap,
+        "rule": "nested subsets of one shuffled pool; epochs = max(bc_epochs, ceil(min_updates * batch / N))",
+        "min_updates": args.data_size_min_updates, "rows": rows, "records": recs,
+    }
+
+
+def _plot_data_size(results_dir: Path, curve: dict[str, Any]) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = curve["rows"]
+    n = [r["demonstrations"] for r in rows]
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for key, label in (("success", "success"), ("spl", "SPL")):
+        m = [r[key]["mean"] for r in rows]
+        lo = [r[key]["mean"] - r[key]["lo"] for r in rows]
+        hi = [r[key]["hi"] - r[key]["mean"] for r in rows]
+        ax.errorbar(n, m, yerr=[lo, hi], marker="o", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("expert demonstrations (episodes)")
+    ax.set_ylabel("val_unseen (95% interval)")
+    ax.set_title("PointNav BC: data size")
+    ax.legend()
+    fig.tight_layout()
+    p = results_dir / "pointnav_data_size.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p.name
 
 
 def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hist: list[Any]) -> list[str]:
@@ -257,32 +575,70 @@ def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hi
 
 
 def _markdown(doc: dict[str, Any]) -> str:
-    r = doc["results"]
     d = doc["dataset"]
     w = doc["wall_seconds"]
+    size_note = (
+        f" **Reduced size ({doc['size']})**: a smoke test of the pipeline, not the benchmark's numbers."
+        if doc["size"] != "default" else ""
+    )
     lines = [
         "# PointNav benchmark",
         "",
         f"Command: `{doc['command']}` on {doc['machine']['cpus']} CPU cores ({doc['machine']['platform']}), "
-        f"torch {doc['machine']['torch']}. Total wall time {w['total'] / 60:.1f} min.",
+        f"torch {doc['machine']['torch']}. Total wall time {w['total'] / 60:.1f} min.{size_note}",
         "",
         f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
         f"seen in training ({d['train_episodes']} training episodes in the other houses). Every agent runs the same "
         "episodes; values are means with 95% intervals: Wilson score intervals for success (and any other metric whose "
         "per-episode values are all 0 or 1), percentile bootstrap with 1000 resamples otherwise. Learned agents see depth "
-        f"({doc['demonstrations']['resolution']}x{doc['demonstrations']['resolution']}) and GPS+compass only; the "
-        "classical agent sees depth and its pose from the simulator.",
+        f"({doc['demonstrations']['resolution']}x{doc['demonstrations']['resolution']}) and GPS+compass; the classical "
+        f"agents see depth ({doc['classical']['resolution']}x{doc['classical']['resolution']}) and the goal once, at the "
+        "start. `classical (estimated pose)` localises itself (dead reckoning + scan matching); `classical (oracle pose)` "
+        "reads the simulator's pose and is **privileged**.",
         "",
-        "| agent | success | SPL | soft SPL | distance to goal (m) | steps | collisions |",
+    ]
+    for setting, rows in doc["results"].items():
+        noise = doc["noise"][setting]
+        desc = "no noise" if setting == "clean" else (
+            f"actuation {noise['actuation']} x{noise['actuation_multiplier']:g}, Redwood depth x{noise['depth_multiplier']:g}, "
+            f"gaussian RGB {noise['rgb_intensity']:g}")
+        lines += [
+            f"## {setting} ({desc})",
+            "",
+            "| agent | privileged | success | SPL | soft SPL | distance to goal (m) | steps | collisions |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, s in rows.items():
+            priv = ", ".join(s["privileged_inputs"]) if s["privileged"] else "no"
+            lines.append(
+                f"| {s['label']} | {priv} | " + " | ".join(_fmt(s[k], 1 if k in ("steps", "collisions") else 3) for k in TABLE) + " |"
+            )
+        lines.append("")
+    ds = doc["data_size"]
+    lines += [
+        "## Data size (BC, clean)",
+        "",
+        f"Pool: {ds['pool_demonstrations']} expert demonstrations in the training houses; {ds['rule']} "
+        f"(min_updates {ds['min_updates']}).",
+        "",
+        "| demonstrations | steps | epochs | updates | TF step accuracy | success | SPL |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in ("bc", "bc_dagger", "ppo", "ppo_greedy", "classical", "random", "forward"):
-        if name not in r:
-            continue
-        s = r[name]
+    for r in ds["rows"]:
         lines.append(
-            f"| {name} | " + " | ".join(_fmt(s[k], 1 if k in ("steps", "collisions") else 3) for k in TABLE) + " |"
+            f"| {r['trajectories']} | {r['steps']} | {r['epochs']} | {r['updates']} | "
+            f"{r['teacher_forcing_step_accuracy_val_unseen']:.3f} | {_fmt(r['success'])} | {_fmt(r['spl'])} |"
         )
+    lines += [
+        "",
+        "## Findings (paired differences on the same episodes, cluster bootstrap over houses)",
+        "",
+        "| finding | metric | difference [95%] | verdict |",
+        "|---|---|---|---|",
+    ]
+    for f in doc["findings"]:
+        diff = f"{f['difference']['mean']:+.3f} [{f['difference']['lo']:+.3f}, {f['difference']['hi']:+.3f}]" if "difference" in f else "-"
+        lines.append(f"| {f['claim']} | {f['metric']} | {diff} | {f['verdict']} |")
     bc, dg, ppo = doc["bc"], doc["dagger"], doc["ppo"]
     lines += [
         "",
@@ -293,7 +649,13 @@ def _markdown(doc: dict[str, Any]) -> str:
         f"(training demonstrations: {doc['demonstrations']['train']['kept']} trajectories, "
         f"{doc['demonstrations']['train']['steps']} steps; {doc['demonstrations']['train']['dropped_over_cap']} dropped "
         f"over the {doc['demonstrations']['cap']}-step cap). BC model: {bc['parameters']:,} parameters "
-        "(ResNet-shaped CNN, linear block with ReLU/BatchNorm/dropout, 3-layer LSTM hidden 140, embed 300, dropout 0.3).",
+        "(ResNet-shaped CNN, linear block with ReLU/BatchNorm/dropout, 3-layer LSTM hidden 140, embed 300, dropout 0.3). "
+        f"Every learned agent acts in the task's {len(doc['actions'])} actions ({', '.join(doc['actions'])}).",
+        "",
+        f"BC (RGB, frozen ResNet-18): {doc['bc_rgb_frozen']['encoder_weights']}; "
+        f"{doc['bc_rgb_frozen']['resolution']}x{doc['bc_rgb_frozen']['resolution']} RGB, 2 FC + ReLU + BN, the same "
+        f"3-layer LSTM; teacher-forced step accuracy on val_unseen "
+        f"**{doc['bc_rgb_frozen']['teacher_forcing_step_accuracy_val_unseen']:.3f}** (the seed reports 0.56).",
         "",
         "DAgger iterations (beta = expert probability per step in the rollouts, data aggregated):",
         "",
@@ -309,9 +671,9 @@ def _markdown(doc: dict[str, Any]) -> str:
         "",
         "## Wall time of each stage (s)",
         "",
-        "| " + " | ".join(w) + " |",
-        "|" + "---|" * len(w),
-        "| " + " | ".join(f"{v:.0f}" for v in w.values()) + " |",
+        "| stage | seconds |",
+        "|---|---|",
+        *[f"| {k} | {v:.0f} |" for k, v in w.items()],
         "",
         f"PPO: {ppo['config']['total_steps']:,} environment steps at {ppo['final_fps']:.0f} steps/s (one process, "
         f"torch on 1 thread), {ppo['parameters']:,} parameters, learning rate {ppo['config']['learning_rate']:g} "
@@ -331,13 +693,15 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--size", choices=sorted(SIZES), default="default", help="run size: default, or small (minutes; a smoke test)")
     p.add_argument("--out", default="out/bench/pointnav", help="work folder: dataset, demos, checkpoints, run logs")
     p.add_argument("--results", default="benchmarks/results", help="where pointnav.md/.json and the PNGs go")
     p.add_argument("--houses", type=int, default=30, help="houses in the dataset (70%% train, 10%% val_unseen)")
     p.add_argument("--episodes", type=int, default=40, help="PointNav episodes per house and split")
     p.add_argument("--max-val", type=int, default=None, help="evaluate only the first N val_unseen episodes")
     p.add_argument("--resolution", type=int, default=32, help="depth image size of the learned agents")
-    p.add_argument("--classical-resolution", type=int, default=64, help="depth image size of the classical agent")
+    p.add_argument("--classical-resolution", type=int, default=128, help="depth image size of the classical agents")
+    p.add_argument("--noise-settings", default="clean,noisy", help="task noise presets to evaluate under (lingonav.tasks.noise)")
     p.add_argument("--demo-cap", type=int, default=300, help="drop demonstrations longer than this many steps")
     p.add_argument("--bc-epochs", type=int, default=8)
     p.add_argument("--dagger-iterations", type=int, default=3)
@@ -345,15 +709,26 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dagger-epochs", type=int, default=2, help="epochs on the aggregate per DAgger iteration")
     p.add_argument("--dagger-cap", type=int, default=200, help="steps kept per DAgger rollout")
     p.add_argument("--ppo-steps", type=int, default=500_000, help="PPO environment steps")
+    p.add_argument("--rgb-resolution", type=int, default=32, help="RGB image size of the frozen-ResNet BC model")
+    p.add_argument("--rgb-pretrain-views", type=int, default=4000, help="rendered views for the label-free pre-training")
+    p.add_argument("--rgb-pretrain-steps", type=int, default=150, help="SimCLR updates (batch 64) of the ResNet-18")
+    p.add_argument("--rgb-weights", default=None, help="a local ResNet-18 state dict (torchvision format) instead of pre-training")
+    p.add_argument("--data-sizes", default="100,300,1000,3000", help="demonstration counts of the BC data-size curve")
+    p.add_argument("--data-size-min-updates", type=int, default=200, help="fewest optimiser steps of a data-size model")
     p.add_argument("--eval-batch", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)
 
 
 def _command(args: argparse.Namespace) -> str:
-    """The command line that reproduces this run (options that differ from the defaults)."""
+    """The command line that reproduces this run (options that differ from the defaults and the size's)."""
     p = argparse.ArgumentParser()
     configure(p)
     defaults = vars(p.parse_args([]))
-    opts = [f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k in defaults and k != "func" and v != defaults[k]]
+    preset = SIZES.get(getattr(args, "size", "default"), {})
+    opts = []
+    for k, v in vars(args).items():
+        if k not in defaults or k == "func" or v == defaults[k] or (k in preset and v == preset[k]):
+            continue
+        opts.append(f"--{k.replace('_', '-')} {v}")
     return " ".join(["lingonav bench pointnav", *opts])

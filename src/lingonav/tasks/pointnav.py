@@ -34,7 +34,12 @@ import numpy as np
 
 from lingonav.errors import OptionError
 from lingonav.sim.grid_sim import GridSimConfig
-from lingonav.sim.sensors import VECTOR_CONVENTIONS, VectorConvention, check_convention, goal_polar
+from lingonav.sim.sensors import (
+    VECTOR_CONVENTIONS,
+    VectorConvention,
+    check_convention,
+    goal_polar,
+)
 from lingonav.tasks.batch import GridTaskBatch
 from lingonav.tasks.episode import Episode, PointNavEpisode
 from lingonav.tasks.noise import NoiseSettings, SensorNoise, episode_seed, resolve_noise
@@ -42,7 +47,6 @@ from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.world.geodesic import DistanceField, distance_field, traversable_mask
 from lingonav.world.scene import Scene
-
 
 #: Sign conventions of the pointgoal bearing (see :func:`pointgoal_polar`).
 PointGoalConvention = VectorConvention

@@ -83,7 +83,7 @@ class EpochLog:
 
 
 def _batch_tensors(batch: dict[str, torch.Tensor], policy: BCPolicy) -> dict[str, torch.Tensor]:
-    obs = {k: batch[k].numpy() for k in ("depth", "rgb", "pointgoal") if k in batch}
+    obs = {k: batch[k].numpy() for k in ("depth", "rgb", "rgb_features", "pointgoal") if k in batch}
     return prepare_observations(obs, policy.config.inputs)
 
 
@@ -137,24 +137,23 @@ def _write_log(path: Path, rows: Sequence[EpochLog]) -> None:
 
 
 def save_checkpoint(path: Path, policy: BCPolicy, extra: dict[str, Any] | None = None) -> None:
-    """Model weights and the config that rebuilds the model."""
-    torch.save({"config": asdict(policy.config), "state_dict": policy.state_dict(), **(extra or {})}, path)
+    """A self-describing agent checkpoint (:mod:`lingonav.agents.checkpoint`): weights, the
+    config that rebuilds the model, and the sensors it reads; ``lingonav evaluate --agent PATH`` runs it."""
+    from lingonav.agents.checkpoint import checkpoint_dict
+
+    inputs = policy.config.inputs
+    visual = {"sensors": list(inputs.sensors), "width": inputs.resolution, "height": inputs.resolution}
+    ck = checkpoint_dict(kind="bc", task="pointnav", config=asdict(policy.config), state_dict=policy.state_dict(),
+                         visual=visual, meta=extra)  # fmt: skip
+    torch.save({**ck, **(extra or {})}, path)
 
 
 def load_checkpoint(path: str | Path) -> BCPolicy:
     """A :class:`BCPolicy` from :func:`save_checkpoint`'s file."""
-    from lingonav.agents.pointnav_models import EncoderConfig, PolicyInputConfig
+    from lingonav.agents.checkpoint import dataclass_from_dict
 
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    c = dict(ck["config"])
-    inputs = c.pop("inputs")
-    encoder = c.pop("encoder")
-    cfg = BCPolicyConfig(
-        inputs=PolicyInputConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in inputs.items()}),
-        encoder=EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in encoder.items()}),
-        **c,
-    )
-    policy = BCPolicy(cfg)
+    policy = BCPolicy(dataclass_from_dict(BCPolicyConfig, ck["config"]))
     policy.load_state_dict(ck["state_dict"])
     return policy
 
@@ -214,12 +213,17 @@ class BCAgent:
     """A :class:`BCPolicy` run closed loop (greedy actions) through the Agent protocol.
 
     The recurrent input is the previously *executed* action: its own, or the one
-    :meth:`record_taken` reports (DAgger's mixture rollouts).
+    :meth:`record_taken` reports (DAgger's mixture rollouts). A policy on ``rgb_features``
+    needs ``encoder`` (a :class:`~lingonav.agents.pointnav_models.FrozenRGBEncoder`): it turns
+    each step's ``rgb`` observation into the features.
     """
 
-    def __init__(self, policy: BCPolicy, name: str = "bc") -> None:
+    def __init__(self, policy: BCPolicy, name: str = "bc", encoder: Any = None) -> None:
         self.policy = policy
         self.name = name
+        self.encoder = encoder
+        if policy.config.inputs.uses_features and encoder is None:
+            raise ValueError("a BC policy on rgb_features needs the frozen encoder that made them (encoder=...)")
         self.state: tuple[torch.Tensor, torch.Tensor] | None = None
         self.prev: torch.Tensor | None = None
 
@@ -243,6 +247,8 @@ class BCAgent:
         self._ensure(num_slots(observations))
         assert self.state is not None and self.prev is not None
         self.policy.eval()
+        if self.encoder is not None:
+            observations = {**observations, "rgb_features": self.encoder.encode(observations["rgb"])}
         with torch.no_grad():
             x = prepare_observations(observations, self.policy.config.inputs)
             logp, self.state = self.policy.step(x["image"], x["goal"], self.prev, self.state)

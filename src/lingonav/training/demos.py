@@ -173,6 +173,45 @@ def rollout_trajectories(
         yield traj
 
 
+def with_features(
+    trajectories: Sequence[Trajectory], encode: Callable[[np.ndarray], np.ndarray], *, source: str = "rgb",
+    key: str = "rgb_features", batch_steps: int = 2048,
+) -> list[Trajectory]:
+    """Copies of ``trajectories`` whose ``source`` images are replaced by ``encode(images)``
+    under ``key`` (a frozen encoder's features, computed once per step instead of every epoch).
+
+    ``encode`` maps ``(N, H, W, C)`` to ``(N, F)``; steps of consecutive trajectories are encoded
+    together in chunks of about ``batch_steps``. The features are float32, in memory only.
+    """
+    out: list[Trajectory] = []
+    pending: list[Trajectory] = []
+
+    def flush() -> None:
+        if not pending:
+            return
+        feats = encode(np.concatenate([t.observations[source] for t in pending]))
+        k = 0
+        for t in pending:
+            n = len(t)
+            obs = {kk: v for kk, v in t.observations.items() if kk != source}
+            obs[key] = np.asarray(feats[k : k + n], dtype=np.float32)
+            k += n
+            out.append(Trajectory(t.episode_id, obs, t.expert_actions, t.taken_actions, t.success))
+        pending.clear()
+
+    steps = 0
+    for t in trajectories:
+        if source not in t.observations:
+            raise ValueError(f"trajectory {t.episode_id!r} has no {source!r} observations (collect with sensors=({source!r},))")
+        pending.append(t)
+        steps += len(t)
+        if steps >= batch_steps:
+            flush()
+            steps = 0
+    flush()
+    return out
+
+
 class _ExpertProposer:
     """Proposes nothing (STOP); ``choose`` executes the expert's labels instead."""
 

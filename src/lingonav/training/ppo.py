@@ -47,6 +47,7 @@ import torch
 from torch import nn
 
 from lingonav.agents.baselines import num_slots
+from lingonav.agents.checkpoint import checkpoint_dict
 from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
 from lingonav.training.distributed import DistContext, average_gradients
 from lingonav.tasks.batch import VisualConfig
@@ -267,7 +268,13 @@ def train_ppo(
             log(row)
         if out is not None and ctx.is_main and (update % 10 == 0 or update == num_updates):
             _write_log(out / "log.csv", history)
-            torch.save({"config": asdict(cfg), "state_dict": model.state_dict(), "update": update}, out / "checkpoint.pt")
+            inputs = cfg.policy.inputs
+            ck = checkpoint_dict(
+                kind="ppo", task="pointnav", config=asdict(cfg.policy), state_dict=model.state_dict(),
+                visual={"sensors": list(inputs.sensors), "width": inputs.resolution, "height": inputs.resolution},
+                meta={"ppo": asdict(cfg), "update": update, "env_steps": env_steps},
+            )
+            torch.save(ck, out / "checkpoint.pt")
     return PPOResult(model, history, time.perf_counter() - t_start)
 
 

@@ -1,0 +1,225 @@
+"""PointNav agents: the estimated-pose classical agent (observations only), the oracle-pose one,
+one action set for the env, BC and PPO, and the benchmark's pieces."""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import math
+
+import numpy as np
+import pytest
+
+from lingonav.agents.classical import (
+    ClassicalAgent,
+    EstimatedPoseClassicalAgent,
+    band_scan,
+    wall_orientation,
+)
+from lingonav.tasks.batch import VisualConfig
+from lingonav.tasks.loop import describe_agent, is_privileged, run_episodes
+from lingonav.tasks.pointnav import (
+    PointNavBatch,
+    PointNavConfig,
+    sample_pointnav_episodes,
+)
+from lingonav.tasks.registry import get_task
+from lingonav.world.house import generate_house
+
+
+def _episode_frame_pose(batch: PointNavBatch, slot: int) -> np.ndarray:
+    """The true pose of ``slot`` in its episode frame (start at the origin, facing +y)."""
+    xy, h, _ = PointNavBatch.pose(batch, slot)
+    sx, sy, sh = batch.start_poses[slot]
+    dx, dy = xy[0] - sx, xy[1] - sy
+    c, s = math.cos(sh), math.sin(sh)
+    return np.array([dx * c - dy * s, dx * s + dy * c, (h - sh) % (2 * math.pi)])
+
+
+def test_estimated_pose_agent_declares_nothing_privileged():
+    assert EstimatedPoseClassicalAgent.privileged == ()
+    assert "pose" not in EstimatedPoseClassicalAgent.privileged
+    assert list(inspect.signature(EstimatedPoseClassicalAgent.act).parameters) == ["self", "observations"]
+    assert not is_privileged(EstimatedPoseClassicalAgent())
+    oracle = describe_agent(ClassicalAgent())
+    assert oracle["privileged"] and oracle["privileged_inputs"] == ["pose"] and oracle["name"] == "classical (oracle pose)"
+    assert describe_agent(EstimatedPoseClassicalAgent())["name"] == "classical (estimated pose)"
+
+
+@pytest.mark.parametrize("noise", ["clean", "noisy"])
+def test_estimated_pose_stays_bounded_and_never_reads_the_pose(noise):
+    scene = generate_house(103, rooms=(4, 6))
+    cfg = PointNavConfig(noise=noise, max_geodesic=6.0)
+    ep = sample_pointnav_episodes(scene, 1, seed=4, config=cfg)[0]
+    vis = VisualConfig(sensors=("depth",), width=96, height=96)
+    batch = PointNavBatch({scene.id: scene}, 1, config=cfg, visual=vis, seed=1)
+
+    def no_pose(*_a, **_k):
+        raise AssertionError("the estimated-pose agent read batch.pose")
+
+    batch.pose = no_pose  # type: ignore[method-assign]  # the loop and the agent must never call it
+    agent = EstimatedPoseClassicalAgent()
+    errors: list[float] = []
+    act = agent.act
+
+    def act_and_track(observations):  # the harness, not the agent, looks at the truth
+        actions = act(observations)
+        truth = _episode_frame_pose(batch, 0)  # the pose the agent acted from
+        errors.append(float(np.hypot(*(truth[:2] - np.asarray(agent.pose_estimate(0))[:2]))))
+        return actions
+
+    agent.act = act_and_track  # type: ignore[method-assign]
+    (_, _, result), = list(run_episodes(batch, agent, [ep]))
+    assert errors and max(errors) < 0.3, max(errors)
+    assert result["metrics"]["steps"] < 120
+    if noise == "clean":
+        assert result["metrics"]["success"] == 1.0
+
+
+def test_pointgoal_at_the_start_is_enough():
+    """Both classical agents read the goal once, so a start-only goal sensor changes nothing."""
+    scene = generate_house(104, rooms=(4, 5))
+    eps = sample_pointnav_episodes(scene, 2, seed=3, config=PointNavConfig(max_geodesic=6.0))
+    vis = VisualConfig(sensors=("depth",), width=48, height=48)
+    runs = []
+    for sensor in ("gps_compass", "start_only"):
+        batch = PointNavBatch({scene.id: scene}, 2, config=PointNavConfig(goal_sensor=sensor), visual=vis)
+        runs.append([r["actions"] for _, _, r in run_episodes(batch, ClassicalAgent(), eps)])
+    assert runs[0] == runs[1]
+
+
+def test_wall_orientation_and_band_scan():
+    # a straight wall 2 m ahead, seen square on: walls at 0 (mod 90) in the agent frame
+    depth = np.full((32, 32), 2.0, dtype=np.float32)
+    f, r = band_scan(depth, 90.0, 6.0, 0.1, 0.25, push=0.0)
+    np.testing.assert_allclose(f, 2.0)
+    psi, strength = wall_orientation(f, r)
+    assert strength > 0.99 and abs(psi) < 1e-6
+    # the same wall seen after turning 20 degrees: the wall appears rotated by 20 degrees
+    a = math.radians(20)
+    cols = (2 * (np.arange(32) + 0.5) / 32 - 1)  # tan of each column's ray angle
+    # z-depth of a plane at distance 2 whose normal is 20 degrees to the left of forward
+    z = 2.0 / (np.cos(a) + cols * np.sin(a))
+    f2, r2 = band_scan(np.tile(z, (32, 1)).astype(np.float32), 90.0, 6.0, 0.1, 0.25, push=0.0)
+    psi2, _ = wall_orientation(f2, r2)
+    assert abs(abs(math.degrees(psi2)) - 20.0) < 0.5
+
+
+def test_one_action_set_for_env_bc_and_ppo():
+    pytest.importorskip("torch")
+    gym = pytest.importorskip("gymnasium")
+    import lingonav.envs  # noqa: F401
+    from lingonav.agents.pointnav_models import (
+        NUM_POINTNAV_ACTIONS,
+        ActorCriticConfig,
+        BCPolicy,
+        BCPolicyConfig,
+        PolicyInputConfig,
+        RecurrentActorCritic,
+    )
+
+    env = gym.make("lingonav/PointNav-v0", sensors=("depth",), resolution=16)
+    n = len(get_task("pointnav").actions)
+    assert n == 6 and "LOOK_UP" in get_task("pointnav").actions and "LOOK_DOWN" in get_task("pointnav").actions
+    assert env.action_space.n == n == NUM_POINTNAV_ACTIONS
+    assert ActorCriticConfig().num_actions == BCPolicyConfig().num_actions == n
+    inputs = PolicyInputConfig(sensors=(), resolution=16)
+    assert RecurrentActorCritic(ActorCriticConfig(inputs=inputs)).actor.out_features == n
+    assert BCPolicy(BCPolicyConfig(inputs=PolicyInputConfig(resolution=16))).head.out_features == n
+    # the restricted set stays available
+    assert RecurrentActorCritic(ActorCriticConfig(inputs=inputs, num_actions=4)).actor.out_features == 4
+    env.close()
+
+
+def test_ppo_acts_in_the_full_action_set(tmp_path):
+    pytest.importorskip("torch")
+    from lingonav.agents.pointnav_models import ActorCriticConfig, PolicyInputConfig
+    from lingonav.training.ppo import PPOAgent, PPOConfig, train_ppo
+
+    scene = generate_house(7, rooms=4)
+    eps = sample_pointnav_episodes(scene, 4, seed=1)
+    cfg = PPOConfig(policy=ActorCriticConfig(inputs=PolicyInputConfig(sensors=())), total_steps=256, num_envs=4,
+                    rollout_steps=64, minibatches=2, update_epochs=1)  # fmt: skip
+    res = train_ppo(eps, {scene.id: scene}, cfg, None)
+    agent = PPOAgent(res.model, seed=0)
+    batch = PointNavBatch({scene.id: scene}, 4)
+    seen: set[int] = set()
+
+    def note(step):
+        seen.update(int(a) for a in step.actions)
+
+    list(run_episodes(batch, agent, eps, on_step=note))
+    assert seen <= set(range(6)) and seen & {4, 5}, seen  # LOOK_UP / LOOK_DOWN are sampled too
+
+
+# --- the benchmark's pieces -------------------------------------------------------------
+def _records(values: dict[str, list[float]], metric: str = "spl") -> list[dict]:
+    return [
+        {"episode_id": f"{h}_{k}", "scene_id": h, "metrics": {metric: v}}
+        for h, vs in values.items() for k, v in enumerate(vs)
+    ]
+
+
+def test_bench_findings_verdicts():
+    from lingonav.bench.pointnav import _finding
+
+    a = _records({"h1": [0.9, 0.8, 0.9], "h2": [0.7, 0.9, 0.8], "h3": [0.9, 0.9, 0.7]})
+    b = _records({"h1": [0.2, 0.1, 0.3], "h2": [0.2, 0.3, 0.1], "h3": [0.1, 0.2, 0.2]})
+    assert _finding("x", "a beats b", a, b, "spl", 0)["verdict"] == "holds"
+    assert _finding("x", "b beats a", b, a, "spl", 0)["verdict"] == "reversed"
+    mixed = _records({"h1": [0.9, 0.1, 0.5], "h2": [0.1, 0.9, 0.5], "h3": [0.5, 0.5, 0.5]})
+    assert _finding("x", "?", mixed, _records({"h1": [0.5] * 3, "h2": [0.5] * 3, "h3": [0.5] * 3}), "spl", 0)["verdict"] == "undecided"
+    one_house = _finding("x", "?", _records({"h1": [1.0]}), _records({"h1": [0.0]}), "spl", 0)
+    assert one_house["verdict"] == "undecided" and "two houses" in one_house["reason"]
+
+
+def test_bench_size_preset_fills_only_defaults():
+    from lingonav.bench.pointnav import (
+        SIZES,
+        _apply_size,
+        _command,
+        _int_list,
+        configure,
+    )
+
+    p = argparse.ArgumentParser()
+    configure(p)
+    args = p.parse_args(["--size", "small", "--houses", "12"])
+    small = _apply_size(args)
+    assert small.houses == 12  # given on the command line: kept
+    assert small.episodes == SIZES["small"]["episodes"] and small.data_sizes == SIZES["small"]["data_sizes"]
+    assert _command(small) == "lingonav bench pointnav --size small --houses 12"
+    assert _int_list("300, 100,1000") == [100, 300, 1000]
+    with pytest.raises(ValueError, match="data-sizes"):
+        _int_list("0,10")
+    assert p.parse_args([]).data_sizes == "100,300,1000,3000" and p.parse_args([]).noise_settings == "clean,noisy"
+
+
+@pytest.mark.slow  # ~70 s: every stage of the benchmark at a toy size
+def test_bench_tiny_path(tmp_path):
+    import json
+
+    from lingonav.bench.pointnav import configure, run_bench
+
+    p = argparse.ArgumentParser()
+    configure(p)
+    args = p.parse_args([
+        "--out", str(tmp_path / "w"), "--results", str(tmp_path / "r"), "--houses", "3", "--episodes", "4",
+        "--max-val", "2", "--resolution", "16", "--classical-resolution", "32", "--bc-epochs", "1",
+        "--dagger-iterations", "1", "--dagger-episodes", "2", "--dagger-epochs", "1", "--ppo-steps", "1024",
+        "--data-sizes", "2,4", "--data-size-min-updates", "1", "--eval-batch", "2", "--rgb-resolution", "16",
+        "--rgb-pretrain-views", "16", "--rgb-pretrain-steps", "1",
+    ])
+    run_bench(args)
+    doc = json.loads((tmp_path / "r" / "pointnav.json").read_text())
+    assert doc["size"] == "default" and set(doc["results"]) == {"clean", "noisy"}
+    for setting in ("clean", "noisy"):
+        rows = doc["results"][setting]
+        assert rows["classical_oracle_pose"]["privileged"] is True
+        assert rows["classical_estimated_pose"]["privileged"] is False
+    assert [r["demonstrations"] for r in doc["data_size"]["rows"]] == [2, 4]
+    assert doc["noise"]["noisy"]["actuation"] == "locobot-proportional"
+    assert 0 <= doc["bc_rgb_frozen"]["teacher_forcing_step_accuracy_val_unseen"] <= 1
+    assert "bc_rgb_frozen" in doc["results"]["clean"]
+    assert {f["verdict"] for f in doc["findings"]} <= {"holds", "reversed", "undecided"}
+    assert "classical (oracle pose) [privileged]" in (tmp_path / "r" / "pointnav.md").read_text()
