@@ -42,9 +42,22 @@ def run_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("browser")
     data = root / "data"
     generate_dataset(DatasetSpec(tasks=("roomnav",), houses=4, episodes=4, seed=1, rooms=(4, 6)), data)
+    expert3 = root / "roomnav_expert3"
+    run_evaluation(str(data), "roomnav", "expert", "train", str(expert3), limit=3, quiet=True)
+    # `lingonav evaluate` refuses to resume another agent's run directory; the runner API resumes any log,
+    # which gives the report a run with mixed outcomes (the expert's first episodes, then random's).
+    from lingonav.agents.baselines import make_agent
+    from lingonav.datasets.generate import Dataset
+    from lingonav.evaluation.runner import evaluate, write_outputs
+
     run = root / "roomnav_mixed"
-    run_evaluation(str(data), "roomnav", "expert", "train", str(run), limit=3, quiet=True)
-    run_evaluation(str(data), "roomnav", "random", "train", str(run), quiet=True)
+    run.mkdir()
+    (run / "trajectories.jsonl").write_bytes((expert3 / "trajectories.jsonl").read_bytes())
+    ds = Dataset(data)
+    eps = ds.episodes("roomnav", "train")
+    res = evaluate(make_agent("random"), "roomnav", eps, ds.scenes_for(eps), log_path=run / "trajectories.jsonl")
+    write_outputs(res, run, {"data": str(data), "task": "roomnav", "agent": "random", "split": "train",
+                             "episodes": len(eps), "seed": 0, "resumed_from": res.skipped})
     return run
 
 
