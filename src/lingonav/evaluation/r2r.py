@@ -135,6 +135,26 @@ class ScoredTrajectories:
         """True when every expected trajectory was present and valid."""
         return not self.rejected and not self.missing
 
+    def to_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def write(self, path: str | PathLike[str]) -> None:
+        """Write :meth:`to_dict` as JSON (overall summary and every episode), with the Python/NumPy versions."""
+        meta = {"python": platform.python_version(), "numpy": np.__version__}
+        data = {**self.to_dict(), "environment": meta}
+        Path(path).write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+    def print_problems(self, con: Any) -> None:
+        """Print the rejected, missing and unknown trajectories (nothing when there are none)."""
+        if self.rejected:
+            con.print(f"[bold red]{len(self.rejected)} trajectories rejected:[/]")
+            for iid, reason in self.rejected:
+                con.print(f"  {iid}: {reason}", markup=False, highlight=False)
+        if self.missing:
+            con.print(f"[bold red]{len(self.missing)} instr_ids missing from the results:[/] " + ", ".join(self.missing), highlight=False)
+        if self.unknown:
+            con.print(f"[yellow]{len(self.unknown)} results for instr_ids not in the episodes (ignored):[/] " + ", ".join(self.unknown), highlight=False)
+
     def _json(self, fmt: str, config: dict[str, Any], **extra: Any) -> dict[str, Any]:
         """JSON-ready form; non-finite numbers (an unreachable goal) become ``null``."""
 
@@ -516,21 +536,12 @@ def print_report(evaluation: R2REvaluation, console: Any = None) -> None:
         else:
             table.add_row(label, f"{s.mean:.4f}", f"[{s.lo:.4f}, {s.hi:.4f}]", what)
     con.print(table)
-    if evaluation.rejected:
-        con.print(f"[bold red]{len(evaluation.rejected)} trajectories rejected:[/]")
-        for iid, reason in evaluation.rejected:
-            con.print(f"  {iid}: {reason}", markup=False, highlight=False)
-    if evaluation.missing:
-        con.print(f"[bold red]{len(evaluation.missing)} instr_ids missing from the results:[/] " + ", ".join(evaluation.missing), highlight=False)
-    if evaluation.unknown:
-        con.print(f"[yellow]{len(evaluation.unknown)} results for instr_ids not in the episodes (ignored):[/] " + ", ".join(evaluation.unknown), highlight=False)
+    evaluation.print_problems(con)
 
 
 def write_report(evaluation: R2REvaluation, path: str | PathLike[str]) -> None:
     """Write :meth:`R2REvaluation.to_dict` as JSON (overall summary and every episode)."""
-    meta = {"python": platform.python_version(), "numpy": np.__version__}
-    data = {**evaluation.to_dict(), "environment": meta}
-    Path(path).write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    evaluation.write(path)
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:

@@ -36,12 +36,9 @@ Command line: ``lingonav eval reverie --episodes REVERIE_val_unseen.json --bboxe
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from os import PathLike
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -270,21 +267,12 @@ def print_report(evaluation: ReverieEvalResult, console: Any = None) -> None:
     if evaluation.unseen_targets:
         con.print(f"[yellow]{len(evaluation.unseen_targets)} episodes' targets are seen from no viewpoint "
                   "(success impossible):[/] " + ", ".join(evaluation.unseen_targets[:20]), highlight=False)
-    if evaluation.rejected:
-        con.print(f"[bold red]{len(evaluation.rejected)} trajectories rejected:[/]")
-        for iid, reason in evaluation.rejected:
-            con.print(f"  {iid}: {reason}", markup=False, highlight=False)
-    if evaluation.missing:
-        con.print(f"[bold red]{len(evaluation.missing)} instr_ids missing from the results:[/] " + ", ".join(evaluation.missing), highlight=False)
-    if evaluation.unknown:
-        con.print(f"[yellow]{len(evaluation.unknown)} results for instr_ids not in the episodes (ignored):[/] " + ", ".join(evaluation.unknown), highlight=False)
+    evaluation.print_problems(con)
 
 
 def write_report(evaluation: ReverieEvalResult, path: str | PathLike[str]) -> None:
     """Write :meth:`ReverieEvalResult.to_dict` as JSON (overall summary and every episode)."""
-    meta = {"python": platform.python_version(), "numpy": np.__version__}
-    data = {**evaluation.to_dict(), "environment": meta}
-    Path(path).write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    evaluation.write(path)
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
