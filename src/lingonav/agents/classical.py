@@ -51,14 +51,18 @@ Per agent and step:
    positive, so a wall smeared by a pose error is cleared by later rays. Cells whose centre is
    within ``agent_radius - 0.7 resolution`` of the agent or the goal are free. A FORWARD after
    which the pose moved less than 5 cm (a bump) marks the cell just ahead.
-5. **Costs.** Cells whose centre is closer than ``agent_radius + resolution / 2`` to an
-   obstacle cell's centre are blocked (the simulator's own collision rule,
-   :func:`lingonav.world.geodesic.traversable_mask`), cells within a further ``margin`` cost up
+5. **Costs.** Cells whose centre is closer than ``agent_radius + plan_slack + resolution / 2``
+   to an obstacle cell's centre are blocked (with ``plan_slack = 0`` the simulator's own
+   collision rule, :func:`lingonav.world.geodesic.traversable_mask`; the default -5 cm
+   tolerates walls mapped a little thick, which would otherwise close doors that the agent
+   just fits through), cells within a further ``margin`` cost up
    to ``1 + penalty`` per metre; recomputed with a distance transform around the changed cells.
    The agent's and the goal's own cells stay open (at the highest cost) even where the
    inflation would block them, so neither is walled in by its own contact with a wall.
 6. **Planning.** :class:`~lingonav.agents.dstar_lite.DStarLite` from the agent's cell to the
    goal's: a full search on the first step, then incremental repairs of the changed cells.
+   When no route is left (sensor noise or a pose error closed a door), every positive log-odds
+   drops by ``forget_log_odds`` and the search restarts, up to ``forget_tries`` times per step.
 7. **Following.** Head for the point ``lookahead`` metres along the path: turn while the
    bearing error exceeds half a turn (but never straight back after a turn when the target is
    within one turn: a wobbling heading estimate would otherwise oscillate), else FORWARD;
@@ -89,11 +93,12 @@ class ClassicalConfig:
 
     agent_radius: float = 0.18
     margin: float = 0.2
+    plan_slack: float = -0.05  # metres added to the blocked radius (< 0: tolerate walls mapped a little thick)
     penalty: float = 3.0
     max_range: float = 6.0
     min_depth: float = 0.1
     min_height: float = 0.1
-    max_height: float = 2.2
+    max_height: float = 1.2  # about the robot's height: what hangs higher (a range hood) does not block it
     lookahead: float = 0.5
     stop_radius: float = 0.2
     # The agent's own knowledge of its body and camera (not read from the batch).
@@ -111,6 +116,8 @@ class ClassicalConfig:
     log_odds_min: float = -2.0
     log_odds_max: float = 3.5
     free_from: float = 0.3
+    forget_tries: int = 3  # when no route is left: forget this often, forget_log_odds each time
+    forget_log_odds: float = 1.0
     # Scan matching (estimated pose only).
     match_range: float = 4.0
     match_band: float = 0.25
@@ -306,7 +313,7 @@ class EgoMap:
         self.weight = np.ones((self.h, self.w))
         self.forced = np.zeros((self.h, self.w), dtype=bool)  # cells kept open around the agent and the goal
         self._forced_any = False
-        self.hard = config.agent_radius / self.res + 0.5  # in cells, the simulator's rule
+        self.hard = (config.agent_radius + config.plan_slack) / self.res + 0.5  # in cells: the simulator's rule, plus slack
         self.soft = self.hard + config.margin / self.res
         self.pad = int(math.ceil(self.soft)) + 1
 
@@ -444,6 +451,14 @@ class EgoMap:
             return [], [], []
         return self._recost(int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max()))
 
+    def forget(self, amount: float) -> None:
+        """Lower every positive log-odds by ``amount`` (obstacles seen only a little become free)
+        and recompute all costs."""
+        pos = self.log_odds > 0
+        self.log_odds[pos] = np.maximum(self.log_odds[pos] - amount, 0.0)
+        self.obstacle = self.log_odds > 0
+        self._recost(0, self.h - 1, 0, self.w - 1)
+
     def _disc(self, x: float, y: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Rows and columns of the cells whose centre is within ``radius`` of ``(x, y)``."""
         k = int(math.ceil(radius / self.res)) + 1
@@ -570,6 +585,7 @@ class _Slot:
         self.last_action = -1
         self.replans = 0
         self.matched = 0
+        self.forgets = 0
         self.done = False
         self.wall_ref: float | None = None  # map-frame wall orientation (mod 90 degrees)
         self.frame = 0.0  # heading of the start in the map frame
@@ -673,6 +689,16 @@ class _ClassicalBase:
         before = st.planner.expansions
         path = st.planner.path()
         self.expansions += st.planner.expansions - before
+        for _ in range(cfg.forget_tries if not path else 0):
+            # No route: the map has closed every way to the goal (a door narrowed by sensor noise
+            # or a pose error). Forget the weakest obstacle evidence and plan afresh.
+            emap.forget(cfg.forget_log_odds)
+            st.planner = DStarLite(CostGrid(emap.blocked, emap.weight, emap.res), here, emap.cell(*st.goal))
+            path = st.planner.path()
+            self.expansions += st.planner.expansions
+            st.forgets += 1
+            if path:
+                break
         action = self._follow(st, (x, y), h, path)
         st.last_action = action
         st.last_xy = (x, y)
