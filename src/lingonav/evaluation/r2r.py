@@ -144,6 +144,23 @@ class ScoredTrajectories:
         data = {**self.to_dict(), "environment": meta}
         Path(path).write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
 
+    def summary_table(self, title: str, metrics: Mapping[str, tuple[str, str]], confidence: float) -> Any:
+        """A Rich table: one row per metric of ``metrics`` (key -> (label, what)), mean and interval."""
+        from rich.table import Table
+
+        table = Table(title=title)
+        table.add_column("metric")
+        table.add_column("mean", justify="right")
+        table.add_column(f"{confidence:.0%} CI", justify="right")
+        table.add_column("what")
+        for key, (label, what) in metrics.items():
+            s = self.summary.get(key)
+            if s is None:
+                table.add_row(label, "-", "-", what)
+            else:
+                table.add_row(label, f"{s.mean:.4f}", f"[{s.lo:.4f}, {s.hi:.4f}]", what)
+        return table
+
     def print_problems(self, con: Any) -> None:
         """Print the rejected, missing and unknown trajectories (nothing when there are none)."""
         if self.rejected:
@@ -518,24 +535,13 @@ def evaluate_r2r_files(
 def print_report(evaluation: R2REvaluation, console: Any = None) -> None:
     """Print the summary table, then rejected, missing and unknown ``instr_id``\\ s, with Rich."""
     from lingonav.ui import console as make_console
-    from rich.table import Table
 
     con = console or make_console()
     cfg = evaluation.config
     unit = "m" if cfg.units == "metres" else "hops"
     op = "<=" if cfg.success_inclusive else "<"
-    table = Table(title=f"R2R evaluation: {len(evaluation.instr_ids)} trajectories (success: NE {op} {cfg.threshold:g} {unit})")
-    table.add_column("metric")
-    table.add_column("mean", justify="right")
-    table.add_column(f"{cfg.confidence:.0%} CI", justify="right")
-    table.add_column("what")
-    for key, (label, what) in METRICS.items():
-        s = evaluation.summary.get(key)
-        if s is None:
-            table.add_row(label, "-", "-", what)
-        else:
-            table.add_row(label, f"{s.mean:.4f}", f"[{s.lo:.4f}, {s.hi:.4f}]", what)
-    con.print(table)
+    title = f"R2R evaluation: {len(evaluation.instr_ids)} trajectories (success: NE {op} {cfg.threshold:g} {unit})"
+    con.print(evaluation.summary_table(title, METRICS, cfg.confidence))
     evaluation.print_problems(con)
 
 

@@ -246,24 +246,11 @@ def evaluate_reverie_files(
 # --- reporting and command line ---------------------------------------------------------------
 def print_report(evaluation: ReverieEvalResult, console: Any = None) -> None:
     """Print the summary table, then rejected, missing and unknown ``instr_id``\\ s, with Rich."""
-    from rich.table import Table
-
     from lingonav.ui import console as make_console
 
     con = console or make_console()
     cfg = evaluation.config
-    table = Table(title=f"REVERIE evaluation: {len(evaluation.instr_ids)} trajectories")
-    table.add_column("metric")
-    table.add_column("mean", justify="right")
-    table.add_column(f"{cfg.confidence:.0%} CI", justify="right")
-    table.add_column("what")
-    for key, (label, what) in METRICS.items():
-        s = evaluation.summary.get(key)
-        if s is None:
-            table.add_row(label, "-", "-", what)
-        else:
-            table.add_row(label, f"{s.mean:.4f}", f"[{s.lo:.4f}, {s.hi:.4f}]", what)
-    con.print(table)
+    con.print(evaluation.summary_table(f"REVERIE evaluation: {len(evaluation.instr_ids)} trajectories", METRICS, cfg.confidence))
     if evaluation.unseen_targets:
         con.print(f"[yellow]{len(evaluation.unseen_targets)} episodes' targets are seen from no viewpoint "
                   "(success impossible):[/] " + ", ".join(evaluation.unseen_targets[:20]), highlight=False)
