@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba and torch share OpenMP: no spinning workers
-
 import numpy as np
 import pytest
 import torch

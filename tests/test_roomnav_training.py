@@ -3,10 +3,6 @@ agent, labels, IL, PPO, SIL, embeddings, the appearance probe and the bench."""
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba and torch share OpenMP: no spinning workers
-
 import json
 from pathlib import Path
 

@@ -15,7 +15,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from lingonav.tasks.registry import get_task
 from lingonav.tasks.routes import reference_points, trajectory_points

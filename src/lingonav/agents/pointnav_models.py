@@ -23,11 +23,6 @@ an embedding (index ``num_actions`` = "no previous action" at the start of an ep
 from __future__ import annotations
 
 import os
-
-# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
-# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -74,6 +69,10 @@ class PolicyInputConfig:
     @property
     def in_channels(self) -> int:
         return ("depth" in self.sensors) * 1 + ("rgb" in self.sensors) * 3
+
+    def visual_spec(self) -> dict[str, Any]:
+        """What a checkpoint records as the images this policy must be shown (:mod:`lingonav.agents.checkpoint`)."""
+        return {"sensors": list(self.sensors), "width": self.resolution, "height": self.resolution}
 
     @property
     def uses_features(self) -> bool:

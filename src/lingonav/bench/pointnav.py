@@ -29,15 +29,12 @@ of the pipeline, not results); the default size is the benchmark.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see lingonav.training.ppo: before torch loads
-
 import argparse
 import copy
 import dataclasses
 import json
 import math
+import os
 import platform
 import time
 from dataclasses import asdict

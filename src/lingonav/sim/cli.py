@@ -50,21 +50,17 @@ def play(
             raise
         raise FormatError(f"no walk to show in this scene ({e})", path=scene_path) from None
     batch = PointNavBatch({scene.id: scene}, 1, config=cfg)
-    poses: list[Any] = []
+    batch.load(0, episode)  # for the start pose; run_episodes loads it again
+    poses: list[Any] = [batch.pose(0)]
     actions: list[int] = []
 
     def record(step: Step) -> list[int]:
-        if not poses:
-            poses.append(start)
         actions.append(int(step.actions[0]))
         poses.append(batch.pose(0))
         return [0] if len(poses) >= max_frames else []
 
-    batch.load(0, episode)
-    start = batch.pose(0)
     for _ in run_episodes(batch, ExpertAgent(), [episode], on_step=record):
         pass
-    poses = poses or [start]
     renderer = Renderer(scene, RenderConfig(width=size, height=size, hfov_deg=hfov_deg, camera_height=1.25,
                                             outputs=("rgb", "depth")))
     pos = np.array([p[0] for p in poses])

@@ -9,12 +9,9 @@ from lingonav.agents.checkpoint import dataclass_from_dict
 
 def bc_agent(checkpoint: dict[str, Any], seed: int = 0) -> Any:
     """The behaviour-cloned PointNav policy, acting greedily (:class:`lingonav.training.bc.BCAgent`)."""
-    from lingonav.agents.pointnav_models import BCPolicy, BCPolicyConfig
-    from lingonav.training.bc import BCAgent
+    from lingonav.training.bc import BCAgent, policy_from_checkpoint
 
-    policy = BCPolicy(dataclass_from_dict(BCPolicyConfig, checkpoint["config"]))
-    policy.load_state_dict(checkpoint["state_dict"])
-    return BCAgent(policy, name=str(checkpoint.get("meta", {}).get("name", "bc")))
+    return BCAgent(policy_from_checkpoint(checkpoint), name=str(checkpoint.get("meta", {}).get("name", "bc")))
 
 
 def ppo_agent(checkpoint: dict[str, Any], seed: int = 0) -> Any:

@@ -18,12 +18,6 @@ trains on the aggregate.
 
 from __future__ import annotations
 
-import os
-
-# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
-# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import csv
 import json
 import time
@@ -138,24 +132,27 @@ def _write_log(path: Path, rows: Sequence[EpochLog]) -> None:
 
 def save_checkpoint(path: Path, policy: BCPolicy, extra: dict[str, Any] | None = None) -> None:
     """A self-describing agent checkpoint (:mod:`lingonav.agents.checkpoint`): weights, the
-    config that rebuilds the model, and the sensors it reads; ``lingonav evaluate --agent PATH`` runs it."""
+    config that rebuilds the model, the sensors it reads and ``extra`` as its ``meta``;
+    ``lingonav evaluate --agent PATH`` runs it."""
     from lingonav.agents.checkpoint import checkpoint_dict
 
-    inputs = policy.config.inputs
-    visual = {"sensors": list(inputs.sensors), "width": inputs.resolution, "height": inputs.resolution}
     ck = checkpoint_dict(kind="bc", task="pointnav", config=asdict(policy.config), state_dict=policy.state_dict(),
-                         visual=visual, meta=extra)  # fmt: skip
-    torch.save({**ck, **(extra or {})}, path)
+                         visual=policy.config.inputs.visual_spec(), meta=extra)  # fmt: skip
+    torch.save(ck, path)
+
+
+def policy_from_checkpoint(checkpoint: dict[str, Any]) -> BCPolicy:
+    """The :class:`BCPolicy` a loaded checkpoint dict describes (config and weights)."""
+    from lingonav.agents.checkpoint import dataclass_from_dict
+
+    policy = BCPolicy(dataclass_from_dict(BCPolicyConfig, checkpoint["config"]))
+    policy.load_state_dict(checkpoint["state_dict"])
+    return policy
 
 
 def load_checkpoint(path: str | Path) -> BCPolicy:
     """A :class:`BCPolicy` from :func:`save_checkpoint`'s file."""
-    from lingonav.agents.checkpoint import dataclass_from_dict
-
-    ck = torch.load(path, map_location="cpu", weights_only=False)
-    policy = BCPolicy(dataclass_from_dict(BCPolicyConfig, ck["config"]))
-    policy.load_state_dict(ck["state_dict"])
-    return policy
+    return policy_from_checkpoint(torch.load(path, map_location="cpu", weights_only=False))
 
 
 @dataclass

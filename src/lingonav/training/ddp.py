@@ -11,10 +11,6 @@ same weights after every step. Rank 0 writes ``log.csv`` (losses summed over ran
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
 import csv
 import json

@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lingonav.agents.baselines import ExpertAgent
 from lingonav.errors import FormatError
 from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
@@ -131,9 +132,10 @@ def rollout_trajectories(
     expert = np.zeros(n, dtype=np.int64)
 
     def choose(obs: Mapping[str, np.ndarray], proposed: np.ndarray, batch: Any) -> np.ndarray:
+        if learner is None:  # the expert acts: its proposal is the label
+            expert[:] = proposed
+            return proposed
         expert[:] = batch.expert_actions()  # the label of this state, whoever acts
-        if learner is None:
-            return expert.copy()
         use_learner = rng.random(n) >= beta
         return np.where(use_learner, proposed, expert)
 
@@ -148,7 +150,7 @@ def rollout_trajectories(
                 over.append(int(s))  # abandon the episode at the cap
         return over
 
-    actor = learner if learner is not None else _ExpertProposer()
+    actor = learner if learner is not None else ExpertAgent()
     for s, ep, result in run_episodes(batch, actor, episodes, choose=choose, on_step=record):
         buf, bufs[s] = bufs[s], {"obs": [], "expert": [], "taken": []}
         stats.episodes += 1
@@ -210,18 +212,6 @@ def with_features(
             steps = 0
     flush()
     return out
-
-
-class _ExpertProposer:
-    """Proposes nothing (STOP); ``choose`` executes the expert's labels instead."""
-
-    name = "expert"
-
-    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
-        return None
-
-    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
-        return np.zeros(len(next(iter(observations.values()))), dtype=np.int64)
 
 
 def _key(episodes: Sequence[Episode], config: DemoConfig, task_config: PointNavConfig | None) -> str:

@@ -30,12 +30,6 @@ learning_rate`` (episode statistics are means over the episodes finished in that
 
 from __future__ import annotations
 
-import os
-
-# PyTorch's and numba's (the renderer's) OpenMP pools spin-wait by default; on a small CPU the
-# spinning threads starve each other (measured: an LSTM step 1 ms -> 40 ms). Set before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import csv
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -268,10 +262,9 @@ def train_ppo(
             log(row)
         if out is not None and ctx.is_main and (update % 10 == 0 or update == num_updates):
             _write_log(out / "log.csv", history)
-            inputs = cfg.policy.inputs
             ck = checkpoint_dict(
                 kind="ppo", task="pointnav", config=asdict(cfg.policy), state_dict=model.state_dict(),
-                visual={"sensors": list(inputs.sensors), "width": inputs.resolution, "height": inputs.resolution},
+                visual=cfg.policy.inputs.visual_spec(),
                 meta={"ppo": asdict(cfg), "update": update, "env_steps": env_steps},
             )
             torch.save(ck, out / "checkpoint.pt")
