@@ -389,3 +389,37 @@ def test_cli_exports_a_generated_dataset(tmp_path, capsys):
     assert main(["data", "export", "--houses", "2", "--episodes", "1", "--rooms", "3-4", "--features", "none",
                  "--out", str(tmp_path / "h")]) == 0
     assert len(json.loads((tmp_path / "h" / "R2R_val_unseen.json").read_text())) == 1
+
+
+def test_a_smaller_export_replaces_a_bigger_one_and_a_foreign_folder_is_refused(tmp_path, capsys):
+    from lingonav.cli import main
+    from lingonav.errors import OutputError
+
+    out = tmp_path / "out"
+    big = ["data", "export", "--houses", "3", "--episodes", "1", "--rooms", "3-4", "--features", "zeros", "--out", str(out)]
+    assert main(big) == 0
+    scans_big = sorted((out / "connectivity").glob("*_connectivity.json"))
+    assert len(scans_big) == 3 and (out / "img_features").is_dir()
+    (out / "R2R_test.json").write_text("[]")  # a split a smaller export does not write
+    assert main(["data", "export", "--houses", "1", "--episodes", "1", "--rooms", "3-4", "--features", "none",
+                 "--seed", "5", "--out", str(out)]) == 0
+    assert "replaced the earlier export" in capsys.readouterr().out
+    scans = sorted((out / "connectivity").glob("*_connectivity.json"))
+    assert len(scans) == 1 and scans[0] not in scans_big
+    assert not (out / "img_features").exists() and not (out / "R2R_test.json").exists()
+    assert (out / "connectivity" / "scans.txt").read_text().split() == [scans[0].name.removesuffix("_connectivity.json")]
+    scan_ids = {s.name.split("_")[0] for s in scans}
+    assert {r["scan"] for f in out.glob("R2R_*.json") for r in json.loads(f.read_text())} <= scan_ids
+    assert {f.name.split("_")[0] for f in (out / "BBoxes").glob("*.json")} == scan_ids
+
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    house = generate_house(3, rooms=(3, 4))
+    with pytest.raises(OutputError, match="notes.txt"):
+        export_dataset({house.id: house}, [], foreign, features=None)
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
+    assert main(["data", "export", "--houses", "1", "--episodes", "1", "--rooms", "3-4", "--features", "none",
+                 "--out", str(foreign)]) == 2
+    m = export_dataset({house.id: house}, [], foreign, features=None, force=True)
+    assert m["replaced"] == [] and (foreign / "notes.txt").read_text() == "mine" and (foreign / "export.json").is_file()

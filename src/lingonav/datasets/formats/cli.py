@@ -43,8 +43,11 @@ def _export(args: argparse.Namespace) -> int:
         episodes = sample_export_episodes(houses, args.episodes, seed=args.seed)
     features = None if args.features == "none" else args.features
     manifest = export_dataset(
-        scenes, episodes, Path(args.out), features=features, feature_dim=args.feature_dim, feature_format=args.feature_format
+        scenes, episodes, Path(args.out), features=features, feature_dim=args.feature_dim, feature_format=args.feature_format,
+        force=args.force,
     )
+    if manifest["replaced"]:
+        make_console().print(f"replaced the earlier export in {args.out} (removed {', '.join(manifest['replaced'])})")
     table = Table(title=f"Exported to {args.out}")
     table.add_column("file")
     table.add_column("records", justify="right")
@@ -174,7 +177,9 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--episodes", type=int, default=5, help="with --houses: train / val_unseen episodes per task and house; val_seen gets a fifth (default 5)")
     e.add_argument("--rooms", default="5-8", help="with --houses: rooms per house, A-B (default 5-8)")
     e.add_argument("--seed", type=int, default=0, help="with --houses: seed of the first house (default 0)")
-    e.add_argument("--out", required=True, help="output directory")
+    e.add_argument("--out", required=True,
+                   help="output directory: new, empty, or an earlier export (which is replaced, never mixed with)")
+    e.add_argument("--force", action="store_true", help="write into a non-empty --out that is not an earlier export")
     e.add_argument("--features", default="render", choices=("render", "zeros", "none"),
                    help="view features: rendered and pooled (48 per view, default), zeros, or none")
     e.add_argument("--feature-dim", type=int, default=None, help="zero-pad features to this size (2048 for ResNet-152 readers)")

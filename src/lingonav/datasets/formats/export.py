@@ -81,7 +81,7 @@ from lingonav.datasets.formats.reverie import (
     write_reverie_episodes,
 )
 from lingonav.datasets.formats.views import IMAGE_HEIGHT, IMAGE_WIDTH, NUM_VIEWS, VFOV_DEG, view_angles, view_index
-from lingonav.errors import OptionError
+from lingonav.errors import OptionError, OutputError
 from lingonav.tasks.episode import Episode, ObjectNavEpisode, PointNavEpisode, VLNEpisode
 from lingonav.world.navgraph import NavGraph
 from lingonav.world.scene import Scene
@@ -329,6 +329,7 @@ def export_dataset(
     feature_format: Literal["tsv", "hdf5"] = "tsv",
     feature_name: str = "lingonav-views",
     instruction_encoder: InstructionEncoder | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Write ``scenes`` and ``episodes`` in the MP3D / R2R / REVERIE / Habitat formats under ``out``.
 
@@ -336,12 +337,74 @@ def export_dataset(
     Habitat files; RoomNav has no real-world format and is counted as not exported. Each
     exported task gets files for :data:`EXPORT_SPLITS` at least. ``features=None`` writes no
     feature file. ``instruction_encoder`` (text -> token ids) also writes the ``_enc.json``
-    files DUET / HAMT read. Returns the manifest (also ``out/export.json``).
+    files DUET / HAMT read. Returns the manifest (also ``out/export.json``); its ``"replaced"``
+    lists what an earlier export in ``out`` left that was removed first.
+
+    An export never mixes with another: an earlier lingonav export in ``out`` (it has
+    ``export.json``) is removed before writing (a smaller export would otherwise leave the
+    bigger one's scans, splits and features beside it, and readers glob them). A non-empty
+    ``out`` that is not an export is refused (:class:`~lingonav.errors.OutputError`) unless
+    ``force``, which writes into it and leaves its other files alone.
     """
     if feature_format not in ("tsv", "hdf5"):
         raise OptionError("feature_format", f"unknown {feature_format!r}; use 'tsv' or 'hdf5'")
-    root = Path(out)
-    root.mkdir(parents=True, exist_ok=True)
+    from lingonav.outdir import check_output_dir, lock_dir
+
+    root = check_output_dir(out)
+    _refuse_foreign(root, force=force)  # before the lock file is made: a refused folder is left as it was
+    with lock_dir(root):
+        _refuse_foreign(root, force=force)
+        replaced = _clear_earlier_export(root)
+        manifest = _export_locked(scenes, episodes, root, features=features, feature_dim=feature_dim,
+                                  feature_format=feature_format, feature_name=feature_name,
+                                  instruction_encoder=instruction_encoder)
+        manifest["replaced"] = replaced
+        (root / "export.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return manifest
+
+
+#: What an export writes under its root (files and folders); an earlier export's are removed first.
+EXPORT_OWNED = ("connectivity", "BBoxes", "BBoxes.json", "img_features", "habitat", "export.json")
+EXPORT_OWNED_GLOBS = ("R2R_*.json", "REVERIE_*.json")
+
+
+def _refuse_foreign(root: Path, *, force: bool) -> None:
+    from lingonav.outdir import LOCK_FILE
+
+    others = sorted(p.name for p in root.iterdir() if p.name != LOCK_FILE)
+    if others and not force and not (root / "export.json").is_file():
+        shown = ", ".join(others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        raise OutputError(root, f"is not empty and holds no earlier lingonav export ({shown})",
+                          hint="give --out an empty or new directory, or add --force to write into it anyway")
+
+
+def _clear_earlier_export(root: Path) -> list[str]:
+    import shutil
+
+    if not (root / "export.json").is_file():
+        return []
+    removed: list[str] = []
+    for p in sorted({*(root / n for n in EXPORT_OWNED), *(q for g in EXPORT_OWNED_GLOBS for q in root.glob(g))}):
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+            removed.append(p.name + "/")
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+            removed.append(p.name)
+    return removed
+
+
+def _export_locked(
+    scenes: Mapping[str, Scene],
+    episodes: Sequence[Episode],
+    root: Path,
+    *,
+    features: FeatureSource | None,
+    feature_dim: int | None,
+    feature_format: Literal["tsv", "hdf5"],
+    feature_name: str,
+    instruction_encoder: InstructionEncoder | None,
+) -> dict[str, Any]:
     scan_of = {sid: export_scan_id(sid) for sid in sorted(scenes)}
     if len(set(scan_of.values())) != len(scan_of):
         raise OptionError("scenes", "two scene ids give the same scan id once '_' is removed")
@@ -425,5 +488,4 @@ def export_dataset(
         "bboxes_json": "BBoxes.json",
         "habitat_scene_assets": None,
     }
-    (root / "export.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     return manifest
