@@ -27,6 +27,7 @@ ENTRIES: tuple[tuple[str, str, str, str], ...] = (
     ("data", "validate and convert dataset files in the real formats", "lingonav.datasets.formats.cli", "group"),
     ("evaluate", "run an agent on a dataset split and report metrics", "lingonav.evaluation.evaluate_cli", "command"),
     ("eval", "evaluate result files in the official formats (R2R, ...)", "lingonav.evaluation.cli", "group"),
+    ("train", "train a PointNav agent (PPO, behaviour cloning) on a dataset, resumably", "lingonav.training.cli", "group"),
     ("bench", "train and evaluate the baselines of a task family", "lingonav.bench.cli", "group"),
     ("report", "write an HTML report of one or more runs", "lingonav.report.cli", "command"),
 )
@@ -128,7 +129,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args_list, debug = _split_debug(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser(args_list)
     try:
-        args = parser.parse_args(args_list)
+        # A command whose options another parser reads (``train``: tyro) sets ``passthrough``
+        # and gets the rest of the line in ``args.passthrough_args``; for the others an unknown
+        # option is argparse's usual error.
+        args, extra = parser.parse_known_args(args_list)
+        if extra and not getattr(args, "passthrough", False):
+            args = parser.parse_args(args_list)
+        args.passthrough_args = extra
     except SystemExit as e:  # argparse's own errors (status 2), --help and --version (0)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
     if not hasattr(args, "func"):

@@ -50,21 +50,29 @@ class EncoderConfig:
     """
 
     widths: tuple[int, ...] = (16, 32, 64)
+    """Channels of each stage (each halves the resolution)."""
     blocks: tuple[int, ...] = (1, 1, 1)
+    """BasicBlocks per stage (``resnet`` only)."""
     stem_width: int = 16
-    norm: str = "batch"  # "batch", "group" or "none"
-    kind: str = "resnet"  # "resnet", or "plain": one stride-2 3x3 convolution + ReLU per width (cheapest)
+    """Channels of the first 3x3 convolution (``resnet`` only)."""
+    norm: str = "batch"
+    """Normalisation after each convolution: ``batch``, ``group`` or ``none``."""
+    kind: str = "resnet"
+    """``resnet``, or ``plain``: one stride-2 3x3 convolution + ReLU per width (cheapest)."""
 
 
 @dataclass
 class PolicyInputConfig:
     """Which observations a policy reads and how they are scaled."""
 
-    sensors: tuple[str, ...] = ("depth",)  # "depth" and/or "rgb", or ("rgb_features",) alone
+    sensors: tuple[str, ...] = ("depth",)
+    """Images the policy reads: ``depth`` and/or ``rgb``, ``rgb_features`` alone, or none (blind: GPS+compass only)."""
     resolution: int = 32
+    """Side of the square images, in pixels."""
     max_depth: float = 10.0
-    #: Width of ``rgb_features`` (a frozen encoder's output, :class:`FrozenRGBEncoder`).
+    """Depth is divided by this (metres) and clipped to [0, 1]."""
     feature_dim: int = 512
+    """Width of ``rgb_features`` (a frozen encoder's output, :class:`FrozenRGBEncoder`)."""
 
     @property
     def in_channels(self) -> int:
@@ -183,15 +191,23 @@ class BCPolicyConfig:
     """Hyperparameters of :class:`BCPolicy` (defaults: the benchmark's decoder sizes)."""
 
     inputs: PolicyInputConfig = field(default_factory=PolicyInputConfig)
+    """What the policy reads."""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    """The image encoder."""
     embed: int = 300
+    """Width of the per-step embedding fed to the LSTM."""
     hidden: int = 140
+    """LSTM hidden size."""
     layers: int = 3
+    """LSTM layers."""
     dropout: float = 0.3
+    """Dropout between LSTM layers and before the action head."""
     action_embed: int = 16
+    """Width of the previous-action embedding."""
     num_actions: int = NUM_POINTNAV_ACTIONS
-    #: Linear + ReLU + BatchNorm layers before the LSTM (2 in the seed's frozen-ResNet model).
+    """Size of the action set (the task's; 4 drops LOOK_UP / LOOK_DOWN)."""
     fc_layers: int = 1
+    """Linear + ReLU + BatchNorm layers before the LSTM (2 in the seed's frozen-ResNet model)."""
 
 
 class _Features(nn.Module):
@@ -241,7 +257,7 @@ class BCPolicy(nn.Module):
         """Log-probabilities ``(B, T, A)`` for a padded batch (``(B, T, ...)`` inputs, valid steps
         ``t < lengths[b]``); padded positions of the output are 0 and must be masked by the caller."""
         b, t = prev_action.shape
-        mask = torch.arange(t)[None, :] < lengths[:, None]
+        mask = torch.arange(t, device=lengths.device)[None, :] < lengths[:, None]
         # Only valid steps go through the encoder and BatchNorm: padding must not shift the statistics.
         emb = self.embed_steps(image[mask], goal[mask], prev_action[mask])
         seq = emb.new_zeros(b, t, emb.shape[-1])
@@ -253,7 +269,7 @@ class BCPolicy(nn.Module):
         return logp * mask[..., None]
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
-        z = torch.zeros(self.config.layers, batch, self.config.hidden)
+        z = torch.zeros(self.config.layers, batch, self.config.hidden, device=next(self.parameters()).device)
         return z, z.clone()
 
     def step(
@@ -284,16 +300,21 @@ class ActorCriticConfig:
     """Hyperparameters of :class:`RecurrentActorCritic`."""
 
     inputs: PolicyInputConfig = field(default_factory=PolicyInputConfig)
-    # A plain CNN: PPO's update re-encodes every frame several times, and on a CPU the
-    # ResNet's small convolutions and GroupNorm dominated its cost.
+    """What the policy reads."""
     encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(widths=(16, 32, 32), kind="plain", norm="none"))
+    """The image encoder: a plain CNN by default (PPO's update re-encodes every frame several
+    times, and on a CPU the ResNet's small convolutions and GroupNorm dominated its cost)."""
     embed: int = 128
+    """Width of the per-step embedding fed to the LSTM."""
     hidden: int = 128
+    """LSTM hidden size."""
     action_embed: int = 16
-    num_actions: int = NUM_POINTNAV_ACTIONS  # the task's actions, as the env and BC (4 drops LOOK_UP / LOOK_DOWN)
-    # Initial logit of STOP (action 0) relative to the others. 0 gives a uniform first policy,
-    # which stops within ~4 steps and takes tens of thousands of steps to learn to move at all.
+    """Width of the previous-action embedding."""
+    num_actions: int = NUM_POINTNAV_ACTIONS
+    """Size of the action set (the task's, as the env and BC; 4 drops LOOK_UP / LOOK_DOWN)."""
     stop_logit_init: float = 0.0
+    """Initial logit of STOP relative to the others (0: a uniform first policy, which stops
+    within ~4 steps and takes tens of thousands of steps to learn to move at all)."""
 
 
 class RecurrentActorCritic(nn.Module):
@@ -324,7 +345,7 @@ class RecurrentActorCritic(nn.Module):
         nn.init.constant_(self.critic.bias, 0.0)
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
-        z = torch.zeros(1, batch, self.config.hidden)
+        z = torch.zeros(1, batch, self.config.hidden, device=next(self.parameters()).device)
         return z, z.clone()
 
     def features(

@@ -24,9 +24,13 @@ class RewardConfig:
     """Weights of the reward terms (see the module docstring for the formula)."""
 
     progress_scale: float = 1.0
+    """Weight of the decrease in geodesic distance to the goal (metres) per step."""
     slack: float = -0.01
+    """Added every step (a time penalty)."""
     collision: float = -0.01
+    """Added on a step that collided."""
     success_bonus: float = 2.5
+    """Added on the step that ends the episode with success."""
 
 
 def step_reward(

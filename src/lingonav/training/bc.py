@@ -14,6 +14,12 @@ policy; at iteration ``i = 1..N`` it rolls out the mixture "expert with probabil
 ``beta_i``, else the learner" (``beta_i = beta_decay ** i``) on training episodes, labels
 every visited state with the expert's action, adds those trajectories to the data set and
 trains on the aggregate.
+
+The policy trains on ``device`` (``auto``: CUDA when present). After every epoch
+``out_dir/checkpoint.pt`` holds the weights and the training state (optimizer, random streams,
+epoch, log; :mod:`lingonav.training.resume`); ``train_bc(..., resume=True)`` continues a
+behaviour-cloning run from it, and gives the same weights as an uninterrupted run.
+DAgger's iterations are not resumable yet (each collects new rollouts).
 """
 
 from __future__ import annotations
@@ -31,10 +37,13 @@ import torch
 from torch.utils.data import DataLoader
 
 from lingonav.agents.baselines import num_slots
+from lingonav.errors import OptionError
 from lingonav.agents.pointnav_models import BCPolicy, BCPolicyConfig, masked_nll, prepare_observations
 from lingonav.tasks.episode import Episode
 from lingonav.training.collate import TrajectoryDataset, pad_collate
 from lingonav.training.demos import CollectionStats, DemoConfig, Trajectory, rollout_trajectories
+from lingonav.training.device import resolve_device
+from lingonav.training.resume import load_training_state, restore_rng, rng_state
 from lingonav.world.scene import Scene
 
 
@@ -43,14 +52,25 @@ class BCConfig:
     """Hyperparameters of behaviour cloning."""
 
     policy: BCPolicyConfig = field(default_factory=BCPolicyConfig)
+    """The network."""
     epochs: int = 8
-    batch_size: int = 16  # trajectories per batch
+    """Passes over the demonstrations."""
+    batch_size: int = 16
+    """Trajectories per batch."""
     lr: float = 1e-3
+    """Learning rate."""
     weight_decay: float = 0.0
+    """L2 weight decay."""
     grad_clip: float = 1.0
+    """Gradient norm clipping."""
     seed: int = 0
-    threads: int = 1  # two threads per process contend with the renderer's and are slower on 2 cores
-    optimizer: str = "adam"  # or "sgd" (plain, no momentum)
+    """Seeds the weights, the batch order and dropout."""
+    threads: int = 1
+    """torch threads (two per process contend with the renderer's and are slower on 2 cores)."""
+    optimizer: str = "adam"
+    """``adam``, or ``sgd`` (plain, no momentum)."""
+    device: str = "auto"
+    """Where the network trains: auto (CUDA when present), cpu, cuda or cuda:N."""
 
 
 def make_optimizer(config: BCConfig, params: Any) -> torch.optim.Optimizer:
@@ -78,7 +98,8 @@ class EpochLog:
 
 def _batch_tensors(batch: dict[str, torch.Tensor], policy: BCPolicy) -> dict[str, torch.Tensor]:
     obs = {k: batch[k].numpy() for k in ("depth", "rgb", "rgb_features", "pointgoal") if k in batch}
-    return prepare_observations(obs, policy.config.inputs)
+    dev = next(policy.parameters()).device
+    return {k: v.to(dev) for k, v in prepare_observations(obs, policy.config.inputs).items()}
 
 
 def run_epoch(
@@ -109,8 +130,9 @@ def run_epoch(
     with torch.set_grad_enabled(train):
         for batch in loader:
             x = _batch_tensors(batch, policy)
-            logp = forward(x["image"], x["goal"], batch["prev_actions"], batch["lengths"])
-            nll, correct, n = masked_nll(logp, batch["actions"])
+            dev = x["goal"].device
+            logp = forward(x["image"], x["goal"], batch["prev_actions"].to(dev), batch["lengths"].to(dev))
+            nll, correct, n = masked_nll(logp, batch["actions"].to(dev))
             if train:
                 optimizer.zero_grad()
                 (nll / n).backward()
@@ -130,15 +152,21 @@ def _write_log(path: Path, rows: Sequence[EpochLog]) -> None:
             w.writerow(asdict(r))
 
 
-def save_checkpoint(path: Path, policy: BCPolicy, extra: dict[str, Any] | None = None) -> None:
+def save_checkpoint(path: Path, policy: BCPolicy, extra: dict[str, Any] | None = None,
+                    training: dict[str, Any] | None = None) -> None:
     """A self-describing agent checkpoint (:mod:`lingonav.agents.checkpoint`): weights, the
     config that rebuilds the model, the sensors it reads and ``extra`` as its ``meta``;
-    ``lingonav evaluate --agent PATH`` runs it."""
+    ``lingonav evaluate --agent PATH`` runs it. ``training`` (the resumable state) is stored
+    under ``"training"``. Written to a temporary file first, so a crash keeps the previous one."""
     from lingonav.agents.checkpoint import checkpoint_dict
 
     ck = checkpoint_dict(kind="bc", task="pointnav", config=asdict(policy.config), state_dict=policy.state_dict(),
                          visual=policy.config.inputs.visual_spec(), meta=extra)  # fmt: skip
-    torch.save(ck, path)
+    if training is not None:
+        ck["training"] = training
+    tmp = Path(f"{path}.tmp")
+    torch.save(ck, tmp)
+    tmp.replace(path)
 
 
 def policy_from_checkpoint(checkpoint: dict[str, Any]) -> BCPolicy:
@@ -175,24 +203,37 @@ def train_bc(
     epochs: int | None = None,
     history: list[EpochLog] | None = None,
     log: Callable[[EpochLog], None] | None = None,
+    resume: bool = False,
 ) -> BCResult:
     """Behaviour cloning on ``train``, validated (teacher forcing) on ``val`` after every epoch.
 
     ``policy`` continues training an existing model (DAgger does); ``history`` rows are
-    extended and the whole log rewritten to ``out_dir/log.csv``.
+    extended and the whole log rewritten to ``out_dir/log.csv``. ``resume`` continues from
+    ``out_dir/checkpoint.pt`` when it holds this phase of a run with the same config (see the
+    module docstring).
     """
     cfg = config or BCConfig()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    policy = policy or BCPolicy(cfg.policy)
+    policy = (policy or BCPolicy(cfg.policy)).to(resolve_device(cfg.device))
     opt = make_optimizer(cfg, policy.parameters())
     rows = history if history is not None else []
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    first_epoch = 0
+    saved = load_training_state(out / "checkpoint.pt", asdict(cfg)) if resume and out is not None else None
+    if saved is not None:
+        if saved["training"].get("phase") != phase:
+            raise OptionError("resume", f"{out / 'checkpoint.pt'} holds phase {saved['training'].get('phase')!r}, not {phase!r}")
+        policy.load_state_dict(saved["state_dict"])
+        opt.load_state_dict(saved["training"]["optimizer"])
+        restore_rng(saved["training"]["rng"], generator=gen)
+        rows[:] = [EpochLog(**r) for r in saved["training"]["history"]]
+        first_epoch = int(saved["training"]["epoch"]) + 1
     t_start = time.perf_counter()
-    for epoch in range(epochs if epochs is not None else cfg.epochs):
+    for epoch in range(first_epoch, epochs if epochs is not None else cfg.epochs):
         t0 = time.perf_counter()
         tr_loss, tr_acc, n = run_epoch(policy, train, cfg.batch_size, opt, cfg.grad_clip, gen)
         va_loss, va_acc, _ = run_epoch(policy, val, cfg.batch_size)
@@ -202,7 +243,9 @@ def train_bc(
             log(row)
         if out is not None:
             _write_log(out / "log.csv", rows)
-            save_checkpoint(out / "checkpoint.pt", policy, {"phase": phase, "epoch": epoch})
+            training = {"config": asdict(cfg), "phase": phase, "epoch": epoch, "optimizer": opt.state_dict(),
+                        "rng": rng_state(generator=gen), "history": [asdict(r) for r in rows]}
+            save_checkpoint(out / "checkpoint.pt", policy, {"phase": phase, "epoch": epoch}, training=training)
     return BCResult(policy, rows, time.perf_counter() - t_start)
 
 
@@ -227,7 +270,7 @@ class BCAgent:
     def _ensure(self, n: int) -> None:
         if self.state is None or self.state[0].shape[1] != n:
             self.state = self.policy.initial_state(n)
-            self.prev = torch.full((n,), self.policy.config.num_actions, dtype=torch.int64)
+            self.prev = torch.full((n,), self.policy.config.num_actions, dtype=torch.int64, device=self.state[0].device)
 
     def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         slots = np.flatnonzero(mask)
@@ -236,6 +279,7 @@ class BCAgent:
         self._ensure(len(mask))
         idx = torch.as_tensor(slots, dtype=torch.int64)
         assert self.state is not None and self.prev is not None
+        idx = idx.to(self.prev.device)
         self.state[0][:, idx] = 0.0
         self.state[1][:, idx] = 0.0
         self.prev[idx] = self.policy.config.num_actions
@@ -247,17 +291,17 @@ class BCAgent:
         if self.encoder is not None:
             observations = {**observations, "rgb_features": self.encoder.encode(observations["rgb"])}
         with torch.no_grad():
-            x = prepare_observations(observations, self.policy.config.inputs)
+            dev = self.prev.device
+            x = {k: v.to(dev) for k, v in prepare_observations(observations, self.policy.config.inputs).items()}
             logp, self.state = self.policy.step(x["image"], x["goal"], self.prev, self.state)
         # Finished slots step too (their actions are ignored); reset() clears them before reuse.
         action = logp.argmax(-1)
         self.prev = action
-        return action.numpy().astype(np.int64)
+        return action.cpu().numpy().astype(np.int64)
 
     def record_taken(self, actions: np.ndarray) -> None:
         assert self.prev is not None
-        a = torch.as_tensor(np.asarray(actions, dtype=np.int64))
-        self.prev = a.clone()
+        self.prev = torch.as_tensor(np.asarray(actions, dtype=np.int64)).to(self.prev.device)
 
 
 @dataclass

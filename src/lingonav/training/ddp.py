@@ -37,9 +37,11 @@ def train_bc_ddp(
     from lingonav.agents.pointnav_models import BCPolicy
     from lingonav.training.bc import make_optimizer, run_epoch, save_checkpoint
 
+    from lingonav.training.device import resolve_device
+
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)  # the same initial weights on every rank
-    policy = BCPolicy(config.policy)
+    policy = BCPolicy(config.policy).to(resolve_device(config.device, local_rank=ctx.local_rank))
     model = D.wrap(policy, ctx)
     opt = make_optimizer(config, policy.parameters())
     per_rank = len(trajectories) // ctx.world_size
@@ -79,6 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     bc.add_argument("--optimizer", default="adam", choices=("adam", "sgd"))
     bc.add_argument("--lr", type=float, default=1e-3)
     bc.add_argument("--fingerprint", default=None, help="write each rank's weight fingerprint here (tests)")
+    bc.add_argument("--device", default="auto", help="auto (each rank's own GPU when present), cpu, cuda")
     ppo = sub.add_parser("ppo", help="recurrent PPO on PointNav episodes of a lingonav dataset")
     ppo.add_argument("--data", required=True, help="dataset directory with PointNav episodes")
     ppo.add_argument("--split", default="train")
@@ -88,8 +91,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ppo.add_argument("--rollout-steps", type=int, default=32)
     ppo.add_argument("--seed", type=int, default=0)
     ppo.add_argument("--fingerprint", default=None, help="write each rank's weight fingerprint here (tests)")
+    ppo.add_argument("--device", default="auto", help="auto (each rank's own GPU when present), cpu, cuda")
     args = ap.parse_args(argv)
-    ctx = D.init_from_env()
+    ctx = D.init_from_env(device=args.device)
     if args.trainer == "ppo":
         try:
             return _run_ppo(args, ctx)
@@ -105,7 +109,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.dropout is not None:
             policy_cfg.dropout = args.dropout
         cfg = BCConfig(policy=policy_cfg, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
-                       optimizer=args.optimizer, lr=args.lr)
+                       optimizer=args.optimizer, lr=args.lr, device=args.device)
         policy, rows = train_bc_ddp(demos.trajectories, cfg, args.out, ctx)
         if args.fingerprint:
             fp = D.params_fingerprint(policy).tolist()
@@ -123,7 +127,8 @@ def _run_ppo(args: argparse.Namespace, ctx: D.DistContext) -> int:
 
     ds = Dataset(args.data)
     episodes = ds.episodes("pointnav", args.split)
-    cfg = PPOConfig(total_steps=args.steps, num_envs=args.num_envs, rollout_steps=args.rollout_steps, seed=args.seed)
+    cfg = PPOConfig(total_steps=args.steps, num_envs=args.num_envs, rollout_steps=args.rollout_steps, seed=args.seed,
+                    device=args.device)
     result = train_ppo(episodes, ds.scenes_for(episodes), cfg, args.out if ctx.is_main else None, dist_ctx=ctx)
     if args.fingerprint:
         fp = D.params_fingerprint(result.model).tolist()

@@ -91,11 +91,17 @@ class DemoConfig:
     """Options of a demonstration collection."""
 
     sensors: tuple[str, ...] = ("depth",)
+    """Observations recorded at every step (``depth`` and/or ``rgb``)."""
     resolution: int = 32
+    """Side of the recorded images, in pixels."""
     num_slots: int = 16
-    max_steps: int = 300  # the cap on trajectory length
+    """Episodes rolled out together."""
+    max_steps: int = 300
+    """The cap on trajectory length (longer demonstrations are dropped)."""
     shard_size: int = 256
+    """Trajectories per cache shard on disk."""
     seed: int = 0
+    """Seeds the rollouts."""
 
     def visual(self) -> VisualConfig:
         return VisualConfig(sensors=tuple(self.sensors), width=self.resolution, height=self.resolution)

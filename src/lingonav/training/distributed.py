@@ -42,16 +42,22 @@ class DistContext:
         return self.rank == 0
 
 
-def init_from_env(backend: str | None = None) -> DistContext:
+def init_from_env(backend: str | None = None, device: str | torch.device = "cpu") -> DistContext:
     """Join the process group that ``torchrun`` describes in the environment (``RANK``,
     ``WORLD_SIZE``, ``LOCAL_RANK``, ``MASTER_ADDR``, ``MASTER_PORT``); a single process
-    when those are absent. ``backend`` defaults to NCCL with CUDA, gloo otherwise."""
+    when those are absent. ``backend`` defaults to what the training ``device`` needs
+    (:func:`lingonav.training.device.process_group_backend`: NCCL for CUDA tensors, gloo for
+    CPU ones, whatever GPUs the machine has)."""
+    from lingonav.training.device import process_group_backend, resolve_device
+
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return DistContext()
     if not dist.is_initialized():
-        chosen = backend or ("nccl" if torch.cuda.is_available() else "gloo")
-        dist.init_process_group(backend=chosen)
+        dev = resolve_device(device, local_rank=int(os.environ.get("LOCAL_RANK", "0")))
+        if dev.type == "cuda":
+            torch.cuda.set_device(dev)
+        dist.init_process_group(backend=backend or process_group_backend(dev))
     return DistContext(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
 
 
@@ -66,14 +72,17 @@ def wrap(model: torch.nn.Module, ctx: DistContext) -> torch.nn.Module:
         return model
     from torch.nn.parallel import DistributedDataParallel
 
-    return DistributedDataParallel(model)
+    dev = next(model.parameters()).device
+    return DistributedDataParallel(model, device_ids=[dev] if dev.type == "cuda" else None)
 
 
 def all_reduce_sum(values: Sequence[float], ctx: DistContext) -> list[float]:
     """Sum ``values`` over all ranks (identity in one process)."""
     if not ctx.distributed:
         return list(values)
-    t = torch.tensor(list(values), dtype=torch.float64)
+    # NCCL reduces CUDA tensors only; gloo takes CPU ones.
+    on = torch.device("cuda", torch.cuda.current_device()) if dist.get_backend() == "nccl" else torch.device("cpu")
+    t = torch.tensor(list(values), dtype=torch.float64, device=on)
     dist.all_reduce(t, op=dist.ReduceOp.SUM)
     return t.tolist()
 

@@ -1,0 +1,86 @@
+"""Resumable training: what a checkpoint must hold besides the weights, and the rule for reusing it.
+
+A trainer's ``checkpoint.pt`` is an agent checkpoint (:mod:`lingonav.agents.checkpoint`) with
+one more key, ``"training"``: the optimizer's state, the random streams (NumPy generator,
+torch's global and the trainer's own generators), the progress counters (epoch or update and
+environment steps), the log rows so far, and the trainer's full config. ``--resume`` (a
+trainer's ``resume=True``) continues from it when the config matches; a checkpoint made with
+another config is refused, naming the fields that differ, so two runs are never mixed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from lingonav.errors import FormatError, OptionError
+
+
+def rng_state(np_rng: np.random.Generator | None = None, generator: torch.Generator | None = None) -> dict[str, Any]:
+    """The random streams to save: the NumPy generator's, torch's global CPU (and CUDA) and ``generator``'s."""
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    if np_rng is not None:
+        state["numpy"] = np_rng.bit_generator.state
+    if generator is not None:
+        state["generator"] = generator.get_state()
+    return state
+
+
+def restore_rng(state: Mapping[str, Any], np_rng: np.random.Generator | None = None,
+                generator: torch.Generator | None = None) -> None:
+    """Put back what :func:`rng_state` saved (into the same kinds of objects)."""
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    if np_rng is not None:
+        np_rng.bit_generator.state = state["numpy"]
+    if generator is not None:
+        generator.set_state(state["generator"])
+
+
+def _differences(old: Any, new: Any, prefix: str = "") -> list[str]:
+    if isinstance(old, Mapping) and isinstance(new, Mapping):
+        out = []
+        for k in dict.fromkeys([*old, *new]):
+            out += _differences(old.get(k), new.get(k), f"{prefix}{k}.")
+        return out
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} in the checkpoint, {new!r} asked"]
+
+
+def load_training_state(
+    path: str | PathLike[str], config: Mapping[str, Any], *, ignore: tuple[str, ...] = ("device", "threads"),
+) -> dict[str, Any] | None:
+    """The checkpoint at ``path`` (weights in ``"state_dict"``, the rest in ``"training"``), or ``None`` when there is no file.
+
+    ``config`` (the trainer config as a dict) must equal the one the checkpoint was made with,
+    except for ``ignore`` (where the run happens, not what it computes).
+
+    Raises:
+        FormatError: the file is not a resumable training checkpoint.
+        OptionError: it was made with another config (the differing fields are named).
+    """
+    from lingonav.agents.checkpoint import read_checkpoint
+
+    p = Path(path)
+    if not p.is_file():
+        return None
+    ck = read_checkpoint(p)
+    state = ck.get("training")
+    if not isinstance(state, dict) or "config" not in state:
+        raise FormatError("no training state to resume from (an agent-only checkpoint)", path=p, field="training",
+                          hint="start without --resume, or give --out another directory")
+    old = {k: v for k, v in state["config"].items() if k not in ignore}
+    new = {k: v for k, v in dict(config).items() if k not in ignore}
+    diff = _differences(old, new)
+    if diff:
+        raise OptionError("resume", f"{p} was made with another config ({'; '.join(diff[:4])}"
+                          f"{f'; and {len(diff) - 4} more' if len(diff) > 4 else ''}): rerun with the same settings, "
+                          "or give --out another directory")
+    return ck
