@@ -28,6 +28,7 @@ from lingonav.agents.navnf_agents import (
     update_memory,
 )
 from lingonav.datasets.episodes import read_episodes, write_episodes
+from lingonav.errors import OptionError
 from lingonav.evaluation.navnf_metrics import navnf_metrics
 from lingonav.language.rewriter import (
     OfflineRewriter,
@@ -152,6 +153,51 @@ def test_reach_and_explore_paths(data):
             assert e.distance == pytest.approx(g.path_length(e.path))
         if e.has_landmark:
             assert any(o.id == e.landmark_object for o in scenes[e.scene_id].objects)
+
+
+def test_paper_protocol_explore_options(data):
+    """Algorithm 1 (``explore_targets="original_object"``): the landmark tour visits every room
+    viewpoint that sees the original object; the default tours the landmark's. Algorithm 3
+    (``explore_start="path_end"``): the explore path walks the reference path's in-room part,
+    then searches from its end; the infeasible path is the whole reference path plus that search."""
+    from lingonav.tasks.navnf import NavNFConfig, build_navnf_pairs
+    from lingonav.world.visibility import object_visibility
+
+    _, scenes, _ = data
+    assert NavNFConfig().explore_targets == "landmark" and NavNFConfig().explore_start == "reach_end"
+    with pytest.raises(OptionError, match="explore_targets"):
+        NavNFConfig(explore_targets="both")
+    with pytest.raises(OptionError, match="explore_start"):
+        NavNFConfig(explore_start="middle")
+    missed = {"landmark": 0, "original_object": 0}  # tours that miss the other object's viewpoints
+    for scene in list(scenes.values())[1:3]:
+        g = scene.navgraph
+        vis, _ = object_visibility(scene)
+        idx = {o.id: k for k, o in enumerate(scene.objects)}
+        for targets in ("landmark", "original_object"):
+            eps, st = build_navnf_pairs(scene, 4, seed=5, config=NavNFConfig(landmark_rate=1.0, explore_targets=targets))
+            assert st.tsp_tours > 0
+            for e in eps[::2]:
+                if not e.has_landmark:
+                    continue
+                walk = {g.index(n) for n in e.explore_path}
+                room = [g.index(n) for n in e.room_nodes]
+                sees = {k: {n for n in room if vis[n, idx[o]]} for k, o in (("landmark", e.landmark_object), ("original_object", e.target_object))}
+                assert sees[targets] <= walk
+                other = "original_object" if targets == "landmark" else "landmark"
+                missed[targets] += not sees[other] <= walk
+    assert missed["landmark"] > 0 and missed["original_object"] > 0  # the option changes the tours
+    scene = next(iter(scenes.values()))
+    eps, _ = build_navnf_pairs(scene, 4, seed=5, config=NavNFConfig(explore_start="path_end"))
+    assert eps
+    tails = 0
+    for f, i in zip(eps[::2], eps[1::2]):
+        tail = f.path[len(f.reach_path) - 1 :]
+        assert f.explore_path[: len(tail)] == tail and f.explore_path[0] == f.reach_path[-1]
+        assert i.path == f.path + f.explore_path[len(tail) :] and i.explore_path == f.explore_path
+        assert i.explore_length == pytest.approx(scene.navgraph.path_length(f.explore_path))
+        tails += len(tail) > 1
+    assert tails > 0  # some reference paths go on inside the room after entering it
 
 
 def test_infeasible_objects_are_truly_absent(data):
@@ -397,7 +443,7 @@ def test_agents_run_and_shortcut_agents_behave(data, sensors):
     for agent in (RandomNavNFAgent(seed=1), LLMNavNFAgent()):
         recs = rollout(agent, eps, scenes, sensors=sensors)
         assert len(recs) == len(eps) and all(r["metrics"]["steps"] <= 40 for r in recs)
-    assert LLMNavNFAgent().llm == "rule planner" and RandomNavNFAgent().llm == "none"
+    assert LLMNavNFAgent().llm == "rule planner (no LLM)" and RandomNavNFAgent().llm == "none"
 
 
 def test_roam_plans_only_on_viewpoints_it_has_seen(data, sensors, trained, monkeypatch):

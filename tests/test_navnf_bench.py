@@ -24,7 +24,10 @@ def test_bench_navnf_tiny_writes_the_honest_perception_results(tmp_path):
     assert 0.0 < p["room_recognizer"]["viewpoint_accuracy"] <= 1.0
     agents = p["agents"]
     assert {k for k, a in agents.items() if a["privileged"]} == {"roam_oracle", "expert"}
-    assert agents["llm_only"]["llm"] == "rule planner" and agents["roam"]["llm"] == "none"
+    # No server given: no LLM agent runs, and every rule-based text planner says so.
+    assert agents["llm_only"]["llm"] == "rule planner (no LLM)" and agents["roam"]["llm"] == "rule planner (no LLM)"
+    assert agents["supervised"]["llm"] == "none" and "llm_only_server" not in agents and "roam_llm" not in agents
+    assert p["llm"]["enabled"] is False and p["llm"]["agents"] == []
     assert agents["roam_oracle"]["name"] == "roam (oracle perception)"
     f = p["findings"]
     assert set(f) == {"roam_best_rf_sr", "roam_best_rf_spl", "llm_only_fails_to_reach", "supervised_under_explores", "free_improves_coverage"}
@@ -33,4 +36,5 @@ def test_bench_navnf_tiny_writes_the_honest_perception_results(tmp_path):
         assert v["comparisons"] and all(c["a"] == v["a"] for c in v["comparisons"])
     assert "reach_found_spl_over_all" in p["val_unseen"]["roam"]
     md = (out / "navnf.md").read_text()
+    assert "rule planner (no LLM)" in md and "No LLM server was given" in md
     assert "oracle perception" in md and "same detector as the verifier: **false**" in md.lower() and "| finding |" in md

@@ -28,12 +28,17 @@ bearing is closer to ``j``'s heading than to any other candidate's and within 45
   plus STOP and NOT_FOUND from :func:`step_features`; one stage, trained by behaviour cloning on
   reach + explore demonstrations (:mod:`lingonav.training.navnf_trainer`) over the same features.
 * :class:`LLMNavNFAgent`: observations turned into text (:func:`describe_observation`); the
-  ``offline`` planner (default; "rule planner (no LLM)" in tables) is a fixed rule set over
-  that text, the ``llm`` planner sends it to an OpenAI-compatible server (prompts
+  ``offline`` planner (default; :data:`RULE_PLANNER`, "rule planner (no LLM)", in tables) is a
+  fixed rule set over that text; the ``llm`` planner is NavGPT-style: every step it sends the
+  instruction, the step history, the observed candidates and the detector's outputs to an
+  OpenAI-compatible chat server (:class:`lingonav.agents.llm_planner.LLMPlanner`, prompts
   ``prompts/navigate_*.txt``).
 * :class:`ROAMAgent`: stage 1, a :class:`CandidateScorer` trained on reach paths only, until the
-  room recogniser says the agent stands in a room of the target type; stage 2, the room explorer
-  (:class:`RoomExplorer`): it explores the room (to the unvisited candidate estimated to be of the
+  room recogniser says the agent stands in a room of the target type; stage 2 (``stage2="rule"``,
+  default, :data:`RULE_PLANNER` in tables), the room explorer (:class:`RoomExplorer`); with
+  ``stage2="llm"`` an LLM searches the room instead (prompts ``prompts/explore_*.txt``; the rule
+  explorer's action is the safe action when it gives no valid answer). The rule explorer
+  (:class:`RoomExplorer`) explores the room (to the unvisited candidate estimated to be of the
   room's type, preferring one toward which the object was seen, then the one with the most free
   space with FREE, else the first; then back to room viewpoints it saw but did not visit),
   remembering where the detector saw the instruction's object and how near; once the room is
@@ -56,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from lingonav.agents.baselines import episode_seed
+from lingonav.agents.llm_planner import step_summary
 from lingonav.errors import OptionError
 from lingonav.language.lexicon import ROOM_SYNONYMS
 from lingonav.language.rewriter import PHRASE_TO_NAME, RewriteError, extract_target
@@ -74,6 +80,8 @@ SIGHTING_RANGE = 4.5
 DIRECTION_WIDTH = np.pi / 4
 #: Metres: the LLM-only rule planner STOPs when the object is detected this near.
 STOP_DISTANCE = 3.0
+#: What reports print as the language model of an agent whose text planner is a rule set.
+RULE_PLANNER = "rule planner (no LLM)"
 
 
 # --- instructions ---------------------------------------------------------------------------
@@ -226,7 +234,13 @@ class SlotMemory:
     leads: set[int] = field(default_factory=set)  # seen viewpoints toward which the object was detected
     #: every planned path: (step, target viewpoint, whether the target had been seen when planned)
     plans: list[tuple[int, int, bool]] = field(default_factory=list)
-    history: list[str] = field(default_factory=list)
+    history: list[str] = field(default_factory=list)  # the rule planner's listed candidate numbers moved to
+    #: the step at which each visited viewpoint was first visited
+    first_step: dict[int, int] = field(default_factory=dict)
+    #: one line per step taken (:func:`lingonav.agents.llm_planner.step_summary`; LLM agents only)
+    log: list[str] = field(default_factory=list)
+    thought: str = ""  # the LLM's thought of the current step (goes into ``log``)
+    returning: int | None = None  # ROAM's LLM stage 2: the sighting it walks back to, then STOPs
 
     @property
     def target_type(self) -> int:
@@ -242,6 +256,7 @@ def update_memory(view: StepView, mem: SlotMemory) -> None:
     """Add this step's observations to the memory (call once per step, before acting)."""
     here = view.here
     mem.here = here
+    mem.first_step.setdefault(here, mem.steps)
     mem.visited.add(here)
     mem.seen.add(here)
     mem.node_type[here] = view.room_type
@@ -449,8 +464,11 @@ class _MemoryAgent:
 
     name = "base"
     privileged: tuple[str, ...] = ()
-    #: What the agent's text planner is ("none" for no language model at all; reports print it).
+    #: What the agent's text planner is ("none" for no language model at all, :data:`RULE_PLANNER`
+    #: for a rule set, else the server's model name; reports print it).
     llm = "none"
+    #: Keep a one-line summary of every step in ``SlotMemory.log`` (the LLM prompts' history).
+    log_history = False
 
     #: Keep the memory of every finished episode in :attr:`memories` (tests, analysis).
     keep_memories = False
@@ -495,7 +513,11 @@ class _MemoryAgent:
         if live:
             for b, a in zip(live, self.decide(views, live)):
                 out[b] = a
-                self.mem[b].steps += 1
+                mem = self.mem[b]
+                if self.log_history:
+                    mem.log.append(step_summary(views[b], mem, int(a), mem.thought))
+                    mem.thought = ""
+                mem.steps += 1
         return out
 
     def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
@@ -682,20 +704,67 @@ class RoomExplorer:
         return None
 
 
+def _llm_planner(llm_config: Any, chat_log: Any, role: str, max_steps: int, history_steps: int, fallback: str) -> Any:
+    """A :class:`lingonav.agents.llm_planner.LLMPlanner` on its own client (config: the
+    environment's, or a replayed log's, when not given)."""
+    from lingonav.agents.llm_planner import LLMPlanner
+    from lingonav.language.chatlog import resolve_llm_config
+    from lingonav.language.rewriter import ChatClient
+
+    config = llm_config if llm_config is not None else resolve_llm_config(log=chat_log)
+    return LLMPlanner(ChatClient(config, log=chat_log), role, max_steps=max_steps, history_steps=history_steps, fallback=fallback)
+
+
 class ROAMAgent(_MemoryAgent):
-    """Two stages: the learned room navigator (reach paths only), then :class:`RoomExplorer`.
+    """Two stages: the learned room navigator (reach paths only), then the room search.
 
     The stage switch is the room recogniser's estimate: stage 2 starts at the first viewpoint it
     puts in a room of the instruction's target type.
+
+    Args:
+        navigator: the trained :class:`CandidateScorer` of stage 1.
+        seed: seeds the per-episode random streams.
+        use_free: FREE in the rule explorer (``False``: ``roam_no_free``).
+        max_steps: the episode's step limit.
+        stage2: ``"rule"`` (default): :class:`RoomExplorer`, reported as :data:`RULE_PLANNER`;
+            ``"llm"``: each stage-2 step asks an OpenAI-compatible chat server
+            (:class:`lingonav.agents.llm_planner.LLMPlanner`, role ``"explore"``); a ``return``
+            answer walks back (observed subgraph) to the nearest sighting and STOPs there; a move
+            on the last step becomes STOP at a sighting, else NOT_FOUND.
+        llm_config: the server (:class:`lingonav.language.rewriter.LLMConfig`; default: the
+            environment, or the replayed log's).
+        chat_log: a :class:`lingonav.language.chatlog.ChatLog` to record or replay every exchange.
+        fallback: the safe action after a step without a valid answer: ``"rule"`` (default, the
+            rule explorer's action for that step) or ``"not_found"``; counted in ``fallbacks``.
+        history_steps: earlier steps shown in the prompt.
     """
 
     name = "roam"
+    llm = RULE_PLANNER
 
-    def __init__(self, navigator: Any, seed: int = 0, *, use_free: bool = True, max_steps: int = 40) -> None:
+    def __init__(
+        self, navigator: Any, seed: int = 0, *, use_free: bool = True, max_steps: int = 40, stage2: str = "rule",
+        llm_config: Any = None, chat_log: Any = None, fallback: str = "rule", history_steps: int = 12,
+    ) -> None:  # fmt: skip
         super().__init__(seed, max_steps)
+        if stage2 not in ("rule", "llm"):
+            raise OptionError("stage2", f"must be 'rule' or 'llm', got {stage2!r}")
         self.navigator = navigator.eval()
         self.explorer = RoomExplorer(use_free=use_free, max_steps=max_steps)
-        self.name = "roam" if use_free else "roam_no_free"
+        self.stage2 = stage2
+        self.name = ("roam" if use_free else "roam_no_free") + ("_llm" if stage2 == "llm" else "")
+        self.llm_planner: Any = None
+        self.chat: Any = None
+        if stage2 == "llm":
+            self.llm_planner = _llm_planner(llm_config, chat_log, "explore", max_steps, history_steps, fallback)
+            self.chat = self.llm_planner.chat
+            self.llm = str(self.chat.config.model)
+            self.log_history = True
+
+    @property
+    def fallbacks(self) -> int:
+        """Stage-2 steps that took the safe action (no valid LLM answer); 0 with the rule explorer."""
+        return self.llm_planner.stats.fallbacks if self.llm_planner is not None else 0
 
     def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         out: dict[int, int] = {}
@@ -705,7 +774,10 @@ class ROAMAgent(_MemoryAgent):
             if mem.stage == 1 and views[b].room_type == mem.target_type:
                 mem.stage = 2  # halt the navigator on entering the target room
             if mem.stage == 2:
-                out[b] = self.explorer.act(views[b], mem, self.planner(b))
+                if self.llm_planner is not None:
+                    out[b] = self._explore_llm(views[b], mem, self.planner(b))
+                else:
+                    out[b] = self.explorer.act(views[b], mem, self.planner(b))
             else:
                 nav.append(b)
         if nav:
@@ -716,6 +788,28 @@ class ROAMAgent(_MemoryAgent):
                 a = _greedy(np.concatenate([logits[i, :k], logits[i, -2:]]), k, False) if k else GraphSim.NOT_FOUND
                 out[b] = _column(views[b], a) if a >= 0 else a
         return [out[b] for b in slots]
+
+    def _explore_llm(self, view: StepView, mem: SlotMemory, planner: ObservedPlanner) -> int:
+        """One stage-2 step decided by the LLM (see the class docstring)."""
+        self.explorer.observe(view, mem)
+        steps_left = self.max_steps - 1 - mem.steps
+        if mem.returning is None:
+            act = self.llm_planner.ask(view, mem)
+            if act is None:
+                return self.explorer.act(view, mem, planner) if self.llm_planner.fallback == "rule" else GraphSim.NOT_FOUND
+            mem.thought = act.thought
+            if act.action == "move":
+                if steps_left <= 0:
+                    return GraphSim.STOP if view.here in mem.sightings else GraphSim.NOT_FOUND
+                return view.candidates[act.candidate].j
+            if act.action == "stop":
+                return GraphSim.STOP
+            if act.action == "not_found":
+                return GraphSim.NOT_FOUND
+            mem.returning = min(mem.sightings, key=lambda n: (mem.sightings[n], n))
+        best = mem.returning
+        route = planner.route(mem, view.here, best) if best != view.here else [view.here]
+        return self.explorer._go_and_stop(view, mem, best, route, steps_left)
 
 
 class OracleROAMAgent(ROAMAgent):
@@ -835,60 +929,66 @@ def plan_from_text(instruction: str, text: str, history: Sequence[str] = ()) -> 
 class LLMNavNFAgent(_MemoryAgent):
     """LLM-only agent on text observations; ``planner="offline"`` (default) or ``"llm"``.
 
-    With ``llm``, the prompt files ``navigate_system.txt`` / ``navigate_user.txt`` go to the
-    server of :class:`lingonav.language.rewriter.LLMConfig` (environment variables); an
-    answer that is not valid JSON or names no valid action is retried and counted, and after
-    the last attempt the offline planner decides that step (counted in ``fallbacks``).
-    ``llm`` (what reports print): ``"rule planner"`` offline, else the server's model name.
+    ``offline``: :func:`plan_from_text`, reported as :data:`RULE_PLANNER`. ``llm``: NavGPT-style,
+    every step asks an OpenAI-compatible chat server
+    (:class:`lingonav.agents.llm_planner.LLMPlanner`, role ``"navigate"``: the instruction, the
+    step history with the model's thoughts, the observed candidates and the detector's outputs);
+    an answer that is not valid JSON or names no valid action is retried and counted by kind, and
+    after the last attempt the safe action is taken (``fallback="rule"``, default: the rule
+    planner's action for that step; ``"not_found"``), counted in ``fallbacks``. A move on the last
+    step becomes NOT_FOUND. ``llm`` (what reports print): :data:`RULE_PLANNER` offline, else the
+    server's model name.
+
+    Args:
+        seed: seeds the per-episode random streams.
+        planner: ``"offline"`` or ``"llm"``.
+        max_steps: the episode's step limit.
+        llm_config: the server (:class:`lingonav.language.rewriter.LLMConfig`; default: the
+            environment, or the replayed log's).
+        chat_log: a :class:`lingonav.language.chatlog.ChatLog` to record or replay every exchange.
+        fallback: the safe action, ``"rule"`` or ``"not_found"``.
+        history_steps: earlier steps shown in the prompt.
     """
 
     name = "llm_only"
 
-    def __init__(self, seed: int = 0, planner: str = "offline", max_steps: int = 40, llm_config: Any = None) -> None:
+    def __init__(
+        self, seed: int = 0, planner: str = "offline", max_steps: int = 40, llm_config: Any = None, *,
+        chat_log: Any = None, fallback: str = "rule", history_steps: int = 12,
+    ) -> None:  # fmt: skip
         super().__init__(seed, max_steps)
         if planner not in ("offline", "llm"):
             raise OptionError("planner", f"must be 'offline' or 'llm', got {planner!r}")
         self.planner_kind = planner
-        self.fallbacks = 0
-        self.chat = None
-        self.llm = "rule planner"
+        self.llm_planner: Any = None
+        self.chat: Any = None
+        self.llm = RULE_PLANNER
         if planner == "llm":
-            from lingonav.language.rewriter import ChatClient, LLMConfig, load_prompt
-
-            self.chat = ChatClient(llm_config or LLMConfig.from_env())
+            self.llm_planner = _llm_planner(llm_config, chat_log, "navigate", max_steps, history_steps, fallback)
+            self.chat = self.llm_planner.chat
             self.llm = str(self.chat.config.model)
-            self.system, self.user = load_prompt("navigate_system"), load_prompt("navigate_user")
+            self.name = "navgpt"
+            self.log_history = True
 
-    def _ask(self, instruction: str, text: str, step: int, n_cands: int) -> dict[str, Any]:
-        assert self.chat is not None
-
-        def validate(obj: dict[str, Any]) -> dict[str, Any]:
-            a = str(obj["action"]).lower()
-            if a == "move":
-                k = int(obj["candidate"])
-                if not 0 <= k < n_cands:
-                    raise ValueError(f"candidate {k} out of range 0..{n_cands - 1}")
-                return {"action": "move", "candidate": k}
-            if a in ("stop", "not_found"):
-                return {"action": a}
-            raise ValueError(f"unknown action {a!r}")
-
-        user = self.user.format(instruction=instruction, step=step + 1, max_steps=self.max_steps, observation=text)
-        return self.chat.ask_json(self.system, user, validate)
+    @property
+    def fallbacks(self) -> int:
+        """Steps that took the safe action (no valid LLM answer); 0 offline."""
+        return self.llm_planner.stats.fallbacks if self.llm_planner is not None else 0
 
     def decide(self, views: dict[int, StepView], slots: list[int]) -> list[int]:
         out = []
         for b in slots:
             mem, view = self.mem[b], views[b]
-            text = describe_observation(view, mem)
-            if self.planner_kind == "llm":
-                try:
-                    plan = self._ask(mem.instruction, text, mem.steps, len(view.candidates))
-                except RewriteError:
-                    self.fallbacks += 1
-                    plan = plan_from_text(mem.instruction, text, mem.history)
+            if self.llm_planner is not None:
+                act = self.llm_planner.ask(view, mem)
+                if act is None:
+                    rule = self.llm_planner.fallback == "rule"
+                    plan = plan_from_text(mem.instruction, describe_observation(view, mem), mem.history) if rule else {"action": "not_found"}
+                else:
+                    plan = {"action": act.action, "candidate": act.candidate}
+                    mem.thought = act.thought
             else:
-                plan = plan_from_text(mem.instruction, text, mem.history)
+                plan = plan_from_text(mem.instruction, describe_observation(view, mem), mem.history)
             if plan["action"] == "move" and mem.steps < self.max_steps - 1 and 0 <= plan["candidate"] < len(view.candidates):
                 mem.history.append(str(plan["candidate"]))
                 out.append(view.candidates[int(plan["candidate"])].j)
@@ -900,5 +1000,5 @@ class LLMNavNFAgent(_MemoryAgent):
 
 
 def agent_llm(agent: Any) -> str:
-    """What a report prints as an agent's language model: ``"none"``, ``"rule planner"`` or a model name."""
+    """What a report prints as an agent's language model: ``"none"``, :data:`RULE_PLANNER` or a model name."""
     return str(getattr(agent, "llm", "none"))

@@ -27,10 +27,26 @@ picked on val_seen), evaluates every agent on val_unseen and writes
 
 Sizes: ``--size small`` (24 houses, 6 pairs, 8 epochs), ``default`` (100 houses, 8 pairs, 12
 epochs), ``full`` (200, 12, 25); ``--houses`` / ``--pairs`` / ``--epochs`` override (the
-result's ``size`` says ``custom`` then). ``--rf-spl-over all`` reports R&F SPL averaged over all
-N episodes (the paper's eq. 3.2) instead of the infeasible ones (default); the JSON holds both.
-``--llm`` also runs the LLM-only agent on the ``llm`` backend (the server named by
-``LINGONAV_LLM_BASE_URL`` / ``LINGONAV_LLM_MODEL``).
+result's ``size`` says ``custom`` then). The NAV-NF paper's protocol, as options (defaults
+unchanged): ``--rf-spl-over all`` reports R&F SPL averaged over all N episodes (the paper's eq.
+3.2) instead of the infeasible ones (default; the JSON holds both); ``--explore-targets
+original_object`` makes the landmark tour visit the viewpoints that see the original object
+(Algorithm 1; default ``landmark``); ``--explore-start path_end`` starts the explore path's
+search at the end of the whole reference path (Algorithm 3; default ``reach_end``, the first
+viewpoint in the room); see :class:`lingonav.tasks.navnf.NavNFConfig`.
+
+The LLM path (off by default: without a server the run and its tables are unchanged, and every
+rule-based text planner is labelled ``"rule planner (no LLM)"``): ``--llm-url URL --llm-model
+NAME`` (any OpenAI-compatible chat server; the API key from the environment variable named by
+``--llm-api-key-env``, default ``LINGONAV_LLM_API_KEY`` / ``OPENAI_API_KEY``; ``--llm`` alone
+takes the URL and model from ``LINGONAV_LLM_BASE_URL`` / ``LINGONAV_LLM_MODEL``) adds the agents
+of ``--llm-agents``: ``navgpt`` (``llm_only_server``, the NavGPT-style LLM-only agent) and
+``roam`` (``roam_llm``, ROAM with the LLM as its stage 2), with ``--llm-fallback`` as the safe
+action after a step without a valid answer and ``--llm-history`` earlier steps in each prompt.
+``--llm-record FILE`` saves every request/response (JSONL); ``--llm-replay FILE`` answers from
+such a file with no server (the URL and model default to the recorded ones; a request the file
+does not hold stops the run, naming it). The result's ``"llm"`` says what was run, and each LLM
+agent's entry in ``"agents"`` has its steps, fallbacks and the client's failures by kind.
 """
 
 from __future__ import annotations
@@ -53,9 +69,10 @@ AGENT_ROWS = (
     ("always_not_found", "Always NOT_FOUND", "1"),
     ("supervised", "Supervised graph agent (NOT_FOUND class)", "1"),
     ("llm_only", "LLM-only (rule planner, no LLM)", "1"),
-    ("llm_only_server", "LLM-only (LLM server)", "1"),
+    ("llm_only_server", "NavGPT-style LLM-only (LLM server)", "1"),
     ("roam_no_free", "ROAM without FREE", "2"),
     ("roam", "ROAM", "2"),
+    ("roam_llm", "ROAM, LLM stage 2 (LLM server)", "2"),
     ("roam_oracle", "ROAM (oracle perception)", "2"),
     ("expert", "Expert (reference paths)", "-"),
 )
@@ -75,7 +92,14 @@ FINDINGS = (
     ("llm_only_fails_to_reach", "The LLM-only agent reaches the target room less often than ROAM", "llm_only", ("roam",), "reach_sr", -1),
     ("supervised_under_explores", "The supervised agent covers less of the room than ROAM", "supervised", ("roam",), "coverage", -1),
     ("free_improves_coverage", "FREE improves ROAM's coverage", "roam", ("roam_no_free",), "coverage", 1),
+    # Only when the LLM agents ran (--llm-url / --llm-replay):
+    ("llm_server_fails_to_reach", "The NavGPT-style LLM agent reaches the target room less often than ROAM", "llm_only_server",
+     ("roam",), "reach_sr", -1),
+    ("roam_llm_best_rf_sr", "ROAM with the LLM stage 2 has the best R&F SR (above every single-stage agent)", "roam_llm",
+     SINGLE_STAGE, "reach_found_sr", 1),
 )  # fmt: skip
+#: ``--llm-agents`` names and the result keys they run as.
+LLM_AGENTS = {"navgpt": "llm_only_server", "roam": "roam_llm"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -87,7 +111,30 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--full", action="store_true", help="same as --size full")
     parser.add_argument("--rf-spl-over", choices=("infeasible", "all"), default="infeasible",
                         help="episodes R&F SPL averages over: infeasible (default) or all N (paper eq. 3.2)")  # fmt: skip
-    parser.add_argument("--llm", action="store_true", help="also run the LLM-only agent on the llm backend")
+    parser.add_argument("--explore-targets", choices=("landmark", "original_object"), default="landmark",
+                        help="viewpoints the landmark tour visits: those seeing the landmark (default) or the original "
+                             "object (paper Algorithm 1)")  # fmt: skip
+    parser.add_argument("--explore-start", choices=("reach_end", "path_end"), default="reach_end",
+                        help="where the explore path's search starts: the first viewpoint in the room (default) or the "
+                             "end of the whole reference path (paper Algorithm 3)")  # fmt: skip
+    g = parser.add_argument_group("LLM path (off unless --llm, --llm-url or --llm-replay is given)")
+    g.add_argument("--llm", action="store_true",
+                   help="run the LLM agents on the server of LINGONAV_LLM_BASE_URL / LINGONAV_LLM_MODEL")
+    g.add_argument("--llm-url", default=None, help="base URL of an OpenAI-compatible chat server (e.g. http://127.0.0.1:8080/v1)")
+    g.add_argument("--llm-model", default=None, help="model name the server serves (default: LINGONAV_LLM_MODEL, or the replayed one)")
+    g.add_argument("--llm-api-key-env", default=None, metavar="VAR",
+                   help="environment variable holding the API key (default: LINGONAV_LLM_API_KEY, then OPENAI_API_KEY; "
+                        "local servers need none)")
+    g.add_argument("--llm-agents", default="navgpt,roam",
+                   help="comma-separated LLM agents: navgpt (NavGPT-style LLM-only), roam (ROAM, LLM stage 2); default both")
+    g.add_argument("--llm-fallback", choices=("rule", "not_found"), default="rule",
+                   help="safe action after a step without a valid answer: the rule planner's action (default) or NOT_FOUND")
+    g.add_argument("--llm-history", type=int, default=12, help="earlier steps shown in each prompt (default 12)")
+    g.add_argument("--llm-retries", type=int, default=None, help="extra attempts after a failed request (default: LINGONAV_LLM_RETRIES or 2)")
+    g.add_argument("--llm-timeout", type=float, default=None, help="seconds per request (default: LINGONAV_LLM_TIMEOUT or 30)")
+    rr = g.add_mutually_exclusive_group()
+    rr.add_argument("--llm-record", default=None, metavar="FILE", help="save every request/response to FILE (JSONL)")
+    rr.add_argument("--llm-replay", default=None, metavar="FILE", help="answer from a --llm-record FILE, no server contacted")
     parser.add_argument("--work", default="out/bench_navnf", help="where the dataset is written")
     parser.add_argument("--out", default=str(RESULTS), help="results directory")
     parser.add_argument("--boot", type=int, default=1000, help="bootstrap resamples")
@@ -201,6 +248,54 @@ def findings(per_episode_terms: dict[str, list[dict[str, Any]]], clusters: list[
     return out
 
 
+def llm_setup(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The LLM options resolved (``config``, the shared record/replay ``log``, the agent keys to
+    run), or ``None`` when the LLM path is off (no ``--llm``, ``--llm-url`` or ``--llm-replay``)."""
+    from lingonav.errors import OptionError
+
+    if not (args.llm or args.llm_url or args.llm_replay):
+        for flag, v in (("--llm-record", args.llm_record), ("--llm-model", args.llm_model)):
+            if v:
+                raise OptionError(flag, "needs the LLM path: give --llm-url (or --llm, or --llm-replay)")
+        return None
+    from lingonav.language.chatlog import ChatLog, resolve_llm_config
+
+    names = [n.strip() for n in str(args.llm_agents).split(",") if n.strip()]
+    bad = [n for n in names if n not in LLM_AGENTS]
+    if bad or not names:
+        raise OptionError("--llm-agents", f"expected a comma-separated subset of {sorted(LLM_AGENTS)}, got {args.llm_agents!r}")
+    if args.llm_history < 0:
+        raise OptionError("--llm-history", f"must be >= 0, got {args.llm_history}")
+    over: dict[str, Any] = {}
+    if args.llm_retries is not None:
+        over["retries"] = args.llm_retries
+    if args.llm_timeout is not None:
+        over["timeout"] = args.llm_timeout
+    if args.llm_replay:
+        log = ChatLog.replay(args.llm_replay)
+        config = resolve_llm_config(args.llm_url, args.llm_model, api_key_env=args.llm_api_key_env, log=log, **over)
+    else:
+        config = resolve_llm_config(args.llm_url, args.llm_model, api_key_env=args.llm_api_key_env, **over)
+        log = ChatLog.record(args.llm_record) if args.llm_record else None
+    return {"config": config, "log": log, "agents": [LLM_AGENTS[n] for n in dict.fromkeys(names)]}
+
+
+def _llm_flags(args: argparse.Namespace) -> str:
+    """The LLM options of the command line, as given (never the key)."""
+    out = " --llm" if args.llm else ""
+    for flag, v in (("--llm-url", args.llm_url), ("--llm-model", args.llm_model), ("--llm-api-key-env", args.llm_api_key_env),
+                    ("--llm-record", args.llm_record), ("--llm-replay", args.llm_replay)):  # fmt: skip
+        if v:
+            out += f" {flag} {v}"
+    if out:
+        for flag, v, default in (("--llm-agents", args.llm_agents, "navgpt,roam"), ("--llm-fallback", args.llm_fallback, "rule"),
+                                 ("--llm-history", args.llm_history, 12), ("--llm-retries", args.llm_retries, None),
+                                 ("--llm-timeout", args.llm_timeout, None)):  # fmt: skip
+            if v != default:
+                out += f" {flag} {v}"
+    return out
+
+
 def _previous(out_dir: Path) -> dict[str, Any] | None:
     """Headline numbers of the result file this run replaces (to report what moved)."""
     p = out_dir / "navnf.json"
@@ -230,6 +325,7 @@ def run(args: argparse.Namespace) -> int:
     from lingonav.language.verifier import audit
     from lingonav.tasks.loop import describe_agent
     from lingonav.tasks.navnf import (
+        NavNFConfig,
         NavNFDatasetSpec,
         generate_navnf,
         write_navnf_dataset,
@@ -250,6 +346,7 @@ def run(args: argparse.Namespace) -> int:
     from lingonav.ui import console
 
     con = console()
+    llm = llm_setup(args)  # before any work: bad LLM options fail at once
     size = "full" if args.full else args.size
     h0, p0, e0 = SIZES[size]
     houses, pairs, epochs = args.houses or h0, args.pairs or p0, args.epochs or e0
@@ -262,8 +359,10 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     spec = NavNFDatasetSpec(houses=houses, pairs_per_house=pairs, val_seen_pairs=max(1, pairs // 4), seed=args.seed)
-    splits, scenes, stats = generate_navnf(spec)
-    write_navnf_dataset(args.work, splits, scenes, {"spec": asdict(spec), "stats": asdict(stats)})
+    build = NavNFConfig(explore_targets=args.explore_targets, explore_start=args.explore_start)
+    splits, scenes, stats = generate_navnf(spec, config=build)
+    write_navnf_dataset(args.work, splits, scenes, {"spec": asdict(spec), "stats": asdict(stats),
+                                                    "build": {"explore_targets": build.explore_targets, "explore_start": build.explore_start}})
     timings["dataset"] = time.perf_counter() - t0
     counts = {k: len(v) for k, v in splits.items()}
     con.print(f"[bold]NAV-NF dataset[/]: {houses} houses, {counts} episodes, {stats}  ({timings['dataset']:.1f} s)")
@@ -316,8 +415,14 @@ def run(args: argparse.Namespace) -> int:
         "roam_oracle": OracleROAMAgent(navigator, seed=args.seed),
         "expert": ExpertAgent(),
     }
-    if args.llm:
-        agents["llm_only_server"] = LLMNavNFAgent(seed=args.seed, planner="llm")
+    if llm is not None:
+        kw = {"llm_config": llm["config"], "chat_log": llm["log"], "fallback": args.llm_fallback, "history_steps": args.llm_history}
+        if "llm_only_server" in llm["agents"]:
+            agents["llm_only_server"] = LLMNavNFAgent(seed=args.seed, planner="llm", **kw)
+        if "roam_llm" in llm["agents"]:
+            agents["roam_llm"] = ROAMAgent(navigator, seed=args.seed, use_free=True, stage2="llm", **kw)
+        con.print(f"LLM agents {llm['agents']} on {llm['config'].base_url} ({llm['config'].model})"
+                  + (f", {llm['log'].mode} {llm['log'].path}" if llm["log"] is not None else ""))  # fmt: skip
     by_id = {e.episode_id: e for e in val_unseen}
     clusters = [e.scene_id for e in val_unseen]
     summaries: dict[str, dict[str, Any]] = {}
@@ -337,9 +442,11 @@ def run(args: argparse.Namespace) -> int:
         d = describe_agent(agent)
         agent_info[key] = {"name": d["name"], "privileged": d["privileged"], "privileged_inputs": d["privileged_inputs"],
                            "llm": agent_llm(agent)}  # fmt: skip
-        if getattr(agent, "chat", None) is not None:
-            agent_info[key]["llm_report"] = agent.chat.report()
-            agent_info[key]["fallbacks"] = agent.fallbacks
+        if getattr(agent, "llm_planner", None) is not None:
+            agent_info[key] |= {"llm_report": agent.chat.report(), "llm_steps": agent.llm_planner.stats.to_dict(),
+                                "fallbacks": agent.fallbacks, "fallback": agent.llm_planner.fallback,
+                                "history_steps": agent.llm_planner.history_steps}  # fmt: skip
+            con.print(f"{key}: {agent.chat.summary_line()}; {agent.fallbacks} safe actions ({agent.llm_planner.fallback})")
     timings["evaluation"] = sum(v for k, v in timings.items() if k.startswith("eval_"))
     found = findings(per_episode, clusters, n_boot=args.boot, seed=args.seed, rf_spl_over=args.rf_spl_over)
     gap = _paired(per_episode["roam_oracle"], per_episode["roam"], clusters, "reach_found_sr", n_boot=args.boot, seed=args.seed)
@@ -350,12 +457,15 @@ def run(args: argparse.Namespace) -> int:
         "command": "lingonav bench navnf" + (f" --size {args.size}" if args.size != "default" and not args.full else "")
         + (" --full" if args.full else "") + (f" --houses {args.houses}" if args.houses else "")
         + (f" --pairs {args.pairs}" if args.pairs else "") + (f" --epochs {args.epochs}" if args.epochs else "")
-        + (f" --rf-spl-over {args.rf_spl_over}" if args.rf_spl_over != "infeasible" else ""),
+        + (f" --rf-spl-over {args.rf_spl_over}" if args.rf_spl_over != "infeasible" else "")
+        + (f" --explore-targets {args.explore_targets}" if args.explore_targets != "landmark" else "")
+        + (f" --explore-start {args.explore_start}" if args.explore_start != "reach_end" else "") + _llm_flags(args),
         "size": size,
         "perception": "honest: agents' own detector and a learned room recogniser; planning on the observed subgraph",
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "config": {"houses": houses, "pairs_per_house": pairs, "epochs": epochs, "seed": args.seed, "bootstrap": args.boot,
-                   "rf_spl_over": args.rf_spl_over, "detector": asdict(sensors.detector), "camera": asdict(sensors.camera)},
+                   "rf_spl_over": args.rf_spl_over, "explore_targets": build.explore_targets, "explore_start": build.explore_start,
+                   "detector": asdict(sensors.detector), "camera": asdict(sensors.camera)},
         "dataset": {"counts": counts, "build_stats": asdict(stats)},
         "audit": rep.to_dict(),
         "detector": {"threshold": det["threshold"], "false_positive_rate": det["false_positive_rate"],
@@ -366,6 +476,7 @@ def run(args: argparse.Namespace) -> int:
         "infeasible_detectable": detectable,
         "room_recognizer": rec_acc,
         "agents": agent_info,
+        "llm": _llm_summary(llm),
         "training": {"navigator": log_rows(nav_log), "supervised": log_rows(sup_log),
                      "reach_steps": len(reach_demos), "full_steps": len(full_demos)},  # fmt: skip
         "val_unseen": summaries,
@@ -378,6 +489,8 @@ def run(args: argparse.Namespace) -> int:
         "timings_s": timings,
         "episodes": per_episode,
     }
+    if llm is not None and llm["log"] is not None:
+        llm["log"].close()
     (out / "navnf.json").write_text(json.dumps(payload, indent=1) + "\n")
     _plot(summaries, out / "navnf.png")
     (out / "navnf.md").write_text(_markdown(payload) + "\n")
@@ -395,6 +508,16 @@ def run(args: argparse.Namespace) -> int:
         con.print(f"{k}: {f['verdict']} ({f['a']} - {f['b']} {f['metric']} {f['difference']:+.3f} [{f['interval'][0]:+.3f}, {f['interval'][1]:+.3f}])")
     con.print(f"wrote {out / 'navnf.md'}, {out / 'navnf.json'}, {out / 'navnf.png'} in {timings['total']:.0f} s")
     return 0
+
+
+def _llm_summary(llm: dict[str, Any] | None) -> dict[str, Any]:
+    """The result's ``"llm"``: what LLM path ran (or that none did, and why)."""
+    if llm is None:
+        return {"enabled": False, "agents": [], "reason": "no --llm-url / --llm / --llm-replay given: no LLM agent was run; "
+                "the text planners are the rule planner (no LLM)"}  # fmt: skip
+    c, log = llm["config"], llm["log"]
+    return {"enabled": True, "server": c.base_url, "model": c.model, "agents": llm["agents"], "retries": c.retries,
+            "timeout_s": c.timeout, "temperature": c.temperature, "log": log.report() if log is not None else None}  # fmt: skip
 
 
 def _markdown(p: dict[str, Any]) -> str:
@@ -417,7 +540,10 @@ def _markdown(p: dict[str, Any]) -> str:
         "bootstrap for the other metrics, episodes resampled within feasible / infeasible]. "
         "Definitions: `lingonav.evaluation.navnf_metrics` (Coverage and explore length are over the infeasible "
         f"episodes, R&F SPL over the {'infeasible episodes' if over == 'infeasible' else 'all N episodes (paper eq. 3.2)'}; "
-        "R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones).",
+        "R&F SR over all, a correct answer being NOT_FOUND on infeasible and STOP at the object on feasible ones). "
+        f"Reference explore paths: landmark tours over the room's viewpoints that see the "
+        f"{'original object (paper Algorithm 1)' if p['config'].get('explore_targets') == 'original_object' else 'landmark (default)'}; "
+        f"the search starts at {'the end of the whole reference path (paper Algorithm 3)' if p['config'].get('explore_start') == 'path_end' else 'the first viewpoint in the room (default)'}.",
         "",
         "**Perception is honest now.** Every agent but the two marked privileged sees only the NAV-NF task's sensors "
         "(`lingonav.tasks.navnf_sensors`): the instruction, its viewpoint and candidates (ids, headings, distances, FREE "
@@ -453,6 +579,23 @@ def _markdown(p: dict[str, Any]) -> str:
             cells = [_fmt(s[key][c], 1 if "length" in c else 2) for c, _ in COLUMNS]
             priv = "yes: " + ", ".join(info[key]["privileged_inputs"]) if info[key]["privileged"] else "no"
             lines.append(f"| {lab} | {st} | {priv} | {info[key]['llm']} | " + " | ".join(cells) + f" | {s[key]['found_f1']['mean']:.2f} |")
+    llm = p.get("llm") or {}
+    lines.append("")
+    if llm.get("enabled"):
+        log = llm.get("log")
+        lines += [f"LLM path: `{llm['model']}` on {llm['server']}" + (f" ({log['mode']} `{log['path']}`)" if log else "") + ". "
+                  "A step without a valid answer after the retries takes the safe action (counted):", "",
+                  "| agent | steps asked | answered | safe actions | safe action | failed requests by kind |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for key, lab, _ in AGENT_ROWS:
+            a = info.get(key, {})
+            if "llm_steps" in a:
+                kinds = ", ".join(f"{k} {n}" for k, n in a["llm_report"]["failures"].items() if n) or "none"
+                st_ = a["llm_steps"]
+                lines.append(f"| {lab} | {st_['steps']} | {st_['answered']} | {st_['fallbacks']} ({st_['fallback_rate']:.1%}) | "
+                             f"{a['fallback']} | {kinds} |")  # fmt: skip
+    else:
+        lines.append("No LLM server was given (`--llm-url` / `--llm-replay`): the LLM-only and ROAM stage-2 text planners "
+                     "are the offline rule planner (no LLM).")  # fmt: skip
     lines += [
         "",
         "## The paper's findings, decided by paired intervals",

@@ -316,31 +316,52 @@ def parse_json_object(text: str) -> dict[str, Any] | None:
     return None
 
 
+def _raise_replay_miss(error: BaseException) -> None:
+    """Re-raise a :class:`~lingonav.language.chatlog.ReplayMiss` that a client wrapped as a connection error."""
+    from lingonav.language.chatlog import ReplayMiss
+
+    cause: BaseException | None = error
+    while cause is not None:
+        if isinstance(cause, ReplayMiss):
+            raise cause
+        cause = cause.__cause__ or cause.__context__
+
+
 class ChatClient:
     """A counted, retried, timed-out JSON chat call to an OpenAI-compatible server.
 
-    Public API (used by the NAV-NF agents as well): ``ChatClient(config)``, ``config``,
+    Public API (used by the NAV-NF agents as well): ``ChatClient(config, log=None)``, ``config``,
     ``counters`` (:class:`LLMCounters`), :meth:`ask_json`; :meth:`report` and
-    :meth:`summary_line` describe what happened, with the server URL.
+    :meth:`summary_line` describe what happened, with the server URL. With a
+    :class:`lingonav.language.chatlog.ChatLog` every exchange is recorded to, or replayed from,
+    its JSONL file (the same client, retries and failure kinds either way).
     """
 
-    def __init__(self, config: LLMConfig) -> None:
+    def __init__(self, config: LLMConfig, log: Any = None) -> None:
         try:
             import openai
         except ImportError:  # pragma: no cover - depends on the install
             raise OptionError("--backend", "the llm backend needs the openai package: pip install openai") from None
         self._openai = openai
         self.config = config
+        self.log = log
+        if log is not None:
+            log.register(config)
+        extra = {"http_client": log.http_client()} if log is not None else {}
         # Retries are ours (so that they are counted and cover malformed answers too).
-        self.client = openai.OpenAI(base_url=config.base_url, api_key=config.api_key, timeout=config.timeout, max_retries=0)
+        self.client = openai.OpenAI(base_url=config.base_url, api_key=config.api_key, timeout=config.timeout, max_retries=0, **extra)
         self.counters = LLMCounters()
         self.last_error: str | None = None
         self.stopped = False
 
     def report(self) -> dict[str, Any]:
-        """What happened, for a result file: server, model, counters, failures by kind, last error."""
-        return {"server": self.config.base_url, "model": self.config.model, "counters": self.counters.to_dict(),
-                "failures": self.counters.failures(), "last_error": self.last_error, "stopped_early": self.stopped}
+        """What happened, for a result file: server, model, counters, failures by kind, last error
+        (and ``"log"``, the record / replay file, when there is one)."""
+        out = {"server": self.config.base_url, "model": self.config.model, "counters": self.counters.to_dict(),
+               "failures": self.counters.failures(), "last_error": self.last_error, "stopped_early": self.stopped}
+        if self.log is not None:
+            out["log"] = {"mode": self.log.mode, "path": str(self.log.path)}
+        return out
 
     def summary_line(self) -> str:
         """One line: ``LLM http://...: 40 requests, 38 accepted; failures: timeout 2``."""
@@ -403,6 +424,7 @@ class ChatClient:
                 last = self._fail("http_status", f"HTTP {code} from the server")
                 continue
             except o.APIConnectionError as e:
+                _raise_replay_miss(e)
                 self.counters.server_errors += 1
                 self.counters.connect_errors += 1
                 cause = e.__cause__ or e.__context__
@@ -508,14 +530,15 @@ class LLMRewriter:
         config: server settings (default: :meth:`LLMConfig.from_env`).
         fallback: ``"raise"`` (default) or ``"offline"``: what to do when every attempt
             failed; fallbacks are counted in ``fallbacks``.
+        log: a :class:`lingonav.language.chatlog.ChatLog` to record or replay the exchanges.
     """
 
     name = "llm"
 
-    def __init__(self, config: LLMConfig | None = None, *, fallback: str = "raise") -> None:
+    def __init__(self, config: LLMConfig | None = None, *, fallback: str = "raise", log: Any = None) -> None:
         if fallback not in ("raise", "offline"):
             raise OptionError("fallback", f"must be 'raise' or 'offline', got {fallback!r}")
-        self.chat = ChatClient(config or LLMConfig.from_env())
+        self.chat = ChatClient(config or LLMConfig.from_env(), log=log)
         self.fallback = fallback
         self.fallbacks = 0
         self._offline = OfflineRewriter()

@@ -16,7 +16,11 @@ Every episode stores:
 * ``explore_path``: the search an ideal agent walks from the end of the reach path
   (:mod:`lingonav.experts.exploration`): with a landmark, the exact shortest tour over the
   room's viewpoints that see the landmark object; without one, the greedy coverage explorer
-  over the room's viewpoints;
+  over the room's viewpoints. Two options follow the NAV-NF paper instead
+  (:class:`NavNFConfig`; the defaults above stay): ``explore_targets="original_object"``, the
+  tour's targets are the viewpoints that see the feasible episode's object (Algorithm 1);
+  ``explore_start="path_end"``, the search starts at the end of the whole reference path (the
+  explore path then first walks the reference path's part inside the room; Algorithm 3);
 * ``room_objects``: indices (into ``scene.objects``) of the target room's objects, the set
   coverage is measured on, and ``explore_coverage``, the fraction of them within 3 m of the
   explore path (pairs below ``min_coverage``, 85%, are dropped and counted, and so are pairs
@@ -108,6 +112,27 @@ class NavNFConfig:
     #: any step taken inside the room.
     min_explore_length: float = 1e-6
     max_rewrite_attempts: int = 5
+    #: With a landmark, the exact tour visits the room's viewpoints that see: ``"landmark"``
+    #: (default) the landmark object, or ``"original_object"`` the feasible episode's target
+    #: object (the NAV-NF paper's Algorithm 1).
+    explore_targets: str = "landmark"
+    #: Where the search of the explore path starts: ``"reach_end"`` (default) the reach path's
+    #: end, the first viewpoint in the room; ``"path_end"`` the end of the whole reference path
+    #: (the paper's Algorithm 3): the explore path is then the reference path from the reach
+    #: path's end on, followed by the search from its end.
+    explore_start: str = "reach_end"
+
+    def __post_init__(self) -> None:
+        if self.explore_targets not in EXPLORE_TARGETS:
+            raise OptionError("explore_targets", f"must be one of {EXPLORE_TARGETS}, got {self.explore_targets!r}")
+        if self.explore_start not in EXPLORE_STARTS:
+            raise OptionError("explore_start", f"must be one of {EXPLORE_STARTS}, got {self.explore_start!r}")
+
+
+#: :attr:`NavNFConfig.explore_targets` choices (default first).
+EXPLORE_TARGETS = ("landmark", "original_object")
+#: :attr:`NavNFConfig.explore_start` choices (default first).
+EXPLORE_STARTS = ("reach_end", "path_end")
 
 
 @dataclass
@@ -179,14 +204,20 @@ def reach_path(scene: Scene, path: Sequence[str], room: int) -> list[str] | None
     return None
 
 
-def exploration_path(scene: Scene, start: int, room: int, landmark: int | None) -> tuple[list[int], str]:
-    """The explore walk (node indices, from ``start``) and how it was made (``"tsp"`` or ``"greedy"``)."""
+def exploration_path(scene: Scene, start: int, room: int, landmark: int | None, *, see: int | None = None) -> tuple[list[int], str]:
+    """The explore walk (node indices, from ``start``) and how it was made (``"tsp"`` or ``"greedy"``).
+
+    With a ``landmark``, the exact shortest tour over the room's viewpoints that see object
+    ``see`` (default: the landmark itself), when there are 1 to ``MAX_HELD_KARP`` of them; else
+    the greedy coverage explorer over the room's viewpoints.
+    """
     g = scene.navgraph
     assert g is not None
     visible, _ = object_visibility(scene)
     nodes = np.flatnonzero(g.node_rooms == room)
     if landmark is not None:
-        targets = [int(n) for n in nodes if visible[n, landmark]]
+        seen = landmark if see is None else see
+        targets = [int(n) for n in nodes if visible[n, seen]]
         if 0 < len(targets) <= MAX_HELD_KARP:
             tour = shortest_tour(g.distances, start, targets)
             return expand_tour(g, start, tour.order), "tsp"
@@ -256,8 +287,13 @@ def navnf_pairs_from_objectnav(
         tk = index_of[ep.target_object]
         lm = pick_landmark(scene, tk, rng, cfg.landmark_radius) if rng.random() < cfg.landmark_rate else None
         instruction = ep.instruction if lm is None else add_landmark(ep.instruction, scene.objects[lm].name, rng)
-        start = g.index(reach[-1])
-        walk, how = exploration_path(scene, start, room, lm)
+        see = tk if cfg.explore_targets == "original_object" else lm
+        if cfg.explore_start == "path_end":  # the paper's Algorithm 3: search from the end of the whole path
+            tail = [g.index(n) for n in ep.path[len(reach) - 1 :]]
+            search, how = exploration_path(scene, tail[-1], room, lm, see=see)
+            walk = tail + search[1:]
+        else:
+            walk, how = exploration_path(scene, g.index(reach[-1]), room, lm, see=see)
         objs = room_object_indices(scene, room)
         cov = coverage(visible, walk, objs)
         if cov < cfg.min_coverage:
