@@ -57,11 +57,11 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Literal
 
-import numba
 import numpy as np
 from scipy import special
 
 from lingonav.errors import OptionError
+from lingonav.jit import expect_compile, helper, kernel
 from lingonav.world.geodesic import traversable_mask
 from lingonav.world.scene import Scene
 
@@ -73,6 +73,10 @@ _BACKOFF_CELLS = 1e-4
 # Motions shorter than this (metres) are not made: an agent resting against a wall stays put
 # instead of creeping by rounding-sized amounts.
 _MIN_MOVE = 1e-9
+#: Seconds a grid task's first reset + step spends compiling on a cold numba cache, RGB-D
+#: rendering included (``benchmarks/cold_start_bench.py``: 12 CPU s on the 2-core machine, more
+#: wall time when it is shared): the notice's ``~N s``.
+COLD_COMPILE_ESTIMATE_S = 15.0
 
 
 class GridAction(IntEnum):
@@ -366,7 +370,7 @@ class StepResult:
     stopped: np.ndarray
 
 
-@numba.njit(cache=True)
+@helper
 def _first_blocked(mask: np.ndarray, gx: float, gy: float, dx: float, dy: float) -> float:
     """Segment parameter ``t`` in ``[0, 1]`` where the segment ``(gx, gy) + t * (dx, dy)``
     (grid units: column, row) first enters a cell outside the grid or not in ``mask``;
@@ -408,7 +412,7 @@ def _first_blocked(mask: np.ndarray, gx: float, gy: float, dx: float, dy: float)
             return t
 
 
-@numba.njit(cache=True)
+@helper
 def _cell_open(mask: np.ndarray, x: float, y: float, ox: float, oy: float, res: float) -> bool:
     h, w = mask.shape
     gx = (x - ox) / res
@@ -420,7 +424,7 @@ def _cell_open(mask: np.ndarray, x: float, y: float, ox: float, oy: float, res: 
     return r < h and c < w and mask[r, c]
 
 
-@numba.njit(cache=True)
+@helper
 def _move_along(
     mask: np.ndarray, x: float, y: float, dx: float, dy: float, ox: float, oy: float, res: float
 ) -> tuple[float, float, float]:
@@ -443,7 +447,7 @@ def _move_along(
     return nx, ny, f
 
 
-@numba.njit(cache=True)
+@kernel
 def _step_kernel(
     mask: np.ndarray,
     actions: np.ndarray,
@@ -571,6 +575,9 @@ class GridSim:
         self._turn = math.radians(self.config.turn_angle_deg)
         self._pitch_step = math.radians(self.config.pitch_step_deg)
         self._max_pitch = math.radians(self.config.max_pitch_deg)
+        # The first step compiles the step kernels, and a task's first observation the
+        # renderer's: on a cold numba cache, lingonav.jit says so once (with this estimate).
+        expect_compile(COLD_COMPILE_ESTIMATE_S)
 
     # --- queries -----------------------------------------------------------------------
     def is_traversable(self, xy: np.ndarray) -> np.ndarray:

@@ -15,9 +15,9 @@ the viewpoint's candidates NOOP.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from lingonav.jit import helper, kernel
 from lingonav.sim.graph_sim import GraphAction, _candidate_column
 
 # Plain ints of GraphAction (numba folds module-level ints into the compiled code).
@@ -26,7 +26,7 @@ NOT_FOUND = int(GraphAction.NOT_FOUND)
 NOOP = int(GraphAction.NOOP)
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline="always")  # two tiny call sites in the hot loop
 def _batch_action(a: int, degree: int, gym_actions: bool) -> int:
     if not gym_actions:
         return a
@@ -37,7 +37,7 @@ def _batch_action(a: int, degree: int, gym_actions: bool) -> int:
     return a - 1 if a - 1 < degree else NOOP
 
 
-@numba.njit(cache=True)
+@kernel
 def graph_task_step_kernel(
     neighbors: np.ndarray,
     headings: np.ndarray,
@@ -120,7 +120,7 @@ def graph_task_step_kernel(
     return -1
 
 
-@numba.njit(cache=True)
+@kernel
 def grid_task_record_kernel(
     live: np.ndarray,
     actions: np.ndarray,

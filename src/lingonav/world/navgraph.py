@@ -35,12 +35,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 
 from lingonav.errors import LingonavError
+from lingonav.jit import helper, kernel
 
 #: Graphs with more nodes than this answer shortest paths per source (lazily) by default.
 DEFAULT_LAZY_THRESHOLD = 5_000
@@ -73,7 +73,7 @@ class LinkHeadings:
         return self.heading[a:b], self.target[a:b]
 
 
-@numba.njit(cache=True, nogil=True)
+@helper
 def _dijkstra_into(indptr, indices, weights, s, d, pred, heap_d, heap_v):  # pragma: no cover - compiled
     """Dijkstra from source ``s`` with a binary heap, writing distances into ``d`` (all ``inf``
     on entry) and predecessors into ``pred`` (all ``-9999`` on entry); ``heap_d``/``heap_v`` are
@@ -126,7 +126,7 @@ def _dijkstra_into(indptr, indices, weights, s, d, pred, heap_d, heap_v):  # pra
                 heap_v[i] = v
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _all_pairs_dijkstra(indptr, indices, weights, n):  # pragma: no cover - compiled
     """Dijkstra from every source; returns ``(dist, pred)`` like SciPy's
     ``shortest_path(method="D", return_predecessors=True)`` (``-9999`` = no predecessor)."""
@@ -140,7 +140,7 @@ def _all_pairs_dijkstra(indptr, indices, weights, n):  # pragma: no cover - comp
     return dist, pred
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _single_source_dijkstra(indptr, indices, weights, n, s):  # pragma: no cover - compiled
     """One row of :func:`_all_pairs_dijkstra` (the same code, so the same numbers)."""
     dist = np.full(n, np.inf)
