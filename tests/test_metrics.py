@@ -464,3 +464,89 @@ def test_paired_difference_is_never_a_wilson_interval():
     assert s.method == "bootstrap" and tuple(s) == (0.0, 0.0, 0.0)
     a = (np.random.default_rng(2).uniform(size=50) < 0.5).astype(float)
     assert M.paired_difference(a, 1 - a, n_boot=200, seed=3) == M.summarize(2 * a - 1, n_boot=200, seed=3, method="bootstrap")
+
+
+# --- the NumPy paths of the evaluation (issue 21): same numbers as the compiled ones ----------------------
+def test_indexed_dtw_and_coverage_are_the_compiled_blocks_bit_for_bit():
+    rng = np.random.default_rng(5)
+    n = 25
+    table = rng.uniform(0, 9, size=(n, n))
+    table[rng.uniform(size=(n, n)) < 0.05] = INF  # unreachable pairs
+    rows = np.r_[rng.integers(1, 14, 300), [1, 1, 40]]  # short paths, one-node paths, one long one
+    cols = np.r_[rng.integers(1, 8, 300), [1, 6, 2]]
+    q = rng.integers(0, n, int(rows.sum()))
+    r = rng.integers(0, n, int(cols.sum()))
+    dtw, cov = M.dtw_and_coverage_indexed(table.ravel(), q * n, rows, r, cols)
+    qs, rs = np.cumsum(rows) - rows, np.cumsum(cols) - cols
+    blocks = [table[q[qs[b] : qs[b] + rows[b]]][:, r[rs[b] : rs[b] + cols[b]]] for b in range(len(rows))]
+    want_dtw, want_cov = M.dtw_and_coverage_blocks(np.concatenate([c.ravel() for c in blocks]), rows, cols)
+    np.testing.assert_array_equal(dtw, want_dtw)
+    np.testing.assert_array_equal(cov, want_cov)
+    assert dtw[-3] == table[q[qs[-3]], r[rs[-3]]] and np.isinf(want_dtw).any()
+    assert all(d == pytest.approx(naive_dtw(c)) for d, c in zip(dtw[:20], blocks[:20]))
+    assert [len(x) for x in M.dtw_and_coverage_indexed(np.zeros(1), [], [], [], [])] == [0, 0]
+    for bad in (([0], [2], [0], [1]), ([0], [0], [0], [1]), ([0], [1], [0, 0], [1])):
+        with pytest.raises(ValueError):
+            M.dtw_and_coverage_indexed(np.zeros(4), *bad)
+
+
+def test_bootstrap_streams_the_same_draws_in_blocks_of_any_size(monkeypatch):
+    from lingonav.metrics.core import _bootstrap_count_blocks, _bootstrap_counts
+
+    draws = np.random.default_rng(9).integers(0, 37, size=(50, 37))
+    whole = np.stack([np.bincount(row, minlength=37) for row in draws]).astype(float)
+    for cells in (1, 37, 100, 37 * 50, 10**6):
+        blocks = list(_bootstrap_count_blocks(37, 50, np.random.default_rng(9), block_cells=cells))
+        assert [b[0] for b in blocks] == list(range(0, 50, len(blocks[0][1])))
+        np.testing.assert_array_equal(np.concatenate([b[1] for b in blocks]), whole)
+    np.testing.assert_array_equal(_bootstrap_counts(37, 50, np.random.default_rng(9)), whole)
+    rng = np.random.default_rng(4)
+    metrics = {"TL": rng.gamma(2.0, 3.0, 900), "NE": np.r_[rng.uniform(0, 9, 899), INF], "SR": rng.uniform(size=900) < 0.6}
+    one_block = M.summarize_many(metrics, n_boot=400, seed=2)
+    from lingonav.metrics import core
+
+    monkeypatch.setattr(core, "BOOTSTRAP_SINGLE_BLOCK_CELLS", 0)
+    monkeypatch.setattr(core, "BOOTSTRAP_BLOCK_CELLS", 2000)  # 2 resamples per block
+    assert len(list(core._bootstrap_count_blocks(900, 400, np.random.default_rng(2)))) == 200
+    streamed = M.summarize_many(metrics, n_boot=400, seed=2)
+    for k in metrics:
+        assert tuple(streamed[k]) == pytest.approx(tuple(one_block[k]), rel=1e-12, abs=1e-12), k
+        assert streamed[k].method == one_block[k].method
+    assert one_block["NE"].hi == INF and one_block["SR"].method == "wilson"
+
+
+def test_percentile_interval_is_numpys_linear_quantile():
+    from lingonav.metrics.core import _linear_quantile, _quantiles
+
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3, 10, 39, 40, 999, 1000):
+        for x in (rng.normal(size=(n, 3)) * 1e3, rng.integers(0, 4, (n, 3)).astype(float)):
+            ordered = np.sort(x, axis=0)
+            for q in (0.0, 0.005, 0.025, 0.05, 0.16, 0.5, 0.84, 0.975, 0.995, 1.0, rng.uniform()):
+                np.testing.assert_array_equal(_linear_quantile(ordered, q), np.quantile(x, q, axis=0))
+            alpha = (1.0 - 0.95) / 2.0  # as the intervals compute it (not exactly 0.025)
+            lo, hi = _quantiles(x, 0.95)
+            np.testing.assert_array_equal(np.stack([lo, hi]), np.quantile(x, [alpha, 1.0 - alpha], axis=0))
+    with_inf = np.r_[np.zeros(9), INF][:, None]
+    assert tuple(np.ravel(_quantiles(with_inf, 0.95))) == (0.0, INF)  # order statistics, as np.quantile's inverted_cdf
+
+
+def test_normal_quantiles_of_the_usual_levels_are_scipys():
+    from scipy.special import ndtri
+
+    from lingonav.metrics.core import _Z_OF_CONFIDENCE, _z
+
+    for c, z in _Z_OF_CONFIDENCE.items():
+        assert z == float(ndtri(0.5 + c / 2.0)), c
+    assert _z(0.9545) == float(ndtri(0.5 + 0.9545 / 2.0))  # any other level: SciPy, imported then
+
+
+def test_metrics_import_no_numba_until_a_kernel_runs():
+    import subprocess
+    import sys
+
+    code = ("import sys\nimport lingonav.evaluation.metrics as M\nbefore = 'numba' in sys.modules or 'scipy' in sys.modules\n"
+            "import lingonav.metrics.core as core\nd = M.dtw([[1.0, 2.0], [3.0, 4.0]])\n"
+            "print('RESULT', before, 'numba' in sys.modules, d, core._dtw_coverage_kernel.py_func.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=300)
+    assert "RESULT False True 5.0 _dtw_coverage_kernel" in out.stdout, out.stdout + out.stderr

@@ -401,3 +401,135 @@ def test_lingonav_main_runs_eval_r2r(world, tmp_path):
     rc = lingonav_main(["eval", "r2r", "--episodes", str(world.dir / "R2R_val_unseen.json"), "--connectivity", str(CONN),
                         "--results", str(SHORTEST), "--out", str(out), "--n-boot", "50"])
     assert rc == 0 and json.loads(out.read_text())["summary"]["SR"]["mean"] == 1.0
+
+
+# --- the light path: arrays instead of graphs, columns instead of objects (issue 21) ---------------------
+@needs_data
+def test_numpy_all_pairs_are_the_navgraph_distances_to_the_last_bit(world):
+    from lingonav.datasets.formats.mp3d import load_connectivity_arrays_dir
+    from lingonav.evaluation.r2r import _all_pairs_shortest
+
+    scans = sorted({e.scan for e in world.episodes})
+    arrays = load_connectivity_arrays_dir(CONN, scans=scans)
+    for scan in scans:
+        a, g = arrays[scan], world.graphs[scan]
+        assert a.node_ids == g.node_ids and np.array_equal(a.edges, g.edge_list())
+        assert np.array_equal(a.edge_lengths(), g.adjacency.tocoo().data)
+        assert np.array_equal(_all_pairs_shortest(len(a), a.edges, a.edge_lengths()), g.distances), scan
+        assert np.array_equal(_all_pairs_shortest(len(a), a.edges, np.ones(len(a.edges))), g.hop_distances), scan
+    # Unreachable pairs stay infinite; a graph without edges is the identity's zeros.
+    two_parts = np.array([[0, 1], [1, 0], [2, 3], [3, 2]])
+    d = _all_pairs_shortest(4, two_parts, np.array([1.0, 1.0, 2.0, 2.0]))
+    assert d[0, 1] == 1.0 and d[2, 3] == 2.0 and np.isinf(d[0, 2]) and np.isinf(d[3, 1]) and np.all(np.diag(d) == 0)
+    assert np.array_equal(_all_pairs_shortest(2, np.zeros((0, 2), dtype=np.int64), np.zeros(0)), [[0, np.inf], [np.inf, 0]])
+
+
+@needs_data
+def test_arrays_and_columns_score_exactly_as_graphs_and_objects(world, tmp_path):
+    """evaluate_r2r_files (connectivity arrays, result columns) = evaluate_r2r on NavGraphs and R2RResult objects."""
+    from lingonav.evaluation.r2r import evaluate_r2r_files
+
+    rng = np.random.default_rng(7)
+    chosen = world.episodes[::15]
+    results = []
+    for ep in chosen:
+        for k, traj in enumerate(perturbations(ep, world.graphs[ep.scan], rng)):
+            results.append(R2RResult(f"{ep.path_id}_{k}", [(v, 0.25 * t, -0.1) for t, v in enumerate(traj)]))
+    results = [results[i] for i in rng.permutation(len(results))]
+    write_r2r_episodes(chosen, tmp_path / "eps.json")
+    write_r2r_results(results, tmp_path / "res.json")
+    for cfg in (R2REvalConfig(n_boot=300), R2REvalConfig(n_boot=300, units="hops", collapse_repeats=True, seed=3)):
+        from_files = evaluate_r2r_files(tmp_path / "eps.json", CONN, tmp_path / "res.json", cfg)
+        from_objects = evaluate_r2r(chosen, results, world.graphs, cfg)
+        assert from_files.to_dict() == from_objects.to_dict()
+        assert from_files.complete and len(from_files.instr_ids) == len(results)
+        assert from_files.means()["SR"] < 1.0
+
+
+def test_result_columns_read_what_the_record_parser_reads(tmp_path):
+    from lingonav.datasets.formats.r2r import (
+        _parse_r2r_results_records,
+        load_r2r_result_columns,
+        parse_r2r_result_columns,
+        parse_r2r_results,
+    )
+
+    data = [{"instr_id": "3_0", "trajectory": [["a", 0, 0.5], ["b", 1.5, -0.1], ["a", 2.0, 0.0]]},
+            {"instr_id": "-4_2", "trajectory": [["c", 1e300, 0]]},
+            {"instr_id": "5_\u0663", "trajectory": [["a", 0.0, 0.0]]}]  # Arabic-Indic 3: str.isdigit() says yes
+    cols = parse_r2r_result_columns(data)
+    assert cols.instr_ids == ["3_0", "-4_2", "5_\u0663"] and cols.lengths.tolist() == [3, 1, 1]
+    assert cols.vocabulary == ["a", "b", "c"] and cols.codes.tolist() == [0, 1, 0, 2, 0]
+    assert cols.viewpoints == ["a", "b", "a", "c", "a"] and cols.headings.tolist() == [0.0, 1.5, 2.0, 1e300, 0.0]
+    assert cols.to_results() == _parse_r2r_results_records(data, source="x") == parse_r2r_results(data)
+    assert cols.result(1) == R2RResult("-4_2", [("c", 1e300, 0.0)])
+    assert len(parse_r2r_result_columns([])) == 0
+    # Anything the record parser rejects, the columns reader rejects with the same message.
+    bad_records = [
+        {"instr_id": "3_1", "trajectory": [["a", True, 0.0]]},  # true is no angle
+        {"instr_id": "3_1", "trajectory": [["a", "1.0", 0.0]]},
+        {"instr_id": "3_1", "trajectory": [["a", 0.0, float("nan")]]},
+        {"instr_id": "3_1", "trajectory": [["a", 0.0]]},
+        {"instr_id": "3_1", "trajectory": [[["a"], 0.0, 0.0]]},
+        {"instr_id": "3_1", "trajectory": ["abc"]},
+        {"instr_id": "3_1", "trajectory": []},
+        {"instr_id": "--3_1", "trajectory": [["a", 0, 0]]},
+        {"instr_id": 31, "trajectory": [["a", 0, 0]]},
+        {"instr_id": "3_0", "trajectory": [["a", 0, 0]]},
+        {"trajectory": [["a", 0, 0]]},
+        ["3_1"],
+    ]
+    for bad in bad_records:
+        with pytest.raises(FormatError) as want:
+            _parse_r2r_results_records(data + [bad], source="r.json")
+        with pytest.raises(FormatError) as got:
+            parse_r2r_result_columns(data + [bad], source="r.json")
+        assert str(got.value) == str(want.value) and "record 3" in str(got.value), bad
+    assert load_r2r_result_columns(write(tmp_path, "r.json", data)).to_results() == parse_r2r_results(data)
+
+
+def test_episode_reader_checks_a_whole_file_as_the_record_parser_does(tmp_path):
+    from lingonav.datasets.formats.r2r import parse_r2r_episodes
+    from lingonav.datasets.formats.records import Skipped
+
+    good = [GOOD_EP, GOOD_EP | {"path_id": 4, "heading": 1, "start_region": [1, 2]},
+            {k: v for k, v in GOOD_EP.items() if k not in ("heading", "distance")} | {"path_id": 5}]
+    eps = parse_r2r_episodes(good)
+    assert [e.path_id for e in eps] == [3, 4, 5] and eps[1].heading == 1.0 and type(eps[1].heading) is float
+    assert eps[1].extra == {"start_region": [1, 2]} and eps[0].extra == {} and eps[2].distance == 0.0
+    assert eps[0].path is not GOOD_EP["path"]  # copies, as the record parser makes
+    assert load_r2r_episodes(write(tmp_path, "e.json", good)) == eps
+    skipped = Skipped()
+    kept = parse_r2r_episodes(good + [GOOD_EP | {"path_id": 6, "heading": True}], skip_bad=True, skipped=skipped)
+    assert [e.path_id for e in kept] == [3, 4, 5] and skipped.by_field() == {"heading": 1}
+
+
+@needs_data
+def test_eval_r2r_process_imports_no_graph_or_plotting_library(world):
+    """The whole `lingonav eval r2r` run, in a fresh interpreter: NumPy and Rich, never numba, SciPy, torch, ..."""
+    import subprocess
+
+    code = (
+        "import sys\n"
+        "from lingonav.cli import main\n"
+        f"rc = main(['eval', 'r2r', '--episodes', {str(world.dir / 'R2R_val_unseen.json')!r}, '--connectivity', {str(CONN)!r},"
+        f" '--results', {str(SHORTEST)!r}, '--n-boot', '20'])\n"
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'scipy', 'torch', 'matplotlib', 'networkx', 'llvmlite'})\n"
+        "ours = sorted(m for m in sys.modules if m in ('lingonav.world.navgraph', 'lingonav.evaluation.reverie_eval',"
+        " 'lingonav.report', 'lingonav.tasks', 'numpy.ma'))\n"
+        "print('RESULT', rc, heavy, ours)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
+    line = [x for x in out.stdout.splitlines() if x.startswith("RESULT")]
+    assert line == ["RESULT 0 [] []"], out.stdout[-2000:] + out.stderr[-2000:]
+
+
+def test_command_lookup_finds_modules_without_importing_their_packages():
+    import subprocess
+
+    code = ("import sys\nfrom lingonav.cli import ENTRIES, _available\n"
+            "found = [_available(m) for _, _, m, _ in ENTRIES]\n"
+            "print('RESULT', all(found), _available('lingonav.nope.cli'), _available('lingonav.report.nope'),"
+            " _available('nope_pkg.cli'), 'lingonav.report' in sys.modules, 'lingonav.world' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60)
+    assert "RESULT True False False False False False" in out.stdout, out.stdout + out.stderr

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.machinery
 import importlib.util
 import os
 import sys
@@ -34,10 +35,24 @@ ENTRIES: tuple[tuple[str, str, str, str], ...] = (
 
 
 def _available(module: str) -> bool:
+    """Whether ``module`` is installed, found without importing it or its parent packages.
+
+    ``importlib.util.find_spec("a.b.c")`` would import ``a.b`` to search it, and a package's
+    ``__init__`` may be heavy (``lingonav.report`` loads the plotting stack): every command
+    would pay for it on every run. The parents' directories are searched instead.
+    """
+    top, *rest = module.split(".")
     try:
-        return importlib.util.find_spec(module) is not None
-    except ModuleNotFoundError:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):
         return False
+    name = top
+    for part in rest:
+        if spec is None or not spec.submodule_search_locations:
+            return False
+        name = f"{name}.{part}"
+        spec = importlib.machinery.PathFinder.find_spec(name, list(spec.submodule_search_locations))
+    return spec is not None
 
 
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:

@@ -6,10 +6,13 @@ distance, trajectory length, steps) and adds the path-fidelity metrics of Ilharc
 2019 (nDTW, SDTW) and Jain et al., 2019 (CLS), with 95% bootstrap confidence intervals.
 
 The work is vectorised over all trajectories: each scan's all-pairs distance matrix
-(``NavGraph.distances``, computed once by SciPy) is flattened into one bank, every step of
-every trajectory becomes an index into it, and the per-episode reductions are
-``numpy.ufunc.reduceat`` calls; DTW and coverage run in one compiled pass
-(:func:`lingonav.evaluation.metrics.dtw_and_coverage_blocks`).
+(``NavGraph.distances``, or the same numbers computed in NumPy from a connectivity file's
+arrays) is flattened into one bank, every step of every trajectory becomes an index into
+it, and the per-episode reductions are ``numpy.ufunc.reduceat`` calls; DTW and coverage
+run over all episodes at once (:func:`lingonav.evaluation.metrics.dtw_and_coverage_indexed`)
+and the bootstrap streams its resamples in bounded blocks. ``lingonav eval r2r`` reads its
+files as plain arrays and imports NumPy, not numba or SciPy, so the whole process starts
+fast.
 
 Trajectories are checked the way ``eval.py`` checks them, but reported instead of crashing
 the run: a trajectory that does not start at the episode's start, visits a viewpoint that is
@@ -30,20 +33,28 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from itertools import repeat
 from os import PathLike
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from lingonav.datasets.formats.mp3d import load_connectivity_dir
-from lingonav.datasets.formats.r2r import R2REpisode, R2RResult, load_r2r_episodes, load_r2r_results
+from lingonav.datasets.formats.mp3d import Connectivity, load_connectivity_arrays_dir
+from lingonav.datasets.formats.r2r import (
+    R2REpisode,
+    R2RResult,
+    R2RResultColumns,
+    load_r2r_episodes,
+    load_r2r_result_columns,
+)
 from lingonav.errors import FormatError, OptionError
 from lingonav.evaluation import metrics as M
-from lingonav.world.navgraph import NavGraph
+
+if TYPE_CHECKING:  # this module imports no graph library: `lingonav eval r2r` starts in NumPy alone
+    from lingonav.world.navgraph import NavGraph
 
 #: Reported metrics in table order: key -> (label, description).
 METRICS: dict[str, tuple[str, str]] = {
@@ -140,6 +151,8 @@ class ScoredTrajectories:
 
     def write(self, path: str | PathLike[str]) -> None:
         """Write :meth:`to_dict` as JSON (overall summary and every episode), with the Python/NumPy versions."""
+        import platform
+
         meta = {"python": platform.python_version(), "numpy": np.__version__}
         data = {**self.to_dict(), "environment": meta}
         Path(path).write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
@@ -209,6 +222,68 @@ class R2REvaluation(ScoredTrajectories):
         return self._json("lingonav.r2r_eval", asdict(self.config))
 
 
+def _all_pairs_shortest(n: int, edges: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """All-pairs shortest-path lengths ``(n, n)`` of a small directed graph, in NumPy.
+
+    A label-correcting (Bellman-Ford / SPFA) search from every source at once: each round
+    relaxes the out-edges of the (source, node) pairs whose distance fell in the round
+    before, ``d(s, v) <- min(d(s, v), d(s, u) + w(u, v))``, until none falls. It computes
+    the least solution of those equations, and so does Dijkstra's algorithm: with
+    non-negative weights and rounding that never decreases a sum, both give, for every
+    pair, the smallest left-to-right floating-point sum over the paths, so the result is
+    :attr:`NavGraph.distances <lingonav.world.navgraph.NavGraph.distances>` to the last bit
+    (tests/test_r2r_eval.py checks every scan). About ``E * n`` relaxations in a few dozen
+    rounds; meant for Matterport3D-sized scans (hundreds of nodes), not city graphs.
+    """
+    dist = np.full(n * n, np.inf)
+    dist[:: n + 1] = 0.0
+    if n == 0 or not len(edges):
+        return dist.reshape(n, n)
+    src, dst = edges[:, 0].astype(np.int64), edges[:, 1].astype(np.int64)
+    order = np.lexsort((dst, src))
+    src, dst, w = src[order], dst[order], np.asarray(weights, dtype=np.float64)[order]
+    first_edge = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=first_edge[1:])
+    fell = np.zeros(n * n, dtype=bool)
+    active = np.arange(n, dtype=np.int64) * (n + 1)  # (s, s) as codes s * n + v
+    while len(active):
+        v = active % n
+        lo, deg = first_edge[v], first_edge[v + 1] - first_edge[v]
+        total = int(deg.sum())
+        if total == 0:
+            break
+        e = np.arange(total) + np.repeat(lo - (np.cumsum(deg) - deg), deg)  # every out-edge of every pair
+        key = np.repeat(active - v, deg) + dst[e]  # (s, w) codes
+        cand = np.repeat(dist[active], deg) + w[e]
+        better = cand < dist[key]
+        key, cand = key[better], cand[better]
+        if not len(key):
+            break
+        np.minimum.at(dist, key, cand)
+        fell[key] = True
+        active = np.flatnonzero(fell)
+        fell[active] = False
+    return dist.reshape(n, n)
+
+
+def _scan_tables(graph: Any, units: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """``(node_ids, distances, adjacent)`` of a :class:`NavGraph` or :class:`Connectivity` arrays.
+
+    Distances are in metres or hops (``units``); ``adjacent[i, j]`` says an edge joins ``i``
+    to ``j``. For :class:`Connectivity` the distances come from :func:`_all_pairs_shortest`
+    (the same numbers as the graph's), so the evaluation of a file needs neither numba nor SciPy.
+    """
+    if isinstance(graph, Connectivity):
+        n = len(graph)
+        weights = np.ones(len(graph.edges)) if units == "hops" else graph.edge_lengths()
+        adjacent = np.zeros((n, n), dtype=bool)
+        if len(graph.edges):
+            adjacent[graph.edges[:, 0], graph.edges[:, 1]] = True
+        return list(graph.node_ids), _all_pairs_shortest(n, graph.edges, weights), adjacent
+    dist = graph.hop_distances if units == "hops" else graph.distances
+    return list(graph.node_ids), dist, graph.adjacency.toarray() > 0
+
+
 class _DistanceBank:
     """The scans' distance and adjacency matrices flattened side by side.
 
@@ -216,22 +291,26 @@ class _DistanceBank:
     ``D_s[i, j]`` so one fancy-indexing call serves steps of every scan at once.
     """
 
-    def __init__(self, graphs: Sequence[NavGraph], units: str) -> None:
-        sizes = np.array([len(g) for g in graphs], dtype=np.int64)
+    def __init__(self, tables: Sequence[tuple[list[str], np.ndarray, np.ndarray]]) -> None:
+        sizes = np.array([len(t[0]) for t in tables], dtype=np.int64)
         self.n = sizes
-        self.base = np.zeros(len(graphs), dtype=np.int64)
+        self.base = np.zeros(len(tables), dtype=np.int64)
         np.cumsum(sizes[:-1] ** 2, out=self.base[1:])
-        mats = [g.hop_distances if units == "hops" else g.distances for g in graphs]
-        self.dist = np.concatenate([m.ravel() for m in mats]) if mats else np.zeros(0)
-        self.adjacent = (
-            np.concatenate([(g.adjacency.toarray() > 0).ravel() for g in graphs]) if graphs else np.zeros(0, dtype=bool)
-        )
+        self.dist = np.concatenate([t[1].ravel() for t in tables]) if tables else np.zeros(0)
+        self.adjacent = np.concatenate([t[2].ravel() for t in tables]) if tables else np.zeros(0, dtype=bool)
 
 
 def _segment_starts(lengths: np.ndarray) -> np.ndarray:
     starts = np.zeros(len(lengths), dtype=np.int64)
     np.cumsum(lengths[:-1], out=starts[1:])
     return starts
+
+
+def _ragged_take(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Indices of the segments ``[starts[k], starts[k] + lengths[k])``, one after another."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    return np.arange(int(lengths.sum()), dtype=np.int64) + np.repeat(np.asarray(starts, dtype=np.int64)
+                                                                      - _segment_starts(lengths), lengths)
 
 
 def inner_steps(lengths: np.ndarray) -> np.ndarray:
@@ -269,9 +348,10 @@ class GraphTrajectories:
         bank: their distance and adjacency matrices.
         ep_scan: bank index of every episode's scan.
         ref_nodes: every episode's reference path as node indices.
-        results: the valid trajectories in canonical order (episode-file order, then
-            instruction order), whatever the order of the results.
-        ep_idx: episode index of each of ``results``.
+        kept: position in the given results of each valid trajectory, in canonical order
+            (episode-file order, then instruction order), whatever the order of the results.
+        instr_ids: their ``instr_id``\\ s.
+        ep_idx: episode index of each of them.
         node: their steps' node indices, concatenated.
         lengths: number of steps of each.
         rejected: ``(instr_id, reason)`` of trajectories that could not be scored, in canonical order.
@@ -283,7 +363,8 @@ class GraphTrajectories:
     bank: _DistanceBank
     ep_scan: np.ndarray
     ref_nodes: list[list[int]]
-    results: list[Any]
+    kept: np.ndarray
+    instr_ids: list[str]
     ep_idx: np.ndarray
     node: np.ndarray
     lengths: np.ndarray
@@ -298,10 +379,20 @@ class GraphTrajectories:
         return self.bank.base[s] + self.node * self.bank.n[s]
 
 
+def _first_duplicate(ids: Sequence[str]) -> tuple[int, int]:
+    """``(first, again)``: the positions of the first ``instr_id`` that appears a second time."""
+    seen: dict[str, int] = {}
+    for pos, iid in enumerate(ids):
+        if iid in seen:
+            return seen[iid], pos
+        seen[iid] = pos
+    raise AssertionError("no duplicate")
+
+
 def gather_trajectories(
     episodes: Sequence[Any],
-    results: Sequence[Any],
-    graphs: Mapping[str, NavGraph],
+    results: R2RResultColumns | Sequence[Any],
+    graphs: Mapping[str, Any],
     units: str = "metres",
     *,
     episodes_source: str = "<episodes>",
@@ -310,18 +401,22 @@ def gather_trajectories(
     """Match results to episodes and check them the way ``eval.py`` does, reporting instead of crashing.
 
     ``episodes`` need ``scan``, ``path`` and ``instr_ids`` (R2R and REVERIE episodes);
-    ``results`` need ``instr_id`` and ``trajectory`` (``[(viewpoint, heading, elevation), ...]``).
-    Results may come in any order, scans interleaved; the valid ones are returned in the
-    canonical order of the episodes, so nothing downstream depends on the file's order.
-    A trajectory that does not start at the episode's start, visits a viewpoint that is not
-    in the scan, or jumps between viewpoints that are not adjacent is rejected with its
-    ``instr_id``.
+    ``results`` are :class:`R2RResultColumns` or objects with ``instr_id`` and
+    ``trajectory`` (``[(viewpoint, heading, elevation), ...]``); ``graphs`` maps each scan
+    to a :class:`NavGraph` or to :class:`Connectivity` arrays. Results may come in any
+    order, scans interleaved; the valid ones are returned in the canonical order of the
+    episodes, so nothing downstream depends on the file's order. A trajectory that does not
+    start at the episode's start, visits a viewpoint that is not in the scan, or jumps
+    between viewpoints that are not adjacent is rejected with its ``instr_id``. The steps
+    are matched to graph nodes in whole-array operations (one dictionary look-up per distinct
+    viewpoint, no object per step).
 
     Raises:
         FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
             two results share an ``instr_id`` (which one to score would be arbitrary); two
             episodes share an ``instr_id``.
     """
+    cols = results if isinstance(results, R2RResultColumns) else R2RResultColumns.from_results(results)
     scans = sorted({e.scan for e in episodes})
     for s in scans:
         if s not in graphs:
@@ -329,11 +424,14 @@ def gather_trajectories(
             raise FormatError(f"scan {s!r} has no connectivity graph", path=episodes_source, record=rec, field="scan",
                               hint=f"add {s}_connectivity.json to the connectivity directory")
     scan_no = {s: k for k, s in enumerate(scans)}
-    index = [{vp: i for i, vp in enumerate(graphs[s].node_ids)} for s in scans]
-    bank = _DistanceBank([graphs[s] for s in scans], units)
+    tables = [_scan_tables(graphs[s], units) for s in scans]
+    index = [{vp: i for i, vp in enumerate(t[0])} for t in tables]
+    bank = _DistanceBank(tables)
 
-    # Reference paths as node indices, validated once per episode; the canonical rank of every instr_id.
-    expected: dict[str, tuple[int, int]] = {}
+    # Reference paths as node indices, validated once per episode; the canonical rank of every
+    # instr_id (its position in episode-file, then instruction order) and the episode of each rank.
+    expected: dict[str, int] = {}
+    episode_of_rank: list[int] = []
     ep_scan_list = [scan_no[ep.scan] for ep in episodes]
     ep_scan = np.asarray(ep_scan_list, dtype=np.int64)
     ref_nodes: list[list[int]] = []
@@ -348,70 +446,97 @@ def gather_trajectories(
         for iid in ep.instr_ids:
             if iid in expected:
                 raise FormatError(f"instr_id {iid!r} belongs to two episodes", path=episodes_source, record=rec, field="id")
-            expected[iid] = (k, len(expected))
+            expected[iid] = len(expected)
+            episode_of_rank.append(k)
 
-    # Submitted trajectories -> node indices; per-trajectory problems are rejections.
+    ids = cols.instr_ids
+    empty = np.flatnonzero(cols.lengths == 0)
+    if len(empty):
+        raise FormatError("expected a non-empty list of [viewpoint, heading, elevation] steps", path=results_source,
+                          record=int(empty[0]), field="trajectory")
+    if len(set(ids)) != len(ids):
+        first, again = _first_duplicate(ids)
+        raise FormatError(f"duplicate instr_id {ids[again]!r} (first at record {first})", path=results_source,
+                          record=again, field="instr_id", hint="submit one trajectory per instruction")
+    hit = np.fromiter(map(expected.get, ids, repeat(-1)), dtype=np.int64, count=len(ids))  # rank, -1: unknown
+    unknown = sorted(ids[p] for p in np.flatnonzero(hit < 0).tolist())
+    missing = sorted(set(expected).difference(ids))
+    pos = np.flatnonzero(hit >= 0)
+    rank = hit[pos]
+    ep_of = np.asarray(episode_of_rank, dtype=np.int64)[rank]
+    T = cols.lengths[pos]
+    all_starts = _segment_starts(cols.lengths)
+    take = _ragged_take(all_starts[pos], T)  # the matched trajectories' steps, in results order
+    codes = cols.codes[take]
+    vocabulary = cols.vocabulary
+
+    def vp_at(t: int) -> str:  # the viewpoint id of matched step t, for messages
+        return vocabulary[int(codes[t])]
+
+    # Viewpoint -> node: one dictionary of every scan's viewpoints (ids repeated across scans resolved per scan).
+    node_base = np.zeros(len(scans) + 1, dtype=np.int64)
+    np.cumsum(bank.n, out=node_base[1:])
+    global_id: dict[str, int] = {}
+    shared: set[str] = set()
+    for s, idx in enumerate(index):
+        for vp, i in idx.items():
+            if global_id.setdefault(vp, int(node_base[s]) + i) != int(node_base[s]) + i:
+                shared.add(vp)
+    for vp in shared:
+        global_id[vp] = -2
+    gid = np.fromiter(map(global_id.get, vocabulary, repeat(-1)), dtype=np.int64, count=len(vocabulary))[codes]
+    step_scan = np.repeat(ep_scan[ep_of], T)
+    if shared:
+        for t in np.flatnonzero(gid == -2).tolist():
+            i = index[int(step_scan[t])].get(vp_at(t), -1)
+            gid[t] = -1 if i < 0 else int(node_base[step_scan[t]]) + i
+    lo = node_base[step_scan]
+    in_scan = (gid >= lo) & (gid < lo + bank.n[step_scan])
+    node = gid - lo
+    starts = _segment_starts(T)
+
     rejected: list[tuple[int, str, str]] = []
-    unknown: list[str] = []
-    seen: dict[str, int] = {}
-    kept: list[tuple[int, Any, list[int]]] = []
-    for pos, r in enumerate(results):
-        if r.instr_id in seen:
-            raise FormatError(f"duplicate instr_id {r.instr_id!r} (first at record {seen[r.instr_id]})",
-                              path=results_source, record=pos, field="instr_id",
-                              hint="submit one trajectory per instruction")
-        seen[r.instr_id] = pos
-        hit = expected.get(r.instr_id)
-        if hit is None:
-            unknown.append(r.instr_id)
-            continue
-        k, rank = hit
-        lookup = index[ep_scan_list[k]]
-        try:
-            traj = [lookup[step[0]] for step in r.trajectory]
-        except KeyError as err:
-            rejected.append((rank, r.instr_id, f"viewpoint {err.args[0]!r} is not in scan {episodes[k].scan!r}"))
-            continue
-        if traj[0] != ref_nodes[k][0]:
-            start_vp = episodes[k].path[0]
-            rejected.append((rank, r.instr_id, f"starts at {r.trajectory[0][0]!r}, not at the episode's start {start_vp!r}"))
-            continue
-        kept.append((rank, r, traj))
-    missing = sorted(set(expected) - set(seen))
-    kept.sort(key=lambda x: x[0])
-    ranks = np.fromiter((x[0] for x in kept), dtype=np.int64, count=len(kept))
-    kept_results = [x[1] for x in kept]
-    ep_idx = np.fromiter((expected[r.instr_id][0] for r in kept_results), dtype=np.int64, count=len(kept))
-    T = np.fromiter((len(x[2]) for x in kept), dtype=np.int64, count=len(kept))
-    node = np.fromiter((v for x in kept for v in x[2]), dtype=np.int64, count=int(T.sum()))
-
+    ok = np.ones(len(T), dtype=bool)
     if len(T):
+        bad_vp = ~np.logical_and.reduceat(in_scan, starts)
+        for e in np.flatnonzero(bad_vp).tolist():
+            t = int(starts[e]) + int(np.flatnonzero(~in_scan[starts[e] : starts[e] + T[e]])[0])
+            rejected.append((int(rank[e]), ids[pos[e]], f"viewpoint {vp_at(t)!r} is not in scan {scans[ep_scan[ep_of[e]]]!r}"))
+        ok &= ~bad_vp
+        ref_start = np.fromiter((r[0] for r in ref_nodes), dtype=np.int64, count=len(ref_nodes))
+        bad_start = ok & (node[starts] != ref_start[ep_of])
+        for e in np.flatnonzero(bad_start).tolist():
+            why = f"starts at {vp_at(int(starts[e]))!r}, not at the episode's start {episodes[ep_of[e]].path[0]!r}"
+            rejected.append((int(rank[e]), ids[pos[e]], why))
+        ok &= ~bad_start
         # Jumps: consecutive distinct viewpoints of one trajectory that are not joined by an edge.
-        s_of_step = np.repeat(ep_scan[ep_idx], T)
-        row = bank.base[s_of_step] + node * bank.n[s_of_step]
+        valid_step = np.repeat(ok, T)
+        row = np.where(valid_step, bank.base[step_scan] + node * bank.n[step_scan], 0)
         t = inner_steps(T)
+        t = t[valid_step[t]]
         bad_step = np.zeros(len(node), dtype=bool)
         bad_step[t] = (node[t] != node[t - 1]) & ~bank.adjacent[row[t - 1] + node[t]]
-        starts = _segment_starts(T)
-        bad_ep = np.logical_or.reduceat(bad_step, starts)
-        for e in np.flatnonzero(bad_ep):
+        bad_jump = np.logical_or.reduceat(bad_step, starts)
+        for e in np.flatnonzero(bad_jump).tolist():
             step = int(np.flatnonzero(bad_step[starts[e] : starts[e] + T[e]])[0])
-            vps = kept_results[e].viewpoints
-            rejected.append((int(ranks[e]), kept_results[e].instr_id,
-                             f"step {step} jumps from {vps[step - 1]!r} to {vps[step]!r}, which are not adjacent"))
-        if bad_ep.any():
-            keep_step = np.repeat(~bad_ep, T)
-            kept_results = [r for r, b in zip(kept_results, bad_ep) if not b]
-            ep_idx, node, T = ep_idx[~bad_ep], node[keep_step], T[~bad_ep]
+            a = int(starts[e]) + step
+            rejected.append((int(rank[e]), ids[pos[e]],
+                             f"step {step} jumps from {vp_at(a - 1)!r} to {vp_at(a)!r}, which are not adjacent"))
+        ok &= ~bad_jump
+    # The valid ones in canonical order.
+    keep = np.flatnonzero(ok)
+    keep = keep[np.argsort(rank[keep], kind="stable")]
+    node = node[_ragged_take(starts[keep], T[keep])]
     rejected.sort(key=lambda x: x[0])
-    return GraphTrajectories(scans, bank, ep_scan, ref_nodes, kept_results, ep_idx, node, T,
-                             [(i, why) for _, i, why in rejected], missing, sorted(unknown))
+    kept = pos[keep]
+    return GraphTrajectories(scans, bank, ep_scan, ref_nodes, kept, [ids[p] for p in kept.tolist()], ep_of[keep],
+                             node, T[keep], [(i, why) for _, i, why in rejected], missing, unknown)
 
 
 def evaluate_r2r(
     episodes: Sequence[R2REpisode],
-    results: Sequence[R2RResult],
-    graphs: Mapping[str, NavGraph],
+    results: R2RResultColumns | Sequence[R2RResult],
+    graphs: Mapping[str, NavGraph | Connectivity],
     config: R2REvalConfig | None = None,
     *,
     episodes_source: str = "<episodes>",
@@ -425,8 +550,9 @@ def evaluate_r2r(
 
     Args:
         episodes: the R2R episodes (reference paths); their ``instr_ids`` are the expected results.
-        results: submitted trajectories.
-        graphs: scan id -> :class:`NavGraph` for every scan the episodes use.
+        results: submitted trajectories (:class:`R2RResult` objects or :class:`R2RResultColumns`).
+        graphs: scan id -> :class:`NavGraph` or :class:`Connectivity` arrays for every scan
+            the episodes use (the same numbers either way).
         config: conventions (:class:`R2REvalConfig`; official by default).
         episodes_source: the episode file's name for error messages.
         results_source: the results file's name for error messages.
@@ -444,7 +570,7 @@ def evaluate_r2r(
     summary = {}
     if intervals and len(g.lengths):
         summary = M.summarize_many(per_episode, n_boot=cfg.n_boot, seed=cfg.seed, confidence=cfg.confidence)
-    return R2REvaluation([r.instr_id for r in g.results], per_episode, summary, g.rejected, g.missing, g.unknown, cfg)
+    return R2REvaluation(g.instr_ids, per_episode, summary, g.rejected, g.missing, g.unknown, cfg)
 
 
 def _score(
@@ -466,8 +592,7 @@ def _score(
     all_ref = np.fromiter((v for r in ref_nodes for v in r), dtype=np.int64, count=int(all_len.sum()))
     ref_len = all_len[ep_idx]
     ref_starts = _segment_starts(ref_len)
-    src = np.arange(int(ref_len.sum())) + np.repeat(_segment_starts(all_len)[ep_idx] - ref_starts, ref_len)
-    ref = all_ref[src]
+    ref = all_ref[_ragged_take(_segment_starts(all_len)[ep_idx], ref_len)]
     start, goal = ref[ref_starts], ref[ref_starts + ref_len - 1]
 
     starts = _segment_starts(T)
@@ -486,7 +611,7 @@ def _score(
     shortest = bank.dist[base + start * n_nodes + goal] if cfg.spl_length == "shortest" else ref_pl
     spl = M.spl(sr, shortest, tl)
 
-    # DTW/CLS cost blocks C_e[i, j] = D[q_i, r_j], gathered in one call.
+    # DTW/CLS on C_e[i, j] = D[q_i, r_j], looked up in the bank as the recurrence needs them.
     if cfg.collapse_repeats:
         keep = np.ones(len(node), dtype=bool)
         keep[1:] = node[1:] != node[:-1]
@@ -494,13 +619,7 @@ def _score(
         q_row, q_len = row[keep], np.add.reduceat(keep.astype(np.int64), starts)
     else:
         q_row, q_len = row, T
-    q_starts = _segment_starts(q_len)
-    sizes = q_len * ref_len
-    cell_ep = np.repeat(np.arange(len(T)), sizes)
-    local = np.arange(int(sizes.sum())) - np.repeat(_segment_starts(sizes), sizes)
-    cols = ref_len[cell_ep]
-    cost = bank.dist[q_row[q_starts[cell_ep] + local // cols] + ref[ref_starts[cell_ep] + local % cols]]
-    dtw, coverage = M.dtw_and_coverage_blocks(cost, q_len, ref_len, cfg.threshold)
+    dtw, coverage = M.dtw_and_coverage_indexed(bank.dist, q_row, q_len, ref, ref_len, cfg.threshold)
     nd = M.ndtw(dtw, ref_len, cfg.threshold)
     return {
         "TL": tl,
@@ -522,11 +641,15 @@ def evaluate_r2r_files(
     results_path: str | PathLike[str],
     config: R2REvalConfig | None = None,
 ) -> R2REvaluation:
-    """Read an R2R episode file, the connectivity graphs of its scans and a results file, and score them."""
+    """Read an R2R episode file, the connectivity graphs of its scans and a results file, and score them.
+
+    The files are read as plain arrays (:func:`load_r2r_result_columns`,
+    :func:`load_connectivity_arrays_dir`): no object per step, no graph library.
+    """
     episodes = load_r2r_episodes(episodes_path)
-    results = load_r2r_results(results_path)
+    results = load_r2r_result_columns(results_path)
     scans = sorted({e.scan for e in episodes})
-    graphs = load_connectivity_dir(connectivity_dir, scans=scans) if scans else {}
+    graphs = load_connectivity_arrays_dir(connectivity_dir, scans=scans) if scans else {}
     return evaluate_r2r(episodes, results, graphs, config, episodes_source=str(episodes_path),
                         results_source=str(results_path))
 
@@ -551,28 +674,10 @@ def write_report(evaluation: R2REvaluation, path: str | PathLike[str]) -> None:
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``lingonav eval r2r``."""
-    p = subparsers.add_parser(
-        "r2r",
-        help="score an R2R results file (NE, OSR, SR, SPL, TL, nDTW, SDTW, CLS)",
-        description="Score an R2R results file against R2R episodes on the Matterport3D navigation graphs, "
-        "as Matterport3DSimulator's tasks/R2R/eval.py does, plus nDTW, SDTW and CLS with bootstrap intervals. "
-        "Exit status 1 when trajectories are rejected or missing.",
-    )
-    p.add_argument("--episodes", required=True, help="R2R episode file (R2R_<split>.json, optionally .gz)")
-    p.add_argument("--connectivity", required=True, help="directory of <scan>_connectivity.json files")
-    p.add_argument("--results", required=True, help="results file: [{instr_id, trajectory: [[viewpoint, heading, elevation], ...]}]")
-    p.add_argument("--out", help="write overall and per-episode metrics to this JSON file")
-    p.add_argument("--threshold", type=float, default=M.R2R_SUCCESS_DISTANCE, help="success distance (default 3.0)")
-    p.add_argument("--success-inclusive", action="store_true", help="SR/OSR: NE <= threshold instead of the official NE < threshold")
-    p.add_argument("--sdtw-strict", action="store_true", help="SDTW: success NE < threshold instead of dtw.py's <=")
-    p.add_argument("--spl-length", choices=["shortest", "reference"], default="shortest",
-                   help="SPL's l: shortest start-goal distance (official) or the reference path length")
-    p.add_argument("--collapse-repeats", action="store_true", help="drop repeated consecutive viewpoints before DTW")
-    p.add_argument("--units", choices=["metres", "hops"], default="metres", help="distances in metres (official) or edges")
-    p.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
-    p.set_defaults(func=run_cli)
+    """Register ``lingonav eval r2r`` (:func:`lingonav.evaluation.cli.add_r2r_cli`)."""
+    from lingonav.evaluation.cli import add_r2r_cli
+
+    add_r2r_cli(subparsers)
 
 
 def run_cli(args: argparse.Namespace) -> int:

@@ -39,25 +39,27 @@ import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from os import PathLike
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from lingonav.datasets.formats.mp3d import load_connectivity_dir
-from lingonav.datasets.formats.reverie import (
-    ReverieEpisode,
-    ReverieObjects,
-    ReverieResult,
-    grounding_success,
-    load_bboxes,
-    load_reverie_episodes,
-    load_reverie_results,
-    resolve_reverie_instr_ids,
-)
 from lingonav.errors import FormatError, OptionError
 from lingonav.evaluation import metrics as M
-from lingonav.evaluation.r2r import ScoredTrajectories, _segment_starts, gather_trajectories, step_values
-from lingonav.world.navgraph import NavGraph
+from lingonav.evaluation.r2r import (
+    ScoredTrajectories,
+    _segment_starts,
+    gather_trajectories,
+    step_values,
+)
+
+if TYPE_CHECKING:  # the REVERIE readers and NavGraph load the task layer, numba and SciPy: imported where used,
+    # so that registering ``lingonav eval reverie`` costs ``lingonav eval r2r`` nothing
+    from lingonav.datasets.formats.reverie import (
+        ReverieEpisode,
+        ReverieObjects,
+        ReverieResult,
+    )
+    from lingonav.world.navgraph import NavGraph
 
 #: Reported metrics in table order: key -> (label, description).
 METRICS: dict[str, tuple[str, str]] = {
@@ -156,6 +158,11 @@ def evaluate_reverie_results(
         FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
             an ``instr_id`` appears twice in the results, or is short and ambiguous.
     """
+    from lingonav.datasets.formats.reverie import (
+        grounding_success,
+        resolve_reverie_instr_ids,
+    )
+
     cfg = config or ReverieEvalConfig()
     results = resolve_reverie_instr_ids(results, episodes, source=results_source)
     g = gather_trajectories(episodes, results, graphs, "metres", episodes_source=episodes_source,
@@ -198,7 +205,7 @@ def evaluate_reverie_results(
         at_goal = np.isin(np.repeat(ep_idx, T) * width + node, goal_codes)
         sr = at_goal[ends].astype(np.float64)
         osr = np.logical_or.reduceat(at_goal, starts).astype(np.float64)
-        rgs = np.fromiter((grounding_success(r.pred_obj_id, episodes[k].obj_id) for r, k in zip(g.results, ep_idx)),
+        rgs = np.fromiter((grounding_success(results[p].pred_obj_id, episodes[k].obj_id) for p, k in zip(g.kept.tolist(), ep_idx)),
                           dtype=np.float64, count=len(T))
         per_episode = {
             "TL": np.asarray(tl, dtype=np.float64),
@@ -213,7 +220,7 @@ def evaluate_reverie_results(
     summary = {}
     if intervals and len(T):
         summary = M.summarize_many(per_episode, n_boot=cfg.n_boot, seed=cfg.seed, confidence=cfg.confidence)
-    return ReverieEvalResult([r.instr_id for r in g.results], per_episode, summary, g.rejected, g.missing, g.unknown,
+    return ReverieEvalResult(list(g.instr_ids), per_episode, summary, g.rejected, g.missing, g.unknown,
                              unseen, cfg)
 
 
@@ -230,6 +237,13 @@ def evaluate_reverie_files(
         FormatError: as :func:`evaluate_reverie_results`, and when the box directory has no
             file for a scan the episodes use (every episode of it would silently fail).
     """
+    from lingonav.datasets.formats.mp3d import load_connectivity_dir
+    from lingonav.datasets.formats.reverie import (
+        load_bboxes,
+        load_reverie_episodes,
+        load_reverie_results,
+    )
+
     episodes = load_reverie_episodes(episodes_path)
     results = load_reverie_results(results_path, episodes)
     scans = sorted({e.scan for e in episodes})
@@ -263,25 +277,10 @@ def write_report(evaluation: ReverieEvalResult, path: str | PathLike[str]) -> No
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``lingonav eval reverie``."""
-    p = subparsers.add_parser(
-        "reverie",
-        help="score a REVERIE results file (SR, OSR, SPL, RGS, RGSPL, TL, steps, NE)",
-        description="Score a REVERIE results file against REVERIE episodes, their object box files and the "
-        "Matterport3D navigation graphs, as REVERIE's eval_release.py does (plus RGS, RGSPL and navigation error), "
-        "with per-episode values and 95% intervals. Exit status 1 when trajectories are rejected or missing.",
-    )
-    p.add_argument("--episodes", required=True, help="REVERIE episode file (REVERIE_<split>.json, optionally .gz)")
-    p.add_argument("--bboxes", required=True, help="directory of REVERIE box files <scan>_<viewpoint>.json")
-    p.add_argument("--connectivity", required=True, help="directory of <scan>_connectivity.json files")
-    p.add_argument("--results", required=True,
-                   help="results file: [{instr_id: <path_id>_<objId>_<k>, trajectory: [[viewpoint, heading, elevation], ...], predObjId}]")
-    p.add_argument("--out", help="write overall and per-episode metrics to this JSON file")
-    p.add_argument("--spl-length", choices=["shortest", "reference"], default="shortest",
-                   help="SPL's l: shortest start-goal distance (eval_release.py) or the ground-truth path length (DUET)")
-    p.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
-    p.set_defaults(func=run_cli)
+    """Register ``lingonav eval reverie`` (:func:`lingonav.evaluation.cli.add_reverie_cli`)."""
+    from lingonav.evaluation.cli import add_reverie_cli
+
+    add_reverie_cli(subparsers)
 
 
 def run_cli(args: argparse.Namespace) -> int:

@@ -27,14 +27,52 @@ one-step path, no STOP) give defined finite-or-``inf`` values, never NaN.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Mapping
-from typing import Literal, NamedTuple
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any, Literal, NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import ndtri
+
+
+class _DeferredNumba:
+    """Stands in for the :mod:`numba` module in this file's ``@numba.njit(...)`` decorators.
+
+    ``numba.njit(**options)(fn)`` here returns a plain function that imports numba and
+    compiles ``fn`` with the same options (``cache=True``: loaded from numba's on-disk cache)
+    on its first call, then forwards every call to the compiled dispatcher. So importing
+    :mod:`lingonav.metrics` does not import numba (about 0.4 s, and as much again to set up
+    its typing context on the first compiled call): ``lingonav eval r2r`` scores with
+    vectorised NumPy (:func:`dtw_and_coverage_indexed`, the streaming bootstrap) and never
+    pays for numba; code that calls a kernel pays on that first call, as it did before.
+    Kernels here must not name ``numba`` inside their bodies (it is this object, not the module).
+    """
+
+    @staticmethod
+    def njit(*args: Any, **options: Any) -> Any:
+        if args and callable(args[0]):  # bare @numba.njit
+            return _deferred_njit(args[0], {})
+        return lambda fn: _deferred_njit(fn, options)
+
+
+def _deferred_njit(fn: Callable[..., Any], options: dict[str, Any]) -> Callable[..., Any]:
+    compiled: Any = None
+
+    @functools.wraps(fn)
+    def call(*args: Any) -> Any:
+        nonlocal compiled
+        if compiled is None:
+            import numba as _numba
+
+            compiled = _numba.njit(**options)(fn)
+        return compiled(*args)
+
+    call.py_func = fn  # type: ignore[attr-defined]  # as a numba dispatcher has
+    return call
+
+
+numba = _DeferredNumba()
 
 #: Success radius of R2R and most Matterport3D graph tasks, metres (Anderson et al., 2018).
 R2R_SUCCESS_DISTANCE = 3.0
@@ -53,6 +91,7 @@ __all__ = [
     "distance_to_goal",
     "dtw",
     "dtw_and_coverage_blocks",
+    "dtw_and_coverage_indexed",
     "navigation_error",
     "ndtw",
     "ndtw_on_graph",
@@ -349,6 +388,94 @@ def dtw_and_coverage_blocks(
     return _dtw_coverage_kernel(c, offsets, nr, nc, float(threshold))
 
 
+def dtw_and_coverage_indexed(
+    table: ArrayLike,
+    row_index: ArrayLike,
+    n_rows: ArrayLike,
+    col_index: ArrayLike,
+    n_cols: ArrayLike,
+    threshold: float = R2R_SUCCESS_DISTANCE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """DTW and path coverage of many short episodes, vectorised over episodes in NumPy.
+
+    Block ``b`` has ``n_rows[b]`` predicted and ``n_cols[b]`` reference nodes and the cost
+    matrix ``C_b[i, j] = table[row_index[R_b + i] + col_index[K_b + j]]``, where ``R_b`` and
+    ``K_b`` are the block's offsets into the concatenated ``row_index`` and ``col_index``.
+    With ``table`` a flattened ``(N, N)`` all-pairs distance matrix, ``row_index = N * q``
+    and ``col_index = r`` this is ``d(q_i, r_j)``; the costs are looked up as they are
+    needed, so no ``(sum n_rows * n_cols)`` cost array is built. Returns ``(dtw,
+    coverage)`` with exactly the recurrence and order of operations of
+    :func:`dtw_and_coverage_blocks` (``D[i, j] = C[i, j] + min(D[i-1, j], D[i-1, j-1],
+    D[i, j-1])``; ``PC = sum_j exp(-min_i C[i, j] / d_th) / |R|`` summed in ``j`` order), so
+    the DTW values are the same numbers and coverage agrees to the last bit wherever NumPy's
+    and numba's ``exp`` do. Rows run in an outer loop and reference columns in an inner
+    one, each step one array operation over the episodes still running: the cost is
+    ``max n_rows * max n_cols`` NumPy calls, right for R2R-style paths (tens of steps,
+    a handful of reference nodes), not for one very long block (use
+    :func:`dtw_and_coverage_blocks` there).
+    """
+    t = np.asarray(table, dtype=np.float64).reshape(-1)
+    ri = np.asarray(row_index, dtype=np.int64).reshape(-1)
+    ci = np.asarray(col_index, dtype=np.int64).reshape(-1)
+    nr = np.asarray(n_rows, dtype=np.int64).reshape(-1)
+    nc = np.asarray(n_cols, dtype=np.int64).reshape(-1)
+    if len(nr) != len(nc):
+        raise ValueError("n_rows and n_cols need one entry per episode")
+    if np.any(nr < 1) or np.any(nc < 1):
+        raise ValueError("DTW needs at least one predicted and one reference node")
+    if int(nr.sum()) != len(ri) or int(nc.sum()) != len(ci):
+        raise ValueError(f"the blocks need {int(nr.sum())} row and {int(nc.sum())} column indices, "
+                         f"got {len(ri)} and {len(ci)}")
+    if threshold <= 0:
+        raise ValueError("threshold must be positive")
+    n_blocks = len(nr)
+    if n_blocks == 0:
+        return np.zeros(0), np.zeros(0)
+    # Longest first: the blocks still running at row i are then a prefix [0, active[i]).
+    order = np.argsort(-nr, kind="stable")
+    nr_s, nc_s = nr[order], nc[order]
+    r0 = (np.cumsum(nr) - nr)[order]
+    c0 = (np.cumsum(nc) - nc)[order]
+    n_max, m_max = int(nr_s[0]), int(nc.max())
+    active = np.searchsorted(-nr_s, -np.arange(n_max + 1), side="left")  # blocks with n_rows > i
+    widest = np.maximum.accumulate(nc_s)  # widest block among the first k + 1
+    # Column offsets (m_max, blocks); past a block's last column, its last column again (never read).
+    cols = ci[c0[None, :] + np.minimum(np.arange(m_max)[:, None], nc_s[None, :] - 1)]
+    prev = np.empty((m_max, n_blocks))
+    cur = np.empty((m_max, n_blocks))
+    col_min = np.full((m_max, n_blocks), np.inf)
+    dtw_s = np.empty(n_blocks)
+    for i in range(n_max):
+        a = int(active[i])
+        rows = ri[r0[:a] + i]
+        for j in range(int(widest[a - 1])):
+            c = t[rows + cols[j, :a]]
+            np.minimum(col_min[j, :a], c, out=col_min[j, :a])
+            if i == 0:
+                if j == 0:
+                    cur[0, :a] = c + 0.0
+                else:
+                    np.add(c, cur[j - 1, :a], out=cur[j, :a])
+            elif j == 0:
+                np.add(c, prev[0, :a], out=cur[0, :a])
+            else:
+                best = np.minimum(prev[j, :a], prev[j - 1, :a])
+                np.minimum(best, cur[j - 1, :a], out=best)
+                np.add(c, best, out=cur[j, :a])
+        done = np.arange(int(active[i + 1]), a)  # blocks whose last row is i
+        if len(done):
+            dtw_s[done] = cur[nc_s[done] - 1, done]
+        prev, cur = cur, prev
+    total = np.zeros(n_blocks)
+    for j in range(m_max):
+        total += np.where(j < nc_s, np.exp(-col_min[j] / threshold), 0.0)
+    dtw_out = np.empty(n_blocks)
+    cov_out = np.empty(n_blocks)
+    dtw_out[order] = dtw_s
+    cov_out[order] = total / nc_s
+    return dtw_out, cov_out
+
+
 def dtw(cost: ArrayLike) -> float:
     """Dynamic time warping distance of a predicted and a reference path.
 
@@ -552,11 +679,31 @@ class MetricSummary(_Interval):
         return {"mean": self.mean, "lo": self.lo, "hi": self.hi, "method": self.method}
 
 
+#: ``scipy.special.ndtri(0.5 + c / 2)`` of the usual levels ``c`` (tests/test_metrics.py checks
+#: every entry against SciPy), so that a Wilson interval at these levels needs no SciPy import.
+_Z_OF_CONFIDENCE: dict[float, float] = {
+    0.5: 0.6744897501960817,
+    0.68: 0.9944578832097535,
+    0.8: 1.2815515655446004,
+    0.9: 1.6448536269514722,
+    0.95: 1.959963984540054,
+    0.98: 2.3263478740408408,
+    0.99: 2.5758293035489004,
+    0.995: 2.807033768343811,
+    0.999: 3.2905267314919255,
+}
+
+
 def _z(confidence: float) -> float:
-    """The two-sided standard-normal quantile ``z = Phi^-1((1 + confidence) / 2)``."""
+    """The two-sided standard-normal quantile ``z = Phi^-1((1 + confidence) / 2)`` (SciPy's ``ndtri``)."""
     if not 0 < confidence < 1:
         raise ValueError(f"need 0 < confidence < 1, got {confidence}")
-    return float(ndtri(0.5 + confidence / 2.0))
+    z = _Z_OF_CONFIDENCE.get(float(confidence))
+    if z is None:
+        from scipy.special import ndtri
+
+        z = float(ndtri(0.5 + confidence / 2.0))
+    return z
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -620,30 +767,82 @@ def rate_summary(values: ArrayLike, confidence: float = 0.95) -> MetricSummary:
     return wilson_summary(int(v.sum()), len(v), confidence)
 
 
-@numba.njit(cache=True, nogil=True)
-def _count_draws(draws):  # pragma: no cover - compiled
-    n_boot, n = draws.shape
-    counts = np.zeros((n_boot, n))
-    for b in range(n_boot):
-        for i in range(n):
-            counts[b, draws[b, i]] += 1.0
-    return counts
+#: Up to this many (resample, episode) cells the bootstrap draws all its resamples at once
+#: (4,194 episodes at 1,000 resamples): the one matrix product of before, the same numbers.
+BOOTSTRAP_SINGLE_BLOCK_CELLS = 1 << 22
+#: Beyond, it streams blocks of at most this many cells (4 MiB of int64 draws, five rows at
+#: 100,000 episodes): memory stays bounded at any number of episodes, and blocks this small
+#: stay in cache (``benchmarks/eval_process_bench.py`` times them against 8x larger ones).
+BOOTSTRAP_BLOCK_CELLS = 1 << 19
+
+
+def _bootstrap_count_blocks(
+    n: int, n_boot: int, rng: np.random.Generator, block_cells: int | None = None
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(first, counts)`` blocks of the ``(n_boot, n)`` resample counts, in resample order.
+
+    Row ``b`` of the whole matrix says how often resample ``b`` draws each episode; its draws
+    are row ``b`` of ``rng.integers(0, n, size=(n_boot, n))``. The blocks draw
+    ``rng.integers(0, n, size=(rows, n))`` in turn, which is the same stream of numbers
+    (NumPy's bounded integers consume the generator draw by draw), so the counts do not
+    depend on the block size; only ``rows * n`` of them exist at a time (all of them up
+    to :data:`BOOTSTRAP_SINGLE_BLOCK_CELLS`, else ``block_cells`` or
+    :data:`BOOTSTRAP_BLOCK_CELLS`).
+    """
+    if block_cells is not None:
+        cells = int(block_cells)
+    else:
+        cells = n_boot * n if n_boot * n <= BOOTSTRAP_SINGLE_BLOCK_CELLS else BOOTSTRAP_BLOCK_CELLS
+    rows = max(1, min(n_boot, cells // max(n, 1)))
+    for first in range(0, n_boot, rows):
+        k = min(rows, n_boot - first)
+        draws = rng.integers(0, n, size=(k, n))
+        draws += (np.arange(k, dtype=np.int64) * n)[:, None]  # row r's episodes -> cells r * n + i
+        counts = np.bincount(draws.ravel(), minlength=k * n).reshape(k, n)
+        del draws
+        yield first, counts.astype(np.float64)
 
 
 def _bootstrap_counts(n: int, n_boot: int, rng: np.random.Generator) -> np.ndarray:
     """``(n_boot, n)`` resample counts: row b says how often each episode is drawn.
 
     The draws are ``rng.integers(0, n, size=(n_boot, n))``: resample b takes episodes
-    ``draws[b]``; counting them lets one matrix product give every resampled mean.
+    ``draws[b]``; counting them lets one matrix product give every resampled mean. The
+    whole matrix, for few units (clusters); :func:`summarize_many` streams it instead.
     """
-    return _count_draws(rng.integers(0, n, size=(n_boot, n)))
+    out = np.empty((n_boot, n))
+    for first, counts in _bootstrap_count_blocks(n, n_boot, rng):
+        out[first : first + len(counts)] = counts
+    return out
+
+
+def _linear_quantile(sorted_values: np.ndarray, q: float) -> np.ndarray:
+    """``numpy.quantile(values, q, axis=0)`` (``method="linear"``) of column-sorted finite values.
+
+    Hyndman & Fan's type 7, with NumPy's own arithmetic, so the same numbers: the order
+    statistics ``a = x_(k)``, ``b = x_(k+1)`` at ``k = floor(h)``, ``h = (n - 1) q`` (``h >= n - 1``:
+    the largest value), ``g = h - k``, and ``a + (b - a) g``, or ``b - (b - a)(1 - g)`` when
+    ``g >= 0.5``. ``numpy.quantile`` itself calls ``numpy.unique``, which imports ``numpy.ma``:
+    a cost every ``lingonav eval`` run would pay.
+    """
+    n = len(sorted_values)
+    h = (n - 1) * float(q)
+    if h >= n - 1:
+        return sorted_values[-1].copy()
+    k = max(0, math.floor(h))
+    g = h - k
+    a, b = sorted_values[k], sorted_values[k + 1]
+    diff = b - a
+    return b - diff * (1.0 - g) if g >= 0.5 else a + diff * g
 
 
 def _quantiles(boot_means: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
     alpha = (1.0 - confidence) / 2.0
+    if np.all(np.isfinite(boot_means)):
+        ordered = np.sort(boot_means, axis=0)
+        return _linear_quantile(ordered, alpha), _linear_quantile(ordered, 1.0 - alpha)
     # Interpolating between two infinite means gives NaN: use order statistics then.
-    method = "linear" if np.all(np.isfinite(boot_means)) else "inverted_cdf"
-    lo, hi = np.quantile(boot_means, [alpha, 1.0 - alpha], axis=0, method=method)
+    lo, hi = np.quantile(boot_means, [alpha, 1.0 - alpha], axis=0, method="inverted_cdf")
     return lo, hi
 
 
@@ -692,10 +891,16 @@ def summarize_many(
     insists on Wilson (an error for a non-binary column); ``"bootstrap"`` always resamples.
     Paired differences (which can be all 0) use :func:`paired_difference`. Every
     bootstrapped metric is resampled with the same ``n_boot`` draws of episodes (a paired
-    bootstrap, so differences between metrics are consistent), computed as one matrix
-    product; the draws do not depend on which columns are binary, so a bootstrapped
-    metric's interval is the same (up to rounding) whatever else is summarized with it.
-    Each summary's ``method`` records which interval it got.
+    bootstrap, so differences between metrics are consistent): resample ``b`` draws
+    row ``b`` of ``numpy.random.default_rng(seed).integers(0, n, size=(n_boot, n))``, and
+    the resampled means are matrix products of the draw counts with the values: one
+    product up to :data:`BOOTSTRAP_SINGLE_BLOCK_CELLS` (resample, episode) cells (4,194
+    episodes at 1,000 resamples), beyond that streamed in blocks of
+    :data:`BOOTSTRAP_BLOCK_CELLS` cells, so memory stays bounded at any ``n`` (the same
+    draws, the same means up to the rounding of the block-wise products). The draws do not
+    depend on which columns are binary, so a
+    bootstrapped metric's interval is the same (up to rounding) whatever else is
+    summarized with it. Each summary's ``method`` records which interval it got.
     """
     names = list(metrics)
     if not names:
@@ -711,15 +916,21 @@ def summarize_many(
     methods = _column_methods(names, cols, method)
     values = np.stack(cols, axis=1)  # (n, K)
     means = values.mean(axis=0)
-    counts = _bootstrap_counts(n, n_boot, np.random.default_rng(seed))
     boot_cols = np.array([m == "bootstrap" for m in methods])
     finite = np.all(np.isfinite(values), axis=0)
+    dense = finite & boot_cols
+    dense_values = values[:, dense]
     boot = np.zeros((n_boot, len(names)))
-    boot[:, finite & boot_cols] = counts @ values[:, finite & boot_cols] / n
-    for k in np.flatnonzero(~finite & boot_cols):
-        # 0 * inf is NaN in a matrix product; sum only the drawn episodes instead.
-        col = values[:, k]
-        boot[:, k] = [col[row > 0] @ row[row > 0] / n for row in counts]
+    if boot_cols.any():
+        # Streamed in blocks of resamples (bounded memory at any n), the same draws as one matrix.
+        for first, counts in _bootstrap_count_blocks(n, n_boot, np.random.default_rng(seed)):
+            rows = slice(first, first + len(counts))
+            if dense.any():
+                boot[rows, dense] = counts @ dense_values / n
+            for k in np.flatnonzero(~finite & boot_cols):
+                # 0 * inf is NaN in a matrix product; sum only the drawn episodes instead.
+                col = values[:, k]
+                boot[rows, k] = [col[row > 0] @ row[row > 0] / n for row in counts]
     lo, hi = _quantiles(boot, confidence)
     out = {}
     for i, k in enumerate(names):

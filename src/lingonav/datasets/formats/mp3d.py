@@ -10,30 +10,113 @@ between their positions, exactly as the R2R tools build their graphs.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import chain, pairwise
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lingonav.datasets.formats.records import read_json
 from lingonav.errors import FormatError
-from lingonav.world.navgraph import NavGraph
-from lingonav.world.scene import Scene
+
+if TYPE_CHECKING:  # NavGraph and Scene load numba and SciPy: imported where a graph is built
+    from lingonav.world.navgraph import NavGraph
+    from lingonav.world.scene import Scene
 
 
 _read_json = read_json  # the one gzip-aware reader (datasets.formats.records)
 
 
-def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None = None) -> NavGraph:
-    """Build a :class:`NavGraph` from the parsed content of a connectivity file.
+@dataclass
+class Connectivity:
+    """A connectivity file as plain arrays: what :class:`~lingonav.world.navgraph.NavGraph` is built from.
 
-    Raises:
-        FormatError: naming ``source``, the record index and the field when an entry is
-            malformed (missing field, wrong length, asymmetric ``unobstructed``).
+    Attributes:
+        node_ids: the ``included`` viewpoints, in file order.
+        positions: ``(N, 3)`` pose translations ``pose[3], pose[7], pose[11]`` in metres.
+        edges: ``(E, 2)`` directed index pairs, both directions of every ``unobstructed``
+            pair between included viewpoints, sorted, without self-loops.
+        meta: ``source``, ``scan`` and ``format``, as the graph's ``meta``.
     """
-    if not isinstance(data, list) or not data:
-        raise FormatError("expected a non-empty JSON array of viewpoints", path=source)
+
+    node_ids: list[str]
+    positions: np.ndarray
+    edges: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.node_ids)
+
+    def edge_lengths(self) -> np.ndarray:
+        """Euclidean length of every edge, computed as :class:`NavGraph` computes its weights
+        (``numpy.linalg.norm`` of the position difference, floored at 1e-9 m), so the same numbers."""
+        if not len(self.edges):
+            return np.zeros(0)
+        w = np.linalg.norm(self.positions[self.edges[:, 0]] - self.positions[self.edges[:, 1]], axis=1)
+        return np.maximum(w, 1e-9)
+
+    @cached_property
+    def _edge_lookup(self) -> tuple[dict[str, int], dict[tuple[int, int], float]]:
+        index = {v: i for i, v in enumerate(self.node_ids)}
+        return index, dict(zip(map(tuple, self.edges.tolist()), self.edge_lengths().tolist()))
+
+    def path_length(self, path: list[str]) -> float:
+        """Length in metres of a walk of viewpoint ids, as :meth:`NavGraph.path_length` sums it
+        (the same edge lengths in the same order, turns in place adding nothing).
+
+        Raises:
+            ValueError: consecutive viewpoints that are not joined by an edge (or an unknown id).
+        """
+        index, lengths = self._edge_lookup
+        total = 0.0
+        for a, b in pairwise(path):
+            if a == b:
+                continue
+            w = lengths.get((index.get(a, -1), index.get(b, -1)))
+            if w is None:
+                raise ValueError(f"{a!r} -> {b!r} is not an edge")
+            total += w
+        return total
+
+    def to_navgraph(self) -> NavGraph:
+        """The :class:`NavGraph` of these arrays (imports numba and SciPy)."""
+        from lingonav.world.navgraph import NavGraph
+
+        return NavGraph(self.node_ids, self.positions, self.edges, meta=dict(self.meta))
+
+
+def _parse_viewpoints_fast(data: list[Any]) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(ids, positions, included, unobstructed)`` with whole-file checks, or ``None`` when any
+    check fails (the record-by-record parser then names the first bad record and field)."""
+    n = len(data)
+    if set(map(type, data)) != {dict}:
+        return None
+    try:
+        ids = [item["image_id"] for item in data]
+        poses = [item["pose"] for item in data]
+        included = [item["included"] for item in data]
+        rows = [item["unobstructed"] for item in data]
+    except KeyError:
+        return None
+    if (set(map(type, ids)) != {str} or set(map(type, poses)) != {list} or set(map(len, poses)) != {16}
+            or set(map(type, rows)) != {list} or set(map(len, rows)) != {n}):
+        return None
+    try:
+        pos = np.array([(p[3], p[7], p[11]) for p in poses], dtype=np.float64).reshape(n, 3)
+    except (TypeError, ValueError):
+        return None
+    if not np.all(np.isfinite(pos)):
+        return None
+    inc = np.array([bool(v) for v in included], dtype=bool)
+    # fromiter(dtype=bool) takes each value's truth, as bool(v) does in the record-by-record parser.
+    return ids, pos, inc, np.fromiter(chain.from_iterable(rows), dtype=bool, count=n * n).reshape(n, n)
+
+
+def _parse_viewpoints(data: list[Any], source: str) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """Record by record, raising :class:`FormatError` at the first bad record and field."""
     n = len(data)
     ids: list[str] = []
     pos = np.zeros((n, 3))
@@ -62,6 +145,24 @@ def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None 
         unob[k] = [bool(v) for v in row]
         included[k] = bool(item["included"])
         ids.append(item["image_id"])
+    return ids, pos, included, unob
+
+
+def parse_connectivity_arrays(data: Any, *, source: str = "<memory>", scan: str | None = None) -> Connectivity:
+    """Validate the parsed content of a connectivity file into :class:`Connectivity` arrays.
+
+    Only NumPy is needed (no graph library): the evaluation reads files this way. A
+    well-formed file is checked as a whole (types, lengths, finite poses) and converted in
+    NumPy; a file that fails any check is parsed record by record to name the problem.
+
+    Raises:
+        FormatError: naming ``source``, the record index and the field when an entry is
+            malformed (missing field, wrong length, asymmetric ``unobstructed``).
+    """
+    if not isinstance(data, list) or not data:
+        raise FormatError("expected a non-empty JSON array of viewpoints", path=source)
+    n = len(data)
+    ids, pos, included, unob = _parse_viewpoints_fast(data) or _parse_viewpoints(data, source)
     if len(set(ids)) != n:
         dup = next(i for i in ids if ids.count(i) > 1)
         raise FormatError(f"duplicate viewpoint {dup!r}", path=source, field="image_id")
@@ -76,17 +177,46 @@ def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None 
             record=int(i),
             field="unobstructed",
         )
+    np.fill_diagonal(both, False)  # a viewpoint is no edge to itself (NavGraph drops self-loops too)
     keep = np.flatnonzero(included)
     remap = -np.ones(n, dtype=np.int64)
     remap[keep] = np.arange(len(keep))
     ii, jj = np.nonzero(both)
     edges = np.stack([remap[ii], remap[jj]], axis=1)
-    return NavGraph(
-        [ids[k] for k in keep],
-        pos[keep],
-        edges,
-        meta={"source": source, "scan": scan, "format": "mp3d_connectivity"},
-    )
+    return Connectivity([ids[k] for k in keep], pos[keep], edges,
+                        meta={"source": source, "scan": scan, "format": "mp3d_connectivity"})
+
+
+def parse_connectivity(data: Any, *, source: str = "<memory>", scan: str | None = None) -> NavGraph:
+    """Build a :class:`NavGraph` from the parsed content of a connectivity file.
+
+    Raises:
+        FormatError: naming ``source``, the record index and the field when an entry is
+            malformed (missing field, wrong length, asymmetric ``unobstructed``).
+    """
+    return parse_connectivity_arrays(data, source=source, scan=scan).to_navgraph()
+
+
+def _scan_of(p: Path) -> str:
+    return p.name.removesuffix("_connectivity.json") if p.name.endswith("_connectivity.json") else p.stem
+
+
+def _connectivity_files(directory: str | PathLike[str], scans: list[str] | None) -> list[Path]:
+    d = Path(directory)
+    if not d.is_dir():
+        raise FormatError("not a directory of connectivity files", path=d)
+    if scans is None:
+        files = sorted(d.glob("*_connectivity.json"))
+        if not files:
+            raise FormatError("no *_connectivity.json files here", path=d)
+        return files
+    return [d / f"{s}_connectivity.json" for s in scans]
+
+
+def load_connectivity_arrays(path: str | PathLike[str]) -> Connectivity:
+    """Read one ``<scan>_connectivity.json`` file as :class:`Connectivity` arrays (NumPy only)."""
+    p = Path(path)
+    return parse_connectivity_arrays(_read_json(p), source=str(p), scan=_scan_of(p))
 
 
 def load_connectivity(path: str | PathLike[str]) -> NavGraph:
@@ -95,23 +225,17 @@ def load_connectivity(path: str | PathLike[str]) -> NavGraph:
     Only ``included`` viewpoints become nodes; edges are the ``unobstructed`` pairs, weighted
     by the Euclidean distance of the pose translations.
     """
-    p = Path(path)
-    scan = p.name.removesuffix("_connectivity.json") if p.name.endswith("_connectivity.json") else p.stem
-    return parse_connectivity(_read_json(p), source=str(p), scan=scan)
+    return load_connectivity_arrays(path).to_navgraph()
+
+
+def load_connectivity_arrays_dir(directory: str | PathLike[str], scans: list[str] | None = None) -> dict[str, Connectivity]:
+    """:func:`load_connectivity_arrays` of every ``*_connectivity.json`` in ``directory`` (or just ``scans``)."""
+    return {f.name.removesuffix("_connectivity.json"): load_connectivity_arrays(f) for f in _connectivity_files(directory, scans)}
 
 
 def load_connectivity_dir(directory: str | PathLike[str], scans: list[str] | None = None) -> dict[str, NavGraph]:
     """Load every ``*_connectivity.json`` in ``directory`` (or just ``scans``), keyed by scan id."""
-    d = Path(directory)
-    if not d.is_dir():
-        raise FormatError("not a directory of connectivity files", path=d)
-    if scans is None:
-        files = sorted(d.glob("*_connectivity.json"))
-        if not files:
-            raise FormatError("no *_connectivity.json files here", path=d)
-    else:
-        files = [d / f"{s}_connectivity.json" for s in scans]
-    return {f.name.removesuffix("_connectivity.json"): load_connectivity(f) for f in files}
+    return {f.name.removesuffix("_connectivity.json"): load_connectivity(f) for f in _connectivity_files(directory, scans)}
 
 
 # --- graphs as scenes, and writing connectivity files -------------------------------------
@@ -121,6 +245,8 @@ def scene_from_graph(graph: NavGraph, scene_id: str | None = None) -> Scene:
     ``GraphTaskBatch`` and ``GraphSim`` only need ``scene.navgraph``; the grids of a
     Matterport3D house are not part of the connectivity data.
     """
+    from lingonav.world.scene import Scene
+
     sid = scene_id or graph.meta.get("scan") or "scan"
     return Scene(
         id=str(sid), kind="mp3d", resolution=1.0, origin=(0.0, 0.0),

@@ -21,17 +21,25 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import chain
+from operator import itemgetter
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from lingonav.datasets.formats.records import Skipped, parse_records
+import numpy as np
+
+from lingonav.datasets.formats.records import Skipped, parse_records, paused_gc
 from lingonav.datasets.formats.records import read_json
 from lingonav.errors import FormatError
-from lingonav.tasks.episode import VLNEpisode
-from lingonav.world.navgraph import NavGraph
+
+if TYPE_CHECKING:  # imported where used: the readers need neither the task layer nor numba/SciPy
+    from lingonav.datasets.formats.mp3d import Connectivity
+    from lingonav.tasks.episode import VLNEpisode
+    from lingonav.world.navgraph import NavGraph
 
 TrajectoryStep = tuple[str, float, float]
 
@@ -95,6 +103,88 @@ class R2RResult:
         return {"instr_id": self.instr_id, "trajectory": [list(s) for s in self.trajectory]}
 
 
+def _own(text: str) -> str:
+    """A new string equal to ``text`` (``str(text)`` and ``text[:]`` give ``text`` itself).
+
+    The columns keep their own copies of the few strings they need, so that once the parsed
+    JSON is dropped none of its objects survive and Python can return its memory.
+    """
+    return text[:1] + text[1:]
+
+
+@dataclass
+class R2RResultColumns:
+    """A results file as columns, trajectories concatenated: what the evaluation reads.
+
+    No object per trajectory or step: :func:`load_r2r_result_columns` validates the parsed
+    JSON as a whole and keeps each distinct viewpoint id once (``vocabulary``), every step as
+    an index into it (``codes``).
+
+    Attributes:
+        instr_ids: one per trajectory, in file order.
+        lengths: ``(n,)`` steps of each trajectory (at least one).
+        vocabulary: the distinct viewpoint ids, in order of first appearance.
+        codes: ``(sum lengths,)`` every step's viewpoint as an index into ``vocabulary``,
+            the trajectories one after another.
+        headings: ``(sum lengths,)`` every step's heading in radians.
+        elevations: ``(sum lengths,)`` every step's elevation in radians.
+    """
+
+    instr_ids: list[str]
+    lengths: np.ndarray
+    vocabulary: list[str]
+    codes: np.ndarray
+    headings: np.ndarray
+    elevations: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.instr_ids)
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Index of every trajectory's first step in the concatenated columns."""
+        return np.cumsum(self.lengths) - self.lengths
+
+    @property
+    def viewpoints(self) -> list[str]:
+        """Every step's viewpoint id, the trajectories one after another."""
+        return [self.vocabulary[c] for c in self.codes.tolist()]
+
+    def result(self, k: int) -> R2RResult:
+        """Trajectory ``k`` as an :class:`R2RResult`."""
+        a = int(self.lengths[:k].sum())
+        b = a + int(self.lengths[k])
+        vps = [self.vocabulary[c] for c in self.codes[a:b].tolist()]
+        return R2RResult(self.instr_ids[k], list(zip(vps, self.headings[a:b].tolist(), self.elevations[a:b].tolist())))
+
+    def to_results(self) -> list[R2RResult]:
+        """Every trajectory as an :class:`R2RResult`, in file order."""
+        steps = list(zip(self.viewpoints, self.headings.tolist(), self.elevations.tolist()))
+        ends = np.cumsum(self.lengths).tolist()
+        return [R2RResult(iid, steps[b - n : b]) for iid, n, b in zip(self.instr_ids, self.lengths.tolist(), ends)]
+
+    @classmethod
+    def from_results(cls, results: Sequence[Any]) -> R2RResultColumns:
+        """Columns of results that have ``instr_id`` and ``trajectory`` (``[(viewpoint, heading, elevation), ...]``)."""
+        steps = [s for r in results for s in r.trajectory]
+        vocabulary, codes = _encode(list(map(itemgetter(0), steps)))
+        return cls(
+            [r.instr_id for r in results],
+            np.fromiter((len(r.trajectory) for r in results), dtype=np.int64, count=len(results)),
+            vocabulary,
+            codes,
+            np.fromiter((s[1] for s in steps), dtype=np.float64, count=len(steps)),
+            np.fromiter((s[2] for s in steps), dtype=np.float64, count=len(steps)),
+        )
+
+
+def _encode(values: Sequence[str]) -> tuple[list[str], np.ndarray]:
+    """``(vocabulary, codes)``: the distinct values in order of first appearance and each value's index."""
+    index = {v: i for i, v in enumerate(dict.fromkeys(values))}
+    codes = np.fromiter(map(index.__getitem__, values), dtype=np.int64, count=len(values))
+    return list(index), codes
+
+
 def parse_instr_id(instr_id: str) -> tuple[int, int]:
     """Split ``"<path_id>_<k>"`` into ``(path_id, k)``; ``ValueError`` when malformed."""
     head, sep, tail = instr_id.rpartition("_")
@@ -114,6 +204,47 @@ def _number(value: Any, *, path: str, record: int | str, fld: str) -> float:
     return float(value)
 
 
+_EPISODE_KEYS = frozenset({"distance", "scan", "path_id", "path", "heading", "instructions"})
+
+
+def _finite_numbers(values: list[Any]) -> bool:
+    """Every value an ``int`` or ``float`` (not ``bool``) and finite."""
+    if not set(map(type, values)) <= {int, float}:
+        return False
+    try:
+        return bool(np.isfinite(np.fromiter(values, dtype=np.float64, count=len(values))).all())
+    except OverflowError:
+        return False
+
+
+def _episodes_fast(data: list[Any]) -> list[R2REpisode] | None:
+    """The episodes of a well-formed array, checked as a whole; ``None`` when any check fails
+    (the record-by-record parser then names the first bad record and field, or skips it)."""
+    if not data:
+        return []
+    if set(map(type, data)) != {dict}:
+        return None
+    try:
+        scans = list(map(itemgetter("scan"), data))
+        pids = list(map(itemgetter("path_id"), data))
+        paths = list(map(itemgetter("path"), data))
+        texts = list(map(itemgetter("instructions"), data))
+    except KeyError:
+        return None
+    headings = [item.get("heading", 0.0) for item in data]
+    distances = [item.get("distance", 0.0) for item in data]
+    if (set(map(type, scans)) != {str} or not all(scans) or set(map(type, pids)) != {int}
+            or len(set(pids)) != len(pids) or set(map(type, paths)) != {list} or not all(paths)
+            or not set(map(type, chain.from_iterable(paths))) <= {str} or set(map(type, texts)) != {list}
+            or not set(map(type, chain.from_iterable(texts))) <= {str}
+            or not _finite_numbers(headings) or not _finite_numbers(distances)):
+        return None
+    extras = [{} if _EPISODE_KEYS.issuperset(item) else {k: v for k, v in item.items() if k not in _EPISODE_KEYS}
+              for item in data]
+    return [R2REpisode(pid, scan, list(vp_path), float(h), float(d), list(t), extra)
+            for pid, scan, vp_path, h, d, t, extra in zip(pids, scans, paths, headings, distances, texts, extras)]
+
+
 def parse_r2r_episodes(
     data: Any, *, source: str = "<memory>", skip_bad: bool = False, skipped: Skipped | None = None
 ) -> list[R2REpisode]:
@@ -126,8 +257,11 @@ def parse_r2r_episodes(
     """
     if not isinstance(data, list):
         raise FormatError("expected a JSON array of R2R episodes", path=source)
+    fast = _episodes_fast(data)
+    if fast is not None:
+        return fast
     seen: dict[int, int] = {}
-    known = {"distance", "scan", "path_id", "path", "heading", "instructions"}
+    known = _EPISODE_KEYS
 
     def one(k: int, item: Any) -> R2REpisode:
         if not isinstance(item, dict):
@@ -158,6 +292,78 @@ def parse_r2r_episodes(
     return parse_records(data, one, skip_bad=skip_bad, skipped=skipped)
 
 
+#: ``"<path_id>_<k>"`` in ASCII digits: every id it matches, :func:`parse_instr_id` accepts.
+_INSTR_ID = re.compile(r"-?[0-9]+_[0-9]+")
+
+
+def _result_columns_fast(data: Any) -> R2RResultColumns | None:
+    """The columns of a well-formed results array, checked as a whole; ``None`` when any
+    check fails (the record-by-record parser then names the first bad record and field).
+
+    Accepts exactly what the record-by-record parser accepts from JSON: objects with a
+    string ``instr_id`` that :func:`parse_instr_id` reads, all distinct, and a non-empty
+    list ``trajectory`` of ``[str, number, number]`` steps with finite numbers (``true`` and
+    ``false`` are no numbers).
+    """
+    if type(data) is not list:
+        return None
+    if not data:
+        return R2RResultColumns([], np.zeros(0, dtype=np.int64), [], np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+    if set(map(type, data)) != {dict}:
+        return None
+    try:
+        ids = list(map(itemgetter("instr_id"), data))
+        trajs = list(map(itemgetter("trajectory"), data))
+    except KeyError:
+        return None
+    if set(map(type, ids)) != {str} or len(set(ids)) != len(ids):
+        return None
+    if not all(map(_INSTR_ID.fullmatch, ids)):
+        try:  # ids the pattern does not match may still be read (non-ASCII digits that str.isdigit() accepts)
+            for iid in ids:
+                if not _INSTR_ID.fullmatch(iid):
+                    parse_instr_id(iid)
+        except ValueError:
+            return None
+    if set(map(type, trajs)) != {list}:
+        return None
+    lengths = np.fromiter(map(len, trajs), dtype=np.int64, count=len(trajs))
+    if not lengths.all():
+        return None
+    steps = list(chain.from_iterable(trajs))
+    if set(map(type, steps)) != {list} or set(map(len, steps)) != {3}:
+        return None
+    first, second, third = itemgetter(0), itemgetter(1), itemgetter(2)
+    try:
+        distinct = dict.fromkeys(map(first, steps))  # the viewpoints, each once
+    except TypeError:  # an unhashable "viewpoint"
+        return None
+    if set(map(type, distinct)) != {str} or not set(map(type, map(second, steps))) | set(map(type, map(third, steps))) <= {int, float}:
+        return None
+    try:
+        h = np.fromiter(map(second, steps), dtype=np.float64, count=len(steps))
+        e = np.fromiter(map(third, steps), dtype=np.float64, count=len(steps))
+    except OverflowError:
+        return None
+    if not (np.isfinite(h).all() and np.isfinite(e).all()):
+        return None
+    vocabulary = [_own(v) for v in distinct]
+    index = {v: i for i, v in enumerate(distinct)}
+    codes = np.fromiter(map(index.__getitem__, map(first, steps)), dtype=np.int64, count=len(steps))
+    return R2RResultColumns([_own(i) for i in ids], lengths, vocabulary, codes, h, e)
+
+
+def parse_r2r_result_columns(data: Any, *, source: str = "<memory>") -> R2RResultColumns:
+    """Validate parsed R2R results JSON into :class:`R2RResultColumns` (the rules of :func:`parse_r2r_results`).
+
+    A well-formed array is checked as a whole (a few passes in C over the records and
+    steps, then NumPy); one that fails any check is parsed record by record, which raises
+    the :class:`FormatError` naming the first bad record and field.
+    """
+    cols = _result_columns_fast(data)
+    return cols if cols is not None else R2RResultColumns.from_results(_parse_r2r_results_records(data, source=source))
+
+
 def parse_r2r_results(data: Any, *, source: str = "<memory>") -> list[R2RResult]:
     """Validate parsed R2R results JSON and return :class:`R2RResult` objects.
 
@@ -165,6 +371,12 @@ def parse_r2r_results(data: Any, *, source: str = "<memory>") -> list[R2RResult]
     ``[viewpoint_id, heading, elevation]`` steps. A repeated ``instr_id`` is an error:
     which of the two trajectories counts would otherwise be arbitrary.
     """
+    cols = _result_columns_fast(data)
+    return cols.to_results() if cols is not None else _parse_r2r_results_records(data, source=source)
+
+
+def _parse_r2r_results_records(data: Any, *, source: str) -> list[R2RResult]:
+    """:func:`parse_r2r_results` record by record: raises at the first bad record and field."""
     if not isinstance(data, list):
         raise FormatError("expected a JSON array of results", path=source)
     results: list[R2RResult] = []
@@ -211,13 +423,23 @@ def load_r2r_episodes(
     With ``skip_bad``, malformed records are left out and their errors added to ``skipped``.
     """
     p = Path(path)
-    return parse_r2r_episodes(_read_json(p), source=str(p), skip_bad=skip_bad, skipped=skipped)
+    with paused_gc():  # the parsed JSON is dropped before the collector runs again
+        return parse_r2r_episodes(_read_json(p), source=str(p), skip_bad=skip_bad, skipped=skipped)
 
 
 def load_r2r_results(path: str | PathLike[str]) -> list[R2RResult]:
     """Read an R2R results (submission) file (optionally ``.gz``)."""
     p = Path(path)
-    return parse_r2r_results(_read_json(p), source=str(p))
+    with paused_gc():
+        return parse_r2r_results(_read_json(p), source=str(p))
+
+
+def load_r2r_result_columns(path: str | PathLike[str]) -> R2RResultColumns:
+    """Read an R2R results file (optionally ``.gz``) as :class:`R2RResultColumns`: ``json.load``
+    plus whole-array checks, no object per step (what ``lingonav eval r2r`` reads)."""
+    p = Path(path)
+    with paused_gc():  # the parsed JSON is dropped before the collector runs again
+        return parse_r2r_result_columns(_read_json(p), source=str(p))
 
 
 # --- writing -------------------------------------------------------------------------
@@ -249,7 +471,7 @@ def collapse_viewpoints(viewpoints: Sequence[str]) -> list[str]:
 
 def episodes_from_trajectories(
     results: Sequence[R2RResult],
-    graphs: Mapping[str, NavGraph],
+    graphs: Mapping[str, NavGraph | Connectivity],
     *,
     num_instructions: int = 3,
 ) -> list[R2REpisode]:
@@ -309,6 +531,8 @@ def vln_episodes_from_r2r(episodes: Iterable[R2REpisode], *, split: str = "train
     lingonav's own ids (files written by :func:`r2r_from_vln_episodes`); a path without
     instructions gives one episode with an empty instruction.
     """
+    from lingonav.tasks.episode import VLNEpisode
+
     out: list[VLNEpisode] = []
     for e in episodes:
         meta = e.extra.get(LINGONAV_KEY) if isinstance(e.extra.get(LINGONAV_KEY), dict) else {}
