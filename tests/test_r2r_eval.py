@@ -287,17 +287,21 @@ def test_degenerate_episodes():
     # Start is the goal but the agent wanders off and comes back: success, yet SPL = 0 / 3 = 0.
     ev = evaluate_r2r([one_node], [R2RResult("1_0", [("c", 0, 0), ("b", 0, 0), ("c", 0, 0)])], graphs, R2REvalConfig(n_boot=10))
     assert ev.per_episode["SR"][0] == 1.0 and ev.per_episode["SPL"][0] == 0.0 and ev.per_episode["CLS"][0] == 0.0
-    # An unreachable goal: a graph in two pieces.
+    # An unreachable goal (a graph in two pieces) has no reference path: the episode is refused.
     pos = np.array([[0, 0, 0], [1, 0, 0], [9, 0, 0]], dtype=float)
     split = {"s": NavGraph(["x", "y", "z"], pos, [(0, 1)], symmetric=True)}
+    with pytest.raises(FormatError, match="step 1 jumps from 'x' to 'z', which are not adjacent"):
+        evaluate_r2r([R2REpisode(2, "s", ["x", "z"], 0.0, 0.0, ["go"])], [R2RResult("2_0", [("x", 0, 0)])], split)
+    # A goal the agent cannot reach from where it stopped (one-way edges): NE is inf, no NaN.
+    oneway = {"s": NavGraph(["x", "y", "z"], pos, [(0, 1), (0, 2)], symmetric=False)}
     ep = R2REpisode(2, "s", ["x", "z"], 0.0, 0.0, ["go"])
-    ev = evaluate_r2r([ep], [R2RResult("2_0", [("x", 0, 0), ("y", 0, 0)])], split, R2REvalConfig(n_boot=10))
+    ev = evaluate_r2r([ep], [R2RResult("2_0", [("x", 0, 0), ("y", 0, 0)])], oneway, R2REvalConfig(n_boot=10))
     row = {k: float(v[0]) for k, v in ev.per_episode.items()}
-    assert row["NE"] == math.inf and row["SR"] == row["SPL"] == row["nDTW"] == row["SDTW"] == row["CLS"] == 0.0
+    assert row["NE"] == math.inf and row["SR"] == row["SPL"] == row["SDTW"] == 0.0
     assert not any(math.isnan(v) for v in row.values())
     assert ev.to_dict()["episodes"]["2_0"]["NE"] is None  # JSON has no inf
     # Nothing valid at all: no summary, no crash.
-    ev = evaluate_r2r([ep], [R2RResult("2_0", [("y", 0, 0)])], split)
+    ev = evaluate_r2r([ep], [R2RResult("2_0", [("y", 0, 0)])], oneway)
     assert ev.summary == {} and ev.rejected and not ev.complete
 
 
@@ -533,3 +537,23 @@ def test_command_lookup_finds_modules_without_importing_their_packages():
             " _available('nope_pkg.cli'), 'lingonav.report' in sys.modules, 'lingonav.world' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60)
     assert "RESULT True False False False False False" in out.stdout, out.stdout + out.stderr
+
+
+@needs_data
+def test_a_reference_path_that_jumps_between_viewpoints_is_a_format_error(world, tmp_path, capsys):
+    ep = next(e for e in world.episodes if len(e.path) >= 4)
+    jumped = [e if e is not ep else R2REpisode(e.path_id, e.scan, [e.path[0], *e.path[2:]], e.heading, e.distance,
+                                                 e.instructions) for e in world.episodes]
+    eps_file = tmp_path / "R2R_jumped.json"
+    write_r2r_episodes(jumped, eps_file)
+    res = tmp_path / "res.json"
+    write_r2r_results(world.results, res)
+    rc = main(["eval", "r2r", "--episodes", str(eps_file), "--connectivity", str(CONN), "--results", str(res)])
+    err = capsys.readouterr().err
+    assert rc == 1 and "R2R_jumped.json" in err and f"record {ep.path_id}" in err and "field 'path'" in err
+    assert f"jumps from {ep.path[0]!r} to {ep.path[2]!r}" in err and "not adjacent" in err
+    # Staying at a viewpoint (a repeated id) is not a jump; the file as published still scores.
+    stay = [e if e is not ep else R2REpisode(e.path_id, e.scan, [e.path[0], *e.path], e.heading, e.distance,
+                                              e.instructions) for e in world.episodes]
+    out = evaluate_r2r(stay, world.results, world.graphs)
+    assert out.summary["SR"].mean == 1.0

@@ -389,6 +389,30 @@ def _first_duplicate(ids: Sequence[str]) -> tuple[int, int]:
     raise AssertionError("no duplicate")
 
 
+def _check_reference_paths(ref_nodes: list[list[int]], ep_scan: np.ndarray, bank: _DistanceBank, episodes: Sequence[Any],
+                           tables: Sequence[tuple[list[str], np.ndarray, np.ndarray]], source: str) -> None:
+    """A reference path must walk the graph's edges: a jump would give it a length, nDTW and
+    coverage the graph cannot have (and SPL's reference-length variant a wrong denominator)."""
+    lens = np.fromiter((len(r) for r in ref_nodes), dtype=np.int64, count=len(ref_nodes))
+    if not len(lens) or int(lens.sum()) == 0:
+        return
+    flat = np.fromiter((v for r in ref_nodes for v in r), dtype=np.int64, count=int(lens.sum()))
+    scan_of_step = np.repeat(ep_scan, lens)
+    rows = bank.base[scan_of_step] + flat * bank.n[scan_of_step]
+    t = inner_steps(lens)
+    bad = t[(flat[t] != flat[t - 1]) & ~bank.adjacent[rows[t - 1] + flat[t]]]
+    if len(bad):
+        step = int(bad[0])
+        k = int(np.searchsorted(np.cumsum(lens), step, side="right"))
+        nodes = tables[int(ep_scan[k])][0]
+        at = step - int(lens[:k].sum())
+        ep = episodes[k]
+        raise FormatError(f"reference path step {at} jumps from {nodes[flat[step - 1]]!r} to {nodes[flat[step]]!r}, "
+                          f"which are not adjacent in scan {ep.scan!r} ({len(bad)} such jump(s) in the file)",
+                          path=source, record=getattr(ep, "path_id", k), field="path",
+                          hint="a reference path lists every viewpoint it passes, one graph edge at a time")
+
+
 def gather_trajectories(
     episodes: Sequence[Any],
     results: R2RResultColumns | Sequence[Any],
@@ -412,7 +436,8 @@ def gather_trajectories(
     viewpoint, no object per step).
 
     Raises:
-        FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
+        FormatError: an episode names a scan without a graph or a viewpoint not in its scan, or its
+            reference path jumps between viewpoints that are not adjacent;
             two results share an ``instr_id`` (which one to score would be arbitrary); two
             episodes share an ``instr_id``.
     """
@@ -448,6 +473,7 @@ def gather_trajectories(
                 raise FormatError(f"instr_id {iid!r} belongs to two episodes", path=episodes_source, record=rec, field="id")
             expected[iid] = len(expected)
             episode_of_rank.append(k)
+    _check_reference_paths(ref_nodes, ep_scan, bank, episodes, tables, episodes_source)
 
     ids = cols.instr_ids
     empty = np.flatnonzero(cols.lengths == 0)
@@ -560,7 +586,8 @@ def evaluate_r2r(
             per-episode values and :meth:`R2REvaluation.means` are still there).
 
     Raises:
-        FormatError: an episode names a scan without a graph or a viewpoint not in its scan;
+        FormatError: an episode names a scan without a graph or a viewpoint not in its scan, or its
+            reference path jumps between viewpoints that are not adjacent;
             an ``instr_id`` appears twice in the results.
     """
     cfg = config or R2REvalConfig()
