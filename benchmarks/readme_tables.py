@@ -87,6 +87,73 @@ def evaluation() -> list[str]:
     ]
 
 
+def _load_note(d: dict) -> str:
+    m = d.get("machine", {})
+    before = m.get("load_before")
+    one = before.get("1min") if isinstance(before, dict) else (before[0] if isinstance(before, list) and before else None)
+    if m.get("loaded") and one is not None:
+        return f" Measured while the machine was loaded (load average {one:.1f} on {m.get('cpu_count', '?')} cores)."
+    return ""
+
+
+def evaluation_process() -> list[str]:
+    d = _load("eval_process_bench")
+    if d is None:
+        return []
+    load = d.get("load", {})
+    note = (f" Measured while the machine was loaded (load average {load['before'][0]:.1f} on {load.get('cpu_count', '?')} cores)."
+            if load.get("loaded") else "")
+    out = ["### `lingonav eval r2r` as a whole process (`benchmarks/eval_process_bench.py`)", "",
+           "Whole processes (imports, reading, scoring with 95% intervals, writing) against a plain networkx script of "
+           "the official evaluation, interleaved." + note, "",
+           "| trajectories | lingonav, median (best) | networkx script, median (best) | ratio | peak RSS lingonav / networkx |",
+           "|---|---|---|---|---|"]
+    for key in ("real", "large"):
+        row = d.get(key)
+        if not row:
+            continue
+        ours, nx_ = row["lingonav"], row["networkx"]
+        what = f"{row['trajectories']:,}" + (" (real val_unseen)" if key == "real" else " (synthetic)")
+        out.append(f"| {what} | {ours['wall_s']['median']:.2f} s ({ours['wall_s']['best']:.2f}) "
+                   f"| {nx_['wall_s']['median']:.2f} s ({nx_['wall_s']['best']:.2f}) "
+                   f"| {ours['wall_s']['median'] / nx_['wall_s']['median']:.2f}x "
+                   f"| {ours['maxrss_mib']['median']:.0f} / {nx_['maxrss_mib']['median']:.0f} MiB |")
+    return out + [""]
+
+
+def cold_start() -> list[str]:
+    d = _load("cold_start_bench")
+    if d is None:
+        return []
+    out = [f"### Cold start (`benchmarks/cold_start_bench.py`, first `reset()` + `step()` of `{d['settings']['env']}`)", "",
+           "A fresh install has no compiled kernels on disk; a warm one reuses numba's cache." + _load_note(d), "",
+           "| numba cache | CPU s, median (best) | wall s, median (best) | of which compiling, CPU s |", "|---|---|---|---|"]
+    names = {"cold": "cold (first run)", "warm": "warm", "cold_baseline": "cold, before issue 21's changes"}
+    for key, label in names.items():
+        r = d["rows"].get(key)
+        if r:
+            out.append(f"| {label} | {r['cpu_s']['median']:.1f} ({r['cpu_s']['best']:.1f}) | {r['wall_s']['median']:.1f} "
+                       f"({r['wall_s']['best']:.1f}) | {r.get('compile_cpu_s_median', 0):.1f} |")
+    return out + [""]
+
+
+def demo() -> list[str]:
+    d = _load("demo_bench")
+    if d is None:
+        return []
+    e = d["end_to_end"]
+    out = ["### The demo (`benchmarks/demo_bench.py`, `lingonav demo` end to end, warm cache)", "",
+           "Against the same demo with the previous Matplotlib maps and plots, interleaved." + _load_note(d), "",
+           "| | now, median | before, median | speed-up |", "|---|---|---|---|",
+           f"| wall time | {e['demo']['median_s']:.1f} s | {e['demo_baseline']['median_s']:.1f} s | {d['speedups']['end_to_end']['median']:.2f}x |",
+           f"| CPU time | {e['demo']['cpu']['median_s']:.1f} s | {e['demo_baseline']['cpu']['median_s']:.1f} s | {d['speedups']['end_to_end_cpu']['median']:.2f}x |"]
+    st = d["stages"]
+    for k in ("maps", "plots", "reports"):
+        if k in st and f"{k}_baseline" in st:
+            out.append(f"| {k} stage | {st[k]['median_s']:.2f} s | {st[k + '_baseline']['median_s']:.2f} s | {d['speedups'][k]['median']:.2f}x |")
+    return out + [""]
+
+
 def env() -> list[str]:
     d = _load("env_bench")
     if d is None:
@@ -145,7 +212,7 @@ def families() -> list[str]:
 
 def build() -> str:
     lines = ["Measured on this project's 2-core CPU machine; each script prints its table and writes the JSON beside it.", ""]
-    for part in (world, sim, evaluation, env, scale, families):
+    for part in (world, sim, evaluation, evaluation_process, env, cold_start, demo, scale, families):
         lines += part()
     return "\n".join(lines).rstrip() + "\n"
 
