@@ -28,7 +28,6 @@ import platform
 import sys
 import tempfile
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import networkx as nx
@@ -38,6 +37,7 @@ from rich.console import Console
 from rich.table import Table
 
 from lingonav.datasets.formats.mp3d import load_connectivity_dir
+from r2r_eval_networkx import Evaluation, load_nav_graphs  # the same baseline the whole-process bench runs
 from lingonav.datasets.formats.r2r import (
     episodes_from_trajectories,
     load_r2r_episodes,
@@ -54,101 +54,10 @@ OUT = Path(__file__).resolve().parent / "results" / "eval_bench.json"
 ERROR_MARGIN = 3.0
 
 
-# --- the networkx baseline, following the official scripts ------------------------------------
+# --- the networkx baseline, following the official scripts (benchmarks/r2r_eval_networkx.py) ---
 def nx_load_nav_graphs(scans: list[str]) -> dict[str, nx.Graph]:
     """Graphs as ``tasks/R2R/utils.py`` ``load_nav_graphs`` builds them."""
-    graphs = {}
-    for scan in scans:
-        with open(CONN / f"{scan}_connectivity.json") as f:
-            data = json.load(f)
-        g = nx.Graph()
-        positions = {}
-        for item in data:
-            if item["included"]:
-                positions[item["image_id"]] = np.array([item["pose"][3], item["pose"][7], item["pose"][11]])
-        for item in data:
-            if not item["included"]:
-                continue
-            for j, conn in enumerate(item["unobstructed"]):
-                if conn and data[j]["included"]:
-                    a, b = item["image_id"], data[j]["image_id"]
-                    g.add_edge(a, b, weight=float(np.linalg.norm(positions[a] - positions[b])))
-        nx.set_node_attributes(g, values=positions, name="position")
-        graphs[scan] = g
-    return graphs
-
-
-class NxEvaluation:
-    """eval.py's ``Evaluation`` (__init__ / _score_item / score), plus dtw.py and cls.py when asked.
-
-    Takes the parsed episode list and networkx graphs so that file reading is timed apart.
-    """
-
-    def __init__(self, items: list[dict], graphs: dict[str, nx.Graph], *, fidelity: bool) -> None:
-        self.gt = {item["path_id"]: item for item in items}
-        self.instr_ids = {f"{item['path_id']}_{k}" for item in items for k in range(len(item["instructions"]))}
-        self.graphs = graphs
-        self.distances = {scan: dict(nx.all_pairs_dijkstra_path_length(g)) for scan, g in graphs.items()}
-        self.fidelity = fidelity
-
-    def _score_item(self, instr_id: str, path: list) -> None:
-        gt = self.gt[int(instr_id.split("_")[0])]
-        dist = self.distances[gt["scan"]]
-        start, goal = gt["path"][0], gt["path"][-1]
-        assert start == path[0][0], "Result trajectories should include the start position"
-        final = path[-1][0]
-        near = min((dist[p[0]][goal] for p in path))
-        self.scores["nav_errors"].append(dist[final][goal])
-        self.scores["oracle_errors"].append(near)
-        self.scores["trajectory_steps"].append(len(path) - 1)
-        length = 0.0
-        prev = path[0]
-        for curr in path[1:]:
-            if prev[0] != curr[0]:
-                self.graphs[gt["scan"]][prev[0]][curr[0]]  # KeyError on a jump, as eval.py
-            length += dist[prev[0]][curr[0]]
-            prev = curr
-        self.scores["trajectory_lengths"].append(length)
-        self.scores["shortest_path_lengths"].append(dist[start][goal])
-        if self.fidelity:
-            pred = [p[0] for p in path]
-            ref = gt["path"]
-            table = np.inf * np.ones((len(pred) + 1, len(ref) + 1))
-            table[0][0] = 0
-            for i in range(1, len(pred) + 1):
-                for j in range(1, len(ref) + 1):
-                    best = min(table[i - 1][j], table[i][j - 1], table[i - 1][j - 1])
-                    table[i][j] = dist[pred[i - 1]][ref[j - 1]] + best
-            ndtw = np.exp(-table[len(pred)][len(ref)] / (ERROR_MARGIN * len(ref)))
-            self.scores["ndtw"].append(ndtw)
-            self.scores["sdtw"].append(ndtw * (dist[final][goal] <= ERROR_MARGIN))
-            coverage = np.mean([np.exp(-np.min([dist[u][v] for v in pred]) / ERROR_MARGIN) for u in ref])
-            ref_len = np.sum([dist[a][b] for a, b in zip(ref[:-1], ref[1:])])
-            expected = coverage * ref_len
-            self.scores["cls"].append(coverage * expected / (expected + np.abs(expected - length)))
-
-    def score(self, results: list[dict]) -> dict[str, float]:
-        self.scores = defaultdict(list)
-        instr_ids = set(self.instr_ids)
-        for item in results:
-            if item["instr_id"] in instr_ids:
-                instr_ids.remove(item["instr_id"])
-                self._score_item(item["instr_id"], item["trajectory"])
-        assert not instr_ids, f"missing {len(instr_ids)} instr_ids"
-        s = self.scores
-        spls = [sp / max(tl, sp) if ne < ERROR_MARGIN else 0.0
-                for ne, tl, sp in zip(s["nav_errors"], s["trajectory_lengths"], s["shortest_path_lengths"])]
-        summary = {
-            "TL": float(np.average(s["trajectory_lengths"])),
-            "steps": float(np.average(s["trajectory_steps"])),
-            "NE": float(np.average(s["nav_errors"])),
-            "OSR": float(np.mean([e < ERROR_MARGIN for e in s["oracle_errors"]])),
-            "SR": float(np.mean([e < ERROR_MARGIN for e in s["nav_errors"]])),
-            "SPL": float(np.average(spls)),
-        }
-        if self.fidelity:
-            summary |= {"nDTW": float(np.mean(s["ndtw"])), "SDTW": float(np.mean(s["sdtw"])), "CLS": float(np.mean(s["cls"]))}
-        return summary
+    return load_nav_graphs(scans, str(CONN))
 
 
 # --- timing -----------------------------------------------------------------------------------
@@ -221,7 +130,7 @@ def main() -> int:
     assert evaluation.complete and len(evaluation.instr_ids) == 2349
 
     def nx_compute(fidelity: bool):
-        return NxEvaluation(items, nx_graphs, fidelity=fidelity).score(nx_results)
+        return Evaluation(items, nx_graphs, fidelity=fidelity).score(nx_results)
 
     t_nx_r2r, nx_summary_r2r = timed(lambda: nx_compute(False), nx_reps)
     t_nx_all, nx_summary_all = timed(lambda: nx_compute(True), nx_reps)

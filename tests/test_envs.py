@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import gymnasium as gym
@@ -179,7 +180,7 @@ def _same_info(native, sync, where):
             np.testing.assert_array_equal(native[key][mask], value[mask], err_msg=f"{where}.{key}")
 
 
-@pytest.mark.parametrize("env_id", ["lingonav/PointNav-v0", "lingonav/ObjectNav-v0", "lingonav/NavNF-v0"])
+@pytest.mark.parametrize("env_id", ["lingonav/PointNav-v0", "lingonav/ObjectNav-v0", "lingonav/VLN-v0", "lingonav/NavNF-v0"])
 def test_vector_info_follows_gymnasium_masks_like_sync_vector_env(env_id):
     n, steps = 3, 24
     kw = dict(SMALL, seed=0, max_steps=6)
@@ -313,3 +314,54 @@ def test_unseeded_envs_draw_fresh_entropy_and_seeded_ones_are_unchanged():
     for i in range(2):
         k = np.random.default_rng(5 + i).integers(len(vec.episodes), size=SlotDraws.BLOCK)[0]
         assert first[i] == vec.episodes[k].episode_id
+
+
+# --- observation buffers --------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ["lingonav/ObjectNav-v0", "lingonav/VLN-v0", "lingonav/NavNF-v0", "lingonav/PointNav-v0"])
+def test_observations_are_fresh_arrays_that_later_steps_leave_alone(env_id):
+    """The envs reuse internal buffers, never the arrays they hand out: an observation kept
+    from one step is not changed by the next steps (autoresets included) and shares no memory
+    with them."""
+    kw = dict(SMALL, seed=0, max_steps=4, sensors=())
+    vec = gym.make_vec(env_id, num_envs=3, **kw)
+    single = gym.make(env_id, **kw).unwrapped
+    rng = np.random.default_rng(2)
+    kept = [vec.reset(seed=1)[0]]
+    kept_single = [single.reset(seed=1)[0]]
+    for t in range(10):  # ends every 4 steps at the latest: autoresets too
+        kept.append(vec.step(rng.integers(0, vec.single_action_space.n, 3))[0])
+        kept_single.append(single.step(int(rng.integers(0, single.action_space.n)))[0])
+    copies = [{k: v.copy() for k, v in o.items()} for o in kept + kept_single]
+    for t in range(4):
+        vec.step(rng.integers(0, vec.single_action_space.n, 3))
+        single.step(int(rng.integers(0, single.action_space.n)))
+    for obs, snapshot in zip(kept + kept_single, copies):
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], snapshot[key], err_msg=key)
+    for group in (kept, kept_single):
+        for a, b in itertools.pairwise(group):
+            assert not any(np.shares_memory(a[key], b[key]) for key in a)
+
+
+def test_env_bench_quick_writes_every_row(tmp_path):
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import env_bench
+    finally:
+        sys.path.pop(0)
+    out = tmp_path / "env_bench.json"
+    env_bench.run(quick=True, out=out)
+    doc = json.loads(out.read_text())
+    assert doc["size"] == "quick" and {"load_avg_before", "load_avg_after", "cpus", "loaded"} <= set(doc["machine"])
+    rows = doc["rows"]
+    assert [(r["row"], r["batch"]) for r in rows] == [(n, b) for n in env_bench.ROWS for b in doc["settings"]["batches"]]
+    for r in rows:
+        assert len(r["trials"]) == doc["settings"]["trials"]
+        for key in ("env_steps_per_s", "env_steps_per_s_median", "raw_steps_per_s", "raw_steps_per_s_median", "ratio",
+                    "ratio_of_best", "cpu_ratio", "meets_target"):  # fmt: skip
+            assert key in r
+        assert r["env_steps_per_s"] >= r["env_steps_per_s_median"] > 0

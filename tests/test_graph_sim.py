@@ -319,3 +319,74 @@ def test_ties_and_directly_behind_candidates_are_ordered_by_node_id() -> None:
     assert [c.node_id for c in sim.candidates(0)] == ["n_far", "n_near", "east", "s_right", "s_left", "west"]
     sim.step(np.array([5]))
     assert sim.node_ids == ["west"]
+
+
+def test_candidate_arrays_into_buffers_equal_fresh_arrays(graphs: dict[str, NavGraph]) -> None:
+    rng = np.random.default_rng(4)
+    g = graphs["17DRP5sb8fy"]
+    b = 16
+    sim = GraphSim(g, b)
+    sim.reset(rng.integers(0, len(g), b), rng.uniform(0, 7, b))
+    buffers = sim.candidate_buffers()
+    typed = tuple(np.empty_like(x, dtype=d) for x, d in zip(buffers, (np.int64, np.float32, np.float32, np.int8)))  # the envs' dtypes
+    for _ in range(5):
+        fresh = sim.candidate_arrays()
+        again = sim.candidate_arrays()
+        assert not any(np.shares_memory(x, y) for x, y in zip(fresh, again))  # no out: new arrays every call
+        got = sim.candidate_arrays(out=buffers)
+        assert all(x is y for x, y in zip(got, buffers))  # written in place and returned
+        for x, y in zip(fresh, got):
+            assert x.dtype == y.dtype
+            np.testing.assert_array_equal(x, y)
+        sim.candidate_arrays(out=typed)
+        for x, y in zip(fresh, typed):
+            np.testing.assert_array_equal(x.astype(y.dtype), y)
+        sim.step(rng.integers(0, 1 << 20, b) % sim.num_candidates)
+    with pytest.raises(ValueError, match="four arrays of shape"):
+        sim.candidate_arrays(out=(buffers[0], buffers[1], buffers[2], np.empty((b, 1), dtype=bool)))
+
+
+def test_graphsim_bench_quick_writes_its_rows(tmp_path) -> None:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import graphsim_bench
+    finally:
+        sys.path.pop(0)
+    out = tmp_path / "graphsim_bench.json"
+    graphsim_bench.main(["--quick", "--out", str(out)])
+    doc = json.loads(out.read_text())
+    assert doc["size"] == "quick" and doc["settings"]["trials"] >= 2
+    assert {"load_avg_before", "load_avg_after", "cpu_count", "loaded"} <= set(doc["machine"])
+    rows = doc["graphsim"]["rows"]
+    assert [r["batch"] for r in rows] == [1, 64, 1024]
+    for r in rows:
+        assert r["same_end_nodes"] and r["same_observations"]
+        for key in ("speedup_vs_table_loop", "step_obs_speedup_vs_table_loop", "speedup_vs_networkx_loop"):
+            assert r[key] > 0
+        assert set(r["rates"]) == {"graphsim_step", "table_step", "networkx_step", "graphsim_obs", "table_obs"}
+        assert all(set(v) == {"best", "median"} for v in r["rates"].values())
+    assert [r["batch"] for r in doc["gridsim"]["rows"]] == [1, 64, 1024]
+
+
+def test_pickled_graphsim_keeps_its_state_rows_bound(graphs: dict[str, NavGraph]) -> None:
+    """The state arrays are rows of packed arrays that compiled callers read: a pickled copy
+    (or deepcopy) must bind them again, not carry detached copies."""
+    import copy
+    import pickle
+
+    g = graphs["17DRP5sb8fy"]
+    sim = GraphSim(g, 4)
+    sim.reset(np.arange(4), np.zeros(4))
+    for clone in (pickle.loads(pickle.dumps(sim)), copy.deepcopy(sim)):
+        assert np.shares_memory(clone.nodes, clone._ints) and np.shares_memory(clone.done, clone._flags)
+        t = clone.tables
+        assert np.shares_memory(t.neighbors, t.packed_int) and np.shares_memory(t.distances, t.packed_float)
+        a = np.zeros(4, dtype=np.int64)
+        clone.step(a)
+        sim_copy = copy.deepcopy(sim)
+        sim_copy.step(a)
+        np.testing.assert_array_equal(clone._ints, sim_copy._ints)
+        np.testing.assert_array_equal(clone.nodes, clone._ints[0])

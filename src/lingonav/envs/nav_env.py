@@ -173,7 +173,14 @@ follows Gymnasium's vector convention, key by key as ``SyncVectorEnv`` builds it
 comes with a boolean mask ``"_key"`` of the sub-envs that set it: ``success`` (the live
 sub-envs), ``metrics`` (a dict of arrays, each with its own mask, plus ``info["_metrics"]``:
 the sub-envs whose episode ended this step) and ``episode_id`` (object array; on ``reset()``
-for all, on autoreset steps for the sub-envs that started a new episode).
+for all, on autoreset steps for the sub-envs that started a new episode). The sub-envs that
+autoreset on a step start their episodes in one batched load, and the metrics of the episodes
+that ended are computed together (graph tasks: one compiled call each).
+
+Observations (and the reward, termination, truncation and info arrays) are new arrays on every
+``reset()`` and ``step()``: an array the env has returned is never written again, so callers
+may keep them (as with Gymnasium's ``SyncVectorEnv(copy=True)``); only internal buffers are
+reused.
 
 ## Rendering
 
@@ -301,16 +308,31 @@ class SlotDraws:
     def __init__(self, seeds: Sequence[int], n: int) -> None:
         self.n = int(n)
         self.rngs = [np.random.default_rng(int(s)) for s in seeds]
-        self._blocks: list[list[int]] = [[] for _ in self.rngs]
-        self._pos = [0] * len(self.rngs)
+        self._blocks = np.zeros((len(self.rngs), self.BLOCK), dtype=np.int64)
+        self._pos = np.full(len(self.rngs), self.BLOCK, dtype=np.int64)  # every block used up: draw on first use
+
+    def _refill(self, slot: int) -> None:
+        self._blocks[slot] = self.rngs[slot].integers(self.n, size=self.BLOCK)
+        self._pos[slot] = 0
 
     def next(self, slot: int) -> int:
         """The next episode index of ``slot``."""
-        if self._pos[slot] >= len(self._blocks[slot]):
-            self._blocks[slot] = self.rngs[slot].integers(self.n, size=self.BLOCK).tolist()
-            self._pos[slot] = 0
-        self._pos[slot] += 1
-        return self._blocks[slot][self._pos[slot] - 1]
+        if self._pos[slot] >= self.BLOCK:
+            self._refill(slot)
+        k = self._pos[slot]
+        self._pos[slot] = k + 1
+        return int(self._blocks[slot, k])
+
+    def next_many(self, slots: np.ndarray) -> np.ndarray:
+        """:meth:`next` of each of ``slots`` (distinct slot indices), as an int64 array."""
+        if len(slots) <= 4:  # a few slots: cheaper one by one than as array operations
+            return np.array([self.next(s) for s in slots.tolist()], dtype=np.int64)
+        pos = self._pos[slots]
+        for slot in slots[pos >= self.BLOCK].tolist():
+            self._refill(slot)
+        pos = self._pos[slots]
+        self._pos[slots] = pos + 1
+        return self._blocks[slots, pos]
 
 
 def task_config(spec: TaskSpec, options: dict[str, Any], *, where: str) -> Any:
@@ -429,6 +451,7 @@ class _NavCore:
         (actions below ``first_move`` are answers, ``first_move + k`` moves to candidate ``k``)."""
         self.vocab = InstructionVocab([e.instruction for e in self.episodes])  # type: ignore[attr-defined]
         self._encoded = {e.episode_id: self.vocab.encode(e.instruction) for e in self.episodes}  # type: ignore[attr-defined]
+        self._encoded_rows = np.stack([self._encoded[e.episode_id] for e in self.episodes])  # row i: episode i
         self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
         degree = max(int(s.navgraph.adjacency.getnnz(axis=1).max()) for s in self.scenes.values())  # type: ignore[union-attr]
         self.k = int(max(max_candidates, degree))
@@ -460,35 +483,78 @@ class _NavCore:
             self._instructions[slot] = self._encoded[ep.episode_id]
         return ep
 
+    def _load_many(self, slots: np.ndarray) -> np.ndarray:
+        """:meth:`_load` of every slot in ``slots`` (distinct; each draws from its own generator,
+        as :meth:`_load` does) in one batched :meth:`~lingonav.tasks.batch.GraphTaskBatch.load_many`;
+        returns the indices (into :attr:`episodes`) of the episodes started."""
+        picks = self.draws.next_many(slots)
+        episodes = self.episodes
+        self.batch.load_many(slots, [episodes[i] for i in picks.tolist()])
+        if self._graph:
+            if len(picks) <= 4:
+                for b, i in zip(slots.tolist(), picks.tolist()):
+                    self._instructions[b] = self._encoded_rows[i]
+            else:
+                self._instructions[slots] = self._encoded_rows[picks]
+        return picks
+
     def _observe(self) -> dict[str, np.ndarray]:
         if not self._graph:
             obs = self.batch.observe()
             if "rgb" in obs:
                 self._last_rgb = obs["rgb"]
             return {k: obs[k] for k in self.single_obs.spaces}
+        c = self.batch.candidate_arrays(self.k, out=self._candidate_out())  # type: ignore[union-attr]
+        return self._graph_observation(c)
+
+    def _candidate_out(self) -> dict[str, np.ndarray]:
+        """Arrays for the graph observation's candidate tables. The observed ones are new on
+        every step (callers may keep observations; nothing of theirs is overwritten later);
+        the node indices, not observed, go to a reused scratch buffer. Every row is written."""
         b = self.batch.num_slots
-        # Fresh arrays every step (callers may keep observations); the kernel fills every row.
-        c = self.batch.candidate_arrays(  # type: ignore[union-attr]
-            self.k,
-            out={
-                "node": self._node_scratch,
-                "heading": np.empty((b, self.k), dtype=np.float32),
-                "distance": np.empty((b, self.k), dtype=np.float32),
-                "mask": np.empty((b, self.k), dtype=np.int8),
-            },
-        )
+        return {
+            "node": self._node_scratch,
+            "heading_distance": np.empty((2, b, self.k), dtype=np.float32),  # rows: the two observations
+            "mask": np.empty((b, self.k), dtype=np.int8),
+        }
+
+    def _graph_observation(self, c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        hd = c["heading_distance"]
         return {
             "instruction": self._instructions.copy(),
-            "candidate_heading": c["heading"],
-            "candidate_distance": c["distance"],
+            "candidate_heading": hd[0],
+            "candidate_distance": hd[1],
             "candidate_mask": c["mask"],
         }
+
+    #: Whether a graph task's step and its candidate observation run as one compiled call
+    #: (:meth:`~lingonav.tasks.batch.GraphTaskBatch.step`'s ``candidates_out``); off for envs
+    #: that map actions or observe in their own way.
+    _fused_graph_step: bool = True
 
     def _batch_step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step the task batch with actions in this env's convention."""
         if self._graph:
             return self.batch.step(actions, mask, gym_actions=True)  # type: ignore[call-arg]
         return self.batch.step(actions, mask)
+
+    def _step_observe(
+        self, actions: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`_batch_step` then :meth:`_observe`: ``(rewards, ended, success, observations)``."""
+        if self._graph and self._fused_graph_step:
+            b, k = self.batch.num_slots, self.k
+            hd = np.empty((2, b, k), dtype=np.float32)  # fresh observations (see _candidate_out)
+            cmask = np.empty((b, k), dtype=np.int8)
+            if mask is None:
+                mask = np.ones(b, dtype=bool)
+            step_flags = np.zeros((2, b), dtype=bool)
+            rewards, _ = self.batch._step_fused(actions, mask, self._node_scratch, hd, cmask, step_flags)  # type: ignore[union-attr]
+            obs = {"instruction": self._instructions.copy(), "candidate_heading": hd[0], "candidate_distance": hd[1],
+                   "candidate_mask": cmask}  # fmt: skip
+            return rewards, step_flags[0], step_flags[1], obs
+        rewards, ended, success = self._batch_step(actions, mask)
+        return rewards, ended, success, self._observe()
 
     def _answers(self, actions: np.ndarray) -> np.ndarray:
         """Which actions end an episode by the agent's choice (termination, not truncation)."""
@@ -586,13 +652,13 @@ class NavEnv(_NavCore, gym.Env):
         if not self.action_space.contains(np.int64(action)):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
         a = np.array([action], dtype=np.int64)
-        rewards, ended, success = self._batch_step(a)
+        rewards, ended, success, obs = self._step_observe(a)
         terminated = bool(ended[0] and self._answers(a)[0])
         truncated = bool(ended[0] and not terminated)
         info: dict[str, Any] = {"success": bool(success[0])}
         if ended[0]:
             info["metrics"] = self.batch.result(0)["metrics"]
-        return {k: v[0] for k, v in self._observe().items()}, float(rewards[0]), terminated, truncated, info
+        return {k: v[0] for k, v in obs.items()}, float(rewards[0]), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """The current frame as a ``uint8`` RGB array (``render_mode="rgb_array"``); ``None``
@@ -627,6 +693,8 @@ class NavVectorEnv(_NavCore, VectorEnv):
         self.action_space = gym.vector.utils.batch_space(self.single_action, self.num_envs)
         self.observation_space = gym.vector.utils.batch_space(self.single_obs, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._ended_count = 0  # episodes that ended on the last step (autoreset on the next one)
+        self._every_env = np.ones(self.num_envs, dtype=bool)  # copied for each step's mask (cheaper than np.ones)
 
     @property
     def max_steps(self) -> int:
@@ -637,36 +705,114 @@ class NavVectorEnv(_NavCore, VectorEnv):
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
             self.draws = SlotDraws(seeds, len(self.episodes))
+        every = np.arange(self.num_envs)
         infos: dict[str, Any] = {}
-        for b in range(self.num_envs):
-            self._add_info(infos, {"episode_id": self._load(b).episode_id}, b)
+        self._add_episode_ids(infos, every, self._load_many(every), np.ones(self.num_envs, dtype=bool))
         self._autoreset[:] = False
+        self._ended_count = 0
         return self._observe(), infos
 
     def step(self, actions: Any) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
-        a = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
-        # Next-step autoreset: envs that ended last step start a new episode now, ignoring the action.
-        started = {b: self._load(b).episode_id for b in np.flatnonzero(self._autoreset).tolist()}
-        live = ~self._autoreset
-        rewards, ended, success = self._batch_step(a, live)
-        terminated = ended & self._answers(a)
-        truncated = ended & ~terminated
+        a = actions
+        if not (isinstance(a, np.ndarray) and a.dtype == np.int64 and a.shape == (self.num_envs,)):
+            a = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        if self._graph and self._fused_graph_step:
+            return self._step_graph(a)
+        # Next-step autoreset: envs that ended last step start a new episode now, ignoring the
+        # action; all of them in one batched load.
+        # (np.count_nonzero: far cheaper than ndarray.any on small arrays; _ended_count, last
+        # step's count, spares even that on the steps after which nothing ended.)
+        restarted = self._autoreset
+        if self._ended_count and np.count_nonzero(restarted):
+            slots = np.flatnonzero(restarted)
+            started = self._load_many(slots)
+            live = ~restarted
+        else:
+            slots, started, live = None, None, self._every_env.copy()
+        rewards, ended, success, obs = self._step_observe(a, live)
+        self._ended_count = n_ended = int(np.count_nonzero(ended))
+        any_ended = n_ended > 0
+        if any_ended:
+            terminated = ended & self._answers(a)
+            truncated = ended ^ terminated  # terminated is a subset of ended
+        else:
+            terminated, truncated = np.zeros((2, self.num_envs), dtype=bool)  # two fresh rows
         self._autoreset = ended  # a fresh array each step; ended (and success) only where live
-        return self._observe(), rewards, terminated, truncated, self._step_infos(live, ended, success, started)
-
-    def _step_infos(
-        self, live: np.ndarray, ended: np.ndarray, success: np.ndarray, started: dict[int, str]
-    ) -> dict[str, Any]:
-        """This step's ``info`` as ``SyncVectorEnv`` would merge the sub-envs' (``_key`` masks)."""
         infos: dict[str, Any] = {}
-        if live.any():
-            infos["success"] = success & live
-            infos["_success"] = live.copy()
-        for b in np.flatnonzero(ended).tolist():
-            self._add_info(infos, {"metrics": self.batch.result(b)["metrics"]}, b)
-        for b, episode_id in started.items():
-            self._add_info(infos, {"episode_id": episode_id}, b)
-        return infos
+        if slots is None or len(slots) < self.num_envs:
+            infos["success"] = success  # fresh from the batch, False where not live
+            infos["_success"] = live
+        if any_ended:
+            self._add_metrics(infos, ended)
+        if slots is not None:
+            self._add_episode_ids(infos, slots, started, restarted)
+        return obs, rewards, terminated, truncated, infos
+
+    def _step_graph(self, a: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """:meth:`step` of a graph task whose step and observation are one compiled call: the
+        same, with the per-step arrays in as few allocations as it takes (the graph step is
+        cheap enough that they show)."""
+        b, k = self.num_envs, self.k
+        # Fresh rows, one allocation: live (acting) mask, ended, success, terminated, truncated.
+        flags = np.zeros((5, b), dtype=bool)
+        live, ended, success, terminated, truncated = flags
+        restarted = self._autoreset
+        slots = started = None
+        if self._ended_count and np.count_nonzero(restarted):
+            slots = np.flatnonzero(restarted)
+            started = self._load_many(slots)
+            np.logical_not(restarted, out=live)
+        else:
+            live[:] = True
+        hd = np.empty((2, b, k), dtype=np.float32)  # the two candidate observations, fresh
+        cmask = np.empty((b, k), dtype=np.int8)
+        rewards, n_ended = self.batch._step_fused(a, live, self._node_scratch, hd, cmask, flags[1:3])  # type: ignore[union-attr]
+        obs = {"instruction": self._instructions.copy(), "candidate_heading": hd[0], "candidate_distance": hd[1],
+               "candidate_mask": cmask}  # fmt: skip
+        self._autoreset = ended
+        self._ended_count = n_ended
+        infos: dict[str, Any] = {}
+        if slots is None or len(slots) < b:
+            infos["success"] = success  # False where not live
+            infos["_success"] = live
+        if n_ended:
+            np.logical_and(ended, self._answers(a), out=terminated)
+            np.logical_xor(ended, terminated, out=truncated)  # terminated is a subset of ended
+            self._add_metrics(infos, ended)
+        if slots is not None:
+            self._add_episode_ids(infos, slots, started, restarted)
+        return obs, rewards, terminated, truncated, infos
+
+    def _add_metrics(self, infos: dict[str, Any], ended: np.ndarray) -> None:
+        """``info["metrics"]`` of the episodes that ended this step, as ``SyncVectorEnv`` merges
+        the sub-envs' infos (a ``"_key"`` mask per metric and ``info["_metrics"]``), from the
+        batch's :meth:`~lingonav.tasks.batch.GraphTaskBatch.metrics_table` where it has one."""
+        slots = np.flatnonzero(ended)
+        table = self.batch.metrics_table(slots, by_slot=True)
+        if table is None:
+            for b in slots.tolist():
+                self._add_info(infos, {"metrics": self.batch.result(b)["metrics"]}, b)
+            return
+        masks = np.empty((len(table) + 1, self.num_envs), dtype=bool)  # one mask (row) per key, fresh
+        masks[:] = ended
+        metrics: dict[str, np.ndarray] = {}
+        for j, (key, column) in enumerate(table.items()):
+            metrics[key] = column
+            metrics[f"_{key}"] = masks[j]
+        infos["metrics"] = metrics
+        infos["_metrics"] = masks[-1]
+
+    def _add_episode_ids(self, infos: dict[str, Any], slots: np.ndarray, picks: np.ndarray, mask: np.ndarray) -> None:
+        """``info["episode_id"]`` (an object array) of the sub-envs ``slots`` that started the
+        episodes ``picks`` (indices into :attr:`episodes`) now."""
+        if self._episode_ids is None:
+            self._episode_ids = np.array([e.episode_id for e in self.episodes], dtype=object)
+        ids = np.empty(self.num_envs, dtype=object)  # None everywhere
+        ids[slots] = self._episode_ids[picks]
+        infos["episode_id"] = ids
+        infos["_episode_id"] = mask.copy()
+
+    _episode_ids: np.ndarray | None = None
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One ``uint8`` RGB frame per sub-env (a tuple, as Gymnasium's vector envs return);

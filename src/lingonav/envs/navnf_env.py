@@ -126,6 +126,8 @@ DEFAULT_EPISODES_PER_HOUSE = 16
 class _NavNFCore:
     """Episode loading, spaces and action mapping shared by the single and the vector env."""
 
+    _fused_graph_step = False  # NAV-NF maps its actions first (_batch_step)
+
     @classmethod
     def default_config(cls, spec: TaskSpec) -> Any:
         """NAV-NF's graph config (``max_steps=40``), not the registry's plain ``GraphTaskConfig``."""

@@ -182,6 +182,8 @@ def street_world(
 class _StreetCore:
     """World, spaces and observation assembly shared by the single and the vector env."""
 
+    _fused_graph_step = False  # the street observation is the batch's own (panoramas, features)
+
     _city: str = "gridport"
     _instructions_style: str = "google"
 
@@ -212,6 +214,7 @@ class _StreetCore:
         texts = {e.episode_id: e.text(config.parts) for e in self.episodes}
         self.vocab = InstructionVocab(list(texts.values()))
         self._encoded = {k: self.vocab.encode(t, MAX_INSTRUCTION_TOKENS) for k, t in texts.items()}
+        self._encoded_rows = np.stack([self._encoded[e.episode_id] for e in self.episodes])  # row i: episode i
         self._instructions = np.zeros((num_slots, MAX_INSTRUCTION_TOKENS), dtype=np.int64)
         self.k = self.batch.k
         d = self.batch.feature_dim
@@ -225,12 +228,6 @@ class _StreetCore:
             "candidate_mask": spaces.MultiBinary(self.k),
             "candidate_features": spaces.Box(-1.0, 1.0, (self.k, d), np.float32),
         })  # fmt: skip
-
-    def _load(self, slot: int) -> StreetEpisode:
-        ep = self.episodes[self.draws.next(slot)]
-        self.batch.load(slot, ep)
-        self._instructions[slot] = self._encoded[ep.episode_id]
-        return ep
 
     def _observe(self) -> dict[str, np.ndarray]:
         o = self.batch.observe()

@@ -49,6 +49,8 @@ their headings, elevations and edge lengths, and each node's rank in node-id ord
 once per :class:`NavGraph` object and cached in a module-level ``WeakKeyDictionary``. The
 candidate-mode step and the candidate listings are small numba loops over the agents on
 those tables (a few dozen nanoseconds per agent); heading mode is numpy on ``(B, K)`` gathers.
+:meth:`GraphSim.candidate_arrays` writes into caller-held buffers when given ``out`` (allocated
+once, e.g. by :meth:`GraphSim.candidate_buffers`); without it every call returns new arrays.
 """
 
 from __future__ import annotations
@@ -137,6 +139,19 @@ class GraphTables:
     id_rank: np.ndarray  # (N,) int64, position of each node in sorted node-id order
     neighbor_ranks: np.ndarray  # (N, K) int64, id_rank of each neighbour (-1 padding)
     max_degree: int  # the graph's true maximum out-degree (may be 0)
+    #: ``(2, N, K)`` int64 whose rows are ``neighbors`` and ``neighbor_ranks`` (those are views
+    #: of it), and ``(2, N, K)`` float64 whose rows are ``headings`` and ``distances``: one
+    #: argument each for compiled callers (a numba call costs per argument).
+    packed_int: np.ndarray | None = None
+    packed_float: np.ndarray | None = None
+
+    def __setstate__(self, state: dict) -> None:
+        # Pickle stores views as copies: make the four tables views of the packed arrays again.
+        self.__dict__.update(state)
+        if self.packed_int is not None and self.packed_float is not None:
+            for name, value in (("neighbors", self.packed_int[0]), ("neighbor_ranks", self.packed_int[1]),
+                                ("headings", self.packed_float[0]), ("distances", self.packed_float[1])):  # fmt: skip
+                object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -177,18 +192,22 @@ def graph_tables(graph: NavGraph) -> GraphTables:
     max_degree = int(degree.max()) if n else 0
     k = max(max_degree, 1)
     col = np.arange(len(src)) - np.repeat(adj.indptr[:-1].astype(np.int64), degree)
-    neighbors = np.full((n, k), -1, dtype=np.int64)
-    headings = np.zeros((n, k))
+    packed_int = np.full((2, n, k), -1, dtype=np.int64)
+    packed_float = np.zeros((2, n, k))
+    neighbors, headings, distances = packed_int[0], packed_float[0], packed_float[1]
     elevations = np.zeros((n, k))
-    distances = np.zeros((n, k))
     valid = np.zeros((n, k), dtype=bool)
     neighbors[src, col] = dst
     headings[src, col] = heading
     elevations[src, col] = elevation
     distances[src, col] = weight
     valid[src, col] = True
-    neighbor_ranks = np.where(valid, id_rank[np.maximum(neighbors, 0)], -1)
-    tables = GraphTables(neighbors, headings, elevations, distances, valid, degree, id_rank, neighbor_ranks, max_degree)
+    neighbor_ranks = packed_int[1]
+    neighbor_ranks[:] = np.where(valid, id_rank[np.maximum(neighbors, 0)], -1)
+    tables = GraphTables(
+        neighbors, headings, elevations, distances, valid, degree, id_rank, neighbor_ranks, max_degree, packed_int,
+        packed_float,
+    )  # fmt: skip
     _TABLES[graph] = tables
     return tables
 
@@ -423,7 +442,8 @@ class GraphSim:
         heading_tolerance_deg: heading mode, ``"bearing"`` rule: FORWARD moves only along an
             edge within this many degrees of the current heading.
 
-    State (arrays of length B, updated in place):
+    State (arrays of length B, updated in place; write into them, do not rebind them: they are
+    rows of packed arrays that the compiled task steps read):
         nodes: node index of each agent.
         headings: radians in ``[0, 2 pi)``.
         path_length: metres travelled since reset (sum of the edge lengths walked).
@@ -484,16 +504,25 @@ class GraphSim:
         #: K, the width of :meth:`candidate_arrays` (the graph's maximum out-degree).
         self.max_candidates = self.tables.max_degree
         b = self.num_agents
-        self.nodes = np.zeros(b, dtype=np.int64)
-        self.headings = np.zeros(b)
-        self.path_length = np.zeros(b)
-        self.steps = np.zeros(b, dtype=np.int64)
-        self.done = np.zeros(b, dtype=bool)
-        self.outcome = np.zeros(b, dtype=np.int64)
-        self.forward_blocked = np.zeros(b, dtype=bool)
-        self._initialised = np.zeros(b, dtype=bool)
+        # The state arrays are rows of three packed arrays (one argument each for compiled callers).
+        self._ints = np.zeros((3, b), dtype=np.int64)
+        self._floats = np.zeros((2, b))
+        self._flags = np.zeros((3, b), dtype=bool)
+        self._bind_state()
         self._all_initialised = False
         self._all_agents = np.arange(b, dtype=np.int64)  # the rows of candidate_arrays
+        self._batch_shape = (b,)
+        self._table_shape = (b, self.max_candidates)
+
+    def _bind_state(self) -> None:
+        """The state arrays as rows of the packed ones."""
+        self.nodes, self.steps, self.outcome = self._ints
+        self.headings, self.path_length = self._floats
+        self.done, self.forward_blocked, self._initialised = self._flags
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_state()  # pickle stores views as copies: rows of the packed arrays again
 
     # --- episode control -----------------------------------------------------------------
     def _agent_indices(self, agents: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -597,20 +626,43 @@ class GraphSim:
         ids = self.graph.node_ids
         return [ids[i] for i in self.nodes.tolist()]
 
-    def candidate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def candidate_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """New ``(B, K)`` arrays for :meth:`candidate_arrays`'s ``out``: int64 node indices,
+        float64 relative headings and distances, and a bool mask."""
+        b, k = self.num_agents, self.max_candidates
+        return (
+            np.empty((b, k), dtype=np.int64), np.empty((b, k)), np.empty((b, k)), np.empty((b, k), dtype=bool),
+        )  # fmt: skip
+
+    def candidate_arrays(
+        self, out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Every agent's candidates as padded ``(B, K)`` arrays, K = the graph's max degree.
+
+        Args:
+            out: four ``(B, K)`` arrays to write into instead of allocating new ones (e.g. from
+                :meth:`candidate_buffers`, allocated once; any numeric dtypes, e.g. float32
+                headings or an int8 mask). Every entry is written. They are returned, so the next
+                call with the same ``out`` overwrites what this one returned: copy what you keep.
 
         Returns:
             ``(node_indices, rel_headings, distances, mask)``: node indices (``-1`` padding),
             relative headings in ``(-pi, pi]`` and edge lengths in metres (``0`` padding), and
             the bool mask of real entries. Column ``k`` is candidate ``k`` of :meth:`candidates`.
+            Without ``out`` the arrays are new on every call.
+
+        Raises:
+            ValueError: an ``out`` array whose shape is not ``(B, K)``.
         """
         t = self.tables
-        b, k = self.num_agents, self.max_candidates
-        idx = np.empty((b, k), dtype=np.int64)
-        rel = np.empty((b, k))
-        dist = np.empty((b, k))
-        mask = np.empty((b, k), dtype=bool)
+        if out is None:
+            out = self.candidate_buffers()
+        else:
+            shape = self._table_shape
+            if len(out) != 4 or out[0].shape != shape or out[1].shape != shape or out[2].shape != shape or out[3].shape != shape:
+                got = [getattr(a, "shape", None) for a in out]
+                raise ValueError(f"candidate_arrays(out=...) needs four arrays of shape {shape}, got shapes {got}")
+        idx, rel, dist, mask = out
         candidate_rows_kernel(
             t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks,
             self._all_agents, self.nodes, self.headings, idx, rel, dist, mask,
@@ -647,6 +699,8 @@ class GraphSim:
 
     # --- stepping --------------------------------------------------------------------------
     def _as_actions(self, actions: np.ndarray) -> np.ndarray:
+        if isinstance(actions, np.ndarray) and actions.dtype == np.int64 and actions.shape == self._batch_shape:
+            return actions  # the common case, without the conversions below
         a = np.asarray(actions)
         if a.shape != (self.num_agents,):
             raise ValueError(f"step needs one action per agent, shape ({self.num_agents},), got shape {a.shape}")

@@ -12,6 +12,13 @@ the next episode.
 The classes here hold the mechanics only (Minigrid-style); each task's module subclasses one
 of them and overrides a few hooks (its goal, success rule, goal observation, extra metrics),
 and registers the subclass in :mod:`lingonav.tasks.registry`. No task name is tested here.
+
+Batched paths for the vector envs' autoreset and info (same results as the per-slot ones,
+which tests check): :meth:`~GraphTaskBatch.load_many` starts many episodes in one compiled
+call, :meth:`~GraphTaskBatch.metrics_table` computes the metrics of every episode that ended
+in one compiled call, and :meth:`GraphTaskBatch.step` can write the candidate observation in
+the same compiled call as the step (``candidates_out``). A task that overrides ``load`` or
+``result`` gets the per-slot path.
 """
 
 from __future__ import annotations
@@ -23,9 +30,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from lingonav.jit import kernel
 from lingonav.metrics import core as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
-from lingonav.sim.graph_sim import GraphAction, GraphSim, candidate_rows_kernel
+from lingonav.sim.graph_sim import TWO_PI, GraphAction, GraphSim, candidate_rows_kernel
 from lingonav.sim.grid_sim import GridAction, GridSim
 from lingonav.tasks.episode import Episode, VLNEpisode
 from lingonav.tasks.step_kernels import (
@@ -75,6 +83,27 @@ class _SlotBatch:
         self.steps[slot] = 0
         self.done[slot] = False
         self.success[slot] = False
+
+    def load_many(self, slots: np.ndarray | list[int], episodes: list[Episode]) -> None:
+        """:meth:`load` of ``episodes[j]`` into ``slots[j]`` for every ``j`` (distinct slots).
+
+        The same state as loading them one by one; the graph batch does it in one compiled
+        call (the vector envs' autoreset). Here: one :meth:`load` per slot.
+        """
+        for slot, episode in zip(np.asarray(slots).tolist(), episodes):
+            self.load(int(slot), episode)  # type: ignore[attr-defined]
+
+    def metrics_table(self, slots: np.ndarray, *, by_slot: bool = False) -> dict[str, np.ndarray] | None:
+        """The per-episode metrics of the finished episodes in ``slots``, column by column:
+        ``table[name][j] == result(slots[j])["metrics"][name]`` (``by_slot``: at index
+        ``slots[j]`` of ``num_slots``-long columns, zeros elsewhere), each column with the dtype a
+        Gymnasium vector env's info gives that value (``float64``, ``int64`` for counts). Every
+        episode has the same metric names (a task's :meth:`extra_metrics` returns the same keys).
+
+        ``None`` where the task builds its metrics in its own :meth:`result` (then ask
+        ``result`` per slot); the graph batch computes its table in one compiled call.
+        """
+        return None
 
     def _groups(self) -> dict[str, np.ndarray]:
         """Slot indices by scene (cached until a slot changes scene)."""
@@ -350,8 +379,8 @@ class GridTaskBatch(_SlotBatch):
             )
         return out
 
-    def result(self, slot: int) -> dict[str, Any]:
-        """The finished episode in ``slot``: trajectory and per-episode metrics (JSON-ready)."""
+    def _episode_metrics(self, slot: int) -> dict[str, Any]:
+        """The per-episode metrics of :meth:`result` (without building the trajectory record)."""
         ep = self.episodes[slot]
         assert ep is not None
         n = int(self.steps[slot])
@@ -372,6 +401,32 @@ class GridTaskBatch(_SlotBatch):
             "return": float(self.rewards[slot]),
         }
         metrics.update(self.extra_metrics(ep, poses, seg))
+        return metrics
+
+    def metrics_table(self, slots: np.ndarray, *, by_slot: bool = False) -> dict[str, np.ndarray] | None:
+        """:meth:`result`'s metrics of the finished episodes in ``slots``, column by column
+        (see :meth:`_SlotBatch.metrics_table`; one metrics dict per slot, no trajectory
+        records). ``None`` when the task overrides :meth:`result`."""
+        if type(self).result is not GridTaskBatch.result:
+            return None
+        sl = np.asarray(slots, dtype=np.int64).reshape(-1).tolist()
+        width = self.num_slots if by_slot else len(sl)
+        out: dict[str, np.ndarray] = {}
+        for j, b in enumerate(sl):
+            for key, value in self._episode_metrics(b).items():
+                if key not in out:
+                    dtype = _info_dtype(value)
+                    out[key] = np.zeros(width, dtype=dtype) if dtype is not object else np.full(width, None, object)
+                out[key][b if by_slot else j] = value
+        return out
+
+    def result(self, slot: int) -> dict[str, Any]:
+        """The finished episode in ``slot``: trajectory and per-episode metrics (JSON-ready)."""
+        ep = self.episodes[slot]
+        assert ep is not None
+        n = int(self.steps[slot])
+        poses = self._traj[slot, : n + 1]
+        metrics = self._episode_metrics(slot)
         return {
             "episode_id": ep.episode_id,
             "scene_id": ep.scene_id,
@@ -381,6 +436,183 @@ class GridTaskBatch(_SlotBatch):
             "trajectory": [[round(float(x), 4), round(float(y), 4), round(float(h), 4)] for x, y, h in poses],
             "actions": self._action_log[slot, :n].tolist(),
         }
+
+
+class _GoalRows:
+    """The goal rows of every episode loaded in one scene, for the compiled batched load:
+    start node, graph distance to the goal per node and STOP-succeeds flag per node (rows
+    grown by doubling; ``index`` maps episode ids to rows)."""
+
+    def __init__(self, n: int) -> None:
+        self.index: dict[str, int] = {}
+        self.start = np.zeros(8, dtype=np.int64)
+        self.dist = np.zeros((8, n))
+        self.goal = np.zeros((8, n), dtype=bool)
+
+    def add(self, episode_id: str, start: int, dist: np.ndarray, goal: np.ndarray) -> int:
+        r = len(self.index)
+        if r == len(self.start):
+            cap = 2 * r
+            self.start = np.resize(self.start, cap)
+            self.dist = np.concatenate([self.dist, np.zeros_like(self.dist)])
+            self.goal = np.concatenate([self.goal, np.zeros_like(self.goal)])
+        self.start[r], self.dist[r], self.goal[r] = start, dist, goal
+        self.index[episode_id] = r
+        return r
+
+
+@kernel
+def _graph_load_kernel(
+    slots: np.ndarray,
+    rows: np.ndarray,
+    start_headings: np.ndarray,
+    row_start: np.ndarray,
+    row_dist: np.ndarray,
+    row_goal: np.ndarray,
+    sim_ints: np.ndarray,
+    sim_floats: np.ndarray,
+    sim_flags: np.ndarray,
+    counts: np.ndarray,
+    flags: np.ndarray,
+    goal_dist: np.ndarray,
+    is_goal: np.ndarray,
+    path: np.ndarray,
+) -> None:
+    """:meth:`GraphTaskBatch.load`'s state changes for slot ``slots[m]`` starting the episode
+    of goal row ``rows[m]`` facing ``start_headings[m]`` (in order, as repeated loads). The
+    simulator's and the batch's state come packed: ``sim_ints`` = (nodes, steps, outcome),
+    ``sim_floats`` = (headings, path_length), ``sim_flags`` = (done, forward_blocked,
+    initialised), ``counts`` = (steps, path_len), ``flags`` = (done, success)."""
+    n = row_dist.shape[1]
+    width = goal_dist.shape[1]
+    for m in range(slots.shape[0]):
+        i = slots[m]
+        r = rows[m]
+        node = row_start[r]
+        h = start_headings[m] % TWO_PI  # as GraphSim.place
+        sim_ints[0, i] = node
+        sim_ints[1, i] = 0
+        sim_ints[2, i] = 0  # GraphSim.RUNNING
+        sim_floats[0, i] = 0.0 if h >= TWO_PI else h
+        sim_floats[1, i] = 0.0
+        sim_flags[0, i] = False
+        sim_flags[1, i] = False
+        sim_flags[2, i] = True
+        for j in range(n):
+            goal_dist[i, j] = row_dist[r, j]
+            is_goal[i, j] = row_goal[r, j]
+        for j in range(n, width):
+            goal_dist[i, j] = np.inf
+            is_goal[i, j] = False
+        counts[0, i] = 0
+        counts[1, i] = 1
+        flags[0, i] = False
+        flags[1, i] = False
+        path[i, 0] = node
+
+
+@kernel
+def _graph_metrics_kernel(
+    slots: np.ndarray,
+    out_rows: np.ndarray,
+    success: np.ndarray,
+    goal_dist: np.ndarray,
+    is_goal: np.ndarray,
+    path: np.ndarray,
+    path_len: np.ndarray,
+    steps: np.ndarray,
+    distances: np.ndarray,
+    shortest: np.ndarray,
+    out: np.ndarray,
+    out_steps: np.ndarray,
+) -> None:
+    """:meth:`GraphTaskBatch.result`'s metrics of slot ``slots[m]`` into column ``out_rows[m]``
+    of ``out`` (rows: success, SPL, distance to goal, path length, oracle success) and of
+    ``out_steps``, computed as ``result`` does: the path length summed edge by edge in walk
+    order, SPL ``S * l / max(p, l)`` with the degenerate cases of
+    :func:`lingonav.metrics.core.spl` (``l = p = 0``: ``S``; unreachable goal: 0)."""
+    for m in range(slots.shape[0]):
+        i = slots[m]
+        c = out_rows[m]
+        n = path_len[i]
+        length = 0.0
+        oracle = is_goal[i, path[i, 0]]
+        for j in range(n - 1):
+            length += distances[path[i, j], path[i, j + 1]]
+            oracle = oracle or is_goal[i, path[i, j + 1]]
+        s = 1.0 if success[i] else 0.0
+        lm = shortest[m]
+        if not np.isfinite(lm):
+            eff = 0.0
+        else:
+            denom = max(length, lm)
+            eff = lm / denom if denom > 0 else 1.0
+        out[0, c] = s
+        out[1, c] = s * eff
+        out[2, c] = goal_dist[i, path[i, n - 1]]
+        out[3, c] = length
+        out[4, c] = 1.0 if oracle else 0.0
+        out_steps[c] = steps[i]
+
+
+@kernel
+def _graph_step_candidates_kernel(
+    table_ints: np.ndarray,
+    table_floats: np.ndarray,
+    degree: np.ndarray,
+    allow_not_found: bool,
+    slots: np.ndarray,
+    sim_ints: np.ndarray,
+    sim_floats: np.ndarray,
+    sim_flags: np.ndarray,
+    counts: np.ndarray,
+    flags: np.ndarray,
+    goal_dist: np.ndarray,
+    is_goal: np.ndarray,
+    path: np.ndarray,
+    action_log: np.ndarray,
+    max_steps: int,
+    mask: np.ndarray,
+    actions: np.ndarray,
+    gym_actions: bool,
+    success_bonus: float,
+    rewards: np.ndarray,
+    step_flags: np.ndarray,
+    out_index: np.ndarray,
+    out_floats: np.ndarray,
+    out_mask: np.ndarray,
+) -> int:
+    """``graph_task_step_kernel`` then, when no action was invalid, ``candidate_rows_kernel``
+    of the same slots: a graph env step and its candidate observation in one compiled call.
+
+    The arrays come packed (a numba call costs per argument): ``table_ints`` = (neighbors,
+    ranks) and ``table_floats`` = (headings, distances) (:class:`GraphTables`), the simulator's
+    and the batch's state as in :func:`_graph_load_kernel`, ``step_flags`` = this step's
+    (ended, success) and ``out_floats`` = the (relative heading, distance) tables. The arguments
+    that stay the same from step to step come first (the batch passes them as one cached tuple).
+    """
+    neighbors, ranks = table_ints[0], table_ints[1]
+    headings, distances = table_floats[0], table_floats[1]
+    sim_nodes, sim_headings = sim_ints[0], sim_floats[0]
+    bad = graph_task_step_kernel(
+        neighbors, headings, distances, degree, ranks, allow_not_found, slots, mask, actions, gym_actions,
+        sim_nodes, sim_headings, sim_floats[1], sim_ints[1], sim_flags[0], sim_ints[2], counts[0], flags[0],
+        flags[1], goal_dist, is_goal, path, counts[1], action_log, max_steps, success_bonus, rewards, step_flags[0],
+        step_flags[1],
+    )  # fmt: skip
+    if bad < 0:
+        candidate_rows_kernel(
+            neighbors, headings, distances, degree, ranks, slots, sim_nodes, sim_headings,
+            out_index, out_floats[0], out_floats[1], out_mask,
+        )  # fmt: skip
+    return bad
+
+
+def _info_dtype(value: Any) -> Any:
+    """The dtype a Gymnasium vector env's info gives a value (as ``VectorEnv._add_info``)."""
+    if type(value) in (int, float, bool) or isinstance(value, np.number):
+        return type(value)
+    return object
 
 
 class GraphTaskBatch(_SlotBatch):
@@ -422,10 +654,25 @@ class GraphTaskBatch(_SlotBatch):
         self._goal_dist = np.full((b, n_max), np.inf)  # graph distance from each node to the goal
         self._is_goal = np.zeros((b, n_max), dtype=bool)  # nodes where STOP succeeds
         self._path = np.zeros((b, t), dtype=np.int64)  # node indices visited (moves only)
-        self._path_len = np.zeros(b, dtype=np.int64)
+        # Per-slot counters and flags as rows of packed arrays (one argument each for the compiled calls).
+        self._counts = np.zeros((2, b), dtype=np.int64)
+        self._flags = np.zeros((2, b), dtype=bool)
+        self._flags[0] = self.done
+        self._bind_state()
         self._action_log = np.zeros((b, t - 1), dtype=np.int64)
-        self._rows_cache: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]] = {}
+        self._row_tables: dict[str, _GoalRows] = {}  # per scene: every loaded episode's goal rows
+        self._step_args: dict[str, tuple] = {}  # per scene: _static_step_args
+        self._load_rows: dict[str, tuple[Episode, str, int]] = {}  # load_many: episode id -> (episode, scene, goal row)
         self._all_slots = np.ones(b, dtype=bool)
+
+    def _bind_state(self) -> None:
+        """The counters and flags as rows of the packed arrays."""
+        self.steps, self._path_len = self._counts
+        self.done, self.success = self._flags
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_state()  # pickle stores views as copies: rows of the packed arrays again
 
     def sim(self, scene_id: str) -> GraphSim:
         if scene_id not in self._sims:
@@ -448,9 +695,17 @@ class GraphTaskBatch(_SlotBatch):
     def _goal_rows(self, episode: VLNEpisode, g: Any) -> tuple[int, np.ndarray, np.ndarray]:
         """Start node index, goal distance per node and STOP-succeeds flag per node of
         ``episode``, computed once per episode (autoresets load the same episodes again)."""
-        key = (episode.scene_id, episode.episode_id)
-        rows = self._rows_cache.get(key)
-        if rows is None:
+        r = self._goal_row(episode, g)
+        table = self._row_tables[episode.scene_id]
+        return int(table.start[r]), table.dist[r], table.goal[r]
+
+    def _goal_row(self, episode: VLNEpisode, g: Any) -> int:
+        """The row of ``episode`` in its scene's :class:`_GoalRows`, computed on first use."""
+        table = self._row_tables.get(episode.scene_id)
+        if table is None:
+            table = self._row_tables[episode.scene_id] = _GoalRows(len(g))
+        r = table.index.get(episode.episode_id)
+        if r is None:
             goals, stop_nodes = self.goal_targets(episode)
             d = g.distances[:, [g.index(n) for n in goals]].min(axis=1)
             if stop_nodes is None:
@@ -458,9 +713,8 @@ class GraphTaskBatch(_SlotBatch):
             else:
                 is_goal = np.zeros(len(g), dtype=bool)
                 is_goal[[g.index(n) for n in stop_nodes]] = True
-            rows = (g.index(episode.start_node), d, is_goal)
-            self._rows_cache[key] = rows
-        return rows
+            r = table.add(episode.episode_id, g.index(episode.start_node), d, is_goal)
+        return r
 
     # --- the task's hooks -----------------------------------------------------------
     def goal_targets(self, episode: VLNEpisode) -> tuple[list[str], list[str] | None]:
@@ -503,6 +757,123 @@ class GraphTaskBatch(_SlotBatch):
         self._path[slot, 0] = start
         self._path_len[slot] = 1
 
+    def load_many(self, slots: np.ndarray | list[int], episodes: list[Episode]) -> None:
+        """:meth:`load` of ``episodes[j]`` into ``slots[j]`` for every ``j``, in one compiled
+        call per scene (the same state as loading them one by one, in order). A task that
+        overrides :meth:`load` or :meth:`_goal_rows` gets one ``load`` per slot.
+
+        Raises:
+            ValueError: as :meth:`load`; nothing has been loaded then.
+        """
+        cls = type(self)
+        if cls.load is not GraphTaskBatch.load or cls._goal_rows is not GraphTaskBatch._goal_rows:
+            super().load_many(slots, episodes)
+            return
+        sl = np.asarray(slots, dtype=np.int64).reshape(-1)
+        slot_list = sl.tolist()
+        if len(slot_list) != len(episodes):
+            raise ValueError(f"load_many got {len(slot_list)} slots and {len(episodes)} episodes")
+        if not slot_list:
+            return
+        lo, hi = min(slot_list), max(slot_list)
+        if lo < 0 or hi >= self.num_slots:
+            raise ValueError(f"slot {lo if lo < 0 else hi} out of range 0..{self.num_slots - 1}")
+        # Per episode: its scene and goal row, validated on first sight (cached per episode object).
+        cache = self._load_rows
+        rows: list[int] = []
+        heads: list[float] = []
+        scene_ids: list[str] = []
+        for episode in episodes:
+            hit = cache.get(episode.episode_id)
+            if hit is None or hit[0] is not episode:
+                if episode.task != self.task:
+                    raise ValueError(f"episode {episode.episode_id!r} is a {episode.task} episode, not {self.task}")
+                assert isinstance(episode, VLNEpisode)
+                hit = (episode, episode.scene_id, self._goal_row(episode, self.sim(episode.scene_id).graph))
+                cache[episode.episode_id] = hit
+            h = episode.start_heading  # type: ignore[attr-defined]
+            if not math.isfinite(h):
+                raise ValueError(f"episode {episode.episode_id!r}: start heading {h} is not finite")
+            scene_ids.append(hit[1])
+            rows.append(hit[2])
+            heads.append(h)
+        first = scene_ids[0]
+        if scene_ids.count(first) == len(scene_ids):
+            by_scene = {first: None}
+        else:
+            by_scene = {}
+            for j, sid in enumerate(scene_ids):
+                by_scene.setdefault(sid, []).append(j)  # type: ignore[union-attr]
+        row_arr = np.array(rows, dtype=np.int64)
+        head_arr = np.array(heads, dtype=np.float64)
+        for sid, js in by_scene.items():
+            sim = self._sims[sid]
+            table = self._row_tables[sid]
+            _graph_load_kernel(
+                sl if js is None else sl[js], row_arr if js is None else row_arr[js],
+                head_arr if js is None else head_arr[js], table.start, table.dist, table.goal,
+                sim._ints, sim._floats, sim._flags, self._counts, self._flags, self._goal_dist, self._is_goal, self._path,
+            )  # fmt: skip
+        scene_of, loaded = self.scene_of, self.episodes
+        for slot, episode in zip(slot_list, episodes):
+            if scene_of[slot] != episode.scene_id:
+                self._groups_cache = None
+                scene_of[slot] = episode.scene_id
+            loaded[slot] = episode
+
+    #: The metrics :meth:`metrics_table` computes in its compiled call (rows of its float table).
+    _TABLE_FLOATS = ("success", "spl", "distance_to_goal", "path_length", "oracle_success")
+
+    def metrics_table(self, slots: np.ndarray, *, by_slot: bool = False) -> dict[str, np.ndarray] | None:
+        """:meth:`result`'s metrics of the finished episodes in ``slots``, column by column
+        (see :meth:`_SlotBatch.metrics_table`), in one compiled call per scene plus the task's
+        :meth:`extra_metrics` per slot. ``None`` when the task overrides :meth:`result`.
+
+        Args:
+            slots: slot indices (finished episodes).
+            by_slot: columns of length ``num_slots`` holding slot ``s``'s value at index ``s``
+                and zeros elsewhere (a vector env's info layout), instead of one entry per
+                element of ``slots``.
+        """
+        if type(self).result is not GraphTaskBatch.result:
+            return None
+        sl = np.asarray(slots, dtype=np.int64).reshape(-1)
+        slot_list = sl.tolist()
+        width = self.num_slots if by_slot else len(slot_list)
+        table = np.zeros((len(self._TABLE_FLOATS), width))
+        steps = np.zeros(width, dtype=np.int64)
+        groups: dict[str, list[int]] = {}
+        if len(self._groups()) == 1:
+            groups[next(iter(self._groups()))] = []  # every slot in one scene
+        else:
+            for j, b in enumerate(slot_list):
+                groups.setdefault(self.scene_of[b], []).append(j)  # type: ignore[arg-type]
+        for sid, js in groups.items():
+            part = sl if len(groups) == 1 else sl[js]
+            g = self.scenes[sid].navgraph
+            assert g is not None
+            eps = self.episodes
+            shortest = np.array([eps[b].distance for b in (slot_list if len(groups) == 1 else part.tolist())])  # type: ignore[union-attr]
+            _graph_metrics_kernel(
+                part, part if by_slot else (np.arange(len(sl)) if len(groups) == 1 else np.asarray(js, dtype=np.int64)),
+                self.success, self._goal_dist,
+                self._is_goal, self._path, self._path_len, self.steps, g.distances, shortest, table, steps,
+            )  # fmt: skip
+        names = self._TABLE_FLOATS
+        out = {names[0]: table[0], names[1]: table[1], names[2]: table[2], names[3]: table[3], "steps": steps,
+               names[4]: table[4]}  # fmt: skip
+        if type(self).extra_metrics is not GraphTaskBatch.extra_metrics:
+            cols: dict[str, np.ndarray] = {}
+            for j, b in enumerate(slot_list):
+                ep = self.episodes[b]
+                for key, value in self.extra_metrics(ep, self._path[b, : self._path_len[b]]).items():  # type: ignore[arg-type]
+                    if key not in cols:
+                        dtype = _info_dtype(value)
+                        cols[key] = np.zeros(width, dtype=dtype) if dtype is not object else np.full(width, None, object)
+                    cols[key][b if by_slot else j] = value
+            out.update(cols)
+        return out
+
     def num_candidates(self) -> np.ndarray:
         """``(B,)`` number of candidates at each slot's viewpoint (0 for empty slots)."""
         out = np.zeros(self.num_slots, dtype=np.int64)
@@ -516,32 +887,69 @@ class GraphTaskBatch(_SlotBatch):
         Args:
             k: width (default: the widest graph's maximum degree).
             out: arrays to fill instead of new ones (same keys, ``(B, k)``; any numeric
-                dtypes, e.g. an ``int8`` mask for a Gymnasium observation). Rows of empty
-                slots are left as they are.
+                dtypes, e.g. an ``int8`` mask for a Gymnasium observation), or ``node``,
+                ``mask`` and ``heading_distance``, one ``(2, B, k)`` array whose rows take the
+                headings and the distances. Rows of empty slots are left as they are.
+
+        Raises:
+            ValueError: ``out`` arrays of the wrong shapes.
         """
-        k = k or max(1, self.max_candidates)
         if out is None:
+            k = k or max(1, self.max_candidates)
             out = {
                 "node": np.full((self.num_slots, k), -1, dtype=np.int64),
                 "heading": np.zeros((self.num_slots, k), dtype=np.float32),
                 "distance": np.zeros((self.num_slots, k), dtype=np.float32),
                 "mask": np.zeros((self.num_slots, k), dtype=bool),
             }
+        node, heading, distance, mask, _ = self._candidate_out_arrays(out)
         for sid, idx in self._groups().items():
             sim = self._sims[sid]
             t = sim.tables
             candidate_rows_kernel(
                 t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, idx, sim.nodes, sim.headings,
-                out["node"], out["heading"], out["distance"], out["mask"],
+                node, heading, distance, mask,
             )  # fmt: skip
         return out
+
+    def _static_step_args(self, sid: str, idx: np.ndarray) -> tuple:
+        """The leading arguments of the fused step kernel for the slots ``idx`` of scene
+        ``sid``: packed arrays that live as long as the batch (cached until the slot groups change)."""
+        cache = self._step_args
+        cached = cache.get(sid)
+        if cached is None or cached[4] is not idx:
+            sim = self._sims[sid]
+            t = sim.tables
+            cached = cache[sid] = (
+                t.packed_int, t.packed_float, t.degree, sim.allow_not_found, idx, sim._ints, sim._floats, sim._flags,
+                self._counts, self._flags, self._goal_dist, self._is_goal, self._path, self._action_log,
+            )  # fmt: skip
+        return cached
+
+    def _candidate_out_arrays(
+        self, out: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(node, heading, distance, mask, heading_distance or None)`` of a candidate-table
+        ``out`` (see :meth:`candidate_arrays`), checked to be ``(B, k)`` tables."""
+        node, mask = out["node"], out["mask"]
+        hd = out.get("heading_distance")
+        heading, distance = (out["heading"], out["distance"]) if hd is None else (hd[0], hd[1])
+        shape = node.shape
+        if not (
+            len(shape) == 2 and shape[0] == self.num_slots and heading.shape == distance.shape == mask.shape == shape
+            and (hd is None or hd.shape[0] == 2)
+        ):
+            got = {key: getattr(value, "shape", None) for key, value in out.items()}
+            raise ValueError(f"candidate tables need arrays of one shape ({self.num_slots}, k), got {got}")
+        return node, heading, distance, mask, hd
 
     def observe(self) -> dict[str, np.ndarray]:
         """Candidate tables of every slot (``candidate_node``, ``_heading``, ``_distance``, ``_mask``)."""
         return {f"candidate_{k}": v for k, v in self.candidate_arrays().items()}
 
     def step(
-        self, actions: np.ndarray, mask: np.ndarray | None = None, *, gym_actions: bool = False
+        self, actions: np.ndarray, mask: np.ndarray | None = None, *, gym_actions: bool = False,
+        candidates_out: dict[str, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply one action per slot (not where ``mask`` is False); returns ``(rewards, done, success)``.
 
@@ -549,16 +957,26 @@ class GraphTaskBatch(_SlotBatch):
         With ``gym_actions`` the actions are in the Gymnasium env's convention (0 = STOP,
         ``k + 1`` = candidate ``k``, beyond the viewpoint's candidates = NOOP).
 
+        Args:
+            candidates_out: arrays as :meth:`candidate_arrays`'s ``out``: the candidate tables
+                after this step are written into them (what :meth:`candidate_arrays` would give
+                right after it; rows of empty slots are left as they are); in the same compiled
+                call as the step when they come as ``node``, ``heading_distance`` and ``mask``.
+
         Raises:
             ValueError: naming the slot, for an action its viewpoint does not offer (no slot
-                of that scene has moved then).
+                of that scene has moved then), or ``candidates_out`` arrays of the wrong shape.
         """
+        fused = None
+        if candidates_out is not None:
+            cand = self._candidate_out_arrays(candidates_out)
+            fused = cand[4]
         a = actions
         if not (isinstance(a, np.ndarray) and a.dtype == np.int64 and a.shape == (self.num_slots,)):
             a = np.asarray(actions, dtype=np.int64).reshape(self.num_slots)
         rewards = np.zeros(self.num_slots)
-        ended = np.zeros(self.num_slots, dtype=bool)
-        success = np.zeros(self.num_slots, dtype=bool)
+        step_flags = np.zeros((2, self.num_slots), dtype=bool)
+        ended, success = step_flags
         if mask is None:
             m = self._all_slots
         elif isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_slots,):
@@ -568,18 +986,55 @@ class GraphTaskBatch(_SlotBatch):
         for sid, idx in self._groups().items():
             sim = self._sims[sid]
             t = sim.tables
-            bad = graph_task_step_kernel(
-                t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, sim.allow_not_found,
-                idx, m, a, gym_actions, sim.nodes, sim.headings, sim.path_length, sim.steps, sim.done, sim.outcome,
-                self.steps, self.done, self.success, self._goal_dist, self._is_goal, self._path, self._path_len,
-                self._action_log, self.config.max_steps, self.success_bonus(), rewards, ended, success,
-            )  # fmt: skip
+            if fused is None:
+                bad = graph_task_step_kernel(
+                    t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, sim.allow_not_found,
+                    idx, m, a, gym_actions, sim.nodes, sim.headings, sim.path_length, sim.steps, sim.done, sim.outcome,
+                    self.steps, self.done, self.success, self._goal_dist, self._is_goal, self._path, self._path_len,
+                    self._action_log, self.config.max_steps, self.success_bonus(), rewards, ended, success,
+                )  # fmt: skip
+                if bad < 0 and candidates_out is not None:
+                    candidate_rows_kernel(
+                        t.neighbors, t.headings, t.distances, t.degree, t.neighbor_ranks, idx, sim.nodes, sim.headings,
+                        cand[0], cand[1], cand[2], cand[3],
+                    )  # fmt: skip
+            else:
+                bad = _graph_step_candidates_kernel(
+                    *self._static_step_args(sid, idx), self.config.max_steps, m, a, gym_actions, self.success_bonus(),
+                    rewards, step_flags, cand[0], fused, cand[3],
+                )  # fmt: skip
             if bad >= 0:
                 self._raise_bad_action(sim, bad, int(a[bad]), gym_actions)
-        if ended.any():
+        if np.count_nonzero(ended):  # (count_nonzero: far cheaper than ndarray.any on small arrays)
             self.score_endings(ended, a, rewards)
             success = self.success & ended
         return rewards, ended, success
+
+    def _step_fused(
+        self, actions: np.ndarray, mask: np.ndarray, node: np.ndarray, heading_distance: np.ndarray,
+        cmask: np.ndarray, step_flags: np.ndarray,
+    ) -> tuple[np.ndarray, int]:
+        """:meth:`step` with ``gym_actions`` and the packed ``candidates_out`` (``node``,
+        ``heading_distance``, ``mask``), without :meth:`step`'s argument conversions and checks:
+        for callers that hold ``(B,)`` int64 actions, a ``(B,)`` bool mask, tables of the right
+        shapes and a zeroed ``(2, B)`` bool ``step_flags`` (C-contiguous), whose rows receive
+        this step's ``done`` and ``success`` (the vector envs, once per step). Returns the
+        rewards and the number of episodes that ended."""
+        rewards = np.zeros(self.num_slots)
+        max_steps, bonus = self.config.max_steps, self.success_bonus()
+        for sid, idx in self._groups().items():
+            bad = _graph_step_candidates_kernel(
+                *self._static_step_args(sid, idx), max_steps, mask, actions, True, bonus, rewards, step_flags, node,
+                heading_distance, cmask,
+            )  # fmt: skip
+            if bad >= 0:
+                self._raise_bad_action(self._sims[sid], bad, int(actions[bad]), True)
+        ended = step_flags[0]
+        n = int(np.count_nonzero(ended))
+        if n and type(self).score_endings is not GraphTaskBatch.score_endings:
+            self.score_endings(ended, actions, rewards)
+            np.logical_and(self.success, ended, out=step_flags[1])
+        return rewards, n
 
     def _raise_bad_action(self, sim: GraphSim, slot: int, action: int, gym_actions: bool) -> None:
         if gym_actions:
