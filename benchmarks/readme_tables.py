@@ -60,13 +60,17 @@ def sim() -> list[str]:
         out.append("")
     if g is not None:
         out += ["### GraphSim and GridSim (`benchmarks/graphsim_bench.py`, real MP3D graphs)", "",
-                "| batch | GraphSim agent-steps/s | networkx loop | speed-up | GridSim agent-steps/s |", "|---|---|---|---|---|"]
+                "GraphSim against a plain Python loop over precomputed neighbour tables (the fair baseline) and the "
+                "networkx loop, best of interleaved trials.", "",
+                "| batch | GraphSim agent-steps/s | vs table loop: step | step + observations | vs networkx loop | GridSim agent-steps/s |",
+                "|---|---|---|---|---|---|"]
         grid = {row["batch"]: row for row in g["gridsim"]["rows"]}
         for row in g["graphsim"]["rows"]:
             gs = grid.get(row["batch"], {}).get("gridsim_agent_steps_per_s")
             out.append(
-                f"| {row['batch']} | {row['graphsim_agent_steps_per_s']:,.0f} | {row['networkx_loop_agent_steps_per_s']:,.0f} "
-                f"| {row['speedup']:.0f}x | {'' if gs is None else f'{gs:,.0f}'} |"
+                f"| {row['batch']} | {row['graphsim_agent_steps_per_s']:,.0f} | {row.get('speedup_vs_table_loop', float('nan')):.1f}x "
+                f"| {row.get('step_obs_speedup_vs_table_loop', float('nan')):.1f}x | {row['speedup']:.0f}x "
+                f"| {'' if gs is None else f'{gs:,.0f}'} |"
             )
         out.append("")
     return out
@@ -158,7 +162,10 @@ def env() -> list[str]:
     d = _load("env_bench")
     if d is None:
         return []
+    m = d.get("machine", {})
+    note = " The machine was loaded while it ran." if m.get("loaded") else ""
     out = ["### Task layer cost (`benchmarks/env_bench.py`, Gymnasium vector env vs the raw simulator)", "",
+           "Env and raw blocks alternate; the ratio is the median of the per-trial ratios." + note, "",
            "| task | batch | env agent-steps/s | raw simulator | env / raw (target 0.5) |", "|---|---|---|---|---|"]
     for r in d["rows"]:
         out.append(f"| {r['task']} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {r['raw_steps_per_s']:,.0f} | {r['ratio']:.2f} |")
