@@ -54,7 +54,11 @@ from lingonav.world.geodesic import traversable_mask
 from lingonav.world.navgraph import NavGraph
 from lingonav.world.scene import FREE, WALL, Scene
 
-CONNECTIVITY = Path(str(Path(__file__).resolve().parents[2] / "shared" / "data" / "mp3d" / "connectivity"))
+# The shared test data as tests/shared_data.py finds it: $LINGONAV_SHARED_DATA, beside the repository, /work/shared/data.
+_DATA = Path(os.environ.get("LINGONAV_SHARED_DATA", str(Path(__file__).resolve().parents[2] / "shared" / "data")))
+if not _DATA.is_dir():
+    _DATA = Path("/work/shared/data")
+CONNECTIVITY = _DATA / "mp3d" / "connectivity"
 RESULTS = Path(__file__).resolve().parent / "results" / "graphsim_bench.json"
 NUM_SCANS = 10
 BATCHES = (1, 64, 1024)
@@ -371,6 +375,8 @@ def main(argv: list[str] | None = None) -> dict:
     load_before = os.getloadavg()
     files = sorted(CONNECTIVITY.glob("*_connectivity.json"))[: 2 if args.quick else NUM_SCANS]
     graphs = {f.name.removesuffix("_connectivity.json"): load_connectivity(f) for f in files}
+    if not graphs:
+        raise SystemExit(f"graphsim_bench: no *_connectivity.json in {CONNECTIVITY} (set LINGONAV_SHARED_DATA)")
     graph_rows = bench_graphsim(graphs, console, trials, args.quick)
     scene = bench_house()
     grid_rows = bench_gridsim(scene, console, trials, args.quick)

@@ -346,7 +346,7 @@ def test_candidate_arrays_into_buffers_equal_fresh_arrays(graphs: dict[str, NavG
         sim.candidate_arrays(out=(buffers[0], buffers[1], buffers[2], np.empty((b, 1), dtype=bool)))
 
 
-def test_graphsim_bench_quick_writes_its_rows(tmp_path) -> None:
+def test_graphsim_bench_quick_writes_its_rows(tmp_path, monkeypatch) -> None:
     import sys
     from pathlib import Path
 
@@ -356,6 +356,7 @@ def test_graphsim_bench_quick_writes_its_rows(tmp_path) -> None:
     finally:
         sys.path.pop(0)
     out = tmp_path / "graphsim_bench.json"
+    monkeypatch.setattr(graphsim_bench, "CONNECTIVITY", MP3D / "connectivity")  # where the tests found the data
     graphsim_bench.main(["--quick", "--out", str(out)])
     doc = json.loads(out.read_text())
     assert doc["size"] == "quick" and doc["settings"]["trials"] >= 2
