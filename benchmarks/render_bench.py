@@ -1,36 +1,53 @@
-"""Renderer throughput: frames per second of the batched raycaster, and peak memory.
+"""Renderer throughput: level and tilted views, a minimal raycaster as the bound, threads, memory.
 
-Measures, on procedural houses (``lingonav.world.house.generate_house``) at random valid poses:
+Every comparison is measured **interleaved in one run** (trial 1 of A, trial 1 of B, trial 2 of
+A, ...) and reported as ratios, with the best and the median over the trials, because the
+machine this project runs on is shared and absolute timings drift. On procedural houses
+(``lingonav.world.house.generate_house``) at random valid poses, 64x64 RGB and 128x128 RGB +
+depth + semantic_room + semantic_object:
 
-* 64x64 RGB and 128x128 RGB + depth + semantic_room + semantic_object, batch sizes 1, 16,
-  64, 256, with numba on 1 and 2 threads (``numba.set_num_threads``);
-* the same at non-zero pitch (per-pixel rays) as the baseline: the naive design, one ray per
-  pixel, against the per-column fast path (``ratio`` column);
-* frames per CPU second of the process (``fps/cpu-s``; all threads summed), a figure that
-  other work on a shared machine disturbs far less than wall-clock fps;
-* extra memory of a B=256 render at 128x128 with all outputs (tracemalloc peak of NumPy
-  allocations, and the resident-set growth from /proc/self/statm).
+* ``tilted``: the same poses rendered level and pitched by +-30 degrees (PointNav's LOOK_UP /
+  LOOK_DOWN), 1 thread: ``tilted_over_level`` is the cost ratio (target <= 2), next to the
+  per-pixel-ray path every pitch used before (``speedup_vs_per_pixel``). The tilted images are
+  compared with that exact per-pixel path: max / mean absolute difference per output and the
+  fraction of differing pixels (the design makes them identical; see
+  ``lingonav.sim.render``, "Tilted cameras"), and the share of pixels drawn from shared sample
+  rays, partly, or by their own ray.
+* ``bound``: the renderer's level path against a minimal textured numba raycaster written
+  here (:func:`bound_render`: one DDA per column without empty-space skipping, textured walls
+  and floor, flat ceiling, distance shading, RGB only; no objects, semantics, door frames or
+  sky), same poses, same resolution, same textures, 1 thread: ``renderer_over_bound`` (target
+  <= 2).
+* ``threads``: batch sizes 1..256 on 1 thread, with ``RenderConfig(threads=2)`` (the
+  renderer's policy: one thread for small jobs, the faster count by measurement for large
+  ones) and forced onto 2 threads (no policy): ``policy_over_one`` (target >= 1: never slower).
+* memory of a B=256 render at 128x128 with all outputs.
 
-numba compile time is excluded: every configuration is rendered once before timing. Each
-figure is the best of several short trials (the machine may be shared), using preallocated
-output buffers (``render(..., out=)``). Writes ``benchmarks/results/render_bench.json``.
+numba compile time is excluded (every configuration renders once first); outputs are
+preallocated (``render(..., out=)``). The machine's load average (before and after) and CPU
+count are recorded, and the run says when the machine was loaded (load > 1.5 per core).
+Writes ``benchmarks/results/render_bench.json``.
 
-Run: ``.venv/bin/python benchmarks/render_bench.py [--quick]``.
+Run: ``.venv/bin/python benchmarks/render_bench.py [--size small|default] [--quick]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import time
 import tracemalloc
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numba
 import numpy as np
+from numba import njit
 from rich.console import Console
 from rich.table import Table
 
@@ -44,22 +61,127 @@ CONFIGS = {
     "64x64 rgb": dict(width=64, height=64, outputs=("rgb",)),
     "128x128 rgbd+sem": dict(width=128, height=128, outputs=("rgb", "depth", "semantic_room", "semantic_object")),
 }
+PITCH = math.radians(30.0)  # PointNav's LOOK_UP / LOOK_DOWN step
+# size -> (scenes, trials, seconds per trial, batch of the tilted/bound sections, thread batches)
+SIZES: dict[str, tuple[int, int, float, int, tuple[int, ...]]] = {
+    "quick": (1, 2, 0.005, 2, (1, 8)),
+    "small": (2, 5, 0.12, 16, (1, 16, 64)),
+    "default": (3, 9, 0.25, 32, (1, 16, 64, 256)),
+}
 
 
+# --------------------------------------------------------------------------------------------
+# The bound: a minimal textured raycaster
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def bound_render(px, py, heading, xn, yn, s_fc, zc, wall_h, far, ox, oy, res, code, room, wall_tex, floor_tex, ceil_rgb, light_lut, out_rgb):  # type: ignore[no-untyped-def]
+    """Minimal textured raycaster (Wolfenstein-style): per column one DDA (no empty-space
+    skipping) to the first wall cell (codes 1, 2); its wall texture column, the floor by floor
+    casting with the floor texture of each floor cell's room, a flat ceiling, shading from the
+    renderer's distance table. RGB only; no objects, semantics, door frames or sky. Same
+    camera model, tables and textures as the renderer's level path."""
+    nb = px.shape[0]
+    h = yn.shape[0]
+    w = xn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    n_light = light_lut.shape[0]
+    tz = 64.0 / wall_h
+    for b in range(nb):
+        sh = math.sin(heading[b])
+        ch = math.cos(heading[b])
+        gx = (px[b] - ox) * inv_res
+        gy = (py[b] - oy) * inv_res
+        for c in range(w):
+            dxw = sh + xn[c] * ch
+            dyw = ch - xn[c] * sh
+            ddx = dxw * inv_res
+            ddy = dyw * inv_res
+            ix = int(math.floor(gx))
+            iy = int(math.floor(gy))
+            stx = 1 if ddx > 0 else -1
+            sty = 1 if ddy > 0 else -1
+            dsx = abs(1.0 / ddx) if ddx != 0.0 else 1e30
+            dsy = abs(1.0 / ddy) if ddy != 0.0 else 1e30
+            nsx = ((ix + 1 - gx) if ddx > 0 else (gx - ix)) * dsx
+            nsy = ((iy + 1 - gy) if ddy > 0 else (gy - iy)) * dsy
+            s = 0.0
+            side = 0
+            prev = room[min(max(iy, 0), gh - 1), min(max(ix, 0), gw - 1)]
+            hit = False
+            while s < far:
+                if nsx < nsy:
+                    s = nsx
+                    nsx += dsx
+                    ix += stx
+                    side = 0
+                else:
+                    s = nsy
+                    nsy += dsy
+                    iy += sty
+                    side = 1
+                if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+                    break
+                cc = code[iy, ix]
+                if cc == 1 or cc == 2:
+                    hit = True
+                    break
+                prev = room[iy, ix]
+            if not hit:
+                s = far
+            wu = py[b] + s * dyw if side == 0 else px[b] + s * dxw
+            iu = min(max(int((wu - math.floor(wu)) * 64), 0), 63)
+            wl = light_lut[min(int(s * 32.0), n_light - 1)] * (0.8 if side == 0 else 1.0)
+            for r in range(h):
+                sf = s_fc[r]
+                if sf < s:
+                    fx = px[b] + sf * dxw
+                    fy = py[b] + sf * dyw
+                    fix = int(math.floor((fx - ox) * inv_res))
+                    fiy = int(math.floor((fy - oy) * inv_res))
+                    if fix < 0 or fiy < 0 or fix >= gw or fiy >= gh:
+                        continue
+                    rr = room[fiy, fix]
+                    lf = light_lut[min(int(sf * 32.0), n_light - 1)]
+                    if yn[r] < 0.0:
+                        tx = min(max(int((fx - math.floor(fx)) * 64), 0), 63)
+                        ty = min(max(int((fy - math.floor(fy)) * 64), 0), 63)
+                        lf *= 0.9
+                        for k in range(3):
+                            out_rgb[b, r, c, k] = np.uint8(min(255.0, floor_tex[rr, ty, tx, k] * lf + 0.5))
+                    else:
+                        lf *= 0.85
+                        for k in range(3):
+                            out_rgb[b, r, c, k] = np.uint8(min(255.0, ceil_rgb[rr, k] * lf + 0.5))
+                elif hit:
+                    iz = min(max(int((zc + yn[r] * s) * tz), 0), 63)
+                    for k in range(3):
+                        out_rgb[b, r, c, k] = np.uint8(min(255.0, wall_tex[prev, iz, iu, k] * wl + 0.5))
+                else:
+                    for k in range(3):
+                        out_rgb[b, r, c, k] = 0
+
+
+def bound_call(renderer: Renderer, pos: np.ndarray, hd: np.ndarray, out_rgb: np.ndarray) -> Callable[[], None]:
+    """A closure rendering ``pos, hd`` with :func:`bound_render` into ``out_rgb``."""
+    sc, t, cfg = renderer.scene, renderer.tables, renderer.config
+    args = (
+        np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), np.ascontiguousarray(hd),
+        renderer._xn, renderer._yn, renderer._s_fc, float(cfg.camera_height), float(sc.wall_height), float(cfg.far),
+        float(sc.origin[0]), float(sc.origin[1]), float(sc.resolution), t.code, t.room, t.wall_tex, t.floor_tex, t.ceil,
+        renderer._light_lut, out_rgb,
+    )  # fmt: skip
+    return lambda: bound_render(*args)
+
+
+# --------------------------------------------------------------------------------------------
+# Scenes, poses, timing
+# --------------------------------------------------------------------------------------------
 def make_scenes(n: int, seed: int) -> list[Scene]:
-    """Procedural houses when the generator exists, else a hand-built two-room house."""
-    try:
-        from lingonav.world.house import generate_house
-    except ImportError:
-        generate_house = None
-    if generate_house is not None:
-        return [generate_house(seed + i, rooms=(6, 10)) for i in range(n)]
-    import sys
+    """``n`` procedural houses of 6-10 rooms."""
+    from lingonav.world.house import generate_house
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_render import bed, two_room_scene  # the tests' hand-built scene
-
-    return [two_room_scene(seed=seed, objects=[bed()])]
+    return [generate_house(seed + i, rooms=(6, 10)) for i in range(n)]
 
 
 def random_poses(scene: Scene, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -71,25 +193,42 @@ def random_poses(scene: Scene, n: int, rng: np.random.Generator) -> tuple[np.nda
     return np.c_[x, y] + jitter, rng.uniform(-np.pi, np.pi, size=n)
 
 
-def fps(renderer: Renderer, pos: np.ndarray, hd: np.ndarray, pitch: np.ndarray | None, min_time: float, trials: int) -> tuple[float, float]:
-    """Best-of-``trials`` frames per wall-clock second, each trial running at least
-    ``min_time`` s, and frames per CPU second of this process (all threads together), which
-    other processes on a shared machine disturb much less."""
-    buf = renderer.allocate(pos.shape[0])
-    renderer.render(pos, hd, pitch, out=buf)  # compile / warm up
-    best, best_cpu = 0.0, 0.0
+def interleaved(variants: dict[str, tuple[Callable[[], None], int]], trials: int, min_time: float, cpu: bool = False) -> dict[str, np.ndarray]:
+    """Frames per second of each variant (``name -> (render one batch, frames per batch)``),
+    trial by trial with the variants alternating; each trial runs a variant for at least
+    ``min_time`` s. ``cpu``: per second of this process's CPU time (one-thread comparisons,
+    which other processes on a shared machine disturb less) instead of wall-clock time."""
+    clock = time.process_time if cpu else time.perf_counter
+    for fn, _ in variants.values():
+        fn()  # compile / warm up
+    out: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(trials):
-        frames, t0, c0 = 0, time.perf_counter(), time.process_time()
-        while True:
-            renderer.render(pos, hd, pitch, out=buf)
-            frames += pos.shape[0]
-            elapsed = time.perf_counter() - t0
-            if elapsed >= min_time:
-                break
-        cpu = max(time.process_time() - c0, 1e-9)
-        best = max(best, frames / elapsed)
-        best_cpu = max(best_cpu, frames / cpu)
-    return best, best_cpu
+        for name, (fn, frames) in variants.items():
+            n, t0, w0 = 0, clock(), time.perf_counter()
+            while True:
+                fn()
+                n += frames
+                if time.perf_counter() - w0 >= min_time:
+                    break
+            out[name].append(n / max(clock() - t0, 1e-9))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def ratio_stats(num: np.ndarray, den: np.ndarray) -> dict[str, float]:
+    """Cost ratio num/den from frames per second ``den`` over ``num`` (so > 1 means ``num``
+    costs more): of the best trials, and the median of the per-trial ratios."""
+    return {"best": float(den.max() / num.max()), "median": float(np.median(den / num))}
+
+
+def image_difference(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per output: max and mean absolute difference and the fraction of differing pixels."""
+    res = {}
+    for name, arr in a.items():
+        x, y = arr.astype(np.float64), b[name].astype(np.float64)
+        d = np.abs(x - y)
+        differ = d.reshape(d.shape[0], d.shape[1], d.shape[2], -1).max(-1) > 0
+        res[name] = {"max_abs": float(d.max()), "mean_abs": float(d.mean()), "fraction_differing": float(differ.mean())}
+    return res
 
 
 def rss_bytes() -> int:
@@ -97,9 +236,9 @@ def rss_bytes() -> int:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def measure_memory(scene: Scene, rng: np.random.Generator) -> dict[str, float]:
+def measure_memory(scene: Scene, rng: np.random.Generator, batch: int) -> dict[str, float]:
     renderer = Renderer(scene, RenderConfig(**CONFIGS["128x128 rgbd+sem"]))
-    pos, hd = random_poses(scene, 256, rng)
+    pos, hd = random_poses(scene, batch, rng)
     renderer.render(pos[:2], hd[:2])  # compile outside the measurement
     before = rss_bytes()
     tracemalloc.start()
@@ -107,94 +246,211 @@ def measure_memory(scene: Scene, rng: np.random.Generator) -> dict[str, float]:
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     grown = rss_bytes() - before
-    output_bytes = sum(a.nbytes for a in out.values())
     return {
-        "batch": 256,
+        "batch": batch,
         "tracemalloc_peak_mib": peak / 2**20,
         "rss_growth_mib": grown / 2**20,
-        "output_arrays_mib": output_bytes / 2**20,
+        "output_arrays_mib": sum(a.nbytes for a in out.values()) / 2**20,
         "target_mib": MEMORY_TARGET_MIB,
     }
 
 
+# --------------------------------------------------------------------------------------------
+# Sections
+# --------------------------------------------------------------------------------------------
+def tilted_section(scenes: list[Scene], rng: np.random.Generator, batch: int, trials: int, min_time: float) -> list[dict[str, Any]]:
+    rows = []
+    for name, opts in CONFIGS.items():
+        level, tilted, pixels, diffs, tallies = [], [], [], [], []
+        for scene in scenes:
+            r = Renderer(scene, RenderConfig(**opts, threads=1))
+            pos, hd = random_poses(scene, batch, rng)
+            pt = np.where(rng.random(batch) < 0.5, PITCH, -PITCH)
+            b1, b2, b3 = r.allocate(batch), r.allocate(batch), r.allocate(batch)
+            fps = interleaved(
+                {
+                    "level": (partial(r.render, pos, hd, out=b1), batch),
+                    "tilted": (partial(r.render, pos, hd, pt, out=b2), batch),
+                    "per_pixel": (partial(r._launch, pos, hd, pt, b3, force_pixels=True), batch),
+                },
+                trials, min_time, cpu=True,
+            )  # fmt: skip
+            level.append(fps["level"])
+            tilted.append(fps["tilted"])
+            pixels.append(fps["per_pixel"])
+            diffs.append(image_difference(b2, b3))
+            r._tilt_tally = np.zeros((batch * 64, 4), np.int64)
+            r.render(pos, hd, pt, out=b2)
+            tallies.append(r._tilt_tally.sum(0))
+            r._tilt_tally = np.zeros((0, 4), np.int64)
+        lv, tv, pv = (np.mean(x, axis=0) for x in (level, tilted, pixels))  # mean over scenes, per trial
+        tally = np.sum(tallies, axis=0)
+        n_pix = float(tally[0] + tally[1] + tally[3])
+        diff = {k: {m: max(d[k][m] for d in diffs) if m == "max_abs" else float(np.mean([d[k][m] for d in diffs])) for m in diffs[0][k]} for k in diffs[0]}
+        rows.append({
+            "config": name, "batch": batch, "threads": 1, "pitch_deg": [-30.0, 30.0],
+            "level_fps": {"best": float(lv.max()), "median": float(np.median(lv))},
+            "tilted_fps": {"best": float(tv.max()), "median": float(np.median(tv))},
+            "per_pixel_fps": {"best": float(pv.max()), "median": float(np.median(pv))},
+            "tilted_over_level": ratio_stats(tv, lv),
+            "target_tilted_over_level": 2.0,
+            "speedup_vs_per_pixel": ratio_stats(pv, tv),
+            "difference_vs_per_pixel": diff,
+            "pixels": {
+                "from_samples": float(tally[0]) / n_pix, "partly_own_ray": float(tally[3]) / n_pix,
+                "own_ray": float(tally[1]) / n_pix, "sample_rays_per_frame": float(tally[2]) / (batch * len(scenes)),
+            },
+        })  # fmt: skip
+    return rows
+
+
+def bound_section(scenes: list[Scene], rng: np.random.Generator, batch: int, trials: int, min_time: float) -> list[dict[str, Any]]:
+    rows = []
+    for opts in CONFIGS.values():
+        w = int(opts["width"])
+        ren, bnd = [], []
+        for scene in scenes:
+            r = Renderer(scene, RenderConfig(width=w, height=w, outputs=("rgb",), threads=1))
+            pos, hd = random_poses(scene, batch, rng)
+            buf = r.allocate(batch)
+            out = np.zeros_like(buf["rgb"])
+            fps = interleaved({"renderer": (partial(r.render, pos, hd, out=buf), batch), "bound": (bound_call(r, pos, hd, out), batch)}, trials, min_time, cpu=True)
+            ren.append(fps["renderer"])
+            bnd.append(fps["bound"])
+        rv, bv = np.mean(ren, axis=0), np.mean(bnd, axis=0)
+        rows.append({
+            "resolution": f"{w}x{w} rgb", "batch": batch, "threads": 1,
+            "renderer_fps": {"best": float(rv.max()), "median": float(np.median(rv))},
+            "bound_fps": {"best": float(bv.max()), "median": float(np.median(bv))},
+            "renderer_over_bound": ratio_stats(rv, bv), "target_renderer_over_bound": 2.0,
+        })  # fmt: skip
+    return rows
+
+
+def threads_section(scenes: list[Scene], rng: np.random.Generator, batches: tuple[int, ...], trials: int, min_time: float) -> list[dict[str, Any]]:
+    rows = []
+    two = min(2, numba.config.NUMBA_NUM_THREADS)
+    for name, opts in CONFIGS.items():
+        for view in ("level", "tilted"):
+            for b in batches:
+                one, pol, forced, used = [], [], [], []
+                for scene in scenes:
+                    r1 = Renderer(scene, RenderConfig(**opts, threads=1))
+                    r2 = Renderer(scene, RenderConfig(**opts, threads=two))
+                    r3 = Renderer(scene, RenderConfig(**opts, threads=two))
+                    r3._threads.force = True  # always `two` threads, whatever the job
+                    pos, hd = random_poses(scene, b, rng)
+                    pt = None if view == "level" else np.where(rng.random(b) < 0.5, PITCH, -PITCH)
+                    b1, b2, b3 = r1.allocate(b), r2.allocate(b), r3.allocate(b)
+                    fps = interleaved(
+                        {
+                            "one": (partial(r1.render, pos, hd, pt, out=b1), b),
+                            "policy": (partial(r2.render, pos, hd, pt, out=b2), b),
+                            "forced": (partial(r3.render, pos, hd, pt, out=b3), b),
+                        },
+                        trials, min_time,
+                    )  # fmt: skip
+                    one.append(fps["one"])
+                    pol.append(fps["policy"])
+                    forced.append(fps["forced"])
+                    used.append(r2.last_threads)
+                ov, pv, fv = (np.mean(x, axis=0) for x in (one, pol, forced))
+                rows.append({
+                    "config": name, "view": view, "batch": b,
+                    "fps_1_thread": {"best": float(ov.max()), "median": float(np.median(ov))},
+                    "fps_policy_2": {"best": float(pv.max()), "median": float(np.median(pv))},
+                    "fps_forced_2": {"best": float(fv.max()), "median": float(np.median(fv))},
+                    "policy_over_one": {"best": float(pv.max() / ov.max()), "median": float(np.median(pv / ov))},
+                    "forced_over_one": {"best": float(fv.max() / ov.max()), "median": float(np.median(fv / ov))},
+                    "policy_threads_last_used": int(max(used)),
+                })  # fmt: skip
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="shorter trials (smoke run)")
+    ap.add_argument("--size", choices=("small", "default"), default="default", help="scenes, trials and batches (see SIZES)")
+    ap.add_argument("--quick", action="store_true", help="a smoke run of a few seconds (size 'quick')")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "render_bench.json"))
     args = ap.parse_args(argv)
-    min_time, trials = (0.05, 2) if args.quick else (0.25, 5)
-    batches = (1, 16, 64, 256)
-    threads = [t for t in (1, 2) if t <= numba.config.NUMBA_NUM_THREADS]
-
+    size = "quick" if args.quick else args.size
+    n_scenes, trials, min_time, batch, thread_batches = SIZES[size]
+    cpus = os.cpu_count() or 1
+    load_before = os.getloadavg()
     rng = np.random.default_rng(args.seed)
-    scenes = make_scenes(3, args.seed)
+    scenes = make_scenes(n_scenes, args.seed)
     console = Console()
-    rows: list[dict[str, Any]] = []
-    for name, opts in CONFIGS.items():
-        for nt in threads:
-            numba.set_num_threads(nt)
-            for b in batches:
-                col, cpu, pix = [], [], []
-                for scene in scenes:
-                    renderer = Renderer(scene, RenderConfig(**opts))
-                    pos, hd = random_poses(scene, b, rng)
-                    wall_fps, cpu_fps = fps(renderer, pos, hd, None, min_time, trials)
-                    col.append(wall_fps)
-                    cpu.append(cpu_fps)
-                    # Baseline: one ray per pixel (the general path, taken at any non-zero pitch).
-                    pix.append(fps(renderer, pos, hd, np.full(b, 1e-3), min_time, max(1, trials // 2))[0])
-                f_col, f_pix = float(np.mean(col)), float(np.mean(pix))
-                rows.append({
-                    "config": name, "threads": nt, "batch": b, "fps": f_col,
-                    "fps_per_cpu_second": float(np.mean(cpu)),
-                    "fps_per_pixel_rays": f_pix, "ratio_vs_per_pixel": f_col / f_pix,
-                    "target_fps": TARGETS[name], "ratio_vs_target": f_col / TARGETS[name],
-                })  # fmt: skip
-    numba.set_num_threads(threads[-1])
-    memory = measure_memory(scenes[0], rng)
 
-    table = Table(title="lingonav renderer throughput (frames/s, numba compile excluded)")
-    for col_name in ("config", "thr", "batch", "fps", "fps/cpu-s", "fps per-pixel rays", "ratio", "vs target"):
-        table.add_column(col_name, justify="right")
-    for r in rows:
-        table.add_row(
-            r["config"], str(r["threads"]), str(r["batch"]), f"{r['fps']:,.0f}", f"{r['fps_per_cpu_second']:,.0f}",
-            f"{r['fps_per_pixel_rays']:,.0f}", f"{r['ratio_vs_per_pixel']:.1f}x", f"{r['ratio_vs_target']:.2f}",
+    tilted = tilted_section(scenes, rng, batch, trials, min_time)
+    bound = bound_section(scenes, rng, batch, trials, min_time)
+    threads = threads_section(scenes, rng, thread_batches, trials, min_time)
+    memory = measure_memory(scenes[0], rng, 16 if size == "quick" else 256)
+    load_after = os.getloadavg()
+
+    t = Table(title="tilted (pitch +-30 deg) vs level, 1 thread, interleaved")
+    for c in ("config", "tilted/level best", "median", "target", "vs per-pixel", "differing px", "own/part rays", "rays/frame"):
+        t.add_column(c, justify="right")
+    for r in tilted:
+        dmax = max(v["fraction_differing"] for v in r["difference_vs_per_pixel"].values())
+        t.add_row(
+            r["config"], f"{r['tilted_over_level']['best']:.2f}", f"{r['tilted_over_level']['median']:.2f}", "<= 2",
+            f"{r['speedup_vs_per_pixel']['best']:.1f}x faster", f"{dmax:.2%}",
+            f"{r['pixels']['own_ray']:.1%} / {r['pixels']['partly_own_ray']:.1%}", f"{r['pixels']['sample_rays_per_frame']:.0f}",
         )  # fmt: skip
-    console.print(table)
-    best = {name: max(r["fps"] for r in rows if r["config"] == name) for name in CONFIGS}
-    summary = Table(title="best over batch sizes and threads")
-    for col_name in ("config", "best fps", "target", "met"):
-        summary.add_column(col_name, justify="right")
-    for name, value in best.items():
-        summary.add_row(name, f"{value:,.0f}", f"{TARGETS[name]:,.0f}", "yes" if value >= TARGETS[name] else "no")
-    summary.add_row(
-        "memory B=256 128x128", f"{memory['tracemalloc_peak_mib']:.1f} MiB (rss +{memory['rss_growth_mib']:.1f})",
-        f"{MEMORY_TARGET_MIB:.0f} MiB", "yes" if max(memory["tracemalloc_peak_mib"], memory["rss_growth_mib"]) < MEMORY_TARGET_MIB else "no",
-    )  # fmt: skip
-    console.print(summary)
+    console.print(t)
+    t = Table(title="renderer (level) vs minimal textured raycaster, RGB, 1 thread, interleaved")
+    for c in ("resolution", "renderer fps", "bound fps", "renderer/bound best", "median", "target"):
+        t.add_column(c, justify="right")
+    for r in bound:
+        t.add_row(r["resolution"], f"{r['renderer_fps']['best']:,.0f}", f"{r['bound_fps']['best']:,.0f}",
+                  f"{r['renderer_over_bound']['best']:.2f}", f"{r['renderer_over_bound']['median']:.2f}", "<= 2")  # fmt: skip
+    console.print(t)
+    t = Table(title="threads: 1 thread vs RenderConfig(threads=2) (policy) vs forced 2, interleaved, wall clock")
+    for c in ("config", "view", "batch", "fps 1 thr", "fps policy", "policy/1 best", "median", "forced 2/1 median", "policy used"):
+        t.add_column(c, justify="right")
+    for r in threads:
+        t.add_row(r["config"], r["view"], str(r["batch"]), f"{r['fps_1_thread']['best']:,.0f}", f"{r['fps_policy_2']['best']:,.0f}",
+                  f"{r['policy_over_one']['best']:.2f}", f"{r['policy_over_one']['median']:.2f}",
+                  f"{r['forced_over_one']['median']:.2f}", str(r["policy_threads_last_used"]))  # fmt: skip
+    console.print(t)
 
+    best = {name: max(max(r["fps_1_thread"]["best"], r["fps_policy_2"]["best"]) for r in threads if r["config"] == name and r["view"] == "level") for name in CONFIGS}
+    load = max(load_before[0], load_after[0])
     result = {
         "benchmark": "render_bench",
-        "scenes": [s.id for s in scenes],
-        "poses": "uniform on cells traversable by a 0.18 m agent, uniform headings",
-        "timing": f"best of {trials} trials of >= {min_time} s each, preallocated outputs, compile excluded",
-        "rows": rows,
+        "size": size,
+        "settings": {
+            "scenes": [s.id for s in scenes], "trials": trials, "seconds_per_trial": min_time, "batch": batch,
+            "thread_batches": list(thread_batches), "pitch_deg": 30.0, "seed": args.seed,
+            "poses": "uniform on cells traversable by a 0.18 m agent, uniform headings; tilted: pitch +30 or -30 deg at random",
+            "timing": "variants interleaved trial by trial; best and median over trials; 1-thread sections per CPU second of "
+                      "the process, thread section per wall-clock second; compile excluded; preallocated outputs",
+        },
+        "tilted": tilted,
+        "bound": bound,
+        "threads": threads,
+        "rows": threads,
         "best_fps": best,
         "targets_fps": TARGETS,
         "memory": memory,
         "machine": {
-            "cpu_count": os.cpu_count(),
+            "cpu_count": cpus,
             "numba_threads_available": numba.config.NUMBA_NUM_THREADS,
+            "threading_layer": numba.threading_layer(),
+            "load_avg_before": list(load_before),
+            "load_avg_after": list(load_after),
+            "loaded": load > 1.5 * cpus,
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(),
             "numpy": np.__version__,
             "numba": numba.__version__,
-            "load_average_1min": os.getloadavg()[0],
         },
     }
+    if load > 1.5 * cpus:
+        console.print(f"machine was loaded (load avg {load:.2f} on {cpus} cores)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")

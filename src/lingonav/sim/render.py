@@ -15,8 +15,9 @@ Camera model: a pinhole camera at ``(x, y, camera_height)`` with square pixels, 
 field of view ``hfov_deg``; headings follow the lingonav convention (radians, 0 = facing +y,
 clockwise, forward = ``(sin h, cos h)``) and pitch is positive looking up. The camera is a true
 rotation (not a Doom-style y-shear): at zero pitch every image column is one vertical plane,
-so it is rendered with one 2-D ray per column (Wolfenstein-style DDA, the fast path); at
-non-zero pitch every pixel casts its own ray.
+so it is rendered with one 2-D ray per column (Wolfenstein-style DDA, the fast path). At
+non-zero pitch an image column is no longer one vertical plane (the rays of a column turn
+apart towards the image's top or bottom), so tilted views share rays differently (below).
 
 Depth convention: by default ``depth`` is the **z-depth along the optical axis** (as in
 Habitat and OpenGL), not the Euclidean distance along the pixel's ray;
@@ -48,13 +49,40 @@ z-depth (tabulated every 1/32 m), x-facing faces are darker than y-facing ones, 
 brighter than their sides. The same inputs always give identical frames, whatever the batch
 size or thread count.
 
-Speed: numba kernels parallel over (frame, block of 8 columns) -- or (frame, row) with pitch
--- with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses buffers.
+Tilted cameras (non-zero pitch): what a pixel sees depends only on its ray's horizontal
+direction (the 2-D ray through the grid) and its slope. Each frame casts 2-D *sample rays* at
+angles ``k * dphi`` (about 1.5 degrees apart) around the heading and records what each
+crosses: every run of cells of one box (its entry and exit grid lines) and the first wall face
+(or the grid's edge). A pixel takes the pair of sample rays whose angles bracket its own. When
+the two agree on every crossing -- same boxes, same grid lines, crossing points under one cell
+apart, same wall face -- every ray between them crosses exactly those cells (a cell the pixel's
+ray crosses but neither sample ray touches would have to fit inside the thin triangle between
+them, which is under one cell wide), so the pixel's hit is found from the sample's crossings
+with the pixel's own ray for every distance, hit point, floor point and texture coordinate:
+the same formulas as the per-pixel ray, so the image is the per-pixel image, not an
+approximation (floor and ceiling pixels bit for bit by construction; a wall's distance comes
+from its grid line rather than the walk's running sum, which could differ in the last bit --
+the tests and the benchmark find no differing pixel). Where the pair disagrees only beyond the pixel's reach (its walk ends at the
+floor or ceiling first, and the wedge is under a cell wide there), the same holds. A pair that
+disagrees within reach is split lazily into up to ``_TILT_FMAX`` finer rays; a pixel still not
+covered walks the grid itself from the distance its pair certifies (from the camera when none:
+then exactly the per-pixel ray). Rows that turn more than 80 degrees from the heading (pitch
+plus half the vertical field of view near 90 degrees) and cameras outside the grid use one ray
+per pixel. ``benchmarks/render_bench.py`` checks the images against the per-pixel path.
+
+Speed: numba kernels parallel over (frame, block of 8 columns), tilted frames over (frame,
+band of rows), with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses
+buffers. A render on one thread calls serial twins of the kernels (numba's pool would still
+hand a one-thread loop to a worker and wait for it). ``RenderConfig.threads`` caps the thread
+count; small jobs run on one thread and large ones on more only while that is measured to be
+faster (see :class:`_ThreadPolicy`).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import time
 import zlib
 from dataclasses import dataclass
 from typing import Literal
@@ -104,10 +132,27 @@ _TEX_U = 64
 _TEX_F = 64
 # Columns per task of the zero-pitch kernel (amortises the call).
 _COLUMN_BLOCK = 8
-# Below this many pixels per thread a render uses fewer threads.
+# Below this many pixels per thread a render uses fewer threads (see _ThreadPolicy).
 _PIXELS_PER_THREAD = 32768
+# Every this many large renders of one kernel try the thread count not in use (_ThreadPolicy).
+_THREAD_PROBE = 16
 # Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
 _LIGHT_RES = 32.0
+# Tilted views (see "Tilted cameras" above): sample-ray events, kinds and limits.
+_EV_RUN = 1  # a run of cells of one box
+_EV_WALL = 2  # the first wall face (the end)
+_EV_EXIT = 3  # the grid's edge (the end)
+_EV_LIMIT = 4  # the distance no pixel's ray can reach (the end)
+_TILT_MAXEV = 24  # events per sample ray; a ray with more leaves its pixels to their own rays
+_TILT_BAND_PIXELS = 32768  # a tilted frame is split into row bands of about this many pixels
+_TILT_POOL = 160  # rays a band may add by splitting pairs
+_TILT_LIST = 2048  # pixels a band hands from pass to pass at a time (>= 2 rows)
+_TILT_STEP = math.radians(1.5)  # coarse angle between neighbouring sample rays
+_TILT_FMAX = 16  # an interval whose rays disagree is split into at most this many
+_TILT_MARGIN = 1.5  # cells (> sqrt 2, the diagonal of a cell)
+_TILT_FMIN = 4  # ...and into at least this many
+_TILT_SPLIT_GAP = 0.6  # cells: a split interval's rays are at most this far apart at its far end
+_TILT_MAX_ANGLE = math.radians(80.0)  # rows turning further than this from the heading: own rays
 
 # Materials. Every room type draws from the same tables: a house picks a few paints and floor
 # finishes (its scheme), and each room takes one of them, so a colour or a pattern never names
@@ -174,6 +219,12 @@ class RenderConfig:
             (Euclidean distance along the pixel's ray).
         seed: extra seed mixed into the per-house appearance variation.
         door_frames: colour wall cells next to door openings as door frames.
+        threads: the most numba threads a render may use (``None``: as many as numba has,
+            ``numba.get_num_threads()``, and the process may run on). A render uses fewer
+            when its job is too small to gain from them (under ``_PIXELS_PER_THREAD`` pixels
+            per thread) or when, measured on this machine during this session, more
+            threads rendered slower than one (a loaded machine); see the module docstring,
+            "Speed". Images never depend on the thread count.
     """
 
     width: int = 64
@@ -186,6 +237,7 @@ class RenderConfig:
     depth_mode: Literal["z", "ray"] = "z"
     seed: int = 0
     door_frames: bool = True
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         if int(self.width) < 1 or int(self.height) < 1:
@@ -201,6 +253,8 @@ class RenderConfig:
             raise OptionError("outputs", f"unknown or empty {unknown or list(self.outputs)}; choose from {', '.join(OUTPUTS)}")
         if self.depth_mode not in ("z", "ray"):
             raise OptionError("depth_mode", f"must be 'z' or 'ray', got {self.depth_mode!r}")
+        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) != self.threads or int(self.threads) < 1):
+            raise OptionError("threads", f"must be None or an integer >= 1, got {self.threads!r}")
 
     @property
     def vfov_deg(self) -> float:
@@ -437,7 +491,7 @@ def scene_tables(scene: Scene, seed: int = 0, door_frames: bool = True) -> _Scen
 # --------------------------------------------------------------------------------------------
 # Kernels
 # --------------------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _hash01(i: int, j: int, salt: int) -> float:
     h = (i * 73856093) ^ (j * 19349663) ^ (salt * 83492791)
     h &= 0xFFFFFFFF
@@ -447,7 +501,7 @@ def _hash01(i: int, j: int, salt: int) -> float:
     return (h & 0xFFFF) / 65535.0
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _frac(v: float) -> float:
     return v - math.floor(v)
 
@@ -531,7 +585,7 @@ def _bake_floor(pat, f, salt, a, b):
     return tex
 
 
-@njit(cache=True)
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, wants, cam, style):
     """Write one pixel of every requested output from a hit description.
 
@@ -626,7 +680,7 @@ def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, want
     out_rgb[b, r, c, 2] = np.uint8(min(255.0, cb * light + 0.5))
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _grid_entry(gx, gy, ddx, ddy, gw, gh):
     """Ray parameter where the ray (gx, gy) + s (ddx, ddy) enters the grid rectangle, and where
     it leaves it (``entry > exit`` when it misses)."""
@@ -653,7 +707,7 @@ def _grid_entry(gx, gy, ddx, ddy, gw, gh):
     return s_in, s_out
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _dda_start(gx, gy, ddx, ddy, s, gw, gh):
     """DDA state for the ray at parameter ``s``: cell, steps, next boundary params, deltas."""
     x = gx + s * ddx
@@ -696,7 +750,7 @@ def _dda_start(gx, gy, ddx, ddy, s, gw, gh):
     return ix, iy, stx, sty, nsx, nsy, dsx, dsy
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _object_hit(zc, dz, s0, s1, zmin, zmax):
     """First hit of the ray z(s) = zc + dz s with the slab [zmin, zmax] over s in [s0, s1]:
     returns (kind, s) with kind 0 for a miss."""
@@ -714,7 +768,7 @@ def _object_hit(zc, dz, s0, s1, zmin, zmax):
     return 0, 0.0
 
 
-@njit(cache=True)
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _draw_box_run(b, c, oi, s0, s_end, side, done, yn, s_fc, tv, zc, dnorm_h2, obj_zmin, obj_zmax,
                   outs, wants, near, far, ray_mode, style):  # fmt: skip
     """Draw the rows of column ``c`` whose rays first meet box ``oi`` while the 2-D ray runs
@@ -777,10 +831,10 @@ def _draw_box_run(b, c, oi, s0, s_end, side, done, yn, s_fc, tv, zc, dnorm_h2, o
                 out_rgb[b, r, c, 2] = np.uint8(min(255.0, obj_rgb[oi, 2] * light + 0.5))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)  # called from kernels only
 def _column(
-    b, c_lo, c_hi,
-    px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
+    b, c_lo, c_hi, done,
+    px, py, heading, xn, yn, tv, s_fc, row_light, zc, wall_h, near, far, ray_mode,
     ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """Zero-pitch fast path for columns ``c_lo:c_hi`` of frame ``b``: one 2-D DDA per image
@@ -793,14 +847,9 @@ def _column(
     h = yn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
-    cam3 = (near, far, ray_mode, wall_h)
     out_rgb, out_depth, out_sroom, out_sobj = outs
     want_rgb, want_depth, want_sroom, want_sobj = wants
-    wall_tex = style[1]
-    floor_tex = style[2]
-    ceil_rgb = style[3]
-    light_lut = style[8]
-    done = np.empty(h, np.uint8)  # rows already drawn (by an object)
+    style_type, wall_tex, floor_tex, ceil_rgb, frame_rgb, _, _, _, light_lut = style
     sh = math.sin(heading[b])
     ch = math.cos(heading[b])
     gx = (px[b] - ox) / res
@@ -900,7 +949,7 @@ def _column(
             w_depth = near
         if w_depth > far:
             w_depth = far
-        w_sem = style[0][last_row]
+        w_sem = style_type[last_row]
         tz_scale = _TEX_Z / wall_h
         for r in range(h):
             if done[r]:
@@ -909,57 +958,49 @@ def _column(
             if ray_mode:
                 dn = math.sqrt(dnorm_h2 + yn[r] * yn[r])
             sf = s_fc[r]
+            nothing = False
+            sky = False
             if sf <= s_stop and sf < far:
                 fx = px[b] + sf * dxw
                 fy = py[b] + sf * dyw
                 fix = int(math.floor((fx - ox) * inv_res))
                 fiy = int(math.floor((fy - oy) * inv_res))
                 if fix < 0 or fiy < 0 or fix >= gw or fiy >= gh:
-                    _write_pixel(
-                        b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
-                        outs, wants, cam3, style,
-                    )  # fmt: skip
-                    continue
-                fc = code[fiy, fix]
-                srow = room[fiy, fix] if (fc != _WALL and fc != _FRAME) else last_row
-                if fc == _OUTDOOR:
-                    kind = _K_GROUND if yn[r] < 0.0 else _K_SKY
-                    hz = zc + yn[r] * sf
-                    _write_pixel(
-                        b, r, c, kind, sf, dn, fx, fy, hz, 0, srow, 0,
-                        outs, wants, cam3, style,
-                    )  # fmt: skip
-                    continue
-                # Indoor floor or ceiling (same arithmetic as _write_pixel).
-                if want_depth:
-                    d = sf * dn if ray_mode else sf
-                    if d < near:
-                        d = near
-                    if d > far:
-                        d = far
-                    out_depth[b, r, c] = d
-                if want_sroom:
-                    out_sroom[b, r, c] = style[0][srow]
-                if want_sobj:
-                    out_sobj[b, r, c] = -1
-                if want_rgb:
-                    li = int(sf * _LIGHT_RES)
-                    if li >= light_lut.shape[0]:
-                        li = light_lut.shape[0] - 1
-                    light = light_lut[li]
-                    if yn[r] < 0.0:
-                        light *= 0.9
-                        tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
-                        ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
-                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 0]) * light + 0.5))
-                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 1]) * light + 0.5))
-                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 2]) * light + 0.5))
+                    nothing = True
+                else:
+                    fc = code[fiy, fix]
+                    srow = room[fiy, fix] if (fc != _WALL and fc != _FRAME) else last_row
+                    if fc == _OUTDOOR and yn[r] >= 0.0:
+                        nothing = True  # the sky
+                        sky = True
                     else:
-                        light *= 0.85
-                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light + 0.5))
-                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light + 0.5))
-                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light + 0.5))
-            elif hit_wall and wall_kind == _K_WALL:
+                        # Floor (indoor or the ground outside) or ceiling: the arithmetic of
+                        # _write_pixel's _K_FLOOR / _K_GROUND / _K_CEILING.
+                        if want_depth:
+                            d = sf * dn if ray_mode else sf
+                            if d < near:
+                                d = near
+                            if d > far:
+                                d = far
+                            out_depth[b, r, c] = d
+                        if want_sroom:
+                            out_sroom[b, r, c] = style_type[srow]
+                        if want_sobj:
+                            out_sobj[b, r, c] = -1
+                        if want_rgb:
+                            light = row_light[r]  # light_lut[int(sf * _LIGHT_RES)] * 0.9 (floor) / 0.85
+                            if yn[r] < 0.0:
+                                tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
+                                ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
+                                out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 0]) * light + 0.5))
+                                out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 1]) * light + 0.5))
+                                out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 2]) * light + 0.5))
+                            else:
+                                out_rgb[b, r, c, 0] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light + 0.5))
+                                out_rgb[b, r, c, 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light + 0.5))
+                                out_rgb[b, r, c, 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light + 0.5))
+            elif hit_wall:
+                # Wall or door frame: the arithmetic of _write_pixel's _K_WALL / _K_FRAME.
                 if want_depth:
                     if ray_mode:
                         d = s_stop * dn
@@ -975,40 +1016,55 @@ def _column(
                 if want_sobj:
                     out_sobj[b, r, c] = -1
                 if want_rgb:
-                    iz = min(max(int((zc + yn[r] * s_stop) * tz_scale), 0), _TEX_Z - 1)
-                    out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 0]) * w_light + 0.5))
-                    out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 1]) * w_light + 0.5))
-                    out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 2]) * w_light + 0.5))
-            elif hit_wall:
-                hz = zc + yn[r] * s_stop
-                _write_pixel(
-                    b, r, c, wall_kind, s_stop, dn, whx, why, hz, wall_side, last_row, 0,
-                    outs, wants, cam3, style,
-                )  # fmt: skip
+                    if wall_kind == _K_WALL:
+                        iz = min(max(int((zc + yn[r] * s_stop) * tz_scale), 0), _TEX_Z - 1)
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 0]) * w_light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 1]) * w_light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 2]) * w_light + 0.5))
+                    else:
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, frame_rgb[0] * w_light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, frame_rgb[1] * w_light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, frame_rgb[2] * w_light + 0.5))
             else:
-                _write_pixel(
-                    b, r, c, _K_NOTHING, far, dn, 0.0, 0.0, 0.0, 0, 0, 0,
-                    outs, wants, cam3, style,
-                )  # fmt: skip
+                nothing = True
+            if nothing:
+                # Nothing within far (or the sky): the arithmetic of _write_pixel's _K_NOTHING / _K_SKY.
+                if want_depth:
+                    out_depth[b, r, c] = far
+                if want_sroom:
+                    out_sroom[b, r, c] = -1
+                if want_sobj:
+                    out_sobj[b, r, c] = -1
+                if want_rgb:
+                    out_rgb[b, r, c, 0] = 150 if sky else 0
+                    out_rgb[b, r, c, 1] = 185 if sky else 0
+                    out_rgb[b, r, c, 2] = 225 if sky else 0
 
 
 @njit(parallel=True, cache=True)
 def _render_columns(
-    px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
+    n_runs, frames, px, py, heading, xn, yn, tv, s_fc, row_light, zc, wall_h, near, far, ray_mode,
     ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
-    """Zero-pitch kernel: every (frame, column) in parallel; see :func:`_column`."""
+    """Zero-pitch kernel for the frames ``frames``, as (frame, block of columns) tasks (see
+    :func:`_column`) in ``n_runs`` contiguous runs (one per thread), each allocating its
+    scratch once."""
     w = xn.shape[0]
     n = (w + _COLUMN_BLOCK - 1) // _COLUMN_BLOCK
-    for idx in prange(px.shape[0] * n):
-        blk = idx % n
-        _column(
-            idx // n, blk * _COLUMN_BLOCK, min(w, (blk + 1) * _COLUMN_BLOCK), px, py, heading, xn, yn, tv, s_fc, zc, wall_h, near, far, ray_mode,
-            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
-        )  # fmt: skip
+    n_tasks = frames.shape[0] * n
+    n_runs = max(1, min(n_tasks, n_runs))
+    for run in prange(n_runs):
+        done = np.empty(yn.shape[0], np.uint8)  # rows already drawn (by an object)
+        for idx in range((run * n_tasks) // n_runs, ((run + 1) * n_tasks) // n_runs):
+            blk = idx % n
+            _column(
+                frames[idx // n], blk * _COLUMN_BLOCK, min(w, (blk + 1) * _COLUMN_BLOCK), done,
+                px, py, heading, xn, yn, tv, s_fc, row_light, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)  # called from kernels only
 def _pixel_row(
     b, r,
     px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
@@ -1141,6 +1197,1049 @@ def _render_pixels(
 
 
 # --------------------------------------------------------------------------------------------
+# Tilted views: shared 2-D sample rays (see the module docstring, "Tilted cameras")
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _line_point(side, s, gx, gy, dx, dy):
+    """Where the ray crosses the grid line it just crossed: the other coordinate."""
+    return gy + s * dy if side == 0 else gx + s * dx
+
+
+@njit(cache=True)
+def _trace_sample(gx, gy, dx, dy, t_lim, code, obj, clear, evi, evf, base):
+    """Walk one 2-D sample ray (grid units, unit direction ``(dx, dy)``, parameter ``t`` in
+    cells) from the camera and record what it crosses into ``evi``/``evf`` rows ``base...``:
+    each run of cells of one box (its entry and exit grid lines), then one end event (the
+    first wall's face, the grid's edge, or ``t_lim``). Returns the number of events, or -1 if
+    more than ``_TILT_MAXEV`` were needed.
+
+    Line encoding: axis 0 is the line ``x = coord``, axis 1 ``y = coord``, axis -1 the camera's
+    own cell (the ray starts inside it), -2 not a line (only inside open cells)."""
+    gh, gw = code.shape
+    _, s_out = _grid_entry(gx, gy, dx, dy, float(gw), float(gh))
+    t_end = t_lim if t_lim < s_out else s_out
+    cheb = max(abs(dx), abs(dy))
+    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, dx, dy, 0.0, gw, gh)
+    s = 0.0
+    side = -1
+    line = 0
+    n = 0
+    run_oi = -1
+    while True:
+        if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+            break
+        cc = code[iy, ix]
+        is_wall = cc == _WALL or cc == _FRAME
+        oi = -1 if is_wall else obj[iy, ix]
+        if run_oi >= 0 and oi != run_oi:
+            e = base + n - 1
+            evi[e, 4] = side
+            evi[e, 5] = line
+            evf[e, 2] = _line_point(side, s, gx, gy, dx, dy)
+            evf[e, 3] = s
+            run_oi = -1
+        if is_wall:
+            if n >= _TILT_MAXEV:
+                return -1
+            e = base + n
+            evi[e, 0] = _EV_WALL
+            evi[e, 1] = 0
+            evi[e, 2] = side
+            evi[e, 3] = line
+            evf[e, 0] = _line_point(side, s, gx, gy, dx, dy)
+            evf[e, 1] = s
+            return n + 1
+        if oi >= 0 and oi != run_oi:
+            if n >= _TILT_MAXEV - 1:
+                return -1
+            e = base + n
+            evi[e, 0] = _EV_RUN
+            evi[e, 1] = oi
+            evi[e, 2] = side
+            evi[e, 3] = line
+            evi[e, 4] = -1
+            evi[e, 5] = 0
+            evf[e, 0] = _line_point(side, s, gx, gy, dx, dy)
+            evf[e, 1] = s
+            n += 1
+            run_oi = oi
+        s_exit = nsx if nsx < nsy else nsy
+        if s_exit >= t_end:
+            break
+        k = clear[iy, ix]
+        if k >= 3:
+            s_new = s + (k - 1.001) / cheb
+            if s_new >= t_end:
+                break
+            s = s_new
+            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, dx, dy, s, gw, gh)
+            side = -2
+            continue
+        if nsx < nsy:
+            s = nsx
+            nsx += dsx
+            ix += stx
+            side = 0
+            line = ix if stx > 0 else ix + 1
+        else:
+            s = nsy
+            nsy += dsy
+            iy += sty
+            side = 1
+            line = iy if sty > 0 else iy + 1
+    # The end: the grid's edge (where the ray leaves the grid) or the distance limit.
+    e = base + n
+    evi[e, 1] = 0
+    evi[e, 4] = -1
+    evi[e, 5] = 0
+    if s_out <= t_lim:
+        tx = (gw - gx) / dx if dx > 0.0 else ((0.0 - gx) / dx if dx < 0.0 else 1e30)
+        ty = (gh - gy) / dy if dy > 0.0 else ((0.0 - gy) / dy if dy < 0.0 else 1e30)
+        evi[e, 0] = _EV_EXIT
+        if tx <= ty:
+            evi[e, 2] = 0
+            evi[e, 3] = gw if dx > 0.0 else 0
+            evf[e, 0] = gy + s_out * dy
+        else:
+            evi[e, 2] = 1
+            evi[e, 3] = gh if dy > 0.0 else 0
+            evf[e, 0] = gx + s_out * dx
+        evf[e, 1] = s_out
+    else:
+        evi[e, 0] = _EV_LIMIT
+        evi[e, 2] = -2
+        evi[e, 3] = 0
+        evf[e, 0] = 0.0
+        evf[e, 1] = t_lim
+    if run_oi >= 0:
+        r = base + n - 1
+        evi[r, 4] = evi[e, 2] if evi[e, 0] == _EV_EXIT else -2
+        evi[r, 5] = evi[e, 3]
+        evf[r, 2] = evf[e, 0]
+        evf[r, 3] = evf[e, 1]
+    return n + 1
+
+
+@njit(cache=True, inline="always")
+def _events_match(evi, evf, ea, eb):
+    """Whether event rows ``ea`` and ``eb`` of two neighbouring sample rays are the same
+    crossing: same kind, box and grid lines, crossing points less than one cell apart."""
+    k = evi[ea, 0]
+    if k != evi[eb, 0] or k == _EV_LIMIT:
+        return False
+    if evi[ea, 1] != evi[eb, 1] or evi[ea, 2] != evi[eb, 2] or evi[ea, 3] != evi[eb, 3]:
+        return False
+    if evi[ea, 2] == -2:
+        return False
+    if evi[ea, 2] >= 0 and abs(evf[ea, 0] - evf[eb, 0]) >= 1.0:
+        return False
+    if k == _EV_RUN:
+        if evi[ea, 4] < 0 or evi[ea, 4] != evi[eb, 4] or evi[ea, 5] != evi[eb, 5]:
+            return False
+        if abs(evf[ea, 2] - evf[eb, 2]) >= 1.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _pair_certificate(evi, evf, n_ev, sa, sb, dphi):
+    """What a pixel between sample rays ``sa`` and ``sb`` (``dphi`` radians apart) may take
+    from ``sa``'s events: ``(n_trusted, full, limit2)``. ``full``: both saw the same crossings up
+    to the same end, so every ray between them does too (exact for any pixel). Otherwise the
+    first ``n_trusted`` events agree and a pixel whose walk stops within ``sqrt(limit2)`` cells
+    sees only those (``limit2 < 0``: none)."""
+    na = n_ev[sa]
+    nb = n_ev[sb]
+    if na <= 0 or nb <= 0:
+        return 0, False, -1.0
+    m = na if na < nb else nb
+    for j in range(m):
+        ea = sa * _TILT_MAXEV + j
+        eb = sb * _TILT_MAXEV + j
+        if not _events_match(evi, evf, ea, eb):
+            d = evf[ea, 1] if evf[ea, 1] < evf[eb, 1] else evf[eb, 1]
+            lim = 0.99 / (2.0 * math.tan(0.5 * dphi))
+            if d < lim:
+                lim = d
+            lim -= _TILT_MARGIN
+            return j, False, (lim * lim if lim > 0.0 else -1.0)
+    return m, True, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _tilt_pass_a(
+    b, r0, r1, sh, chh, sp, cp, gx, gy, bx, by, heading_b, zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
+    nc, k_lo, phi_lo, dphi, xn, yn,
+    evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
+    code, obj, clear, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f,
+    rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, rec_i, rec_f, pend,
+):  # fmt: skip
+    """Pass A of rows ``r0:r1`` of tilted frame ``b`` (see :func:`_tilt_band`): every pixel
+    whose pair of sample rays (coarse, or of the split pair) covers its whole walk, with every
+    distance and hit point from the pixel's own ray and the crossings from the sample ray
+    below it. Floors, ceilings and walls are written here; other hits go to ``rec_i/rec_f``
+    (for :func:`_tilt_pass_c`), uncovered pixels to ``pend`` (for :func:`_tilt_pass_b`).
+    Returns ``(n_rec, n_pend, next_row)``: it stops after a row when the lists could overflow
+    in the next, and the caller hands them on and calls again from ``next_row``. A pass of its own: with the rare paths in the same function
+    the compiler keeps far fewer of this loop's values in registers."""
+    h = yn.shape[0]
+    w = xn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    n_light = light_lut.shape[0]
+    tz_scale = _TEX_Z / wall_h
+    n_rec = 0
+    n_pend = 0
+    n_shared = 0
+    r = r0
+    for r in range(r0, r1):
+        fw = cp - yn[r] * sp
+        if fw < a_ok:
+            continue
+        dz = sp + yn[r] * cp
+        if dz < 0.0:
+            sf = -zc / dz
+        elif dz > 0.0:
+            sf = (wall_h - zc) / dz
+        else:
+            sf = 1e30
+        s_st = far if far < sf else sf
+        ia = 1.0 / fw
+        # Row constants of floor / ceiling pixels (the arithmetic of _write_pixel).
+        d_row = sf if sf > near else near
+        if d_row > far:
+            d_row = far
+        li = int(sf * _LIGHT_RES) if sf < far else n_light - 1
+        if li >= n_light:
+            li = n_light - 1
+        light_fl = light_lut[li]
+        light_fl *= 0.9
+        light_ce = light_lut[li]
+        light_ce *= 0.85
+        pix0 = (b * h + r) * w
+        q = 0
+        for c in range(w):
+            u = xn[c] * ia
+            while q < nc - 2 and u >= tau[q + 1]:
+                q += 1
+            dxw = sh * fw + xn[c] * chh
+            dyw = chh * fw - xn[c] * sh
+            ddx = dxw * inv_res
+            ddy = dyw * inv_res
+            reach2 = s_st * s_st * (ddx * ddx + ddy * ddy)  # (cells the walk may cover)^2
+            base = q * _TILT_MAXEV
+            p_n = pc_n[q]
+            if not pc_full[q] and reach2 >= pc_lim[q]:
+                # Not covered by the coarse pair: try the finer rays it splits into.
+                if split_first[q] == -1:
+                    state[0], n_add = _split_pair(
+                        q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, max(t_need[q], t_need[q + 1]), state[0],
+                        code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
+                    )  # fmt: skip
+                    state[1] += n_add
+                first = split_first[q]
+                covered = False
+                if first >= 0:
+                    ns = split_n[q]
+                    # sub-interval: estimated linearly in u (the angles are close), then exact
+                    f = int((u - tau[q]) / (tau[q + 1] - tau[q]) * ns)
+                    f = min(max(f, 0), ns - 1)
+                    while f > 0 and u < sub_tau[first + f]:
+                        f -= 1
+                    while f < ns - 1 and u >= sub_tau[first + f + 1]:
+                        f += 1
+                    g = first + f
+                    if sub_full[g] or reach2 < sub_lim[g]:
+                        covered = True
+                        base = (q if f == 0 else nc + g) * _TILT_MAXEV
+                        p_n = sub_n[g]
+                if not covered:
+                    pend[n_pend, 0] = r
+                    pend[n_pend, 1] = c
+                    pend[n_pend, 2] = q
+                    n_pend += 1
+                    continue
+            s_stop = s_st
+            kind = _K_NOTHING
+            s_hit = far
+            side_hit = 0
+            srow = 0
+            oi_hit = 0
+            bad = False
+            for j in range(p_n):
+                e = base + j
+                # The pixel's ray crosses an event's segment within a cell of the sample
+                # ray's crossing: an event over a cell beyond the walk's reach is not reached.
+                te = evf[e, 1] - 1.01
+                if te > 0.0 and te * te > reach2:
+                    break
+                ek = evi[e, 0]
+                ax = evi[e, 2]
+                if ek == _EV_RUN:
+                    if ax < 0:
+                        s0 = 0.0
+                    elif ax == 0:
+                        s0 = (evi[e, 3] - gx) / ddx
+                    else:
+                        s0 = (evi[e, 3] - gy) / ddy
+                    if s0 >= s_stop:
+                        break
+                    ex = evi[e, 4]
+                    if ex == 0:
+                        s1 = (evi[e, 5] - gx) / ddx
+                    elif ex == 1:
+                        s1 = (evi[e, 5] - gy) / ddy
+                    else:
+                        s1 = s_stop
+                    if s1 > s_stop:
+                        s1 = s_stop
+                    oi = evi[e, 1]
+                    k2, st = _object_hit(zc, dz, s0, s1, obj_zmin[oi], obj_zmax[oi])
+                    if k2 != 0 and st < sf:
+                        kind = k2
+                        s_hit = st
+                        side_hit = ax if ax > 0 else 0
+                        oi_hit = oi
+                        break
+                elif ek == _EV_WALL:
+                    if ax < 0:
+                        bad = True  # the camera stands in a wall: leave it to the own ray
+                        break
+                    if ax == 0:
+                        s_w = (evi[e, 3] - gx) / ddx
+                        if s_w >= s_stop:
+                            break
+                        wix = evi[e, 3] if ddx > 0.0 else evi[e, 3] - 1
+                        nix = wix - 1 if ddx > 0.0 else wix + 1
+                        wiy = int(math.floor(gy + s_w * ddy))
+                        niy = wiy
+                    else:
+                        s_w = (evi[e, 3] - gy) / ddy
+                        if s_w >= s_stop:
+                            break
+                        wiy = evi[e, 3] if ddy > 0.0 else evi[e, 3] - 1
+                        niy = wiy - 1 if ddy > 0.0 else wiy + 1
+                        wix = int(math.floor(gx + s_w * ddx))
+                        nix = wix
+                    if wix < 0 or wiy < 0 or wix >= gw or wiy >= gh or nix < 0 or niy < 0 or nix >= gw or niy >= gh:
+                        bad = True
+                        break
+                    cc = code[wiy, wix]
+                    ncc = code[niy, nix]
+                    if (cc != _WALL and cc != _FRAME) or ncc == _WALL or ncc == _FRAME:
+                        bad = True  # the hit point rounded off its cell
+                        break
+                    kind = _K_WALL if cc == _WALL else _K_FRAME
+                    s_hit = s_w
+                    side_hit = ax
+                    srow = room[niy, nix]
+                    break
+                else:  # the grid's edge: the pixel's own ray decides where it leaves the grid
+                    bad = True
+                    break
+            fx = 0.0
+            fy = 0.0
+            if not bad and kind == _K_NOTHING and sf <= s_stop and sf < far:
+                s_hit = sf
+                fx = bx + sf * dxw
+                fy = by + sf * dyw
+                fix = int(math.floor((fx - ox) * inv_res))
+                fiy = int(math.floor((fy - oy) * inv_res))
+                if fix >= 0 and fiy >= 0 and fix < gw and fiy < gh:
+                    fc = code[fiy, fix]
+                    if fc == _WALL or fc == _FRAME:
+                        bad = True
+                    else:
+                        srow = room[fiy, fix]
+                        if dz < 0.0:
+                            kind = _K_GROUND if fc == _OUTDOOR else _K_FLOOR
+                        else:
+                            kind = _K_SKY if fc == _OUTDOOR else _K_CEILING
+            if bad:
+                pend[n_pend, 0] = r
+                pend[n_pend, 1] = c
+                pend[n_pend, 2] = q
+                n_pend += 1
+                continue
+            pix = pix0 + c
+            if kind == _K_FLOOR or kind == _K_CEILING:
+                # The arithmetic of _write_pixel's _K_FLOOR / _K_CEILING, with the row's constants.
+                if want_depth:
+                    if ray_mode:
+                        d = sf * math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
+                        if d < near:
+                            d = near
+                        if d > far:
+                            d = far
+                        depth_f[pix] = d
+                    else:
+                        depth_f[pix] = d_row
+                if want_sroom:
+                    sroom_f[pix] = style_type[srow]
+                if want_sobj:
+                    sobj_f[pix] = -1
+                if want_rgb:
+                    if kind == _K_FLOOR:
+                        tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
+                        ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
+                        t3 = ((srow * _TEX_F + ty) * _TEX_F + tx) * 3
+                        rgb_f[3 * pix] = np.uint8(min(255.0, float(floor_f[t3]) * light_fl + 0.5))
+                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, float(floor_f[t3 + 1]) * light_fl + 0.5))
+                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, float(floor_f[t3 + 2]) * light_fl + 0.5))
+                    else:
+                        rgb_f[3 * pix] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light_ce + 0.5))
+                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light_ce + 0.5))
+                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light_ce + 0.5))
+                continue
+            if kind == _K_WALL:
+                # The arithmetic of _write_pixel's _K_WALL.
+                if want_depth:
+                    d = s_hit
+                    if ray_mode:
+                        d = s_hit * math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
+                    if d < near:
+                        d = near
+                    if d > far:
+                        d = far
+                    depth_f[pix] = d
+                if want_sroom:
+                    sroom_f[pix] = style_type[srow]
+                if want_sobj:
+                    sobj_f[pix] = -1
+                if want_rgb:
+                    li = int(s_hit * _LIGHT_RES)
+                    if li >= n_light:
+                        li = n_light - 1
+                    light = light_lut[li]
+                    uu = by + s_hit * dyw if side_hit == 0 else bx + s_hit * dxw
+                    iu = min(max(int((uu - math.floor(uu)) * _TEX_U), 0), _TEX_U - 1)
+                    iz = min(max(int((zc + dz * s_hit) * tz_scale), 0), _TEX_Z - 1)
+                    t3 = ((srow * _TEX_Z + iz) * _TEX_U + iu) * 3
+                    if side_hit == 0:
+                        light *= 0.8
+                    rgb_f[3 * pix] = np.uint8(min(255.0, float(wall_f[t3]) * light + 0.5))
+                    rgb_f[3 * pix + 1] = np.uint8(min(255.0, float(wall_f[t3 + 1]) * light + 0.5))
+                    rgb_f[3 * pix + 2] = np.uint8(min(255.0, float(wall_f[t3 + 2]) * light + 0.5))
+                continue
+            n_rec = _tilt_record(rec_i, rec_f, n_rec, pix, kind, srow, oi_hit, side_hit, s_hit, bx, by, dxw, dyw, zc, dz, ray_mode)
+        n_shared += w
+        if n_rec > rec_i.shape[0] - w or n_pend > pend.shape[0] - w:
+            break  # the lists could overflow in the next row: hand over to the caller
+    state[2] += n_shared  # the rows' pixels; pass B moves its own out of this tally
+    return n_rec, n_pend, r + 1 if r0 < r1 else r0
+
+
+@njit(cache=True, inline="always")
+def _tilt_record(rec_i, rec_f, n, pix, kind, srow, oi, side, s_hit, bx, by, dxw, dyw, zc, dz, ray_mode):
+    """Append a hit to pass C's list: pixel, kind, style row, object, side; z-depth, hit
+    point (x, y, z) and the ray's length per unit z-depth."""
+    rec_i[n, 0] = pix
+    rec_i[n, 1] = kind
+    rec_i[n, 2] = srow
+    rec_i[n, 3] = oi
+    rec_i[n, 4] = side
+    rec_f[n, 0] = s_hit
+    rec_f[n, 1] = bx + s_hit * dxw
+    rec_f[n, 2] = by + s_hit * dyw
+    rec_f[n, 3] = zc + dz * s_hit
+    rec_f[n, 4] = math.sqrt(dxw * dxw + dyw * dyw + dz * dz) if ray_mode else 1.0
+    return n + 1
+
+
+@njit(cache=True, error_model="numpy")
+def _tilt_pass_b(
+    b, sh, chh, sp, cp, gx, gy, bx, by, heading_b, zc, wall_h, far, ox, oy, res,
+    nc, k_lo, phi_lo, dphi, xn, yn,
+    evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
+    code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, n_rec, pend, n_pend,
+):  # fmt: skip
+    """Pass B of a tilted band: the pixels pass A left (``pend``): the certified distance
+    from their (split) pair, then their own walk from there (all the way when nothing
+    certifies it: then this is :func:`_pixel_row`'s arithmetic, bit for bit). Hits go to
+    pass C's list; returns its new length."""
+    h = yn.shape[0]
+    w = xn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    for i in range(n_pend):
+        r = pend[i, 0]
+        c = pend[i, 1]
+        q = pend[i, 2]
+        fw = cp - yn[r] * sp
+        dz = sp + yn[r] * cp
+        if dz < 0.0:
+            sf = -zc / dz
+        elif dz > 0.0:
+            sf = (wall_h - zc) / dz
+        else:
+            sf = 1e30
+        s_st = far if far < sf else sf
+        u = xn[c] * (1.0 / fw)
+        dxw = sh * fw + xn[c] * chh
+        dyw = chh * fw - xn[c] * sh
+        ddx = dxw * inv_res
+        ddy = dyw * inv_res
+        hn2 = ddx * ddx + ddy * ddy
+        base = q * _TILT_MAXEV
+        p_n = pc_n[q]
+        p_full = pc_full[q]
+        p_lim = pc_lim[q]
+        if not p_full and s_st * s_st * hn2 >= p_lim:
+            if split_first[q] == -1:
+                state[0], n_add = _split_pair(
+                    q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, max(t_need[q], t_need[q + 1]), state[0],
+                    code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
+                )  # fmt: skip
+                state[1] += n_add
+            first = split_first[q]
+            if first >= 0:
+                ns = split_n[q]
+                f = int((u - tau[q]) / (tau[q + 1] - tau[q]) * ns)
+                f = min(max(f, 0), ns - 1)
+                while f > 0 and u < sub_tau[first + f]:
+                    f -= 1
+                while f < ns - 1 and u >= sub_tau[first + f + 1]:
+                    f += 1
+                base = (q if f == 0 else nc + first + f) * _TILT_MAXEV
+                p_n = sub_n[first + f]
+                p_full = sub_full[first + f]
+                p_lim = sub_lim[first + f]
+        pass2 = False
+        while True:
+            s_stop = s_st
+            kind = _K_NOTHING
+            s_hit = far
+            side_hit = 0
+            srow = 0
+            oi_hit = 0
+            last_row = 0
+            last_set = False
+            bad = False
+            fx = 0.0
+            fy = 0.0
+            reach2 = s_stop * s_stop * hn2  # (cells the walk may cover)^2
+            s_cap = 1e300
+            if not p_full:
+                if p_lim <= 0.0:
+                    s_cap = 0.0
+                elif reach2 >= p_lim:
+                    s_cap = math.sqrt(p_lim / hn2)
+            s_lim = s_stop if s_stop < s_cap else s_cap
+            rx = 0.0  # 1 / ddx and 1 / ddy, computed when first needed
+            ry = 0.0
+            for j in range(p_n):
+                e = base + j
+                # The pixel's ray crosses an event's segment within a cell of the sample
+                # ray's crossing: an event over a cell beyond the walk's reach is not reached.
+                te = evf[e, 1] - 1.01
+                if te > 0.0 and te * te > reach2:
+                    break
+                ek = evi[e, 0]
+                ax = evi[e, 2]
+                if ek == _EV_RUN:
+                    if ax < 0:
+                        s0 = 0.0
+                    elif ax == 0:
+                        if rx == 0.0:
+                            rx = 1.0 / ddx
+                        s0 = (evi[e, 3] - gx) * rx
+                    else:
+                        if ry == 0.0:
+                            ry = 1.0 / ddy
+                        s0 = (evi[e, 3] - gy) * ry
+                    if s0 >= s_lim:
+                        break
+                    ex = evi[e, 4]
+                    if ex == 0:
+                        if rx == 0.0:
+                            rx = 1.0 / ddx
+                        s1 = (evi[e, 5] - gx) * rx
+                    elif ex == 1:
+                        if ry == 0.0:
+                            ry = 1.0 / ddy
+                        s1 = (evi[e, 5] - gy) * ry
+                    else:
+                        s1 = s_lim
+                    if s1 > s_lim:
+                        s1 = s_lim
+                    oi = evi[e, 1]
+                    k2, st = _object_hit(zc, dz, s0, s1, obj_zmin[oi], obj_zmax[oi])
+                    if k2 != 0 and st < sf:
+                        kind = k2
+                        s_hit = st
+                        side_hit = ax if ax > 0 else 0
+                        oi_hit = oi
+                        break
+                elif ek == _EV_WALL:
+                    if ax < 0:
+                        s_w = 0.0
+                        wix = int(math.floor(gx))
+                        wiy = int(math.floor(gy))
+                        nix = wix
+                        niy = wiy
+                    elif ax == 0:
+                        s_w = (evi[e, 3] - gx) / ddx
+                        if s_w >= s_lim:
+                            break
+                        wix = evi[e, 3] if ddx > 0.0 else evi[e, 3] - 1
+                        nix = wix - 1 if ddx > 0.0 else wix + 1
+                        wiy = int(math.floor(gy + s_w * ddy))
+                        niy = wiy
+                    else:
+                        s_w = (evi[e, 3] - gy) / ddy
+                        if s_w >= s_lim:
+                            break
+                        wiy = evi[e, 3] if ddy > 0.0 else evi[e, 3] - 1
+                        niy = wiy - 1 if ddy > 0.0 else wiy + 1
+                        wix = int(math.floor(gx + s_w * ddx))
+                        nix = wix
+                    if wix < 0 or wiy < 0 or wix >= gw or wiy >= gh or nix < 0 or niy < 0 or nix >= gw or niy >= gh:
+                        bad = True
+                        break
+                    cc = code[wiy, wix]
+                    if cc != _WALL and cc != _FRAME:
+                        bad = True
+                        break
+                    if ax >= 0:
+                        ncc = code[niy, nix]
+                        if ncc == _WALL or ncc == _FRAME:
+                            bad = True
+                            break
+                    kind = _K_WALL if cc == _WALL else _K_FRAME
+                    s_hit = s_w
+                    side_hit = ax if ax > 0 else 0
+                    srow = room[niy, nix]
+                    break
+                else:  # the grid's edge: this ray may leave the grid before the floor or far
+                    s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
+                    if s_out < s_stop:
+                        s_stop = s_out
+                    break
+            if not bad and kind == _K_NOTHING and s_cap < s_stop:
+                # Walk the rest of the way (from s_cap; from the camera when nothing is
+                # certified), with _pixel_row's arithmetic, so an own walk is bit for bit its.
+                ddx = dxw / res
+                ddy = dyw / res
+                s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
+                if s_cap > s_in:
+                    s_in = s_cap
+                if s_in <= s_out and s_in < s_stop:
+                    if s_out < s_stop:
+                        s_stop = s_out
+                    cheb = max(abs(ddx), abs(ddy))
+                    s = s_in
+                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+                    side = -1
+                    while True:
+                        if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+                            break
+                        cc = code[iy, ix]
+                        if cc == _WALL or cc == _FRAME:
+                            if s_cap > 0.0 and not last_set:
+                                bad = True  # resumed inside a wall: rounding
+                                break
+                            kind = _K_WALL if cc == _WALL else _K_FRAME
+                            s_hit = s
+                            side_hit = side if side >= 0 else 0
+                            srow = last_row if last_set else room[iy, ix]
+                            break
+                        last_row = room[iy, ix]
+                        last_set = True
+                        s_exit = nsx if nsx < nsy else nsy
+                        oi = obj[iy, ix]
+                        if oi >= 0:
+                            s1 = s_exit if s_exit < s_stop else s_stop
+                            k2, st = _object_hit(zc, dz, s, s1, obj_zmin[oi], obj_zmax[oi])
+                            if k2 != 0 and st < sf:
+                                kind = k2
+                                s_hit = st
+                                side_hit = side if side >= 0 else 0
+                                oi_hit = oi
+                                break
+                        if s_exit >= s_stop:
+                            break
+                        k = clear[iy, ix]
+                        if k >= 3:
+                            s_new = s + (k - 1.001) / cheb
+                            if s_new >= s_stop:
+                                break
+                            s = s_new
+                            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+                            side = -1
+                            continue
+                        if nsx < nsy:
+                            s = nsx
+                            nsx += dsx
+                            ix += stx
+                            side = 0
+                        else:
+                            s = nsy
+                            nsy += dsy
+                            iy += sty
+                            side = 1
+                elif s_out < s_stop:
+                    s_stop = s_out
+            if not bad and kind == _K_NOTHING and sf <= s_stop and sf < far:
+                s_hit = sf
+                fx = bx + sf * dxw
+                fy = by + sf * dyw
+                fix = int(math.floor((fx - ox) * inv_res))
+                fiy = int(math.floor((fy - oy) * inv_res))
+                if fix >= 0 and fiy >= 0 and fix < gw and fiy < gh:
+                    fc = code[fiy, fix]
+                    if fc == _WALL or fc == _FRAME:
+                        if not last_set and not pass2:
+                            bad = True
+                        srow = last_row
+                    else:
+                        srow = room[fiy, fix]
+                    if dz < 0.0:
+                        kind = _K_GROUND if fc == _OUTDOOR else _K_FLOOR
+                    else:
+                        kind = _K_SKY if fc == _OUTDOOR else _K_CEILING
+            if not bad or pass2:
+                break
+            pass2 = True
+            p_n = 0
+            p_full = False
+            p_lim = -1.0
+        state[2] -= 1
+        if p_full or (p_lim > 0.0 and reach2 < p_lim):
+            state[2] += 1
+        elif p_lim > 0.0:
+            state[3] += 1
+        else:
+            state[4] += 1
+        n_rec = _tilt_record(rec_i, rec_f, n_rec, (b * h + r) * w + c, kind, srow, oi_hit, side_hit, s_hit, bx, by, dxw, dyw, zc, dz, ray_mode)
+    return n_rec
+
+
+@njit(cache=True)
+def _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants):
+    """Pass C of a tilted band: write the hits on pass C's list (the arithmetic of
+    :func:`_write_pixel`)."""
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    style_type, wall_tex, floor_tex, ceil_rgb, frame_rgb, obj_id, obj_rgb, obj_type, light_lut = style
+    n_light = light_lut.shape[0]
+    for i in range(n_rec):
+        pix = rec_i[i, 0]
+        kind = rec_i[i, 1]
+        srow = rec_i[i, 2]
+        oi = rec_i[i, 3]
+        side = rec_i[i, 4]
+        s = rec_f[i, 0]
+        if kind == _K_NOTHING or kind == _K_SKY:
+            if want_depth:
+                depth_f[pix] = far
+            if want_sroom:
+                sroom_f[pix] = -1
+            if want_sobj:
+                sobj_f[pix] = -1
+            if want_rgb:
+                sky = kind == _K_SKY
+                rgb_f[3 * pix] = 150 if sky else 0
+                rgb_f[3 * pix + 1] = 185 if sky else 0
+                rgb_f[3 * pix + 2] = 225 if sky else 0
+            continue
+        if want_depth:
+            d = s * rec_f[i, 4] if ray_mode else s
+            if d < near:
+                d = near
+            if d > far:
+                d = far
+            depth_f[pix] = d
+        is_obj = kind >= _K_OBJ_SIDE
+        if want_sroom:
+            sroom_f[pix] = obj_type[oi] if is_obj else style_type[srow]
+        if want_sobj:
+            sobj_f[pix] = obj_id[oi] if is_obj else -1
+        if not want_rgb:
+            continue
+        li = int(s * _LIGHT_RES)
+        if li >= n_light:
+            li = n_light - 1
+        light = light_lut[li]
+        wx = rec_f[i, 1]
+        wy = rec_f[i, 2]
+        if kind == _K_WALL:
+            uu = wy if side == 0 else wx
+            iu = min(max(int((uu - math.floor(uu)) * _TEX_U), 0), _TEX_U - 1)
+            iz = min(max(int(rec_f[i, 3] * (_TEX_Z / wall_h)), 0), _TEX_Z - 1)
+            cr = float(wall_tex[srow, iz, iu, 0])
+            cg = float(wall_tex[srow, iz, iu, 1])
+            cb = float(wall_tex[srow, iz, iu, 2])
+            if side == 0:
+                light *= 0.8
+        elif kind == _K_FRAME:
+            cr = frame_rgb[0]
+            cg = frame_rgb[1]
+            cb = frame_rgb[2]
+            if side == 0:
+                light *= 0.8
+        elif kind == _K_FLOOR or kind == _K_GROUND:
+            tx = min(max(int((wx - math.floor(wx)) * _TEX_F), 0), _TEX_F - 1)
+            ty = min(max(int((wy - math.floor(wy)) * _TEX_F), 0), _TEX_F - 1)
+            cr = float(floor_tex[srow, ty, tx, 0])
+            cg = float(floor_tex[srow, ty, tx, 1])
+            cb = float(floor_tex[srow, ty, tx, 2])
+            light *= 0.9
+        elif kind == _K_CEILING:
+            cr = ceil_rgb[srow, 0]
+            cg = ceil_rgb[srow, 1]
+            cb = ceil_rgb[srow, 2]
+            light *= 0.85
+        else:
+            cr = obj_rgb[oi, 0]
+            cg = obj_rgb[oi, 1]
+            cb = obj_rgb[oi, 2]
+            if kind == _K_OBJ_TOP:
+                light *= 1.1
+            elif kind == _K_OBJ_BOTTOM:
+                light *= 0.55
+            elif side == 0:
+                light *= 0.75
+            else:
+                light *= 0.92
+        rgb_f[3 * pix] = np.uint8(min(255.0, cr * light + 0.5))
+        rgb_f[3 * pix + 1] = np.uint8(min(255.0, cg * light + 0.5))
+        rgb_f[3 * pix + 2] = np.uint8(min(255.0, cb * light + 0.5))
+
+
+@njit(cache=True)
+def _split_pair(
+    q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, t_lim, pool_used,
+    code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
+):  # fmt: skip
+    """Split the pair of sample rays ``q, q + 1`` so that neighbouring rays end well under a
+    cell apart (on one wall: the gap between their ends there; else at the farther end's
+    distance): cast the rays in between into the pool and certify the sub-pairs. Returns the
+    pool slots now used and the rays cast (pool full: the pair is marked unsplittable, -2)."""
+    e_a = q * _TILT_MAXEV + (n_ev[q] - 1 if n_ev[q] > 0 else 0)
+    e_b = (q + 1) * _TILT_MAXEV + (n_ev[q + 1] - 1 if n_ev[q + 1] > 0 else 0)
+    gap = max(evf[e_a, 1], evf[e_b, 1]) * 2.0 * math.tan(0.5 * dphi)
+    if n_ev[q] == n_ev[q + 1] and evi[e_a, 0] == evi[e_b, 0] and evi[e_a, 2] == evi[e_b, 2] and evi[e_a, 3] == evi[e_b, 3]:
+        gap = max(gap, abs(evf[e_a, 0] - evf[e_b, 0]))
+    ns = int(math.ceil(gap / _TILT_SPLIT_GAP))
+    ns = min(max(ns, _TILT_FMIN), _TILT_FMAX)
+    if pool_used + ns > _TILT_POOL:
+        split_first[q] = -2
+        return pool_used, 0
+    first = pool_used
+    split_first[q] = first
+    split_n[q] = ns
+    # pool slot first + f holds the ray at fraction f / ns (f >= 1)
+    for f in range(1, ns):
+        phi = phi_lo + (k_lo + q + f / ns) * dphi
+        ang = heading_b + phi
+        slot = nc + first + f
+        n_ev[slot] = _trace_sample(gx, gy, math.sin(ang), math.cos(ang), t_lim, code, obj, clear, evi, evf, slot * _TILT_MAXEV)
+        sub_tau[first + f] = math.tan(phi)
+    for f in range(ns):
+        sa = q if f == 0 else nc + first + f
+        sb = q + 1 if f == ns - 1 else nc + first + f + 1
+        sub_n[first + f], sub_full[first + f], sub_lim[first + f] = _pair_certificate(evi, evf, n_ev, sa, sb, dphi / ns)
+    return pool_used + ns, ns - 1
+
+
+@njit(cache=True, error_model="numpy")
+def _tilt_band(
+    b, r0, r1, n_samples, phi_lo, dphi, counts, ws,
+    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """Rows ``r0:r1`` of tilted frame ``b``: cast the sample rays those rows need (angles
+    ``phi_lo + k dphi`` from the heading, ``k < n_samples``), then draw every pixel from the pair
+    of sample rays around its own (splitting a pair whose rays disagree, lazily, into up to
+    ``_TILT_FMAX``), or by its own ray where no certificate covers it. ``n_samples == 0``: every
+    pixel by its own ray. ``counts`` (4,) adds pixels fully drawn from samples, pixels by their
+    own ray, sample rays cast, and pixels drawn from samples up to a distance then by their own
+    ray."""
+    w = xn.shape[0]
+    sh = math.sin(heading[b])
+    chh = math.cos(heading[b])
+    sp = math.sin(pitch[b])
+    cp = math.cos(pitch[b])
+    gx = (px[b] - ox) / res
+    gy = (py[b] - oy) / res
+    xmax = max(abs(xn[0]), abs(xn[w - 1]))
+    a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
+    n_own = 0
+    a_lo = 1e300
+    a_hi = 0.0
+    for r in range(r0, r1):
+        a = cp - yn[r] * sp
+        if n_samples == 0 or a < a_ok:
+            _pixel_row(
+                b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+            n_own += w
+        else:
+            a_lo = min(a_lo, a)
+            a_hi = max(a_hi, a)
+    if a_lo == 1e300:
+        counts[1] += n_own
+        return
+    # The sample rays these rows need, cast once.
+    t_lim = far * math.sqrt(a_hi * a_hi + xmax * xmax) / res + 2.0 * _TILT_MARGIN + 2.0
+    phi_band = math.atan(xmax / a_lo)
+    k_lo = max(0, int(math.floor((-phi_band - phi_lo) / dphi)) - 1)
+    k_hi = min(n_samples - 1, int(math.ceil((phi_band - phi_lo) / dphi)) + 1)
+    nc = k_hi - k_lo + 1
+    # How far each sample ray must go: the farthest walk (to the floor, ceiling or far) of a
+    # pixel that may use it. Only rows with a small forward component turn as far as a wide
+    # sample ray, and they look steeply down or up: their walks are short.
+    (evi, evf, n_ev, tau, t_need, a_sorted, reach_max, pc_n, pc_full, pc_lim, split_first, split_n,
+     sub_tau, sub_n, sub_full, sub_lim, state, rec_i, rec_f, pend) = ws  # fmt: skip
+    n_sr = 0
+    for q in range(r1 - r0):
+        r = r0 + q if sp > 0.0 else r1 - 1 - q  # increasing forward component
+        a = cp - yn[r] * sp
+        if a < a_ok:
+            continue
+        dzq = sp + yn[r] * cp
+        sfq = -zc / dzq if dzq < 0.0 else ((wall_h - zc) / dzq if dzq > 0.0 else 1e30)
+        reach = (far if far < sfq else sfq) * a
+        a_sorted[n_sr] = a
+        reach_max[n_sr] = reach if n_sr == 0 or reach > reach_max[n_sr - 1] else reach_max[n_sr - 1]
+        n_sr += 1
+    for q in range(nc):
+        phi = phi_lo + (k_lo + q) * dphi
+        turn = abs(phi) - dphi  # pixels using this ray turn at least this far
+        i = n_sr - 1
+        if turn > 0.0:
+            i = np.searchsorted(a_sorted[:n_sr], xmax / math.tan(turn) * (1.0 + 1e-9), side="right") - 1
+        t = reach_max[max(i, 0)] / math.cos(min(abs(phi), 1.5)) / res + 2.0 * _TILT_MARGIN + 3.0
+        t_need[q] = t if t < t_lim else t_lim
+    for q in range(nc):
+        phi = phi_lo + (k_lo + q) * dphi
+        ang = heading[b] + phi
+        n_ev[q] = _trace_sample(gx, gy, math.sin(ang), math.cos(ang), t_need[q], code, obj, clear, evi, evf, q * _TILT_MAXEV)
+        tau[q] = math.tan(phi)
+    # Certificates of the coarse pairs; sub-pairs of split pairs live in the pool.
+    for q in range(nc - 1):
+        pc_n[q], pc_full[q], pc_lim[q] = _pair_certificate(evi, evf, n_ev, q, q + 1, dphi)
+    split_first[: nc - 1] = -1  # first pool slot of each pair's split (-2: could not split)
+    split_n[: nc - 1] = 0
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    style_type, wall_tex, floor_tex, ceil_rgb, _, _, _, _, light_lut = style
+    rgb_f = out_rgb.reshape(-1)  # flat views (the buffers are C-contiguous)
+    depth_f = out_depth.reshape(-1)
+    sroom_f = out_sroom.reshape(-1)
+    sobj_f = out_sobj.reshape(-1)
+    wall_f = wall_tex.reshape(-1)
+    floor_f = floor_tex.reshape(-1)
+    # Three passes (see _tilt_pass_a, _b, _c), each its own function; the lists that pass the
+    # rare pixels on are flushed whenever they might fill up.
+    state[:] = 0  # pool slots used, rays cast, pixels from samples, partly, own rays
+    state[1] = nc
+    cap = rec_i.shape[0]
+    ra = r0
+    while ra < r1:
+        n_rec, n_pend, ra = _tilt_pass_a(
+            b, ra, r1, sh, chh, sp, cp, gx, gy, px[b], py[b], heading[b], zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
+            nc, k_lo, phi_lo, dphi, xn, yn,
+            evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
+            code, obj, clear, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f,
+            rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, rec_i, rec_f, pend,
+        )  # fmt: skip
+        if n_pend > 0:
+            if n_rec > cap - n_pend:
+                _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants)
+                n_rec = 0
+            n_rec = _tilt_pass_b(
+                b, sh, chh, sp, cp, gx, gy, px[b], py[b], heading[b], zc, wall_h, far, ox, oy, res,
+                nc, k_lo, phi_lo, dphi, xn, yn,
+                evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
+                code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, n_rec, pend, n_pend,
+            )  # fmt: skip
+        if n_rec > 0:
+            _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants)
+    counts[0] += state[2]
+    counts[1] += n_own + state[4]
+    counts[2] += state[1]
+    counts[3] += state[3]
+
+
+@njit(cache=True)
+def _tilt_workspace(max_samples, h, w):
+    """Scratch of :func:`_tilt_band` for frames of at most ``max_samples`` coarse sample rays
+    and ``h x w`` pixels, allocated once per run of tasks (see :func:`_render_tilted`)."""
+    n_slots = max_samples + _TILT_POOL
+    cap = max(_TILT_LIST, 2 * w)
+    return (
+        np.empty((n_slots * _TILT_MAXEV, 6), np.int32), np.empty((n_slots * _TILT_MAXEV, 4)), np.empty(n_slots, np.int64),
+        np.empty(max_samples), np.empty(max_samples), np.empty(h), np.empty(h),
+        np.empty(max_samples, np.int64), np.empty(max_samples, np.bool_), np.empty(max_samples),
+        np.empty(max_samples, np.int64), np.empty(max_samples, np.int64),
+        np.empty(_TILT_POOL + 1), np.empty(_TILT_POOL + 1, np.int64), np.empty(_TILT_POOL + 1, np.bool_), np.empty(_TILT_POOL + 1),
+        np.zeros(5, np.int64), np.empty((cap, 5), np.int64), np.empty((cap, 5)), np.empty((cap, 3), np.int64),
+    )  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def _render_tilted(
+    n_runs, frames, counts, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """Tilted-view kernel for the frames ``frames``: every (frame, band of rows) in parallel;
+    see :func:`_tilt_band`. ``counts`` (tasks x 4, zeroed; fewer rows: not collected) gets
+    each task's tally."""
+    nf = frames.shape[0]
+    h = yn.shape[0]
+    w = xn.shape[0]
+    gh, gw = code.shape
+    xmax = max(abs(xn[0]), abs(xn[w - 1]))
+    a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
+    n_bands = max(1, min(h, (h * w) // _TILT_BAND_PIXELS))
+    phi_lo = np.zeros(nf)
+    dphi = np.zeros(nf)
+    nsamp = np.zeros(nf, np.int64)
+    for i in range(nf):
+        b = frames[i]
+        sp = math.sin(pitch[b])
+        cp = math.cos(pitch[b])
+        gx = (px[b] - ox) / res
+        gy = (py[b] - oy) / res
+        a_lo = 1e300
+        for r in range(h):
+            a = cp - yn[r] * sp
+            if a >= a_ok and a < a_lo:
+                a_lo = a
+        if not (gx >= 0.0 and gy >= 0.0 and gx < gw and gy < gh) or a_lo == 1e300:
+            continue  # no shared rays: every pixel casts its own
+        phi = math.atan(xmax / a_lo) * (1.0 + 1e-9) + 1e-9
+        n_int = max(1, int(math.ceil(2.0 * phi / _TILT_STEP)))
+        phi_lo[i] = -phi
+        dphi[i] = 2.0 * phi / n_int
+        nsamp[i] = n_int + 1
+    n_tasks = nf * n_bands
+    tally = counts if counts.shape[0] >= n_tasks else np.zeros((n_tasks, 4), np.int64)
+    max_samples = max(2, int(nsamp.max())) if nf > 0 else 2
+    # n_runs contiguous runs of tasks (one per thread), each allocating its scratch once:
+    # allocating it per task (hundreds of kB) kept two threads from rendering faster than one.
+    n_runs = max(1, min(n_tasks, n_runs))
+    for run in prange(n_runs):
+        ws = _tilt_workspace(max_samples, h, w)
+        for t in range((run * n_tasks) // n_runs, ((run + 1) * n_tasks) // n_runs):
+            i = t // n_bands
+            j = t % n_bands
+            _tilt_band(
+                frames[i], (j * h) // n_bands, ((j + 1) * h) // n_bands, nsamp[i], phi_lo[i], dphi[i], tally[t], ws,
+                px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+
+
+#: Serial twins of the parallel kernels, for renders on one thread (see Renderer._kernel):
+#: the same code compiled without parallel=True, so ``prange`` is a plain loop.
+_render_columns_serial = njit(cache=True)(_render_columns.py_func)
+_render_pixels_serial = njit(cache=True)(_render_pixels.py_func)
+_render_tilted_serial = njit(cache=True)(_render_tilted.py_func)
+
+
+# --------------------------------------------------------------------------------------------
 # Public API
 # --------------------------------------------------------------------------------------------
 def panorama_view_angles(n_views: int, elevation: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -1166,6 +2265,55 @@ def panorama_view_angles(n_views: int, elevation: float = 0.0) -> tuple[np.ndarr
         offs = np.radians(np.arange(n) * 360.0 / n)
         pitches = np.full(n, float(elevation))
     return offs, pitches
+
+
+class _ThreadPolicy:
+    """How many numba threads a render uses (see ``RenderConfig.threads``).
+
+    A job of under ``_PIXELS_PER_THREAD`` pixels per extra thread runs on one: waking the
+    pool costs more than it saves. A larger job runs on ``min(cap, pixels //
+    _PIXELS_PER_THREAD)`` threads unless the measured time per pixel says otherwise: per
+    kernel, an exponential average of seconds per pixel is kept for one thread and for
+    several, every ``_THREAD_PROBE``-th large job runs on the count not in use to refresh its
+    average, and the faster count is used. numba's pool splits a loop into one fixed block per
+    thread, so on a loaded machine a thread that waits for a core makes the whole render wait:
+    there several threads can be slower than one, and the measurement notices.
+    """
+
+    def __init__(self) -> None:
+        #: always use the cap (benchmarks: the thread count without the policy)
+        self.force = False
+        self._avg: dict[tuple[str, bool], float] = {}
+        self._calls: dict[str, int] = {}
+        try:
+            self._cores = max(1, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):  # not on Linux
+            self._cores = max(1, os.cpu_count() or 1)
+
+    def choose(self, kind: str, pixels: int, limit: int | None, available: int) -> int:
+        cap = min(available, self._cores)
+        if limit is not None:
+            cap = min(cap, int(limit))
+        if self.force:
+            return max(1, cap)
+        many = min(cap, pixels // _PIXELS_PER_THREAD)
+        if many <= 1:
+            return 1
+        n = self._calls.get(kind, 0) + 1
+        self._calls[kind] = n
+        one, multi = self._avg.get((kind, False)), self._avg.get((kind, True))
+        prefer_multi = one is None or multi is None or multi <= one
+        if n % _THREAD_PROBE == 0 or (one is None and multi is not None):
+            prefer_multi = not prefer_multi  # refresh the other count's average
+        return many if prefer_multi else 1
+
+    def record(self, kind: str, pixels: int, used: int, seconds: float) -> None:
+        if pixels // _PIXELS_PER_THREAD < 2:
+            return  # small jobs always run on one thread: nothing to learn
+        key = (kind, used > 1)
+        per_pixel = seconds / max(pixels, 1)
+        old = self._avg.get(key)
+        self._avg[key] = per_pixel if old is None else 0.7 * old + 0.3 * per_pixel
 
 
 class Renderer:
@@ -1198,6 +2346,25 @@ class Renderer:
         # Distance shading: brightness 1 at the camera falling to 0.35 far away.
         depth_bins = (np.arange(int(math.ceil(cfg.far * _LIGHT_RES)) + 2) + 0.5) / _LIGHT_RES
         self._light_lut = 0.35 + 0.65 * np.exp(-0.12 * depth_bins)
+        # Light of each row's floor (0.9) or ceiling (0.85) pixels in level views: the arithmetic
+        # of _write_pixel, once per row instead of once per pixel.
+        li = np.minimum((np.minimum(self._s_fc, cfg.far + 1.0) * _LIGHT_RES).astype(np.int64), self._light_lut.shape[0] - 1)
+        self._row_light = np.where(self._yn < 0.0, self._light_lut[li] * 0.9, self._light_lut[li] * 0.85)
+        #: per-task tally of tilted renders (pixels from sample rays, own rays, rays cast); set a
+        #: zeroed (n, 3) int64 array to collect it, (0, 3) collects nothing
+        self._tilt_tally = np.zeros((0, 4), np.int64)
+        self._threads = _ThreadPolicy()
+        t = self.tables
+        self._scene_args = (
+            float(scene.origin[0]), float(scene.origin[1]), float(scene.resolution),
+            t.code, t.room, t.obj, t.clear, t.obj_zmin, t.obj_zmax,
+            (t.style_type, t.wall_tex, t.floor_tex, t.ceil, t.frame_rgb, t.obj_id, t.obj_rgb, t.obj_type, self._light_lut),
+        )  # fmt: skip
+        self._cam = (float(cfg.camera_height), wall_h, float(cfg.near), float(cfg.far), cfg.depth_mode == "ray")
+        # stand-ins for outputs not requested (the kernels take all four)
+        self._dummies = (np.zeros((1, 1, 1, 3), np.uint8), np.zeros((1, 1, 1), np.float32), np.zeros((1, 1, 1), np.int16), np.zeros((1, 1, 1), np.int32))
+        #: numba threads the last render used
+        self.last_threads = 1
 
     # -- buffers --------------------------------------------------------------------------
     def allocate(self, batch: int, outputs: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
@@ -1270,40 +2437,47 @@ class Renderer:
         return result
 
     def _launch(self, pos: np.ndarray, hd: np.ndarray, pt: np.ndarray | None, result: dict[str, np.ndarray], force_pixels: bool = False) -> None:
-        t = self.tables
         cfg = self.config
-        dummy3 = np.zeros((1, 1, 1, 3), np.uint8)
-        rgb = result.get("rgb", dummy3)
-        depth = result.get("depth", np.zeros((1, 1, 1), np.float32))
-        sroom = result.get("semantic_room", np.zeros((1, 1, 1), np.int16))
-        sobj = result.get("semantic_object", np.zeros((1, 1, 1), np.int32))
-        scene_args = (
-            float(self.scene.origin[0]), float(self.scene.origin[1]), float(self.scene.resolution),
-            t.code, t.room, t.obj, t.clear, t.obj_zmin, t.obj_zmax,
-            (t.style_type, t.wall_tex, t.floor_tex, t.ceil, t.frame_rgb, t.obj_id, t.obj_rgb, t.obj_type, self._light_lut),
-        )  # fmt: skip
+        d = self._dummies
         out_args = (
-            (rgb, depth, sroom, sobj),
+            (result.get("rgb", d[0]), result.get("depth", d[1]), result.get("semantic_room", d[2]), result.get("semantic_object", d[3])),
             ("rgb" in result, "depth" in result, "semantic_room" in result, "semantic_object" in result),
         )
-        cam = (float(cfg.camera_height), float(self.scene.wall_height), float(cfg.near), float(cfg.far), cfg.depth_mode == "ray")
-        # Small jobs run on fewer threads: waking the pool costs more than it saves.
+        kind = "pixels" if force_pixels else ("level" if pt is None else "tilted")
+        pixels = pos.shape[0] * int(cfg.width) * int(cfg.height)
         threads = numba.get_num_threads()
-        use = max(1, min(threads, pos.shape[0] * int(cfg.width) * int(cfg.height) // _PIXELS_PER_THREAD))
-        if use != threads:
+        use = self._threads.choose(kind, pixels, cfg.threads, threads)
+        self.last_threads = use
+        switch = use > 1 and use != threads  # one thread runs the serial twins: no switch
+        if switch:
             numba.set_num_threads(use)
+        t0 = time.perf_counter()
         try:
-            self._kernel(pos, hd, pt, cam, scene_args, out_args, force_pixels)
+            self._kernel(pos, hd, pt, self._cam, self._scene_args, out_args, force_pixels, use)
         finally:
-            if use != threads:
+            if switch:
                 numba.set_num_threads(threads)
+        self._threads.record(kind, pixels, use, time.perf_counter() - t0)
 
-    def _kernel(self, pos, hd, pt, cam, scene_args, out_args, force_pixels) -> None:  # type: ignore[no-untyped-def]
-        if pt is None and not force_pixels:
-            _render_columns(pos[:, 0].copy(), pos[:, 1].copy(), hd, self._xn, self._yn, self._tv, self._s_fc, *cam, *scene_args, *out_args)
-        else:
+    def _kernel(self, pos, hd, pt, cam, scene_args, out_args, force_pixels, threads=2) -> None:  # type: ignore[no-untyped-def]
+        # One thread: the serial twins (numba's pool would still hand the loop to a worker
+        # thread and wait for it, which costs more than a small render).
+        serial = threads <= 1
+        px, py = pos[:, 0].copy(), pos[:, 1].copy()
+        if force_pixels:
             pitch = np.zeros_like(hd) if pt is None else pt
-            _render_pixels(pos[:, 0].copy(), pos[:, 1].copy(), hd, pitch, self._xn, self._yn, *cam, *scene_args, *out_args)
+            (_render_pixels_serial if serial else _render_pixels)(px, py, hd, pitch, self._xn, self._yn, *cam, *scene_args, *out_args)
+            return
+        if pt is None:
+            level, tilted = np.arange(hd.shape[0]), None
+        else:
+            level, tilted = np.flatnonzero(pt == 0.0), np.flatnonzero(pt != 0.0)
+        if level.shape[0]:
+            columns = _render_columns_serial if serial else _render_columns
+            columns(threads, level, px, py, hd, self._xn, self._yn, self._tv, self._s_fc, self._row_light, *cam, *scene_args, *out_args)
+        if tilted is not None and tilted.shape[0]:
+            kernel = _render_tilted_serial if serial else _render_tilted
+            kernel(threads, tilted, self._tilt_tally, px, py, hd, pt, self._xn, self._yn, *cam, *scene_args, *out_args)
 
     def render_panorama(
         self,
