@@ -58,6 +58,16 @@ def sim() -> list[str]:
         mem = r["memory"]
         out.append(f"| extra memory, batch {mem['batch']} at 128x128 | {mem['tracemalloc_peak_mib']:.0f} MiB | < 1024 MiB |")
         out.append("")
+        if r.get("tilted") or r.get("bound"):
+            out += [f"Ratios measured interleaved in one run (size {r.get('size', 'default')}, 1 thread):", "",
+                    "| | resolution | median | best | target |", "|---|---|---|---|---|"]
+            for t in r.get("tilted", []):
+                out.append(f"| tilted view cost / level view cost | {t['config']} | {t['tilted_over_level']['median']:.2f}x "
+                           f"| {t['tilted_over_level']['best']:.2f}x | <= {t['target_tilted_over_level']:.0f}x |")
+            for b in r.get("bound", []):
+                out.append(f"| renderer time / minimal textured raycaster | {b['resolution']} | {b['renderer_over_bound']['median']:.2f}x "
+                           f"| {b['renderer_over_bound']['best']:.2f}x | <= {b['target_renderer_over_bound']:.0f}x |")
+            out.append("")
     if g is not None:
         out += ["### GraphSim and GridSim (`benchmarks/graphsim_bench.py`, real MP3D graphs)", "",
                 "GraphSim against a plain Python loop over precomputed neighbour tables (the fair baseline) and the "
