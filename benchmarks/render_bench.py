@@ -73,7 +73,7 @@ SIZES: dict[str, tuple[int, int, float, int, tuple[int, ...]]] = {
 # --------------------------------------------------------------------------------------------
 # The bound: a minimal textured raycaster
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit  # not cached: the benchmark is imported by path too, and numba's cache would tie it to one module name
 def bound_render(px, py, heading, xn, yn, s_fc, zc, wall_h, far, ox, oy, res, code, room, wall_tex, floor_tex, ceil_rgb, light_lut, out_rgb):  # type: ignore[no-untyped-def]
     """Minimal textured raycaster (Wolfenstein-style): per column one DDA (no empty-space
     skipping) to the first wall cell (codes 1, 2); its wall texture column, the floor by floor

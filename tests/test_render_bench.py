@@ -1,0 +1,37 @@
+"""The renderer benchmark's --quick mode writes every section with its ratios and settings."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_render_bench_quick_writes_its_sections(tmp_path: Path) -> None:
+    spec = importlib.util.spec_from_file_location("render_bench", ROOT / "benchmarks" / "render_bench.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "render_bench.json"
+    result = bench.main(["--quick", "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert data["size"] == "quick" and data == json.loads(json.dumps(result))
+    assert {"cpu_count", "load_avg_before", "load_avg_after", "loaded"} <= set(data["machine"])
+    assert {r["config"] for r in data["tilted"]} == set(bench.CONFIGS)
+    for r in data["tilted"]:
+        assert {"best", "median"} <= set(r["tilted_over_level"]) and r["tilted_over_level"]["best"] > 0
+        diff = r["difference_vs_per_pixel"]
+        assert set(diff) == set(bench.CONFIGS[r["config"]]["outputs"])
+        assert all(d["fraction_differing"] == 0.0 and d["max_abs"] == 0.0 for d in diff.values())  # exact
+        assert abs(sum(r["pixels"][k] for k in ("from_samples", "partly_own_ray", "own_ray")) - 1.0) < 1e-9
+    assert [r["resolution"] for r in data["bound"]] == ["64x64 rgb", "128x128 rgb"]
+    assert all(r["renderer_over_bound"]["median"] > 0 for r in data["bound"])
+    views = {(r["config"], r["view"], r["batch"]) for r in data["threads"]}
+    assert len(views) == len(bench.CONFIGS) * 2 * len(bench.SIZES["quick"][4])
+    for r in data["threads"]:
+        assert {"fps_1_thread", "fps_policy_2", "fps_forced_2", "policy_over_one", "forced_over_one"} <= set(r)
+        if r["batch"] == 1:
+            assert r["policy_threads_last_used"] == 1  # a one-frame job never wakes the pool
+    assert set(data["best_fps"]) == set(data["targets_fps"]) and data["memory"]["tracemalloc_peak_mib"] > 0
