@@ -28,11 +28,12 @@ from lingonav.datasets.formats.reverie_navnf import (
     split_of_file,
 )
 from lingonav.datasets.formats.views import IMAGE_HEIGHT, IMAGE_WIDTH, VFOV_DEG
+from lingonav.datasets.navnf import read_navnf_dataset
 from lingonav.errors import FormatError, OptionError
 from lingonav.language.rewriter import RewriteRequest
 from lingonav.language.verifier import objects_seen_from_room
 from lingonav.sim.graph_sim import GraphSim
-from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch, read_navnf_dataset
+from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
 from lingonav.world.visibility import object_visibility
 from shared_data import MP3D
 

@@ -28,6 +28,12 @@ from lingonav.agents.navnf_agents import (
     update_memory,
 )
 from lingonav.datasets.episodes import read_episodes, write_episodes
+from lingonav.datasets.navnf import (
+    NavNFDatasetSpec,
+    generate_navnf,
+    read_navnf_dataset,
+    write_navnf_dataset,
+)
 from lingonav.errors import OptionError
 from lingonav.evaluation.navnf_metrics import navnf_metrics
 from lingonav.language.rewriter import (
@@ -54,14 +60,7 @@ from lingonav.tasks.loop import (
     is_privileged,
     run_episodes,
 )
-from lingonav.tasks.navnf import (
-    NavNFDatasetSpec,
-    NavNFEpisode,
-    NavNFTaskBatch,
-    generate_navnf,
-    read_navnf_dataset,
-    write_navnf_dataset,
-)
+from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
 from lingonav.tasks.navnf_sensors import (
     OBSERVATION_KEYS,
     NavNFSensorConfig,
@@ -310,6 +309,21 @@ def test_audit_samples_five_percent(data):
     assert rep.error_rate == 0.0  # the shipped pipeline checks the annotations
     full = audit(_all(splits), scenes, fraction=1.0, seed=0)
     assert full.sampled == n_inf and full.errors == 0
+
+
+def test_audit_command_reads_a_written_dataset(data, tmp_path, capsys):
+    """``python -m lingonav.datasets.navnf audit DIR`` (the dataset layer reads the directory, the verifier audits)."""
+    import json
+
+    from lingonav.datasets.navnf import main as navnf_main
+
+    splits, scenes, _ = data
+    write_navnf_dataset(tmp_path / "ds", splits, scenes, {})
+    assert navnf_main(["audit", str(tmp_path / "ds"), "--fraction", "1.0"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    n_inf = sum(not e.feasible for e in _all(splits))
+    assert rep["population"] == rep["sampled"] == n_inf and rep["errors"] == 0
+    assert len(rep["sampled_ids"]) == min(10, n_inf)
 
 
 # --- batch, env, sensors in the batch -------------------------------------------------------

@@ -147,7 +147,8 @@ def test_llm_navigation_agent_against_the_server(server):
     import numpy as np
 
     from lingonav.agents.navnf_agents import LLMNavNFAgent
-    from lingonav.tasks.navnf import NavNFDatasetSpec, NavNFTaskBatch, generate_navnf
+    from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf
+    from lingonav.tasks.navnf import NavNFTaskBatch
 
     from lingonav.tasks.navnf_sensors import NavNFSensorConfig, RoomRecognizer, RoomRecognizerConfig
 

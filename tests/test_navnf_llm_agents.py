@@ -29,6 +29,7 @@ from lingonav.agents.navnf_agents import (
     parse_instruction,
     slot_view,
 )
+from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf
 from lingonav.errors import FormatError, OptionError
 from lingonav.language.chatlog import (
     ChatLog,
@@ -37,7 +38,7 @@ from lingonav.language.chatlog import (
     resolve_llm_config,
 )
 from lingonav.language.rewriter import ChatClient, LLMConfig, RewriteError, SchemaError
-from lingonav.tasks.navnf import NavNFDatasetSpec, NavNFTaskBatch, generate_navnf
+from lingonav.tasks.navnf import NavNFTaskBatch
 from lingonav.tasks.navnf_sensors import (
     NavNFSensorConfig,
     RoomRecognizer,

@@ -182,7 +182,7 @@ def _assert_same_state(a, b):
 @pytest.mark.parametrize("task", ["objectnav", "vln", "navnf"])
 def test_load_many_equals_loading_one_by_one(scenes, task):
     if task == "navnf":
-        from lingonav.tasks.navnf import NavNFDatasetSpec, generate_navnf
+        from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf
 
         splits, nf_scenes, _ = generate_navnf(NavNFDatasetSpec(houses=2, pairs_per_house=2, seed=0, rooms=(4, 5)))
         use, eps = nf_scenes, [e for split in splits.values() for e in split]
@@ -268,7 +268,8 @@ def test_metrics_table_equals_result_metrics(scenes, task):
 
 
 def test_metrics_table_is_none_where_the_task_builds_its_own_result():
-    from lingonav.tasks.navnf import NavNFDatasetSpec, NavNFTaskBatch, generate_navnf
+    from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf
+    from lingonav.tasks.navnf import NavNFTaskBatch
 
     _, nf_scenes, _ = generate_navnf(NavNFDatasetSpec(houses=2, pairs_per_house=1, seed=0, rooms=(4, 5)))
     assert NavNFTaskBatch(nf_scenes, 2).metrics_table(np.array([0])) is None

@@ -23,7 +23,7 @@ from typing import Any
 ENTRIES: tuple[tuple[str, str, str, str], ...] = (
     ("demo", "the main job: build a small dataset, run baselines, write a report", "lingonav.demo", "command"),
     ("world", "generate and inspect procedural worlds", "lingonav.world.cli", "group"),
-    ("sim", "watch an agent in the simulator", "lingonav.sim.cli", "group"),
+    ("sim", "watch an agent in the simulator", "lingonav.play", "group"),
     ("dataset", "generate episode datasets", "lingonav.datasets.cli", "group"),
     ("data", "validate and convert dataset files in the real formats", "lingonav.datasets.formats.cli", "group"),
     ("evaluate", "run an agent on a dataset split and report metrics", "lingonav.evaluation.evaluate_cli", "command"),

@@ -321,15 +321,11 @@ def run(args: argparse.Namespace) -> int:
         SupervisedNavNFAgent,
         agent_llm,
     )
+    from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf, write_navnf_dataset
     from lingonav.evaluation.navnf_metrics import summarize_navnf
     from lingonav.language.verifier import audit
     from lingonav.tasks.loop import describe_agent
-    from lingonav.tasks.navnf import (
-        NavNFConfig,
-        NavNFDatasetSpec,
-        generate_navnf,
-        write_navnf_dataset,
-    )
+    from lingonav.tasks.navnf import NavNFConfig
     from lingonav.tasks.navnf_sensors import (
         NavNFSensorConfig,
         RoomRecognizer,

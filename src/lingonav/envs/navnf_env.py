@@ -47,7 +47,7 @@ episode, NOT_FOUND on an infeasible one). A wrong answer gets no bonus and no pe
 An episode drawn uniformly, with replacement, from the split's episodes (sub-env ``i`` of a
 vector env from its own generator), feasible and infeasible alike; the agent stands at the
 episode's start viewpoint with its start heading. The default episodes are generated in
-memory (:func:`lingonav.tasks.navnf.generate_navnf`): ``houses`` houses (16) split into
+memory (:func:`lingonav.datasets.navnf.generate_navnf`): ``houses`` houses (16) split into
 training houses (train and val_seen) and about 30% held-out houses (val_unseen), with
 ``episodes_per_house // 2`` pairs asked of each (16 -> 8 pairs; houses whose rooms offer
 fewer give fewer), about 170 train episodes; ``gym.make`` takes about 2 s.
@@ -97,6 +97,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf, read_navnf_dataset
 from lingonav.envs.nav_env import (
     NavEnv,
     NavVectorEnv,
@@ -107,13 +108,7 @@ from lingonav.envs.nav_env import (
 )
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import Episode
-from lingonav.tasks.navnf import (
-    NavNFConfig,
-    NavNFDatasetSpec,
-    NavNFTaskBatch,
-    generate_navnf,
-    read_navnf_dataset,
-)
+from lingonav.tasks.navnf import NavNFConfig, NavNFTaskBatch
 from lingonav.tasks.registry import TaskSpec, get_task
 
 ENV_ID = "lingonav/NavNF-v0"

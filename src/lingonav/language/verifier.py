@@ -25,15 +25,13 @@ When either finds the object, :func:`make_infeasible_instruction` adds it to the
 and asks the rewriter again. :func:`audit` samples 5% of generated infeasible episodes and
 measures the error rate against the ground truth (an object of the same name *or the same
 mpcat40 category* in, or visible from, the room), for the full verifier and for the
-detector alone; ``python -m lingonav.language.verifier audit DATA_DIR`` runs it on a
-dataset written by the NAV-NF benchmark.
+detector alone; ``python -m lingonav.datasets.navnf audit DATA_DIR`` runs it on a
+dataset written by the NAV-NF benchmark (the dataset directory is the dataset layer's,
+:mod:`lingonav.datasets.navnf`).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -308,26 +306,3 @@ def _category_twin_missed(scene: Scene, room: int, name: str, det_only: Verifier
     cat = OBJECTS[name].category if name in OBJECTS else None
     twins = {scene.objects[k].name for k in objects_seen_from_room(scene, room) if scene.objects[k].category == cat}
     return bool(twins) and not any(det_only.check(scene, room, t).present for t in twins)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m lingonav.language.verifier audit DATA_DIR [--fraction 0.05] [--split all]``."""
-    p = argparse.ArgumentParser(prog="python -m lingonav.language.verifier", description="NAV-NF verifier tools")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    a = sub.add_parser("audit", help="sample generated infeasible episodes and report the error rate")
-    a.add_argument("data", help="a NAV-NF dataset directory (lingonav bench navnf writes one under --work)")
-    a.add_argument("--fraction", type=float, default=0.05)
-    a.add_argument("--seed", type=int, default=0)
-    a.add_argument("--threshold", type=float, default=0.7)
-    args = p.parse_args(argv)
-    from lingonav.tasks.navnf import read_navnf_dataset
-
-    episodes, scenes = read_navnf_dataset(args.data)
-    rep = audit([e for split in episodes.values() for e in split], scenes, fraction=args.fraction, seed=args.seed,
-                config=DetectorConfig(threshold=args.threshold))  # fmt: skip
-    print(json.dumps(rep.to_dict() | {"sampled_ids": rep.sampled_ids[:10]}, indent=2))
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -28,23 +28,21 @@ Every episode stores:
 * ``has_landmark`` / ``landmark_object``.
 
 The infeasible episode's ``path`` is reach + explore (what the expert walks before
-answering NOT_FOUND), its ``goal_nodes`` are empty and ``target_object`` is -1. Splits:
-``train`` and ``val_seen`` share houses (different episodes), ``val_unseen`` houses are
-never trained on.
+answering NOT_FOUND), its ``goal_nodes`` are empty and ``target_object`` is -1. Splits
+(:data:`NAVNF_SPLITS`): ``train`` and ``val_seen`` share houses (different episodes),
+``val_unseen`` houses are never trained on. Generating a dataset of houses and writing and
+reading its directory is the dataset layer's (:mod:`lingonav.datasets.navnf`).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from os import PathLike
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from lingonav.errors import FormatError, OptionError
+from lingonav.errors import OptionError
 from lingonav.metrics.navnf import EpisodeTerms, episode_terms
 from lingonav.experts.exploration import (
     MAX_HELD_KARP,
@@ -340,98 +338,6 @@ def navnf_pairs_from_objectnav(
     return out, stats
 
 
-# --- datasets -------------------------------------------------------------------------------
-@dataclass
-class NavNFDatasetSpec:
-    """A NAV-NF dataset: houses, pairs per house, seed."""
-
-    houses: int = 10
-    pairs_per_house: int = 8
-    val_seen_pairs: int = 2  # per training house
-    seed: int = 0
-    rooms: tuple[int, int] = (5, 8)
-    unseen_fraction: float = 0.3
-
-
-def split_houses(n: int, unseen_fraction: float) -> tuple[list[int], list[int]]:
-    """House indices for training (train + val_seen) and for val_unseen."""
-    if n < 2:
-        raise OptionError("--houses", f"need at least 2 houses (train and val_unseen), got {n}")
-    n_unseen = min(n - 1, max(1, int(round(unseen_fraction * n))))
-    return list(range(n - n_unseen)), list(range(n - n_unseen, n))
-
-
-def generate_navnf(
-    spec: NavNFDatasetSpec, *, rewriter: Rewriter | None = None, verifier: Verifier | None = None,
-    config: NavNFConfig | None = None, progress: Callable[[str], None] | None = None,
-) -> tuple[dict[str, list[NavNFEpisode]], dict[str, Scene], BuildStats]:
-    """Generate houses and NAV-NF episodes per split (deterministic in ``spec.seed``)."""
-    from lingonav.datasets.generate import derived_seed
-    from lingonav.world.house import generate_house
-
-    train, unseen = split_houses(spec.houses, spec.unseen_fraction)
-    splits: dict[str, list[NavNFEpisode]] = {s: [] for s in NAVNF_SPLITS}
-    scenes: dict[str, Scene] = {}
-    stats = BuildStats()
-    for k in range(spec.houses):
-        scene = generate_house(spec.seed * 1_000_003 + k, rooms=spec.rooms)
-        scenes[scene.id] = scene
-        jobs = [("train", spec.pairs_per_house), ("val_seen", spec.val_seen_pairs)] if k in train else [("val_unseen", spec.pairs_per_house)]
-        for split, n in jobs:
-            if n <= 0:
-                continue
-            eps, st = build_navnf_pairs(
-                scene, n, seed=derived_seed(spec.seed, "navnf", scene.id, split), split=split,
-                rewriter=rewriter, verifier=verifier, config=config,
-            )  # fmt: skip
-            if split == "val_seen":
-                for e in eps:
-                    e.episode_id += "_vs"
-                    e.pair_id += "_vs"
-            splits[split] += eps
-            stats.add(st)
-        if progress is not None:
-            progress(scene.id)
-    return splits, scenes, stats
-
-
-def write_navnf_dataset(out: str | PathLike[str], splits: dict[str, list[NavNFEpisode]], scenes: dict[str, Scene], meta: dict[str, Any]) -> Path:
-    """Write ``navnf/<split>.jsonl.gz``, ``scenes/`` and ``navnf.json`` (the manifest) under ``out``."""
-    from lingonav.datasets.episodes import write_episodes
-    from lingonav.world.io import save_scene
-
-    root = Path(out)
-    for sid, scene in scenes.items():
-        save_scene(scene, root / "scenes" / f"{sid}.json")
-    for split, eps in splits.items():
-        write_episodes(root / "navnf" / f"{split}.jsonl.gz", eps)
-    manifest = {"format": "lingonav.navnf", "version": 1, "scenes": sorted(scenes), "counts": {s: len(e) for s, e in splits.items()}, **meta}
-    (root / "navnf.json").write_text(json.dumps(manifest, indent=2) + "\n")
-    return root
-
-
-def read_navnf_dataset(root: str | PathLike[str]) -> tuple[dict[str, list[NavNFEpisode]], dict[str, Scene]]:
-    """Episodes per split and the scenes of a directory written by :func:`write_navnf_dataset`."""
-    from lingonav.datasets.episodes import read_episodes
-    from lingonav.world.io import load_scene
-
-    r = Path(root)
-    mpath = r / "navnf.json"
-    if not mpath.exists():
-        raise FormatError("no navnf.json here", path=mpath, hint="write one with `lingonav bench navnf --work DIR`")
-    manifest = json.loads(mpath.read_text())
-    scenes = {sid: load_scene(r / "scenes" / f"{sid}.json") for sid in manifest["scenes"]}
-    splits = {}
-    for s in NAVNF_SPLITS:
-        p = r / "navnf" / f"{s}.jsonl.gz"
-        eps = read_episodes(p) if p.exists() else []
-        for k, e in enumerate(eps):
-            if not isinstance(e, NavNFEpisode):
-                raise FormatError(f"expected a navnf episode, got {e.task!r}", path=p, record=k, field="task")
-        splits[s] = eps  # type: ignore[assignment]
-    return splits, scenes
-
-
 # --- the batched runtime --------------------------------------------------------------------
 class NavNFTaskBatch(GraphTaskBatch):
     """NAV-NF episodes on GraphSim with NOT_FOUND, ``num_slots`` at a time.
@@ -563,7 +469,7 @@ NAVNF = register_task(TaskSpec(
     config_type=GraphTaskConfig,
     make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: NavNFTaskBatch(
         scenes, n, config=config, visual=visual, seed=seed),
-    sample=None,  # pairs come from generate_navnf (rewriter + verifier), not a per-scene sampler
+    sample=None,  # pairs come from lingonav.datasets.navnf.generate_navnf (rewriter + verifier), not a per-scene sampler
     kind="graph",
     actions=("STOP", "NOT_FOUND", "MOVE_TO_CANDIDATE_k"),
     success="Reach&Found: the walk entered the target room and the answer is right "

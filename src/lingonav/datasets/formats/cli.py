@@ -79,8 +79,9 @@ def _reverie_navnf(args: argparse.Namespace) -> int:
     from lingonav.datasets.formats.mp3d_regions import load_regions
     from lingonav.datasets.formats.reverie import load_bboxes, load_reverie_episodes
     from lingonav.datasets.formats.reverie_navnf import build_reverie_navnf, split_of_file
+    from lingonav.datasets.navnf import write_navnf_dataset
     from lingonav.language.rewriter import make_rewriter
-    from lingonav.tasks.navnf import NAVNF_SPLITS, NavNFConfig, write_navnf_dataset
+    from lingonav.tasks.navnf import NAVNF_SPLITS, NavNFConfig
     from lingonav.ui import console as make_console
 
     if args.split is not None and len(args.episodes) != 1:

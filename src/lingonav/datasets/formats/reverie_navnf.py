@@ -44,7 +44,7 @@ twin names an object that is neither in the room nor visible from it, rewritten 
 :class:`ReverieRewriter` and checked by :class:`AnnotationVerifier` (scans have no geometry
 to render for the detector). :func:`build_reverie_navnf` does it for every scan and split, and
 ``lingonav data reverie-navnf`` writes the result as a dataset that
-:func:`lingonav.tasks.navnf.read_navnf_dataset` reads.
+:func:`lingonav.datasets.navnf.read_navnf_dataset` reads.
 """
 
 from __future__ import annotations

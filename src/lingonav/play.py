@@ -1,4 +1,11 @@
-"""``lingonav sim play``: watch an agent walk a shortest path, egocentric view beside the map."""
+"""``lingonav sim play``: watch an agent walk a shortest path, egocentric view beside the map.
+
+A command of the top layer: it drives an agent (:class:`lingonav.agents.baselines.ExpertAgent`)
+through a task's episode loop (:func:`lingonav.tasks.loop.run_episodes`) and the simulator's
+renderer, so it sits above all of them (``[tool.importlinter]`` in ``pyproject.toml``);
+:mod:`lingonav.sim` holds only the simulators. ``lingonav.cli`` registers it as the ``sim``
+group.
+"""
 
 from __future__ import annotations
 
