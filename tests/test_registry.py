@@ -65,7 +65,12 @@ def test_unknown_task_is_a_clear_error() -> None:
 def test_sampler_and_expert_for_every_task(task: str) -> None:
     """Each task's sampler gives valid episodes and its batch's expert solves them all."""
     spec = get_task(task)
-    scene = generate_house(3, rooms=(5, 7))
+    if spec.world == "city":  # a city region (street routes)
+        from lingonav.world.city import CityStyle, generate_region
+
+        scene = generate_region(CityStyle("tiny", size=400.0), 3, 0)
+    else:
+        scene = generate_house(3, rooms=(5, 7))
     episodes = spec.sample(scene, 4, seed=1, split="train")
     assert len(episodes) == 4 and all(e.task == task and e.scene_id == scene.id for e in episodes)
     assert spec.sample(scene, 4, seed=1, split="train") == episodes  # deterministic in the seed

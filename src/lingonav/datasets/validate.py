@@ -12,8 +12,11 @@ Scenes are checked where they are read (:func:`lingonav.world.io.load_scene` and
   episode starts on a cell the task's agent can stand on and its goal lies in the scene;
   room ids, target room types and target objects exist; a graph episode's start node and
   every viewpoint it names are in the scene's graph and its ``path`` follows graph edges.
-* :func:`check_manifest` - a ``dataset.json``: tasks are registered task names, scene lists
-  per split hold unique ids and no house is in two of train / val_unseen / test (no
+  A scene may be a :class:`~lingonav.world.city.CityRegion` (street episodes), checked
+  through its Scene, and a street episode's ``city`` must be the region's.
+* :func:`check_manifest` - a ``dataset.json``: tasks are registered task names of the
+  manifest's world (``"house"``, or ``"city"`` for street datasets), scene lists per split
+  hold unique ids and no house or region is in two of train / val_unseen / test (no
   train/test leakage), counts are non-negative integers.
 * :func:`check_dataset` and :func:`check_run_dir` - a whole dataset or run directory (what
   ``lingonav data check DIR`` prints).
@@ -191,13 +194,14 @@ class _GraphIndex:
 
 
 def check_episodes_in_scenes(
-    episodes: Sequence[Episode], scenes: Mapping[str, Scene], *, path: str | PathLike[str] | None = None,
+    episodes: Sequence[Episode], scenes: Mapping[str, Any], *, path: str | PathLike[str] | None = None,
 ) -> None:
     """Checks of each episode against its scene (see the module docstring).
 
     Raises:
         FormatError: the first episode that does not fit its scene (file, record, field).
     """
+    from lingonav.world.city import CityRegion
     from lingonav.world.geodesic import traversable_mask
     from lingonav.world.vocab import ROOM_TYPES
 
@@ -207,6 +211,12 @@ def check_episodes_in_scenes(
         scene = scenes.get(ep.scene_id)
         if scene is None:
             raise FormatError(f"unknown scene {ep.scene_id!r}", path=src, record=k, field="scene_id")
+        if isinstance(scene, CityRegion):
+            city = getattr(ep, "city", "")
+            if city and city != scene.city:
+                raise FormatError(f"episode says city {city!r}, its region {scene.id} is in {scene.city!r}", path=src,
+                                  record=k, field="city")  # fmt: skip
+            scene = scene.scene
         rooms = {r.id: r for r in scene.rooms}
         objects = {o.id for o in scene.objects}
         if hasattr(ep, "start_position") and scene.shape[0] > 0:
@@ -303,7 +313,18 @@ def check_manifest(m: Any, path: str | PathLike[str] | None = None) -> dict[str,
             raise FormatError(f"unknown task {t!r}; registered tasks: {', '.join(known)}", path=src, field="tasks")
     if len(set(tasks)) != len(tasks):
         raise FormatError("a task is listed twice", path=src, field="tasks")
-    for key in ("seed", "houses", "episodes_per_house"):
+    world = m.get("world", "house")
+    if world not in ("house", "city"):
+        raise FormatError(f"unknown world {world!r}; expected 'house' or 'city'", path=src, field="world")
+    from lingonav.tasks.registry import get_task
+
+    for t in tasks:
+        if get_task(t).world != world:
+            raise FormatError(f"task {t!r} plays on {get_task(t).world} scenes, this is a {world} dataset", path=src,
+                              field="tasks", hint="a dataset holds scenes of one world; regenerate it (--force)")  # fmt: skip
+    if world == "city" and not isinstance(m.get("city_options", {}), dict):
+        raise FormatError("expected an object (city, region_size, instructions)", path=src, field="city_options")
+    for key in ("seed", "houses", "episodes_per_house", "regions", "episodes_per_region"):
         if key in m and not _int(m[key]):
             raise FormatError(f"expected a non-negative integer, got {m[key]!r}", path=src, field=key)
     scenes = m.get("scenes")

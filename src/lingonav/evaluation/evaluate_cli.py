@@ -37,18 +37,25 @@ def _run_locked(
     data: str, task: str, agent_name: str, split: str, out_dir: Path, *, batch_size: int, limit: int | None,
     seed: int, quiet: bool, executor: Any, force: bool,
 ) -> dict:
-    from lingonav.ui import console as make_console
     from rich.progress import Progress
 
-    from lingonav.agents.baselines import make_agent
     from lingonav.datasets.generate import Dataset
-    from lingonav.evaluation.runner import claim_run_dir, evaluate, evaluate_sharded, metrics_table, run_settings, write_outputs
+    from lingonav.evaluation.runner import (
+        claim_run_dir,
+        dataset_agent,
+        evaluate,
+        evaluate_sharded,
+        metrics_table,
+        run_settings,
+        write_outputs,
+    )
+    from lingonav.ui import console as make_console
 
     ds = Dataset(data)
     episodes = ds.episodes(task, split)
     if limit is not None:
         episodes = episodes[:limit]
-    agent = make_agent(agent_name, seed=seed)
+    agent = dataset_agent(agent_name, task, ds, seed=seed)
     scenes = ds.scenes_for(episodes)
     from lingonav.datasets.validate import check_episodes_in_scenes
 
@@ -77,6 +84,8 @@ def _run_locked(
     who = describe_agent(agent)
     meta = {"data": str(data), "task": task, "agent": agent_name, "split": split, "episodes": len(episodes), "seed": seed,
             "resumed_from": result.skipped, "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"]}
+    if getattr(agent, "settings", None):
+        meta["agent_settings"] = dict(agent.settings)  # e.g. a stop length set from the training routes
     label = f"{agent_name} (privileged: {', '.join(who['privileged_inputs'])})" if who["privileged"] else agent_name
     if sharded:
         meta["backend"] = executor.backend
@@ -136,17 +145,29 @@ def _agent(text: str) -> str:
     raise argparse.ArgumentTypeError(f"unknown agent {text!r}; choose from {', '.join(AGENTS)}, or a checkpoint PATH.pt")
 
 
+def _agent_help() -> str:
+    """The agents by the tasks they apply to, e.g. ``random, forward, expert (every task); ...``."""
+    from lingonav.agents.baselines import AGENTS, agent_tasks
+    from lingonav.tasks.registry import task_names
+
+    every = set(task_names())
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for name in AGENTS:
+        groups.setdefault(agent_tasks(name), []).append(name)
+    return "; ".join(f"{', '.join(names)} ({'every task' if set(ts) == every else ', '.join(ts) or 'no task'})"
+                     for ts, names in groups.items())
+
+
 def configure(p: argparse.ArgumentParser) -> None:
     from lingonav.argtypes import MAX_SEED, existing_dir, integer, output_dir
     from lingonav.datasets.generate import SPLITS
 
     p.add_argument("--data", type=existing_dir, required=True, help="dataset directory from `lingonav dataset generate`")
-    from lingonav.agents.baselines import AGENTS
     from lingonav.tasks.registry import task_names
 
     p.add_argument("--task", type=_choice("task", task_names(sampled=True)), required=True, help=", ".join(task_names(sampled=True)))
     p.add_argument("--agent", type=_agent, default="random",
-                   help=f"{', '.join(AGENTS)} (default random; the expert is privileged), or a trained agent's checkpoint PATH.pt")
+                   help=f"{_agent_help()} (default random; the expert is privileged), or a trained agent's checkpoint PATH.pt")
     p.add_argument("--split", type=_choice("split", SPLITS), default="val_unseen",
                    help="train, val_seen, val_unseen or test (default val_unseen)")
     p.add_argument("--out", type=output_dir,

@@ -25,7 +25,6 @@ from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import VisualConfig, make_batch
 from lingonav.tasks.loop import Agent, run_episodes
 from lingonav.tasks.episode import Episode
-from lingonav.world.scene import Scene
 
 
 def read_log(
@@ -97,7 +96,7 @@ def evaluate(
     agent: Agent,
     task: str,
     episodes: Sequence[Episode],
-    scenes: Mapping[str, Scene],
+    scenes: Mapping[str, Any],
     *,
     batch_size: int = 16,
     log_path: str | os.PathLike[str] | None = None,
@@ -107,6 +106,9 @@ def evaluate(
     stop_after: int | None = None,
 ) -> EvalResult:
     """Run ``agent`` on ``episodes`` and summarise.
+
+    ``scenes`` are what the task's batch plays on, by id (:meth:`Dataset.scenes_for
+    <lingonav.datasets.generate.Dataset.scenes_for>`: Scenes, or city regions for street).
 
     Args:
         batch_size: number of episodes run together.
@@ -218,7 +220,8 @@ def write_outputs(result: EvalResult, out_dir: str | os.PathLike[str], meta: dic
 
 
 #: Metrics shown in the console table, in this order (everything is in metrics.json).
-TABLE_METRICS = ("success", "spl", "soft_spl", "non_stop_spl", "oracle_success", "ndtw", "distance_to_goal", "path_length", "steps")
+TABLE_METRICS = ("success", "spl", "soft_spl", "non_stop_spl", "oracle_success", "ndtw", "spd", "distance_to_goal", "path_length",
+                 "steps")  # fmt: skip
 
 
 def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], title: str = "Metrics") -> Any:
@@ -261,16 +264,26 @@ class SceneJob:
     seed: int = 0
 
 
+def dataset_agent(name: str, task: str, dataset: Any, seed: int = 0) -> Agent:
+    """Agent ``name`` (a registered name or a checkpoint) for ``task`` on a :class:`~lingonav.datasets.generate.Dataset`:
+    an agent that does not apply to ``task`` is an :class:`~lingonav.errors.OptionError`, and
+    one whose stop length is the mean training route length gets the dataset's train split."""
+    from lingonav.agents.baselines import AGENT_TABLE, make_agent
+
+    entry = AGENT_TABLE.get(name)
+    train = dataset.episodes(task, "train") if entry is not None and entry.calibrated else None
+    return make_agent(name, seed=seed, task=task, train_episodes=train)
+
+
 def run_scene_job(job: SceneJob) -> int:
     """Run a :class:`SceneJob`; returns the number of episodes in its shard log."""
-    from lingonav.agents.baselines import make_agent
     from lingonav.datasets.generate import Dataset
 
     ds = Dataset(job.data)
     wanted = set(job.episode_ids)
     episodes = [e for e in ds.episodes(job.task, job.split) if e.episode_id in wanted]
     res = evaluate(
-        make_agent(job.agent, seed=job.seed), job.task, episodes, {job.scene_id: ds.scene(job.scene_id)},
+        dataset_agent(job.agent, job.task, ds, seed=job.seed), job.task, episodes, {job.scene_id: ds.scene(job.scene_id)},
         batch_size=job.batch_size, log_path=job.log_path, seed=job.seed,
     )
     return len(res.results)

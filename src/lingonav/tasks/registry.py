@@ -44,8 +44,11 @@ class TaskSpec:
             :class:`~lingonav.tasks.batch.GraphTaskBatch` subclass with the task's hooks);
             ``None`` for a task that has no batch yet (asking for one is then an error).
         sample: ``sample(scene, count, *, seed, split, config=None)`` -> episodes in ``scene``
-            (dataset generation; ``config`` is the task's config, whose sampling fields apply);
-            ``None`` for tasks whose episodes come from their own pipeline.
+            (dataset generation; ``config`` is the task's config, whose sampling fields apply):
+            a house :class:`~lingonav.world.scene.Scene` for ``world="house"``, a
+            :class:`~lingonav.world.city.CityRegion` for ``world="city"`` (whose samplers also
+            take ``style``, the route-instruction style); ``None`` for tasks whose episodes
+            come from their own pipeline.
         kind: ``"grid"`` (continuous poses on GridSim) or ``"graph"`` (viewpoints on GraphSim).
         world: the procedural world its scenes come from: ``"house"`` or ``"city"``.
         actions: the names of the batch's actions, in the batch's convention.
@@ -139,7 +142,7 @@ def task_names(
     *, in_datasets: bool | None = None, kind: str | None = None, sampled: bool | None = None
 ) -> tuple[str, ...]:
     """Names of the registered tasks, optionally only those in ``--task all`` datasets, of one
-    kind, or with (``sampled=True``) a per-house sampler."""
+    kind, or with (``sampled=True``) a per-scene sampler (a house, or a city region)."""
     return tuple(
         n for n, s in tasks().items()
         if (in_datasets is None or s.in_datasets == in_datasets) and (kind is None or s.kind == kind)

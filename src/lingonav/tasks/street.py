@@ -83,6 +83,7 @@ __all__ = [
     "pano_order",
     "reversed_graph",
     "sample_routes",
+    "sample_street_episodes",
     "street_route",
     "street_scene",
     "teacher_steps",
@@ -684,6 +685,22 @@ def street_route(scene: Any, episode: Episode) -> tuple[np.ndarray, tuple[float,
     return pts, (float(pts[-1, 0]), float(pts[-1, 1]))
 
 
+def sample_street_episodes(
+    scene: Any, count: int, *, seed: int, split: str, config: Any = None, style: str = "google"
+) -> list[StreetEpisode]:
+    """The task's per-scene sampler (dataset generation): ``count`` routes in a city region
+    (:func:`sample_routes` with ``style`` instructions, deterministic in ``(region, count,
+    seed)``), each marked ``split``. ``scene`` must be a :class:`~lingonav.world.city.CityRegion`
+    (the task's world is ``"city"``); ``config`` is accepted for the common signature (the
+    street config has no sampling fields)."""
+    if not isinstance(scene, CityRegion):
+        raise TypeError(f"street routes are sampled in a city region (CityRegion), not a {type(scene).__name__}")
+    episodes = sample_routes(scene, count, seed, style=style)
+    for e in episodes:
+        e.split = split
+    return episodes
+
+
 def _make_batch(scenes: Mapping[str, Any], num_slots: int, *, config: Any = None, visual: Any = None, seed: int = 0) -> StreetTaskBatch:
     return StreetTaskBatch(scenes, num_slots, config=config, seed=seed)
 
@@ -693,7 +710,7 @@ STREET = register_task(TaskSpec(
     episode_type=StreetEpisode,
     config_type=StreetConfig,
     make_batch=_make_batch,
-    sample=None,  # routes are sampled per city region (sample_routes), not per house
+    sample=sample_street_episodes,  # per city region (the task's world is "city")
     kind="graph",
     world="city",
     actions=("STOP", "MOVE_TO_CANDIDATE_k"),
