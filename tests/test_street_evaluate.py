@@ -180,3 +180,18 @@ def test_agents_that_do_not_apply_are_refused_clearly(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "directions_program" in err and "vln does not observe" in err and "go_straight" in err
     assert not (tmp_path / "r" / "trajectories.jsonl").exists()
+
+
+def test_report_draws_a_street_run(city_data, tmp_path) -> None:
+    """`lingonav report` on a street run: the region's street map and panorama strips (a city
+    region is drawn through its street scene)."""
+    run = tmp_path / "run"
+    assert main(["evaluate", "--data", str(city_data), "--task", "street", "--agent", "directions_program", "--split",
+                 "test", "--out", str(run), "--limit", "2", "--seed", "0"]) == 0  # fmt: skip
+    out = tmp_path / "report.html"
+    assert main(["report", str(run), "--out", str(out)]) == 0
+    assets = tmp_path / "report_assets"
+    scenes, episodes = sorted((assets / "scenes").glob("*.js")), sorted((assets / "episodes").glob("*.js"))
+    assert out.is_file() and scenes and len(episodes) == 2
+    assert '"graph"' in scenes[0].read_text()  # the street graph over the region's map
+    assert all("data:image/jpeg;base64" in p.read_text() for p in episodes)  # panorama strips along the route

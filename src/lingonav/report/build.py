@@ -37,6 +37,7 @@ from lingonav.report.details import FrameOptions, FrameRenderer, episode_detail,
 from lingonav.report.plots import HISTOGRAM_METRICS, RUN_COLORS, histograms, success_by_length
 from lingonav.report.runs import Alignment, Run, align_runs, load_run, outcome
 from lingonav.tasks.episode import Episode, VLNEpisode
+from lingonav.world.scene import Scene
 
 #: Metrics shown first in the tables, in this order; every other numeric metric follows.
 HEADLINE_METRICS = ("success", "spl", "soft_spl", "non_stop_spl", "oracle_success", "ndtw", "distance_to_goal", "path_length", "steps")
@@ -131,6 +132,11 @@ class Report:
         self._frames = FrameRenderer(self.options.frames) if self.options.frames.max_frames > 0 else None
         self._lock = threading.Lock()
         self.assets: Path | None = None
+
+    def _scene(self, scene_id: str) -> Scene:
+        """The scene to draw: a house, or a city region's street scene (``CityRegion.scene``)."""
+        s = self.dataset.scene(scene_id)
+        return getattr(s, "scene", s)
 
     # --- summaries -------------------------------------------------------------------
     @property
@@ -319,7 +325,7 @@ class Report:
         i = self._scene_index[scene_id]
         p = self.assets / "scenes" / f"{i}.js"
         if not p.exists():
-            payload = scene_outline(self.dataset.scene(scene_id), with_graph=_is_graph_task(self.task)) | {"si": i}
+            payload = scene_outline(self._scene(scene_id), with_graph=_is_graph_task(self.task)) | {"si": i}
             _atomic_write(p, self._script("onScene", payload))
         return p
 
@@ -333,7 +339,7 @@ class Report:
             if not p.exists():
                 eid = self.alignment.episode_ids[k]
                 ep = self.episodes[eid]
-                scene = self.dataset.scene(ep.scene_id)
+                scene = self._scene(ep.scene_id)
                 recs = [recs[k] for recs in self.alignment.records]
                 det = _json_safe(episode_detail(k, ep, scene, recs, self._frames))
                 _atomic_write(p, self._script("onDetail", det))
