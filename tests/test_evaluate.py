@@ -103,3 +103,31 @@ def test_evaluate_writes_json_and_csv(dataset, tmp_path):
     assert m["summary"]["success"]["mean"] == 1.0
     rows = (out / "episodes.csv").read_text().splitlines()
     assert rows[0].startswith("episode_id,scene_id,difficulty") and len(rows) == 1 + m["meta"]["episodes"]
+
+
+def test_a_large_evaluation_says_how_long_it_will_take(tmp_path, monkeypatch, capsys):
+    """An evaluation measured to need more than LARGE_RUN_S prints its estimate early, once."""
+    from lingonav.datasets.generate import DatasetSpec, generate_dataset
+    from lingonav.evaluation import evaluate_cli
+    from lingonav.evaluation.evaluate_cli import RunEstimate, run_evaluation
+
+    said: list[str] = []
+    est = RunEstimate(1000, 10, say=said.append, what="random on pointnav/test", threshold=60.0)
+    est._clock = iter([5.0]).__next__  # 10 episodes in 5 s -> 1,000 in 500 s
+    est.t0 = 0.0
+    for _ in range(9):
+        est(1)
+    assert said == []  # not before the first 10
+    est(1)
+    est(1)
+    assert len(said) == 1 and "about 8 min" in said[0] and "1,000 episodes" in said[0] and "2.0 episodes/s" in said[0]
+    quick = RunEstimate(1000, 10, say=said.append, what="x", threshold=1e9)
+    for _ in range(10):
+        quick(1)
+    assert quick.message is None and len(said) == 1  # a normal run says nothing
+
+    data = tmp_path / "data"
+    generate_dataset(DatasetSpec(tasks=("pointnav",), houses=3, episodes=4, seed=0, rooms=(4, 5)), data)
+    monkeypatch.setattr(evaluate_cli, "LARGE_RUN_S", 0.0)  # every run is "large"
+    run_evaluation(str(data), "pointnav", "random", "test", str(tmp_path / "run"), batch_size=2)
+    assert "a large run:" in capsys.readouterr().out

@@ -25,6 +25,7 @@ def _generate(args: argparse.Namespace) -> int:
     )
     from lingonav.errors import OptionError
     from lingonav.ui import console as make_console
+    from lingonav.ui import duration
     from lingonav.world.cli import parse_range
 
     tasks = dataset_tasks() if args.task == "all" else tuple(t.strip() for t in args.task.split(",") if t.strip())
@@ -58,7 +59,7 @@ def _generate(args: argparse.Namespace) -> int:
     scenes = "regions" if world == "city" else "houses"
     if eta > LARGE_RUN_S:
         con.print(f"[yellow]a large run: {spec.houses} {scenes} x {spec.episodes} episodes x {len(tasks)} task(s), "
-                  f"roughly {_duration(eta)} on {executor.workers if executor.backend != 'inprocess' else 1} worker(s); "
+                  f"roughly {duration(eta)} on {executor.workers if executor.backend != 'inprocess' else 1} worker(s); "
                   "finished houses are kept (Ctrl-C and rerun the same command to resume)[/yellow]")
     with Progress(transient=True) as progress:
         bar = progress.add_task(f"{scenes} ({executor.backend}, {executor.workers} workers)", total=spec.houses)
@@ -84,14 +85,6 @@ def _generate(args: argparse.Namespace) -> int:
 
 #: Runs estimated to take longer than this (seconds) print their estimate before starting.
 LARGE_RUN_S = 600.0
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:

@@ -68,15 +68,23 @@ def _run_locked(
     sharded = executor is not None and not (executor.backend == "inprocess" or (executor.backend == "local" and executor.workers == 1))
     with Progress(transient=True, disable=quiet) as progress:
         bar = progress.add_task(f"{agent_name} on {task}/{split}", total=len(episodes))
+        remaining = len(episodes) - _finished_before(out_dir, sharded)
+        estimate = RunEstimate(remaining, min(batch_size, 64), say=None if quiet else progress.console.print,
+                               what=f"{agent_name} on {task}/{split}")
+
+        def advance(n: int) -> None:
+            progress.advance(bar, n)
+            estimate(n)
+
         if sharded:
             result = evaluate_sharded(
                 data, task, agent_name, split, episodes, out_dir, executor, batch_size=batch_size, seed=seed,
-                on_shard=lambda n: progress.advance(bar, n),
+                on_shard=advance,
             )
         else:
             result = evaluate(
                 agent, task, episodes, scenes, batch_size=batch_size,
-                log_path=out_dir / "trajectories.jsonl", seed=seed, progress=lambda n: progress.advance(bar, n),
+                log_path=out_dir / "trajectories.jsonl", seed=seed, progress=advance,
             )
         progress.update(bar, completed=len(episodes))
     from lingonav.tasks.loop import describe_agent
@@ -103,6 +111,58 @@ def _run_locked(
             console.print(f"resumed: {result.skipped} episode(s) of {agent_name} on {task}/{split} were already in {where}")
         console.print(f"wrote {out_dir}/metrics.json, episodes.csv, trajectories.jsonl")
     return result.summary
+
+
+#: Runs measured to need longer than this (seconds) say so, with their estimate, early on.
+LARGE_RUN_S = 600.0
+
+
+class RunEstimate:
+    """Says once, early, how long a large run will take, measured on its first episodes.
+
+    Called with the number of episodes just finished (the progress callback); once ``after``
+    episodes have finished it projects ``elapsed / finished * remaining`` and, when that exceeds
+    :data:`LARGE_RUN_S`, calls ``say`` with the estimate and how to resume. ``message`` keeps
+    what was said (or ``None``).
+    """
+
+    def __init__(self, remaining: int, after: int, say: Any, what: str, threshold: float | None = None) -> None:
+        import time
+
+        self._clock = time.perf_counter
+        self.t0 = self._clock()
+        self.remaining, self.after, self.say, self.what = remaining, max(1, after), say, what
+        self.threshold = LARGE_RUN_S if threshold is None else threshold
+        self.done = 0
+        self.told = False
+        self.message: str | None = None
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        if self.told or self.done < min(self.after, max(self.remaining, 1)):
+            return
+        self.told = True
+        elapsed = self._clock() - self.t0
+        total = elapsed / self.done * self.remaining
+        if total > self.threshold:
+            from lingonav.ui import duration
+
+            self.message = (f"a large run: {self.remaining:,} episodes of {self.what}, about {duration(total)} at the rate "
+                            f"of the first {self.done} ({self.done / max(elapsed, 1e-9):.1f} episodes/s); finished episodes "
+                            "are kept (Ctrl-C and rerun the same command to resume)")
+            if self.say is not None:
+                self.say(f"[yellow]{self.message}[/yellow]")
+
+
+def _finished_before(out_dir: Path, sharded: bool) -> int:
+    """Episodes an earlier, interrupted run already logged in ``out_dir`` (lines of its logs)."""
+    logs = sorted((out_dir / "shards").glob("*.jsonl")) if sharded else [out_dir / "trajectories.jsonl"]
+    n = 0
+    for p in logs:
+        if p.is_file():
+            with open(p, "rb") as f:
+                n += sum(1 for line in f if line.strip())
+    return n
 
 
 def _run(args: argparse.Namespace) -> int:
