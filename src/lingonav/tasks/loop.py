@@ -14,12 +14,15 @@ batch as a second argument, ``act(observations, batch)``; every table marks them
 :func:`run_episodes` is the loop used by the evaluation runner, the demo, demonstration and
 DAgger collection and the trainers' closed-loop evaluations: fill the slots, observe, act,
 (optionally) let the caller choose the executed action, step, hand finished episodes back,
-refill, until every episode has run.
+refill, until every episode has run. It is also the PPO trainers' rollout loop
+(:mod:`lingonav.training.ppo`): their episodes come from an endless generator that draws the
+next (curriculum) episode when a slot frees, the learner is the agent, and ``until`` ends the
+loop after the last update.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -87,17 +90,20 @@ class Step:
 def run_episodes(
     batch: Any,
     agent: Any,
-    episodes: Sequence[Episode],
+    episodes: Iterable[Episode],
     *,
     choose: Callable[[Mapping[str, np.ndarray], np.ndarray, Any], np.ndarray] | None = None,
     on_step: Callable[[Step], Sequence[int] | None] | None = None,
     stop_after: int | None = None,
+    until: Callable[[], bool] | None = None,
 ) -> Iterator[tuple[int, Episode, dict[str, Any] | None]]:
     """Run ``episodes`` on ``batch`` with ``agent``; yield ``(slot, episode, result)`` as each ends.
 
     Slots are filled in episode order and refilled as episodes end, so every episode runs
-    exactly once. ``result`` is ``batch.result(slot)``, or ``None`` for an episode that
-    ``on_step`` abandoned.
+    exactly once. ``episodes`` is read lazily: the next episode is taken from it only when a
+    slot is free (after ``on_step`` of the step that freed it), so a generator may choose it
+    then (a curriculum on the steps so far) and may be endless. ``result`` is
+    ``batch.result(slot)``, or ``None`` for an episode that ``on_step`` abandoned.
 
     Args:
         choose: ``choose(observations, proposed, batch) -> actions`` picks the executed
@@ -106,8 +112,13 @@ def run_episodes(
         on_step: called after every step with a :class:`Step`; may return slots to abandon
             now (e.g. a trajectory cap), which end with result ``None``.
         stop_after: end after this many episodes have ended (resumption tests).
+        until: asked once per step, after the agent has chosen its actions and before they
+            are executed; when it returns True the loop ends there: that step is not taken and
+            the episodes in progress are not yielded. An agent that learns in ``act`` (PPO's
+            update on the observations after a full rollout) thus ends the loop right after
+            its last update, without a wasted step.
     """
-    queue = list(reversed(list(episodes)))
+    source = iter(episodes)
     b = batch.num_slots
     current: list[Episode | None] = [None] * b
     ended_count = 0
@@ -115,9 +126,9 @@ def run_episodes(
     def fill(slots: Sequence[int]) -> None:
         mask = np.zeros(b, dtype=bool)
         for s in slots:
-            if not queue:
+            ep = next(source, None)
+            if ep is None:
                 break
-            ep = queue.pop()
             batch.load(s, ep)
             current[s] = ep
             mask[s] = True
@@ -128,6 +139,8 @@ def run_episodes(
     while not bool(np.all(batch.done)):
         obs = batch.observe()
         proposed = agent_actions(agent, obs, batch)
+        if until is not None and until():
+            return
         actions = proposed if choose is None else np.asarray(choose(obs, proposed, batch), dtype=np.int64)
         if hasattr(agent, "record_taken"):
             agent.record_taken(actions)

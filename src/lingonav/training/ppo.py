@@ -1,19 +1,28 @@
-"""Recurrent PPO for PointNav from depth + GPS+compass, CleanRL style.
+"""Recurrent PPO, the one PPO of lingonav, and its PointNav trainer, CleanRL style.
 
-One file, top to bottom: hyperparameters in :class:`PPOConfig`; :func:`train_ppo` collects
-``rollout_steps`` steps from ``num_envs`` episodes on a
-:class:`~lingonav.tasks.batch.GridTaskBatch` (a finished slot loads its next training
-episode at once, so the LSTM state is zeroed at episode starts), computes generalised
-advantage estimates (Schulman et al. 2016, ``gae_lambda``), and optimises the clipped
-surrogate objective (Schulman et al. 2017, ``clip_coef``) plus value loss and entropy bonus
-for ``update_epochs`` epochs over minibatches of whole environments (so each minibatch
-replays its sequences through the LSTM from the state the rollout started with, as
-CleanRL's ``ppo_atari_lstm.py``). The reward is the task's (:mod:`lingonav.tasks.rewards`:
-geodesic progress, slack, collision, success bonus 2.5; ``rewards`` overrides it). The policy
-reads depth (``policy.inputs.sensors``) or, with ``sensors=()``, GPS+compass only ("blind",
-nothing rendered). ``curriculum_fraction`` optionally draws short episodes first. An episode cut at
-``max_episode_steps`` is treated as terminal (no bootstrap), a small bias accepted for
-simplicity.
+**The shared part** (top of this file; the RoomNav fine-tuning,
+:func:`lingonav.training.roomnav_trainer.train_ppo`, uses it too). The policy being trained is
+an *agent* of the one episode loop, :func:`lingonav.tasks.loop.run_episodes`, which steps the
+batch, refills a slot with the next training episode as soon as its episode ends (drawn then, so
+a curriculum sees the steps so far) and resets the agent there. :class:`RecurrentPPOLearner`
+records ``rollout_steps`` steps of ``num_envs`` slots (inputs, sampled actions,
+log-probabilities, values; rewards and episode ends from ``on_step``); its next ``act`` first
+learns on the observations it is given (they bootstrap the last step): generalised advantage
+estimates, :func:`gae` (Schulman et al. 2016, ``gae_lambda``), then ``update_epochs`` passes of
+the clipped surrogate objective, :func:`clipped_objective` (Schulman et al. 2017,
+``clip_coef``), plus value loss and entropy bonus, over minibatches of whole environments
+reshuffled every pass (so each minibatch replays its sequences through the LSTM from the state
+the rollout started with, as CleanRL's ``ppo_atari_lstm.py``); then it acts with the new
+weights. After the last update ``done()`` is true and the loop ends (``until=learner.done``).
+An episode cut at its step limit is treated as terminal (no bootstrap), a small bias accepted
+for simplicity. A subclass says how its network is called and what it logs.
+
+**PointNav** (:func:`train_ppo`): a :class:`RecurrentActorCritic` on a
+:class:`~lingonav.tasks.pointnav.PointNavBatch`. The reward is the task's
+(:mod:`lingonav.tasks.rewards`: geodesic progress, slack, collision, success bonus 2.5;
+``rewards`` overrides it). The policy reads depth (``policy.inputs.sensors``) or, with
+``sensors=()``, GPS+compass only ("blind", nothing rendered). ``curriculum_fraction``
+optionally draws short episodes first.
 
 Why our own and not Stable-Baselines3 / sb3-contrib ``RecurrentPPO``: the batch is already
 vectorised in one process, so stepping it directly avoids the Gymnasium wrapper and dict
@@ -26,12 +35,16 @@ records our loop's steps per second so the choice can be revisited by measuremen
 Logged per update (``log.csv``; :class:`~lingonav.training.tensorboard.TensorBoardLog` as
 ``log=`` writes the same to TensorBoard): ``update, env_steps, fps, episodes, success, spl,
 episode_return, episode_length, policy_loss, value_loss, entropy, approx_kl, clip_fraction,
-learning_rate`` (episode statistics are means over the episodes finished in that update).
+learning_rate`` (episode statistics are means over the episodes finished in that update's
+rollout; the three losses are the last minibatch's, as CleanRL logs them; approx_kl and
+clip_fraction are means over all minibatches).
 
 The network and the rollout buffers live on ``device`` (``auto``: CUDA when present); the
 simulator steps on the CPU. Every ``checkpoint_every`` updates ``out_dir/checkpoint.pt`` holds
 the weights and the training state (optimizer, random streams, counters, log;
-:mod:`lingonav.training.resume`); ``resume=True`` continues from it with the same config. The
+:mod:`lingonav.training.resume`); ``resume=True`` continues from it with the same config.
+Under ``torchrun`` each rank also writes its own random streams to
+``out_dir/training_state.rank<r>.pt`` and resumes from it. The
 episodes in progress at the checkpoint are not saved: a resumed run starts fresh episodes
 (drawn from the restored stream), so it matches an uninterrupted run in its weights, schedule
 and counters at the checkpoint but not step for step after it.
@@ -41,9 +54,10 @@ from __future__ import annotations
 
 import csv
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -51,16 +65,295 @@ from torch import nn
 
 from lingonav.agents.baselines import num_slots
 from lingonav.agents.checkpoint import checkpoint_dict
-from lingonav.agents.pointnav_models import ActorCriticConfig, RecurrentActorCritic, prepare_observations
+from lingonav.agents.pointnav_models import (
+    ActorCriticConfig,
+    RecurrentActorCritic,
+    prepare_observations,
+)
 from lingonav.errors import OptionError
-from lingonav.training.device import resolve_device
-from lingonav.training.distributed import DistContext, average_gradients
-from lingonav.training.resume import load_training_state, restore_rng, rng_state
 from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
+from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
 from lingonav.tasks.rewards import RewardConfig
+from lingonav.training.device import resolve_device
+from lingonav.training.distributed import DistContext, average_gradients
+from lingonav.training.resume import (
+    load_rank_state,
+    load_training_state,
+    restore_rng,
+    rng_state,
+    save_rank_state,
+)
 from lingonav.world.scene import Scene
+
+
+# ============================================================================================
+# The one PPO: GAE, the clipped objective, and the learner the episode loop drives
+# ============================================================================================
+class PPOSettings(Protocol):
+    """The hyperparameters :class:`RecurrentPPOLearner` reads (every PPO trainer's config has them)."""
+
+    num_envs: int
+    rollout_steps: int
+    update_epochs: int
+    minibatches: int
+    gamma: float
+    gae_lambda: float
+    clip_coef: float
+    ent_coef: float
+    vf_coef: float
+    max_grad_norm: float
+
+
+def gae(
+    rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor, *, gamma: float, gae_lambda: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimates and value targets of a ``(T, N)`` rollout (Schulman et al. 2016, eq. 16).
+
+    ``dones[t]`` is 1 where step ``t`` ended its episode (nothing is bootstrapped across it),
+    ``next_value`` ``(N,)`` the value of the observations after the last step. With
+    ``V_T = next_value`` and ``A_T = 0``::
+
+        delta_t = r_t + gamma * V_{t+1} * (1 - d_t) - V_t
+        A_t     = delta_t + gamma * lambda * (1 - d_t) * A_{t+1}
+        R_t     = A_t + V_t
+
+    Returns ``(A, R)``, both ``(T, N)``.
+    """
+    t_len = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(next_value)
+    for t in reversed(range(t_len)):
+        nonterminal = 1.0 - dones[t]
+        next_v = next_value if t == t_len - 1 else values[t + 1]
+        delta = rewards[t] + gamma * next_v * nonterminal - values[t]
+        last = delta + gamma * gae_lambda * nonterminal * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+@dataclass
+class PPOLoss:
+    """One minibatch's :func:`clipped_objective`: the loss to minimise and its parts."""
+
+    loss: torch.Tensor
+    policy_loss: float
+    value_loss: float
+    entropy: float
+    approx_kl: float
+    clip_fraction: float
+
+
+def clipped_objective(
+    new_logp: torch.Tensor, old_logp: torch.Tensor, advantages: torch.Tensor, new_values: torch.Tensor, returns: torch.Tensor,
+    entropy: torch.Tensor, *, clip_coef: float, ent_coef: float, vf_coef: float, value_only: bool = False,
+) -> PPOLoss:
+    """PPO's loss on one minibatch (Schulman et al. 2017, eq. 7 and 9, as CleanRL computes it).
+
+    With ``rho = exp(log pi(a|s) - log pi_old(a|s))`` and the advantages normalised over the
+    minibatch, ``A' = (A - mean A) / (std A + 1e-8)``::
+
+        L_clip = mean(max(-A' rho, -A' clip(rho, 1 - clip_coef, 1 + clip_coef)))
+        L_V    = 0.5 * mean((V(s) - R)^2)
+        L      = L_clip - ent_coef * mean(H[pi(.|s)]) + vf_coef * L_V     (value_only: vf_coef * L_V)
+
+    Also reported: ``approx_kl = mean((rho - 1) - log rho)`` (the low-variance KL estimator
+    CleanRL logs) and ``clip_fraction``, the share of samples with ``|rho - 1| > clip_coef``.
+    All inputs have one entry per sample, in the same shape.
+    """
+    log_ratio = new_logp - old_logp
+    ratio = log_ratio.exp()
+    with torch.no_grad():
+        approx_kl = float(((ratio - 1) - log_ratio).mean())
+        clip_fraction = float(((ratio - 1.0).abs() > clip_coef).float().mean())
+    adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - clip_coef, 1 + clip_coef)).mean()
+    v_loss = 0.5 * ((new_values - returns) ** 2).mean()
+    ent = entropy.mean()
+    loss = vf_coef * v_loss if value_only else pg_loss - ent_coef * ent + vf_coef * v_loss
+    return PPOLoss(loss, float(pg_loss.detach()), float(v_loss.detach()), float(ent.detach()), approx_kl, clip_fraction)
+
+
+class RecurrentPPOLearner:
+    """A recurrent policy being trained with PPO, as the agent of :func:`~lingonav.tasks.loop.run_episodes`.
+
+    Drive it with ``run_episodes(batch, learner, endless_episodes, on_step=learner.on_step,
+    until=learner.done)`` and hand it every result the loop yields (:meth:`episode_ended`); see
+    the module docstring for the algorithm. A subclass says how its network is called:
+
+    * :meth:`prepare`: the loop's observations -> the network's input tensors (a dict);
+    * :meth:`policy`: one step of all slots -> ``(action, log_prob, value, state)``, sampled;
+    * :meth:`bootstrap`: the value of the observations after a rollout;
+    * :meth:`evaluate`: ``(T, M)`` stored sequences of ``M`` slots from their initial state ->
+      ``(log_prob, entropy, value)`` of the stored actions, with gradients;
+    * :meth:`report`: what to log (and save) after an update;
+
+    and may override :meth:`begin_rollout` / :meth:`begin_update` (train/eval mode, the learning
+    rate schedule, ``value_only``). Updates are numbered from 1 (``update``).
+    """
+
+    name = "ppo_learner"
+    privileged: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        model: nn.Module,
+        params: Sequence[nn.Parameter],
+        optimizer: torch.optim.Optimizer,
+        config: PPOSettings,
+        *,
+        start_action: int,
+        rng: np.random.Generator,
+        num_updates: int,
+        first_update: int = 1,
+        env_steps: int = 0,
+        device: torch.device | None = None,
+        dist_ctx: DistContext | None = None,
+    ) -> None:
+        self.model, self.params, self.optimizer, self.cfg = model, list(params), optimizer, config
+        self.rng = rng  # reshuffles the minibatches (the trainer's episode draws share it)
+        self.num_envs, self.rollout_steps = config.num_envs, config.rollout_steps
+        self.num_updates = num_updates
+        self.update = first_update  # the update the running rollout feeds
+        self.env_steps = env_steps
+        self.device = device if device is not None else torch.device("cpu")
+        self.ctx = dist_ctx or DistContext()
+        self.start_action = start_action
+        self.value_only = False  # this update trains the value head only (a subclass's warm-up)
+        n = self.num_envs
+        self.state = model.initial_state(n)  # type: ignore[operator]
+        self.init_state = self.state
+        self.prev = torch.full((n,), start_action, dtype=torch.int64, device=self.device)
+        self.starts = torch.ones(n, device=self.device)
+        self.t = 0  # steps recorded in the running rollout
+        self.inputs: dict[str, torch.Tensor] = {}  # (T, N, ...) network inputs
+        self.buffers: dict[str, torch.Tensor] = {}  # (T, N): prev, starts, actions, logp, values, rewards, dones
+        self.episodes: list[dict[str, Any]] = []  # results of the episodes finished in the running rollout
+        self.rollout_started = time.perf_counter()
+        self._action: torch.Tensor | None = None
+
+    # --- the agent protocol ------------------------------------------------------------------
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        """Slots in ``mask`` start an episode: zero state at their next step, the start token as previous action."""
+        m = torch.as_tensor(np.asarray(mask, dtype=bool), device=self.device)
+        self.starts = torch.where(m, torch.ones_like(self.starts), self.starts)
+        self.prev = torch.where(m, torch.full_like(self.prev, self.start_action), self.prev)
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Learn first when the rollout is full (these observations bootstrap it), then sample and record a step."""
+        x = self.prepare(observations)
+        if self.t == self.rollout_steps:
+            self.learn(x)
+        if self.done():
+            return np.zeros(self.num_envs, dtype=np.int64)  # not executed: ``until`` ends the loop
+        if self.t == 0:
+            self.begin_rollout()
+            self.rollout_started = time.perf_counter()
+            self.init_state = (self.state[0].clone(), self.state[1].clone())
+        with torch.no_grad():
+            action, logp, value, self.state = self.policy(x, self.prev, self.state, self.starts)
+        for k, v in x.items():
+            self._store(self.inputs, k, v)
+        for k, v in (("prev", self.prev), ("starts", self.starts), ("actions", action), ("logp", logp), ("values", value)):
+            self._store(self.buffers, k, v)
+        self._action = action
+        return action.cpu().numpy().astype(np.int64)
+
+    def on_step(self, step: Step) -> None:
+        """The loop's ``on_step``: record the step's rewards and which episodes it ended."""
+        self._store(self.buffers, "rewards", torch.as_tensor(step.rewards, dtype=torch.float32, device=self.device))
+        self._store(self.buffers, "dones", torch.as_tensor(step.ended, dtype=torch.float32, device=self.device))
+        self.env_steps += len(step.rewards)
+        self.t += 1
+        assert self._action is not None
+        self.prev = self._action  # reset() puts the start token where a new episode begins
+        self.starts = torch.zeros_like(self.starts)
+
+    def episode_ended(self, result: dict[str, Any] | None) -> None:
+        """A result the loop yielded: an episode of the running rollout ended."""
+        if result is not None:
+            self.episodes.append(result)
+
+    def done(self) -> bool:
+        """Whether the last update has run (the loop's ``until``)."""
+        return self.update > self.num_updates
+
+    # --- the update ----------------------------------------------------------------------------
+    def learn(self, next_inputs: dict[str, torch.Tensor]) -> None:
+        """Bootstrap on ``next_inputs``, GAE, ``update_epochs`` passes of the clipped objective, report; next rollout."""
+        cfg, b = self.cfg, self.buffers
+        with torch.no_grad():
+            next_value = self.bootstrap(next_inputs, self.prev, self.state, self.starts)
+            advantages, returns = gae(b["rewards"], b["values"], b["dones"], next_value, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda)
+        self.begin_update()
+        env_ids = np.arange(self.num_envs)
+        losses: list[PPOLoss] = []
+        for _ in range(cfg.update_epochs):
+            self.rng.shuffle(env_ids)
+            for ids in np.array_split(env_ids, cfg.minibatches):
+                if len(ids) == 0:
+                    continue
+                mb = torch.as_tensor(ids, device=self.device)
+                state = (self.init_state[0][:, mb], self.init_state[1][:, mb])
+                new_logp, entropy, new_value = self.evaluate(
+                    {k: v[:, mb] for k, v in self.inputs.items()}, b["prev"][:, mb], b["starts"][:, mb], b["actions"][:, mb], state,
+                )
+                shape = new_logp.shape  # (T, M) or flat, as evaluate() gives it
+                out = clipped_objective(
+                    new_logp, b["logp"][:, mb].reshape(shape), advantages[:, mb].reshape(shape), new_value,
+                    returns[:, mb].reshape(shape), entropy, clip_coef=cfg.clip_coef, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+                    value_only=self.value_only,
+                )  # fmt: skip
+                self.optimizer.zero_grad()
+                out.loss.backward()
+                average_gradients(self.model, self.ctx)
+                nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+                self.optimizer.step()
+                losses.append(out)
+        self.report(losses)
+        self.update += 1
+        self.t = 0
+        self.episodes = []
+
+    def _store(self, store: dict[str, torch.Tensor], key: str, value: torch.Tensor) -> None:
+        if key not in store:
+            store[key] = torch.zeros((self.rollout_steps, *value.shape), dtype=value.dtype, device=value.device)
+        store[key][self.t] = value
+
+    # --- what a subclass provides --------------------------------------------------------------
+    def prepare(self, observations: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        """The network's inputs ``(N, ...)`` from the loop's observations."""
+        raise NotImplementedError
+
+    def policy(
+        self, x: dict[str, torch.Tensor], prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], starts: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Sampled ``(action, log_prob, value, new_state)`` of every slot (called without gradients)."""
+        raise NotImplementedError
+
+    def bootstrap(
+        self, x: dict[str, torch.Tensor], prev: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], starts: torch.Tensor,
+    ) -> torch.Tensor:
+        """``(N,)`` values of the observations after the rollout's last step."""
+        raise NotImplementedError
+
+    def evaluate(
+        self, x: dict[str, torch.Tensor], prev: torch.Tensor, starts: torch.Tensor, actions: torch.Tensor,
+        state: tuple[torch.Tensor, torch.Tensor],
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(log_prob, entropy, value)`` of ``actions`` on ``(T, M)`` sequences from ``state``, each ``(T, M)``
+        or flat (time-major); the stored log-probabilities, advantages and returns are shaped alike."""
+        raise NotImplementedError
+
+    def report(self, losses: Sequence[PPOLoss]) -> None:
+        """Called after each update with its minibatches' losses (``self.episodes``: the rollout's episodes)."""
+
+    def begin_rollout(self) -> None:
+        """Called before the first step of each rollout."""
+
+    def begin_update(self) -> None:
+        """Called before each update's optimisation (after GAE)."""
 
 
 @dataclass
@@ -143,6 +436,87 @@ class PPOResult:
     seconds: float
 
 
+class PointNavLearner(RecurrentPPOLearner):
+    """The PointNav :class:`RecurrentActorCritic` being trained by :func:`train_ppo` (logs :class:`PPOLog` rows, saves checkpoints)."""
+
+    def __init__(
+        self, model: RecurrentActorCritic, optimizer: torch.optim.Optimizer, config: PPOConfig, *, rng: np.random.Generator,
+        num_updates: int, first_update: int, env_steps: int, history: list[PPOLog], device: torch.device, dist_ctx: DistContext,
+        out: Path | None, log: Callable[[PPOLog], None] | None,
+    ) -> None:
+        super().__init__(model, list(model.parameters()), optimizer, config, start_action=config.policy.num_actions, rng=rng,
+                         num_updates=num_updates, first_update=first_update, env_steps=env_steps, device=device, dist_ctx=dist_ctx)  # fmt: skip
+        self.model: RecurrentActorCritic = model
+        self.config = config
+        self.history, self.out, self.log = history, out, log
+        self.learning_rate = config.learning_rate
+        self.t_start, self.steps_at_start = time.perf_counter(), env_steps
+
+    def prepare(self, observations: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        x = prepare_observations(dict(observations), self.config.policy.inputs)
+        return {"image": x["image"].to(self.device), "goal": x["goal"].to(self.device)}
+
+    def policy(self, x, prev, state, starts):  # type: ignore[no-untyped-def]
+        action, logp, _, value, state = self.model.act(x["image"], x["goal"], prev, state, starts)
+        return action, logp, value, state
+
+    def bootstrap(self, x, prev, state, starts):  # type: ignore[no-untyped-def]
+        return self.model.act(x["image"], x["goal"], prev, state, starts)[3]  # (it samples an action too, unused)
+
+    def evaluate(self, x, prev, starts, actions, state):  # type: ignore[no-untyped-def]
+        t, m = prev.shape
+        image = x["image"].reshape(t * m, *x["image"].shape[2:])
+        _, logp, entropy, value, _ = self.model.act(image, x["goal"].reshape(t * m, -1), prev.reshape(-1), state, starts.reshape(-1),
+                                                    action=actions.reshape(-1))  # fmt: skip
+        return logp, entropy, value
+
+    def begin_update(self) -> None:
+        cfg = self.config
+        self.learning_rate = cfg.learning_rate * (1.0 - (self.update - 1.0) / self.num_updates) if cfg.anneal_lr else cfg.learning_rate
+        for g in self.optimizer.param_groups:
+            g["lr"] = self.learning_rate
+
+    def report(self, losses: Sequence[PPOLoss]) -> None:
+        nan = float("nan")
+        last = losses[-1] if losses else PPOLoss(torch.tensor(nan), nan, nan, nan, nan, nan)
+        metrics = [r["metrics"] for r in self.episodes]
+
+        def mean(key: str) -> float:
+            return float(np.mean([float(m[key]) for m in metrics])) if metrics else nan
+
+        elapsed = time.perf_counter() - self.t_start
+        row = PPOLog(
+            self.update, self.env_steps, (self.env_steps - self.steps_at_start) / elapsed, len(metrics), mean("success"), mean("spl"),
+            mean("return"), mean("steps"), last.policy_loss, last.value_loss, last.entropy,
+            float(np.mean([x.approx_kl for x in losses])) if losses else nan,
+            float(np.mean([x.clip_fraction for x in losses])) if losses else nan, self.learning_rate,
+        )  # fmt: skip
+        self.history.append(row)
+        if self.log is not None:
+            self.log(row)
+        if self.out is not None and (self.update % self.config.checkpoint_every == 0 or self.update == self.num_updates):
+            if self.ctx.distributed:  # every rank's own random streams, beside rank 0's checkpoint
+                save_rank_state(self.out, self.ctx.rank, self.ctx.world_size, self.update, self.rng)
+            if self.ctx.is_main:
+                self.save(self.out)
+
+    def save(self, out: Path) -> None:
+        """``out/log.csv`` and ``out/checkpoint.pt``: the weights and the training state to resume from."""
+        cfg = self.config
+        _write_log(out / "log.csv", self.history)
+        ck = checkpoint_dict(
+            kind="ppo", task="pointnav", config=asdict(cfg.policy), state_dict=self.model.state_dict(),
+            visual=cfg.policy.inputs.visual_spec(),
+            meta={"ppo": asdict(cfg), "update": self.update, "env_steps": self.env_steps},
+        )
+        ck["training"] = {"config": asdict(cfg), "optimizer": self.optimizer.state_dict(), "rng": rng_state(self.rng),
+                          "update": self.update, "env_steps": self.env_steps, "history": [asdict(r) for r in self.history],
+                          "world_size": self.ctx.world_size}
+        tmp = out / "checkpoint.pt.tmp"
+        torch.save(ck, tmp)
+        tmp.replace(out / "checkpoint.pt")  # a crash mid-write keeps the previous checkpoint
+
+
 def train_ppo(
     episodes: Sequence[Episode],
     scenes: Mapping[str, Scene],
@@ -158,9 +532,13 @@ def train_ppo(
     Data-parallel under ``torchrun`` (``dist_ctx`` from
     :func:`lingonav.training.distributed.init_from_env`): every rank collects its own rollouts
     (its own episode draws and action samples), the gradients are averaged over ranks before
-    each optimiser step, so the weights stay identical; rank 0 writes the log and checkpoint.
-    ``resume`` continues from ``out_dir/checkpoint.pt`` when there is one (same config, else
-    :class:`~lingonav.errors.OptionError`); see the module docstring for what is restored.
+    each optimiser step, so the weights stay identical; rank 0 writes the log and checkpoint,
+    and every rank given ``out_dir`` writes its own random streams beside it
+    (``training_state.rank<r>.pt``). ``resume`` continues from ``out_dir/checkpoint.pt`` when
+    there is one (same config and number of processes, else
+    :class:`~lingonav.errors.OptionError`); under ``torchrun`` every rank must be given
+    ``out_dir`` (a shared directory) and resumes its own streams. See the module docstring for
+    what is restored.
     """
     cfg = config or PPOConfig()
     ctx = dist_ctx or DistContext()
@@ -168,12 +546,11 @@ def train_ppo(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     rng = np.random.default_rng(cfg.seed + 1000 * ctx.rank)
-    n, t_len = cfg.num_envs, cfg.rollout_steps
-    if n % cfg.minibatches:
-        raise ValueError(f"num_envs ({n}) must be divisible by minibatches ({cfg.minibatches})")
+    if cfg.num_envs % cfg.minibatches:
+        raise ValueError(f"num_envs ({cfg.num_envs}) must be divisible by minibatches ({cfg.minibatches})")
     inputs = cfg.policy.inputs
     visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
-    batch = PointNavBatch(scenes, n, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
+    batch = PointNavBatch(scenes, cfg.num_envs, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
     model = RecurrentActorCritic(cfg.policy).to(device)
     torch.manual_seed(cfg.seed + 1000 * ctx.rank)  # ranks sample their own actions
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
@@ -182,148 +559,45 @@ def train_ppo(
         out.mkdir(parents=True, exist_ok=True)
     history: list[PPOLog] = []
     first_update, env_steps = 1, 0
-    if resume and ctx.distributed:
-        raise OptionError("resume", "not supported under torchrun yet (only rank 0 writes the checkpoint)")
+    if resume and ctx.distributed and out is None:
+        raise OptionError("resume", f"rank {ctx.rank} has no output directory: under torchrun every rank needs it "
+                          "(each resumes its own random streams from out_dir/training_state.rank<r>.pt)")
     saved = load_training_state(out / "checkpoint.pt", asdict(cfg)) if resume and out is not None else None
     if saved is not None:
+        state = saved["training"]
+        made_by = int(state.get("world_size", 1))
+        if made_by != ctx.world_size:
+            raise OptionError("resume", f"{out / 'checkpoint.pt'} was made by {made_by} process(es), this run has "
+                              f"{ctx.world_size}: resume with the same number")
         model.load_state_dict(saved["state_dict"])
-        optimizer.load_state_dict(saved["training"]["optimizer"])
-        restore_rng(saved["training"]["rng"], rng)
-        history = [PPOLog(**row) for row in saved["training"]["history"]]
-        first_update, env_steps = int(saved["training"]["update"]) + 1, int(saved["training"]["env_steps"])
+        optimizer.load_state_dict(state["optimizer"])
+        streams = load_rank_state(out, ctx.rank, ctx.world_size, int(state["update"]))["rng"] if ctx.distributed else state["rng"]
+        restore_rng(streams, rng)
+        history = [PPOLog(**row) for row in state["history"]]
+        first_update, env_steps = int(state["update"]) + 1, int(state["env_steps"])
+    learner = PointNavLearner(
+        model, optimizer, cfg, rng=rng, num_updates=max(1, cfg.total_steps // (cfg.num_envs * cfg.rollout_steps)),
+        first_update=first_update, env_steps=env_steps, history=history, device=device, dist_ctx=ctx, out=out, log=log,
+    )  # fmt: skip
 
     # Episodes sorted by geodesic distance, so the curriculum draws from a prefix.
     order = sorted(range(len(episodes)), key=lambda i: float(getattr(episodes[i], "geodesic_distance", 0.0)))
     geodesic = np.array([float(getattr(episodes[i], "geodesic_distance", 0.0)) for i in order])
     curriculum_steps = cfg.curriculum_fraction * cfg.total_steps
 
-    def new_episode(slot: int) -> None:
-        count = len(order)
-        if env_steps < curriculum_steps:
-            frac = env_steps / curriculum_steps
-            limit = cfg.curriculum_start_m + frac * (geodesic[-1] - cfg.curriculum_start_m)
-            count = max(1, int(np.searchsorted(geodesic, limit, side="right")))
-        batch.load(slot, episodes[order[int(rng.integers(count))]])
+    def draws() -> Iterator[Episode]:
+        """The next training episode, drawn when a slot frees (from the shortest ones while the curriculum runs)."""
+        while True:
+            count = len(order)
+            if learner.env_steps < curriculum_steps:
+                frac = learner.env_steps / curriculum_steps
+                limit = cfg.curriculum_start_m + frac * (geodesic[-1] - cfg.curriculum_start_m)
+                count = max(1, int(np.searchsorted(geodesic, limit, side="right")))
+            yield episodes[order[int(rng.integers(count))]]
 
-    for s in range(n):
-        new_episode(s)
-    start_token = cfg.policy.num_actions
-
-    def observe() -> dict[str, torch.Tensor]:
-        return {k: v.to(device) for k, v in prepare_observations(batch.observe(), inputs).items()}
-
-    obs = observe()
-    prev_action = torch.full((n,), start_token, dtype=torch.int64, device=device)
-    starts = torch.ones(n, device=device)
-    state = model.initial_state(n)
-
-    img_shape = obs["image"].shape[1:]
-    b_image = torch.zeros((t_len, n, *img_shape), device=device)
-    b_goal = torch.zeros((t_len, n, 3), device=device)
-    b_prev = torch.zeros((t_len, n), dtype=torch.int64, device=device)
-    b_starts = torch.zeros((t_len, n), device=device)
-    b_actions = torch.zeros((t_len, n), dtype=torch.int64, device=device)
-    b_logp = torch.zeros((t_len, n), device=device)
-    b_rewards = torch.zeros((t_len, n), device=device)
-    b_values = torch.zeros((t_len, n), device=device)
-
-    num_updates = max(1, cfg.total_steps // (n * t_len))
-    t_start, steps_at_start = time.perf_counter(), env_steps
-    for update in range(first_update, num_updates + 1):
-        lr = cfg.learning_rate * (1.0 - (update - 1.0) / num_updates) if cfg.anneal_lr else cfg.learning_rate
-        for g in optimizer.param_groups:
-            g["lr"] = lr
-        init_state = (state[0].clone(), state[1].clone())
-        finished: list[dict[str, float]] = []
-
-        # --- rollout ---------------------------------------------------------------
-        for t in range(t_len):
-            b_image[t], b_goal[t], b_prev[t], b_starts[t] = obs["image"], obs["goal"], prev_action, starts
-            with torch.no_grad():
-                action, logp, _, value, state = model.act(obs["image"], obs["goal"], prev_action, state, starts)
-            b_actions[t], b_logp[t], b_values[t] = action, logp, value
-            rewards, ended, _ = batch.step(action.cpu().numpy())
-            b_rewards[t] = torch.as_tensor(rewards, dtype=torch.float32, device=device)
-            env_steps += n
-            for s in np.flatnonzero(ended):
-                m = batch.result(int(s))["metrics"]
-                finished.append({k: float(m[k]) for k in ("success", "spl", "return", "steps")})
-                new_episode(int(s))
-            starts = torch.as_tensor(ended, dtype=torch.float32, device=device)
-            prev_action = torch.where(starts.bool(), torch.full_like(action, start_token), action)
-            obs = observe()
-
-        # --- advantages (GAE) ----------------------------------------------------------
-        with torch.no_grad():
-            _, _, _, next_value, _ = model.act(obs["image"], obs["goal"], prev_action, state, starts)
-            advantages = torch.zeros_like(b_rewards)
-            last = torch.zeros(n, device=device)
-            for t in reversed(range(t_len)):
-                # starts[t + 1] == 1 means step t ended its episode: no bootstrap across it.
-                next_start = starts if t == t_len - 1 else b_starts[t + 1]
-                next_v = next_value if t == t_len - 1 else b_values[t + 1]
-                nonterminal = 1.0 - next_start
-                delta = b_rewards[t] + cfg.gamma * next_v * nonterminal - b_values[t]
-                last = delta + cfg.gamma * cfg.gae_lambda * nonterminal * last
-                advantages[t] = last
-            returns = advantages + b_values
-
-        # --- optimise the clipped objective ----------------------------------------------
-        env_ids = np.arange(n)
-        per_mb = n // cfg.minibatches
-        clip_fracs, kls = [], []
-        pg_loss = v_loss = ent = torch.tensor(0.0)
-        for _ in range(cfg.update_epochs):
-            rng.shuffle(env_ids)
-            for k in range(0, n, per_mb):
-                mb = torch.as_tensor(env_ids[k : k + per_mb], device=device)
-                mb_state = (init_state[0][:, mb], init_state[1][:, mb])
-                _, new_logp, entropy, new_value, _ = model.act(
-                    b_image[:, mb].reshape(t_len * len(mb), *img_shape), b_goal[:, mb].reshape(-1, 3), b_prev[:, mb].reshape(-1),
-                    mb_state, b_starts[:, mb].reshape(-1), action=b_actions[:, mb].reshape(-1),
-                )
-                log_ratio = new_logp - b_logp[:, mb].reshape(-1)
-                ratio = log_ratio.exp()
-                with torch.no_grad():
-                    kls.append(float(((ratio - 1) - log_ratio).mean()))
-                    clip_fracs.append(float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean()))
-                adv = advantages[:, mb].reshape(-1)
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-                v_loss = 0.5 * ((new_value - returns[:, mb].reshape(-1)) ** 2).mean()
-                ent = entropy.mean()
-                loss = pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
-                optimizer.zero_grad()
-                loss.backward()
-                average_gradients(model, ctx)
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
-                optimizer.step()
-
-        elapsed = time.perf_counter() - t_start
-
-        def mean(key: str) -> float:
-            return float(np.mean([f[key] for f in finished])) if finished else float("nan")
-
-        row = PPOLog(
-            update, env_steps, (env_steps - steps_at_start) / elapsed, len(finished), mean("success"), mean("spl"), mean("return"),
-            mean("steps"), float(pg_loss.detach()), float(v_loss.detach()), float(ent.detach()), float(np.mean(kls)), float(np.mean(clip_fracs)), lr,
-        )
-        history.append(row)
-        if log is not None:
-            log(row)
-        if out is not None and ctx.is_main and (update % cfg.checkpoint_every == 0 or update == num_updates):
-            _write_log(out / "log.csv", history)
-            ck = checkpoint_dict(
-                kind="ppo", task="pointnav", config=asdict(cfg.policy), state_dict=model.state_dict(),
-                visual=cfg.policy.inputs.visual_spec(),
-                meta={"ppo": asdict(cfg), "update": update, "env_steps": env_steps},
-            )
-            ck["training"] = {"config": asdict(cfg), "optimizer": optimizer.state_dict(), "rng": rng_state(rng),
-                              "update": update, "env_steps": env_steps, "history": [asdict(r) for r in history]}
-            tmp = out / "checkpoint.pt.tmp"
-            torch.save(ck, tmp)
-            tmp.replace(out / "checkpoint.pt")  # a crash mid-write keeps the previous checkpoint
-    return PPOResult(model, history, time.perf_counter() - t_start)
+    for _slot, _episode, result in run_episodes(batch, learner, draws(), on_step=learner.on_step, until=learner.done):
+        learner.episode_ended(result)
+    return PPOResult(model, history, time.perf_counter() - learner.t_start)
 
 
 def _write_log(path: Path, rows: Sequence[PPOLog]) -> None:

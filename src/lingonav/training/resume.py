@@ -6,6 +6,11 @@ torch's global and the trainer's own generators), the progress counters (epoch o
 environment steps), the log rows so far, and the trainer's full config. ``--resume`` (a
 trainer's ``resume=True``) continues from it when the config matches; a checkpoint made with
 another config is refused, naming the fields that differ, so two runs are never mixed.
+
+Data-parallel runs (``torchrun``): rank 0 writes ``checkpoint.pt``; every rank also writes its
+own random streams to ``training_state.rank<r>.pt`` beside it (:func:`save_rank_state`), and on
+resume every rank reads the checkpoint and its own file (:func:`load_rank_state`), so each
+continues its own episode draws and action samples.
 """
 
 from __future__ import annotations
@@ -84,3 +89,45 @@ def load_training_state(
                           f"{f'; and {len(diff) - 4} more' if len(diff) > 4 else ''}): rerun with the same settings, "
                           "or give --out another directory")
     return ck
+
+
+def rank_state_path(out_dir: str | PathLike[str], rank: int) -> Path:
+    """``out_dir/training_state.rank<rank>.pt``: what a data-parallel rank keeps of its own (its random streams)."""
+    return Path(out_dir) / f"training_state.rank{int(rank)}.pt"
+
+
+def save_rank_state(out_dir: str | PathLike[str], rank: int, world_size: int, update: int,
+                    np_rng: np.random.Generator | None = None, generator: torch.Generator | None = None) -> Path:
+    """Write this rank's random streams (:func:`rng_state`) at ``update``, atomically, beside the checkpoint.
+
+    Under ``torchrun`` every rank draws its own episodes and actions, so the one checkpoint that
+    rank 0 writes cannot hold them all: each rank writes this file at every checkpoint.
+    """
+    path = rank_state_path(out_dir, rank)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"rank": int(rank), "world_size": int(world_size), "update": int(update),
+                "rng": rng_state(np_rng, generator)}, tmp)  # fmt: skip
+    tmp.replace(path)  # a crash mid-write keeps the previous one
+    return path
+
+
+def load_rank_state(out_dir: str | PathLike[str], rank: int, world_size: int, update: int) -> dict[str, Any]:
+    """This rank's state from :func:`save_rank_state`, which must be of the checkpoint's ``update`` and ``world_size``.
+
+    Raises:
+        OptionError: the file is missing (this rank was given no output directory, or the run
+            was not data-parallel), or it is of another update (a crash between the ranks'
+            writes) or another number of processes.
+    """
+    path = rank_state_path(out_dir, rank)
+    if not path.is_file():
+        raise OptionError("resume", f"no {path}: under torchrun every rank must be given the output directory "
+                          "(each resumes its own random streams from it)")
+    state = torch.load(path, weights_only=False)
+    if int(state.get("world_size", -1)) != int(world_size):
+        raise OptionError("resume", f"{path} was written by a run of {state.get('world_size')} processes, "
+                          f"this one has {world_size}: resume with the same number")
+    if int(state.get("update", -1)) != int(update):
+        raise OptionError("resume", f"{path} is of update {state.get('update')} and the checkpoint of update {update} "
+                          "(the run stopped between the ranks' writes): start again with another --out")
+    return state

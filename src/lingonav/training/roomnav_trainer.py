@@ -35,8 +35,9 @@ training episodes, labels every visited state with ``GridTaskBatch.expert_action
 those episodes to the data (route labels CS_Nxt / CS_RS left out: the route is not the
 expert's; the semantic labels stay) and retrains with the IL losses on the aggregate.
 
-(ii) PPO, :func:`train_ppo` (Schulman et al. 2017; the loop follows CleanRL's
-``ppo_atari_lstm.py``): after IL, CS and SU modules and the shared room embedding are frozen;
+(ii) PPO, :func:`train_ppo` (Schulman et al. 2017; the one PPO of :mod:`lingonav.training.ppo`:
+CleanRL's ``ppo_atari_lstm.py`` with the rollouts through the one episode loop): after IL, CS
+and SU modules and the shared room embedding are frozen;
 the visual projection, LSTM, action and value heads are trained on the per-step reward
 ``r_t = (d_{t-1} - d_t) + 10 * success_t`` (progress in geodesic distance to the nearest target
 room plus the success bonus; no slack or collision terms), ``gamma = 0.99``, GAE.
@@ -54,7 +55,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -82,6 +83,7 @@ from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.tasks.roomnav import DEFAULT_TARGET_TYPES, RoomNavConfig
+from lingonav.training.ppo import PPOLoss, RecurrentPPOLearner
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
 
@@ -700,6 +702,69 @@ def freeze_for_ppo(model: RoomNavNavigator) -> list[torch.nn.Parameter]:
     return [p for p in model.parameters() if p.requires_grad]
 
 
+class RoomNavLearner(RecurrentPPOLearner):
+    """The navigator being fine-tuned by :func:`train_ppo`: the one PPO
+    (:class:`~lingonav.training.ppo.RecurrentPPOLearner`) on what :class:`RoomNavAgent` reads,
+    the panorama sensor's features and ``target_room``; it logs :class:`PPOLog` rows."""
+
+    def __init__(
+        self, model: RoomNavNavigator, featurizer: PanoramaFeaturizer, params: Sequence[torch.nn.Parameter],
+        optimizer: torch.optim.Optimizer, config: PPOConfig, *, rng: np.random.Generator,
+        progress: Callable[[PPOLog], None] | None = None,
+    ) -> None:
+        super().__init__(model, params, optimizer, config, start_action=START_ACTION, rng=rng, num_updates=config.updates)
+        self.model: RoomNavNavigator = model
+        self.featurizer, self.config, self.progress = featurizer, config, progress
+        self.logs: list[PPOLog] = []
+
+    def prepare(self, observations: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {"features": torch.from_numpy(self.featurizer.observation_features(observations)),
+                "target": torch.from_numpy(np.asarray(observations["target_room"], dtype=np.int64))}  # fmt: skip
+
+    def policy(self, x, prev, state, starts):  # type: ignore[no-untyped-def]
+        out, state = self.model.step(x["features"], prev, x["target"], state, starts)
+        dist = action_distribution(out.action_logits)
+        action = dist.sample()
+        return action, dist.log_prob(action), out.value, state
+
+    def bootstrap(self, x, prev, state, starts):  # type: ignore[no-untyped-def]
+        return self.model.step(x["features"], prev, x["target"], (state[0].clone(), state[1].clone()), starts)[0].value
+
+    def evaluate(self, x, prev, starts, actions, state):  # type: ignore[no-untyped-def]
+        logits, values = [], []
+        for t in range(prev.shape[0]):
+            o, state = self.model.step(x["features"][t], prev[t], x["target"][t], state, starts[t])
+            logits.append(o.action_logits)
+            values.append(o.value)
+        dist = action_distribution(torch.stack(logits))
+        return dist.log_prob(actions), dist.entropy(), torch.stack(values)  # (T, M)
+
+    def begin_rollout(self) -> None:
+        self.model.eval()
+
+    def begin_update(self) -> None:
+        self.model.train()
+        self.value_only = self.update <= self.config.value_warmup
+
+    def report(self, losses: Sequence[PPOLoss]) -> None:
+        def mean(xs: Sequence[float]) -> float:
+            return float(np.mean(xs)) if len(xs) else math.nan
+
+        res = self.episodes
+        log = PPOLog(
+            update=self.update - 1, env_steps=self.env_steps, episodes=len(res),
+            episode_return=mean([r["metrics"]["return"] for r in res]),
+            success=mean([r["metrics"]["success"] for r in res]),
+            spl=mean([r["metrics"]["spl"] for r in res]),
+            policy_loss=mean([x.policy_loss for x in losses]), value_loss=mean([x.value_loss for x in losses]),
+            entropy=mean([x.entropy for x in losses]), approx_kl=mean([x.approx_kl for x in losses]),
+            clip_fraction=mean([x.clip_fraction for x in losses]), seconds=time.perf_counter() - self.rollout_started,
+        )  # fmt: skip
+        self.logs.append(log)
+        if self.progress is not None:
+            self.progress(log)
+
+
 def train_ppo(
     model: RoomNavNavigator,
     featurizer: PanoramaFeaturizer,
@@ -710,120 +775,33 @@ def train_ppo(
     task_config: RoomNavConfig | None = None,
     progress: Callable[[PPOLog], None] | None = None,
 ) -> list[PPOLog]:
-    """Fine-tune ``model`` in place with recurrent PPO on ``episodes`` (drawn at random)."""
+    """Fine-tune ``model`` in place with recurrent PPO on ``episodes`` (drawn at random as slots free).
+
+    The rollouts run through the one episode loop (:func:`lingonav.tasks.loop.run_episodes`)
+    with :class:`RoomNavLearner` as the agent, and the update is the one PPO's
+    (:class:`lingonav.training.ppo.RecurrentPPOLearner`: :func:`~lingonav.training.ppo.gae`,
+    :func:`~lingonav.training.ppo.clipped_objective`, minibatches of whole environments
+    reshuffled every epoch); the first ``value_warmup`` updates train the value head only.
+    """
     cfg = config or PPOConfig()
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     params = freeze_for_ppo(model)
     opt = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
-    n, t_len = cfg.num_envs, cfg.rollout_steps
-    batch = RoomNavBatch(scenes, n, config=sensor_task_config(ppo_task_config(task_config, cfg.success_bonus), featurizer), seed=cfg.seed)
-    for s in range(n):
-        batch.load(s, episodes[int(rng.integers(len(episodes)))])
-    state = model.initial_state(n)
-    prev = torch.full((n,), START_ACTION, dtype=torch.long)
-    starts = torch.ones(n)
-    v, d = featurizer.VIEWS, featurizer.dim
-    logs: list[PPOLog] = []
-    env_steps = 0
-    all_envs = np.arange(n)
-    for update in range(cfg.updates):
-        t0 = time.perf_counter()
-        model.eval()
-        init_state = (state[0].clone(), state[1].clone())
-        b_feat = torch.zeros(t_len, n, v, d)
-        b_prev = torch.zeros(t_len, n, dtype=torch.long)
-        b_tgt = torch.zeros(t_len, n, dtype=torch.long)
-        b_start = torch.zeros(t_len, n)
-        b_act = torch.zeros(t_len, n, dtype=torch.long)
-        b_logp = torch.zeros(t_len, n)
-        b_val = torch.zeros(t_len, n)
-        b_rew = torch.zeros(t_len, n)
-        b_done = torch.zeros(t_len, n)
-        finished: list[dict[str, Any]] = []
-        for t in range(t_len):
-            obs = observe_batch(featurizer, batch, all_envs)
-            feats = torch.from_numpy(obs.features)
-            targets = torch.from_numpy(np.asarray(obs.target_room, dtype=np.int64))
-            with torch.no_grad():
-                out, state = model.step(feats, prev, targets, state, starts)
-                dist = action_distribution(out.action_logits)
-                action = dist.sample()
-            b_feat[t], b_prev[t], b_tgt[t], b_start[t] = feats, prev, targets, starts
-            b_act[t], b_logp[t], b_val[t] = action, dist.log_prob(action), out.value
-            rewards, ended, _ = batch.step(action.numpy())
-            b_rew[t] = torch.from_numpy(rewards.astype(np.float32))
-            b_done[t] = torch.from_numpy(ended.astype(np.float32))
-            for s in np.flatnonzero(ended):
-                finished.append(batch.result(int(s)))
-                batch.load(int(s), episodes[int(rng.integers(len(episodes)))])
-            starts = torch.from_numpy(ended.astype(np.float32))
-            prev = torch.where(starts > 0, torch.full_like(action, START_ACTION), action)
-        env_steps += t_len * n
-        with torch.no_grad():
-            obs = observe_batch(featurizer, batch, all_envs)
-            out, _ = model.step(torch.from_numpy(obs.features), prev, torch.from_numpy(np.asarray(obs.target_room, dtype=np.int64)),
-                                (state[0].clone(), state[1].clone()), starts)  # fmt: skip
-            next_value = out.value
-        # GAE(lambda); b_done[t] = 1 means step t ended its episode (no bootstrap across it).
-        adv = torch.zeros(t_len, n)
-        last = torch.zeros(n)
-        for t in reversed(range(t_len)):
-            nonterminal = 1.0 - b_done[t]
-            nv = next_value if t == t_len - 1 else b_val[t + 1]
-            delta = b_rew[t] + cfg.gamma * nv * nonterminal - b_val[t]
-            last = delta + cfg.gamma * cfg.gae_lambda * nonterminal * last
-            adv[t] = last
-        returns = adv + b_val
-        model.train()
-        value_only = update < cfg.value_warmup
-        stats = {"pg": [], "vl": [], "ent": [], "kl": [], "clip": []}
-        env_perm = torch.from_numpy(rng.permutation(n))
-        for _ in range(cfg.update_epochs):
-            for mb in env_perm.chunk(cfg.minibatches):
-                st = (init_state[0][:, mb], init_state[1][:, mb])
-                logits, values = [], []
-                for t in range(t_len):
-                    o, st = model.step(b_feat[t, mb], b_prev[t, mb], b_tgt[t, mb], st, b_start[t, mb])
-                    logits.append(o.action_logits)
-                    values.append(o.value)
-                dist = action_distribution(torch.stack(logits))
-                newlogp = dist.log_prob(b_act[:, mb])
-                ratio = (newlogp - b_logp[:, mb]).exp()
-                a = adv[:, mb]
-                a = (a - a.mean()) / (a.std() + 1e-8)
-                pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-                vloss = 0.5 * ((torch.stack(values) - returns[:, mb]) ** 2).mean()
-                ent = dist.entropy().mean()
-                loss = cfg.vf_coef * vloss if value_only else pg - cfg.ent_coef * ent + cfg.vf_coef * vloss
-                opt.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-                opt.step()
-                with torch.no_grad():
-                    logr = newlogp - b_logp[:, mb]
-                    stats["kl"].append(float(((logr.exp() - 1) - logr).mean()))
-                    stats["clip"].append(float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean()))
-                stats["pg"].append(pg.item())
-                stats["vl"].append(vloss.item())
-                stats["ent"].append(ent.item())
-        mean = lambda xs: float(np.mean(xs)) if xs else math.nan  # noqa: E731
-        log = PPOLog(
-            update=update, env_steps=env_steps, episodes=len(finished),
-            episode_return=mean([r["metrics"]["return"] for r in finished]),
-            success=mean([r["metrics"]["success"] for r in finished]),
-            spl=mean([r["metrics"]["spl"] for r in finished]),
-            policy_loss=mean(stats["pg"]), value_loss=mean(stats["vl"]), entropy=mean(stats["ent"]),
-            approx_kl=mean(stats["kl"]), clip_fraction=mean(stats["clip"]), seconds=time.perf_counter() - t0,
-        )  # fmt: skip
-        logs.append(log)
-        if progress is not None:
-            progress(log)
+    batch = RoomNavBatch(scenes, cfg.num_envs, config=sensor_task_config(ppo_task_config(task_config, cfg.success_bonus), featurizer), seed=cfg.seed)
+    learner = RoomNavLearner(model, featurizer, params, opt, cfg, rng=rng, progress=progress)
+
+    def draws() -> Iterator[RoomNavEpisode]:
+        while True:
+            yield episodes[int(rng.integers(len(episodes)))]
+
+    for _slot, _episode, result in run_episodes(batch, learner, draws(), on_step=learner.on_step, until=learner.done):
+        learner.episode_ended(result)
     for p in model.parameters():
         p.requires_grad_(True)
     model.eval()
-    return logs
+    return learner.logs
 
 
 # --------------------------------------------------------------------------------------------
