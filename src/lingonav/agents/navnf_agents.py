@@ -44,6 +44,9 @@ bearing is closer to ``j``'s heading than to any other candidate's and within 45
   remembering where the detector saw the instruction's object and how near; once the room is
   covered it walks back to the visited viewpoint where the object (and its landmark) was seen
   nearest and STOPs, or answers NOT_FOUND if the object was never seen.
+* :class:`lingonav.agents.som_vlm.SetOfMarkVLMAgent` (``"som_vlm"``, its own module): the
+  Set-of-Mark VLM baseline on the same memory, numbered marks drawn on the candidate views (the
+  optional candidate-view sensor) sent to an OpenAI-compatible vision server.
 * :class:`OracleROAMAgent` (``"roam (oracle perception)"``, privileged): ROAM with ground-truth
   room types, the verifier's detector (:func:`lingonav.tasks.navnf_sensors.oracle_observations`)
   and shortest paths over the whole graph -- the upper baseline honest perception is measured

@@ -47,6 +47,19 @@ action after a step without a valid answer and ``--llm-history`` earlier steps i
 such a file with no server (the URL and model default to the recorded ones; a request the file
 does not hold stops the run, naming it). The result's ``"llm"`` says what was run, and each LLM
 agent's entry in ``"agents"`` has its steps, fallbacks and the client's failures by kind.
+
+The Set-of-Mark VLM baseline (off by default; absent from the tables without a server, and the
+result's ``"vlm"`` says why): ``--vlm-url URL --vlm-model NAME`` (an OpenAI-compatible vision
+server; key from the environment variable named by ``--vlm-api-key-env``, default
+``LINGONAV_VLM_API_KEY``, then the LLM's) runs ``som_vlm``
+(:class:`lingonav.agents.som_vlm.SetOfMarkVLMAgent`: numbered marks on the candidate views, the
+agents' detector's boxes, one mark or NOT_FOUND per step) with the candidate-view sensor on for
+it alone; ``--vlm-record`` / ``--vlm-replay`` as for the LLM, ``--vlm-fallback`` its safe action.
+
+``"audit"`` holds the verifier's audit and ``"rewrite_audit"``, the independent checks of every
+infeasible rewrite (:mod:`lingonav.datasets.navnf_audit`: the new object in the room's
+annotations, the verb phrase unreadable, the verb not fitting the object); ``lingonav data
+audit-navnf WORK --out DIR`` writes the sample for human rating.
 """
 
 from __future__ import annotations
@@ -70,6 +83,7 @@ AGENT_ROWS = (
     ("supervised", "Supervised graph agent (NOT_FOUND class)", "1"),
     ("llm_only", "LLM-only (rule planner, no LLM)", "1"),
     ("llm_only_server", "NavGPT-style LLM-only (LLM server)", "1"),
+    ("som_vlm", "Set-of-Mark VLM (VLM server)", "1"),
     ("roam_no_free", "ROAM without FREE", "2"),
     ("roam", "ROAM", "2"),
     ("roam_llm", "ROAM, LLM stage 2 (LLM server)", "2"),
@@ -97,6 +111,9 @@ FINDINGS = (
      ("roam",), "reach_sr", -1),
     ("roam_llm_best_rf_sr", "ROAM with the LLM stage 2 has the best R&F SR (above every single-stage agent)", "roam_llm",
      SINGLE_STAGE, "reach_found_sr", 1),
+    # Only when the Set-of-Mark VLM ran (--vlm-url / --vlm-replay):
+    ("som_vlm_fails_to_reach", "The Set-of-Mark VLM agent reaches the target room less often than ROAM", "som_vlm", ("roam",),
+     "reach_sr", -1),
 )  # fmt: skip
 #: ``--llm-agents`` names and the result keys they run as.
 LLM_AGENTS = {"navgpt": "llm_only_server", "roam": "roam_llm"}
@@ -135,6 +152,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     rr = g.add_mutually_exclusive_group()
     rr.add_argument("--llm-record", default=None, metavar="FILE", help="save every request/response to FILE (JSONL)")
     rr.add_argument("--llm-replay", default=None, metavar="FILE", help="answer from a --llm-record FILE, no server contacted")
+    v = parser.add_argument_group("Set-of-Mark VLM baseline (off unless --vlm-url or --vlm-replay is given)")
+    v.add_argument("--vlm-url", default=None, help="base URL of an OpenAI-compatible vision chat server (e.g. http://127.0.0.1:8000/v1)")
+    v.add_argument("--vlm-model", default=None, help="vision model name the server serves (default: the replayed one)")
+    v.add_argument("--vlm-api-key-env", default=None, metavar="VAR",
+                   help="environment variable holding the API key (default: LINGONAV_VLM_API_KEY, then LINGONAV_LLM_API_KEY / "
+                        "OPENAI_API_KEY; local servers need none)")  # fmt: skip
+    v.add_argument("--vlm-fallback", choices=("rule", "not_found"), default="rule",
+                   help="safe action after a step without a valid answer: the rule planner's action (default) or NOT_FOUND")
+    v.add_argument("--vlm-retries", type=int, default=None, help="extra attempts after a failed request (default 2)")
+    v.add_argument("--vlm-timeout", type=float, default=None, help="seconds per request (default 60)")
+    vr = v.add_mutually_exclusive_group()
+    vr.add_argument("--vlm-record", default=None, metavar="FILE", help="save every request/response to FILE (JSONL; images beside it)")
+    vr.add_argument("--vlm-replay", default=None, metavar="FILE", help="answer from a --vlm-record FILE, no server contacted")
     parser.add_argument("--work", default="out/bench_navnf", help="where the dataset is written")
     parser.add_argument("--out", default=str(RESULTS), help="results directory")
     parser.add_argument("--boot", type=int, default=1000, help="bootstrap resamples")
@@ -280,6 +310,63 @@ def llm_setup(args: argparse.Namespace) -> dict[str, Any] | None:
     return {"config": config, "log": log, "agents": [LLM_AGENTS[n] for n in dict.fromkeys(names)]}
 
 
+def vlm_setup(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The Set-of-Mark VLM options resolved (``config``, the record/replay ``log``), or ``None``
+    when no ``--vlm-url`` / ``--vlm-replay`` was given."""
+    import os
+
+    from lingonav.errors import OptionError
+
+    if not (args.vlm_url or args.vlm_replay):
+        for flag, val in (("--vlm-record", args.vlm_record), ("--vlm-model", args.vlm_model), ("--vlm-api-key-env", args.vlm_api_key_env)):
+            if val:
+                raise OptionError(flag, "needs the VLM baseline: give --vlm-url (or --vlm-replay)")
+        return None
+    from lingonav.language.chatlog import ChatLog, resolve_llm_config
+
+    over: dict[str, Any] = {}
+    if args.vlm_retries is not None:
+        over["retries"] = args.vlm_retries
+    if args.vlm_timeout is not None:
+        over["timeout"] = args.vlm_timeout
+    key_env = args.vlm_api_key_env or ("LINGONAV_VLM_API_KEY" if os.environ.get("LINGONAV_VLM_API_KEY") else None)
+    if args.vlm_replay:
+        log = ChatLog.replay(args.vlm_replay)
+        config = resolve_llm_config(args.vlm_url, args.vlm_model, api_key_env=key_env, log=log, key_flag="--vlm-api-key-env", **over)
+    else:
+        if not args.vlm_model:
+            raise OptionError("--vlm-model", "give the vision model's name (the server's model id)")
+        over.setdefault("timeout", 60.0)
+        config = resolve_llm_config(args.vlm_url, args.vlm_model, api_key_env=key_env, key_flag="--vlm-api-key-env", **over)
+        log = ChatLog.record(args.vlm_record) if args.vlm_record else None
+    return {"config": config, "log": log, "agents": ["som_vlm"]}
+
+
+def _vlm_summary(vlm: dict[str, Any] | None) -> dict[str, Any]:
+    """The result's ``"vlm"``: whether the Set-of-Mark VLM baseline ran (and on what), or why not."""
+    if vlm is None:
+        return {"enabled": False, "agents": [], "reason": "no --vlm-url / --vlm-replay given: the Set-of-Mark VLM baseline "
+                "(som_vlm) needs an OpenAI-compatible vision server and was not run"}  # fmt: skip
+    c, log = vlm["config"], vlm["log"]
+    return {"enabled": True, "server": c.base_url, "model": c.model, "agents": vlm["agents"], "retries": c.retries,
+            "timeout_s": c.timeout, "temperature": c.temperature, "log": log.report() if log is not None else None}  # fmt: skip
+
+
+def _vlm_flags(args: argparse.Namespace) -> str:
+    """The VLM options of the command line, as given (never the key)."""
+    out = ""
+    for flag, val in (("--vlm-url", args.vlm_url), ("--vlm-model", args.vlm_model), ("--vlm-api-key-env", args.vlm_api_key_env),
+                      ("--vlm-record", args.vlm_record), ("--vlm-replay", args.vlm_replay)):  # fmt: skip
+        if val:
+            out += f" {flag} {val}"
+    if out:
+        for flag, val, default in (("--vlm-fallback", args.vlm_fallback, "rule"), ("--vlm-retries", args.vlm_retries, None),
+                                   ("--vlm-timeout", args.vlm_timeout, None)):  # fmt: skip
+            if val != default:
+                out += f" {flag} {val}"
+    return out
+
+
 def _llm_flags(args: argparse.Namespace) -> str:
     """The LLM options of the command line, as given (never the key)."""
     out = " --llm" if args.llm else ""
@@ -321,7 +408,17 @@ def run(args: argparse.Namespace) -> int:
         SupervisedNavNFAgent,
         agent_llm,
     )
-    from lingonav.datasets.navnf import NavNFDatasetSpec, generate_navnf, write_navnf_dataset
+    from lingonav.agents.som_vlm import (
+        SetOfMarkVLMAgent,
+        wants_candidate_views,
+        with_candidate_views,
+    )
+    from lingonav.datasets.navnf import (
+        NavNFDatasetSpec,
+        generate_navnf,
+        write_navnf_dataset,
+    )
+    from lingonav.datasets.navnf_audit import audit_rewrites, check_rewrites
     from lingonav.evaluation.navnf_metrics import summarize_navnf
     from lingonav.language.verifier import audit
     from lingonav.tasks.loop import describe_agent
@@ -343,6 +440,7 @@ def run(args: argparse.Namespace) -> int:
 
     con = console()
     llm = llm_setup(args)  # before any work: bad LLM options fail at once
+    vlm = vlm_setup(args)
     size = "full" if args.full else args.size
     h0, p0, e0 = SIZES[size]
     houses, pairs, epochs = args.houses or h0, args.pairs or p0, args.epochs or e0
@@ -365,6 +463,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     rep = audit([e for v in splits.values() for e in v], scenes, fraction=0.05, seed=args.seed)
+    rewrite_audit = audit_rewrites(check_rewrites([e for v in splits.values() for e in v], scenes))
     timings["audit"] = time.perf_counter() - t0
 
     train, val_seen, val_unseen = splits["train"], splits["val_seen"], splits["val_unseen"]
@@ -419,6 +518,12 @@ def run(args: argparse.Namespace) -> int:
             agents["roam_llm"] = ROAMAgent(navigator, seed=args.seed, use_free=True, stage2="llm", **kw)
         con.print(f"LLM agents {llm['agents']} on {llm['config'].base_url} ({llm['config'].model})"
                   + (f", {llm['log'].mode} {llm['log'].path}" if llm["log"] is not None else ""))  # fmt: skip
+    if vlm is not None:
+        agents["som_vlm"] = SetOfMarkVLMAgent(seed=args.seed, vlm_config=vlm["config"], chat_log=vlm["log"], fallback=args.vlm_fallback)
+        con.print(f"Set-of-Mark VLM on {vlm['config'].base_url} ({vlm['config'].model})"
+                  + (f", {vlm['log'].mode} {vlm['log'].path}" if vlm["log"] is not None else ""))  # fmt: skip
+    else:
+        con.print("Set-of-Mark VLM baseline not run: " + _vlm_summary(None)["reason"])
     by_id = {e.episode_id: e for e in val_unseen}
     clusters = [e.scene_id for e in val_unseen]
     summaries: dict[str, dict[str, Any]] = {}
@@ -427,7 +532,8 @@ def run(args: argparse.Namespace) -> int:
     agent_info: dict[str, dict[str, Any]] = {}
     for key, agent in agents.items():
         t0 = time.perf_counter()
-        recs = rollout(agent, val_unseen, scenes, sensors=sensors)
+        # the candidate views are rendered only for an agent that asks for them (the Set-of-Mark VLM)
+        recs = rollout(agent, val_unseen, scenes, sensors=with_candidate_views(sensors) if wants_candidate_views(agent) else sensors)
         timings[f"eval_{key}"] = time.perf_counter() - t0
         terms = [r["terms"] for r in recs]
         summaries[key] = {k: v.to_dict() for k, v in summarize_navnf(terms, n_boot=args.boot, seed=args.seed, rf_spl_over=args.rf_spl_over).items()}
@@ -455,15 +561,17 @@ def run(args: argparse.Namespace) -> int:
         + (f" --pairs {args.pairs}" if args.pairs else "") + (f" --epochs {args.epochs}" if args.epochs else "")
         + (f" --rf-spl-over {args.rf_spl_over}" if args.rf_spl_over != "infeasible" else "")
         + (f" --explore-targets {args.explore_targets}" if args.explore_targets != "landmark" else "")
-        + (f" --explore-start {args.explore_start}" if args.explore_start != "reach_end" else "") + _llm_flags(args),
+        + (f" --explore-start {args.explore_start}" if args.explore_start != "reach_end" else "") + _llm_flags(args)
+        + _vlm_flags(args),
         "size": size,
         "perception": "honest: agents' own detector and a learned room recogniser; planning on the observed subgraph",
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "config": {"houses": houses, "pairs_per_house": pairs, "epochs": epochs, "seed": args.seed, "bootstrap": args.boot,
                    "rf_spl_over": args.rf_spl_over, "explore_targets": build.explore_targets, "explore_start": build.explore_start,
-                   "detector": asdict(sensors.detector), "camera": asdict(sensors.camera)},
+                   "detector": asdict(sensors.detector), "camera": asdict(sensors.camera), "work": str(args.work)},
         "dataset": {"counts": counts, "build_stats": asdict(stats)},
         "audit": rep.to_dict(),
+        "rewrite_audit": rewrite_audit,
         "detector": {"threshold": det["threshold"], "false_positive_rate": det["false_positive_rate"],
                      "false_negative_rate": det["false_negative_rate"], "false_discovery_rate": det["false_discovery_rate"],
                      "same_as_verifier": det["same_as_verifier"], "measured_on": f"val_unseen, {det['viewpoints']} viewpoints",
@@ -473,6 +581,7 @@ def run(args: argparse.Namespace) -> int:
         "room_recognizer": rec_acc,
         "agents": agent_info,
         "llm": _llm_summary(llm),
+        "vlm": _vlm_summary(vlm),
         "training": {"navigator": log_rows(nav_log), "supervised": log_rows(sup_log),
                      "reach_steps": len(reach_demos), "full_steps": len(full_demos)},  # fmt: skip
         "val_unseen": summaries,
@@ -487,6 +596,8 @@ def run(args: argparse.Namespace) -> int:
     }
     if llm is not None and llm["log"] is not None:
         llm["log"].close()
+    if vlm is not None and vlm["log"] is not None:
+        vlm["log"].close()
     (out / "navnf.json").write_text(json.dumps(payload, indent=1) + "\n")
     _plot(summaries, out / "navnf.png")
     (out / "navnf.md").write_text(_markdown(payload) + "\n")
@@ -576,11 +687,15 @@ def _markdown(p: dict[str, Any]) -> str:
             priv = "yes: " + ", ".join(info[key]["privileged_inputs"]) if info[key]["privileged"] else "no"
             lines.append(f"| {lab} | {st} | {priv} | {info[key]['llm']} | " + " | ".join(cells) + f" | {s[key]['found_f1']['mean']:.2f} |")
     llm = p.get("llm") or {}
+    vlm = p.get("vlm") or {}
     lines.append("")
-    if llm.get("enabled"):
-        log = llm.get("log")
-        lines += [f"LLM path: `{llm['model']}` on {llm['server']}" + (f" ({log['mode']} `{log['path']}`)" if log else "") + ". "
-                  "A step without a valid answer after the retries takes the safe action (counted):", "",
+    if llm.get("enabled") or vlm.get("enabled"):
+        heads = []
+        for what, c in (("LLM path", llm), ("Set-of-Mark VLM", vlm)):
+            if c.get("enabled"):
+                log = c.get("log")
+                heads.append(f"{what}: `{c['model']}` on {c['server']}" + (f" ({log['mode']} `{log['path']}`)" if log else ""))
+        lines += ["; ".join(heads) + ". A step without a valid answer after the retries takes the safe action (counted):", "",
                   "| agent | steps asked | answered | safe actions | safe action | failed requests by kind |", "|---|---|---|---|---|---|"]  # fmt: skip
         for key, lab, _ in AGENT_ROWS:
             a = info.get(key, {})
@@ -589,9 +704,11 @@ def _markdown(p: dict[str, Any]) -> str:
                 st_ = a["llm_steps"]
                 lines.append(f"| {lab} | {st_['steps']} | {st_['answered']} | {st_['fallbacks']} ({st_['fallback_rate']:.1%}) | "
                              f"{a['fallback']} | {kinds} |")  # fmt: skip
-    else:
+    if not llm.get("enabled"):
         lines.append("No LLM server was given (`--llm-url` / `--llm-replay`): the LLM-only and ROAM stage-2 text planners "
                      "are the offline rule planner (no LLM).")  # fmt: skip
+    if not vlm.get("enabled"):
+        lines.append("The Set-of-Mark VLM baseline is absent: " + str(vlm.get("reason", "no --vlm-url / --vlm-replay given")) + ".")
     lines += [
         "",
         "## The paper's findings, decided by paired intervals",
@@ -668,6 +785,8 @@ def _markdown(p: dict[str, Any]) -> str:
         if key in f:
             lines.append(f"| {lab} | {_fmt(f[key]['sr'])} | {_fmt(f[key]['spl'])} |")
     a = p["audit"]
+    ra = (p.get("rewrite_audit") or {}).get("all") or {"rewrites": 0, "present": 0, "present_rate": float("nan"), "unreadable": 0,
+                                                       "verb_misfit": 0, "verb_judged": 0}  # fmt: skip
     b = p["dataset"]["build_stats"]
     lines += [
         "",
@@ -681,7 +800,13 @@ def _markdown(p: dict[str, Any]) -> str:
         f"- Audit (5% of the infeasible episodes, {a['sampled']} of {a['population']}): error rate {a['error_rate']:.3f} "
         f"against the ground truth (same name or category in, or visible from, the room); a detector-only verifier "
         f"would have {a['detector_only_error_rate']:.3f}. (This audit checks against the annotations the avoid list was "
-        "built from; an independent audit is issue 17 item 6.)",
+        "built from, so its error is near 0 by construction.)",
+        f"- Independent rewrite audit (`lingonav.datasets.navnf_audit`, every infeasible rewrite, {ra['rewrites']}, offline "
+        f"rewriter): the new object is in the target room's annotations (name, synonym, whole-word containment or a specific "
+        f"mpcat40 category) in {ra['present']} ({ra['present_rate']:.3f}); the verb phrase cannot be read back in "
+        f"{ra['unreadable']}; the verb does not fit the object (lexicon's verb-object table) in {ra['verb_misfit']} of "
+        f"{ra['verb_judged']} judged. `lingonav data audit-navnf {p['config'].get('work', 'WORK')} --out DIR` writes a 5% "
+        "sample with the room's views for human rating.",
         f"- R&F SPL over the other episode set ({'all N' if over == 'infeasible' else 'infeasible'}): "
         + ", ".join(f"{k} {s[k]['reach_found_spl_over_' + ('all' if over == 'infeasible' else 'infeasible')]['mean']:.2f}"
                     for k, _, _ in AGENT_ROWS if k in s) + ".",

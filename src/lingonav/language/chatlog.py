@@ -22,6 +22,15 @@ answers come from a server or from a file:
   client (say, another ``retries``: the retries are the client's, not the server's, so they
   would change the exchange sequence) is refused at once, naming the difference.
 
+Images (a vision model's ``image_url`` content parts with ``data:image/...;base64,`` URLs)
+are keyed by what they show, not by their encoding: each data URL in a request is replaced, in
+the key and in the recorded request, by ``lingonav-image:sha256-pixels=<hex>,<W>x<H>,<mode>``
+(:func:`image_digest`: SHA-256 of the decoded pixels, so another PNG encoder or compression
+level gives the same key; a payload Pillow cannot decode is hashed as bytes,
+``sha256-bytes=<hex>``). The record file stays small (no base64 in it); the images themselves
+are written once each beside it, ``<log>.images/<hex>.png``, for inspection (replay does not
+need them).
+
 :func:`resolve_llm_config` builds the :class:`~lingonav.language.rewriter.LLMConfig` of a
 command's ``--llm-url`` / ``--llm-model`` / ``--llm-api-key-env`` options; on replay the URL and
 the model (and the client's retries, temperature, token and failure limits) default to the
@@ -70,11 +79,62 @@ def http_module() -> Any:
     return httpx
 
 
+#: What an image data URL becomes in a request key and a recorded request.
+IMAGE_PREFIX = "lingonav-image:"
+
+
+def image_digest(data_url: str) -> tuple[str, str, bytes]:
+    """``(placeholder, hex digest, payload bytes)`` of a ``data:image/...;base64,...`` URL (see
+    the module docstring): the digest is of the decoded pixels (mode, size, raw bytes) when
+    Pillow reads the payload, else of the payload bytes."""
+    payload = data_url.split(",", 1)[1] if "," in data_url else ""
+    try:
+        raw = base64.b64decode(payload, validate=False)
+    except (ValueError, TypeError):
+        raw = payload.encode("utf-8", "replace")
+    try:
+        import io
+
+        from PIL import Image
+
+        with Image.open(io.BytesIO(raw)) as im:
+            im.load()
+            h = hashlib.sha256(f"{im.mode}:{im.size[0]}x{im.size[1]}:".encode() + im.tobytes()).hexdigest()
+            return f"{IMAGE_PREFIX}sha256-pixels={h},{im.size[0]}x{im.size[1]},{im.mode}", h, raw
+    except Exception:  # noqa: BLE001 - anything Pillow cannot read is keyed by its bytes
+        h = hashlib.sha256(raw).hexdigest()
+        return f"{IMAGE_PREFIX}sha256-bytes={h}", h, raw
+
+
+def compact_images(obj: Any, found: dict[str, bytes] | None = None) -> Any:
+    """``obj`` (parsed JSON) with every image data URL replaced by its :func:`image_digest`
+    placeholder; the payloads go into ``found`` (digest -> bytes) when given."""
+    if isinstance(obj, str):
+        if obj.startswith("data:image/") and ";base64," in obj[:64]:
+            ph, h, raw = image_digest(obj)
+            if found is not None:
+                found[h] = raw
+            return ph
+        return obj
+    if isinstance(obj, list):
+        return [compact_images(x, found) for x in obj]
+    if isinstance(obj, dict):
+        return {k: compact_images(v, found) for k, v in obj.items()}
+    return obj
+
+
 def _canonical_body(body: bytes) -> str:
     try:
-        return json.dumps(json.loads(body), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+        return json.dumps(compact_images(json.loads(body)), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     except (ValueError, UnicodeDecodeError):
         return body.decode("utf-8", "replace")
+
+
+def _content_text(content: Any) -> str:
+    """The text of a message's content: a string, or the text parts of a content list (images as ``[image]``)."""
+    if isinstance(content, list):
+        return " ".join(str(p.get("text", "")) if isinstance(p, dict) and p.get("type") == "text" else "[image]" for p in content)
+    return str(content)
 
 
 def request_key(method: str, path: str, body: bytes) -> str:
@@ -90,7 +150,7 @@ def describe_request(key: str, recorded: Any = ()) -> str:
     try:
         obj = json.loads(body)
         msgs = obj.get("messages") or [{}]
-        last = " ".join(str(msgs[-1].get("content", "")).split())
+        last = " ".join(_content_text(msgs[-1].get("content", "")).split())
         last = last if len(last) <= 200 else last[:197] + "..."
         out = f"{method} {path} model={obj.get('model')!r}, {len(msgs)} messages, last: {last!r} (key sha256 {h})"
     except (ValueError, AttributeError, IndexError):
@@ -249,10 +309,34 @@ class ChatLog:
         self._file.flush()
         self.exchanges += 1
 
+    @property
+    def image_dir(self) -> Path:
+        """Where the recorded requests' images are written (``<log>.images/<digest>.png``)."""
+        return self.path.with_name(self.path.name + ".images")
+
+    def _request_text(self, body: bytes) -> str:
+        """The request as recorded: its JSON with images replaced by their digests (written beside the log)."""
+        text = body.decode("utf-8", "replace")
+        if b"data:image/" not in body:
+            return text
+        try:
+            obj = json.loads(body)
+        except ValueError:
+            return text
+        found: dict[str, bytes] = {}
+        out = json.dumps(compact_images(obj, found), ensure_ascii=False)
+        if found:
+            self.image_dir.mkdir(parents=True, exist_ok=True)
+            for h, raw in found.items():
+                f = self.image_dir / f"{h}.png"
+                if not f.exists():
+                    f.write_bytes(raw)
+        return out
+
     def _record(self, inner: Any, request: Any) -> Any:
         h = self._http
         body = request.read()
-        rec: dict[str, Any] = {"method": request.method, "url": str(request.url), "request": body.decode("utf-8", "replace")}
+        rec: dict[str, Any] = {"method": request.method, "url": str(request.url), "request": self._request_text(body)}
         try:
             resp = inner.handle_request(request)
             content = resp.read()
@@ -317,7 +401,7 @@ def _transport_class() -> type:
 
 def resolve_llm_config(
     base_url: str | None = None, model: str | None = None, *, api_key_env: str | None = None, log: ChatLog | None = None,
-    **overrides: Any,
+    key_flag: str = "--llm-api-key-env", **overrides: Any,
 ) -> Any:  # fmt: skip
     """The :class:`~lingonav.language.rewriter.LLMConfig` of a command's LLM options.
 
@@ -325,7 +409,7 @@ def resolve_llm_config(
     environment (``LINGONAV_LLM_BASE_URL`` / ``LINGONAV_LLM_MODEL``, see
     :meth:`LLMConfig.from_env`). The API key is read from the environment variable named
     ``api_key_env`` (never from the command line; unset: ``LINGONAV_LLM_API_KEY`` /
-    ``OPENAI_API_KEY``; a replay needs none).
+    ``OPENAI_API_KEY``; a replay needs none); ``key_flag`` is the option an error names.
     """
     from lingonav.language.rewriter import LLMConfig
 
@@ -340,5 +424,5 @@ def resolve_llm_config(
     if api_key_env:
         key = os.environ.get(api_key_env)
         if not key and not (log is not None and log.mode == "replay"):
-            raise OptionError("--llm-api-key-env", f"the environment variable {api_key_env!r} is not set")
+            raise OptionError(key_flag, f"the environment variable {api_key_env!r} is not set")
     return LLMConfig.from_env(base_url=base_url, model=model, api_key=key, **overrides)

@@ -280,6 +280,9 @@ class LLMCounters:
     refusals: int = 0  # the model refused (a refusal field, a content filter, or "I can't ..." without JSON)
     consecutive_failures: int = 0  # failed requests since the last accepted answer
     http_status: dict[str, int] = field(default_factory=dict)
+    #: completions that arrived but could not be read: not one JSON object or JSON of the wrong
+    #: shape (a text answer: no answer in it); a subset of ``malformed_json`` + ``schema_errors``
+    unparsable_answers: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -331,7 +334,9 @@ class ChatClient:
     """A counted, retried, timed-out JSON chat call to an OpenAI-compatible server.
 
     Public API (used by the NAV-NF agents as well): ``ChatClient(config, log=None)``, ``config``,
-    ``counters`` (:class:`LLMCounters`), :meth:`ask_json`; :meth:`report` and
+    ``counters`` (:class:`LLMCounters`), :meth:`ask_json` (a JSON answer), :meth:`ask_text` (a
+    plain-text answer, e.g. the Set-of-Mark VLM's mark number; both take the user content as a
+    string or as OpenAI content parts with images); :meth:`report` and
     :meth:`summary_line` describe what happened, with the server URL. With a
     :class:`lingonav.language.chatlog.ChatLog` every exchange is recorded to, or replayed from,
     its JSONL file (the same client, retries and failure kinds either way).
@@ -388,14 +393,27 @@ class ChatClient:
                 "LINGONAV_LLM_MAX_FAILURES (0 never stops)"
             )
 
-    def ask_json(self, system: str, user: str, validate: Any, *, seed: int | None = None) -> Any:
+    def ask_json(self, system: str, user: str | list[dict[str, Any]], validate: Any, *, seed: int | None = None) -> Any:
         """Send the prompt until ``validate(obj)`` accepts a parsed JSON answer (returns its value).
 
-        ``validate`` returns the accepted value or raises ``ValueError`` (counted as an
-        invalid answer; :class:`SchemaError`, ``KeyError`` and ``TypeError`` also as a schema
-        error). Raises :class:`RewriteError` when every attempt failed, and
-        :class:`LLMUnavailable` once ``config.max_consecutive_failures`` requests in a row failed.
+        ``user`` is the user message's content: a string, or a list of OpenAI content parts
+        (``{"type": "text", "text": ...}``, ``{"type": "image_url", "image_url": {"url":
+        "data:image/png;base64,..."}}``) for a vision model. ``validate`` returns the accepted
+        value or raises ``ValueError`` (counted as an invalid answer; :class:`SchemaError`,
+        ``KeyError`` and ``TypeError`` also as a schema error). Raises :class:`RewriteError`
+        when every attempt failed, and :class:`LLMUnavailable` once
+        ``config.max_consecutive_failures`` requests in a row failed.
         """
+        return self._ask(system, user, validate, seed=seed, text=False)
+
+    def ask_text(self, system: str, user: str | list[dict[str, Any]], parse: Any, *, seed: int | None = None) -> Any:
+        """As :meth:`ask_json` for an answer that is plain text ("3", "mark 3", "NOT_FOUND"):
+        ``parse(content)`` gets the completion's text and returns the accepted value, or raises
+        :class:`SchemaError` (no answer in it: counted as ``schema`` and unparsable, or as a
+        refusal when it reads like one) or ``ValueError`` (an answer that breaks the rules)."""
+        return self._ask(system, user, parse, seed=seed, text=True)
+
+    def _ask(self, system: str, user: str | list[dict[str, Any]], validate: Any, *, seed: int | None, text: bool) -> Any:
         o = self._openai
         last = "no attempt"
         self._check_stop()
@@ -448,20 +466,26 @@ class ChatClient:
                 self.counters.refusals += 1
                 last = self._fail("refusal", f"the model refused: {str(refusal or content)[:80]!r}")
                 continue
-            obj = parse_json_object(content)
+            obj: Any = content if text else parse_json_object(content)
             if obj is None:
                 if _REFUSAL.match(content):
                     self.counters.refusals += 1
                     last = self._fail("refusal", f"the model refused: {content[:80]!r}")
                 else:
                     self.counters.malformed_json += 1
+                    self.counters.unparsable_answers += 1
                     last = self._fail("non_json", f"answer is not a JSON object: {content[:80]!r}")
                 continue
             try:
                 value = validate(obj)
             except (SchemaError, KeyError, TypeError) as e:
+                if text and _REFUSAL.match(content):
+                    self.counters.refusals += 1
+                    last = self._fail("refusal", f"the model refused: {content[:80]!r}")
+                    continue
                 self.counters.invalid_answers += 1
                 self.counters.schema_errors += 1
+                self.counters.unparsable_answers += 1
                 what = f"missing key {e}" if isinstance(e, KeyError) else str(e)
                 last = self._fail("schema", f"answer breaks the rules: {what}")
                 continue
@@ -541,6 +565,10 @@ class LLMRewriter:
         self.chat = ChatClient(config or LLMConfig.from_env(), log=log)
         self.fallback = fallback
         self.fallbacks = 0
+        self.calls = 0  # rewrite() calls
+        self.calls_with_unparsable = 0  # calls that got at least one unparsable answer
+        #: the rewritten instructions the offline fallback produced (so an audit can tell them from the LLM's)
+        self.fallback_instructions: list[str] = []
         self._offline = OfflineRewriter()
         self.system = load_prompt("rewrite_system")
         self.user = load_prompt("rewrite_user")
@@ -550,8 +578,22 @@ class LLMRewriter:
         return self.chat.counters
 
     def report(self) -> dict[str, Any]:
-        """:meth:`ChatClient.report` plus the offline fallbacks taken."""
-        return self.chat.report() | {"fallbacks": self.fallbacks}
+        """:meth:`ChatClient.report` plus the offline fallbacks taken and ``"rewrite_audit"``
+        (:meth:`answer_audit`)."""
+        return self.chat.report() | {"fallbacks": self.fallbacks, "rewrite_audit": self.answer_audit(),
+                                     "fallback_instructions": list(self.fallback_instructions)}  # fmt: skip
+
+    def answer_audit(self) -> dict[str, Any]:
+        """How readable the model's answers were: ``calls`` (rewrites asked), ``answers``
+        (completions received), ``unparsable_answers`` (not one JSON object, or JSON of the wrong
+        shape) and ``unparsable_answer_rate`` = unparsable / answers, ``calls_with_unparsable``
+        (rewrites with at least one such answer) and ``fallbacks`` (rewrites the offline backend
+        made after every attempt failed). The dataset audit
+        (:mod:`lingonav.datasets.navnf_audit`) adds the independent checks of the accepted rewrites."""
+        c = self.chat.counters
+        return {"calls": self.calls, "answers": c.answers, "unparsable_answers": c.unparsable_answers,
+                "unparsable_answer_rate": c.unparsable_answers / c.answers if c.answers else 0.0,
+                "calls_with_unparsable": self.calls_with_unparsable, "fallbacks": self.fallbacks}  # fmt: skip
 
     def summary_line(self) -> str:
         return self.chat.summary_line() + (f"; {self.fallbacks} offline fallbacks" if self.fallbacks else "")
@@ -577,13 +619,19 @@ class LLMRewriter:
             return Rewrite(text, str(obj.get("target", "")), canonical, verb, self.name)
 
         user = self.user.format(instruction=request.instruction, room_type=request.room_type, avoid=", ".join(request.avoid) or "none")
+        self.calls += 1
+        before = self.chat.counters.unparsable_answers
         try:
             return self.chat.ask_json(self.system, user, validate, seed=request.seed)
         except RewriteError:
             if self.fallback == "raise":
                 raise
             self.fallbacks += 1
-            return self._offline.rewrite(request)
+            out = self._offline.rewrite(request)
+            self.fallback_instructions.append(out.instruction)
+            return out
+        finally:
+            self.calls_with_unparsable += int(self.chat.counters.unparsable_answers > before)
 
 
 def make_rewriter(backend: str = "offline", **kwargs: Any) -> Rewriter:

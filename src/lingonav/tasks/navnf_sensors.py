@@ -76,9 +76,26 @@ features. Trained with cross-entropy on the ground-truth room types of training 
 training-time supervision; the observations hold only the predictions). Its accuracy on
 held-out houses is measured (:meth:`RoomRecognizer.accuracy`) and reported by the benchmark.
 
+Candidate views (optional, :class:`CandidateViewConfig`)
+-------------------------------------------------------
+Only when :attr:`NavNFSensorConfig.candidate_views` is set (an agent that looks at images,
+:class:`lingonav.agents.som_vlm.SetOfMarkVLMAgent`, asks for it; no other agent pays for the
+renders), the observations also hold (:data:`CANDIDATE_VIEW_KEYS`), per slot and candidate
+column ``k``:
+
+* ``candidate_rgb`` ``(K, H, W, 3)`` uint8: a level RGB view from the agent's viewpoint toward
+  candidate ``k`` (the renderer, :class:`lingonav.sim.render.Renderer`; zeros for padding);
+* ``candidate_point`` ``(K, K, 2)`` float32: the pixel ``(x, y)`` where candidate ``j``'s floor
+  point projects in view ``k`` (NaN when it is outside the view's width or behind): camera
+  geometry, for drawing marks;
+* ``detection_box`` ``(D, K, 4)`` int16: the box ``(x0, y0, x1, y1)``, inclusive pixels, of the
+  agents' detection ``i`` (the rows of ``detection_*``) in view ``k``, -1 where that view does not
+  show it. A detection's box is the extent of the instance the detector reported; its label and
+  score carry the detector's errors (a confused label boxes the real object).
+
 Scenes without geometry (real scans read from connectivity files) cannot be rendered: their
 slots report no detections, uniform room probabilities and zero free space, and
-``sensors_available`` is False.
+``sensors_available`` is False (their candidate views are black, with no boxes).
 """
 
 from __future__ import annotations
@@ -762,14 +779,33 @@ def default_room_recognizer(camera: CameraConfig = CameraConfig(), free: FreeCon
 
 
 # --- the sensor suite -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class CandidateViewConfig:
+    """The optional candidate-view sensor (module docstring): one level RGB view per candidate."""
+
+    width: int = 224
+    height: int = 168
+    hfov_deg: float = 90.0
+    camera_height: float = 1.5
+    far: float = 15.0
+
+    def __post_init__(self) -> None:
+        if int(self.width) < 8 or int(self.height) < 8:
+            raise OptionError("candidate_views", f"views must be at least 8x8 pixels, got {self.width}x{self.height}")
+        if not 0.0 < float(self.hfov_deg) < 180.0:
+            raise OptionError("candidate_views.hfov_deg", f"must be in (0, 180), got {self.hfov_deg}")
+
+
 @dataclass
 class NavNFSensorConfig:
-    """The NAV-NF sensor suite's settings; ``recognizer=None`` uses :func:`default_room_recognizer`."""
+    """The NAV-NF sensor suite's settings; ``recognizer=None`` uses :func:`default_room_recognizer`;
+    ``candidate_views`` (default off) adds the candidate views (:data:`CANDIDATE_VIEW_KEYS`)."""
 
     detector: AgentDetectorConfig = field(default_factory=AgentDetectorConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     free: FreeConfig = field(default_factory=FreeConfig)
     recognizer: RoomRecognizer | None = None
+    candidate_views: CandidateViewConfig | None = None
 
 
 #: Observation keys of :meth:`NavNFSensors.observe` (beyond the graph task's candidate tables).
@@ -779,6 +815,8 @@ OBSERVATION_KEYS = (
     "candidate_room_type", "detection_name", "detection_score", "detection_depth", "detection_heading",
     "detection_mask", "sensors_available",
 )  # fmt: skip
+#: Observation keys added when :attr:`NavNFSensorConfig.candidate_views` is set.
+CANDIDATE_VIEW_KEYS = ("candidate_rgb", "candidate_point", "detection_box")
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray:
@@ -842,6 +880,11 @@ class NavNFSensors:
             "detection_mask": np.zeros((b, d), dtype=bool),
             "sensors_available": np.zeros(b, dtype=bool),
         }
+        cv = self.config.candidate_views
+        if cv is not None:
+            obs["candidate_rgb"] = np.zeros((b, k, cv.height, cv.width, 3), dtype=np.uint8)
+            obs["candidate_point"] = np.full((b, k, k, 2), np.nan, dtype=np.float32)
+            obs["detection_box"] = np.full((b, d, k, 4), -1, dtype=np.int16)
         for s in range(b):
             ep = batch.episodes[s]
             if ep is None:
@@ -877,7 +920,59 @@ class NavNFSensors:
                 obs["detection_depth"][s, :m] = det.depths
                 obs["detection_heading"][s, :m] = _wrap(det.bearings - heading)
                 obs["detection_mask"][s, :m] = True
+            if cv is not None:
+                self._candidate_views(obs, s, scene, here, heading, candidates, det if ok else _EMPTY)
         return obs
+
+    def _candidate_views(self, obs: dict[str, np.ndarray], s: int, scene: Scene, here: int, heading: float,
+                         candidates: Mapping[str, np.ndarray], det: Detections) -> None:  # fmt: skip
+        """Fill slot ``s``'s candidate views, mark points and detection boxes (module docstring)."""
+        cv = self.config.candidate_views
+        assert cv is not None
+        mask = np.asarray(candidates["mask"][s], dtype=bool)
+        cols = np.flatnonzero(mask)
+        if len(cols) == 0:
+            return
+        rel = np.asarray(candidates["heading"][s], dtype=float)
+        dist = np.asarray(candidates["distance"][s], dtype=float)
+        w, h = cv.width, cv.height
+        th = math.tan(math.radians(cv.hfov_deg) / 2)
+        tv = th * h / w
+        for k in cols:
+            d_rel = _wrap(rel[cols] - rel[k])
+            fwd = dist[cols] * np.cos(d_rel)
+            inside = (np.abs(d_rel) < math.radians(cv.hfov_deg) / 2) & (fwd > 1e-6)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = (np.tan(d_rel) / th + 1.0) * 0.5 * w
+                y = (1.0 + cv.camera_height / np.maximum(fwd, 1e-6) / tv) * 0.5 * h
+            obs["candidate_point"][s, k, cols, 0] = np.where(inside, x, np.nan)
+            obs["candidate_point"][s, k, cols, 1] = np.where(inside, y, np.nan)
+        if not renderable(scene):
+            return
+        from lingonav.sim.render import RenderConfig, Renderer
+
+        key = ("navnf_candidate_view_renderer", cv)
+        if key not in scene.cache:
+            scene.cache[key] = Renderer(scene, RenderConfig(width=w, height=h, hfov_deg=cv.hfov_deg, camera_height=cv.camera_height,
+                                                            far=cv.far, outputs=("rgb", "semantic_object")))  # fmt: skip
+        g = scene.navgraph
+        assert g is not None
+        pos = np.repeat(g.positions[here : here + 1, :2], len(cols), axis=0)
+        out = scene.cache[key].render(pos, heading + rel[cols])
+        obs["candidate_rgb"][s, cols] = out["rgb"]
+        m = min(len(det), obs["detection_box"].shape[1])
+        if not m:
+            return
+        ids = np.array([scene.objects[int(o)].id for o in det.true_object[:m]], dtype=np.int64)
+        for v, k in enumerate(cols):
+            sem = out["semantic_object"][v]
+            ys, xs = np.nonzero(np.isin(sem, ids))
+            if len(ys) == 0:
+                continue
+            pix = sem[ys, xs].astype(np.int64)
+            for i in np.flatnonzero(np.isin(ids, pix)):
+                sel = pix == ids[i]
+                obs["detection_box"][s, i, k] = (xs[sel].min(), ys[sel].min(), xs[sel].max(), ys[sel].max())
 
 
 def oracle_observations(batch: Any, observations: Mapping[str, np.ndarray], camera: CameraConfig | None = None) -> dict[str, np.ndarray]:

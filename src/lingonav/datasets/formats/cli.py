@@ -118,11 +118,21 @@ def _reverie_navnf(args: argparse.Namespace) -> int:
                    "connectivity": str(args.connectivity)},
     }  # fmt: skip
     if rewriter is not None and hasattr(rewriter, "report"):
+        from lingonav.datasets.navnf_audit import audit_rewrites, check_rewrites
+
         meta["llm"] = rewriter.report()  # server, failures by kind, counters: saved with the dataset
+        # The independent audit of the LLM's rewrites (lingonav data audit-navnf writes the rating sample).
+        meta["rewrite_audit"] = audit_rewrites(check_rewrites([e for v in splits.values() for e in v], scenes, meta), meta)
     write_navnf_dataset(args.out, splits, scenes, meta)
     con = make_console()
     if rewriter is not None and hasattr(rewriter, "summary_line"):
         con.print(rewriter.summary_line())
+        ra = meta["rewrite_audit"]
+        r, la = ra["by_backend"].get("llm", ra["all"]), ra.get("llm_answers", {})
+        con.print(f"rewrite audit (LLM rewrites, independent checks): {r['present']} of {r['rewrites']} name an object the room's "
+                  f"annotations hold, {r['unreadable']} unreadable, {r['verb_misfit']} of {r['verb_judged']} with a verb that does "
+                  f"not fit; {la.get('unparsable', 0)} of {la.get('answers', 0)} answers unparsable "
+                  f"(lingonav data audit-navnf {args.out} --out DIR writes a sample for human rating)")  # fmt: skip
     table = Table(title=f"NAV-NF from REVERIE: {args.out}")
     table.add_column("split")
     table.add_column("scans", justify="right")
@@ -143,6 +153,47 @@ def _reverie_navnf(args: argparse.Namespace) -> int:
     con.print(drops)
     if args.json:
         print(json.dumps({"counts": {s: len(e) for s, e in splits.items()}, "stats": stats.to_dict()}))
+    return 0
+
+
+def _audit_navnf(args: argparse.Namespace) -> int:
+    import json
+    import math
+
+    from rich.table import Table
+
+    from lingonav.datasets.navnf import read_navnf_dataset
+    from lingonav.datasets.navnf_audit import write_audit_sample
+    from lingonav.ui import console as make_console
+
+    if args.views < 0:
+        raise OptionError("--views", f"must be >= 0, got {args.views}")
+    splits, scenes = read_navnf_dataset(args.data)
+    meta = json.loads((Path(args.data) / "navnf.json").read_text())
+    episodes = [e for s in (args.split or list(splits)) for e in splits.get(s, [])]
+    payload = write_audit_sample(episodes, scenes, args.out, fraction=args.fraction, seed=args.seed, views=args.views, meta=meta)
+    s = payload["summary"]
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f}%" if math.isfinite(x) else "-"
+
+    table = Table(title=f"NAV-NF rewrite audit of {args.data} (independent checks, every infeasible rewrite)")
+    for col in ("backend", "rewrites", "object in the room's annotations", "unreadable", "verb does not fit (judged)"):
+        table.add_column(col, justify="left" if col == "backend" else "right")
+    for name, r in [("all", s["all"]), *s["by_backend"].items()]:
+        table.add_row(name, str(r["rewrites"]), f"{r['present']} ({pct(r['present_rate'])})", f"{r['unreadable']} ({pct(r['unreadable_rate'])})",
+                      f"{r['verb_misfit']} of {r['verb_judged']} ({pct(r['verb_misfit_rate'])})")  # fmt: skip
+    con = make_console()
+    con.print(table)
+    if "llm_answers" in s:
+        la = s["llm_answers"]
+        con.print(f"LLM rewriter {la['model']} ({la['server']}): {la['unparsable']} of {la['answers']} answers unparsable "
+                  f"({pct(la['unparsable_rate'])}), {la['fallbacks']} offline fallbacks")  # fmt: skip
+    smp = payload["sample"]
+    con.print(f"sample for human rating: {smp['size']} of {smp['population']} (fraction {smp['fraction']}, seed {smp['seed']}), "
+              f"{payload['files']['images']} images: {Path(args.out) / 'audit.html'}, {Path(args.out) / 'audit.csv'}")  # fmt: skip
+    if args.json:
+        print(json.dumps(payload))
     return 0
 
 
@@ -210,3 +261,21 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--skip-missing", action="store_true", help="leave out scans without a connectivity or house file")
     r.add_argument("--json", action="store_true", help="also print the counts as one JSON line")
     r.set_defaults(func=_reverie_navnf)
+
+    a = subparsers.add_parser(
+        "audit-navnf",
+        help="audit a NAV-NF dataset's rewrites independently and write a sample (HTML + CSV + views) for human rating",
+        description="Check every infeasible instruction of a NAV-NF dataset directory against the target room's object "
+        "annotations (is the new object there after all?), whether its verb phrase can be read back, and whether the verb "
+        "fits the object (lingonav.language.lexicon.verb_fits); with an LLM rewriter also the share of its answers that "
+        "could not be parsed. Writes a seeded sample (default 5%%) to --out: audit.csv (with empty rating columns), "
+        "audit.html (the room's rendered views inline), images/*.png and audit.json (the summary).",
+    )
+    a.add_argument("data", help="a NAV-NF dataset directory (navnf.json; lingonav bench navnf --work, lingonav data reverie-navnf)")
+    a.add_argument("--out", required=True, help="output directory")
+    a.add_argument("--fraction", type=float, default=0.05, help="share of the infeasible rewrites sampled for rating (default 0.05)")
+    a.add_argument("--seed", type=int, default=0, help="seed of the sample (default 0)")
+    a.add_argument("--views", type=int, default=3, help="viewpoints of the target room rendered per sampled rewrite (default 3)")
+    a.add_argument("--split", action="append", default=None, help="only this split (repeatable; default all)")
+    a.add_argument("--json", action="store_true", help="also print audit.json as one JSON line")
+    a.set_defaults(func=_audit_navnf)
