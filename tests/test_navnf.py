@@ -301,6 +301,22 @@ def test_verifier_finds_present_objects_and_detector_sees_big_ones(data):
     assert not v.check(scenes[absent.scene_id], absent.target_room, absent.object_name).present
 
 
+def test_verifier_matches_names_not_strings(data):
+    """An LLM's "antique sofa" is there when a sofa is; "fridge" names a refrigerator; "bed" is not
+    a "bedside table" (whole words only)."""
+    from lingonav.language.verifier import object_names_match
+
+    assert object_names_match("antique sofa", "sofa") and object_names_match("fridge", "refrigerator")
+    assert object_names_match("Lamp.", "floor lamp") and not object_names_match("bed", "bedside table")
+    splits, scenes, _ = data
+    e = next(x for x in _all(splits) if x.feasible)
+    scene = scenes[e.scene_id]
+    for v in (Verifier(use_detector=False), Verifier(use_annotations=False)):
+        exact = v.check(scene, e.target_room, e.object_name)
+        if exact.present:  # the annotations always see it; the detector only when it fires on it
+            assert v.check(scene, e.target_room, f"antique {e.object_name}").present
+
+
 def test_audit_samples_five_percent(data):
     splits, scenes, _ = data
     rep = audit(_all(splits), scenes, fraction=0.05, seed=0)

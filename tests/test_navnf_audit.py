@@ -142,10 +142,28 @@ def test_audit_navnf_writes_the_csv_html_and_views(data, tmp_path):
     assert set(summary["summary"]["by_backend"]) <= {"llm", "offline (llm fallback)"}
 
 
+def _category_twin(avoid: list[str]) -> str | None:
+    """A name the verifier's name check lets through although the room holds its category: the
+    same specific mpcat40 category as an avoided name, matching none of them by name."""
+    from lingonav.datasets.navnf_audit import COARSE_CATEGORIES
+    from lingonav.language.verifier import object_names_match
+    from lingonav.world.priors import OBJECTS
+
+    for a in avoid:
+        cat = OBJECTS[a].category if a in OBJECTS else None
+        if cat is None or cat in COARSE_CATEGORIES:
+            continue
+        for b, o in sorted(OBJECTS.items()):
+            if o.category == cat and b not in avoid and not any(object_names_match(b, x) for x in avoid):
+                return b
+    return None
+
+
 class _RewriteServer:
-    """Rewrites with the verb "juggle" naming an object the room's annotations hold ("antique
-    <avoided name>"), or with ``absent`` the first of a few names not on the avoid list; every
-    third answer is not JSON."""
+    """Rewrites with the verb "juggle" naming an object the room's annotations hold: a category
+    twin of an avoided name (which the verifier's name check lets through), else "antique <avoided
+    name>" (which it rejects); or with ``absent`` the first of a few names not on the avoid list;
+    every third answer is not JSON."""
 
     ABSENT = ("piano", "treadmill", "hot tub", "arcade machine", "lawn mower", "crib")
 
@@ -167,7 +185,7 @@ class _RewriteServer:
                     content = "Sure, the room could have an antique something."
                 else:
                     new = (next(x for x in outer.ABSENT if x not in avoid) if absent
-                           else f"antique {avoid[(outer.n // 3) % len(avoid)]}")  # fmt: skip
+                           else _category_twin(avoid) or f"antique {avoid[(outer.n // 3) % len(avoid)]}")  # fmt: skip
                     try:
                         span = extract_target(instruction)
                         start, end, target = span.start, span.end, span.phrase
@@ -215,9 +233,11 @@ def test_llm_rewrites_that_slip_past_the_avoid_list_are_flagged(tmp_path):
     assert llm["rewrites"] > 0 and llm["present"] > 0  # the room holds them: the avoid list did not catch it, this check does
     assert llm["verb_misfit"] == llm["verb_judged"] > 0 and llm["unreadable"] == 0
     assert rep["llm_answers"]["unparsable"] == srv.n // 3
+    from lingonav.world.priors import OBJECTS
+
     for c in check_rewrites(eps, scenes, meta):
-        if c.backend == "llm" and c.present:
-            assert any(c.new_object.endswith(m) for m in c.matching_annotations)
+        if c.backend == "llm" and c.present:  # what slipped past the verifier: a same-category object
+            assert any(OBJECTS[m].category == OBJECTS[c.new_object].category for m in c.matching_annotations)
 
 
 def test_reverie_navnf_with_the_llm_rewriter_saves_the_audit(tmp_path, monkeypatch, capsys):

@@ -45,8 +45,9 @@ from typing import Any
 import numpy as np
 
 from lingonav.errors import OptionError
-from lingonav.language.lexicon import OBJECT_SYNONYMS, normalize_verb, verb_fits
+from lingonav.language.lexicon import normalize_verb, verb_fits
 from lingonav.language.rewriter import RewriteError, extract_target, name_of
+from lingonav.language.verifier import name_forms, object_names_match, phrase_words
 from lingonav.world.priors import OBJECTS
 from lingonav.world.scene import Scene
 
@@ -59,35 +60,16 @@ CSV_COLUMNS = (
     "verb_fits", "images", "rating_object_absent", "rating_verb_fits", "rating_notes",
 )  # fmt: skip
 
-_WORD_EDGE = re.compile(r"^\W+|\W+$")
-
-
-def _words(text: str) -> list[str]:
-    return [w for w in (_WORD_EDGE.sub("", t).lower() for t in text.split()) if w]
-
-
-def _forms(name: str) -> set[str]:
-    n = " ".join(_words(name))
-    canon = name_of(n) or n
-    return {n, canon, *OBJECT_SYNONYMS.get(canon, ())}
-
-
-def _contains(a: str, b: str) -> bool:
-    return f" {b} " in f" {a} "
-
-
 def present_in_room(scene: Scene, room: int, name: str) -> list[str]:
     """Names of the objects annotated in ``room`` that match ``name`` (module docstring; empty: absent)."""
-    forms = _forms(name)
-    canon = name_of(name) or " ".join(_words(name))
+    canon = name_of(name) or " ".join(phrase_words(name))
     cat = OBJECTS[canon].category if canon in OBJECTS else None
     hits = set()
     for o in scene.objects:
         if o.room != room:
             continue
-        of = _forms(o.name)
         same_cat = cat is not None and cat not in COARSE_CATEGORIES and (OBJECTS[o.name].category if o.name in OBJECTS else o.category) == cat
-        if forms & of or same_cat or any(_contains(a, b) or _contains(b, a) for a in forms for b in of):
+        if same_cat or object_names_match(name, o.name):
             hits.add(o.name)
     return sorted(hits)
 
@@ -123,19 +105,19 @@ def read_verb(original: str | None, rewritten: str, new_object: str) -> str | No
     words from where the original's target phrase started (the route is kept word for word) up
     to the first mention of the new object, a trailing "the" dropped.
     """
-    forms = sorted(_forms(new_object), key=len, reverse=True)
+    forms = sorted(name_forms(new_object), key=len, reverse=True)
     try:
         span = extract_target(rewritten)
         if (name_of(span.phrase) or span.phrase.lower()) in {name_of(f) or f for f in forms}:
             return normalize_verb(span.verb)
     except RewriteError:
         pass
-    r = _words(rewritten)
+    r = phrase_words(rewritten)
     start = 0
     if original is not None:
-        o = _words(original)
+        o = phrase_words(original)
         try:
-            start = len(_words(original[: extract_target(original).start]))
+            start = len(phrase_words(original[: extract_target(original).start]))
         except RewriteError:
             while start < min(len(o), len(r)) and o[start] == r[start]:
                 start += 1

@@ -36,10 +36,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import re
+
 import numpy as np
 
 from lingonav.errors import OptionError
-from lingonav.language.rewriter import RewriteError, Rewriter, RewriteRequest
+from lingonav.language.lexicon import OBJECT_SYNONYMS
+from lingonav.language.rewriter import RewriteError, Rewriter, RewriteRequest, name_of
 from lingonav.world.priors import OBJECTS
 from lingonav.world.scene import Scene
 from lingonav.world.visibility import object_visibility
@@ -189,6 +192,36 @@ class Verdict:
     max_confidence: float
 
 
+_WORD_EDGE = re.compile(r"^\W+|\W+$")
+
+
+def phrase_words(text: str) -> list[str]:
+    """The lower-cased words of ``text``, punctuation trimmed from each."""
+    return [w for w in (_WORD_EDGE.sub("", t).lower() for t in text.split()) if w]
+
+
+def name_forms(name: str) -> set[str]:
+    """The phrases that name the same object as ``name``: itself (lower-cased, punctuation
+    trimmed), its fine name (``name_of``: "fridge" -> "refrigerator") and that name's synonyms
+    (:data:`lingonav.language.lexicon.OBJECT_SYNONYMS`)."""
+    n = " ".join(phrase_words(name))
+    canon = name_of(n) or n
+    return {n, canon, *OBJECT_SYNONYMS.get(canon, ())}
+
+
+def _contains(a: str, b: str) -> bool:
+    return f" {b} " in f" {a} "
+
+
+def object_names_match(a: str, b: str) -> bool:
+    """Whether names ``a`` and ``b`` denote the same object for an absence check: a shared form
+    (:func:`name_forms`), or one form containing the other as whole words ("antique sofa" /
+    "sofa", "lamp" / "floor lamp"). Categories are not compared here (the offline rewriter
+    already avoids the categories it sees; the audit compares them)."""
+    fa, fb = name_forms(a), name_forms(b)
+    return bool(fa & fb) or any(_contains(x, y) or _contains(y, x) for x in fa for y in fb)
+
+
 class Verifier:
     """Checks absence with the detector and the annotations (see the module docstring)."""
 
@@ -202,9 +235,12 @@ class Verifier:
         conf = 0.0
         if self.use_detector and len(nodes):
             det = ObjectDetector(scene, self.config)
-            conf = max(det.name_confidence(int(n), name) for n in nodes)
+            same = {o.id for o in scene.objects if object_names_match(name, o.name)}
+            conf = max((c for n in nodes for oid, c in det.scores(int(n)).items() if oid in same), default=0.0)
         by_det = self.use_detector and conf >= self.config.threshold
-        by_ann = self.use_annotations and any(scene.objects[k].name == name for k in objects_seen_from_room(scene, room))
+        # By name, not exact string: an LLM's "antique sofa" is there when a sofa is.
+        by_ann = self.use_annotations and any(object_names_match(name, scene.objects[k].name)
+                                              for k in objects_seen_from_room(scene, room))
         return Verdict(bool(by_det or by_ann), bool(by_det), bool(by_ann), float(conf))
 
 
