@@ -452,8 +452,10 @@ def test_annotation_verifier_uses_names_and_classes(real):
     ver = AnnotationVerifier()
     room = next(r.id for r in scene.rooms if any(o.name == "toilet" for o in scene.objects if o.room == r.id))
     assert ver.check(scene, room, "toilet").present
-    assert ver.check(scene, room, "bathroom sink").present  # a "sink" is there: same class
-    assert not AnnotationVerifier(category_rule=False).check(scene, room, "bathroom sink").present
+    assert ver.check(scene, room, "bathroom sink").present  # a "sink" is there: by name (whole-word containment)
+    assert AnnotationVerifier(category_rule=False).check(scene, room, "bathroom sink").present
+    assert ver.check(scene, room, "hand towel").present  # a "bath towel" is there: same class, another name
+    assert not AnnotationVerifier(category_rule=False).check(scene, room, "hand towel").present
     assert not ver.check(scene, room, "treadmill").present
 
 
