@@ -24,7 +24,7 @@ RES = 16
 EPOCHS = 1
 # Plain SGD: Adam normalises each gradient component, so it turns float-rounding differences of
 # the gradient average (all-reduce vs one backward) into full-size steps; SGD keeps them tiny.
-OPT = ["--optimizer", "sgd", "--lr", "0.05"]
+OPT = ["--optimizer", "sgd", "--learning-rate", "0.05"]
 BATCH = 2
 
 
@@ -39,7 +39,7 @@ def demos(tmp_path_factory):
 def _reference(trajectories, world: int = 2) -> tuple[np.ndarray, list[float]]:
     """One process doing what DDP does: per step, the mean of the ranks' mean losses."""
     cfg = BCConfig(policy=BCPolicyConfig(inputs=PolicyInputConfig(resolution=RES), dropout=0.0), epochs=EPOCHS,
-                   batch_size=BATCH, optimizer="sgd", lr=0.05)
+                   batch_size=BATCH, optimizer="sgd", learning_rate=0.05)
     torch.manual_seed(cfg.seed)
     policy = BCPolicy(cfg.policy)
     opt = make_optimizer(cfg, policy.parameters())

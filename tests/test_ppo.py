@@ -187,7 +187,7 @@ def test_roomnav_ppo_is_the_one_ppo(monkeypatch) -> None:
 
     monkeypatch.setattr(P, "gae", gae)
     monkeypatch.setattr(RoomNavBatch, "step", step)
-    cfg = RT.PPOConfig(updates=2, num_envs=3, rollout_steps=6, gamma=0.9, gae_lambda=0.7, value_warmup=1)
+    cfg = RT.PPOConfig(total_steps=2 * 3 * 6, num_envs=3, rollout_steps=6, gamma=0.9, gae_lambda=0.7, value_warmup=1)
     logs = RT.train_ppo(model, feat, eps, {house.id: house}, cfg, task_config=task)
     assert issubclass(RT.RoomNavLearner, P.RecurrentPPOLearner)
     assert calls == [{"gamma": 0.9, "gae_lambda": 0.7}] * 2  # the one GAE, once per update, with the trainer's settings

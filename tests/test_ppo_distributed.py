@@ -140,3 +140,151 @@ def test_ppo_resumes_under_torchrun_each_rank_its_own_streams(tmp_path) -> None:
 def _geodesics() -> list[float]:
     scene = generate_house(7, rooms=4)
     return [float(e.geodesic_distance) for e in sample_pointnav_episodes(scene, 8, seed=1)]
+
+
+# --- the ddp entry points: --out on every rank, --resume -------------------------------------
+def test_ddp_entry_points_give_every_rank_the_out_dir_and_resume(tmp_path, monkeypatch) -> None:
+    import lingonav.datasets.generate as G
+    import lingonav.training.demos as DM
+    import lingonav.training.ppo as P
+    from lingonav.training import ddp
+
+    rank1 = DistContext(rank=1, world_size=2)  # a non-main rank, as torchrun starts it
+    monkeypatch.setattr(ddp.D, "init_from_env", lambda **k: rank1)
+    calls: list[tuple] = []
+
+    class FakeDataset:
+        def __init__(self, path):
+            pass
+
+        def episodes(self, task, split):
+            return []
+
+        def scenes_for(self, episodes):
+            return {}
+
+    monkeypatch.setattr(G, "Dataset", FakeDataset)
+    monkeypatch.setattr(P, "train_ppo", lambda eps, scenes, cfg, out, **k: calls.append(("ppo", out, k["resume"], k["dist_ctx"])))
+    assert ddp.main(["ppo", "--data", "d", "--out", str(tmp_path), "--resume"]) == 0
+    assert calls == [("ppo", str(tmp_path), True, rank1)]  # not None on rank 1: it writes training_state.rank1.pt there
+
+    class Demos:
+        def __init__(self) -> None:
+            self.trajectories, self.meta = [], {}
+
+    monkeypatch.setattr(DM, "load_demonstrations", lambda path: Demos())
+    monkeypatch.setattr(ddp, "train_bc_ddp", lambda trajs, cfg, out, ctx, **k: calls.append(("bc", out, k["resume"], cfg.learning_rate)) or (None, []))
+    assert ddp.main(["bc", "--demos", "x", "--out", str(tmp_path), "--lr", "0.25"]) == 0
+    assert ddp.main(["bc", "--demos", "x", "--out", str(tmp_path), "--resume", "--learning-rate", "0.5"]) == 0
+    assert calls[1:] == [("bc", str(tmp_path), False, 0.25), ("bc", str(tmp_path), True, 0.5)]
+
+
+@pytest.fixture(scope="module")
+def bc_demos(tmp_path_factory):
+    from lingonav.training.demos import DemoConfig, collect_demonstrations
+
+    scene = generate_house(9, rooms=4)
+    eps = sample_pointnav_episodes(scene, 6, seed=2)
+    out = tmp_path_factory.mktemp("demos")
+    return collect_demonstrations(eps, {scene.id: scene}, out, DemoConfig(resolution=16, num_slots=3, max_steps=60), show_progress=False)
+
+
+def _bc_config(epochs: int = 3):
+    from lingonav.agents.pointnav_models import BCPolicyConfig
+    from lingonav.training.bc import BCConfig
+
+    return BCConfig(policy=BCPolicyConfig(inputs=PolicyInputConfig(resolution=16), embed=16, hidden=16), epochs=epochs,
+                    batch_size=2, device="cpu")  # fmt: skip
+
+
+def test_bc_ddp_resumes_to_the_uninterrupted_weights(bc_demos, tmp_path) -> None:
+    from lingonav.training import distributed as D
+    from lingonav.training.ddp import train_bc_ddp
+
+    cfg = _bc_config()
+    full, full_rows = train_bc_ddp(bc_demos.trajectories, cfg, tmp_path / "full", DistContext())
+
+    class Stop(Exception):
+        pass
+
+    def stop(row):
+        if row["epoch"] == 0:
+            raise Stop
+
+    part = tmp_path / "part"
+    with pytest.raises(Stop):
+        train_bc_ddp(bc_demos.trajectories, cfg, part, DistContext(), log=stop)
+    ck = torch.load(part / "checkpoint.pt", weights_only=False)
+    assert ck["training"]["epoch"] == 0 and ck["training"]["phase"] == "bc_ddp" and ck["training"]["world_size"] == 1
+    resumed, rows = train_bc_ddp(bc_demos.trajectories, cfg, part, DistContext(), resume=True)
+    assert rows == full_rows and [r["epoch"] for r in rows] == [0, 1, 2]
+    np.testing.assert_array_equal(D.params_fingerprint(resumed).numpy(), D.params_fingerprint(full).numpy())
+    # Not resumable: another config, another number of processes, a rank without the directory.
+    with pytest.raises(OptionError, match="another config"):
+        train_bc_ddp(bc_demos.trajectories, _bc_config(epochs=4), part, DistContext(), resume=True)
+    with pytest.raises(OptionError, match="made by 1 process"):
+        train_bc_ddp(bc_demos.trajectories, cfg, part, DistContext(rank=1, world_size=2), resume=True)
+    with pytest.raises(OptionError, match="no output directory"):
+        train_bc_ddp(bc_demos.trajectories, cfg, None, DistContext(rank=1, world_size=2), resume=True)
+
+
+BC_LAUNCHER = textwrap.dedent(
+    """
+    import json, sys
+    from pathlib import Path
+
+    from lingonav.training import distributed as D
+    from lingonav.training.ddp import train_bc_ddp
+    from lingonav.training.demos import load_demonstrations
+    from test_ppo_distributed import _bc_config
+
+    demos, out, mode = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
+    ctx = D.init_from_env(device="cpu")
+
+    class Stop(Exception):
+        pass
+
+    def log(row):
+        if mode == "interrupt" and row["epoch"] == 0:
+            raise Stop  # on every rank at the same epoch
+
+    record = {"rows": None, "fingerprint": None}
+    try:
+        policy, rows = train_bc_ddp(load_demonstrations(demos).trajectories, _bc_config(), out, ctx, resume=mode == "resume", log=log)
+        record = {"rows": rows, "fingerprint": D.params_fingerprint(policy).tolist()}
+    except Stop:
+        pass
+    (out / f"{mode}.rank{ctx.rank}.json").write_text(json.dumps(record))
+    D.shutdown(ctx)
+    """
+)
+
+
+@pytest.mark.slow  # three two-process torchrun launches
+def test_bc_ddp_resumes_under_torchrun_to_the_uninterrupted_weights(bc_demos, tmp_path) -> None:
+    script = tmp_path / "launch_bc.py"
+    script.write_text(BC_LAUNCHER)
+    runs = {"full": tmp_path / "full", "interrupt": tmp_path / "part", "resume": tmp_path / "part"}
+
+    def launch(mode: str) -> list[dict]:
+        out = runs[mode]
+        out.mkdir(exist_ok=True)
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", str(script),
+               str(bc_demos.path), str(out), mode]  # fmt: skip
+        here = str(Path(__file__).parent)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH", "")) if p)}
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, check=False)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return [json.loads((out / f"{mode}.rank{r}.json").read_text()) for r in (0, 1)]
+
+    full = launch("full")
+    launch("interrupt")
+    part = runs["interrupt"]
+    saved = [torch.load(rank_state_path(part, r), weights_only=False) for r in (0, 1)]
+    assert [s["update"] for s in saved] == [0, 0] and torch.load(part / "checkpoint.pt", weights_only=False)["training"]["epoch"] == 0
+    assert not torch.equal(saved[0]["rng"]["generator"], saved[1]["rng"]["generator"])  # each rank its own batch order
+    resumed = launch("resume")
+    for r in (0, 1):
+        assert resumed[r]["rows"] == full[r]["rows"]
+        np.testing.assert_array_equal(resumed[r]["fingerprint"], full[r]["fingerprint"])
+    np.testing.assert_array_equal(resumed[0]["fingerprint"], resumed[1]["fingerprint"])

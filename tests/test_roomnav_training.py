@@ -89,7 +89,7 @@ def test_il_ppo_sil_end_to_end(world) -> None:
 
     frozen_before = {n: p.detach().clone() for n, p in model.named_parameters()}
     frozen_ids = {id(p) for p in model.module_parameters(MODULES)} | {id(model.room_embedding.weight)}
-    plogs = RT.train_ppo(model, feat, train_eps, scenes, RT.PPOConfig(updates=2, num_envs=3, rollout_steps=8, value_warmup=0), task_config=TASK)
+    plogs = RT.train_ppo(model, feat, train_eps, scenes, RT.PPOConfig(total_steps=2 * 3 * 8, num_envs=3, rollout_steps=8, value_warmup=0), task_config=TASK)
     assert [p.update for p in plogs] == [0, 1] and plogs[-1].env_steps == 48
     for n, p in model.named_parameters():
         if id(p) in frozen_ids:
@@ -99,7 +99,7 @@ def test_il_ppo_sil_end_to_end(world) -> None:
 
     emb_before = model.room_embedding.weight.detach().clone()
     rd_before = {n: p.detach().clone() for n, p in model.su_rd.named_parameters()}
-    slogs = RT.train_sil(model, feat, unseen_eps, scenes, RT.SILConfig(steps=2, episodes_per_step=3, updates_per_step=2), anchor_samples=samples, task_config=TASK)
+    slogs = RT.train_sil(model, feat, unseen_eps, scenes, RT.SILConfig(rounds=2, episodes_per_round=3, updates_per_round=2), anchor_samples=samples, task_config=TASK)
     assert len(slogs) == 2 and all(np.isfinite(s.su_cr) and np.isfinite(s.su_pn) for s in slogs)
     assert not torch.equal(model.room_embedding.weight, emb_before)
     for n, p in model.su_rd.named_parameters():
@@ -342,3 +342,95 @@ def test_forward_class_weight_changes_the_action_loss(world) -> None:
     a = RT.roomnav_losses(model, batch, RT.LossWeights())["action"]
     b = RT.roomnav_losses(model, batch, RT.LossWeights(forward_weight=3.0))["action"]
     assert not torch.isclose(a, b)
+
+
+def _explicit_rollout(episodes, scenes, feat, ctrl, num_slots, task):
+    """What RT.rollout must collect, by a plain loop over the batch (no run_episodes)."""
+    batch = RoomNavBatch(scenes, num_slots, config=RT.sensor_task_config(task, feat))
+    queue, bufs, out = list(episodes)[::-1], {}, {}
+
+    def start(slots):
+        started = []
+        for s in slots:
+            if queue:
+                ep = queue.pop()
+                batch.load(s, ep)
+                bufs[s] = {"ep": ep, "f": [], "vr": [], "cr": [], "a": [], "y": []}
+                started.append(int(s))
+        if started:
+            ctrl.reset(started)
+
+    start(range(num_slots))
+    while not batch.done.all():
+        live = np.flatnonzero(~batch.done)
+        raw = batch.observe()
+        obs = RT.panorama_features(feat, raw, live)
+        proposed = np.asarray(ctrl.act(obs, batch if ctrl.privileged else None, live), dtype=np.int64)
+        taken = ctrl.choose(raw, proposed, batch) if hasattr(ctrl, "choose") else proposed
+        if hasattr(ctrl, "record_taken"):
+            ctrl.record_taken(taken)
+        pos, hd, _ = batch.poses()
+        for s in live:
+            scene = batch.scenes[batch.scene_of[s]]
+            rooms, cur = feat.labels(scene, pos[s : s + 1], hd[s : s + 1])
+            b = bufs[s]
+            b["f"].append(obs.features[s])
+            b["vr"].append(rooms[0])
+            b["cr"].append(int(cur[0]))
+            b["a"].append(int(taken[s]))
+            b["y"].append(int(ctrl.labels[s]))
+        _, ended, _ = batch.step(taken)
+        for s in np.flatnonzero(ended):
+            out[bufs[s]["ep"].episode_id] = (bufs[s], batch.result(int(s)))
+        start(np.flatnonzero(ended))
+    return [out[e.episode_id] for e in episodes]
+
+
+@pytest.mark.parametrize("kind", ["mixture", "noisy_expert"])
+def test_rollout_is_the_episode_loop_and_collects_what_a_plain_loop_does(world, monkeypatch, kind) -> None:
+    _, scenes, train_eps, _, feat, _ = world
+    task = RoomNavConfig(max_steps=25)
+    model = RoomNavNavigator(RoomNavModelConfig(modules=("cs_nxt",), feature_dim=feat.dim, hidden=8, visual_dim=8, room_embed=4))
+
+    def make():  # DAgger's expert/learner mix, or DART noise on the expert (both pick the executed action in choose)
+        return RT.MixtureController(model, 2, beta=0.5, seed=9) if kind == "mixture" else RT.ExpertController(noise=0.4, seed=3)
+
+    calls = []
+    real = RT.run_episodes
+
+    def counting(*a, **k):
+        calls.append(k)
+        yield from real(*a, **k)
+
+    monkeypatch.setattr(RT, "run_episodes", counting)
+    eps = train_eps[:3]  # 3 episodes in 2 slots: a slot is refilled
+    records = RT.rollout(eps, scenes, feat, make(), task_config=task, num_slots=2)
+    assert len(calls) == 1 and calls[0]["choose"] is not None and calls[0]["on_step"] is not None
+    want = _explicit_rollout(eps, scenes, feat, make(), 2, task)
+    assert [r.episode.episode_id for r in records] == [e.episode_id for e in eps]
+    for r, (b, result) in zip(records, want):
+        np.testing.assert_array_equal(r.features, np.stack(b["f"]))
+        np.testing.assert_array_equal(r.view_rooms, np.stack(b["vr"]))
+        np.testing.assert_array_equal(r.current_room, b["cr"])
+        np.testing.assert_array_equal(r.actions, b["a"])
+        np.testing.assert_array_equal(r.labels, b["y"])
+        assert r.result["actions"] == result["actions"] and r.result["metrics"] == result["metrics"]
+    assert any(not np.array_equal(r.labels, r.actions) for r in records)  # the executed actions are not all the expert's
+
+
+def test_trainer_configs_share_one_naming_scheme_and_document_every_field() -> None:
+    import ast
+    import inspect
+
+    from lingonav.bench import roomnav as bench
+    from lingonav.training import bc
+
+    for cls in (RT.ILConfig, RT.PPOConfig, RT.SILConfig, RT.DAggerConfig, RT.LossWeights, bench.BenchSize, bc.BCConfig, bc.DAggerConfig):
+        body = ast.parse(inspect.getsource(cls)).body[0].body
+        fields = [(n.target.id, body[i + 1] if i + 1 < len(body) else None) for i, n in enumerate(body) if isinstance(n, ast.AnnAssign)]
+        assert [f for f, _ in fields] == list(cls.__dataclass_fields__), cls
+        for name, nxt in fields:
+            assert isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str), f"{cls.__name__}.{name} has no docstring"
+        assert not {"lr", "updates", "steps"} & set(cls.__dataclass_fields__), cls  # learning_rate, total_steps, rounds
+    assert RT.PPOConfig(total_steps=2 * 3 * 8, num_envs=3, rollout_steps=8).num_updates() == 2
+    assert RT.PPOConfig(total_steps=10, num_envs=3, rollout_steps=8).num_updates() == 1  # at least one update

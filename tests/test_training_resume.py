@@ -87,8 +87,24 @@ def test_bc_resumed_after_an_interruption_gives_the_uninterrupted_weights(demos,
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
     assert [r.train_loss for r in resumed.history] == pytest.approx([r.train_loss for r in full.history], rel=1e-5)
     # A checkpoint made with other settings is refused, naming what differs.
-    with pytest.raises(OptionError, match="lr: 0.001 in the checkpoint, 0.01 asked"):
-        train_bc(demos, demos[:2], BCConfig(**{**cfg.__dict__, "lr": 1e-2}), part, resume=True)
+    with pytest.raises(OptionError, match="learning_rate: 0.001 in the checkpoint, 0.01 asked"):
+        train_bc(demos, demos[:2], BCConfig(**{**cfg.__dict__, "learning_rate": 1e-2}), part, resume=True)
+
+
+def test_a_bc_checkpoint_with_the_old_lr_name_still_resumes(demos, tmp_path):
+    cfg = bc_config(epochs=2)
+    train_bc(demos, demos[:2], cfg, tmp_path, epochs=1)
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    old = ck["training"]["config"]
+    ck["training"]["config"] = {("lr" if k == "learning_rate" else k): v for k, v in old.items()}  # as written before the rename
+    torch.save(ck, tmp_path / "checkpoint.pt")
+    resumed = train_bc(demos, demos[:2], cfg, tmp_path, resume=True)
+    assert [r.epoch for r in resumed.history] == [0, 1]
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["training"]["config"]["learning_rate"] == cfg.learning_rate
+    ck["training"]["config"]["lr"] = 0.5  # the old name is still compared, under the new one
+    torch.save(ck, tmp_path / "checkpoint.pt")
+    with pytest.raises(OptionError, match="learning_rate: 0.5 in the checkpoint"):
+        train_bc(demos, demos[:2], cfg, tmp_path, resume=True)
 
 
 def test_ppo_resumes_weights_schedule_counters_and_log(world, tmp_path):
@@ -169,3 +185,61 @@ def test_train_cli_trains_resumes_and_its_checkpoint_evaluates(tmp_path, capsys)
                  "--policy.inputs.resolution", str(RES), "--device", "cpu"]) == 0
     assert (bc_out / "demos" / "train" / "index.json").is_file() and (bc_out / "checkpoint.pt").is_file()
     shutil.rmtree(bc_out)
+
+
+@pytest.mark.parametrize("stop", ["mid_round", "between_rounds"])
+def test_dagger_resumed_after_an_interruption_gives_the_uninterrupted_weights(world, demos, tmp_path, monkeypatch, stop):
+    import copy
+    from dataclasses import replace
+
+    from lingonav.training import bc as B
+
+    scenes, eps = world
+    base = train_bc(demos, demos[:2], bc_config(epochs=1), None).policy
+    dcfg = B.DAggerConfig(bc=bc_config(), iterations=2, episodes_per_iteration=3, epochs_per_iteration=2,
+                          rollout=DemoConfig(resolution=RES, num_slots=3, max_steps=15))
+    full = B.train_dagger(copy.deepcopy(base), demos, demos[:2], eps, scenes, dcfg, tmp_path / "full")
+
+    class Interrupt(Exception):
+        pass
+
+    calls = {"epoch": 0, "rollout": 0}
+    real_epoch, real_rollout = B.run_epoch, B.rollout_trajectories
+
+    def run_epoch(*a, **k):  # train and val passes: call 3 starts round 1's second epoch
+        calls["epoch"] += 1
+        if stop == "mid_round" and calls["epoch"] == 3:
+            raise Interrupt
+        return real_epoch(*a, **k)
+
+    def rollout(*a, **k):  # round 2's collection
+        calls["rollout"] += 1
+        if stop == "between_rounds" and calls["rollout"] == 2:
+            raise Interrupt
+        return real_rollout(*a, **k)
+
+    monkeypatch.setattr(B, "run_epoch", run_epoch)
+    monkeypatch.setattr(B, "rollout_trajectories", rollout)
+    part = tmp_path / "part"
+    with pytest.raises(Interrupt):
+        B.train_dagger(copy.deepcopy(base), demos, demos[:2], eps, scenes, dcfg, part)
+    monkeypatch.undo()
+    ck = torch.load(part / "checkpoint.pt", weights_only=False)["training"]
+    assert ck["phase"] == "dagger1" and ck["epoch"] == (0 if stop == "mid_round" else 1)
+    assert ck["dagger"]["iteration"] == 1 and ck["dagger"]["shards"] == ["iteration_001.npz"]
+    with pytest.raises(OptionError, match="another DAgger config"):
+        B.train_dagger(copy.deepcopy(base), demos, demos[:2], eps, scenes, replace(dcfg, beta_decay=0.25), part, resume=True)
+    collected = []
+    monkeypatch.setattr(B, "rollout_trajectories", lambda *a, **k: collected.append(1) or real_rollout(*a, **k))
+    resumed = B.train_dagger(copy.deepcopy(base), demos, demos[:2], eps, scenes, dcfg, part, resume=True)
+    assert collected == [1]  # round 1's rollouts were read back from disk, only round 2's collected
+    assert [(r.phase, r.epoch) for r in resumed.history] == [(r.phase, r.epoch) for r in full.history]
+    assert [r.train_loss for r in resumed.history] == pytest.approx([r.train_loss for r in full.history], rel=1e-5)
+
+    def counts(rows):
+        return [{k: v for k, v in r.items() if not k.endswith("seconds")} for r in rows]
+
+    assert counts(resumed.iterations) == counts(full.iterations) and len(resumed.iterations) == 2
+    # Equal up to float rounding (as behaviour cloning's resume: oneDNN may sum in another order).
+    for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)

@@ -121,42 +121,69 @@ PRESETS: dict[str, Preset] = {
 
 @dataclass
 class BenchSize:
-    """How big a run is."""
+    """How big a run is (``roomnav.json`` records it under ``config``).
+
+    The PPO and SIL fields carry the trainers' config names (``ppo_total_steps`` is
+    :class:`~lingonav.training.roomnav_trainer.PPOConfig`'s ``total_steps``; before the configs
+    shared one naming scheme a size had ``ppo_updates``, ``ppo_envs``, ``ppo_steps`` and
+    ``sil_steps``: ``ppo_total_steps = ppo_updates * ppo_envs * ppo_steps``).
+    """
 
     train_houses: int
+    """Procedural houses for IL, PPO and the encoder's pre-training."""
     unseen_houses: int
+    """Held-out houses: the evaluation episodes (and the clusters of the bootstrap) and SIL's rollouts."""
     train_episodes_per_house: int
+    """RoomNav episodes sampled per training house."""
     eval_episodes_per_house: int
+    """Evaluation (and SIL) episodes sampled per unseen house."""
     rooms: tuple[int, int]
+    """Range of rooms per house."""
     max_steps: int
+    """Episode step limit."""
     pretrain_views: int
+    """Views per training house for the encoder's pre-training."""
     pretrain_epochs: int
+    """Epochs of the encoder's pre-training."""
     il_epochs: int
-    ppo_updates: int
-    ppo_envs: int
-    ppo_steps: int
-    sil_steps: int
+    """IL epochs on the expert demonstrations."""
+    ppo_total_steps: int
+    """PPO fine-tuning's environment steps (a multiple of ``ppo_num_envs * ppo_rollout_steps``)."""
+    ppo_num_envs: int
+    """PPO's parallel episodes."""
+    ppo_rollout_steps: int
+    """PPO's steps per environment between updates."""
+    sil_rounds: int
+    """SIL rounds (roll out on unseen houses, pseudo-label, update)."""
     seeds: int
+    """Training seeds per module combination."""
     hidden: int = 64
-    il_batch: int = 8  # episodes per IL batch (small: more gradient steps per epoch)
-    dagger_iterations: int = 2  # DAgger rounds after IL in presets that have DAgger
-    dagger_episodes: int = 80  # training episodes rolled out per DAgger round
-    dagger_epochs: int = 2  # epochs on the aggregate per DAgger round
-    sil_episodes: int = 32  # unseen-house rollouts per SIL round
-    probe_views: int = 40  # views per house for the encoder's room-type probe
+    """The navigator's hidden size (and visual projection)."""
+    il_batch: int = 8
+    """Episodes per IL batch (small: more gradient steps per epoch)."""
+    dagger_iterations: int = 2
+    """DAgger rounds after IL in presets that have DAgger."""
+    dagger_episodes: int = 80
+    """Training episodes rolled out per DAgger round."""
+    dagger_epochs: int = 2
+    """Epochs on the aggregate per DAgger round."""
+    sil_episodes: int = 32
+    """Unseen-house rollouts per SIL round."""
+    probe_views: int = 40
+    """Views per house for the encoder's room-type probe."""
 
 
 SIZES: dict[str, BenchSize] = {
-    "tiny": BenchSize(3, 2, 4, 2, (5, 6), 40, 40, 1, 1, 1, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4,
+    "tiny": BenchSize(3, 2, 4, 2, (5, 6), 40, 40, 1, 1, 1 * 4 * 8, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4,
                       dagger_epochs=1, sil_episodes=4, probe_views=8),
     # ~10 minutes on a shared 2-core machine for both presets: 20 unseen houses (the clusters of
     # the bootstrap), few training houses and updates.
-    "small": BenchSize(8, 20, 12, 2, (5, 7), 80, 100, 3, 6, 2, 8, 32, 2, 1, hidden=32, il_batch=16, dagger_iterations=1,
+    "small": BenchSize(8, 20, 12, 2, (5, 7), 80, 100, 3, 6, 2 * 8 * 32, 8, 32, 2, 1, hidden=32, il_batch=16, dagger_iterations=1,
                        dagger_episodes=24, dagger_epochs=1, sil_episodes=16, probe_views=20),
     # 30 training houses and 25 IL epochs: chosen on the houses of --seed 1 (baseline only, one
     # seed); 20 unseen houses x 30 episodes: the power the findings need (issue 19).
-    "default": BenchSize(30, 20, 30, 30, (6, 10), 150, 250, 6, 25, 4, 16, 48, 3, 3, dagger_episodes=60),
-    "large": BenchSize(40, 30, 50, 40, (6, 12), 300, 400, 10, 20, 30, 32, 64, 10, 5, hidden=128),
+    "default": BenchSize(30, 20, 30, 30, (6, 10), 150, 250, 6, 25, 4 * 16 * 48, 16, 48, 3, 3, dagger_episodes=60),
+    "large": BenchSize(40, 30, 50, 40, (6, 12), 300, 400, 10, 20, 30 * 32 * 64, 32, 64, 10, 5, hidden=128),
 }  # fmt: skip
 
 
@@ -512,7 +539,7 @@ def _run_preset(
             results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
             stage["eval"] = time.perf_counter() - t1
             t1 = time.perf_counter()
-            pcfg = RT.PPOConfig(updates=size.ppo_updates, num_envs=size.ppo_envs, rollout_steps=size.ppo_steps, seed=s, threads=threads,
+            pcfg = RT.PPOConfig(total_steps=size.ppo_total_steps, num_envs=size.ppo_num_envs, rollout_steps=size.ppo_rollout_steps, seed=s, threads=threads,
                                 success_bonus=preset.ppo_success_bonus, gamma=preset.ppo_gamma)  # fmt: skip
             plog = RT.train_ppo(model, featurizer, train_eps, scenes, pcfg, task_config=task)
             ppo_curves.setdefault(combo, []).append([asdict(x) for x in plog])
@@ -527,7 +554,7 @@ def _run_preset(
             if combo in sil_combos:
                 t1 = time.perf_counter()
                 before = model.room_embedding.weight.detach().numpy().copy()
-                scfg = RT.SILConfig(steps=size.sil_steps, episodes_per_step=size.sil_episodes, seed=s, threads=threads, label_steps=preset.sil_label_steps)
+                scfg = RT.SILConfig(rounds=size.sil_rounds, episodes_per_round=size.sil_episodes, seed=s, threads=threads, label_steps=preset.sil_label_steps)
                 slog = RT.train_sil(model, featurizer, sil_eps, scenes, scfg, anchor_samples=samples, task_config=task)
                 sil_logs.setdefault(combo, []).append([asdict(x) for x in slog])
                 stage["sil"] = time.perf_counter() - t1
@@ -572,8 +599,16 @@ def _run_preset(
         "model_seconds": model_seconds,
         "results": results,
         "embedding_tables": embedding_tables,
-        "ppo_curves_steps": int(size.ppo_updates * size.ppo_envs * size.ppo_steps),
+        "ppo_curves_steps": _ppo_steps_run(size),
     }  # fmt: skip
+
+
+def _ppo_steps_run(size: BenchSize) -> int:
+    """Environment steps a PPO fine-tuning of ``size`` runs (whole updates of ``ppo_num_envs * ppo_rollout_steps``)."""
+    from lingonav.training.roomnav_trainer import PPOConfig
+
+    cfg = PPOConfig(total_steps=size.ppo_total_steps, num_envs=size.ppo_num_envs, rollout_steps=size.ppo_rollout_steps)
+    return cfg.num_updates() * cfg.num_envs * cfg.rollout_steps
 
 
 def _per_episode(results: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
@@ -810,7 +845,7 @@ def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> l
         f"{r['episodes']['eval_val_unseen']} evaluation episodes in {size['unseen_houses']} unseen houses x {size['seeds']} seed(s); "
         f"IL {size['il_epochs']} epochs on {r['episodes']['demos_kept']} expert episodes"
         + (f", DAgger {size['dagger_iterations']} round(s)" if p.dagger else "")
-        + f"; PPO {r['ppo_curves_steps']} environment steps; SIL {size['sil_steps']} rounds"
+        + f"; PPO {r['ppo_curves_steps']} environment steps; SIL {size.get('sil_rounds', size.get('sil_steps'))} rounds"
         + (f" on the first {p.sil_label_steps} steps" if p.sil_label_steps else "") + ".",
         "",
         f"Frozen encoder, linear room-type probe on unseen-house views: {r['encoder']['room_probe']['accuracy']:.3f} "

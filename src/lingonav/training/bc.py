@@ -19,7 +19,9 @@ The policy trains on ``device`` (``auto``: CUDA when present). After every epoch
 ``out_dir/checkpoint.pt`` holds the weights and the training state (optimizer, random streams,
 epoch, log; :mod:`lingonav.training.resume`); ``train_bc(..., resume=True)`` continues a
 behaviour-cloning run from it, and gives the same weights as an uninterrupted run.
-DAgger's iterations are not resumable yet (each collects new rollouts).
+``train_dagger(..., resume=True)`` continues a DAgger run the same way: each round's rollouts
+are kept on disk (losslessly) and the checkpoint holds the round counters and the episode-pick
+stream, so a resumed run also ends with the weights of an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from lingonav.tasks.episode import Episode
 from lingonav.training.collate import TrajectoryDataset, pad_collate
 from lingonav.training.demos import CollectionStats, DemoConfig, Trajectory, rollout_trajectories
 from lingonav.training.device import resolve_device
-from lingonav.training.resume import load_training_state, restore_rng, rng_state
+from lingonav.training.resume import config_differences, load_training_state, restore_rng, rng_state
 from lingonav.world.scene import Scene
 
 
@@ -57,8 +59,9 @@ class BCConfig:
     """Passes over the demonstrations."""
     batch_size: int = 16
     """Trajectories per batch."""
-    lr: float = 1e-3
-    """Learning rate."""
+    learning_rate: float = 1e-3
+    """The optimizer's step size (``lr`` before the configs shared one naming scheme; checkpoints
+    with ``lr`` still resume)."""
     weight_decay: float = 0.0
     """L2 weight decay."""
     grad_clip: float = 1.0
@@ -73,12 +76,17 @@ class BCConfig:
     """Where the network trains: auto (CUDA when present), cpu, cuda or cuda:N."""
 
 
+#: Fields of :class:`BCConfig` renamed since checkpoints were first written (old name -> new):
+#: their checkpoints still resume (:func:`lingonav.training.resume.load_training_state`).
+BC_RENAMED: dict[str, str] = {"lr": "learning_rate"}
+
+
 def make_optimizer(config: BCConfig, params: Any) -> torch.optim.Optimizer:
     """The optimizer ``config`` names: Adam (default) or plain SGD."""
     if config.optimizer == "adam":
-        return torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+        return torch.optim.Adam(params, lr=config.learning_rate, weight_decay=config.weight_decay)
     if config.optimizer == "sgd":
-        return torch.optim.SGD(params, lr=config.lr, weight_decay=config.weight_decay)
+        return torch.optim.SGD(params, lr=config.learning_rate, weight_decay=config.weight_decay)
     raise ValueError(f"unknown optimizer {config.optimizer!r}; choose 'adam' or 'sgd'")
 
 
@@ -204,13 +212,15 @@ def train_bc(
     history: list[EpochLog] | None = None,
     log: Callable[[EpochLog], None] | None = None,
     resume: bool = False,
+    training_extra: Mapping[str, Any] | None = None,
 ) -> BCResult:
     """Behaviour cloning on ``train``, validated (teacher forcing) on ``val`` after every epoch.
 
     ``policy`` continues training an existing model (DAgger does); ``history`` rows are
     extended and the whole log rewritten to ``out_dir/log.csv``. ``resume`` continues from
     ``out_dir/checkpoint.pt`` when it holds this phase of a run with the same config (see the
-    module docstring).
+    module docstring). ``training_extra`` is stored beside the training state in every
+    checkpoint (DAgger keeps its rounds there).
     """
     cfg = config or BCConfig()
     torch.set_num_threads(cfg.threads)
@@ -223,7 +233,7 @@ def train_bc(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     first_epoch = 0
-    saved = load_training_state(out / "checkpoint.pt", asdict(cfg)) if resume and out is not None else None
+    saved = load_training_state(out / "checkpoint.pt", asdict(cfg), renamed=BC_RENAMED) if resume and out is not None else None
     if saved is not None:
         if saved["training"].get("phase") != phase:
             raise OptionError("resume", f"{out / 'checkpoint.pt'} holds phase {saved['training'].get('phase')!r}, not {phase!r}")
@@ -244,7 +254,7 @@ def train_bc(
         if out is not None:
             _write_log(out / "log.csv", rows)
             training = {"config": asdict(cfg), "phase": phase, "epoch": epoch, "optimizer": opt.state_dict(),
-                        "rng": rng_state(generator=gen), "history": [asdict(r) for r in rows]}
+                        "rng": rng_state(generator=gen), "history": [asdict(r) for r in rows], **(training_extra or {})}
             save_checkpoint(out / "checkpoint.pt", policy, {"phase": phase, "epoch": epoch}, training=training)
     return BCResult(policy, rows, time.perf_counter() - t_start)
 
@@ -309,12 +319,19 @@ class DAggerConfig:
     """Hyperparameters of DAgger on top of behaviour cloning."""
 
     bc: BCConfig = field(default_factory=BCConfig)
+    """The behaviour cloning of every round (its ``epochs`` is not used: ``epochs_per_iteration`` is)."""
     iterations: int = 3
-    beta_decay: float = 0.5  # beta_i = beta_decay ** i
+    """Rounds of (mixture rollouts, aggregate, retrain)."""
+    beta_decay: float = 0.5
+    """The expert acts with probability ``beta_i = beta_decay ** i`` in round ``i = 1 .. iterations``."""
     episodes_per_iteration: int = 300
+    """Training episodes rolled out per round (drawn without replacement)."""
     epochs_per_iteration: int = 2
+    """Behaviour-cloning epochs on the aggregate per round."""
     rollout: DemoConfig = field(default_factory=lambda: DemoConfig(max_steps=200))
+    """The rollouts' sensors, slots and step cap (its seed is replaced per round: ``seed * 1000 + i``)."""
     seed: int = 0
+    """Seeds the episode picks and the rollouts' mixture draws."""
 
 
 @dataclass
@@ -327,6 +344,29 @@ class DAggerResult:
     seconds: float
 
 
+#: Where a resumable DAgger run keeps each round's rollouts (``out_dir/<this>/iteration_<i>.npz``).
+DAGGER_DATA_DIR = "dagger_data"
+
+
+def _dagger_resume_point(out: Path, cfg: DAggerConfig, n_demos: int, n_episodes: int) -> dict[str, Any] | None:
+    """The DAgger state of ``out/checkpoint.pt`` (None: nothing to resume, start at round 1)."""
+    path = out / "checkpoint.pt"
+    saved = load_training_state(path, asdict(cfg.bc), renamed=BC_RENAMED)
+    if saved is None or "dagger" not in saved["training"]:
+        return None  # no checkpoint, or the behaviour cloning before DAgger: DAgger starts afresh
+    state = saved["training"]["dagger"]
+    # The behaviour cloning's settings (``bc``) were compared above, with its renames and ignored fields.
+    diff = config_differences({k: v for k, v in state["config"].items() if k != "bc"},
+                              {k: v for k, v in asdict(cfg).items() if k != "bc"})
+    if diff:
+        raise OptionError("resume", f"{path} was made with another DAgger config ({'; '.join(diff[:4])}): rerun with the "
+                          "same settings, or give another output directory")
+    if (state["demos"], state["episodes"]) != (n_demos, n_episodes):
+        raise OptionError("resume", f"{path} was made on {state['demos']} demonstrations and {state['episodes']} episodes, "
+                          f"this run has {n_demos} and {n_episodes}: resume on the same data")
+    return state
+
+
 def train_dagger(
     policy: BCPolicy,
     demos: Sequence[Trajectory],
@@ -337,8 +377,22 @@ def train_dagger(
     out_dir: str | Path | None = None,
     *,
     log: Callable[[str], None] | None = None,
+    resume: bool = False,
 ) -> DAggerResult:
-    """DAgger from a cloned ``policy`` (changed in place) and its expert ``demos`` (see the module docstring)."""
+    """DAgger from a cloned ``policy`` (changed in place) and its expert ``demos`` (see the module docstring).
+
+    With ``out_dir``, each round's rollouts are written there (``dagger_data/iteration_<i>.npz``,
+    losslessly) and every epoch's ``checkpoint.pt`` also holds the DAgger state: the round, the
+    episode-pick stream, the round's collection counts, the rows of the finished rounds, the
+    config and the sizes of ``demos`` and ``episodes``. ``resume`` continues from it: the
+    aggregate is read back from the shards, the interrupted round's training continues from its
+    last epoch (:func:`train_bc` with its optimizer and streams) and later rounds run as they
+    would have; the run ends with the weights of an uninterrupted one. A checkpoint without
+    DAgger state (none, or the behaviour cloning's) starts at round 1.
+
+    Raises:
+        OptionError: ``resume`` with another config or other data than the checkpoint's.
+    """
     cfg = config or DAggerConfig()
     rng = np.random.default_rng(cfg.seed)
     data = list(demos)
@@ -346,22 +400,46 @@ def train_dagger(
     iters: list[dict[str, Any]] = []
     out = Path(out_dir) if out_dir is not None else None
     t_start = time.perf_counter()
-    for i in range(1, cfg.iterations + 1):
+    first, shards = 1, []
+    point = _dagger_resume_point(out, cfg, len(demos), len(episodes)) if resume and out is not None else None
+    if point is not None:  # round point["iteration"] was collected and (partly) trained on
+        from lingonav.training.demos import read_shard
+
+        first, shards = int(point["iteration"]), list(point["shards"])
+        rng.bit_generator.state = point["rng"]
+        iters = [dict(r) for r in point["iterations"]]
+        for name in shards:
+            data += read_shard(out / DAGGER_DATA_DIR / name)  # type: ignore[operator]
+    for i in range(first, cfg.iterations + 1):
         beta = cfg.beta_decay**i
         t0 = time.perf_counter()
-        pick = rng.choice(len(episodes), size=min(cfg.episodes_per_iteration, len(episodes)), replace=False)
-        eps = [episodes[int(k)] for k in pick]
-        stats = CollectionStats()
-        rollout_cfg = DemoConfig(**{**asdict(cfg.rollout), "seed": cfg.seed * 1000 + i})
-        agent = BCAgent(policy, name="dagger")
-        new = list(
-            rollout_trajectories(eps, scenes, rollout_cfg, learner=agent, beta=beta, drop_over_cap=False, stats=stats)
-        )
-        data += new
-        collect_s = time.perf_counter() - t0
+        resuming = point is not None and i == first
+        if resuming:
+            stats = CollectionStats(**point["stats"])  # type: ignore[index]
+            collect_s = float(point["collect_seconds"])  # type: ignore[index]
+        else:
+            pick = rng.choice(len(episodes), size=min(cfg.episodes_per_iteration, len(episodes)), replace=False)
+            eps = [episodes[int(k)] for k in pick]
+            stats = CollectionStats()
+            rollout_cfg = DemoConfig(**{**asdict(cfg.rollout), "seed": cfg.seed * 1000 + i})
+            agent = BCAgent(policy, name="dagger")
+            new = list(
+                rollout_trajectories(eps, scenes, rollout_cfg, learner=agent, beta=beta, drop_over_cap=False, stats=stats)
+            )
+            data += new
+            if out is not None and new:
+                from lingonav.training.demos import write_shard
+
+                (out / DAGGER_DATA_DIR).mkdir(parents=True, exist_ok=True)
+                shards.append(f"iteration_{i:03d}.npz")
+                write_shard(out / DAGGER_DATA_DIR / shards[-1], new, lossless=True)
+            collect_s = time.perf_counter() - t0
+        state = {"config": asdict(cfg), "iteration": i, "rng": rng.bit_generator.state, "shards": list(shards),
+                 "stats": stats.to_dict(), "collect_seconds": collect_s, "iterations": [dict(r) for r in iters],
+                 "demos": len(demos), "episodes": len(episodes)}  # fmt: skip
         res = train_bc(
             data, val, cfg.bc, out, policy=policy, phase=f"dagger{i}", epochs=cfg.epochs_per_iteration,
-            history=history,
+            history=history, resume=resuming, training_extra={"dagger": state},
         )
         row = {
             "iteration": i, "beta": beta, **stats.to_dict(), "aggregate_trajectories": len(data),

@@ -229,7 +229,14 @@ def _key(episodes: Sequence[Episode], config: DemoConfig, task_config: PointNavC
     return h.hexdigest()[:16]
 
 
-def _write_shard(path: Path, trajs: Sequence[Trajectory]) -> None:
+def write_shard(path: str | Path, trajs: Sequence[Trajectory], *, lossless: bool = False) -> None:
+    """Write ``trajs`` (at least one) as one shard file (:func:`read_shard` reads it), atomically.
+
+    Observations are stored as depth float16, RGB uint8 (see the module docstring), or with
+    ``lossless`` in the dtypes they have (DAgger's aggregated rollouts: a resumed run must
+    train on exactly the data of an uninterrupted one).
+    """
+    path = Path(path)
     arrays: dict[str, np.ndarray] = {
         "lengths": np.array([len(t) for t in trajs], dtype=np.int64),
         "episode_ids": np.array([t.episode_id for t in trajs]),
@@ -238,7 +245,8 @@ def _write_shard(path: Path, trajs: Sequence[Trajectory]) -> None:
         "taken_actions": np.concatenate([t.taken_actions for t in trajs]).astype(np.int8),
     }
     for k in trajs[0].observations:
-        arrays[f"obs_{k}"] = np.concatenate([t.observations[k] for t in trajs]).astype(_STORE_DTYPES[k])
+        obs = np.concatenate([t.observations[k] for t in trajs])
+        arrays[f"obs_{k}"] = obs if lossless else obs.astype(_STORE_DTYPES[k])
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **arrays)  # uncompressed: depth barely compresses and loading stays fast
     tmp.replace(path)
@@ -330,7 +338,7 @@ def collect_demonstrations(
     def flush() -> None:
         if pending:
             name = f"shard_{len(shards):05d}.npz"
-            _write_shard(d / name, pending)
+            write_shard(d / name, pending)
             shards.append(name)
             pending.clear()
 

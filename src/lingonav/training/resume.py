@@ -59,13 +59,21 @@ def _differences(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} in the checkpoint, {new!r} asked"]
 
 
+def config_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """The fields (dotted paths) where two config dicts differ, each as ``"field: OLD in the checkpoint, NEW asked"``."""
+    return _differences(old, new)
+
+
 def load_training_state(
     path: str | PathLike[str], config: Mapping[str, Any], *, ignore: tuple[str, ...] = ("device", "threads"),
+    renamed: Mapping[str, str] | None = None,
 ) -> dict[str, Any] | None:
     """The checkpoint at ``path`` (weights in ``"state_dict"``, the rest in ``"training"``), or ``None`` when there is no file.
 
     ``config`` (the trainer config as a dict) must equal the one the checkpoint was made with,
-    except for ``ignore`` (where the run happens, not what it computes).
+    except for ``ignore`` (where the run happens, not what it computes). ``renamed`` maps a
+    config field's old name to its new one (top level): a checkpoint made before the rename
+    is read as if it had the new name (the returned ``training.config`` has the new names).
 
     Raises:
         FormatError: the file is not a resumable training checkpoint.
@@ -81,6 +89,9 @@ def load_training_state(
     if not isinstance(state, dict) or "config" not in state:
         raise FormatError("no training state to resume from (an agent-only checkpoint)", path=p, field="training",
                           hint="start without --resume, or give --out another directory")
+    if renamed:
+        state["config"] = {renamed.get(k, k) if renamed.get(k, k) not in state["config"] else k: v
+                           for k, v in state["config"].items()}
     old = {k: v for k, v in state["config"].items() if k not in ignore}
     new = {k: v for k, v in dict(config).items() if k not in ignore}
     diff = _differences(old, new)

@@ -1,13 +1,15 @@
 """Training the RoomNav navigator three ways: imitation (IL), PPO fine-tuning, self-supervised IL.
 
 Data. :func:`rollout` runs RoomNav episodes on :class:`~lingonav.tasks.roomnav.RoomNavBatch`
-with a controller (the shortest-path expert, or a navigator) and records per step the features
-of the task's panorama sensor (``panorama_rgb`` / ``panorama_depth`` observations through
+through the one episode loop (:func:`lingonav.tasks.loop.run_episodes`) with a controller (the
+shortest-path expert, a navigator, or DAgger's mixture of both, which picks the executed action
+in the loop's ``choose=``) and records per step (the loop's ``on_step``) the features of the
+task's panorama sensor (``panorama_rgb`` / ``panorama_depth`` observations through
 :class:`~lingonav.agents.visual_encoder.PanoramaFeaturizer`: exactly what :class:`RoomNavAgent`
 computes from its observations at test time), the ground-truth semantic labels (room type each
 view faces, room the agent stands in; training targets only) and the action taken. The expert
-and the labels read the batch: rollouts are training-time code and privileged; the features are
-not.
+and the labels read the batch: rollouts are training-time code and privileged; the features and
+the navigator are not.
 :func:`make_labels` turns a record into the six supervision signals:
 
 * action: the expert's action at every step;
@@ -46,8 +48,14 @@ room plus the success bonus; no slack or collision terms), ``gamma = 0.99``, GAE
 only its first ``label_steps`` steps, 20 in the source paper), label its
 own trajectories with SU_RD's predictions (its current-room head for SU_CR, everything it
 detected on the way for SU_PN's questions), and train on ``w_cr L_SU_CR + w_pn L_SU_PN`` for
-``steps`` rounds; SU_RD is frozen (it makes the labels), and an IL batch from the training
+``rounds`` rounds; SU_RD is frozen (it makes the labels), and an IL batch from the training
 houses is added each round (``anchor_weight``) so the action head keeps its supervision.
+
+Configs (:class:`ILConfig`, :class:`DAggerConfig`, :class:`PPOConfig`, :class:`SILConfig`)
+share the PointNav trainers' names: ``learning_rate`` (was ``lr``), PPO's length as
+``total_steps`` environment steps (was ``updates``: ``updates=U`` is
+``total_steps=U * num_envs * rollout_steps``), SIL's ``rounds`` (was ``steps``). These
+trainers save no checkpoints, so no file holds the old names.
 """
 
 from __future__ import annotations
@@ -78,7 +86,7 @@ from lingonav.agents.visual_encoder import NO_ROOM, PanoramaFeaturizer, Panorama
 from lingonav.errors import OptionError
 from lingonav.evaluation.metrics import summarize_many
 from lingonav.tasks.batch import GridTaskBatch
-from lingonav.tasks.loop import agent_actions, run_episodes
+from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
@@ -105,32 +113,51 @@ def sensor_task_config(base: RoomNavConfig | None, featurizer: PanoramaFeaturize
 # Rollouts
 # --------------------------------------------------------------------------------------------
 class Controller(Protocol):
-    """Chooses actions from panorama observations (the expert reads the batch instead)."""
+    """What acts in a :func:`rollout`: it proposes actions and may pick the executed ones.
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None: ...
+    ``act(obs, batch, live)`` proposes one action per slot (those of the ``live`` slots count)
+    from the :class:`PanoramaObservation` of the live slots (their panorama features and
+    ``target_room``); only a controller whose ``privileged`` is non-empty (the expert) is handed
+    the batch, the others get ``batch=None``. Optional: ``choose(observations, proposed, batch)``
+    picks the executed actions before each step (the loop's ``choose=``: DART noise, DAgger's
+    expert/learner mix) and sets ``labels``, the expert's action per slot (what IL imitates);
+    ``record_taken(actions)`` is told what was executed.
+    """
 
-    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray: ...
+    privileged: tuple[str, ...]
+
+    def reset(self, slots: Sequence[int]) -> None: ...
+
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch | None, live: np.ndarray) -> np.ndarray: ...
 
 
 class ExpertController:
-    """The batch's shortest-path follower to the nearest target room, with optional noise.
+    """The batch's shortest-path follower to the nearest target room, with optional noise (privileged).
 
-    With ``noise > 0`` a random move (FORWARD / TURN_LEFT / TURN_RIGHT) replaces the expert's
-    action with that probability per step (DART-style noise injection, Laskey et al. 2017), so
-    the demonstrations visit off-route states; :attr:`labels` keeps the expert's action of the
-    last step, which is what IL imitates.
+    It proposes the expert's action (``GridTaskBatch.expert_actions``). With ``noise > 0``,
+    :meth:`choose` executes a random move (FORWARD / TURN_LEFT / TURN_RIGHT) instead with that
+    probability per step (DART-style noise injection, Laskey et al. 2017), so the demonstrations
+    visit off-route states; :attr:`labels` keeps the expert's action of the last step, which is
+    what IL imitates.
     """
+
+    privileged = ("expert_actions",)
 
     def __init__(self, noise: float = 0.0, seed: int = 0) -> None:
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
         self.labels: np.ndarray | None = None
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+    def reset(self, slots: Sequence[int]) -> None:
         return None
 
-    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
-        expert = batch.expert_actions()
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch | None, live: np.ndarray) -> np.ndarray:
+        assert batch is not None, "the expert reads the batch"
+        return batch.expert_actions()
+
+    def choose(self, observations: Mapping[str, np.ndarray], proposed: np.ndarray, batch: GridTaskBatch) -> np.ndarray:
+        """The executed actions: the expert's, or (with probability ``noise``, never for STOP) a random move."""
+        expert = np.asarray(proposed, dtype=np.int64)
         self.labels = expert
         if self.noise <= 0:
             return expert
@@ -139,7 +166,9 @@ class ExpertController:
 
 
 class NavigatorController:
-    """A :class:`RoomNavNavigator` acting closed loop (argmax, or sampling with ``seed``)."""
+    """A :class:`RoomNavNavigator` acting closed loop (argmax, or sampling with ``seed``) on its observations."""
+
+    privileged = ()
 
     def __init__(self, model: RoomNavNavigator, num_slots: int, *, deterministic: bool = True, seed: int = 0) -> None:
         self.model = model
@@ -148,7 +177,7 @@ class NavigatorController:
         self.prev = torch.full((num_slots,), START_ACTION, dtype=torch.long)
         self.generator = torch.Generator().manual_seed(seed)
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
+    def reset(self, slots: Sequence[int]) -> None:
         idx = torch.as_tensor(list(slots), dtype=torch.long)
         self.state[0][:, idx] = 0.0
         self.state[1][:, idx] = 0.0
@@ -204,7 +233,7 @@ class RoomNavAgent:
         return self._controller
 
     def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
-        self._ensure(len(mask)).reset(list(np.flatnonzero(mask)), [])
+        self._ensure(len(mask)).reset(list(np.flatnonzero(mask)))
 
     def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
         target = np.asarray(observations["target_room"], dtype=np.int64)
@@ -214,24 +243,86 @@ class RoomNavAgent:
         return ctrl.act(obs, None, np.arange(len(target)))
 
 
-def observe_batch(featurizer: PanoramaFeaturizer, batch: RoomNavBatch, live: np.ndarray, *, labels: bool = False) -> PanoramaObservation:
-    """Features of the panorama sensor's observation of every slot (zeros for slots not in
-    ``live``), the ``target_room`` observation, and with ``labels`` the ground-truth semantic
-    labels of the live slots (training targets; :data:`NO_ROOM` elsewhere)."""
-    raw = batch.observe()
-    feats = np.zeros((batch.num_slots, featurizer.VIEWS, featurizer.dim), dtype=np.float32)
+def panorama_features(featurizer: PanoramaFeaturizer, observations: Mapping[str, np.ndarray], live: np.ndarray) -> PanoramaObservation:
+    """The :class:`PanoramaObservation` of a RoomNav observation dict: the panorama sensor's
+    features of the ``live`` slots (zeros elsewhere) and ``target_room``; no labels
+    (``view_rooms`` and ``current_room`` are :data:`NO_ROOM`)."""
+    n = len(observations["target_room"])
+    feats = np.zeros((n, featurizer.VIEWS, featurizer.dim), dtype=np.float32)
+    live = np.asarray(live, dtype=np.int64)
+    if len(live):
+        depth = observations.get("panorama_depth")
+        feats[live] = featurizer.features(observations["panorama_rgb"][live], None if depth is None else depth[live])
+    rooms = np.full((n, featurizer.VIEWS), NO_ROOM, dtype=np.int64)
+    return PanoramaObservation(feats, rooms, np.full(n, NO_ROOM, dtype=np.int64), observations["target_room"])
+
+
+def semantic_labels(featurizer: PanoramaFeaturizer, batch: RoomNavBatch, live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth ``(B, V)`` room type each view of the live slots faces and ``(B,)`` room type
+    they stand in (:meth:`PanoramaFeaturizer.labels`; :data:`NO_ROOM` elsewhere): training
+    targets, read from the batch's poses (privileged)."""
     rooms = np.full((batch.num_slots, featurizer.VIEWS), NO_ROOM, dtype=np.int64)
     cur = np.full(batch.num_slots, NO_ROOM, dtype=np.int64)
     live = np.asarray(live, dtype=np.int64)
     if len(live):
-        depth = raw.get("panorama_depth")
-        feats[live] = featurizer.features(raw["panorama_rgb"][live], None if depth is None else depth[live])
-        if labels:
-            pos, hd, _ = batch.poses()
-            for sid in sorted({batch.scene_of[b] for b in live}):  # type: ignore[type-var]
-                idx = live[[batch.scene_of[b] == sid for b in live]]
-                rooms[idx], cur[idx] = featurizer.labels(batch.scenes[sid], pos[idx], hd[idx])
-    return PanoramaObservation(feats, rooms, cur, raw["target_room"])
+        pos, hd, _ = batch.poses()
+        for sid in sorted({batch.scene_of[b] for b in live}):  # type: ignore[type-var]
+            idx = live[[batch.scene_of[b] == sid for b in live]]
+            rooms[idx], cur[idx] = featurizer.labels(batch.scenes[sid], pos[idx], hd[idx])
+    return rooms, cur
+
+
+class _RolloutAgent:
+    """The episode loop's agent in :func:`rollout` for an observation-only controller: encodes
+    the live slots' panoramas once per step (what the controller acts on and what is recorded)
+    and asks the controller (:class:`_PrivilegedRolloutAgent` for a privileged one).
+
+    It knows which slots are running from the loop's resets and the ends ``on_step`` reports
+    (:meth:`ended`), not from the batch.
+    """
+
+    name = "roomnav_rollout"
+    privileged: tuple[str, ...] = ()
+
+    def __init__(self, controller: Controller, featurizer: PanoramaFeaturizer, num_slots: int) -> None:
+        self.controller, self.featurizer = controller, featurizer
+        self.running = np.zeros(num_slots, dtype=bool)
+        self.live = np.zeros(0, dtype=np.int64)  # the slots of the last act()
+        self.obs: PanoramaObservation | None = None
+
+    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
+        mask = np.asarray(mask, dtype=bool)
+        self.running |= mask
+        self.controller.reset([int(s) for s in np.flatnonzero(mask)])
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
+        return self._act(observations, None)
+
+    def _act(self, observations: Mapping[str, np.ndarray], batch: GridTaskBatch | None) -> np.ndarray:
+        self.live = np.flatnonzero(self.running)
+        self.obs = panorama_features(self.featurizer, observations, self.live)
+        return self.controller.act(self.obs, batch, self.live)
+
+    def record_taken(self, actions: np.ndarray) -> None:
+        if hasattr(self.controller, "record_taken"):
+            self.controller.record_taken(actions)
+
+    def ended(self, slots: np.ndarray) -> None:
+        self.running[np.asarray(slots, dtype=bool)] = False
+
+
+class _PrivilegedRolloutAgent(_RolloutAgent):
+    """:class:`_RolloutAgent` for a privileged controller (the expert): it is handed the batch
+    and declares what its controller reads."""
+
+    privileged: tuple[str, ...] = ("expert_actions",)
+
+    def __init__(self, controller: Controller, featurizer: PanoramaFeaturizer, num_slots: int) -> None:
+        super().__init__(controller, featurizer, num_slots)
+        self.privileged = tuple(controller.privileged)
+
+    def act(self, observations: Mapping[str, np.ndarray], batch: GridTaskBatch) -> np.ndarray:  # type: ignore[override]
+        return self._act(observations, batch)
 
 
 @dataclass
@@ -262,73 +353,76 @@ def rollout(
     record: bool = True,
     labels: bool = True,
 ) -> list[EpisodeRecord]:
-    """Run ``episodes`` with ``controller``, ``num_slots`` at a time, in episode order.
+    """Run ``episodes`` with ``controller``, ``num_slots`` at a time, in episode order; one record per episode, in order.
 
-    The batch observes the panorama ``featurizer`` reads (:func:`sensor_task_config`). With
-    ``record=False`` only ``result`` is kept (evaluation), which saves the per-step arrays; with
-    ``labels=False`` the per-view room labels are not rendered (``view_rooms`` is
-    :data:`NO_ROOM`; the current room is always recorded).
+    The episodes run through the one episode loop (:func:`lingonav.tasks.loop.run_episodes`)
+    on a batch observing the panorama ``featurizer`` reads (:func:`sensor_task_config`). Per
+    step the loop's agent encodes the live slots' panoramas and asks ``controller``; before the
+    step the loop's ``choose`` reads the ground-truth labels of the states (room type each view
+    faces, the room stood in; privileged training targets) and lets the controller's ``choose``
+    pick the executed actions (the expert/learner mix); ``on_step`` records features, labels,
+    executed actions and the controller's expert ``labels``. With ``record=False`` only
+    ``result`` is kept (evaluation), which saves the per-step arrays; with ``labels=False`` the
+    per-view room labels are not rendered (``view_rooms`` is :data:`NO_ROOM`; the current room
+    is always recorded).
     """
     n = min(num_slots, len(episodes))
     if n == 0:
         return []
     batch = RoomNavBatch(scenes, n, config=sensor_task_config(task_config, featurizer))
-    queue = list(reversed(list(episodes)))
-    bufs: list[dict[str, Any]] = [{} for _ in range(n)]
-    done_records: dict[str, EpisodeRecord] = {}
-    uses_features = getattr(controller, "uses_features", True)
+    actor = (_PrivilegedRolloutAgent if getattr(controller, "privileged", ()) else _RolloutAgent)(controller, featurizer, n)
+    controller_choose = getattr(controller, "choose", None)
 
-    def start(slots: list[int]) -> None:
-        started, eps = [], []
-        for s in slots:
-            if not queue:
-                continue
-            ep = queue.pop()
-            batch.load(s, ep)
-            bufs[s] = {"ep": ep, "f": [], "vr": [], "cr": [], "rid": [], "a": [], "y": []}
-            started.append(s)
-            eps.append(ep)
-        if started:
-            controller.reset(started, eps)
+    def fresh() -> dict[str, list[Any]]:
+        return {"f": [], "vr": [], "cr": [], "rid": [], "a": [], "y": []}
 
-    start(list(range(n)))
-    while not batch.done.all():
-        live = np.flatnonzero(~batch.done)
-        if uses_features:
-            obs = observe_batch(featurizer, batch, live, labels=record and labels)
-        else:  # an agent on its own observations (random, forward-only...)
-            obs = PanoramaObservation(np.zeros((n, 0, 0), np.float32), np.zeros((n, 0), np.int64), np.zeros(n, np.int64), batch.target_types.copy())
-        actions = np.asarray(controller.act(obs, batch, live), dtype=np.int64)
+    bufs = [fresh() for _ in range(n)]
+    state: dict[str, Any] = {}  # what choose() read of the states, for on_step
+
+    def choose(observations: Mapping[str, np.ndarray], proposed: np.ndarray, b: RoomNavBatch) -> np.ndarray:
         if record:
-            pos, _, _ = batch.poses()
+            live = actor.live
+            view_rooms = semantic_labels(featurizer, b, live)[0] if labels else np.full((n, featurizer.VIEWS), NO_ROOM, dtype=np.int64)
+            pos, _, _ = b.poses()
+            cur, rid = {}, {}
             for s in live:
-                sc = batch.scenes[batch.scene_of[s]]
-                b = bufs[s]
-                b["f"].append(obs.features[s])
-                b["vr"].append(obs.view_rooms[s])
-                b["cr"].append(int(current_room_types(sc, pos[s : s + 1])[0]))
-                b["rid"].append(sc.room_at(float(pos[s, 0]), float(pos[s, 1])))
-                b["a"].append(int(actions[s]))
-                if getattr(controller, "labels", None) is not None:
-                    b["y"].append(int(controller.labels[s]))  # type: ignore[attr-defined]
-        _, ended, _ = batch.step(actions)
-        freed = [int(s) for s in np.flatnonzero(ended)]
-        for s in freed:
-            b = bufs[s]
-            empty = np.zeros((0,))
-            done_records[b["ep"].episode_id] = EpisodeRecord(
-                episode=b["ep"],
-                features=np.stack(b["f"]) if record else empty,
-                view_rooms=np.stack(b["vr"]) if record else empty,
-                current_room=np.asarray(b["cr"], dtype=np.int64),
-                room_ids=np.asarray(b["rid"], dtype=np.int64),
-                actions=np.asarray(b["a"], dtype=np.int64),
-                result=batch.result(s),
-                labels=np.asarray(b["y"], dtype=np.int64) if b["y"] else None,
-            )
-        start(freed)
-    return [done_records[e.episode_id] for e in episodes]
+                sc = b.scenes[b.scene_of[s]]
+                cur[int(s)] = int(current_room_types(sc, pos[s : s + 1])[0])
+                rid[int(s)] = sc.room_at(float(pos[s, 0]), float(pos[s, 1]))
+            state.update(view_rooms=view_rooms, current=cur, room_ids=rid)
+        return proposed if controller_choose is None else controller_choose(observations, proposed, b)
 
+    def on_step(step: Step) -> None:
+        if record:
+            assert actor.obs is not None
+            expert = getattr(controller, "labels", None)
+            for s in np.flatnonzero(step.live):
+                buf = bufs[s]
+                buf["f"].append(actor.obs.features[s])
+                buf["vr"].append(state["view_rooms"][s])
+                buf["cr"].append(state["current"][int(s)])
+                buf["rid"].append(state["room_ids"][int(s)])
+                buf["a"].append(int(step.actions[s]))
+                if expert is not None:
+                    buf["y"].append(int(expert[s]))
+        actor.ended(step.ended)
+
+    done_records: dict[str, EpisodeRecord] = {}
+    empty = np.zeros((0,))
+    for s, ep, result in run_episodes(batch, actor, episodes, choose=choose, on_step=on_step):
+        assert result is not None  # rollout abandons nothing
+        buf, bufs[s] = bufs[s], fresh()
+        done_records[ep.episode_id] = EpisodeRecord(
+            episode=ep,  # type: ignore[arg-type]
+            features=np.stack(buf["f"]) if record else empty,
+            view_rooms=np.stack(buf["vr"]) if record else empty,
+            current_room=np.asarray(buf["cr"], dtype=np.int64),
+            room_ids=np.asarray(buf["rid"], dtype=np.int64),
+            actions=np.asarray(buf["a"], dtype=np.int64),
+            result=result,
+            labels=np.asarray(buf["y"], dtype=np.int64) if buf["y"] else None,
+        )
+    return [done_records[e.episode_id] for e in episodes]
 
 # --------------------------------------------------------------------------------------------
 # Labels and batches
@@ -448,13 +542,21 @@ class LossWeights:
     """Weights of the six IL losses (a term is used only when the model has the module)."""
 
     action: float = 1.0
+    """Weight of the action cross-entropy (the expert's action at every step)."""
     cs_nxt: float = 0.5
+    """Weight of CS_Nxt, the next room type on the route."""
     cs_rs: float = 0.5
+    """Weight of CS_RS, the route's room sequence (backward from the target)."""
     su_rd: float = 0.5
+    """Weight of SU_RD, the room type to the left, front, current and right."""
     su_cr: float = 0.5
+    """Weight of SU_CR, the current room type."""
     su_pn: float = 0.5
-    stop_weight: float = 2.0  # class weight of STOP in the action loss (one STOP per episode)
-    forward_weight: float = 1.0  # class weight of FORWARD (the expert turns more often than it moves)
+    """Weight of SU_PN, the "did you see a <room> on your way?" questions."""
+    stop_weight: float = 2.0
+    """Class weight of STOP in the action loss (one STOP per episode)."""
+    forward_weight: float = 1.0
+    """Class weight of FORWARD (the expert turns more often than it moves)."""
 
 
 def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weights: LossWeights, *, terms: Sequence[str] | None = None) -> dict[str, torch.Tensor]:
@@ -499,19 +601,27 @@ def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weig
 # --------------------------------------------------------------------------------------------
 @dataclass
 class ILConfig:
-    """Hyperparameters of imitation learning."""
+    """Hyperparameters of imitation learning (names as :class:`lingonav.training.ppo.PPOConfig`'s)."""
 
     model: RoomNavModelConfig = field(default_factory=RoomNavModelConfig)
+    """The navigator (its modules and sizes)."""
     weights: LossWeights = field(default_factory=LossWeights)
+    """Weights of the IL losses."""
     epochs: int = 12
-    batch_size: int = 32  # episodes per batch
-    lr: float = 2e-3
+    """Passes over the samples."""
+    batch_size: int = 32
+    """Episodes per batch."""
+    learning_rate: float = 2e-3
+    """Adam's step size (``lr`` before the configs shared one naming scheme)."""
     grad_clip: float = 1.0
-    # Replace the previous-action input by START with this probability per step: expert actions
-    # come in runs, and a model that copies its last action turns in circles closed loop.
+    """Gradient norm clipping."""
     prev_action_dropout: float = 0.5
+    """Replace the previous-action input by START with this probability per step: expert actions
+    come in runs, and a model that copies its last action turns in circles closed loop."""
     seed: int = 0
-    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
+    """Seeds the weights, the batch order and the previous-action dropout."""
+    threads: int = 1
+    """torch threads; 1 is fastest for these small models on a shared CPU."""
 
 
 @dataclass
@@ -553,7 +663,7 @@ def train_il(samples: Sequence[Sample], config: ILConfig | None = None, model: R
     torch.set_num_threads(cfg.threads)
     model = model or RoomNavNavigator(cfg.model)
     model.train()
-    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.learning_rate)
     gen = torch.Generator().manual_seed(cfg.seed)
     logs: list[ILLog] = []
     for epoch in range(cfg.epochs):
@@ -614,28 +724,6 @@ def evaluate_navigator(
     return [by_id[ep.episode_id] for ep in episodes]
 
 
-class AgentController:
-    """Any :class:`~lingonav.agents.baselines.Agent` (random, forward-only...) as a controller."""
-
-    uses_features = False  # the agent reads the batch's observations itself
-
-    def __init__(self, agent: Any) -> None:
-        self.agent = agent
-
-    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
-        self._pending = getattr(self, "_pending", []) + [(int(s), e.episode_id) for s, e in zip(slots, episodes)]
-
-    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
-        if getattr(self, "_pending", None):  # the agent protocol resets by mask, on the batch's width
-            mask = np.zeros(batch.num_slots, dtype=bool)
-            ids: list[str | None] = [None] * batch.num_slots
-            for s, eid in self._pending:
-                mask[s], ids[s] = True, eid
-            self.agent.reset(mask, ids)
-            self._pending = []
-        return agent_actions(self.agent, batch.observe(), batch)
-
-
 def summarize_roomnav(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, Any]:
     """Mean and 95% bootstrap interval of :data:`REPORT_METRICS`, overall and per difficulty."""
 
@@ -656,24 +744,49 @@ def summarize_roomnav(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[
 # --------------------------------------------------------------------------------------------
 @dataclass
 class PPOConfig:
-    """Hyperparameters of PPO fine-tuning (CleanRL's names)."""
+    """Hyperparameters of PPO fine-tuning (CleanRL's names, as :class:`lingonav.training.ppo.PPOConfig`'s).
 
-    updates: int = 20
+    The run has ``num_updates = max(1, total_steps // (num_envs * rollout_steps))`` updates
+    (:meth:`num_updates`), as the PointNav trainer's; the old ``updates=U`` is
+    ``total_steps=U * num_envs * rollout_steps`` exactly.
+    """
+
+    total_steps: int = 20 * 16 * 64
+    """Environment steps to train for (all slots together); a multiple of ``num_envs * rollout_steps`` is run exactly."""
     num_envs: int = 16
+    """Episodes stepped together (one batch)."""
     rollout_steps: int = 64
+    """Steps per environment between updates."""
     gamma: float = 0.99
+    """Discount factor."""
     gae_lambda: float = 0.95
+    """GAE's lambda (Schulman et al. 2016)."""
     update_epochs: int = 2
-    minibatches: int = 2  # split by environment, so each keeps its sequence
+    """Passes over each rollout."""
+    minibatches: int = 2
+    """Minibatches per pass, split by environment (so each keeps its sequence)."""
     clip_coef: float = 0.2
+    """PPO's ratio clipping epsilon."""
     ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
     vf_coef: float = 0.5
-    lr: float = 3e-4
+    """Weight of the value loss."""
+    learning_rate: float = 3e-4
+    """Adam's step size (constant)."""
     max_grad_norm: float = 0.5
+    """Gradient norm clipping."""
     success_bonus: float = 10.0
-    value_warmup: int = 1  # first updates train only the value head (it starts untrained after IL)
+    """Reward on success (beside the geodesic progress)."""
+    value_warmup: int = 1
+    """The first updates train only the value head (it starts untrained after IL)."""
     seed: int = 0
-    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
+    """Seeds the episode draws, the action samples and the minibatch order."""
+    threads: int = 1
+    """torch threads; 1 is fastest for these small models on a shared CPU."""
+
+    def num_updates(self) -> int:
+        """Updates of the run: ``max(1, total_steps // (num_envs * rollout_steps))``."""
+        return max(1, int(self.total_steps) // (self.num_envs * self.rollout_steps))
 
 
 @dataclass
@@ -712,7 +825,7 @@ class RoomNavLearner(RecurrentPPOLearner):
         optimizer: torch.optim.Optimizer, config: PPOConfig, *, rng: np.random.Generator,
         progress: Callable[[PPOLog], None] | None = None,
     ) -> None:
-        super().__init__(model, params, optimizer, config, start_action=START_ACTION, rng=rng, num_updates=config.updates)
+        super().__init__(model, params, optimizer, config, start_action=START_ACTION, rng=rng, num_updates=config.num_updates())
         self.model: RoomNavNavigator = model
         self.featurizer, self.config, self.progress = featurizer, config, progress
         self.logs: list[PPOLog] = []
@@ -788,7 +901,7 @@ def train_ppo(
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     params = freeze_for_ppo(model)
-    opt = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
+    opt = torch.optim.Adam(params, lr=cfg.learning_rate, eps=1e-5)
     batch = RoomNavBatch(scenes, cfg.num_envs, config=sensor_task_config(ppo_task_config(task_config, cfg.success_bonus), featurizer), seed=cfg.seed)
     learner = RoomNavLearner(model, featurizer, params, opt, cfg, rng=rng, progress=progress)
 
@@ -811,28 +924,40 @@ def train_ppo(
 class SILConfig:
     """Hyperparameters of self-supervised imitation."""
 
-    steps: int = 6  # rounds of (roll out on unseen houses, pseudo-label, update)
-    episodes_per_step: int = 32
-    updates_per_step: int = 4  # gradient steps on each round's pseudo-labelled episodes
+    rounds: int = 6
+    """Rounds of (roll out on unseen houses, pseudo-label, update) (``steps`` before the configs shared one naming scheme)."""
+    episodes_per_round: int = 32
+    """Unseen-house episodes rolled out per round."""
+    updates_per_round: int = 4
+    """Gradient steps on each round's pseudo-labelled episodes."""
     su_cr: float = 1.0
+    """Weight of the SU_CR loss on the pseudo labels."""
     su_pn: float = 1.0
-    anchor_weight: float = 1.0  # weight of an IL batch from the training houses per round (0: none)
+    """Weight of the SU_PN loss on the pseudo labels."""
+    anchor_weight: float = 1.0
+    """Weight of an IL batch from the training houses per update (0: none)."""
     anchor_batch: int = 32
-    lr: float = 5e-4
+    """Expert samples in that IL batch."""
+    learning_rate: float = 5e-4
+    """Adam's step size."""
     grad_clip: float = 1.0
-    sample: bool = True  # sample actions during SIL rollouts (else argmax)
-    # Pseudo-label only the first steps of each unseen-house rollout (rollouts stop there; None:
-    # the whole episode). The source paper's SIL uses the first 20 steps.
+    """Gradient norm clipping."""
+    sample: bool = True
+    """Sample actions during SIL rollouts (else argmax)."""
     label_steps: int | None = None
+    """Pseudo-label only the first steps of each unseen-house rollout (rollouts stop there; None:
+    the whole episode). The source paper's SIL uses the first 20 steps."""
     seed: int = 0
-    threads: int = 1  # torch threads; 1 is fastest for these small models on a shared CPU
+    """Seeds the episode picks, the action samples and the anchor batches."""
+    threads: int = 1
+    """torch threads; 1 is fastest for these small models on a shared CPU."""
 
 
 @dataclass
 class SILLog:
     """One SIL round."""
 
-    step: int
+    round: int
     episodes: int
     su_cr: float
     su_pn: float
@@ -877,7 +1002,7 @@ def train_sil(
     rng = np.random.default_rng(cfg.seed)
     frozen = {id(p) for p in model.module_parameters(("su_rd",))}
     params = [p for p in model.parameters() if id(p) not in frozen]
-    opt = torch.optim.Adam(params, lr=cfg.lr)
+    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
     weights = il_weights or LossWeights()
     sil_weights = LossWeights(action=0.0, su_cr=cfg.su_cr, su_pn=cfg.su_pn)
     terms = [t for t in ("su_cr", "su_pn") if mc.has(t)]
@@ -885,9 +1010,9 @@ def train_sil(
     if cfg.label_steps is not None:
         sil_task = replace(sil_task, max_steps=min(sil_task.max_steps, int(cfg.label_steps)))
     logs: list[SILLog] = []
-    for step in range(cfg.steps):
+    for step in range(cfg.rounds):
         t0 = time.perf_counter()
-        pick = rng.choice(len(unseen_episodes), size=min(cfg.episodes_per_step, len(unseen_episodes)), replace=False)
+        pick = rng.choice(len(unseen_episodes), size=min(cfg.episodes_per_round, len(unseen_episodes)), replace=False)
         eps = [unseen_episodes[int(i)] for i in pick]
         model.eval()
         ctrl = NavigatorController(model, len(eps), deterministic=not cfg.sample, seed=cfg.seed + step)
@@ -896,7 +1021,7 @@ def train_sil(
         agree = np.concatenate([s.labels.current_room == r.current_room for s, r in zip(samples, records)])
         model.train()
         sil_batch = collate(samples)
-        for _ in range(cfg.updates_per_step):
+        for _ in range(cfg.updates_per_round):
             losses = roomnav_losses(model, sil_batch, sil_weights, terms=terms)
             total = losses["total"]
             anchor = torch.zeros(())
@@ -924,27 +1049,39 @@ class MixtureController:
     """DAgger's rollout policy: per step the expert's action with probability ``beta``, else the
     navigator's greedy action; :attr:`labels` always holds the expert's action (the DAgger label).
 
-    The navigator's LSTM runs on every step and reads the action actually taken as its previous
-    action, as it will closed loop.
+    The navigator acts on its observations (:meth:`act`, not privileged); the expert enters in
+    :meth:`choose`, the loop's ``choose=`` (training-time, it reads the batch). The navigator's
+    LSTM runs on every step and reads the action actually taken as its previous action
+    (:meth:`record_taken`), as it will closed loop.
     """
+
+    privileged = ()
 
     def __init__(self, model: RoomNavNavigator, num_slots: int, beta: float, seed: int = 0) -> None:
         self.learner = NavigatorController(model, num_slots, deterministic=True, seed=seed)
         self.beta = float(beta)
         self.rng = np.random.default_rng(seed)
         self.labels: np.ndarray | None = None
+        self._live = np.zeros(0, dtype=np.int64)
 
-    def reset(self, slots: Sequence[int], episodes: Sequence[RoomNavEpisode]) -> None:
-        self.learner.reset(slots, episodes)
+    def reset(self, slots: Sequence[int]) -> None:
+        self.learner.reset(slots)
 
-    def act(self, obs: PanoramaObservation, batch: GridTaskBatch, live: np.ndarray) -> np.ndarray:
+    def act(self, obs: PanoramaObservation, batch: GridTaskBatch | None, live: np.ndarray) -> np.ndarray:
+        self._live = np.asarray(live, dtype=np.int64)
+        return self.learner.act(obs, None, live)
+
+    def choose(self, observations: Mapping[str, np.ndarray], proposed: np.ndarray, batch: GridTaskBatch) -> np.ndarray:
+        """The executed actions: per slot the expert's with probability ``beta``, else the navigator's ``proposed``."""
         expert = batch.expert_actions()
-        learner = self.learner.act(obs, batch, live)
         use_expert = self.rng.random(len(expert)) < self.beta
-        taken = np.where(use_expert, expert, learner)
-        self.learner.prev[torch.as_tensor(live, dtype=torch.long)] = torch.from_numpy(taken[live])
         self.labels = expert
-        return taken
+        return np.where(use_expert, expert, proposed)
+
+    def record_taken(self, actions: np.ndarray) -> None:
+        """The navigator's next previous-action input is the executed action (of the live slots)."""
+        live = self._live
+        self.learner.prev[torch.as_tensor(live, dtype=torch.long)] = torch.from_numpy(np.asarray(actions, dtype=np.int64)[live])
 
 
 @dataclass
@@ -952,10 +1089,15 @@ class DAggerConfig:
     """Hyperparameters of DAgger (Ross et al. 2011) after IL."""
 
     iterations: int = 3
-    beta_decay: float = 0.5  # beta_i = beta_decay ** i, i = 1 .. iterations
+    """Rounds of (mixture rollouts, aggregate, retrain)."""
+    beta_decay: float = 0.5
+    """The expert acts with probability ``beta_i = beta_decay ** i`` in round ``i = 1 .. iterations``."""
     episodes_per_iteration: int = 120
+    """Training episodes rolled out per round (drawn without replacement)."""
     epochs_per_iteration: int = 3
+    """IL epochs on the aggregate per round."""
     seed: int = 0
+    """Seeds the episode picks and the mixture draws."""
 
 
 @dataclass
