@@ -16,16 +16,24 @@ actions are candidate indices, ``STOP = -1``. None reads the batch.
   observes: the compass for the first heading, the candidates' relative headings to tell
   straight on, forks and turns apart and to count junctions (a node with at least two ways on
   besides back), and the candidates' distances as odometry. No graph, no node ids, no
-  street names (the views carry no street signs).
+  street names (the views carry no street signs). The same agent follows the directions
+  written without street names on a bare graph (the real Touchdown graph:
+  :func:`~lingonav.language.route_instructions.describe_unnamed_route`, "turn left at the 2nd
+  intersection", "continue through 2 intersections, then ...").
 
 Execution of one maneuver ``M`` (``walked`` metres and ``junctions`` junctions since the
 previous one): keep straight on (the candidate nearest 0 degrees within 60; a lone way on
 where the street bends) until a node offers a way matching ``M`` (its turn class: straight
-under 20 degrees, slight 20-60, turn 60-150, U-turn above; the left/right branch of a fork
-for "keep"); take it there if ``M`` names the n-th cross street and this is junction ``n``,
+under 20 degrees, slight 20-60, turn or sharp turn 60-150, U-turn above, else the way on that
+side nearest the stated angle within 60 degrees; the left/right branch of a fork for "keep":
+:func:`~lingonav.language.route_instructions.resolve_turn`, which the no-street-names
+directions are written against); take it there if ``M`` names the n-th cross street and this is junction ``n``,
 or if ``walked >= D - min(tol, s / 2)`` with ``D +- tol`` the stated distance and ``s`` the
-mean spacing of the junctions passed so far (so, of the junctions within the distance's
-rounding, the one nearest ``D``), or once ``walked > D + tol`` (a late recovery). "Arrive"
+mean spacing between the junctions passed so far (from one junction to the next; the stretch
+from the start to the first junction does not count), so that of the junctions within the
+distance's rounding it takes the one nearest ``D``, or once ``walked > D + tol`` (a late
+recovery). ``D +- tol`` is the range of distances the text's rounding stands for
+(:func:`~lingonav.language.route_instructions.parse_distance`: ``"0.1 mi"`` is 197 +- 44 m). "Arrive"
 stops at the node nearest the stated distance: STOP when one more step straight on would end
 farther from it; when the goal description names a shop ("Destination will be on the left,
 past the bakery"), it stops instead where that shop's sign shows in the panorama's OCR
@@ -42,7 +50,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lingonav.language.route_instructions import Maneuver, parse_directions
+from lingonav.language.route_instructions import (
+    Maneuver,
+    parse_directions,
+    resolve_turn,
+    straight_on,
+)
 from lingonav.language.speaker import tokenize
 from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.street import ViewConfig
@@ -142,6 +155,7 @@ class _Run:
     moved: bool = False
     spacing: list[float] = field(default_factory=list)
     since_junction: float = 0.0
+    seen_junction: bool = False
     buckets: list[int] | None = None
 
 
@@ -178,38 +192,18 @@ class DirectionsProgramAgent:
 
     # --- matching candidates --------------------------------------------------------------
     def _match(self, m: Maneuver, rel: np.ndarray, ways: np.ndarray) -> int | None:
-        """The way (index into the candidates) that executes turn ``m`` here, or ``None``."""
-        r = rel[ways]
-        if len(r) == 0:
-            return None
-        if m.fork is not None:
-            near = ways[np.abs(r) < self.bend_deg]
-            if len(near) < 2:
-                return None
-            return int(near[np.argmin(rel[near])] if m.fork == "left" else near[np.argmax(rel[near])])
-        a = abs(m.angle)
-        if a < 10.0:
-            ok = np.abs(r) < 20.0
-        elif a < 60.0:
-            ok = (np.abs(r) >= 20.0) & (np.abs(r) < 60.0) & (np.sign(r) == np.sign(m.angle))
-        elif a <= 150.0:
-            ok = (np.abs(r) >= 60.0) & (np.abs(r) <= 150.0) & (np.sign(r) == np.sign(m.angle))
-        else:
-            ok = np.abs(r) > 150.0
-        if not ok.any():
-            return None
-        cand = ways[ok]
-        miss = np.abs((rel[cand] - m.angle + 180.0) % 360.0 - 180.0)
-        return int(cand[np.argmin(miss)])
-
-    def _straight(self, rel: np.ndarray, ways: np.ndarray) -> int | None:
-        """The way on nearest straight ahead within ``bend_deg`` (or the only way on)."""
+        """The way (index into the candidates) that executes turn ``m`` here, or ``None``
+        (the turn classes of :func:`~lingonav.language.route_instructions.resolve_turn`)."""
         if len(ways) == 0:
             return None
-        k = int(ways[np.argmin(np.abs(rel[ways]))])
-        if abs(rel[k]) < self.bend_deg or len(ways) == 1:
-            return k
-        return None
+        k = resolve_turn(m.angle, m.fork, rel[ways], self.bend_deg)
+        return None if k is None else int(ways[k])
+
+    def _straight(self, rel: np.ndarray, ways: np.ndarray) -> int | None:
+        """The way on nearest straight ahead within ``bend_deg`` (or the only way on;
+        :func:`~lingonav.language.route_instructions.straight_on`)."""
+        k = straight_on(rel[ways], self.bend_deg)
+        return None if k is None else int(ways[k])
 
     def _due(self, run: _Run, m: Maneuver) -> bool:
         """Whether turn ``m`` should be taken at a matching junction here."""
@@ -242,7 +236,9 @@ class DirectionsProgramAgent:
         ways = idx[np.abs(rel[idx]) < BEHIND_DEG] if run.moved else idx
         if run.moved and len(ways) >= 2:
             run.junctions += 1
-            run.spacing.append(run.since_junction)
+            if run.seen_junction:  # junction to junction (the stretch from the start is not a spacing)
+                run.spacing.append(run.since_junction)
+            run.seen_junction = True
             run.since_junction = 0.0
         prog = run.program
         choice: int | None = None

@@ -83,6 +83,10 @@ DEFAULTS = {"cities": 4, "regions": 10, "train_routes": 250, "dev_routes": 100, 
             "region_size": 1000.0}  # fmt: skip
 
 
+#: Defaults of the Touchdown-graph part (any other value makes its "size" "custom").
+TOUCHDOWN_DEFAULTS = {"touchdown_routes": 300}
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     d = DEFAULTS
     parser.add_argument("--cities", type=int, default=d["cities"], help="number of cities (styles), 1-4 (default 4)")
@@ -102,6 +106,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-ablation", action="store_true", help="skip the seq2seq instruction-part ablation (3 more trainings)")
     parser.add_argument("--no-cross-city", action="store_true", help="skip the cross-city matrix")
     parser.add_argument("--out", default="benchmarks/results", help="output folder (default benchmarks/results)")
+    parser.add_argument("--touchdown-graph", default=None, metavar="DIR",
+                        help="the real Touchdown graph (a folder with nodes.txt and links.txt, e.g. lil-lab/touchdown's graph/): "
+                             "evaluate the agents on it too, into street_touchdown.json/.md (skipped when absent)")  # fmt: skip
+    parser.add_argument("--touchdown-only", action="store_true", help="run only the Touchdown-graph part (needs --touchdown-graph)")
+    parser.add_argument("--touchdown-routes", type=int, default=TOUCHDOWN_DEFAULTS["touchdown_routes"],
+                        help=f"test routes sampled on the Touchdown graph (default {TOUCHDOWN_DEFAULTS['touchdown_routes']})")  # fmt: skip
+    parser.add_argument("--touchdown-commit", default=None, help="the commit of the graph files, recorded in the JSON (e.g. lil-lab/touchdown's)")
     parser.set_defaults(func=run)
 
 
@@ -172,6 +183,11 @@ def pattern_report(texts_by_style: dict[str, list[str]]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.touchdown_only:
+        if not args.touchdown_graph:
+            raise OptionError("--touchdown-only", "needs --touchdown-graph DIR (a folder with nodes.txt and links.txt)")
+        run_touchdown(args)
+        return 0
     if not args.region_size >= 300.0:
         raise OptionError("--region-size", f"must be at least 300 m (routes are 200-1400 m long), got {args.region_size}")
     import matplotlib
@@ -445,6 +461,16 @@ def run(args: argparse.Namespace) -> int:
         "training_logs": training_logs,
         "timings": timings,
     }
+    if args.touchdown_graph:
+        td = run_touchdown(args)
+        result["touchdown_graph"] = {
+            "results_file": "street_touchdown.json",
+            "graph": {k: td["graph"][k] for k in ("source", "commit", "nodes", "links")},
+            "success": {k: v["success"] for k, v in td["results"].items()},
+        }  # fmt: skip
+    else:
+        result["touchdown_graph"] = {"skipped": TOUCHDOWN_SKIPPED}
+        con.print(TOUCHDOWN_SKIPPED)
     (out_dir / "street.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     (out_dir / "street.md").write_text(_markdown(result, names), encoding="utf-8")
     con.print(f"wrote {out_dir / 'street.md'} and street.json in {timings['total_s']:.0f} s")
@@ -554,6 +580,276 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
                 lines.append(f"| {s} | " + " | ".join(_fmt(mx[s][d][metric]) for d in names) + " |")
             lines.append("")
     lines += ["## Timings", "", "| step | seconds |", "|---|---|"]
+    lines += [f"| {k} | {v:.0f} |" for k, v in res["timings"].items()]
+    lines.append("")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# The real Touchdown graph (issue 18 item 6)
+# --------------------------------------------------------------------------------------------
+TOUCHDOWN_SKIPPED = ("Touchdown-graph part skipped: no --touchdown-graph DIR given (a folder with the real nodes.txt and "
+                     "links.txt, e.g. the graph/ folder of github.com/lil-lab/touchdown); nothing is downloaded at run time")  # fmt: skip
+#: What each agent of the Touchdown table reads (the real graph has no imagery: panorama and
+#: candidate view features are zeros there).
+TOUCHDOWN_OBSERVATIONS = {
+    "go straight, stop at mean length": "candidate_heading, candidate_mask (the candidate nearest ahead; stops after the dev routes' mean moves)",
+    "random walk": "candidate_mask (a uniformly random candidate; STOP with probability 1 / the dev routes' mean moves)",
+    "directions program": "instruction_text, compass (the first heading), candidate_heading (turn classes, and intersections "
+                          "counted where at least two ways lead on besides back), candidate_distance (odometry); panorama "
+                          "(shop signs) unused: the directions name no shop and the views are zeros",
+    "expert (privileged)": "the batch's reference route and goal distances (privileged: the ceiling)",
+}  # fmt: skip
+TOUCHDOWN_AGENT_ORDER = ("go straight, stop at mean length", "random walk", "directions program", "expert (privileged)")
+
+
+def _touchdown_files(directory: str) -> tuple[Path, Path]:
+    d = Path(directory)
+    for base in (d, d / "graph"):
+        if (base / "nodes.txt").is_file() and (base / "links.txt").is_file():
+            return base / "nodes.txt", base / "links.txt"
+    raise OptionError("--touchdown-graph", f"{d} has no nodes.txt and links.txt (nor graph/nodes.txt and graph/links.txt)")
+
+
+def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
+    """The agents on the real Touchdown graph: routes sampled there with directions without
+    street names, every agent through :func:`lingonav.tasks.loop.run_episodes` on
+    :class:`~lingonav.tasks.street.StreetTaskBatch`; writes ``street_touchdown.json`` / ``.md``
+    into ``args.out`` and returns the JSON's content.
+
+    Routes: ``--touchdown-routes`` test routes (seed ``seed + 1``) and 100 dev routes (seed
+    ``seed + 2``: the baselines' stop length; the program agent was developed on routes of seed
+    0), 25-45 moves, by :func:`~lingonav.datasets.formats.touchdown.sample_touchdown_routes`.
+    Every route is replayed under Touchdown's own rules (GraphSim's heading mode,
+    ``heading_rule="touchdown"``, with :func:`~lingonav.datasets.formats.touchdown.touchdown_actions`)
+    and must reach its goal. The agents move in GraphSim's candidate mode, whose candidate
+    headings on this graph are the links file's headings.
+    """
+    import hashlib
+
+    from lingonav.agents.baselines import ExpertAgent
+    from lingonav.agents.street_agents import (
+        DirectionsProgramAgent,
+        GoStraightAgent,
+        RandomWalkAgent,
+    )
+    from lingonav.datasets.formats.touchdown import (
+        TOUCHDOWN_ACTIONS,
+        graph_summary,
+        load_touchdown_graph,
+        sample_touchdown_routes,
+        touchdown_actions,
+    )
+    from lingonav.language.speaker import instruction_stats
+    from lingonav.sim.graph_sim import GraphSim
+    from lingonav.tasks.loop import describe_agent, run_episodes
+    from lingonav.tasks.street import StreetConfig, StreetScene, StreetTaskBatch
+    from lingonav.ui import console
+
+    con = console()
+    if args.touchdown_routes < 10:
+        raise OptionError("--touchdown-routes", f"needs at least 10 routes, got {args.touchdown_routes}")
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    nodes_path, links_path = _touchdown_files(args.touchdown_graph)
+    t0 = time.perf_counter()
+    graph = load_touchdown_graph(nodes_path, links_path)
+    timings["load_graph_s"] = time.perf_counter() - t0
+    summary = graph_summary(graph)
+    sha = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in (nodes_path, links_path)}
+    con.print(f"Touchdown graph: {summary['nodes']} nodes, {summary['links']} links from {nodes_path.parent}")
+
+    t0 = time.perf_counter()
+    scene = "touchdown"
+    test_eps = sample_touchdown_routes(graph, args.touchdown_routes, args.seed + 1, scene_id=scene, split="test")
+    dev_eps = sample_touchdown_routes(graph, 100, args.seed + 2, scene_id=scene, split="dev")
+    timings["sample_routes_s"] = time.perf_counter() - t0
+    # Touchdown's own rules walk every route (heading mode, the links file's headings).
+    t0 = time.perf_counter()
+    sim = GraphSim(graph, 1, action_mode="heading", heading_rule="touchdown")
+    n_actions, replayed = [], 0
+    for e in test_eps:
+        acts = touchdown_actions(graph, e.path, e.start_heading)
+        n_actions.append(len(acts))
+        sim.reset([e.start_node], np.array([e.start_heading]))
+        for a in acts:
+            sim.step(np.array([TOUCHDOWN_ACTIONS[a]]))
+        replayed += int(sim.node_ids[0] == e.path[-1] and bool(sim.done[0]))
+    timings["touchdown_replay_s"] = time.perf_counter() - t0
+    moves = np.array([len(e.path) - 1 for e in test_eps])
+    metres = np.array([e.distance for e in test_eps])
+    dev_moves = float(np.mean([len(e.path) - 1 for e in dev_eps]))
+    texts = [e.instruction for e in test_eps]
+    ist = instruction_stats(texts)
+    patterns = pattern_report({"unnamed": texts})["styles"]["unnamed"]
+    imperial = np.array([(" ft," in t or " mi," in t) for t in texts])
+    routes = {
+        "test_routes": len(test_eps), "test_seed": args.seed + 1, "dev_routes": len(dev_eps), "dev_seed": args.seed + 2,
+        "moves_range": [25, 45], "moves_mean": float(moves.mean()), "moves_std": float(moves.std()),
+        "metres_mean": float(metres.mean()), "metres_std": float(metres.std()), "dev_moves_mean": dev_moves,
+        "touchdown_actions_mean": float(np.mean(n_actions)), "touchdown_actions_std": float(np.std(n_actions)),
+        "touchdown_replay_reached_goal": replayed, "imperial_fraction": float(imperial.mean()),
+        "instruction_tokens_mean": ist["mean_length"], "instruction_tokens_min": ist["min_length"],
+        "instruction_tokens_max": ist["max_length"], "vocabulary": ist["vocabulary"],
+        "patterns": patterns["patterns"], "distance_units": patterns["distance_units"],
+        "example_instructions": texts[:3],
+    }  # fmt: skip
+    if replayed != len(test_eps):
+        raise RuntimeError(f"Touchdown's rules reached the goal on {replayed} of {len(test_eps)} sampled routes")
+
+    # Agents: the metric rows of the routes' reference nodes are shared by every agent, so
+    # evaluate chunk by chunk with a cache that holds a chunk's rows.
+    graph.lazy_cache_size = max(graph.lazy_cache_size, 1500)
+    agents = {
+        "go straight, stop at mean length": GoStraightAgent(int(round(dev_moves))),
+        "random walk": RandomWalkAgent(args.seed, 1.0 / dev_moves),
+        "directions program": DirectionsProgramAgent(),
+        "expert (privileged)": ExpertAgent(),
+    }
+    cfg = StreetConfig()
+    batches = {k: StreetTaskBatch({scene: StreetScene(scene, graph)}, 12, cfg) for k in agents}
+    per: dict[str, list[dict[str, Any]]] = {k: [{} for _ in test_eps] for k in agents}
+    order = {e.episode_id: i for i, e in enumerate(test_eps)}
+    agent_s = dict.fromkeys(agents, 0.0)
+    chunk = 12
+    for c0 in range(0, len(test_eps), chunk):
+        part = test_eps[c0 : c0 + chunk]
+        for label, agent in agents.items():
+            t0 = time.perf_counter()
+            for _, ep, res in run_episodes(batches[label], agent, part):
+                assert res is not None
+                per[label][order[ep.episode_id]] = res["metrics"]
+            agent_s[label] += time.perf_counter() - t0
+        if (c0 // chunk) % 5 == 4:
+            con.print(f"  {c0 + len(part)}/{len(test_eps)} routes evaluated ({time.perf_counter() - t_start:.0f} s)")
+    for label, sec in agent_s.items():
+        timings[f"evaluate_{label.split(',')[0].replace(' ', '_').replace('(', '').replace(')', '')}_s"] = sec
+    results: dict[str, Any] = {}
+    values: dict[str, dict[str, np.ndarray]] = {}
+    for label in agents:
+        values[label] = {k: np.array([m[k] for m in per[label]], dtype=float) for k in ROW_METRICS}
+        row = _summ(values[label], args.seed)
+        row["agent"] = describe_agent(agents[label])
+        row["observations"] = TOUCHDOWN_OBSERVATIONS[label]
+        results[label] = row
+    results["go straight, stop at mean length"]["moves"] = int(round(dev_moves))
+    prog = values["directions program"]
+    by_units = {
+        u: _summ({"success": prog["success"][mask]}, args.seed)["success"] | {"routes": int(mask.sum())}
+        for u, mask in (("metric", ~imperial), ("imperial", imperial)) if mask.any()
+    }  # fmt: skip
+    findings: dict[str, Any] = {}
+    for other in ("random walk", "go straight, stop at mean length"):
+        d = _diff(prog["success"], values[other]["success"], args.seed)
+        findings[f"program_minus_{other.split(',')[0].replace(' ', '_')}_success"] = {"difference": d, "verdict": _verdict(d)}
+    s50 = results["directions program"]["success"]
+    findings["program_success_goal_50"] = {"success": s50, "verdict": "holds" if s50["lo"] > 0.5 else "does not hold" if s50["hi"] < 0.5 else "undecided"}
+    timings["total_s"] = time.perf_counter() - t_start
+    opts = {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")}
+    size = args.size or ("default" if all(opts.get(k) == v for k, v in TOUCHDOWN_DEFAULTS.items()) else "custom")
+    out = {
+        "benchmark": "street_touchdown",
+        "size": size,
+        "command": f"lingonav bench street --touchdown-only --touchdown-graph {args.touchdown_graph} --touchdown-routes "
+                   f"{args.touchdown_routes} --seed {args.seed}" + (f" --touchdown-commit {args.touchdown_commit}" if args.touchdown_commit else ""),
+        "options": {k: opts.get(k) for k in ("touchdown_graph", "touchdown_routes", "touchdown_commit", "seed")},
+        "defaults": TOUCHDOWN_DEFAULTS,
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "intervals": INTERVALS.replace("test episodes", "test routes"),
+        "graph": {"source": "github.com/lil-lab/touchdown graph/ (CC BY 4.0)", "commit": args.touchdown_commit,
+                  "files": {k: {"sha256": v} for k, v in sha.items()}, **summary},
+        "navigation": ("StreetTaskBatch on GraphSim's candidate mode (a move goes to a neighbouring panorama; STOP within "
+                       "40 m succeeds, an episode cut off at 80 actions is scored where it stands); candidate headings are "
+                       "the links file's headings (Touchdown's); every route is also walked by Touchdown's own "
+                       "FORWARD/LEFT/RIGHT rules (GraphSim heading mode, heading_rule='touchdown')"),
+        "routes": routes,
+        "results": results,
+        "directions_program_success_by_units": by_units,
+        "findings": findings,
+        "seq2seq": {"run": False, "reason": "the seq2seq trainer (lingonav.training.street_trainer) records its "
+                    "training steps and feature tables from procedural CityRegions' rendered views; the real graph has no "
+                    "imagery, so a seq2seq there would see only the instruction and candidate headings; left for a follow-up"},
+        "timings": timings,
+    }  # fmt: skip
+    (out_dir / "street_touchdown.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    (out_dir / "street_touchdown.md").write_text(_touchdown_markdown(out), encoding="utf-8")
+    con.print(f"wrote {out_dir / 'street_touchdown.md'} and street_touchdown.json in {timings['total_s']:.0f} s")
+    return out
+
+
+def _touchdown_markdown(res: dict[str, Any]) -> str:
+    g, r, rs, fd = res["graph"], res["routes"], res["results"], res["findings"]
+    lp = g["links_per_node"]
+    lines = [
+        "# Street agents on the real Touchdown graph (`lingonav bench street --touchdown-graph`)",
+        "",
+        f"Size **{res['size']}**. Command: `{res['command']}`. Wall time {res['timings']['total_s'] / 60:.1f} min on this "
+        f"machine (2 shared CPU cores). Intervals: {res['intervals']}.",
+        "",
+        f"Graph: {g['source']}, commit {g['commit'] or 'not given'}; {g['nodes']:,} panoramas, {g['links']:,} links "
+        f"({g['one_way_links']} one-way), {g['strong_components']} strongly connected component(s); links per panorama "
+        + ", ".join(f"{k}: {v:,}" for k, v in lp.items())
+        + f" ({g['dead_ends']} dead ends, which Touchdown's navigator never enters); median link "
+        f"{g['link_length_m']['median']:.1f} m, {g['links_under_0_5m']} links under 0.5 m (panoramas at one spot); extent "
+        f"{g['extent_m'][0] / 1000:.1f} x {g['extent_m'][1] / 1000:.1f} km. The graph has no street names, no places and "
+        "no imagery here.",
+        "",
+        f"Navigation: {res['navigation']}.",
+        "",
+        "## Routes and directions",
+        "",
+        f"{r['test_routes']} test routes (seed {r['test_seed']}) and {r['dev_routes']} dev routes (seed {r['dev_seed']}; "
+        "the baselines' stop length), each the shortest route between panoramas "
+        f"{r['moves_range'][0]}-{r['moves_range'][1]} moves apart: {r['moves_mean']:.1f} ± {r['moves_std']:.1f} moves "
+        f"(Touchdown's routes: about 35 panoramas), {r['metres_mean']:.0f} ± {r['metres_std']:.0f} m, "
+        f"{r['touchdown_actions_mean']:.1f} ± {r['touchdown_actions_std']:.1f} actions under Touchdown's own rules "
+        f"(FORWARD/LEFT/RIGHT/STOP), which reach the goal on {r['touchdown_replay_reached_goal']}/{r['test_routes']} routes.",
+        "",
+        "Directions without street names (`describe_unnamed_route`): bearings, turn classes and intersection counts (an "
+        "intersection is a panorama with at least two ways on besides back, what an agent counts from its candidates); "
+        f"{r['instruction_tokens_mean']:.1f} tokens per instruction ({r['instruction_tokens_min']}-{r['instruction_tokens_max']}), "
+        f"vocabulary {r['vocabulary']}; distances imperial on {r['imperial_fraction'] * 100:.0f}% of routes (drawn per route). "
+        "The goal sentence's side is drawn (a bare graph has no places): it carries no information.",
+        "",
+        "| sentence pattern | sentences |",
+        "|---|---|",
+        *[f"| {k} | {v} |" for k, v in r["patterns"].items()],
+        "",
+        "Examples:",
+        "",
+        *[f"- {t}" for t in r["example_instructions"]],
+        "",
+        "## Agents (test routes)",
+        "",
+        "| agent | observations | success % | oracle success % | SPD hops | nDTW % | error distance m | TC % | SED % | SPL % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label in TOUCHDOWN_AGENT_ORDER:
+        row = rs[label]
+        lines.append(
+            f"| {label} | {row['observations']} | {_fmt(row['success'])} | {_fmt(row['oracle_success'])} | "
+            f"{_fmt(row['spd'], False, 1)} | {_fmt(row['ndtw'])} | {_fmt(row['error_distance'], False, 0)} | {_fmt(row['tc'])} | "
+            f"{_fmt(row['sed'])} | {_fmt(row['spl'])} |"
+        )
+    lines += ["", "## Findings", ""]
+    for key, label in (("program_minus_random_walk_success", "random walk"), ("program_minus_go_straight_success", "go straight")):
+        f = fd[key]
+        lines.append(f"- Directions program minus {label}, success: {_fmt(f['difference'])} pp (paired over routes): **{f['verdict']}**.")
+    g50 = fd["program_success_goal_50"]
+    lines.append(f"- Directions program success {_fmt(g50['success'])}% against the issue's 50% goal: **{g50['verdict']}**.")
+    bu = res["directions_program_success_by_units"]
+    lines.append("- Directions program success by distance units: " + "; ".join(
+        f"{u} {_fmt(v)}% ({v['routes']} routes)" for u, v in bu.items()) + ". Imperial distances are coarser (\"0.2 mi\" "
+        "stands for 241-402 m, wider than the 40 m success radius), so the stop is less certain there.")  # fmt: skip
+    lines += ["", f"Seq2seq: {res['seq2seq']['reason']}.", "",
+              "The directions-program agent is trained on nothing; its rules were developed on the procedural cities and on "
+              "routes of seed 0 of this graph (not the test seed).", "",
+              "## Timings", "",
+              "Agents run chunk by chunk (12 routes), go straight first: the metrics' shortest-path rows of the reference "
+              "routes, shared by every agent, are computed during its turn and counted in its time.", "",
+              "| step | seconds |", "|---|---|"]  # fmt: skip
     lines += [f"| {k} | {v:.0f} |" for k, v in res["timings"].items()]
     lines.append("")
     return "\n".join(lines)

@@ -32,7 +32,14 @@ separately switchable parts (:data:`PARTS`):
   a named place stands 5-45 m before the turn) with probability 0.25, else none. "Turn left to stay on X" never arises here: streets keep their names only
   straight on. :func:`sentence_pattern` names each sentence's pattern (the pattern report).
 
-:func:`parse_directions` turns either style into a :class:`Maneuver` program (head, turns
+Without street names (a bare street graph such as the real Touchdown graph, which has neither
+street names nor places), :func:`describe_unnamed_route` writes the google style's form from
+bearings and intersection counts: ``"Head northeast."``, ``"In 90 m, turn left."``, ``"In 200
+m, turn right at the 3rd intersection."``, ``"Continue through 2 intersections, then slight
+left."``, ``"In 170 m, arrive at the destination."``, ``"Destination will be on the right."``;
+the turn classes are read as :func:`resolve_turn` defines them.
+
+:func:`parse_directions` turns any of them into a :class:`Maneuver` program (head, turns
 with their distances, tolerances, cross-street ordinals and fork sides, arrive), which
 :mod:`lingonav.agents.street_agents` executes from observations.
 
@@ -64,10 +71,13 @@ __all__ = [
     "RouteInstruction",
     "compass",
     "describe_route",
+    "describe_unnamed_route",
     "format_distance",
     "parse_directions",
     "parse_distance",
+    "resolve_turn",
     "sentence_pattern",
+    "straight_on",
     "turn_phrase",
 ]
 
@@ -195,7 +205,7 @@ def _nearest_point(b: Building, p: np.ndarray) -> np.ndarray:
 
 def describe_route(
     region: CityRegion, path: Sequence[int], parts: Sequence[str] = PARTS, *, style: str = "classic", seed: int = 0,
-    units: str | None = None,
+    units: str | None = None, street_names: bool = True,
 ) -> RouteInstruction:
     """The instruction of a node-index ``path`` (at least one edge) in ``region``.
 
@@ -203,8 +213,12 @@ def describe_route(
     computed and returned, so one call serves every ablation. ``style`` is one of
     :data:`STYLES`; ``seed`` draws the google style's optional phrases and (when ``units`` is
     ``None``) its units, ``"metric"`` or ``"imperial"`` with equal chance. The classic style
-    ignores both.
+    ignores both. ``street_names=False``: the directions without street names or places that a
+    bare graph gets (:func:`describe_unnamed_route` on the region's graph; ``style`` is then
+    ignored).
     """
+    if not street_names:
+        return describe_unnamed_route(region.graph, path, parts, seed=seed, units=units)
     bad = [p for p in parts if p not in PARTS]
     if bad:
         raise OptionError("parts", f"unknown instruction parts {bad}; choose from {', '.join(PARTS)}")
@@ -274,19 +288,32 @@ _DIST = re.compile(r"(\d+(?:\.\d+)?) (m|km|ft|mi)\b")
 
 def parse_distance(text: str) -> tuple[float, float]:
     """``(metres, tolerance)`` of a distance written by :func:`format_distance` (or the classic
-    style's ``"180 m"``): the value and half its rounding step, both in metres."""
+    style's ``"180 m"``): the centre and half-width of the distances that :func:`format_distance`
+    writes so, both in metres. E.g. ``"90 m"``: 85-95 m; ``"100 m"``: 95-125 m (from 95 m on
+    distances go in steps of 50 m); ``"10 m"``: 0-15 m; ``"0.1 mi"``: 0.095-0.15 mi (shorter
+    distances are written in feet), i.e. 197 +- 44 m; ``"0.2 mi"``: 322 +- 80 m. A value off the
+    format's grid gets half its step on either side."""
     m = _DIST.fullmatch(text.strip())
     if m is None:
         raise ValueError(f"not a distance: {text!r}")
     v, unit = float(m.group(1)), m.group(2)
     if unit == "m":
-        step = 10.0 if v < 100 else 50.0 if v < 500 else 100.0
-        return v, step / 2.0
-    if unit == "km":
-        return v * 1000.0, 50.0
-    if unit == "ft":
-        return v * _FOOT, 25.0 * _FOOT
-    return v * _MILE, 0.05 * _MILE
+        step, floor, ceiling = (10.0, 0.0, 95.0) if v < 95 else (50.0, 95.0, 475.0) if v < 475 else (100.0, 475.0, 950.0)
+        metres, half = v, step / 2.0
+        lo = 0.0 if v <= 10.0 else max(floor, v - half)
+        hi = min(ceiling, v + half) if v < 950 else v + half
+    elif unit == "km":
+        metres, half = v * 1000.0, 50.0
+        lo, hi = max(950.0, metres - half), metres + half
+    elif unit == "ft":
+        metres, half = v * _FOOT, 25.0 * _FOOT
+        lo, hi = (0.0 if v <= 50.0 else metres - half), min(metres + half, 0.095 * _MILE)
+    else:
+        metres, half = v * _MILE, 0.05 * _MILE
+        lo, hi = max(0.095 * _MILE, metres - half), metres + half
+    if hi <= lo:  # off the format's grid (e.g. "0.9 km", which 950 m rounds to): half a step either side
+        lo, hi = metres - half, metres + half
+    return (lo + hi) / 2.0, (hi - lo) / 2.0
 
 
 def _ordinal_word(n: int) -> str:
@@ -379,6 +406,182 @@ def _describe_google(region: CityRegion, path: Sequence[int], parts: Sequence[st
 
 
 # --------------------------------------------------------------------------------------------
+# Directions without street names (a bare street graph, e.g. the real Touchdown graph)
+# --------------------------------------------------------------------------------------------
+#: Degrees: a way at least this far round is the way back (GraphSim puts the node just left at
+#: exactly 180 after a move; on a Touchdown graph a link and its reverse are 180 apart).
+BEHIND_DEG = 179.5
+#: Degrees: the way nearest ahead within this angle is "straight on" (no maneuver needed).
+STRAIGHT_ON_DEG = 60.0
+#: Turn phrases without street names, by their centre angle in degrees (negative = left), and
+#: the fork side for "keep": the listener's reading is :func:`resolve_turn`.
+_UNNAMED_TURNS: tuple[tuple[str, float, str | None], ...] = (
+    ("turn left", -90.0, None), ("turn right", 90.0, None), ("sharp left", -135.0, None), ("sharp right", 135.0, None),
+    ("slight left", -40.0, None), ("slight right", 40.0, None), ("keep left", -20.0, "left"), ("keep right", 20.0, "right"),
+    ("continue straight", 0.0, None), ("make a U-turn", 180.0, None),
+)  # fmt: skip
+
+
+def resolve_turn(angle: float, fork: str | None, rel: Sequence[float], straight_deg: float = STRAIGHT_ON_DEG) -> int | None:
+    """Which of the ways on (relative headings ``rel`` in degrees, the way back excluded) a
+    turn phrase selects, or ``None``: the meaning of the turn classes that both the
+    no-street-names generator and :class:`~lingonav.agents.street_agents.DirectionsProgramAgent`
+    use. ``fork`` ("keep left/right"): the leftmost / rightmost of the ways within
+    ``straight_deg`` of ahead (at least two of them). Otherwise the ways of the phrase's class
+    (``|angle|`` under 10: straight, under 20 degrees; under 60: slight, 20-60 on that side;
+    up to 150: turn or sharp turn, 60-150 on that side; above: U-turn, over 150), the one
+    nearest ``angle``; when the class has none, the way on that side nearest ``angle`` within
+    60 degrees of it (of two left turns at -97 and -71 degrees, "slight left" is the -71 one)."""
+    r = np.asarray(rel, dtype=np.float64)
+    ways = np.arange(len(r))
+    if fork is not None:
+        near = ways[np.abs(r) < straight_deg]
+        if len(near) < 2:
+            return None
+        return int(near[np.argmin(r[near])] if fork == "left" else near[np.argmax(r[near])])
+    a = abs(angle)
+    if a < 10.0:
+        ok = np.abs(r) < 20.0
+    elif a < 60.0:
+        ok = (np.abs(r) >= 20.0) & (np.abs(r) < 60.0) & (np.sign(r) == np.sign(angle))
+    elif a <= 150.0:
+        ok = (np.abs(r) >= 60.0) & (np.abs(r) <= 150.0) & (np.sign(r) == np.sign(angle))
+    else:
+        ok = np.abs(r) > 150.0
+    miss = np.abs((r - angle + 180.0) % 360.0 - 180.0)
+    if not ok.any() and 10.0 <= a <= 150.0:
+        ok = (miss < 60.0) & (np.sign(r) == np.sign(angle))
+    if not ok.any():
+        return None
+    cand = ways[ok]
+    return int(cand[np.argmin(miss[cand])])
+
+
+def straight_on(rel: Sequence[float], straight_deg: float = STRAIGHT_ON_DEG) -> int | None:
+    """The way a walker keeps to without an instruction: the way on nearest ahead within
+    ``straight_deg`` degrees, or the only way on (the street bends); ``None`` at a junction
+    with no way ahead (a T-junction), where a maneuver must be stated."""
+    r = np.asarray(rel, dtype=np.float64)
+    if len(r) == 0:
+        return None
+    k = int(np.argmin(np.abs(r)))
+    return k if abs(r[k]) < straight_deg or len(r) == 1 else None
+
+
+def _edge_headings(graph: NavGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(neighbors, headings, degree)`` of the candidate-mode tables: the edge headings an
+    agent on :class:`~lingonav.sim.graph_sim.GraphSim` sees (the links file's on a Touchdown graph)."""
+    from lingonav.sim.graph_sim import graph_tables
+
+    t = graph_tables(graph, "links")
+    return t.neighbors, t.headings, t.degree
+
+
+def _ways(tables: tuple[np.ndarray, np.ndarray, np.ndarray], prev: int, node: int, h_in: float) -> tuple[list[int], list[float]]:
+    """Ways on at ``node`` arrived at from ``prev`` along heading ``h_in`` (radians): the
+    neighbours other than ``prev`` and not directly behind, with their signed relative
+    headings in degrees."""
+    nb, hd, deg = tables
+    out, rel = [], []
+    for c in range(int(deg[node])):
+        j = int(nb[node, c])
+        d = _signed_deg(float(hd[node, c]) - h_in)
+        if j != prev and abs(d) < BEHIND_DEG:
+            out.append(j)
+            rel.append(d)
+    return out, rel
+
+
+def describe_unnamed_route(
+    graph: NavGraph, path: Sequence[int], parts: Sequence[str] = PARTS, *, seed: int = 0, units: str | None = None,
+) -> RouteInstruction:
+    """Google-Maps-style directions of a node-index ``path`` on a street graph **without street
+    names or places** (the real Touchdown graph has neither): bearings and intersection counts.
+
+    Headings are the edge headings an agent sees in GraphSim's candidate mode (the links
+    file's own on a Touchdown graph). An **intersection** is a node where the walk has a
+    choice: at least two ways on besides back (:func:`_ways`), as an agent counts them from
+    its candidates. A node needs a maneuver only where the route leaves the way a walker keeps
+    to (:func:`straight_on`); each maneuver's phrase is the first of "turn", "sharp", "slight",
+    "keep", "continue straight", "make a U-turn" (in that order of preference, only those of
+    the way's turn class) that :func:`resolve_turn` reads back as the way taken, else the
+    class's plain phrase. Parts:
+
+    * ``"orientation"``: ``"Head northeast."`` (8-point compass of the first edge);
+    * ``"route"``: per maneuver, one of (drawn from ``seed``): ``"In 90 m, turn left."``;
+      with the ordinal of the intersection since the previous maneuver (probability 0.5 when
+      it is at most the 9th) ``"In 200 m, turn right at the 3rd intersection."``; or, when at
+      least one intersection is passed first (probability 0.2), ``"Continue through 2
+      intersections, then turn right."``; ending ``"In 170 m, arrive at the destination."``;
+    * ``"goal"``: ``"Destination will be on the left."`` / ``"... on the right."``: a bare
+      graph has no places, so the side of the street is drawn from ``seed`` (the sentence's
+      form, carrying no information about where to stop).
+
+    Distances are formatted as :func:`format_distance` (``units`` drawn per route when
+    ``None``). Deterministic in ``(graph, path, seed, units)``.
+    """
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise OptionError("parts", f"unknown instruction parts {bad}; choose from {', '.join(PARTS)}")
+    if units is not None and units not in UNITS:
+        raise OptionError("units", f"unknown units {units!r}; choose from {', '.join(UNITS)}")
+    if len(path) < 2:
+        raise ValueError("a route needs at least one edge")
+    rng = np.random.default_rng([int(seed) & 0x7FFFFFFF, 0x0DE5])
+    units = units or UNITS[int(rng.integers(2))]
+    tables = _edge_headings(graph)
+    nb, hd, _ = tables
+    path = [int(i) for i in path]
+
+    def heading(i: int, j: int) -> float:
+        cols = np.flatnonzero(nb[i] == j)
+        if len(cols) == 0:
+            raise ValueError(f"{graph.node_ids[i]!r} -> {graph.node_ids[j]!r} is not an edge of the graph")
+        return float(hd[i, cols[0]])
+
+    orientation = f"Head {compass(heading(path[0], path[1]))}."
+    sentences: list[str] = []
+    walked, junctions = 0.0, 0
+    for k in range(1, len(path) - 1):
+        prev, node, nxt = path[k - 1], path[k], path[k + 1]
+        walked += float(graph.adjacency[prev, node])
+        ways, rel = _ways(tables, prev, node, heading(prev, node))
+        if len(ways) >= 2:
+            junctions += 1
+        default = straight_on(rel)
+        if nxt not in ways:
+            raise ValueError(f"the route goes back from {graph.node_ids[node]!r}: not a route a walker can be told")
+        taken = ways.index(nxt)
+        if default == taken:
+            continue
+        d = rel[taken]
+        phrase = None
+        for text, angle, fork in _UNNAMED_TURNS:
+            if resolve_turn(angle, fork, rel) == taken:
+                phrase = text
+                break
+        if phrase is None:  # no phrase reads back as this way: the class's plain phrase
+            a = abs(d)
+            side = "left" if d < 0 else "right"
+            phrase = "continue straight" if a < 20 else f"slight {side}" if a < 60 else f"turn {side}" if a <= 150 else "make a U-turn"
+        u = rng.random()
+        if junctions >= 2 and u < 0.2:
+            n = junctions - 1
+            sentences.append(f"Continue through {n} intersection{'s' if n > 1 else ''}, then {phrase}.")
+        elif 1 <= junctions <= 9 and u < 0.7 and phrase.startswith(("turn", "sharp", "slight", "keep", "make")):
+            sentences.append(f"In {format_distance(walked, units)}, {phrase} at the {_ordinal_word(junctions)} intersection.")
+        else:
+            sentences.append(f"In {format_distance(walked, units)}, {phrase}.")
+        walked, junctions = 0.0, 0
+    walked += float(graph.adjacency[path[-2], path[-1]])
+    sentences.append(f"In {format_distance(walked, units)}, arrive at the destination.")
+    route = " ".join(sentences)
+    goal = f"Destination will be on the {'left' if rng.random() < 0.5 else 'right'}."
+    ins = RouteInstruction("", orientation, route, goal)
+    return RouteInstruction(ins.with_parts(parts), orientation, route, goal)
+
+
+# --------------------------------------------------------------------------------------------
 # Parsing directions into a program
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -425,6 +628,13 @@ _G_HEAD = re.compile(r"Head (\w+) on (.+?)(?: toward (.+?))?\.")
 _G_STEP = re.compile(r"In (\d+(?:\.\d+)? (?:m|km|ft|mi)), (.+)\.")
 _G_TURN = re.compile(r"turn (left|right)(?: at the (\d+)(?:st|nd|rd|th) cross street)?(?: after .+? \(on the (?:left|right)\))? onto (.+)")
 _G_BEND = re.compile(r"(.+?) (turns (left|right)|makes a U-turn) and becomes (.+)")
+_U_HEAD = re.compile(r"Head (north|northeast|east|southeast|south|southwest|west|northwest)\.")
+_U_BODY = re.compile(
+    r"(turn left|turn right|sharp left|sharp right|slight left|slight right|keep left|keep right|continue straight|make a U-turn)"
+    r"(?: at the (\d+)(?:st|nd|rd|th) intersection)?"
+)
+_U_THROUGH = re.compile(r"Continue through (\d+) intersections?, then (.+)\.")
+_U_ANGLE: dict[str, tuple[float, str | None]] = {text: (angle, fork) for text, angle, fork in _UNNAMED_TURNS}
 _CLASSIC_ANGLE = {"Continue straight onto": 0.0, "Bear left onto": -40.0, "Bear right onto": 40.0,
                   "Turn left onto": -90.0, "Turn right onto": 90.0, "Turn around onto": 180.0}  # fmt: skip
 
@@ -440,12 +650,21 @@ def sentence_pattern(sentence: str) -> str:
     Names: ``head``, ``head_toward``, ``turn``, ``turn_nth_cross_street``, ``turn_after_landmark``,
     ``slight``, ``keep``, ``continue_onto``, ``u_turn``, ``turns_and_becomes``, ``arrive``,
     ``destination_side``, ``destination_ahead`` (google); ``continue_for``, ``classic_turn``,
-    ``classic_destination`` (classic).
+    ``classic_destination`` (classic); without street names (:func:`describe_unnamed_route`):
+    ``head_bearing``, ``unnamed_turn``, ``unnamed_sharp``, ``unnamed_slight``, ``unnamed_keep``,
+    ``unnamed_continue_straight``, ``unnamed_u_turn`` (each with ``_nth_intersection`` when it
+    names the intersection), ``continue_through_intersections``, and ``arrive`` /
+    ``destination_side`` as above.
     """
     s = sentence.strip()
     m = _G_HEAD.fullmatch(s)
     if m:
         return "head_toward" if m.group(3) else "head"
+    if _U_HEAD.fullmatch(s):
+        return "head_bearing"
+    m = _U_THROUGH.fullmatch(s)
+    if m and _U_BODY.fullmatch(m.group(2)) and not _U_BODY.fullmatch(m.group(2)).group(2):
+        return "continue_through_intersections"
     if _CONT.fullmatch(s):
         return "continue_for"
     if _TURN.fullmatch(s):
@@ -460,6 +679,10 @@ def sentence_pattern(sentence: str) -> str:
     body = m.group(2)
     if body == "arrive at the destination":
         return "arrive"
+    u = _U_BODY.fullmatch(body)
+    if u:
+        kind = u.group(1).split()[0].replace("make", "u_turn").replace("continue", "continue_straight")
+        return f"unnamed_{kind}" + ("_nth_intersection" if u.group(2) else "")
     if _G_BEND.fullmatch(body):
         return "turns_and_becomes"
     t = _G_TURN.fullmatch(body)
@@ -483,6 +706,16 @@ def parse_directions(text: str) -> list[Maneuver]:
         if m:
             out.append(Maneuver("head", compass=m.group(1), street=m.group(2)))
             continue
+        m = _U_HEAD.fullmatch(s)
+        if m:
+            out.append(Maneuver("head", compass=m.group(1)))
+            continue
+        m = _U_THROUGH.fullmatch(s)
+        u = _U_BODY.fullmatch(m.group(2)) if m else None
+        if m and u and not u.group(2):
+            angle, fork = _U_ANGLE[u.group(1)]
+            out.append(Maneuver("turn", None, 0.0, angle=angle, fork=fork, nth=int(m.group(1)) + 1))
+            continue
         m = _CONT.fullmatch(s)
         if m:
             pending = (float(m.group(1)), 5.0)
@@ -500,6 +733,11 @@ def parse_directions(text: str) -> list[Maneuver]:
         body = m.group(2)
         if body == "arrive at the destination":
             out.append(Maneuver("arrive", d, tol))
+            continue
+        u = _U_BODY.fullmatch(body)
+        if u:
+            angle, fork = _U_ANGLE[u.group(1)]
+            out.append(Maneuver("turn", d, tol, angle=angle, fork=fork, nth=int(u.group(2)) if u.group(2) else None))
             continue
         b = _G_BEND.fullmatch(body)
         if b:

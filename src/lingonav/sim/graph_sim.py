@@ -36,6 +36,16 @@ Two action modes:
     TURN_RIGHT snap the heading to the next outgoing edge bearing counter-clockwise /
     clockwise.
 
+Candidate headings (candidate mode): the bearings between the node positions, except on
+graphs that carry a Touchdown ``links.txt``'s own headings (:meth:`NavGraph.link_headings`),
+where each edge's heading is its link's (``candidate_headings="auto"``, the default; force
+either with ``"bearings"`` / ``"links"``). On the real Touchdown graph the two agree on long
+links (median 1.2 degrees on links of 8-15 m) but not on short ones: 603 links are shorter
+than 0.5 m (panoramas at one spot), where a bearing is undefined or GPS noise (median 92
+degrees off), while the link headings of a link and its reverse are exactly 180 degrees apart
+on every link. Heading mode keeps the position bearings in its tables (its ``"bearing"`` rule
+is defined on them).
+
 Candidate order (both modes, :meth:`GraphSim.candidates` and
 :meth:`GraphSim.candidate_arrays`): by relative heading ascending over ``(-pi, pi]``, from
 just clockwise of directly behind, through 0 (straight ahead), to directly behind; ties
@@ -168,12 +178,35 @@ class LinkTables:
 
 
 _TABLES: weakref.WeakKeyDictionary[NavGraph, GraphTables] = weakref.WeakKeyDictionary()
+_TABLES_LINK_HEADINGS: weakref.WeakKeyDictionary[NavGraph, GraphTables] = weakref.WeakKeyDictionary()
 _LINK_TABLES: weakref.WeakKeyDictionary[NavGraph, LinkTables] = weakref.WeakKeyDictionary()
 
 
-def graph_tables(graph: NavGraph) -> GraphTables:
-    """The :class:`GraphTables` of ``graph``, built on first use and cached per graph object."""
-    cached = _TABLES.get(graph)
+def _edge_link_headings(graph: NavGraph, src: np.ndarray, dst: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+    """Radians in ``[0, 2 pi)`` of each edge ``src -> dst``: the heading of the first link the
+    links file lists from ``src`` to ``dst`` (:meth:`NavGraph.link_headings`), else ``bearing``."""
+    links = graph.link_headings()
+    if links is None or len(src) == 0:
+        return bearing
+    n = len(graph)
+    lsrc = np.repeat(np.arange(n, dtype=np.int64), np.diff(links.indptr))
+    keys, first = np.unique(lsrc * n + links.target, return_index=True)
+    want = src * n + dst
+    at = np.minimum(np.searchsorted(keys, want), len(keys) - 1)
+    hit = keys[at] == want
+    out = bearing.copy()
+    out[hit] = wrap_to_2pi(np.radians(links.heading[first[at[hit]]]))
+    return out
+
+
+def graph_tables(graph: NavGraph, headings: Literal["bearings", "links"] = "bearings") -> GraphTables:
+    """The :class:`GraphTables` of ``graph``, built on first use and cached per graph object.
+    ``headings``: the edges' headings are the position bearings, or (``"links"``) the links
+    file's headings where the graph carries them (see the module docstring)."""
+    if headings not in ("bearings", "links"):
+        raise OptionError("candidate_headings", f"must be 'bearings' or 'links', got {headings!r}")
+    cache = _TABLES if headings == "bearings" or graph.link_headings() is None else _TABLES_LINK_HEADINGS
+    cached = cache.get(graph)
     if cached is not None:
         return cached
     n = len(graph)
@@ -183,6 +216,8 @@ def graph_tables(graph: NavGraph) -> GraphTables:
     dst = adj.indices.astype(np.int64)
     delta = graph.positions[dst] - graph.positions[src]
     heading = wrap_to_2pi(np.arctan2(delta[:, 0], delta[:, 1]))
+    if cache is _TABLES_LINK_HEADINGS:
+        heading = _edge_link_headings(graph, src, dst, heading)
     elevation = np.arctan2(delta[:, 2], np.hypot(delta[:, 0], delta[:, 1]))
     id_rank = np.empty(n, dtype=np.int64)
     id_rank[np.argsort(np.asarray(graph.node_ids, dtype=object), kind="stable")] = np.arange(n)
@@ -208,7 +243,7 @@ def graph_tables(graph: NavGraph) -> GraphTables:
         neighbors, headings, elevations, distances, valid, degree, id_rank, neighbor_ranks, max_degree, packed_int,
         packed_float,
     )  # fmt: skip
-    _TABLES[graph] = tables
+    cache[graph] = tables
     return tables
 
 
@@ -441,6 +476,10 @@ class GraphSim:
             Resolved in :attr:`heading_rule`.
         heading_tolerance_deg: heading mode, ``"bearing"`` rule: FORWARD moves only along an
             edge within this many degrees of the current heading.
+        candidate_headings: candidate mode's edge headings: ``"auto"`` (default: the links
+            file's headings on graphs that carry them, else the position bearings),
+            ``"bearings"`` or ``"links"`` (see the module docstring). Heading mode always
+            lists candidates by the position bearings.
 
     State (arrays of length B, updated in place; write into them, do not rebind them: they are
     rows of packed arrays that the compiled task steps read):
@@ -476,6 +515,7 @@ class GraphSim:
         action_mode: Literal["candidates", "heading"] = "candidates",
         heading_tolerance_deg: float = 45.0,
         heading_rule: Literal["auto", "touchdown", "bearing"] = "auto",
+        candidate_headings: Literal["auto", "bearings", "links"] = "auto",
     ) -> None:
         if int(num_agents) < 1:
             raise OptionError("num_agents", f"must be >= 1, got {num_agents}")
@@ -492,7 +532,9 @@ class GraphSim:
         self.allow_not_found = bool(allow_not_found)
         self.action_mode = action_mode
         self.heading_tolerance = math.radians(heading_tolerance_deg)
-        self.tables = graph_tables(graph)
+        if candidate_headings not in ("auto", "bearings", "links"):
+            raise OptionError("candidate_headings", f"must be 'auto', 'bearings' or 'links', got {candidate_headings!r}")
+        self.tables = graph_tables(graph, "links" if action_mode == "candidates" and candidate_headings != "bearings" else "bearings")
         #: Heading mode's rule, resolved (``"touchdown"`` or ``"bearing"``; see the module docstring).
         self.heading_rule: str = heading_rule
         self._links: LinkTables | None = None
