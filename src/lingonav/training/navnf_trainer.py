@@ -130,14 +130,23 @@ class NavNFTrainConfig:
     """Hyperparameters of behaviour cloning for :class:`~lingonav.agents.navnf_agents.CandidateScorer`."""
 
     scorer: ScorerConfig = field(default_factory=ScorerConfig)
+    """The candidate scorer's network."""
     epochs: int = 12
-    batch_size: int = 64  # steps per minibatch
-    lr: float = 2e-3
+    """Passes over the demonstrations."""
+    batch_size: int = 64
+    """Steps per minibatch."""
+    learning_rate: float = 2e-3
+    """Adam's step size (``lr`` before the trainers shared one naming scheme)."""
     weight_decay: float = 1e-5
+    """Adam's L2 weight decay."""
     grad_clip: float = 1.0
+    """Gradient norm clipping."""
     seed: int = 0
-    threads: int = 1  # tiny MLPs: one thread is fastest, and two spin-wait badly on a shared 2-core machine
-    select_metric: str = "reach_found_sr"  # metric of the validation rollout that picks the checkpoint
+    """Seeds the weights and the minibatch order."""
+    threads: int = 1
+    """torch threads (tiny MLPs: one thread is fastest, and two spin-wait badly on a shared 2-core machine)."""
+    select_metric: str = "reach_found_sr"
+    """Metric of the validation rollout that picks the checkpoint."""
 
 
 @dataclass
@@ -168,7 +177,7 @@ def train_scorer(
     torch.manual_seed(config.seed)
     torch.set_num_threads(config.threads)
     model = make_scorer(config.scorer)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    opt = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     n = len(demos)
     if n == 0:
