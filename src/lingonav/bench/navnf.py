@@ -717,7 +717,7 @@ def _markdown(p: dict[str, Any]) -> str:
         "(`lingonav.evaluation.navnf_metrics.paired_cluster_difference`); for \"best\" findings the row shows the hardest "
         "comparison, and the finding holds only if every comparison holds.",
         "",
-        "| finding | metric | a - b | difference [95% CI] | verdict | with oracle ROAM | before (privileged run, point) |",
+        "| finding | metric | a - b | difference [95% CI] | verdict | with oracle ROAM | before (replaced run, point) |",
         "|---|---|---|---|---|---|---|",
     ]
     prev = p.get("previous_run")
@@ -739,7 +739,7 @@ def _markdown(p: dict[str, Any]) -> str:
     if not_holding:
         lines.append("**With honest perception these findings do not hold:** " + "; ".join(
             f"{f['statement']} ({f['verdict']}; with oracle perception: {f.get('verdict_with_oracle_roam', 'not run')}; "
-            f"privileged run's point difference {before(f)})" for f in not_holding) + ".")  # fmt: skip
+            f"the replaced run's point difference {before(f)})" for f in not_holding) + ".")  # fmt: skip
     else:
         lines.append("Every finding still holds with honest perception.")
     lines.append(f"Perception gap: oracle ROAM minus ROAM, R&F SR {g['difference']:+.3f} [{g['interval'][0]:+.3f}, {g['interval'][1]:+.3f}].")
@@ -751,8 +751,11 @@ def _markdown(p: dict[str, Any]) -> str:
             if key in ans:
                 lines.append(f"| {lab} | {ans[key].get('not_found', 0)} | {ans[key].get('stop', 0)} | {ans[key].get('none', 0)} |")
     if prev and prev.get("val_unseen"):
+        same = prev["size"] == p.get("size", "default")
         lines += ["", f"Numbers that moved (the replaced result file: `{prev['command']}`, size {prev['size']}, "
-                  f"perception {prev['perception']}; a different size, so compare directions, not decimals):", "",
+                  f"perception {prev['perception']}; "
+                  + ("the same size: the changes are the code's and the dataset's since" if same
+                     else "a different size, so compare directions, not decimals") + "):", "",
                   "| agent | R&F SR before | now | Found SR before | now | Coverage before | now |", "|---|---|---|---|---|---|---|"]  # fmt: skip
         for key, lab, _ in AGENT_ROWS:
             b = prev["val_unseen"].get(key)
