@@ -218,12 +218,16 @@ def families() -> list[str]:
     out = ["### Task families (`lingonav bench <family>`)", "",
            "The first agent table of each suite's report; the reports hold the rest (ablations, per-split and "
            "per-difficulty tables, training curves, wall times).", ""]
-    for fam in ("pointnav", "roomnav", "street", "street_touchdown", "navnf"):
+    # PointNav: the reduced run of the current code (pointnav.md predates the noise models, the
+    # estimated-pose agent and Active Neural SLAM; its default-size rerun is still to be made).
+    for fam in ("pointnav_small", "roomnav", "street", "street_touchdown", "navnf"):
         md = RESULTS / f"{fam}.md"
         if md.exists():
             text = md.read_text()
-            first = next((ln for ln in text.splitlines() if ln.startswith("# ")), f"# {fam}")
-            out += [f"**[{first[2:]}](benchmarks/results/{fam}.md)**", "", *_first_table(text), ""]
+            first = next((ln for ln in text.splitlines() if ln.startswith("# ")), f"# {fam}")[2:]
+            if "--size small" in text and "small" not in first:
+                first += " (`--size small`, a reduced run)"
+            out += [f"**[{first}](benchmarks/results/{fam}.md)**", "", *_first_table(text), ""]
     return out
 
 

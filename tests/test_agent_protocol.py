@@ -40,7 +40,8 @@ def _agent_classes() -> list[type]:
 def test_every_non_privileged_agent_takes_observations_only() -> None:
     classes = _agent_classes()
     names = {c.__name__ for c in classes}
-    assert {"RandomAgent", "ForwardOnlyAgent", "ExpertAgent", "BCAgent", "PPOAgent", "ClassicalAgent", "ROAMAgent"} <= names, names
+    assert {"RandomAgent", "ForwardOnlyAgent", "ExpertAgent", "BCAgent", "PPOAgent", "ClassicalAgent", "ROAMAgent",
+            "EstimatedPoseClassicalAgent", "ActiveNeuralSLAMAgent", "FrontierAgent"} <= names, names
     for cls in classes:
         params = [p for p in inspect.signature(cls.act).parameters if p != "self"]
         if getattr(cls, "privileged", ()):

@@ -208,7 +208,9 @@ def test_bench_tiny_path(tmp_path):
         "--max-val", "2", "--resolution", "16", "--classical-resolution", "32", "--bc-epochs", "1",
         "--dagger-iterations", "1", "--dagger-episodes", "2", "--dagger-epochs", "1", "--ppo-steps", "1024",
         "--data-sizes", "2,4", "--data-size-min-updates", "1", "--eval-batch", "2", "--rgb-resolution", "16",
-        "--rgb-pretrain-views", "16", "--rgb-pretrain-steps", "1",
+        "--rgb-pretrain-views", "16", "--rgb-pretrain-steps", "1", "--explore-steps", "20", "--explore-episodes", "2",
+        "--ans-collect-steps", "10", "--ans-heldout-steps", "6", "--ans-mapper-epochs", "1", "--ans-pose-epochs", "1",
+        "--ans-ppo-updates", "1",
     ])
     run_bench(args)
     doc = json.loads((tmp_path / "r" / "pointnav.json").read_text())
@@ -217,6 +219,8 @@ def test_bench_tiny_path(tmp_path):
         rows = doc["results"][setting]
         assert rows["classical_oracle_pose"]["privileged"] is True
         assert rows["classical_estimated_pose"]["privileged"] is False
+        assert rows["active_neural_slam"]["privileged"] is False and rows["frontier"]["privileged"] is False
+    assert set(doc["exploration"]["table"]) == {"active_neural_slam", "active_neural_slam_random_goals", "frontier", "random"}
     assert [r["demonstrations"] for r in doc["data_size"]["rows"]] == [2, 4]
     assert doc["noise"]["noisy"]["actuation"] == "locobot-proportional"
     assert 0 <= doc["bc_rgb_frozen"]["teacher_forcing_step_accuracy_val_unseen"] <= 1

@@ -1,4 +1,5 @@
-"""``lingonav bench pointnav``: BC, BC+DAgger, PPO, the classical planners and baselines on the same episodes.
+"""``lingonav bench pointnav``: BC, BC+DAgger, PPO, the classical planners, Active Neural SLAM,
+frontier exploration and baselines on the same episodes, and an exploration table.
 
 Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 
@@ -10,21 +11,34 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 4. recurrent PPO (:mod:`lingonav.training.ppo`) on depth + GPS+compass, the same 6 actions;
    then the seed's RGB model: BC on a frozen ResNet-18 pre-trained without labels on rendered
    views (SimCLR) or loaded from ``--rgb-weights``, 2 FC + ReLU + BN, the 3-layer LSTM;
+   then Active Neural SLAM (:mod:`lingonav.agents.active_neural_slam`: neural mapper, pose
+   estimator, PPO global policy; sized by the ``--ans-*`` options);
 5. closed-loop evaluation on the same val_unseen episodes under each noise setting
    (``--noise-settings``; :mod:`lingonav.tasks.noise`: ``clean``, and ``noisy`` = Habitat
    Challenge 2020 actuation and sensors): BC, BC+DAgger, PPO, ``classical_estimated_pose``
    (:class:`~lingonav.agents.classical.EstimatedPoseClassicalAgent`, observations only),
    ``classical_oracle_pose`` (:class:`~lingonav.agents.classical.ClassicalAgent`, privileged:
-   the simulator's pose), random and forward-only: Success, SPL, distance to goal, mean and
-   95% interval (Wilson score interval for a 0/1 rate, percentile bootstrap otherwise);
+   the simulator's pose), ``active_neural_slam`` (the point goal as its long-term goal),
+   ``frontier`` (:class:`~lingonav.agents.frontier.FrontierAgent`, goal-biased frontiers),
+   random and forward-only: Success, SPL, distance to goal, mean and 95% interval (Wilson
+   score interval for a 0/1 rate, percentile bootstrap otherwise);
+5b. exploration (``--explore-noise``, ``--explore-steps``, ``--explore-episodes`` starts of the
+   val_unseen episodes spread over the houses): explored free area in m^2
+   (:func:`lingonav.agents.exploration.coverage_curve`, from the true trajectories) of Active
+   Neural SLAM, Active Neural SLAM with random long-term goals (the global policy's ablation),
+   nearest-frontier exploration and random actions, mean and bootstrap interval;
 6. the data-size curve: BC trained on the first N demonstrations of one shuffled pool for each
    N in ``--data-sizes`` (the seed's "more data would help"), evaluated closed loop, clean;
 7. findings decided by paired differences on the same episodes with a cluster (house)
    bootstrap: holds (interval above 0), reversed (below 0) or undecided;
-8. ``pointnav.md`` / ``pointnav.json`` (with the run's ``size`` and settings) and figures.
+8. ``<stem>.md`` / ``<stem>.json`` (with the run's ``size`` and settings) and figures; the
+   stem is ``pointnav``, plus ``_<size>`` for a reduced size and ``_ans`` for ``--ans-only``
+   (or ``--name``).
 
 ``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
-of the pipeline, not results); the default size is the benchmark.
+of the pipeline, not results); the default size is the benchmark. ``--ans-only`` runs the
+dataset, Active Neural SLAM, the classical planners, frontier, the baselines, the exploration
+table and their findings, and skips BC, DAgger, PPO, the RGB model and the data-size curve.
 """
 
 from __future__ import annotations
@@ -49,7 +63,8 @@ SIZES: dict[str, dict[str, Any]] = {
     "small": {
         "houses": 30, "episodes": 6, "bc_epochs": 2, "dagger_iterations": 1, "dagger_episodes": 20, "dagger_epochs": 1,
         "ppo_steps": 16384, "data_sizes": "25,50,100", "data_size_min_updates": 20, "rgb_pretrain_views": 400,
-        "rgb_pretrain_steps": 10,
+        "rgb_pretrain_steps": 10, "explore_steps": 250, "explore_episodes": 9, "ans_collect_steps": 80,
+        "ans_mapper_epochs": 3, "ans_pose_epochs": 4, "ans_ppo_updates": 30, "ans_heldout_steps": 40,
     },
 }
 
@@ -58,6 +73,13 @@ LABELS = {
     "bc": "BC", "bc_dagger": "BC + DAgger", "bc_rgb_frozen": "BC (RGB, frozen ResNet-18)", "ppo": "PPO (sampled)", "ppo_greedy": "PPO (greedy)",
     "classical_estimated_pose": "classical (estimated pose)", "classical_oracle_pose": "classical (oracle pose) [privileged]",
     "random": "random", "forward": "forward only",
+    "active_neural_slam": "Active Neural SLAM", "frontier": "frontier exploration (goal-biased on PointNav)",
+    "active_neural_slam_random_goals": "Active Neural SLAM, random long-term goals",
+}
+#: Display names of the exploration table's rows.
+EXPLORE_LABELS = {
+    "active_neural_slam": "Active Neural SLAM (PPO global policy)", "active_neural_slam_random_goals": "Active Neural SLAM, random long-term goals",
+    "frontier": "frontier exploration (nearest frontier)", "random": "random actions (no STOP)",
 }
 
 
@@ -103,14 +125,22 @@ def _evaluate(
     return res
 
 
-def _finding(name: str, claim: str, a: list[dict[str, Any]], b: list[dict[str, Any]], metric: str, seed: int) -> dict[str, Any]:
-    """A paired comparison of two runs on the same episodes: ``a - b`` on ``metric``, cluster bootstrap over houses."""
-    from lingonav.evaluation.metrics import paired_difference
+def _finding(
+    name: str, claim: str, a: list[dict[str, Any]], b: list[dict[str, Any]], metric: str, seed: int,
+    get: Any = None, get_b: Any = None,
+) -> dict[str, Any]:
+    """A paired comparison of two runs on the same episodes: ``a - b`` on ``metric``, cluster bootstrap over houses.
 
+    ``get(record, metric)`` reads a record's value (default: ``record["metrics"][metric]``);
+    ``get_b(record)``, when given, reads ``b``'s value instead (two measures of the same records).
+    """
+    from lingonav.metrics.core import paired_difference
+
+    read = get or (lambda r, m: float(r["metrics"][m]))
     by_b = {r["episode_id"]: r for r in b}
     pairs = [(r, by_b[r["episode_id"]]) for r in a if r["episode_id"] in by_b]
-    va = [float(x["metrics"][metric]) for x, _ in pairs]
-    vb = [float(y["metrics"][metric]) for _, y in pairs]
+    va = [read(x, metric) for x, _ in pairs]
+    vb = [float(get_b(y)) if get_b is not None else read(y, metric) for _, y in pairs]
     houses = [x["scene_id"] for x, _ in pairs]
     out: dict[str, Any] = {"finding": name, "claim": claim, "metric": metric, "episodes": len(pairs), "houses": len(set(houses))}
     if len(set(houses)) < 2:
@@ -121,15 +151,18 @@ def _finding(name: str, claim: str, a: list[dict[str, Any]], b: list[dict[str, A
 
 
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the whole benchmark; returns the JSON document written to ``pointnav.json``."""
+    """Run the whole benchmark (or, with ``--ans-only``, the Active Neural SLAM / exploration part);
+    returns the JSON document written to ``<stem>.json``."""
     import torch
 
+    from lingonav.agents.active_neural_slam import ActiveNeuralSLAMAgent
     from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
     from lingonav.agents.classical import (
         ClassicalAgent,
         ClassicalConfig,
         EstimatedPoseClassicalAgent,
     )
+    from lingonav.agents.frontier import FrontierAgent, FrontierConfig
     from lingonav.agents.pointnav_models import (
         ActorCriticConfig,
         BCPolicyConfig,
@@ -157,13 +190,16 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     from lingonav.ui import console as make_console
 
     args = _apply_size(args)
+    full = not args.ans_only
     data_sizes = _int_list(args.data_sizes)
     settings = [s.strip() for s in str(args.noise_settings).split(",") if s.strip()]
     task_configs = {name: PointNavConfig(noise=name) for name in settings}  # validates the names
+    explore_cfg = PointNavConfig(noise=args.explore_noise, max_steps=args.explore_steps)
     console = make_console()
     out = Path(args.out)
     results_dir = Path(args.results)
     results_dir.mkdir(parents=True, exist_ok=True)
+    stem = _stem(args)
     t_all = time.perf_counter()
     timings: dict[str, float] = {}
 
@@ -188,76 +224,89 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
 
     inputs = PolicyInputConfig(sensors=("depth",), resolution=args.resolution)
     visual = VisualConfig(sensors=("depth",), width=args.resolution, height=args.resolution)
+    classical_visual = VisualConfig(sensors=("depth",), width=args.classical_resolution, height=args.classical_resolution)
+    doc_parts: dict[str, Any] = {}
+    curves: list[str] = []
 
-    # 2. demonstrations ----------------------------------------------------------------------
-    t0 = time.perf_counter()
-    demo_cfg = DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.demo_cap, seed=args.seed)
-    train_demos = collect_demonstrations(train_eps, train_scenes, out / "demos" / "train", demo_cfg)
-    val_demos = collect_demonstrations(val_eps, val_scenes, out / "demos" / "val_unseen", demo_cfg)
-    stage("demonstrations", t0)
+    if full:
+        # 2. demonstrations ----------------------------------------------------------------------
+        t0 = time.perf_counter()
+        demo_cfg = DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.demo_cap, seed=args.seed)
+        train_demos = collect_demonstrations(train_eps, train_scenes, out / "demos" / "train", demo_cfg)
+        val_demos = collect_demonstrations(val_eps, val_scenes, out / "demos" / "val_unseen", demo_cfg)
+        stage("demonstrations", t0)
 
-    # 3. behaviour cloning and DAgger -----------------------------------------------------------
-    bc_cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs), epochs=args.bc_epochs, seed=args.seed)
+        # 3. behaviour cloning and DAgger -----------------------------------------------------------
+        bc_cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs), epochs=args.bc_epochs, seed=args.seed)
 
-    def log_epoch(r: Any) -> None:
-        console.print(
-            f"  {r.phase} epoch {r.epoch}: train loss {r.train_loss:.3f} acc {r.train_accuracy:.3f} | "
-            f"val_unseen loss {r.val_loss:.3f} acc {r.val_accuracy:.3f} ({r.seconds:.0f} s)"
-        )
-
-    t0 = time.perf_counter()
-    bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch)
-    stage("train_bc", t0)
-    _, bc_tf_acc, _ = run_epoch(bc.policy, val_demos.trajectories, bc_cfg.batch_size)
-
-    t0 = time.perf_counter()
-    dagger_cfg = DAggerConfig(
-        bc=bc_cfg, iterations=args.dagger_iterations, episodes_per_iteration=args.dagger_episodes,
-        epochs_per_iteration=args.dagger_epochs,
-        rollout=DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.dagger_cap), seed=args.seed,
-    )
-    dagger = train_dagger(
-        copy.deepcopy(bc.policy), train_demos.trajectories, val_demos.trajectories, train_eps, train_scenes,
-        dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"),
-    )
-    for r in dagger.history:
-        log_epoch(r)
-    stage("train_dagger", t0)
-    _, dagger_tf_acc, _ = run_epoch(dagger.policy, val_demos.trajectories, bc_cfg.batch_size)
-
-    # 4. PPO ---------------------------------------------------------------------------------
-    t0 = time.perf_counter()
-    ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
-
-    def log_ppo(r: Any) -> None:
-        if r.update % 10 == 0:
+        def log_epoch(r: Any) -> None:
             console.print(
-                f"  ppo update {r.update}: {r.env_steps} steps, {r.fps:.0f} steps/s, success {r.success:.2f}, "
-                f"spl {r.spl:.2f}, return {r.episode_return:.2f}, entropy {r.entropy:.2f}"
+                f"  {r.phase} epoch {r.epoch}: train loss {r.train_loss:.3f} acc {r.train_accuracy:.3f} | "
+                f"val_unseen loss {r.val_loss:.3f} acc {r.val_accuracy:.3f} ({r.seconds:.0f} s)"
             )
 
-    ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo)
-    stage("train_ppo", t0)
+        t0 = time.perf_counter()
+        bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch)
+        stage("train_bc", t0)
+        _, bc_tf_acc, _ = run_epoch(bc.policy, val_demos.trajectories, bc_cfg.batch_size)
 
-    # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
+        t0 = time.perf_counter()
+        dagger_cfg = DAggerConfig(
+            bc=bc_cfg, iterations=args.dagger_iterations, episodes_per_iteration=args.dagger_episodes,
+            epochs_per_iteration=args.dagger_epochs,
+            rollout=DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.dagger_cap), seed=args.seed,
+        )
+        dagger = train_dagger(
+            copy.deepcopy(bc.policy), train_demos.trajectories, val_demos.trajectories, train_eps, train_scenes,
+            dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"),
+        )
+        for r in dagger.history:
+            log_epoch(r)
+        stage("train_dagger", t0)
+        _, dagger_tf_acc, _ = run_epoch(dagger.policy, val_demos.trajectories, bc_cfg.batch_size)
+
+        # 4. PPO ---------------------------------------------------------------------------------
+        t0 = time.perf_counter()
+        ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
+
+        def log_ppo(r: Any) -> None:
+            if r.update % 10 == 0:
+                console.print(
+                    f"  ppo update {r.update}: {r.env_steps} steps, {r.fps:.0f} steps/s, success {r.success:.2f}, "
+                    f"spl {r.spl:.2f}, return {r.episode_return:.2f}, entropy {r.entropy:.2f}"
+                )
+
+        ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo)
+        stage("train_ppo", t0)
+
+        # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
+        t0 = time.perf_counter()
+        rgb = _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)
+        stage("train_bc_rgb_frozen", t0)
+
+    # 4c. Active Neural SLAM: mapper, pose estimator, global policy ---------------------------------
     t0 = time.perf_counter()
-    rgb = _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)
-    stage("train_bc_rgb_frozen", t0)
+    ans = _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console)
+    stage("train_active_neural_slam", t0)
 
     # 5. evaluation under each noise setting -------------------------------------------------------
-    classical_visual = VisualConfig(sensors=("depth",), width=args.classical_resolution, height=args.classical_resolution)
-
     def agents_for(setting: str) -> list[tuple[str, Any, Any]]:
-        rows: list[tuple[str, Any, Any]] = [
-            ("bc", BCAgent(bc.policy, "bc"), visual),
-            ("bc_dagger", BCAgent(dagger.policy, "bc_dagger"), visual),
-            # Sampled actions, as habitat-baselines evaluates PPO; argmax actions as a second row
-            # (a greedy recurrent policy can loop, e.g. never pick STOP).
-            ("ppo", PPOAgent(ppo.model, deterministic=False, seed=args.seed), visual),
-            ("ppo_greedy", PPOAgent(ppo.model, deterministic=True, name="ppo_greedy"), visual),
-            ("bc_rgb_frozen", BCAgent(rgb["policy"], "bc_rgb_frozen", encoder=rgb["encoder"]), rgb["visual"]),
+        rows: list[tuple[str, Any, Any]] = []
+        if full:
+            rows += [
+                ("bc", BCAgent(bc.policy, "bc"), visual),
+                ("bc_dagger", BCAgent(dagger.policy, "bc_dagger"), visual),
+                # Sampled actions, as habitat-baselines evaluates PPO; argmax actions as a second row
+                # (a greedy recurrent policy can loop, e.g. never pick STOP).
+                ("ppo", PPOAgent(ppo.model, deterministic=False, seed=args.seed), visual),
+                ("ppo_greedy", PPOAgent(ppo.model, deterministic=True, name="ppo_greedy"), visual),
+                ("bc_rgb_frozen", BCAgent(rgb["policy"], "bc_rgb_frozen", encoder=rgb["encoder"]), rgb["visual"]),
+            ]
+        rows += [
             ("classical_estimated_pose", EstimatedPoseClassicalAgent(ClassicalConfig(seed=args.seed)), classical_visual),
             ("classical_oracle_pose", ClassicalAgent(ClassicalConfig(seed=args.seed)), classical_visual),
+            ("active_neural_slam", ActiveNeuralSLAMAgent(ans, mode="goal", seed=args.seed), classical_visual),
+            ("frontier", FrontierAgent(FrontierConfig(classical=ClassicalConfig(seed=args.seed)), mode="goal"), classical_visual),
             ("random", RandomAgent(seed=args.seed), None),
             ("forward", ForwardOnlyAgent(seed=args.seed), None),
         ]
@@ -282,50 +331,113 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             stage(f"eval_{setting}_{name}", t0)
             console.print("  " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
 
-    # 6. data-size curve ------------------------------------------------------------------------
+    # 5b. exploration: coverage within the step budget from the same starts --------------------------
     t0 = time.perf_counter()
-    curve = _data_size_curve(
-        args, data_sizes, train_eps, train_scenes, val_eps, val_scenes, val_demos.trajectories, inputs, visual,
-        task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
-    )
-    stage("data_size", t0)
+    exploration, explore_records = _exploration(args, ans, val_eps, val_scenes, classical_visual, explore_cfg, console)
+    stage("exploration", t0)
+
+    # 6. data-size curve ------------------------------------------------------------------------
+    curve: dict[str, Any] | None = None
+    if full:
+        t0 = time.perf_counter()
+        curve = _data_size_curve(
+            args, data_sizes, train_eps, train_scenes, val_eps, val_scenes, val_demos.trajectories, inputs, visual,
+            task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
+        )
+        stage("data_size", t0)
 
     # 7. findings --------------------------------------------------------------------------------
     findings: list[dict[str, Any]] = []
     for setting in settings:
+        est = records[(setting, "classical_estimated_pose")]
+        ansr = records[(setting, "active_neural_slam")]
         for metric in ("success", "spl"):
-            est, orc = records[(setting, "classical_estimated_pose")], records[(setting, "classical_oracle_pose")]
+            orc = records[(setting, "classical_oracle_pose")]
             findings.append(_finding(
                 f"oracle_pose_beats_estimated_pose_{setting}_{metric}",
                 f"{setting}: the oracle pose is worth {metric} to the classical planner (oracle - estimated)", orc, est, metric, args.seed))
-            for learned in ("bc", "ppo"):
+            for learned in ("bc", "ppo") if full else ():
                 findings.append(_finding(
                     f"classical_estimated_beats_{learned}_{setting}_{metric}",
                     f"{setting}: the classical planner with estimated pose beats {learned} on {metric}",
                     est, records[(setting, learned)], metric, args.seed))
+            findings.append(_finding(
+                f"ans_beats_classical_estimated_{setting}_{metric}",
+                f"{setting}: Active Neural SLAM beats the classical planner with estimated pose on {metric} (ANS - classical)",
+                ansr, est, metric, args.seed))
+            for learned in ("bc", "ppo") if full else ():
+                findings.append(_finding(
+                    f"ans_beats_{learned}_{setting}_{metric}", f"{setting}: Active Neural SLAM beats {learned} on {metric}",
+                    ansr, records[(setting, learned)], metric, args.seed))
+            findings.append(_finding(
+                f"ans_beats_frontier_{setting}_{metric}",
+                f"{setting}: Active Neural SLAM beats goal-biased frontier exploration on {metric}",
+                ansr, records[(setting, "frontier")], metric, args.seed))
     if "clean" in settings and "noisy" in settings:
-        for name in ("classical_estimated_pose", "classical_oracle_pose", "bc", "ppo"):
+        names = ["classical_estimated_pose", "classical_oracle_pose", "active_neural_slam"] + (["bc", "ppo"] if full else [])
+        for name in names:
             findings.append(_finding(
                 f"noise_hurts_{name}_spl", f"actuation and sensor noise lower {name}'s SPL (clean - noisy)",
                 records[("clean", name)], records[("noisy", name)], "spl", args.seed))
-    if len(curve["rows"]) >= 2:
+    ex = args.explore_noise
+    for a, b, claim in (
+        ("active_neural_slam", "frontier", "Active Neural SLAM covers more than frontier exploration"),
+        ("active_neural_slam", "random", "Active Neural SLAM covers more than random actions"),
+        ("frontier", "random", "frontier exploration covers more than random actions"),
+        ("active_neural_slam", "active_neural_slam_random_goals", "the PPO global policy covers more than random long-term goals"),
+    ):
+        findings.append(_finding(
+            f"exploration_{a}_beats_{b}", f"exploration ({ex}, {args.explore_steps} steps): {claim} (m^2)",
+            explore_records[a], explore_records[b], "coverage_m2", args.seed, get=_top))
+    pose_recs = [r for r in explore_records["active_neural_slam"] if "dead_reckoning_pose_error_m" in r]
+    if pose_recs:
+        findings.append(_finding(
+            "exploration_ans_pose_beats_dead_reckoning",
+            f"exploration ({ex}): the ANS pose estimate ({ans.pose_source}) is nearer the true pose than dead reckoning along "
+            "the same trajectories (dead reckoning - ANS, mean position error, m)",
+            pose_recs, pose_recs, "dead_reckoning_pose_error_m", args.seed, get=_top, get_b=lambda r: r["pose_error_m"]))
+    if curve is not None and len(curve["rows"]) >= 2:
         small, large = curve["rows"][0], curve["rows"][-1]
         for metric in ("success", "spl"):
             findings.append(_finding(
                 f"more_demonstrations_help_{metric}",
                 f"BC on {large['demonstrations']} demonstrations beats BC on {small['demonstrations']} on {metric}",
                 curve["records"][large["demonstrations"]], curve["records"][small["demonstrations"]], metric, args.seed))
-    curve.pop("records")
+    if curve is not None:
+        curve.pop("records")
     for f in findings:
         console.print(f"  finding {f['finding']}: {f['verdict']}" + (
             f" ({f['difference']['mean']:+.3f} [{f['difference']['lo']:+.3f}, {f['difference']['hi']:+.3f}])" if "difference" in f else ""))
 
     # 8. outputs ---------------------------------------------------------------------------
-    curves = _plots(results_dir, bc.history, dagger.history, ppo.history)
-    curves.append(_plot_data_size(results_dir, curve))
+    if full:
+        curves = _plots(results_dir, bc.history, dagger.history, ppo.history, stem)
+        assert curve is not None
+        curves.append(_plot_data_size(results_dir, curve, stem))
+        doc_parts = {
+            "demonstrations": {
+                "train": train_demos.stats.to_dict(), "val_unseen": val_demos.stats.to_dict(), "cap": args.demo_cap,
+                "resolution": args.resolution, "sensors": ["depth"],
+            },
+            "bc": {
+                "config": asdict(bc_cfg), "parameters": count_parameters(bc.policy),
+                "teacher_forcing_step_accuracy_val_unseen": bc_tf_acc, "history": [asdict(r) for r in bc.history],
+            },
+            "dagger": {
+                "config": asdict(dagger_cfg), "teacher_forcing_step_accuracy_val_unseen": dagger_tf_acc,
+                "iterations": dagger.iterations, "history": [asdict(r) for r in dagger.history],
+            },
+            "ppo": {
+                "config": asdict(ppo_cfg), "parameters": count_parameters(ppo.model),
+                "final_fps": ppo.history[-1].fps, "history": [asdict(r) for r in ppo.history],
+            },
+            "bc_rgb_frozen": rgb["report"],
+            "data_size": curve,
+        }
+    curves.append(_plot_exploration(results_dir, exploration, stem))
     total = round(time.perf_counter() - t_all, 1)
     doc: dict[str, Any] = {
-        "benchmark": "pointnav",
+        "benchmark": "pointnav" if full else "pointnav (Active Neural SLAM and exploration only: --ans-only)",
         "size": args.size,
         "command": _command(args),
         "settings": {k: v for k, v in vars(args).items() if k != "func"},
@@ -337,34 +449,137 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         },
         "actions": list(POINTNAV.actions),
         "noise": {name: cfg.noise_settings().describe() for name, cfg in task_configs.items()},
-        "demonstrations": {
-            "train": train_demos.stats.to_dict(), "val_unseen": val_demos.stats.to_dict(), "cap": args.demo_cap,
-            "resolution": args.resolution, "sensors": ["depth"],
-        },
-        "bc": {
-            "config": asdict(bc_cfg), "parameters": count_parameters(bc.policy),
-            "teacher_forcing_step_accuracy_val_unseen": bc_tf_acc, "history": [asdict(r) for r in bc.history],
-        },
-        "dagger": {
-            "config": asdict(dagger_cfg), "teacher_forcing_step_accuracy_val_unseen": dagger_tf_acc,
-            "iterations": dagger.iterations, "history": [asdict(r) for r in dagger.history],
-        },
-        "ppo": {
-            "config": asdict(ppo_cfg), "parameters": count_parameters(ppo.model),
-            "final_fps": ppo.history[-1].fps, "history": [asdict(r) for r in ppo.history],
-        },
-        "bc_rgb_frozen": rgb["report"],
+        **doc_parts,
         "classical": {"config": asdict(ClassicalConfig(seed=args.seed)), "resolution": args.classical_resolution},
+        "active_neural_slam": {**ans.report, "pose_source": ans.pose_source, "resolution": args.classical_resolution},
+        "frontier": {"config": asdict(FrontierConfig(classical=ClassicalConfig(seed=args.seed))), "resolution": args.classical_resolution},
         "results": runs,
-        "data_size": curve,
+        "exploration": exploration,
         "findings": findings,
         "wall_seconds": {**timings, "total": total},
         "figures": curves,
     }
-    (results_dir / "pointnav.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
-    (results_dir / "pointnav.md").write_text(_markdown(doc))
-    console.print(f"wrote {results_dir / 'pointnav.md'} and .json ({total:.0f} s in all)")
+    (results_dir / f"{stem}.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    (results_dir / f"{stem}.md").write_text(_markdown(doc))
+    console.print(f"wrote {results_dir / stem}.md and .json ({total:.0f} s in all)")
     return doc
+
+
+def _stem(args: argparse.Namespace) -> str:
+    """The results' file stem: ``--name``, else ``pointnav``, ``_<size>`` for a reduced size, ``_ans`` for ``--ans-only``."""
+    if args.name:
+        return str(args.name)
+    return "pointnav" + ("" if args.size == "default" else f"_{args.size}") + ("_ans" if args.ans_only else "")
+
+
+def _top(r: dict[str, Any], metric: str) -> float:
+    return float(r[metric])
+
+
+def _train_ans(
+    args: argparse.Namespace, train_eps: list[Any], train_scenes: dict[str, Any], val_eps: list[Any],
+    val_scenes: dict[str, Any], console: Any,
+) -> Any:
+    """Active Neural SLAM's networks (:func:`lingonav.agents.active_neural_slam.train_active_neural_slam`),
+    sized by the ``--ans-*`` options; the val_unseen houses only feed its held-out reports."""
+    from lingonav.agents.active_neural_slam import ANSConfig, train_active_neural_slam
+
+    cfg = ANSConfig(
+        collect_steps=args.ans_collect_steps, mapper_epochs=args.ans_mapper_epochs, pose_epochs=args.ans_pose_epochs,
+        ppo_updates=args.ans_ppo_updates, episode_steps=args.explore_steps, heldout_steps=args.ans_heldout_steps,
+        pose_source=args.ans_pose_source, seed=args.seed,
+    )
+    import torch
+
+    models = train_active_neural_slam(
+        train_eps, train_scenes, cfg, heldout_episodes=val_eps, heldout_scenes=val_scenes,
+        depth_resolution=args.classical_resolution, log=lambda s: console.print(f"  ans: {s}"),
+    )
+    path = Path(args.out) / "ans" / "models.pt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"mapper": models.mapper.state_dict(), "pose_estimator": models.pose_estimator.state_dict(),
+                "global_policy": models.global_policy.state_dict(), "config": asdict(cfg),
+                "pose_source": models.pose_source}, path)  # fmt: skip
+    return models
+
+
+def _exploration_episodes(episodes: list[Any], count: int) -> list[Any]:
+    """``count`` episodes taken in turn from each house (the first ones of each), so every house gets its share."""
+    by_house: dict[str, list[Any]] = {}
+    for e in episodes:
+        by_house.setdefault(e.scene_id, []).append(e)
+    out: list[Any] = []
+    k = 0
+    while len(out) < count and any(k < len(v) for v in by_house.values()):
+        for sid in sorted(by_house):
+            if k < len(by_house[sid]) and len(out) < count:
+                out.append(by_house[sid][k])
+        k += 1
+    return out
+
+
+#: Agents of the exploration table (none privileged).
+EXPLORATION_AGENTS = ("active_neural_slam", "active_neural_slam_random_goals", "frontier", "random")
+
+
+def _exploration(
+    args: argparse.Namespace, ans: Any, val_eps: list[Any], val_scenes: dict[str, Any], visual: Any, task_config: Any,
+    console: Any,
+) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+    """Coverage (m^2 of free floor seen within ``vision_range``) after ``--explore-steps`` steps from
+    the same starts: ANS, ANS with random long-term goals, frontier and random actions."""
+    import numpy as np
+
+    from lingonav.agents.active_neural_slam import ActiveNeuralSLAMAgent, ANSModels
+    from lingonav.agents.baselines import RandomAgent
+    from lingonav.agents.classical import ClassicalConfig
+    from lingonav.agents.exploration import (
+        CoverageConfig,
+        evaluate_exploration,
+        free_area,
+    )
+    from lingonav.agents.frontier import FrontierAgent, FrontierConfig
+    from lingonav.metrics.core import summarize_many
+    from lingonav.tasks.loop import describe_agent
+
+    eps = _exploration_episodes(val_eps, args.explore_episodes)
+    cover = CoverageConfig(vision_range=ans.config.vision_range, hfov_deg=ans.config.hfov_deg)
+    no_policy = ANSModels(ans.mapper, ans.pose_estimator, None, ans.config, ans.pose_source, ans.report)
+    agents = {
+        "active_neural_slam": (ActiveNeuralSLAMAgent(ans, mode="explore", seed=args.seed), visual),
+        "active_neural_slam_random_goals": (
+            ActiveNeuralSLAMAgent(no_policy, mode="explore", name="active_neural_slam_random_goals", seed=args.seed), visual),
+        "frontier": (FrontierAgent(FrontierConfig(classical=ClassicalConfig(seed=args.seed), vision_range=cover.vision_range)), visual),
+        "random": (RandomAgent(seed=args.seed, stop_prob=0.0), None),
+    }
+    table: dict[str, Any] = {}
+    recs: dict[str, list[dict[str, Any]]] = {}
+    for name, (agent, vis) in agents.items():
+        t0 = time.perf_counter()
+        rows = evaluate_exploration(agent, eps, val_scenes, visual=vis, task_config=task_config, coverage=cover,
+                                    batch_size=args.eval_batch, seed=args.seed)  # fmt: skip
+        recs[name] = rows
+        cols = {k: [r[k] for r in rows] for k in ("coverage_m2", "coverage_ratio", "collisions")}
+        for k in ("pose_error_m", "heading_error_deg", "final_pose_error_m", "dead_reckoning_pose_error_m"):
+            if rows and all(k in r for r in rows):
+                cols[k] = [r[k] for r in rows]
+        summary = {k: v.to_dict() if hasattr(v, "to_dict") else dict(zip(("mean", "lo", "hi"), v))
+                   for k, v in summarize_many(cols, seed=args.seed, method="bootstrap").items()}  # fmt: skip
+        curve = np.mean(np.array([r["curve"] for r in rows], dtype=float), axis=0).tolist() if rows else []
+        who = describe_agent(agent)
+        table[name] = {"label": EXPLORE_LABELS[name], "privileged": who["privileged"], "seconds": round(time.perf_counter() - t0, 1),
+                       **summary, "mean_curve_m2": [round(v, 2) for v in curve]}  # fmt: skip
+        console.print(f"  exploration {name}: coverage {_fmt(summary['coverage_m2'], 1)} m^2 ({table[name]['seconds']:.0f} s)")
+    doc = {
+        "noise": args.explore_noise, "steps": args.explore_steps, "episodes": len(eps), "houses": sorted({e.scene_id for e in eps}),
+        "free_area_m2": {sid: free_area(val_scenes[sid]) for sid in sorted({e.scene_id for e in eps})},
+        "coverage": asdict(cover),
+        "measure": "m^2 of free floor cells seen (rays over the field of view up to vision_range, stopped by walls and "
+                   "objects) from the true poses of the episode, start included; the evaluator's, not the agent's",
+        "curve_every": cover.curve_every, "table": table,
+        "records": {k: [{kk: vv for kk, vv in r.items() if kk != "curve"} for r in v] for k, v in recs.items()},
+    }
+    return doc, recs
 
 
 def _train_bc_rgb_frozen(
@@ -489,7 +704,7 @@ def _data_size_curve(
     }
 
 
-def _plot_data_size(results_dir: Path, curve: dict[str, Any]) -> str:
+def _plot_data_size(results_dir: Path, curve: dict[str, Any], stem: str = "pointnav") -> str:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -509,13 +724,13 @@ def _plot_data_size(results_dir: Path, curve: dict[str, Any]) -> str:
     ax.set_title("PointNav BC: data size")
     ax.legend()
     fig.tight_layout()
-    p = results_dir / "pointnav_data_size.png"
+    p = results_dir / f"{stem}_data_size.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
     return p.name
 
 
-def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hist: list[Any]) -> list[str]:
+def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hist: list[Any], stem: str = "pointnav") -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -537,7 +752,7 @@ def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hi
         ax.legend()
     fig.suptitle("PointNav behaviour cloning (then DAgger iterations)")
     fig.tight_layout()
-    p = results_dir / "pointnav_bc_curves.png"
+    p = results_dir / f"{stem}_bc_curves.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
     names.append(p.name)
@@ -564,34 +779,62 @@ def _plots(results_dir: Path, bc_hist: list[Any], dagger_hist: list[Any], ppo_hi
         ax.set_xlabel("environment steps")
     fig.suptitle("PointNav PPO (depth + GPS+compass)")
     fig.tight_layout()
-    p = results_dir / "pointnav_ppo_curve.png"
+    p = results_dir / f"{stem}_ppo_curve.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
     names.append(p.name)
     return names
 
 
+def _plot_exploration(results_dir: Path, exploration: dict[str, Any], stem: str = "pointnav") -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    every = exploration["curve_every"]
+    for row in exploration["table"].values():
+        c = row["mean_curve_m2"]
+        ax.plot([k * every for k in range(len(c))], c, marker=".", label=row["label"])
+    ax.set_xlabel("steps")
+    ax.set_ylabel("explored free area (m^2, mean)")
+    ax.set_title(f"Exploration ({exploration['noise']}, {exploration['episodes']} starts)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = results_dir / f"{stem}_exploration.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p.name
+
+
 def _markdown(doc: dict[str, Any]) -> str:
     d = doc["dataset"]
     w = doc["wall_seconds"]
+    full = "bc" in doc
     size_note = (
         f" **Reduced size ({doc['size']})**: a smoke test of the pipeline, not the benchmark's numbers."
         if doc["size"] != "default" else ""
     )
+    only_note = "" if full else (
+        " **`--ans-only`**: only the classical planners, Active Neural SLAM, frontier exploration and the baselines "
+        "(no BC, DAgger, PPO, RGB or data-size stages).")
+    learned = (
+        f"Learned agents see depth ({doc['demonstrations']['resolution']}x{doc['demonstrations']['resolution']}) and "
+        "GPS+compass; the classical " if full else "The classical ")
     lines = [
-        "# PointNav benchmark",
+        "# PointNav benchmark" + ("" if full else ": Active Neural SLAM and exploration"),
         "",
         f"Command: `{doc['command']}` on {doc['machine']['cpus']} CPU cores ({doc['machine']['platform']}), "
-        f"torch {doc['machine']['torch']}. Total wall time {w['total'] / 60:.1f} min.{size_note}",
+        f"torch {doc['machine']['torch']}. Total wall time {w['total'] / 60:.1f} min.{size_note}{only_note}",
         "",
         f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
         f"seen in training ({d['train_episodes']} training episodes in the other houses). Every agent runs the same "
         "episodes; values are means with 95% intervals: Wilson score intervals for success (and any other metric whose "
-        "per-episode values are all 0 or 1), percentile bootstrap with 1000 resamples otherwise. Learned agents see depth "
-        f"({doc['demonstrations']['resolution']}x{doc['demonstrations']['resolution']}) and GPS+compass; the classical "
-        f"agents see depth ({doc['classical']['resolution']}x{doc['classical']['resolution']}) and the goal once, at the "
-        "start. `classical (estimated pose)` localises itself (dead reckoning + scan matching); `classical (oracle pose)` "
-        "reads the simulator's pose and is **privileged**.",
+        "per-episode values are all 0 or 1), percentile bootstrap with 1000 resamples otherwise. " + learned +
+        f"agents, Active Neural SLAM and frontier see depth ({doc['classical']['resolution']}x{doc['classical']['resolution']}) "
+        "and the goal once, at the start. `classical (estimated pose)`, Active Neural SLAM and frontier localise themselves "
+        "(never the simulator's pose); `classical (oracle pose)` reads the simulator's pose and is **privileged**.",
         "",
     ]
     for setting, rows in doc["results"].items():
@@ -611,23 +854,26 @@ def _markdown(doc: dict[str, Any]) -> str:
                 f"| {s['label']} | {priv} | " + " | ".join(_fmt(s[k], 1 if k in ("steps", "collisions") else 3) for k in TABLE) + " |"
             )
         lines.append("")
-    ds = doc["data_size"]
+    lines += _markdown_exploration(doc)
+    lines += _markdown_ans(doc)
+    if "data_size" in doc:
+        ds = doc["data_size"]
+        lines += [
+            "## Data size (BC, clean)",
+            "",
+            f"Pool: {ds['pool_demonstrations']} expert demonstrations in the training houses; {ds['rule']} "
+            f"(min_updates {ds['min_updates']}).",
+            "",
+            "| demonstrations | steps | epochs | updates | TF step accuracy | success | SPL |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in ds["rows"]:
+            lines.append(
+                f"| {r['trajectories']} | {r['steps']} | {r['epochs']} | {r['updates']} | "
+                f"{r['teacher_forcing_step_accuracy_val_unseen']:.3f} | {_fmt(r['success'])} | {_fmt(r['spl'])} |"
+            )
+        lines.append("")
     lines += [
-        "## Data size (BC, clean)",
-        "",
-        f"Pool: {ds['pool_demonstrations']} expert demonstrations in the training houses; {ds['rule']} "
-        f"(min_updates {ds['min_updates']}).",
-        "",
-        "| demonstrations | steps | epochs | updates | TF step accuracy | success | SPL |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in ds["rows"]:
-        lines.append(
-            f"| {r['trajectories']} | {r['steps']} | {r['epochs']} | {r['updates']} | "
-            f"{r['teacher_forcing_step_accuracy_val_unseen']:.3f} | {_fmt(r['success'])} | {_fmt(r['spl'])} |"
-        )
-    lines += [
-        "",
         "## Findings (paired differences on the same episodes, cluster bootstrap over houses)",
         "",
         "| finding | metric | difference [95%] | verdict |",
@@ -636,34 +882,35 @@ def _markdown(doc: dict[str, Any]) -> str:
     for f in doc["findings"]:
         diff = f"{f['difference']['mean']:+.3f} [{f['difference']['lo']:+.3f}, {f['difference']['hi']:+.3f}]" if "difference" in f else "-"
         lines.append(f"| {f['claim']} | {f['metric']} | {diff} | {f['verdict']} |")
-    bc, dg, ppo = doc["bc"], doc["dagger"], doc["ppo"]
-    lines += [
-        "",
-        "## Behaviour cloning",
-        "",
-        f"Step accuracy under teacher forcing on the val_unseen expert trajectories: BC "
-        f"{bc['teacher_forcing_step_accuracy_val_unseen']:.3f}, BC+DAgger {dg['teacher_forcing_step_accuracy_val_unseen']:.3f} "
-        f"(training demonstrations: {doc['demonstrations']['train']['kept']} trajectories, "
-        f"{doc['demonstrations']['train']['steps']} steps; {doc['demonstrations']['train']['dropped_over_cap']} dropped "
-        f"over the {doc['demonstrations']['cap']}-step cap). BC model: {bc['parameters']:,} parameters "
-        "(ResNet-shaped CNN, linear block with ReLU/BatchNorm/dropout, 3-layer LSTM hidden 140, embed 300, dropout 0.3). "
-        f"Every learned agent acts in the task's {len(doc['actions'])} actions ({', '.join(doc['actions'])}).",
-        "",
-        f"BC (RGB, frozen ResNet-18): {doc['bc_rgb_frozen']['encoder_weights']}; "
-        f"{doc['bc_rgb_frozen']['resolution']}x{doc['bc_rgb_frozen']['resolution']} RGB, 2 FC + ReLU + BN, the same "
-        f"3-layer LSTM; teacher-forced step accuracy on val_unseen "
-        f"**{doc['bc_rgb_frozen']['teacher_forcing_step_accuracy_val_unseen']:.3f}** (the seed reports 0.56).",
-        "",
-        "DAgger iterations (beta = expert probability per step in the rollouts, data aggregated):",
-        "",
-        "| iteration | beta | rollouts | rollout steps | steps off the expert's action | rollout success | aggregate trajectories | seconds |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for it in dg["iterations"]:
-        lines.append(
-            f"| {it['iteration']} | {it['beta']:.3f} | {it['kept']} | {it['steps']} | {it['steps'] - it['expert_steps']} | "
-            f"{it['rollout_success_rate']:.2f} | {it['aggregate_trajectories']} | {it['collect_seconds'] + it['train_seconds']:.0f} |"
-        )
+    if full:
+        bc, dg = doc["bc"], doc["dagger"]
+        lines += [
+            "",
+            "## Behaviour cloning",
+            "",
+            f"Step accuracy under teacher forcing on the val_unseen expert trajectories: BC "
+            f"{bc['teacher_forcing_step_accuracy_val_unseen']:.3f}, BC+DAgger {dg['teacher_forcing_step_accuracy_val_unseen']:.3f} "
+            f"(training demonstrations: {doc['demonstrations']['train']['kept']} trajectories, "
+            f"{doc['demonstrations']['train']['steps']} steps; {doc['demonstrations']['train']['dropped_over_cap']} dropped "
+            f"over the {doc['demonstrations']['cap']}-step cap). BC model: {bc['parameters']:,} parameters "
+            "(ResNet-shaped CNN, linear block with ReLU/BatchNorm/dropout, 3-layer LSTM hidden 140, embed 300, dropout 0.3). "
+            f"Every learned agent acts in the task's {len(doc['actions'])} actions ({', '.join(doc['actions'])}).",
+            "",
+            f"BC (RGB, frozen ResNet-18): {doc['bc_rgb_frozen']['encoder_weights']}; "
+            f"{doc['bc_rgb_frozen']['resolution']}x{doc['bc_rgb_frozen']['resolution']} RGB, 2 FC + ReLU + BN, the same "
+            f"3-layer LSTM; teacher-forced step accuracy on val_unseen "
+            f"**{doc['bc_rgb_frozen']['teacher_forcing_step_accuracy_val_unseen']:.3f}** (the seed reports 0.56).",
+            "",
+            "DAgger iterations (beta = expert probability per step in the rollouts, data aggregated):",
+            "",
+            "| iteration | beta | rollouts | rollout steps | steps off the expert's action | rollout success | aggregate trajectories | seconds |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for it in dg["iterations"]:
+            lines.append(
+                f"| {it['iteration']} | {it['beta']:.3f} | {it['kept']} | {it['steps']} | {it['steps'] - it['expert_steps']} | "
+                f"{it['rollout_success_rate']:.2f} | {it['aggregate_trajectories']} | {it['collect_seconds'] + it['train_seconds']:.0f} |"
+            )
     lines += [
         "",
         "## Wall time of each stage (s)",
@@ -672,16 +919,98 @@ def _markdown(doc: dict[str, Any]) -> str:
         "|---|---|",
         *[f"| {k} | {v:.0f} |" for k, v in w.items()],
         "",
-        f"PPO: {ppo['config']['total_steps']:,} environment steps at {ppo['final_fps']:.0f} steps/s (one process, "
-        f"torch on 1 thread), {ppo['parameters']:,} parameters, learning rate {ppo['config']['learning_rate']:g} "
-        f"(linearly annealed), {ppo['config']['num_envs']} environments x {ppo['config']['rollout_steps']} steps per "
-        f"update, training episodes capped at {ppo['config']['max_episode_steps']} steps. Row `ppo` samples its "
-        "actions from the policy (as habitat-baselines evaluates PPO); `ppo_greedy` takes the most likely action.",
+    ]
+    if full:
+        ppo = doc["ppo"]
+        lines += [
+            f"PPO: {ppo['config']['total_steps']:,} environment steps at {ppo['final_fps']:.0f} steps/s (one process, "
+            f"torch on 1 thread), {ppo['parameters']:,} parameters, learning rate {ppo['config']['learning_rate']:g} "
+            f"(linearly annealed), {ppo['config']['num_envs']} environments x {ppo['config']['rollout_steps']} steps per "
+            f"update, training episodes capped at {ppo['config']['max_episode_steps']} steps. Row `ppo` samples its "
+            "actions from the policy (as habitat-baselines evaluates PPO); `ppo_greedy` takes the most likely action.",
+            "",
+        ]
+    lines += ["Figures: " + ", ".join(f"[{f}]({f})" for f in doc["figures"]), ""]
+    return "\n".join(lines)
+
+
+def _markdown_exploration(doc: dict[str, Any]) -> list[str]:
+    ex = doc["exploration"]
+    cov = ex["coverage"]
+    areas = ", ".join(f"{k} {v:.0f}" for k, v in ex["free_area_m2"].items())
+    lines = [
+        f"## Exploration ({ex['noise']}, {ex['steps']} steps)",
         "",
-        "Figures: " + ", ".join(f"[{f}]({f})" for f in doc["figures"]),
+        f"{ex['episodes']} starts (of the val_unseen episodes, spread over {len(ex['houses'])} houses; free floor m^2: "
+        f"{areas}). Coverage: {ex['measure']} (vision range {cov['vision_range']:g} m, field of view {cov['hfov_deg']:g} "
+        "degrees). Means with 95% percentile-bootstrap intervals. Pose errors: the agent's own estimate against the "
+        "true pose, mean over the steps (dead reckoning: the executed actions' nominal motion along the same trajectory).",
+        "",
+        "| agent | privileged | coverage (m^2) | coverage (fraction of free floor) | collisions | pose error (m) | dead reckoning pose error (m) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in ex["table"].values():
+        pe = _fmt(row["pose_error_m"], 2) if "pose_error_m" in row else "-"
+        dr = _fmt(row["dead_reckoning_pose_error_m"], 2) if "dead_reckoning_pose_error_m" in row else "-"
+        lines.append(
+            f"| {row['label']} | {'yes' if row['privileged'] else 'no'} | {_fmt(row['coverage_m2'], 1)} | "
+            f"{_fmt(row['coverage_ratio'], 3)} | {_fmt(row['collisions'], 1)} | {pe} | {dr} |"
+        )
+    return [*lines, ""]
+
+
+def _markdown_ans(doc: dict[str, Any]) -> list[str]:
+    a = doc["active_neural_slam"]
+    m, pe, gp = a["mapper"], a["pose_estimator"], a["global_policy"]
+    lines = [
+        "## Active Neural SLAM",
+        "",
+        f"Trained in {a['seconds']:.0f} s on {m['train_views']} views of random walks in the training houses (clean and "
+        f"noisy; {a['depth_resolution']}x{a['depth_resolution']} depth). Mapper: {m['parameters']:,} parameters, targets "
+        f"= {m['targets']}. Pose estimator: {pe['parameters']:,} parameters on {pe['train_pairs']} consecutive pairs. "
+        f"Global policy: {gp['parameters']:,} parameters, {gp['updates']} PPO updates ({gp['macro_steps']} long-term "
+        f"goals), {gp['training']}. **Pose source used: `{a['pose_source']}`**"
+        + (f" ({pe['choice_rule']})." if "choice_rule" in pe else "."),
         "",
     ]
-    return "\n".join(lines)
+    if "heldout" in m:
+        h = m["heldout"]
+        lines += [
+            f"Mapper on {h['views']} held-out views (val_unseen houses), per patch cell:",
+            "",
+            "| map | 3-class accuracy | obstacle IoU | explored IoU |",
+            "|---|---|---|---|",
+            *[f"| {label} | {h[k]['accuracy']:.3f} | {h[k]['obstacle_iou']:.3f} | {h[k]['explored_iou']:.3f} |"
+              for k, label in (("neural", "neural mapper"), ("geometric_projection", "geometric projection of depth"),
+                               ("all_free", "all free"))],
+            "",
+        ]  # fmt: skip
+    if "heldout" in pe:
+        lines += [
+            "Pose estimator on held-out consecutive pairs (val_unseen houses), mean per-step error; difference = "
+            "learned - dead reckoning, cluster bootstrap over walks:",
+            "",
+            "| noise | pairs | dead reckoning: translation (m) / heading (deg) | learned: translation (m) / heading (deg) | translation difference | heading difference |",
+            "|---|---|---|---|---|---|",
+        ]
+        for preset, row in pe["heldout"].items():
+            dt, dh = row.get("difference_translation_m"), row.get("difference_heading_deg")
+            fd = (lambda x: f"{x['mean']:+.3f} [{x['lo']:+.3f}, {x['hi']:+.3f}]" if x else "-")
+            lines.append(
+                f"| {preset} | {row['pairs']} | {row['dead_reckoning']['translation_m']:.3f} / {row['dead_reckoning']['heading_deg']:.2f} | "
+                f"{row['learned']['translation_m']:.3f} / {row['learned']['heading_deg']:.2f} | {fd(dt)} | {fd(dh)} |"
+            )
+        lines.append("")
+    if "heldout_map_level" in gp:
+        g = gp["heldout_map_level"]
+        dd = g["difference"]
+        lines += [
+            f"Global policy, map level (ground-truth maps of the val_unseen houses, {g['starts']} starts, the training "
+            f"simulation): {g['policy_coverage_m2']:.1f} m^2 against {g['random_goals_coverage_m2']:.1f} m^2 for random "
+            f"long-term goals (difference {dd['mean']:+.1f} [{dd['lo']:+.1f}, {dd['hi']:+.1f}]).",
+            "",
+        ]
+    return lines
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -712,6 +1041,19 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rgb-weights", default=None, help="a local ResNet-18 state dict (torchvision format) instead of pre-training")
     p.add_argument("--data-sizes", default="100,300,1000,3000", help="demonstration counts of the BC data-size curve")
     p.add_argument("--data-size-min-updates", type=int, default=200, help="fewest optimiser steps of a data-size model")
+    p.add_argument("--explore-steps", type=int, default=500, help="step budget of the exploration episodes")
+    p.add_argument("--explore-episodes", type=int, default=15, help="exploration episodes (starts of val_unseen episodes, spread over the houses)")
+    p.add_argument("--explore-noise", default="noisy", help="noise preset of the exploration runs")
+    p.add_argument("--ans-collect-steps", type=int, default=200, help="ANS: steps of each of the 16 random walks per noise preset (training views)")
+    p.add_argument("--ans-heldout-steps", type=int, default=80, help="ANS: steps of each held-out walk (reports only)")
+    p.add_argument("--ans-mapper-epochs", type=int, default=4, help="ANS: neural mapper epochs")
+    p.add_argument("--ans-pose-epochs", type=int, default=8, help="ANS: pose estimator epochs")
+    p.add_argument("--ans-ppo-updates", type=int, default=100, help="ANS: PPO updates of the global policy")
+    p.add_argument("--ans-pose-source", default="auto", choices=["auto", "learned", "scan_match", "dead_reckoning"],
+                   help="ANS: pose source (auto: the learned estimator if it beats dead reckoning on held-out pairs, else scan matching)")
+    p.add_argument("--ans-only", action="store_true",
+                   help="run only Active Neural SLAM, frontier, the classical planners and the exploration table (no BC/DAgger/PPO/RGB/data size)")
+    p.add_argument("--name", default=None, help="results file stem (default pointnav[_SIZE][_ans])")
     p.add_argument("--eval-batch", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)
