@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import lingonav
-from lingonav.agents.baselines import AGENTS, ExpertAgent, ForwardOnlyAgent, RandomAgent
+from lingonav.agents.baselines import AGENT_TABLE, AGENTS, ExpertAgent, ForwardOnlyAgent, RandomAgent
 from lingonav.tasks.loop import agent_actions, describe_agent, is_privileged, run_episodes
 from lingonav.tasks.registry import get_task, make_batch
 from lingonav.world.house import generate_house
@@ -84,7 +84,9 @@ def test_observation_agents_run_without_the_batch(task: str, agent_cls: type) ->
 def test_privileged_agents_are_named_and_reported() -> None:
     assert describe_agent(ExpertAgent()) == {"name": "expert", "privileged": True, "privileged_inputs": ["expert_actions"]}
     assert describe_agent(RandomAgent())["privileged"] is False
-    assert {n for n, f in AGENTS.items() if is_privileged(f())} == {"expert"}
+    # roam / roam_oracle train their navigator on a dataset when built (tests/test_navnf_evaluate.py flags the oracle)
+    built = {n: f() for n, f in AGENTS.items() if not AGENT_TABLE[n].trains}
+    assert {n for n, a in built.items() if is_privileged(a)} == {"expert"}
 
 
 def test_an_undeclared_batch_reader_fails_in_the_loop() -> None:

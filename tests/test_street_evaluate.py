@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lingonav.agents.baselines import AGENTS, agent_names, make_agent
+from lingonav.agents.baselines import agent_names, make_agent
 from lingonav.cli import main
 from lingonav.datasets.generate import Dataset, DatasetSpec, generate_dataset
 from lingonav.errors import OptionError
@@ -43,7 +43,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 def test_street_is_an_evaluate_task_with_its_agents() -> None:
     assert "street" in task_names(sampled=True)
     assert get_task("street").world == "city"
-    assert set(agent_names("street")) == set(AGENTS)  # all six apply to street
+    assert set(agent_names("street")) == {"random", "forward", "expert", "go_straight", "random_walk", "directions_program"}
     assert agent_names("pointnav") == ("random", "forward", "expert")  # the route followers read what PointNav lacks
     assert "directions_program" not in agent_names("vln")  # no compass or instruction text there
 

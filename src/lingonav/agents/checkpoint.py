@@ -8,17 +8,31 @@ A checkpoint is a ``torch.save`` dict::
      "visual": {"sensors": ["depth"], "width": 32, "height": 32},   # what it must be shown
      "config": {...},                   # the model's config (dataclass as a dict)
      "state_dict": {...},               # the weights
-     "meta": {...}}                     # anything else: trainer, steps, metrics
+     "task_config": {...},              # optional: the task's config it must be run with, as
+                                        # dataclasses.asdict (street's instruction parts and view
+                                        # features, RoomNav's camera and turns); task_config_from
+     "meta": {...}}                     # anything else: trainer, steps, metrics, "settings"
 
 ``AGENT_KINDS`` maps a kind to ``"module:function"``; the function takes the loaded dict
 and a seed and returns an agent (:mod:`lingonav.tasks.loop`'s protocol). It is resolved at
 run time, like a Gymnasium entry point, so trainers above this layer can register kinds.
+
+Kinds: ``bc`` and ``ppo`` (PointNav), ``street_seq2seq`` (the street seq2seq agent, with its
+vocabulary and view-feature settings), ``roomnav`` (the RoomNav navigator with its modules'
+configuration and its frozen visual encoder), ``navnf_supervised`` and ``navnf_roam`` (the
+NAV-NF candidate scorers: the one-stage supervised agent, ROAM's room navigator).
+
+``meta["settings"]`` is what a benchmark trained the agent with; :func:`reuse_checkpoint`
+compares it with the settings of a new run (``--reuse-checkpoints``) and names every field
+that differs.
 """
 
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -32,6 +46,10 @@ VERSION = 1
 AGENT_KINDS: dict[str, str] = {
     "bc": "lingonav.training.agent_loaders:bc_agent",
     "ppo": "lingonav.training.agent_loaders:ppo_agent",
+    "street_seq2seq": "lingonav.training.agent_loaders:street_seq2seq_agent",
+    "roomnav": "lingonav.training.agent_loaders:roomnav_agent",
+    "navnf_supervised": "lingonav.training.agent_loaders:navnf_supervised_agent",
+    "navnf_roam": "lingonav.training.agent_loaders:navnf_roam_agent",
 }
 
 
@@ -44,6 +62,7 @@ class LoadedAgent:
     task: str
     visual: dict[str, Any]
     meta: dict[str, Any]
+    task_config: dict[str, Any] = field(default_factory=dict)
 
 
 def is_checkpoint_path(name: str) -> bool:
@@ -53,15 +72,28 @@ def is_checkpoint_path(name: str) -> bool:
 
 def checkpoint_dict(
     *, kind: str, task: str, config: dict[str, Any], state_dict: dict[str, Any], visual: dict[str, Any],
-    meta: dict[str, Any] | None = None,
+    meta: dict[str, Any] | None = None, task_config: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The dict a trainer passes to ``torch.save`` (see the module docstring)."""
     if kind not in AGENT_KINDS:
         raise ValueError(f"unknown agent kind {kind!r}; known kinds: {', '.join(AGENT_KINDS)}")
     return {
         "format": FORMAT, "version": VERSION, "kind": kind, "task": task, "visual": dict(visual),
-        "config": config, "state_dict": state_dict, "meta": dict(meta or {}),
+        "config": config, "state_dict": state_dict, "meta": dict(meta or {}), "task_config": dict(task_config or {}),
     }  # fmt: skip
+
+
+def save_checkpoint_file(path: str | PathLike[str], checkpoint: dict[str, Any]) -> Path:
+    """``torch.save`` ``checkpoint`` to ``path`` (parents created) through a temporary file, so
+    an interrupted write never leaves a half checkpoint that a later run would reuse."""
+    import torch
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    torch.save(checkpoint, tmp)
+    tmp.replace(p)
+    return p
 
 
 def read_checkpoint(path: str | PathLike[str]) -> dict[str, Any]:
@@ -93,13 +125,82 @@ def load_agent(path: str | PathLike[str], *, seed: int = 0) -> LoadedAgent:
     ck = read_checkpoint(path)
     module, _, fn = AGENT_KINDS[ck["kind"]].partition(":")
     agent = getattr(importlib.import_module(module), fn)(ck, seed)
-    return LoadedAgent(agent, ck["kind"], ck["task"], dict(ck["visual"]), dict(ck.get("meta", {})))
+    task_config = dict(ck.get("task_config") or {})
+    if task_config:
+        # What the task must be set up with (a runner builds its batch from it).
+        agent.required_task_config = task_config
+    return LoadedAgent(agent, ck["kind"], ck["task"], dict(ck["visual"]), dict(ck.get("meta", {})), task_config)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON would store it (tuples as lists, keys as strings), for comparing settings."""
+    return json.loads(json.dumps(value, default=str))
+
+
+def settings_differences(saved: Mapping[str, Any], wanted: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """``"field: checkpoint X, this run Y"`` for every (nested, dotted) field where two settings
+    dicts differ, in sorted order; a field only one of them has counts as differing."""
+    a, b = _plain(dict(saved)), _plain(dict(wanted))
+    out: list[str] = []
+    for key in sorted(set(a) | set(b)):
+        name = f"{prefix}{key}"
+        if key not in a or key not in b:
+            out.append(f"{name}: checkpoint {a.get(key, '(absent)')!r}, this run {b.get(key, '(absent)')!r}")
+        elif isinstance(a[key], dict) and isinstance(b[key], dict):
+            out += settings_differences(a[key], b[key], f"{name}.")
+        elif a[key] != b[key]:
+            out.append(f"{name}: checkpoint {a[key]!r}, this run {b[key]!r}")
+    return out
+
+
+def checkpoint_folder(path: str | PathLike[str], bench: str, *, option: str = "--reuse-checkpoints") -> Path:
+    """Where ``bench``'s checkpoints are in ``path``: an earlier run's ``--out``
+    (``path/checkpoints/<bench>``), its ``checkpoints`` folder (``path/<bench>``), or the folder
+    of checkpoint files itself; :class:`~lingonav.errors.OptionError` when ``path`` is no folder."""
+    from lingonav.errors import OptionError
+
+    p = Path(path)
+    if not p.is_dir():
+        raise OptionError(option, f"{p} is not a folder (give an earlier run's --out, or its checkpoints folder)")
+    for candidate in (p / "checkpoints" / bench, p / bench):
+        if candidate.is_dir():
+            return candidate
+    return p
+
+
+def reuse_checkpoint(
+    path: str | PathLike[str], settings: Mapping[str, Any], *, option: str = "--reuse-checkpoints",
+    read: Callable[[Path], dict[str, Any]] | None = None,
+) -> dict[str, Any] | None:
+    """The checkpoint at ``path`` when it was trained with ``settings`` (its ``meta["settings"]``),
+    ``None`` when there is no such file (train it), and an :class:`~lingonav.errors.OptionError`
+    naming ``option``, the file and every differing field when its settings differ.
+
+    ``read`` loads the file (default :func:`read_checkpoint`; a file that is not a checkpoint
+    is a :class:`FormatError`)."""
+    from lingonav.errors import OptionError
+
+    p = Path(path)
+    if not p.is_file():
+        return None
+    ck = (read or read_checkpoint)(p)
+    saved = ck.get("meta", {}).get("settings")
+    if not isinstance(saved, dict):
+        raise FormatError("the checkpoint records no training settings (meta.settings), so it cannot be reused", path=p,
+                          field="meta.settings", hint="retrain it, or remove it from the folder")  # fmt: skip
+    diffs = settings_differences(saved, settings)
+    if diffs:
+        raise OptionError(option, f"{p} was trained with other settings: " + "; ".join(diffs)
+                          + " (use the same options, or another folder)")  # fmt: skip
+    return ck
 
 
 def dataclass_from_dict(cls: type, data: dict[str, Any]) -> Any:
-    """Rebuild dataclass ``cls`` from its ``dataclasses.asdict`` form (nested dataclasses, and
-    lists back to tuples where the field is a tuple); unknown keys are a ``TypeError``."""
+    """Rebuild dataclass ``cls`` from its ``dataclasses.asdict`` form (nested dataclasses, also
+    optional ones (``X | None``), and lists back to tuples where the field is a tuple); unknown
+    keys are a ``TypeError``."""
     import dataclasses
+    import types
     import typing
 
     hints = typing.get_type_hints(cls)
@@ -111,9 +212,21 @@ def dataclass_from_dict(cls: type, data: dict[str, Any]) -> Any:
     for k, v in data.items():
         t = hints.get(k)
         origin = typing.get_origin(t)
+        if origin in (typing.Union, types.UnionType) and isinstance(v, dict):
+            t = next((a for a in typing.get_args(t) if dataclasses.is_dataclass(a)), t)
+            origin = typing.get_origin(t)
         if dataclasses.is_dataclass(t) and isinstance(v, dict):
             v = dataclass_from_dict(t, v)  # type: ignore[arg-type]
         elif (t is tuple or origin is tuple) and isinstance(v, list):
             v = tuple(v)
         kwargs[k] = v
     return cls(**kwargs)
+
+
+def task_config_from(task: str, data: dict[str, Any]) -> Any:
+    """The config of ``task`` (its :attr:`~lingonav.tasks.registry.TaskSpec.config_type`, e.g.
+    :class:`~lingonav.tasks.street.StreetConfig`) from a checkpoint's ``task_config`` dict: what a
+    runner builds the task's batch with so the agent sees what it was trained on."""
+    from lingonav.tasks.registry import get_task
+
+    return dataclass_from_dict(get_task(task).config_type, dict(data))

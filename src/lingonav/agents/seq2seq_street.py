@@ -253,6 +253,13 @@ class Seq2SeqStreetPolicy:
     def act(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
         mask = np.asarray(observations["candidate_mask"], dtype=bool)
         b, k = mask.shape
+        got = int(np.asarray(observations["panorama"]).shape[-1]) + 4
+        if got != self.model.config.direction_dim:
+            raise ValueError(
+                f"{self.name}: the panorama observation has {got - 4} features per view, the model was trained on "
+                f"{self.model.config.direction_dim - 4}: run it with the view-feature settings it was trained with "
+                "(its checkpoint's task_config.views)"
+            )
         if self.state is None or self.state.h.shape[0] != b:
             self.state = self._allocate(b)
         if len(self._new) != b:

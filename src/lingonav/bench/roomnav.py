@@ -38,6 +38,20 @@ on room, object and depth targets, 30-degree turns, 12 target types, DART noise 
 
 Outputs: ``<out>/roomnav.md``, ``roomnav.json``, ``roomnav_ppo.png``, ``roomnav_embeddings.png``.
 No hyperparameter is chosen on the evaluation episodes.
+
+Checkpoints: every trained navigator is saved after each stage as a self-describing agent
+checkpoint (:func:`~lingonav.training.roomnav_trainer.save_roomnav_checkpoint`: the navigator,
+its modules' configuration, the frozen encoder and the task settings with the panorama sensor)
+in ``<out>/checkpoints/roomnav/<preset>/<combination>_seed<k>_{il,ppo,sil}.pt``, and each
+preset's pre-trained encoder in ``encoder.pt`` there, each with the settings it was trained
+with (``meta["settings"]``; ``threads`` aside). ``run_bench(reuse_checkpoints=DIR)``
+(``--reuse-checkpoints DIR``: an earlier run's ``--out`` or its checkpoints folder) loads a
+stage from there instead of training it when its settings are this run's, refuses (naming
+every differing field) when they are not, and trains what is missing; the results are those of
+the run that trained them (only timings differ; the expert demonstrations are still collected).
+``tensorboard=DIR`` (``--tensorboard DIR``) writes the training logs to
+``DIR/<preset>/<combination>_seed<k>/`` (``il/``, ``dagger/``, ``ppo/``, ``sil/`` tags) and the
+encoder's pre-training log to ``DIR/<preset>/encoder/``.
 """
 
 from __future__ import annotations
@@ -197,6 +211,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="benchmarks/results", help="output directory (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--only", default=None, help="comma-separated module combinations to run (default: all)")
+    parser.add_argument("--reuse-checkpoints", default=None, metavar="DIR",
+                        help="load trained stages from an earlier run's checkpoints (its --out, or OUT/checkpoints) instead of "
+                             "training them; refused when their settings differ (default: train everything)")  # fmt: skip
+    parser.add_argument("--tensorboard", default=None, metavar="DIR",
+                        help="also log every training's numbers to TensorBoard under DIR (the tensorboard extra)")
     parser.set_defaults(func=_main)
 
 
@@ -212,7 +231,8 @@ def _main(args: argparse.Namespace) -> int:
         size = replace(size, seeds=args.seeds)
     only = None if args.only is None else tuple(s.strip() for s in args.only.split(",") if s.strip())
     presets = tuple(PRESETS) if args.preset == "both" else (args.preset,)
-    report = run_bench(size, Path(args.out), presets=presets, seed=args.seed, threads=args.threads, only=only, log=con.print, size_name=args.size)
+    report = run_bench(size, Path(args.out), presets=presets, seed=args.seed, threads=args.threads, only=only, log=con.print, size_name=args.size,
+                       reuse_checkpoints=args.reuse_checkpoints, tensorboard=args.tensorboard)  # fmt: skip
     con.print(f"wrote {report['outputs']} in {report['wall_seconds']:.0f} s")
     return 0
 
@@ -378,9 +398,12 @@ def run_bench(
     only: Sequence[str] | None = None,
     log: Callable[[str], None] = print,
     size_name: str = "custom",
+    reuse_checkpoints: str | os.PathLike[str] | None = None,
+    tensorboard: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Run the ablation for each of ``presets`` and write the tables, JSON and figures under
-    ``out``; returns the JSON report."""
+    ``out``; returns the JSON report. ``reuse_checkpoints`` and ``tensorboard``: see the module
+    docstring (checkpoints)."""
     passive = _passive_openmp()
     import torch
 
@@ -395,6 +418,12 @@ def run_bench(
     combos = list(COMBINATIONS) if only is None else [c for c in COMBINATIONS if c in only or modules_label(parse_modules(c)) in only]
     sil_combos = [c for c in SIL_COMBINATIONS if c in combos]
     out.mkdir(parents=True, exist_ok=True)
+    from lingonav.agents.checkpoint import checkpoint_folder
+
+    reuse_dir = None if reuse_checkpoints is None else checkpoint_folder(reuse_checkpoints, "roomnav")
+    tb_dir = None if tensorboard is None else Path(tensorboard)
+    if tb_dir is not None:
+        from lingonav.training.tensorboard import TensorBoardLog  # noqa: F401  (fails now, not after an hour, without the extra)
 
     t0 = time.perf_counter()
     train_houses = [generate_house(seed * 1_000_003 + k, rooms=size.rooms) for k in range(size.train_houses)]
@@ -405,7 +434,9 @@ def run_bench(
 
     per_preset: dict[str, dict[str, Any]] = {}
     for name in presets:
-        per_preset[name] = _run_preset(PRESETS[name], size, train_houses, unseen_houses, combos, sil_combos, seed=seed, threads=threads, log=log)
+        store = _Checkpoints(out / "checkpoints" / "roomnav" / name, None if reuse_dir is None else reuse_dir / name, log)
+        per_preset[name] = _run_preset(PRESETS[name], size, train_houses, unseen_houses, combos, sil_combos, seed=seed, threads=threads, log=log,
+                                       checkpoints=store, tensorboard=None if tb_dir is None else tb_dir / name)  # fmt: skip
     comparison = _preset_comparison(per_preset, seed)
 
     outputs = {"markdown": str(out / "roomnav.md"), "json": str(out / "roomnav.json")}
@@ -422,9 +453,11 @@ def run_bench(
             unseen_houses[0], r["embedding_tables"][combo], out / "roomnav_embeddings.png",
             title=f"{p} preset, {combo} (seed 0): room-type embeddings on unseen house {unseen_houses[0].id}",
         ))  # fmt: skip
-    for r in per_preset.values():
+    checkpoints = {}
+    for n, r in per_preset.items():
         r.pop("embedding_tables")
         r.pop("results")
+        checkpoints[n] = r.pop("checkpoints")
     wall = time.perf_counter() - t_start
     report = {
         "bench": "roomnav",
@@ -444,6 +477,7 @@ def run_bench(
         "preset_comparison": comparison,
         "timings_seconds": {"houses_and_probe": houses_seconds} | {f"{n}_{k}": v for n, r in per_preset.items() for k, v in r["timings_seconds"].items()} | {"wall": wall},
         "outputs": outputs,
+        "checkpoints": checkpoints,
         "wall_seconds": wall,
     }  # fmt: skip
     Path(outputs["json"]).write_text(json.dumps(report, indent=1, default=float) + "\n")
@@ -462,8 +496,13 @@ def _run_preset(
     seed: int,
     threads: int,
     log: Callable[[str], None],
+    checkpoints: _Checkpoints | None = None,
+    tensorboard: Path | None = None,
 ) -> dict[str, Any]:
-    """Everything of one preset: data, encoder, demonstrations, baselines, models, summaries, findings."""
+    """Everything of one preset: data, encoder, demonstrations, baselines, models, summaries, findings.
+
+    Each trained stage is saved to (and, when there with the same settings, loaded from)
+    ``checkpoints``; ``tensorboard``: the folder of this preset's TensorBoard logs."""
     from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
     from lingonav.agents.roomnav_models import RoomNavModelConfig, parse_modules
     from lingonav.agents.visual_encoder import PanoramaFeaturizer, PretrainConfig, VisualEncoderConfig, pretrain_visual_encoder
@@ -473,6 +512,7 @@ def _run_preset(
     from lingonav.tasks.roomnav import RoomNavBatch, RoomNavConfig, assign_difficulty, sample_roomnav_episodes
     from lingonav.training import roomnav_trainer as RT
 
+    store = checkpoints or _Checkpoints(None, None, log)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     task = RoomNavConfig(max_steps=size.max_steps, turn_angle_deg=preset.turn_angle_deg, target_types=preset.targets())
@@ -482,15 +522,26 @@ def _run_preset(
     sil_eps = [e for s in unseen_houses for e in sample_roomnav_episodes(s, size.eval_episodes_per_house, seed=derived_seed(seed, "sil", s.id), config=task, split="val_unseen")]
     bounds = assign_difficulty(eval_eps)
     eval_slots = min(100, len(eval_eps))  # one wave per 100 episodes (slots are cheap, waves are not)
+    data_settings = {k: v for k, v in asdict(size).items() if k in _DATA_FIELDS} | {"seed": seed, "task": asdict(task)}
     timings["data"] = time.perf_counter() - t0
     log(f"{preset.name}: houses: {len(train_houses)} train, {len(unseen_houses)} val_unseen; episodes: {len(train_eps)} train, {len(eval_eps)} eval")
 
     t0 = time.perf_counter()
     enc_cfg = VisualEncoderConfig()
-    pre = pretrain_visual_encoder(train_houses, PretrainConfig(
+    pre_cfg = PretrainConfig(
         encoder=enc_cfg, views_per_scene=size.pretrain_views, epochs=size.pretrain_epochs, seed=seed, threads=threads,
         room_weight=preset.pretrain_room_weight, object_weight=preset.pretrain_object_weight, depth_weight=preset.pretrain_depth_weight,
-    ))  # fmt: skip
+    )  # fmt: skip
+    enc_settings = {"houses": {"train_houses": size.train_houses, "rooms": list(size.rooms), "seed": seed},
+                    "pretrain": _without_threads(pre_cfg)}  # fmt: skip
+    reused = store.reuse("encoder.pt", enc_settings, read=_read_encoder)
+    if reused is not None:
+        pre = _encoder_result(reused)
+    else:
+        pre = pretrain_visual_encoder(train_houses, pre_cfg)
+        store.save("encoder.pt", _encoder_file(pre, enc_settings))
+        if tensorboard is not None:
+            _tensorboard_rows(tensorboard / "encoder", "encoder", "epoch", pre.log)
     featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg, depth_bins=preset.depth_bins)
     enc_probe = encoder_room_probe(pre.encoder, enc_cfg, train_houses, unseen_houses, size.probe_views, seed)
     timings["encoder"] = time.perf_counter() - t0
@@ -528,12 +579,32 @@ def _run_preset(
             s = seed * 100 + k
             mcfg = RoomNavModelConfig(modules=mods, feature_dim=featurizer.dim, hidden=size.hidden, visual_dim=size.hidden)
             il_cfg = RT.ILConfig(model=mcfg, epochs=size.il_epochs, batch_size=size.il_batch, seed=s, threads=threads)
-            model, ilog = RT.train_il(samples, il_cfg)
-            il_logs.setdefault(combo, []).append([asdict(x) for x in ilog])
-            if preset.dagger and size.dagger_iterations > 0:
-                dcfg = RT.DAggerConfig(iterations=size.dagger_iterations, episodes_per_iteration=size.dagger_episodes, epochs_per_iteration=size.dagger_epochs, seed=s)
-                model, dlog = RT.train_dagger(model, featurizer, samples, train_eps, scenes, dcfg, il=il_cfg, task_config=task)
-                dagger_logs.setdefault(combo, []).append([asdict(x) for x in dlog])
+            dagger = preset.dagger and size.dagger_iterations > 0
+            dcfg = RT.DAggerConfig(iterations=size.dagger_iterations, episodes_per_iteration=size.dagger_episodes,
+                                   epochs_per_iteration=size.dagger_epochs, seed=s) if dagger else None  # fmt: skip
+            prefix = f"{combo}_seed{k}"
+            tb = None if tensorboard is None else tensorboard / prefix
+            settings: dict[str, Any] = {
+                "combination": combo, "seed_index": k, "preset": asdict(preset), "data": data_settings, "encoder": enc_settings,
+                "il": _without_threads(il_cfg), "dagger": None if dcfg is None else asdict(dcfg),
+            }  # fmt: skip
+            reused = store.reuse(f"{prefix}_il.pt", settings)
+            if reused is not None:
+                model = RT.roomnav_from_checkpoint(reused)[0]
+                il_rows, dagger_rows = reused["meta"]["il_log"], reused["meta"]["dagger_log"]
+            else:
+                with _tensorboard(tb, "il", "epoch") as tlog:
+                    model, ilog = RT.train_il(samples, il_cfg, log=tlog)
+                il_rows, dagger_rows = [asdict(x) for x in ilog], None
+                if dcfg is not None:
+                    with _tensorboard(tb, "dagger", "iteration") as tlog:
+                        model, dlog = RT.train_dagger(model, featurizer, samples, train_eps, scenes, dcfg, il=il_cfg, task_config=task, progress=tlog)
+                    dagger_rows = [asdict(x) for x in dlog]
+                store.save(f"{prefix}_il.pt", RT.roomnav_checkpoint(model, featurizer, task_config=task, name=f"{combo}{IL_SUFFIX}",
+                           meta={"settings": settings, "il_log": il_rows, "dagger_log": dagger_rows}))  # fmt: skip
+            il_logs.setdefault(combo, []).append(il_rows)
+            if dagger_rows is not None:
+                dagger_logs.setdefault(combo, []).append(dagger_rows)
             stage["il"] = time.perf_counter() - t0
             t1 = time.perf_counter()
             results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
@@ -541,8 +612,17 @@ def _run_preset(
             t1 = time.perf_counter()
             pcfg = RT.PPOConfig(total_steps=size.ppo_total_steps, num_envs=size.ppo_num_envs, rollout_steps=size.ppo_rollout_steps, seed=s, threads=threads,
                                 success_bonus=preset.ppo_success_bonus, gamma=preset.ppo_gamma)  # fmt: skip
-            plog = RT.train_ppo(model, featurizer, train_eps, scenes, pcfg, task_config=task)
-            ppo_curves.setdefault(combo, []).append([asdict(x) for x in plog])
+            settings = {**settings, "ppo": _without_threads(pcfg)}
+            reused = store.reuse(f"{prefix}_ppo.pt", settings)
+            if reused is not None:
+                model = RT.roomnav_from_checkpoint(reused)[0]
+                ppo_rows = reused["meta"]["ppo_log"]
+            else:
+                with _tensorboard(tb, "ppo", None) as tlog:
+                    ppo_rows = [asdict(x) for x in RT.train_ppo(model, featurizer, train_eps, scenes, pcfg, task_config=task, progress=tlog)]
+                store.save(f"{prefix}_ppo.pt", RT.roomnav_checkpoint(model, featurizer, task_config=task, name=combo,
+                                                                     meta={"settings": settings, "ppo_log": ppo_rows}))  # fmt: skip
+            ppo_curves.setdefault(combo, []).append(ppo_rows)
             stage["ppo"] = time.perf_counter() - t1
             t1 = time.perf_counter()
             results.setdefault(combo, []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
@@ -555,8 +635,18 @@ def _run_preset(
                 t1 = time.perf_counter()
                 before = model.room_embedding.weight.detach().numpy().copy()
                 scfg = RT.SILConfig(rounds=size.sil_rounds, episodes_per_round=size.sil_episodes, seed=s, threads=threads, label_steps=preset.sil_label_steps)
-                slog = RT.train_sil(model, featurizer, sil_eps, scenes, scfg, anchor_samples=samples, task_config=task)
-                sil_logs.setdefault(combo, []).append([asdict(x) for x in slog])
+                settings = {**settings, "sil": _without_threads(scfg)}
+                reused = store.reuse(f"{prefix}_sil.pt", settings)
+                if reused is not None:
+                    model = RT.roomnav_from_checkpoint(reused)[0]
+                    sil_rows = reused["meta"]["sil_log"]
+                else:
+                    with _tensorboard(tb, "sil", "round") as tlog:
+                        slog = RT.train_sil(model, featurizer, sil_eps, scenes, scfg, anchor_samples=samples, task_config=task, log=tlog)
+                    sil_rows = [asdict(x) for x in slog]
+                    store.save(f"{prefix}_sil.pt", RT.roomnav_checkpoint(model, featurizer, task_config=task, name=f"{combo}{SIL_SUFFIX}",
+                                                                         meta={"settings": settings, "sil_log": sil_rows}))  # fmt: skip
+                sil_logs.setdefault(combo, []).append(sil_rows)
                 stage["sil"] = time.perf_counter() - t1
                 t1 = time.perf_counter()
                 results.setdefault(f"{combo}{SIL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
@@ -600,7 +690,125 @@ def _run_preset(
         "results": results,
         "embedding_tables": embedding_tables,
         "ppo_curves_steps": _ppo_steps_run(size),
+        "checkpoints": store.record(),
     }  # fmt: skip
+
+
+#: The :class:`BenchSize` fields that decide a preset's houses, episodes and demonstrations
+#: (the trainers' own sizes are in their configs).
+_DATA_FIELDS = ("train_houses", "unseen_houses", "train_episodes_per_house", "eval_episodes_per_house", "rooms", "max_steps")
+
+
+def _without_threads(config: Any) -> dict[str, Any]:
+    """A trainer config as a dict without ``threads`` (it changes no setting of what is trained)."""
+    return {k: v for k, v in asdict(config).items() if k != "threads"}
+
+
+class _Checkpoints:
+    """Where one preset's trained stages are saved (``folder``) and looked for (``reuse``; see
+    :func:`lingonav.agents.checkpoint.reuse_checkpoint`), and which were trained or reused."""
+
+    def __init__(self, folder: Path | None, reuse: Path | None, log: Callable[[str], None]) -> None:
+        self.folder, self.reuse_from, self.log = folder, reuse, log
+        self.trained: list[str] = []
+        self.reused: list[str] = []
+
+    def reuse(self, name: str, settings: Mapping[str, Any], read: Callable[[Path], dict[str, Any]] | None = None) -> dict[str, Any] | None:
+        """The checkpoint ``name`` of the reuse folder when it has this run's ``settings`` (else ``None``, or the refusal)."""
+        from lingonav.agents.checkpoint import reuse_checkpoint, save_checkpoint_file
+
+        if self.reuse_from is None:
+            return None
+        ck = reuse_checkpoint(self.reuse_from / name, settings, read=read)
+        if ck is None:
+            return None
+        self.reused.append(name)
+        if self.folder is not None and (self.reuse_from / name).resolve() != (self.folder / name).resolve():
+            save_checkpoint_file(self.folder / name, ck)
+        self.log(f"reused {self.reuse_from / name} (trained with the same settings)")
+        return ck
+
+    def save(self, name: str, checkpoint: dict[str, Any]) -> None:
+        from lingonav.agents.checkpoint import save_checkpoint_file
+
+        self.trained.append(name)
+        if self.folder is not None:
+            save_checkpoint_file(self.folder / name, checkpoint)
+
+    def record(self) -> dict[str, Any]:
+        """What ``roomnav.json`` says of them."""
+        return {"dir": None if self.folder is None else str(self.folder), "reused_from": None if self.reuse_from is None else str(self.reuse_from),
+                "trained": list(self.trained), "reused": list(self.reused)}  # fmt: skip
+
+
+ENCODER_FORMAT = "lingonav.visual_encoder"
+
+
+def _encoder_file(pre: Any, settings: Mapping[str, Any]) -> dict[str, Any]:
+    """A pre-trained encoder as a file: its config, weights, pre-training log and settings."""
+    module = pre.encoder.module
+    return {"format": ENCODER_FORMAT, "version": 1, "config": asdict(module.config),
+            "state_dict": {k: v.detach().clone() for k, v in module.state_dict().items()},
+            "meta": {"settings": dict(settings), "log": [asdict(x) for x in pre.log], "views": int(pre.views)}}  # fmt: skip
+
+
+def _read_encoder(path: Path) -> dict[str, Any]:
+    import torch
+
+    from lingonav.errors import FormatError
+
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001  (torch raises many types for a file that is not a checkpoint)
+        raise FormatError(f"not a PyTorch checkpoint ({type(e).__name__}: {e})", path=path) from None
+    if not isinstance(ck, dict) or ck.get("format") != ENCODER_FORMAT:
+        raise FormatError(f"not a lingonav visual encoder file (expected format {ENCODER_FORMAT!r})", path=path, field="format")
+    return ck
+
+
+def _encoder_result(ck: Mapping[str, Any]) -> Any:
+    """The :class:`~lingonav.agents.visual_encoder.PretrainResult` an encoder file holds."""
+    import torch
+
+    from lingonav.agents.checkpoint import dataclass_from_dict
+    from lingonav.agents.visual_encoder import (
+        FrozenVisualEncoder,
+        PretrainLog,
+        PretrainResult,
+        RoomObjectCNN,
+        VisualEncoderConfig,
+    )
+
+    with torch.random.fork_rng():
+        net = RoomObjectCNN(dataclass_from_dict(VisualEncoderConfig, ck["config"]))
+    net.load_state_dict(ck["state_dict"])
+    meta = ck["meta"]
+    return PretrainResult(FrozenVisualEncoder(net), [PretrainLog(**r) for r in meta["log"]], int(meta["views"]))
+
+
+class _NoLog:
+    """Stands in for a TensorBoard log when there is none."""
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def _tensorboard(folder: Path | None, prefix: str, step_field: str | None) -> Any:
+    """A :class:`~lingonav.training.tensorboard.TensorBoardLog` context for one trainer (or none without ``folder``)."""
+    if folder is None:
+        return _NoLog()
+    from lingonav.training.tensorboard import TensorBoardLog
+
+    return TensorBoardLog(folder, prefix=prefix, step_field=step_field)
+
+
+def _tensorboard_rows(folder: Path, prefix: str, step_field: str, rows: Sequence[Any]) -> None:
+    with _tensorboard(folder, prefix, step_field) as tb:
+        for r in rows:
+            tb(r)
 
 
 def _ppo_steps_run(size: BenchSize) -> int:
@@ -873,6 +1081,21 @@ def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> l
     return lines
 
 
+def _checkpoint_lines(checkpoints: Mapping[str, Any]) -> list[str]:
+    """The markdown's sentence on where the trained stages' checkpoints are (and which were reused)."""
+    parts = []
+    for name, ck in checkpoints.items():
+        if ck["dir"] is None:
+            continue
+        text = f"{name}: `{ck['dir']}`, {len(ck['trained'])} trained in this run"
+        if ck["reused"]:
+            text += f", {len(ck['reused'])} loaded from `{ck['reused_from']}` (same settings, not retrained)"
+        parts.append(text)
+    if not parts:
+        return []
+    return ["Checkpoints of the trained stages and encoders (`lingonav.agents.checkpoint.load_agent`): " + "; ".join(parts) + ".", ""]
+
+
 def _markdown(report: Mapping[str, Any]) -> str:
     cfg = report["config"]
     probe = report["appearance_probe"]
@@ -883,6 +1106,7 @@ def _markdown(report: Mapping[str, Any]) -> str:
         f"{report['test_houses']} unseen test houses ({cfg['rooms'][0]}-{cfg['rooms'][1]} rooms), {cfg['seeds']} seed(s). "
         f"Wall time {report['wall_seconds'] / 60:.1f} min.",
         "",
+        *_checkpoint_lines(report.get("checkpoints") or {}),
         f"Every cell: mean over evaluation episodes (seed-averaged per episode) [95% interval, {report['ci_method']}]. "
         "Rows marked (IL) stop after imitation (and DAgger in `strong`); unmarked rows continue with PPO; + SIL continues on "
         "the unseen houses without labels. Success = stopped in a room of the target type; non-stop = entered one at any step. "

@@ -27,8 +27,19 @@ What a run does (every number in the outputs comes from it):
    reported as undecided;
 5. the cross-city matrix of the seq2seq agents (unless ``--no-cross-city``).
 
+Checkpoints: every trained seq2seq agent is saved as a self-describing agent checkpoint
+(:meth:`~lingonav.training.street_trainer.TrainedStreetAgent.save`, ``lingonav evaluate --agent
+PATH.pt --task street`` runs it) in ``--out``'s ``checkpoints/street/<city>_<parts or blind>.pt``,
+with the settings it was trained with (``meta["settings"]``: the city's data options and the
+training config, ``--threads`` aside). ``--reuse-checkpoints DIR`` (an earlier run's ``--out``
+or its checkpoints folder) loads an agent from there instead of training it when its settings
+are this run's, refuses (naming every differing field) when they are not, and trains the ones
+that are missing; the results are those of the run that trained them (only timings differ).
+``--tensorboard DIR`` writes each training's log rows (loss, accuracies, dev success, seconds,
+per epoch) to ``DIR/<city>_<parts or blind>/`` (the ``tensorboard`` extra).
+
 Outputs in ``--out`` (default ``benchmarks/results``): ``street.md``, ``street.json``
-(``size`` and every option recorded), ``street_heatmap_{success,action_accuracy}.png``,
+(``size`` and every option recorded; ``checkpoints``: which agents were trained, which reused), ``street_heatmap_{success,action_accuracy}.png``,
 ``street_curves.png``, ``street_stats.png``. Intervals are 95%: Wilson score intervals for
 the rates (success, oracle success, TC), percentile bootstrap over test episodes for the
 other metrics and for the paired differences (:func:`lingonav.metrics.core.summarize_many`,
@@ -106,6 +117,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-ablation", action="store_true", help="skip the seq2seq instruction-part ablation (3 more trainings)")
     parser.add_argument("--no-cross-city", action="store_true", help="skip the cross-city matrix")
     parser.add_argument("--out", default="benchmarks/results", help="output folder (default benchmarks/results)")
+    parser.add_argument("--reuse-checkpoints", default=None, metavar="DIR",
+                        help="load trained agents from an earlier run's checkpoints (its --out, or OUT/checkpoints) instead of "
+                             "training them; refused when their settings differ (default: train every agent)")  # fmt: skip
+    parser.add_argument("--tensorboard", default=None, metavar="DIR",
+                        help="also log every training's per-epoch numbers to TensorBoard under DIR (the tensorboard extra)")
     parser.add_argument("--touchdown-graph", default=None, metavar="DIR",
                         help="the real Touchdown graph (a folder with nodes.txt and links.txt, e.g. lil-lab/touchdown's graph/): "
                              "evaluate the agents on it too, into street_touchdown.json/.md (skipped when absent)")  # fmt: skip
@@ -182,6 +198,17 @@ def pattern_report(texts_by_style: dict[str, list[str]]) -> dict[str, Any]:
     return out
 
 
+def _train_settings(args: argparse.Namespace, city: str, config: Any, views: Any) -> dict[str, Any]:
+    """What a seq2seq agent of ``city`` is trained with (a checkpoint's ``meta["settings"]``,
+    compared by ``--reuse-checkpoints``): the options that make the city's regions and routes,
+    the view features, and the training config (``threads`` aside: it changes no setting)."""
+    from dataclasses import asdict
+
+    data = {k: getattr(args, k) for k in ("regions", "region_size", "train_routes", "dev_routes", "style", "seed")}
+    train = {k: v for k, v in asdict(config).items() if k != "threads"}
+    return {"city": city, "data": data, "views": asdict(views), "train": train}
+
+
 def run(args: argparse.Namespace) -> int:
     if args.touchdown_only:
         if not args.touchdown_graph:
@@ -196,6 +223,11 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from lingonav.agents.baselines import ExpertAgent
+    from lingonav.agents.checkpoint import (
+        checkpoint_folder,
+        reuse_checkpoint,
+        save_checkpoint_file,
+    )
     from lingonav.agents.street_agents import (
         DirectionsProgramAgent,
         GoStraightAgent,
@@ -211,6 +243,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from lingonav.training.street_trainer import (
         StreetTrainConfig,
+        TrainedStreetAgent,
         evaluate_street_agent,
         mean_route_steps,
         teacher_forced_accuracy,
@@ -218,6 +251,9 @@ def run(args: argparse.Namespace) -> int:
     )
     from lingonav.ui import console
     from lingonav.world.city import CITY_STYLES, City, generate_region
+
+    if args.tensorboard:
+        from lingonav.training.tensorboard import TensorBoardLog
 
     con = console()
     if not 1 <= args.cities <= len(CITY_STYLES):
@@ -230,6 +266,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     opts = {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")}
     size = args.size or ("default" if all(opts[k] == v for k, v in DEFAULTS.items()) else "custom")
+    ck_dir = out_dir / "checkpoints" / "street"
+    reuse_dir = checkpoint_folder(args.reuse_checkpoints, "street") if args.reuse_checkpoints else None
 
     # 1-2. Cities, features, routes.
     t0 = time.perf_counter()
@@ -302,6 +340,9 @@ def run(args: argparse.Namespace) -> int:
         row["agent"] = describe_agent(agent)
         return row, values
 
+    checkpoints: dict[str, Any] = {"dir": str(ck_dir), "reused_from": None if reuse_dir is None else str(reuse_dir),
+                                   "trained": [], "reused": []}  # fmt: skip
+
     def train(city: str, parts: tuple[str, ...], blind: bool) -> Any:
         cfg = StreetTrainConfig(
             epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr, momentum=args.momentum,
@@ -309,10 +350,30 @@ def run(args: argparse.Namespace) -> int:
         )  # fmt: skip
         t = time.perf_counter()
         label = f"{city} {'blind' if blind else '+'.join(parts)}"
-        agent = train_street_agent(
-            cities[city].regions, train_eps[city], tables[city], cfg, dev_episodes=dev_eps[city],
-            log_fn=lambda row: con.print(f"  [{label}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()), markup=False),
-        )  # fmt: skip
+        name = f"{label.replace(' ', '_')}.pt"
+        settings = _train_settings(args, city, cfg, tables[city].config)
+        reused = reuse_checkpoint(reuse_dir / name, settings) if reuse_dir is not None else None
+        if reused is not None:
+            agent = TrainedStreetAgent.from_checkpoint(reused)
+            if (reuse_dir / name).resolve() != (ck_dir / name).resolve():  # type: ignore[operator]
+                save_checkpoint_file(ck_dir / name, reused)
+            checkpoints["reused"].append(name)
+            con.print(f"  [{label}] reused {reuse_dir / name} (trained with the same settings)", markup=False)  # type: ignore[operator]
+        else:
+            tb = TensorBoardLog(Path(args.tensorboard) / name[:-3], prefix="street", step_field="epoch") if args.tensorboard else None
+
+            def log_fn(row: dict[str, float]) -> None:
+                con.print(f"  [{label}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()), markup=False)
+                if tb is not None:
+                    tb(row)
+
+            try:
+                agent = train_street_agent(cities[city].regions, train_eps[city], tables[city], cfg, dev_episodes=dev_eps[city], log_fn=log_fn)
+            finally:
+                if tb is not None:
+                    tb.close()
+            agent.save(ck_dir / name, meta={"settings": settings, "label": label})
+            checkpoints["trained"].append(name)
         timings[f"train_{label.replace(' ', '_')}_s"] = time.perf_counter() - t
         return agent
 
@@ -459,6 +520,7 @@ def run(args: argparse.Namespace) -> int:
         "ablation": ablation,
         "cross_city": matrix,
         "training_logs": training_logs,
+        "checkpoints": checkpoints,
         "timings": timings,
     }
     if args.touchdown_graph:
@@ -477,6 +539,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _checkpoint_lines(ck: dict[str, Any] | None) -> list[str]:
+    """The markdown's sentence on where the trained agents' checkpoints are (and which were reused)."""
+    if not ck:
+        return []
+    text = f"Trained agents' checkpoints (`lingonav evaluate --agent PATH.pt --task street`): `{ck['dir']}`"
+    if ck["reused"]:
+        text += f"; {len(ck['reused'])} loaded from `{ck['reused_from']}` (trained with the same settings, not retrained)"
+    return [text + f"; {len(ck['trained'])} trained in this run.", ""]
+
+
 def _markdown(res: dict[str, Any], names: list[str]) -> str:
     o = res["options"]
     st, rs, fd, ab, pc = res["stats"], res["results"], res["findings"], res["ablation"], res["pattern_coverage"]
@@ -489,6 +561,7 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
         *([f"**A reduced run.** The default size ({', '.join(f'{k.replace(chr(95), chr(45))} {v}' for k, v in res['defaults'].items())}, "
            "the seq2seq ablation and the cross-city matrix) has not been run for these numbers; what holds below holds "
            "at this size only.", ""] if res["size"] != "default" else []),
+        *_checkpoint_lines(res.get("checkpoints")),
         "Every agent runs through `lingonav.tasks.loop.run_episodes` on `StreetTaskBatch` and sees only its observations "
         "(instruction text, 8-view panorama features, compass, candidate headings/distances/view features); the expert is "
         "privileged (it reads the route) and marked so. Seq2seq: bi-LSTM 2x128 encoder over 128-d word embeddings, LSTM "

@@ -3,6 +3,11 @@
 ``lingonav dataset generate --task street --regions 10 --episodes 20 --out D`` makes a street
 dataset: regions of one procedural city (``--city``, ``--region-size``) split train /
 val_unseen / test like houses, and routes with ``--instructions`` style directions.
+
+``lingonav dataset generate --task navnf --houses 10 --episodes 8 --out D`` makes a NAV-NF
+dataset: feasible/infeasible pairs per house (``--episodes`` counts episodes, two per pair), the
+infeasible instructions by the offline rewriter and checked by the verifier; ``lingonav evaluate
+--data D --task navnf`` runs it.
 """
 
 from __future__ import annotations
@@ -93,7 +98,9 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         help="generate houses (or city regions) and episodes",
         description="Generate procedural houses and episodes for one or more tasks, split by house "
         "(train / val_seen in training houses; val_unseen / test in unseen houses); for street route "
-        "following (--task street), regions of a procedural city, split the same way.",
+        "following (--task street), regions of a procedural city, split the same way. NAV-NF "
+        "(--task navnf, not in --task all) makes feasible/infeasible pairs with the offline rewriter "
+        "and the verifier.",
     )
     from lingonav.argtypes import MAX_SEED, int_range, integer, output_dir
     from lingonav.datasets.generate import (
@@ -111,11 +118,11 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     house_tasks = ", ".join(n for n, s in tasks().items() if s.sample is not None and s.world == "house")
     city_tasks = ", ".join(n for n, s in tasks().items() if s.sample is not None and s.world == "city")
     p.add_argument("--task", default="all",
-                   help=f"house tasks: {house_tasks}, a comma list, or all (default); city tasks: {city_tasks}")
+                   help=f"house tasks: {house_tasks}, a comma list, or all (default: those but navnf); city tasks: {city_tasks}")
     p.add_argument("--houses", type=integer(3, MAX_HOUSES), default=None,
                    help=f"number of houses, 3..{MAX_HOUSES} (train, val_unseen and test need one each; default 10)")
     p.add_argument("--episodes", type=integer(1, MAX_EPISODES), default=10,
-                   help="episodes per house (or region) and split (default 10)")
+                   help="episodes per house (or region) and split (default 10; navnf: two per feasible/infeasible pair)")
     p.add_argument("--rooms", type=int_range(MIN_ROOMS, MAX_ROOMS, what="rooms"), default=None,
                    help=f"rooms per house, A-B within {MIN_ROOMS}-{MAX_ROOMS} (default 5-10)")
     p.add_argument("--regions", type=integer(3, MAX_HOUSES), default=None,

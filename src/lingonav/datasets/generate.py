@@ -13,6 +13,14 @@ regions of one procedural city (:mod:`lingonav.world.city`) for street route fol
 --regions N``). The manifest of a city dataset says ``"world": "city"`` and records the
 region count, routes per region and the city options (style, region size, instruction style).
 
+NAV-NF (``--task navnf``, not part of ``--task all``) samples feasible/infeasible pairs per house
+with the offline rewriter and the verifier (:func:`lingonav.tasks.navnf.sample_navnf_episodes`;
+``--episodes`` counts episodes, two per pair); the manifest's ``"sampling"`` entry records how
+they were built (:attr:`TaskSpec.sampling <lingonav.tasks.registry.TaskSpec.sampling>`).
+:func:`lingonav.datasets.navnf.write_navnf_dataset` (``lingonav bench navnf``, ``lingonav data
+reverie-navnf``) writes this same layout, and :class:`Dataset` also reads a NAV-NF directory
+written before it wrote ``dataset.json`` (``navnf.json`` alone).
+
 Splits: ``train`` and ``val_seen`` use the training scenes (different episodes),
 ``val_unseen`` and ``test`` use scenes never seen in training (no house or region is in two
 of train / val_unseen / test). The same arguments give the same bytes.
@@ -269,8 +277,10 @@ def run_house_job(job: HouseJob) -> str:
             vs = sample_episodes(
                 task, scene, max(1, spec.episodes // 5), seed=derived_seed(spec.seed, task, scene.id, "val_seen"), split="val_seen"
             )
-            for e in vs:  # episode ids stay unique within the dataset
+            for e in vs:  # episode ids stay unique within the dataset (and NAV-NF pair ids)
                 e.episode_id += "_vs"
+                if getattr(e, "pair_id", ""):
+                    e.pair_id += "_vs"  # type: ignore[attr-defined]
             eps["val_seen"] = vs
         episodes[task] = {split: [e.to_dict() for e in v] for split, v in eps.items()}
     atomic_write_bytes(shard, json.dumps({"scene_id": scene.id, "split": job.split, "episodes": episodes}).encode())
@@ -485,6 +495,9 @@ def _generate_locked(
             "episodes": counts,
             "instructions": language,
         }
+        sampling = {t: get_task(t).sampling() for t in spec.tasks if get_task(t).sampling is not None}  # type: ignore[misc]
+        if sampling:
+            manifest["sampling"] = sampling  # how a task's sampler builds episodes (NAV-NF: the rewriter, the verifier)
     atomic_write_bytes(root / "dataset.json", (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
 
@@ -510,8 +523,14 @@ class Dataset:
         if not self.root.is_dir():
             raise FormatError("not a dataset directory" if self.root.exists() else "no such dataset directory",
                               path=self.root, hint="create one with `lingonav dataset generate --out DIR`")
+        if not mpath.exists() and (self.root / "navnf.json").exists():
+            from lingonav.datasets.navnf import manifest_from_navnf_dir
+
+            self.manifest: dict[str, Any] = manifest_from_navnf_dir(self.root)  # a NAV-NF directory of before dataset.json
+            self._scenes: dict[str, Any] = {}
+            return
         try:
-            self.manifest: dict[str, Any] = json.loads(mpath.read_text(encoding="utf-8"))
+            self.manifest = json.loads(mpath.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise FormatError(
                 "no dataset.json here", path=mpath, hint="create one with `lingonav dataset generate --out DIR`"
@@ -521,7 +540,7 @@ class Dataset:
         from lingonav.datasets.validate import check_manifest
 
         check_manifest(self.manifest, mpath)  # tasks, splits without shared houses, counts
-        self._scenes: dict[str, Any] = {}
+        self._scenes = {}
 
     @property
     def tasks(self) -> list[str]:
@@ -532,11 +551,20 @@ class Dataset:
         """``"house"`` or ``"city"`` (manifests written before city datasets are house datasets)."""
         return str(self.manifest.get("world", "house"))
 
+    @property
+    def splits(self) -> tuple[str, ...]:
+        """The splits the manifest lists (in :data:`SPLITS` order): all four for a generated dataset;
+        a NAV-NF directory of :func:`~lingonav.datasets.navnf.write_navnf_dataset` has no test split."""
+        return tuple(s for s in SPLITS if s in self.manifest["scenes"])
+
     def episodes(self, task: str, split: str) -> list[Episode]:
+        """The episodes of ``task`` in ``split`` (checked: each in one of the split's scenes, the manifest's count)."""
         if task not in self.tasks:
             raise OptionError("--task", f"dataset {self.root} has tasks {self.tasks}, not {task!r}")
         if split not in SPLITS:
             raise OptionError("--split", f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
+        if split not in self.splits:
+            raise OptionError("--split", f"dataset {self.root} has no {split} split; it has {', '.join(self.splits)}")
         from lingonav.datasets.validate import check_split_membership
 
         path = self.root / task / f"{split}.jsonl.gz"

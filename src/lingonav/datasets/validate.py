@@ -17,7 +17,8 @@ Scenes are checked where they are read (:func:`lingonav.world.io.load_scene` and
 * :func:`check_manifest` - a ``dataset.json``: tasks are registered task names of the
   manifest's world (``"house"``, or ``"city"`` for street datasets), scene lists per split
   hold unique ids and no house or region is in two of train / val_unseen / test (no
-  train/test leakage), counts are non-negative integers.
+  train/test leakage), counts are non-negative integers. NAV-NF directories carry the same
+  manifest (:func:`lingonav.datasets.navnf.dataset_manifest`), splits they lack left out.
 * :func:`check_dataset` and :func:`check_run_dir` - a whole dataset or run directory (what
   ``lingonav data check DIR`` prints).
 
@@ -51,7 +52,10 @@ ROOM_FIELDS = ("start_room", "target_room")
 ROOM_LIST_FIELDS = ("target_rooms",)
 #: Fields holding object ids of the episode's scene (``-1`` = none).
 OBJECT_FIELDS = ("target_object", "landmark_object")
-OBJECT_LIST_FIELDS = ("room_objects",)
+OBJECT_LIST_FIELDS: tuple[str, ...] = ()
+#: Fields holding indices into the scene's object list (NAV-NF's ``room_objects``, the columns of
+#: the visibility annotation coverage is measured on; ids and indices differ on real scans).
+OBJECT_INDEX_LIST_FIELDS = ("room_objects",)
 
 
 def _where(path: str | PathLike[str] | None) -> str | None:
@@ -139,7 +143,7 @@ def check_episode(ep: Episode, *, path: str | PathLike[str] | None = None, recor
                 bad = [x for x in v if not isinstance(x, str) or not x]
                 if bad:
                     raise FormatError(f"expected viewpoint ids (strings), got {bad[0]!r}", path=src, record=rec, field=f.name)
-            elif f.name in ROOM_LIST_FIELDS + OBJECT_LIST_FIELDS:
+            elif f.name in ROOM_LIST_FIELDS + OBJECT_LIST_FIELDS + OBJECT_INDEX_LIST_FIELDS:
                 bad = [x for x in v if isinstance(x, bool) or not isinstance(x, int)]
                 if bad:
                     raise FormatError(f"expected integer ids, got {bad[0]!r}", path=src, record=rec, field=f.name)
@@ -262,6 +266,11 @@ def check_episodes_in_scenes(
                 for oid in getattr(ep, name, ()):
                     if oid not in objects:
                         raise FormatError(f"object {oid} does not exist in {scene.id}", path=src, record=k, field=name)
+            for name in OBJECT_INDEX_LIST_FIELDS:
+                for t, idx in enumerate(getattr(ep, name, ())):
+                    if not 0 <= idx < len(scene.objects):
+                        raise FormatError(f"object index {idx} is outside the {len(scene.objects)} objects of {scene.id}",
+                                          path=src, record=k, field=f"{name}[{t}]")
         if hasattr(ep, "start_node"):
             if scene.navgraph is None:
                 raise FormatError(f"{scene.id} has no navigation graph for a graph episode", path=src, record=k, field="scene_id")
@@ -381,7 +390,7 @@ def check_split_membership(
 def check_dataset(root: str | PathLike[str], *, scenes: bool = True) -> dict[str, Any]:
     """Check a whole dataset directory: manifest, every episode file, (with ``scenes``) every scene and
     every episode against its scene. Returns a summary for ``lingonav data check``."""
-    from lingonav.datasets.generate import SPLITS, Dataset
+    from lingonav.datasets.generate import Dataset
 
     ds = Dataset(root)
     m = ds.manifest
@@ -389,7 +398,7 @@ def check_dataset(root: str | PathLike[str], *, scenes: bool = True) -> dict[str
     all_ids: dict[str, str] = {}
     n_eps = 0
     for task in ds.tasks:
-        for split in SPLITS:
+        for split in ds.splits:  # a NAV-NF directory of write_navnf_dataset has no test split
             f = ds.root / task / f"{split}.jsonl.gz"
             eps = ds.episodes(task, split)
             for k, e in enumerate(eps):

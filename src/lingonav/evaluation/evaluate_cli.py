@@ -1,4 +1,14 @@
-"""``lingonav evaluate``: run an agent on a dataset split, resumably, and report metrics."""
+"""``lingonav evaluate``: run an agent on a dataset split, resumably, and report metrics.
+
+Every task of the registry with a sampler runs here, NAV-NF included: ``--data`` is a dataset
+of ``lingonav dataset generate`` (``--task navnf`` writes one) or a NAV-NF directory of
+``lingonav bench navnf --work`` / ``lingonav data reverie-navnf`` (the same layout); its
+``metrics.json`` holds NAV-NF's metrics beside the per-episode means
+(:func:`lingonav.evaluation.runner.summarize_task`). ``meta`` says which agent ran (its
+``agent_name`` as tables print it), whether it was privileged, and in ``agent_settings`` what an
+agent calibrated or trained on the dataset's train split did with it (a street baseline's stop
+length, ROAM's room navigator).
+"""
 
 from __future__ import annotations
 
@@ -90,10 +100,13 @@ def _run_locked(
     from lingonav.tasks.loop import describe_agent
 
     who = describe_agent(agent)
-    meta = {"data": str(data), "task": task, "agent": agent_name, "split": split, "episodes": len(episodes), "seed": seed,
-            "resumed_from": result.skipped, "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"]}
+    meta = {"data": str(data), "task": task, "agent": agent_name, "agent_name": who["name"], "split": split,
+            "episodes": len(episodes), "seed": seed, "resumed_from": result.skipped, "privileged": who["privileged"],
+            "privileged_inputs": who["privileged_inputs"]}  # fmt: skip
+    if getattr(agent, "llm", None) is not None:
+        meta["llm"] = str(agent.llm)  # NAV-NF agents: "none", the rule planner (no LLM) or a model
     if getattr(agent, "settings", None):
-        meta["agent_settings"] = dict(agent.settings)  # e.g. a stop length set from the training routes
+        meta["agent_settings"] = dict(agent.settings)  # e.g. a stop length set from the training routes, a trained navigator
     label = f"{agent_name} (privileged: {', '.join(who['privileged_inputs'])})" if who["privileged"] else agent_name
     if sharded:
         meta["backend"] = executor.backend
@@ -101,9 +114,9 @@ def _run_locked(
     write_outputs(result, out_dir, meta)
     if not quiet:
         console = make_console()
-        console.print(metrics_table({label: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes"))
+        console.print(metrics_table({label: result.summary}, title=f"{task} / {split}: {len(episodes)} episodes", task=task))
         for level, s in result.by_difficulty.items():
-            console.print(metrics_table({f"{label} ({level})": s}, title=f"{task} / {split}: {level}"))
+            console.print(metrics_table({f"{label} ({level})": s}, title=f"{task} / {split}: {level}", task=task))
         for note in result.notes:
             console.print(f"[yellow]repaired: {note}[/yellow]")
         if result.skipped:
@@ -222,12 +235,15 @@ def configure(p: argparse.ArgumentParser) -> None:
     from lingonav.argtypes import MAX_SEED, existing_dir, integer, output_dir
     from lingonav.datasets.generate import SPLITS
 
-    p.add_argument("--data", type=existing_dir, required=True, help="dataset directory from `lingonav dataset generate`")
+    p.add_argument("--data", type=existing_dir, required=True,
+                   help="dataset directory from `lingonav dataset generate`, or a NAV-NF directory (`lingonav bench navnf "
+                   "--work`, `lingonav data reverie-navnf`)")
     from lingonav.tasks.registry import task_names
 
     p.add_argument("--task", type=_choice("task", task_names(sampled=True)), required=True, help=", ".join(task_names(sampled=True)))
     p.add_argument("--agent", type=_agent, default="random",
-                   help=f"{_agent_help()} (default random; the expert is privileged), or a trained agent's checkpoint PATH.pt")
+                   help=f"{_agent_help()} (default random; expert and roam_oracle are privileged), or a trained agent's "
+                   "checkpoint PATH.pt")
     p.add_argument("--split", type=_choice("split", SPLITS), default="val_unseen",
                    help="train, val_seen, val_unseen or test (default val_unseen)")
     p.add_argument("--out", type=output_dir,

@@ -7,6 +7,12 @@ episode is lost or counted twice. Summaries are means with 95% intervals (Wilson
 percentile bootstrap otherwise: :func:`lingonav.evaluation.metrics.summarize_many`), overall
 and per difficulty. Agents are driven by :func:`lingonav.tasks.loop.run_episodes`: they see
 observations only, unless they declare privileged inputs.
+
+A task whose headline metrics are not per-episode means adds them from the whole set of
+episodes (its :attr:`TaskSpec.summarize <lingonav.tasks.registry.TaskSpec.summarize>`, see
+:func:`summarize_task`): NAV-NF's Reach SR, Found SR, Reach&Found SR, Reach SPL, Reach&Found
+SPL, F1 of NOT_FOUND, coverage and the reach and explore lengths
+(:func:`lingonav.tasks.navnf.summarize_results`).
 """
 
 from __future__ import annotations
@@ -92,6 +98,23 @@ def summarize_results(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[
     return {k: s.to_dict() | {"n": len(results)} for k, s in summarize_many(cols, seed=seed).items()}
 
 
+def summarize_task(task: str, results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, dict[str, Any]]:
+    """:func:`summarize_results`, with the task's own summary over it (:attr:`TaskSpec.summarize
+    <lingonav.tasks.registry.TaskSpec.summarize>`: metrics over the set of episodes; its names win)."""
+    from lingonav.tasks.registry import get_task
+
+    out: dict[str, dict[str, Any]] = dict(summarize_results(results, seed))
+    extra = get_task(task).summarize
+    if extra is not None and results:
+        out.update(extra(results, seed))
+    return out
+
+
+def _by_difficulty(task: str, results: Sequence[dict[str, Any]], seed: int) -> dict[str, dict[str, dict[str, Any]]]:
+    return {level: summarize_task(task, [r for r in results if r.get("difficulty") == level], seed)
+            for level in sorted({r.get("difficulty", "") for r in results} - {""})}  # fmt: skip
+
+
 def evaluate(
     agent: Agent,
     task: str,
@@ -130,7 +153,13 @@ def evaluate(
     todo = [e for e in episodes if e.episode_id not in finished]
     results = list(done_before)
     if todo:
-        batch = make_batch(task, scenes, min(batch_size, len(todo)), visual=visual, seed=seed)
+        config = None
+        if getattr(agent, "required_task_config", None):
+            # The task settings a checkpoint's agent was trained with (RoomNav's camera, street views).
+            from lingonav.agents.checkpoint import task_config_from
+
+            config = task_config_from(task, agent.required_task_config)
+        batch = make_batch(task, scenes, min(batch_size, len(todo)), config=config, visual=visual, seed=seed)
         log = open(log_path, "a", encoding="utf-8") if log_path is not None else None
         try:
             for _slot, _ep, rec in run_episodes(batch, agent, todo, stop_after=stop_after):
@@ -146,28 +175,33 @@ def evaluate(
                 log.close()
     order = {e.episode_id: k for k, e in enumerate(episodes)}
     results = sorted((r for r in results if r["episode_id"] in order), key=lambda r: order[r["episode_id"]])
-    by_diff: dict[str, dict[str, dict[str, float]]] = {}
-    for level in sorted({r.get("difficulty", "") for r in results} - {""}):
-        by_diff[level] = summarize_results([r for r in results if r.get("difficulty") == level], seed)
-    return EvalResult(results, summarize_results(results, seed), by_diff, len(done_before), notes)
+    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), len(done_before), notes)
 
 
 #: What a run directory holds (what ``--force`` removes before starting clean).
 RUN_FILES = ("trajectories.jsonl", "shards", "metrics.json", "episodes.csv")
 
 
-def run_settings(data: str | os.PathLike[str], task: str, agent: str, split: str, seed: int) -> dict[str, Any]:
-    """What decides a run directory's content: task, agent, split, seed and the dataset (its
-    absolute path and a fingerprint of its manifest, so a regenerated dataset is not resumed)."""
+def dataset_fingerprint(data: str | os.PathLike[str]) -> str | None:
+    """The first 16 hex digits of the SHA-256 of a dataset's manifest (``dataset.json``, or
+    ``navnf.json`` in a NAV-NF directory without one); ``None`` without either."""
     import hashlib
 
     d = Path(data)
-    try:
-        fingerprint = hashlib.sha256((d / "dataset.json").read_bytes()).hexdigest()[:16]
-    except OSError:
-        fingerprint = None
+    for name in ("dataset.json", "navnf.json"):
+        try:
+            return hashlib.sha256((d / name).read_bytes()).hexdigest()[:16]
+        except OSError:
+            continue
+    return None
+
+
+def run_settings(data: str | os.PathLike[str], task: str, agent: str, split: str, seed: int) -> dict[str, Any]:
+    """What decides a run directory's content: task, agent, split, seed and the dataset (its
+    absolute path and a fingerprint of its manifest, so a regenerated dataset is not resumed)."""
+    d = Path(data)
     return {"command": "evaluate", "task": task, "agent": agent, "split": split, "seed": int(seed),
-            "data": str(d.resolve()), "dataset_sha256": fingerprint}
+            "data": str(d.resolve()), "dataset_sha256": dataset_fingerprint(d)}
 
 
 def _legacy_run_settings(root: Path) -> dict[str, Any] | None:
@@ -224,12 +258,18 @@ TABLE_METRICS = ("success", "spl", "soft_spl", "non_stop_spl", "oracle_success",
                  "steps")  # fmt: skip
 
 
-def metrics_table(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], title: str = "Metrics") -> Any:
-    """A Rich table: one row per run, one column per headline metric, ``mean [lo, hi]`` (95% CI)."""
+def metrics_table(
+    summaries: Mapping[str, Mapping[str, Mapping[str, float]]], title: str = "Metrics", task: str | None = None,
+) -> Any:
+    """A Rich table: one row per run, one column per headline metric (``task``'s
+    :attr:`~lingonav.tasks.registry.TaskSpec.table_metrics`, else :data:`TABLE_METRICS`), ``mean [lo, hi]`` (95% CI)."""
     from rich.table import Table
 
+    from lingonav.tasks.registry import get_task
+
     present = {k for s in summaries.values() for k in s}
-    names = [k for k in TABLE_METRICS if k in present]
+    columns = (get_task(task).table_metrics if task is not None else ()) or TABLE_METRICS
+    names = [k for k in columns if k in present]
     table = Table(title=title, caption="mean [95% interval: Wilson for rates, bootstrap otherwise]")
     table.add_column("run", no_wrap=True)
     table.add_column("n", justify="right")
@@ -266,18 +306,51 @@ class SceneJob:
 
 def dataset_agent(name: str, task: str, dataset: Any, seed: int = 0) -> Agent:
     """Agent ``name`` (a registered name or a checkpoint) for ``task`` on a :class:`~lingonav.datasets.generate.Dataset`:
-    an agent that does not apply to ``task`` is an :class:`~lingonav.errors.OptionError`, and
-    one whose stop length is the mean training route length gets the dataset's train split."""
-    from lingonav.agents.baselines import AGENT_TABLE, make_agent
+    an agent that does not apply to ``task`` is an :class:`~lingonav.errors.OptionError`; one
+    whose stop length is the mean training route length gets the dataset's train split; one
+    fitted when it is built (ROAM's room navigator) is trained on the train split, val_seen
+    picking its epoch, seeded by ``seed`` (:class:`~lingonav.agents.baselines.TrainingData`)."""
+    from lingonav.agents.baselines import (
+        AGENT_TABLE,
+        TrainingData,
+        agent_applies,
+        make_agent,
+    )
 
     entry = AGENT_TABLE.get(name)
     train = dataset.episodes(task, "train") if entry is not None and entry.calibrated else None
-    return make_agent(name, seed=seed, task=task, train_episodes=train)
+    training = None
+    if entry is not None and entry.trains and agent_applies(name, task):
+        from lingonav.errors import OptionError
+
+        if "train" not in dataset.splits:
+            raise OptionError("--agent", f"{name} is trained on the dataset's train split, and {dataset.root} has none "
+                              f"(it has {', '.join(dataset.splits)})")  # fmt: skip
+        eps = dataset.episodes(task, "train")
+        val = dataset.episodes(task, "val_seen") if "val_seen" in dataset.splits else []
+        training = TrainingData(eps, dataset.scenes_for([*eps, *val]), val,
+                                key=(str(Path(dataset.root).resolve()), dataset_fingerprint(dataset.root), task))
+    return make_agent(name, seed=seed, task=task, train_episodes=train, training=training)
+
+
+def _one_torch_thread_if_inherited() -> None:
+    """A local worker forked from a process that already ran PyTorch inherits its OpenMP thread
+    pool without the threads, and its first parallel op waits for them forever (a NAV-NF run whose
+    parent trained ROAM's navigator or the room recogniser). One intra-op thread per worker needs no
+    pool (the workers are the parallelism); a worker that imports PyTorch itself is left alone."""
+    import multiprocessing
+    import sys
+
+    torch = sys.modules.get("torch")  # imported before the worker started: the parent's
+    if torch is not None and multiprocessing.parent_process() is not None:
+        torch.set_num_threads(1)
 
 
 def run_scene_job(job: SceneJob) -> int:
     """Run a :class:`SceneJob`; returns the number of episodes in its shard log."""
     from lingonav.datasets.generate import Dataset
+
+    _one_torch_thread_if_inherited()
 
     ds = Dataset(job.data)
     wanted = set(job.episode_ids)
@@ -329,8 +402,4 @@ def evaluate_sharded(
     atomic_write_bytes(
         run / "trajectories.jsonl", "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in results).encode()
     )
-    by_diff = {
-        level: summarize_results([r for r in results if r.get("difficulty") == level], seed)
-        for level in sorted({r.get("difficulty", "") for r in results} - {""})
-    }
-    return EvalResult(results, summarize_results(results, seed), by_diff, before, notes)
+    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), before, notes)

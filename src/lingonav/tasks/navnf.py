@@ -31,7 +31,10 @@ The infeasible episode's ``path`` is reach + explore (what the expert walks befo
 answering NOT_FOUND), its ``goal_nodes`` are empty and ``target_object`` is -1. Splits
 (:data:`NAVNF_SPLITS`): ``train`` and ``val_seen`` share houses (different episodes),
 ``val_unseen`` houses are never trained on. Generating a dataset of houses and writing and
-reading its directory is the dataset layer's (:mod:`lingonav.datasets.navnf`).
+reading its directory is the dataset layer's (:mod:`lingonav.datasets.navnf`); the task's
+sampler (:func:`sample_navnf_episodes`, offline rewriter) is what ``lingonav dataset generate
+--task navnf`` runs per house, and :func:`summarize_results` the dataset-level metrics that
+``lingonav evaluate`` adds.
 """
 
 from __future__ import annotations
@@ -338,6 +341,25 @@ def navnf_pairs_from_objectnav(
     return out, stats
 
 
+def sample_navnf_episodes(
+    scene: Scene, count: int, *, seed: int, split: str = "train", config: NavNFConfig | GraphTaskConfig | None = None,
+) -> list[NavNFEpisode]:
+    """NAV-NF episodes of ``scene`` for a dataset (the task's registered sampler): up to
+    ``ceil(count / 2)`` feasible/infeasible pairs of :func:`build_navnf_pairs` with the offline
+    rewriter and the verifier, so ``count`` episodes (one more for an odd ``count``: a pair is
+    never split), fewer where the pipeline drops pairs (:class:`BuildStats`: a goal seen from
+    outside its room, low coverage, no verified rewrite). Deterministic in ``seed``.
+
+    ``config``: a :class:`NavNFConfig`, or the task's :class:`GraphTaskConfig` (its sampling and
+    step settings, the other NAV-NF settings at their defaults).
+    """
+    cfg = config if isinstance(config, NavNFConfig) else NavNFConfig() if config is None else NavNFConfig(graph=config)
+    if count <= 0:
+        return []
+    episodes, _stats = build_navnf_pairs(scene, (count + 1) // 2, seed=seed, split=split, config=cfg)
+    return episodes
+
+
 # --- the batched runtime --------------------------------------------------------------------
 class NavNFTaskBatch(GraphTaskBatch):
     """NAV-NF episodes on GraphSim with NOT_FOUND, ``num_slots`` at a time.
@@ -463,13 +485,52 @@ class NavNFTaskBatch(GraphTaskBatch):
         return rec
 
 
+#: Metrics averaged over the infeasible episodes (:func:`lingonav.metrics.navnf.navnf_metrics`).
+OVER_INFEASIBLE = frozenset({"found_sr", "coverage", "explore_length", "reach_found_spl"})
+
+
+def summarize_results(results: Sequence[Mapping[str, Any]], seed: int = 0) -> dict[str, dict[str, Any]]:
+    """NAV-NF's metrics of the batch's result records (the task's ``summarize``): Reach SR, Found
+    SR, Reach&Found SR, Reach SPL, Reach&Found SPL, F1 of NOT_FOUND, coverage and the reach and
+    explore lengths, by :func:`lingonav.metrics.navnf.summarize_navnf` over each record's ``terms``
+    (formulas, sources and intervals there: Wilson for the three rates, a bootstrap stratified by
+    feasibility for the rest). Each entry: ``mean``, ``lo``, ``hi``, ``method``, ``n`` (the
+    episodes), ``over`` (``"infeasible"`` for the metrics averaged over the infeasible episodes,
+    ``"all"`` otherwise) and ``episodes_used``. A metric undefined here (no infeasible episode)
+    is left out."""
+    from lingonav.metrics.navnf import summarize_navnf
+
+    if not results:
+        return {}
+    terms = [r["terms"] for r in results]
+    infeasible = sum(not t["feasible"] for t in terms)
+    out: dict[str, dict[str, Any]] = {}
+    for k, m in summarize_navnf(terms, seed=seed).items():
+        if np.isfinite(m.mean):
+            sub = k in OVER_INFEASIBLE
+            out[k] = m.to_dict() | {"n": len(results), "over": "infeasible" if sub else "all",
+                                    "episodes_used": infeasible if sub else len(results)}  # fmt: skip
+    return out
+
+
+def sampling_record() -> dict[str, Any]:
+    """How :func:`sample_navnf_episodes` builds pairs (recorded in a generated dataset's manifest):
+    the offline rewriter, the verifier's detector and the pipeline's settings."""
+    from lingonav.language.verifier import DetectorConfig
+
+    return {"rewriter": "offline", "verifier_detector": asdict(DetectorConfig()), "config": asdict(NavNFConfig()),
+            "episodes": "feasible/infeasible pairs, ceil(episodes / 2) per house and split (fewer where the pipeline drops one)"}
+
+
 NAVNF = register_task(TaskSpec(
     name="navnf",
     episode_type=NavNFEpisode,
     config_type=GraphTaskConfig,
     make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: NavNFTaskBatch(
         scenes, n, config=config, visual=visual, seed=seed),
-    sample=None,  # pairs come from lingonav.datasets.navnf.generate_navnf (rewriter + verifier), not a per-scene sampler
+    # Pairs per house (offline rewriter + verifier); lingonav.datasets.navnf.generate_navnf and the
+    # REVERIE pipeline build them with other rewriters. Not in `--task all` (in_datasets False).
+    sample=sample_navnf_episodes,  # type: ignore[arg-type]
     kind="graph",
     actions=("STOP", "NOT_FOUND", "MOVE_TO_CANDIDATE_k"),
     success="Reach&Found: the walk entered the target room and the answer is right "
@@ -479,4 +540,8 @@ NAVNF = register_task(TaskSpec(
     env_entry_point="lingonav.envs.navnf_env:NavNFEnv",
     vector_entry_point="lingonav.envs.navnf_env:NavNFVectorEnv",
     reference_route=graph_route,  # type: ignore[arg-type]
+    summarize=summarize_results,
+    table_metrics=("reach_sr", "found_sr", "reach_found_sr", "reach_spl", "reach_found_spl", "found_f1", "coverage",
+                   "reach_length", "explore_length", "steps"),
+    sampling=sampling_record,
 ))  # fmt: skip

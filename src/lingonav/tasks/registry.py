@@ -64,6 +64,15 @@ class TaskSpec:
             reference route a report or demo draws, an ``(N, 2)`` array of ``(x, y)`` points,
             and the goal point (or ``None`` where the goal is a region).
         env_kwargs: extra keyword arguments the Gymnasium registration passes.
+        summarize: optional ``summarize(results, seed)`` -> ``{metric: {mean, lo, hi, n, ...}}``: the
+            task's metrics that are computed over a set of episodes rather than averaged per
+            episode (NAV-NF's F1-weighted R&F SPL, Found SR over the infeasible episodes), from the
+            result records of its batch; the evaluation runner merges them over the per-episode means.
+        table_metrics: the metrics a console table shows for the task, in order (empty: the
+            runner's default columns).
+        sampling: optional ``sampling()`` -> a JSON object saying how the sampler builds episodes
+            beyond its arguments (NAV-NF: the rewriter, the verifier, the pipeline's settings);
+            ``lingonav dataset generate`` records it in the manifest under ``"sampling"``.
     """
 
     name: str
@@ -84,6 +93,9 @@ class TaskSpec:
     finalize: Callable[[list[Episode]], None] | None = None
     reference_route: Callable[[Any, Episode], Any] | None = None
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    summarize: Callable[..., dict[str, dict[str, Any]]] | None = None
+    table_metrics: tuple[str, ...] = ()
+    sampling: Callable[[], dict[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("grid", "graph"):

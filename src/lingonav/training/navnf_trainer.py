@@ -18,200 +18,33 @@ Training (:func:`train_scorer`), CleanRL style: one loop, hyperparameters in
 clipping; after every epoch the model is rolled out on the validation episodes and the
 checkpoint with the best ``select_metric`` (``reach_sr`` for the navigator, ``reach_found_sr``
 for the supervised agent) is kept. Every logged number is a named field of :class:`EpochLog`.
+
+The demonstrations, :func:`train_scorer`, its config and log and :func:`rollout` are defined in
+:mod:`lingonav.agents.navnf_bc` (below the evaluation layer, so that an agent fitted when it is
+built, ``lingonav evaluate --agent roam``, reaches them) and re-exported here unchanged.
 """
 
 from __future__ import annotations
 
-import copy
-import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
-import numpy as np
-
-from lingonav.agents.navnf_agents import (
-    ScorerConfig,
-    collate_features,
-    label_of,
-    make_scorer,
-    new_memory,
-    slot_view,
-    step_features,
-    update_memory,
+from lingonav.agents.navnf_bc import (
+    Demonstrations,
+    EpochLog,
+    NavNFTrainConfig,
+    collect_demonstrations,
+    rollout,
+    train_scorer,
 )
 from lingonav.evaluation.navnf_metrics import navnf_metrics
-from lingonav.sim.graph_sim import GraphSim
-from lingonav.tasks.loop import run_episodes
-from lingonav.tasks.navnf import NavNFEpisode, NavNFTaskBatch
-from lingonav.tasks.navnf_sensors import NavNFSensorConfig, node_room_types
+from lingonav.tasks.navnf import NavNFEpisode
+from lingonav.tasks.navnf_sensors import NavNFSensorConfig
 from lingonav.world.scene import Scene
 
-
-# --- rollouts -------------------------------------------------------------------------------
-def rollout(
-    agent: Any, episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, batch_size: int = 16,
-    sensors: NavNFSensorConfig | None = None,
-) -> list[dict[str, Any]]:
-    """Run ``agent`` on every episode (``batch_size`` at a time, the task's ``sensors``); one result record per episode, in order."""
-    if not episodes:
-        return []
-    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)), sensors=sensors)
-    results = {ep.episode_id: rec for _s, ep, rec in run_episodes(batch, agent, episodes)}
-    return [results[e.episode_id] for e in episodes]  # type: ignore[misc]
-
-
-# --- demonstrations -------------------------------------------------------------------------
-@dataclass
-class Demonstrations:
-    """Step samples: features and class labels (candidate index, K = STOP, K + 1 = NOT_FOUND per step's own K)."""
-
-    features: list[dict[str, np.ndarray]]
-    actions: list[int]  # batch actions (candidate k, STOP = -1, NOT_FOUND = -2)
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-
-class _DemoRecorder:
-    """The expert, recording each step's observation features and its own action (privileged:
-    the expert's actions and, for ``stage="reach"``, the ground-truth room type it stands in)."""
-
-    name = "expert (demonstrations)"
-    privileged = ("expert_actions", "room_labels")
-
-    def __init__(self, stage: str, demos: Demonstrations) -> None:
-        self.stage = stage
-        self.demos = demos
-        self.mem: dict[int, Any] = {}
-
-    def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
-        for s in np.flatnonzero(mask):
-            self.mem.pop(int(s), None)
-
-    def act(self, observations: Mapping[str, np.ndarray], batch: Any) -> np.ndarray:
-        expert = batch.expert_actions()
-        for b in np.flatnonzero(observations["active"]):
-            b = int(b)
-            mem = self.mem.get(b)
-            if mem is None:
-                mem = self.mem[b] = new_memory(str(observations["instruction"][b]))
-            view = slot_view(observations, b)
-            update_memory(view, mem)
-            if self.stage == "reach":
-                if int(node_room_types(batch.scenes[batch.scene_of[b]])[view.here]) == mem.target_type:
-                    expert[b] = GraphSim.STOP  # the navigator's demonstration ends on entering the room
-                    continue
-            self.demos.features.append(step_features(view, mem))
-            self.demos.actions.append(int(expert[b]))
-            mem.steps += 1
-        return expert
-
-
-def collect_demonstrations(
-    episodes: Sequence[NavNFEpisode], scenes: Mapping[str, Scene], *, stage: str = "full", batch_size: int = 32,
-    sensors: NavNFSensorConfig | None = None,
-) -> Demonstrations:
-    """Expert steps on ``episodes`` (see the module docstring for ``stage``)."""
-    if stage not in ("full", "reach"):
-        raise ValueError(f"stage must be 'full' or 'reach', got {stage!r}")
-    demos = Demonstrations([], [])
-    if not episodes:
-        return demos
-    batch = NavNFTaskBatch(scenes, min(batch_size, len(episodes)), sensors=sensors)
-    for _ in run_episodes(batch, _DemoRecorder(stage, demos), episodes):
-        pass
-    return demos
-
-
-# --- training -------------------------------------------------------------------------------
-@dataclass
-class NavNFTrainConfig:
-    """Hyperparameters of behaviour cloning for :class:`~lingonav.agents.navnf_agents.CandidateScorer`."""
-
-    scorer: ScorerConfig = field(default_factory=ScorerConfig)
-    """The candidate scorer's network."""
-    epochs: int = 12
-    """Passes over the demonstrations."""
-    batch_size: int = 64
-    """Steps per minibatch."""
-    learning_rate: float = 2e-3
-    """Adam's step size (``lr`` before the trainers shared one naming scheme)."""
-    weight_decay: float = 1e-5
-    """Adam's L2 weight decay."""
-    grad_clip: float = 1.0
-    """Gradient norm clipping."""
-    seed: int = 0
-    """Seeds the weights and the minibatch order."""
-    threads: int = 1
-    """torch threads (tiny MLPs: one thread is fastest, and two spin-wait badly on a shared 2-core machine)."""
-    select_metric: str = "reach_found_sr"
-    """Metric of the validation rollout that picks the checkpoint."""
-
-
-@dataclass
-class EpochLog:
-    """One row of the training log."""
-
-    epoch: int
-    train_loss: float
-    train_accuracy: float  # expert action predicted (argmax), over training steps
-    val_metric: float  # select_metric of the validation rollout
-    seconds: float
-
-
-def _labels(feats: Sequence[dict[str, np.ndarray]], actions: Sequence[int]) -> np.ndarray:
-    k = max(1, max(len(f["cand_type"]) for f in feats))
-    return np.array([label_of(a, k) for a in actions], dtype=np.int64)
-
-
-def train_scorer(
-    demos: Demonstrations,
-    config: NavNFTrainConfig,
-    validate: Callable[[Any], float] | None = None,
-    log: Callable[[EpochLog], None] | None = None,
-) -> tuple[Any, list[EpochLog]]:
-    """Fit a scorer to ``demos``; returns the best model by ``validate(model)`` (the last one without it) and the log."""
-    import torch
-
-    torch.manual_seed(config.seed)
-    torch.set_num_threads(config.threads)
-    model = make_scorer(config.scorer)
-    opt = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
-    rng = np.random.default_rng(config.seed)
-    n = len(demos)
-    if n == 0:
-        raise ValueError("no demonstration steps to train on")
-    best_model, best_val = copy.deepcopy(model), -np.inf
-    rows: list[EpochLog] = []
-    for epoch in range(1, config.epochs + 1):
-        t0 = time.perf_counter()
-        model.train()
-        order = rng.permutation(n)
-        total_loss = correct = seen = 0.0
-        for s in range(0, n, config.batch_size):
-            idx = order[s : s + config.batch_size]
-            f = [demos.features[i] for i in idx]
-            t = collate_features(f)
-            y = torch.from_numpy(_labels(f, [demos.actions[i] for i in idx]))
-            logits = model(t["cand"], t["cand_type"], t["mask"], t["glob"], t["cur_type"], t["target_type"])
-            loss = torch.nn.functional.cross_entropy(logits, y)
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            opt.step()
-            total_loss += loss.item() * len(idx)
-            correct += float((logits.argmax(dim=1) == y).sum())
-            seen += len(idx)
-        model.eval()
-        val = float(validate(model)) if validate is not None else float("nan")
-        row = EpochLog(epoch, total_loss / seen, correct / seen, val, time.perf_counter() - t0)
-        rows.append(row)
-        if log is not None:
-            log(row)
-        if validate is None or val > best_val:
-            best_val, best_model = val, copy.deepcopy(model)
-    return best_model.eval(), rows
+__all__ = ["Demonstrations", "EpochLog", "NavNFTrainConfig", "collect_demonstrations", "log_rows", "rollout",
+           "rollout_metric", "train_scorer"]  # fmt: skip
 
 
 def rollout_metric(
@@ -225,6 +58,61 @@ def rollout_metric(
         return navnf_metrics([r["terms"] for r in recs])[metric]
 
     return validate
+
+
+#: Checkpoint kind of each NAV-NF agent built around a trained scorer.
+SCORER_AGENTS = {"supervised": "navnf_supervised", "roam": "navnf_roam"}
+
+
+def sensor_settings(sensors: NavNFSensorConfig | None) -> dict[str, Any]:
+    """The NAV-NF sensor settings as plain data (what a checkpoint's ``meta["sensors"]`` holds: the
+    task sensors it was trained on; the room recogniser, a sensor of the task, is named by its
+    config and training houses, not stored)."""
+    cfg = sensors or NavNFSensorConfig()
+    rec = cfg.recognizer
+    return {
+        "detector": asdict(cfg.detector), "camera": asdict(cfg.camera), "free": asdict(cfg.free),
+        "candidate_views": None if cfg.candidate_views is None else asdict(cfg.candidate_views),
+        "recognizer": "default_room_recognizer" if rec is None else {"config": asdict(rec.config), "trained_on": list(rec.trained_on)},
+    }  # fmt: skip
+
+
+def scorer_checkpoint(
+    model: Any, agent: str = "supervised", *, agent_settings: Mapping[str, Any] | None = None,
+    sensors: NavNFSensorConfig | None = None, log: Sequence[EpochLog] = (), meta: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The self-describing checkpoint dict of a trained :class:`CandidateScorer` run as ``agent``
+    (``"supervised"`` or ``"roam"``; ``agent_settings`` are that agent's keyword arguments, e.g.
+    ``{"use_free": False}`` or ``{"max_steps": 40}``)."""
+    from lingonav.agents.checkpoint import checkpoint_dict
+
+    if agent not in SCORER_AGENTS:
+        raise ValueError(f"agent must be one of {', '.join(SCORER_AGENTS)}, got {agent!r}")
+    config = {"scorer": asdict(model.config), "agent": dict(agent_settings or {})}
+    info = {"name": agent, "trainer": "lingonav.training.navnf_trainer", "log": log_rows(log), "sensors": sensor_settings(sensors),
+            **dict(meta or {})}  # fmt: skip
+    return checkpoint_dict(kind=SCORER_AGENTS[agent], task="navnf", config=config, visual={}, meta=info,
+                           state_dict={k: v.detach().clone() for k, v in model.state_dict().items()})  # fmt: skip
+
+
+def save_scorer_checkpoint(path: Any, model: Any, agent: str = "supervised", **kwargs: Any) -> Any:
+    """Write :func:`scorer_checkpoint` (same arguments) to ``path`` (parents created); returns the path."""
+    from lingonav.agents.checkpoint import save_checkpoint_file
+
+    return save_checkpoint_file(path, scorer_checkpoint(model, agent, **kwargs))
+
+
+def scorer_from_checkpoint(checkpoint: Mapping[str, Any]) -> Any:
+    """The :class:`CandidateScorer` (eval mode) a ``navnf_*`` checkpoint holds."""
+    import torch
+
+    from lingonav.agents.checkpoint import dataclass_from_dict
+    from lingonav.agents.navnf_agents import ScorerConfig, make_scorer
+
+    with torch.random.fork_rng():  # building the model draws initial weights: leave the caller's stream alone
+        model = make_scorer(dataclass_from_dict(ScorerConfig, checkpoint["config"]["scorer"]))
+    model.load_state_dict(checkpoint["state_dict"])
+    return model.eval()
 
 
 def log_rows(rows: Sequence[EpochLog]) -> list[dict[str, Any]]:

@@ -54,8 +54,20 @@ houses is added each round (``anchor_weight``) so the action head keeps its supe
 Configs (:class:`ILConfig`, :class:`DAggerConfig`, :class:`PPOConfig`, :class:`SILConfig`)
 share the PointNav trainers' names: ``learning_rate`` (was ``lr``), PPO's length as
 ``total_steps`` environment steps (was ``updates``: ``updates=U`` is
-``total_steps=U * num_envs * rollout_steps``), SIL's ``rounds`` (was ``steps``). These
-trainers save no checkpoints, so no file holds the old names.
+``total_steps=U * num_envs * rollout_steps``), SIL's ``rounds`` (was ``steps``).
+
+Logs: every trainer takes a callback called with each row (``log=`` for IL and SIL,
+``progress=`` for DAgger and PPO); :class:`~lingonav.training.tensorboard.TensorBoardLog`
+writes the rows to TensorBoard (``step_field="epoch"`` for IL, ``"iteration"`` for DAgger,
+``"round"`` for SIL; PPO's rows carry ``env_steps``).
+
+Checkpoints: :func:`save_roomnav_checkpoint` writes a trained navigator as a self-describing
+agent checkpoint (kind ``roomnav``, :mod:`lingonav.agents.checkpoint`): the navigator's
+weights and :class:`~lingonav.agents.roomnav_models.RoomNavModelConfig` (its modules and
+sizes), the frozen encoder's weights and config, the featurizer's depth strips, and the task
+settings it was trained on (``task_config``: the :class:`RoomNavConfig` with its panorama
+sensor); :func:`roomnav_from_checkpoint` rebuilds the navigator and featurizer,
+:func:`roomnav_task_config` the task settings.
 """
 
 from __future__ import annotations
@@ -241,6 +253,63 @@ class RoomNavAgent:
         feats = self.featurizer.observation_features(observations)
         obs = PanoramaObservation(feats, np.zeros((0,)), np.zeros((0,)), target)
         return ctrl.act(obs, None, np.arange(len(target)))
+
+
+def roomnav_checkpoint(
+    model: RoomNavNavigator, featurizer: PanoramaFeaturizer, *, task_config: RoomNavConfig | None = None,
+    name: str = "roomnav", meta: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The self-describing checkpoint dict of a trained navigator (see the module docstring)."""
+    from dataclasses import asdict
+
+    from lingonav.agents.checkpoint import checkpoint_dict
+    from lingonav.agents.visual_encoder import RoomObjectCNN
+
+    module = featurizer.encoder.module
+    if not isinstance(module, RoomObjectCNN):
+        raise OptionError("visual_encoder", f"checkpoints hold the RoomObjectCNN encoder; this featurizer's is {type(module).__name__}")
+    task = sensor_task_config(task_config, featurizer)
+    config = {"model": asdict(model.config), "encoder": asdict(module.config), "depth_bins": featurizer.depth_bins}
+    weights = {"navigator": {k: v.detach().clone() for k, v in model.state_dict().items()},
+               "encoder": {k: v.detach().clone() for k, v in module.state_dict().items()}}  # fmt: skip
+    return checkpoint_dict(kind="roomnav", task="roomnav", config=config, state_dict=weights, visual={},
+                           task_config=asdict(task), meta={"name": name, "trainer": "lingonav.training.roomnav_trainer", **dict(meta or {})})  # fmt: skip
+
+
+def save_roomnav_checkpoint(
+    path: Any, model: RoomNavNavigator, featurizer: PanoramaFeaturizer, *, task_config: RoomNavConfig | None = None,
+    name: str = "roomnav", meta: Mapping[str, Any] | None = None,
+) -> Any:
+    """Write :func:`roomnav_checkpoint` to ``path`` (parents created); returns the path."""
+    from lingonav.agents.checkpoint import save_checkpoint_file
+
+    return save_checkpoint_file(path, roomnav_checkpoint(model, featurizer, task_config=task_config, name=name, meta=meta))
+
+
+def roomnav_from_checkpoint(checkpoint: Mapping[str, Any]) -> tuple[RoomNavNavigator, PanoramaFeaturizer]:
+    """The navigator (eval mode) and the featurizer (its frozen encoder) a ``roomnav`` checkpoint holds."""
+    from lingonav.agents.checkpoint import dataclass_from_dict
+    from lingonav.agents.visual_encoder import (
+        FrozenVisualEncoder,
+        RoomObjectCNN,
+        VisualEncoderConfig,
+    )
+
+    cfg = checkpoint["config"]
+    enc_cfg = dataclass_from_dict(VisualEncoderConfig, cfg["encoder"])
+    with torch.random.fork_rng():  # building the modules draws initial weights: leave the caller's stream alone
+        model = RoomNavNavigator(dataclass_from_dict(RoomNavModelConfig, cfg["model"]))
+        net = RoomObjectCNN(enc_cfg)
+    model.load_state_dict(checkpoint["state_dict"]["navigator"])
+    net.load_state_dict(checkpoint["state_dict"]["encoder"])
+    return model.eval(), PanoramaFeaturizer(FrozenVisualEncoder(net), enc_cfg, depth_bins=int(cfg.get("depth_bins", 0)))
+
+
+def roomnav_task_config(checkpoint: Mapping[str, Any]) -> RoomNavConfig:
+    """The :class:`RoomNavConfig` (with its panorama sensor) a ``roomnav`` checkpoint was trained on."""
+    from lingonav.agents.checkpoint import task_config_from
+
+    return task_config_from("roomnav", dict(checkpoint.get("task_config") or {}))
 
 
 def panorama_features(featurizer: PanoramaFeaturizer, observations: Mapping[str, np.ndarray], live: np.ndarray) -> PanoramaObservation:
@@ -654,8 +723,12 @@ def _epoch_batches(n: int, batch_size: int, gen: torch.Generator) -> list[list[i
     return [perm[k : k + batch_size] for k in range(0, n, batch_size)]
 
 
-def train_il(samples: Sequence[Sample], config: ILConfig | None = None, model: RoomNavNavigator | None = None) -> tuple[RoomNavNavigator, list[ILLog]]:
-    """Imitation learning on expert samples; returns the model and one :class:`ILLog` per epoch."""
+def train_il(
+    samples: Sequence[Sample], config: ILConfig | None = None, model: RoomNavNavigator | None = None, *,
+    log: Callable[[ILLog], None] | None = None,
+) -> tuple[RoomNavNavigator, list[ILLog]]:
+    """Imitation learning on expert samples; returns the model and one :class:`ILLog` per epoch
+    (``log`` is called with each as it is made)."""
     cfg = config or ILConfig()
     if not samples:
         raise OptionError("samples", "imitation learning needs at least one successful expert episode")
@@ -689,6 +762,8 @@ def train_il(samples: Sequence[Sample], config: ILConfig | None = None, model: R
             counted += acc_n
         mean = {k: sums.get(k, math.nan) / nb for k in ("total", "action", *MODULES)}
         logs.append(ILLog(epoch, action_accuracy=correct / max(counted, 1), seconds=time.perf_counter() - t0, **mean))
+        if log is not None:
+            log(logs[-1])
     model.eval()
     return model, logs
 
@@ -991,8 +1066,10 @@ def train_sil(
     anchor_samples: Sequence[Sample] = (),
     il_weights: LossWeights | None = None,
     task_config: RoomNavConfig | None = None,
+    log: Callable[[SILLog], None] | None = None,
 ) -> list[SILLog]:
-    """Self-supervised imitation (in place) on ``unseen_episodes``; needs SU_RD and SU_CR or SU_PN."""
+    """Self-supervised imitation (in place) on ``unseen_episodes``; needs SU_RD and SU_CR or SU_PN
+    (``log`` is called with each round's :class:`SILLog`)."""
     cfg = config or SILConfig()
     mc = model.config
     if not mc.has("su_rd") or not (mc.has("su_cr") or mc.has("su_pn")):
@@ -1038,6 +1115,8 @@ def train_sil(
             anchor.item(), float(agree.mean()), float(np.mean([r.result["metrics"]["success"] for r in records])),
             time.perf_counter() - t0,
         ))  # fmt: skip
+        if log is not None:
+            log(logs[-1])
     model.eval()
     return logs
 

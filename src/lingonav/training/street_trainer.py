@@ -17,6 +17,14 @@ instruction-blind one, go-straight, the random walk, the directions program) see
 same observations: :func:`evaluate_street_agent` (student forcing: the agent goes where it
 decides) and :func:`teacher_forced_accuracy` (the expert's action is executed, the agent's
 proposal is scored, and recurrent agents are fed the executed action).
+
+Checkpoints: :meth:`TrainedStreetAgent.save` writes a self-describing agent checkpoint (kind
+``street_seq2seq``, :mod:`lingonav.agents.checkpoint`) holding the weights, the model and
+training configs, the vocabulary (``config["vocab"]``, in index order) and the task settings
+it must be run with (``task_config``: the instruction parts it reads and the view-feature
+settings, :class:`~lingonav.tasks.street.ViewConfig`); ``lingonav evaluate --agent PATH.pt
+--task street`` and :func:`lingonav.agents.checkpoint.load_agent` run it.
+:meth:`TrainedStreetAgent.from_checkpoint` gives back the trained agent with its log.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import copy
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +54,7 @@ from lingonav.tasks.street import (
     StreetConfig,
     StreetEpisode,
     StreetTaskBatch,
+    ViewConfig,
     direction_vectors,
     teacher_steps,
 )
@@ -94,17 +103,55 @@ class StreetTrainConfig:
 
 @dataclass
 class TrainedStreetAgent:
-    """A trained model with its vocabulary, configs, training log and chosen epoch."""
+    """A trained model with its vocabulary, configs, training log and chosen epoch, and the
+    view-feature settings its training features were made with (``views``)."""
 
     model: Seq2SeqStreetAgent
     vocab: Vocab
     config: StreetTrainConfig
     log: list[dict[str, float]]
     best_epoch: int = 0
+    views: ViewConfig = field(default_factory=ViewConfig)
 
     def policy(self) -> Seq2SeqStreetPolicy:
         """The model as an observation-only agent (a fresh one each call)."""
         return Seq2SeqStreetPolicy(self.model, self.vocab, blind=self.config.blind, max_tokens=self.config.max_instruction_tokens)
+
+    def task_config(self) -> StreetConfig:
+        """The street task settings the agent must run with: its instruction parts and view features."""
+        return StreetConfig(parts=tuple(self.config.parts), views=self.views)
+
+    def checkpoint(self, meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The self-describing checkpoint dict (kind ``street_seq2seq``; see the module docstring)."""
+        from lingonav.agents.checkpoint import checkpoint_dict
+
+        config = {"model": asdict(self.model.config), "train": asdict(self.config), "vocab": list(self.vocab.words)}
+        info = {"name": self.policy().name, "trainer": "lingonav.training.street_trainer", "log": [dict(r) for r in self.log],
+                "best_epoch": int(self.best_epoch), **dict(meta or {})}  # fmt: skip
+        return checkpoint_dict(
+            kind="street_seq2seq", task="street", config=config, visual={}, meta=info, task_config=asdict(self.task_config()),
+            state_dict={k: v.detach().clone() for k, v in self.model.state_dict().items()},
+        )  # fmt: skip
+
+    def save(self, path: Any, meta: Mapping[str, Any] | None = None) -> Any:
+        """Write :meth:`checkpoint` to ``path`` (a ``.pt`` file; parents created); returns the path."""
+        from lingonav.agents.checkpoint import save_checkpoint_file
+
+        return save_checkpoint_file(path, self.checkpoint(meta))
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: Mapping[str, Any]) -> TrainedStreetAgent:
+        """The trained agent a :meth:`checkpoint` dict holds (model in eval mode, log, chosen epoch)."""
+        from lingonav.agents.checkpoint import dataclass_from_dict
+
+        cfg = checkpoint["config"]
+        with torch.random.fork_rng():  # building the model draws initial weights: leave the caller's stream alone
+            model = Seq2SeqStreetAgent(dataclass_from_dict(Seq2SeqConfig, cfg["model"]))
+        model.load_state_dict(checkpoint["state_dict"])
+        views = dataclass_from_dict(ViewConfig, checkpoint.get("task_config", {}).get("views", {}))
+        meta = checkpoint.get("meta", {})
+        return cls(model.eval(), Vocab(list(cfg["vocab"])), dataclass_from_dict(StreetTrainConfig, cfg["train"]),
+                   [dict(r) for r in meta.get("log", [])], int(meta.get("best_epoch", 0)), views)  # fmt: skip
 
 
 def _batch_tensors(
@@ -165,7 +212,8 @@ def train_street_agent(
 ) -> TrainedStreetAgent:
     """Train a :class:`Seq2SeqStreetAgent` on ``episodes`` (of ``regions``, whose features are
     in ``table``) with teacher forcing, selecting the epoch on ``dev_episodes`` (also of
-    ``regions``); see the module docstring."""
+    ``regions``); see the module docstring. ``log_fn`` is called with each epoch's row (a dict;
+    :class:`~lingonav.training.tensorboard.TensorBoardLog` with ``step_field="epoch"`` logs it)."""
     torch.manual_seed(config.seed)
     torch.set_num_threads(int(config.threads))
     rng = np.random.default_rng(config.seed)
@@ -225,7 +273,7 @@ def train_street_agent(
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
-    return TrainedStreetAgent(model, vocab, config, log, best_epoch)
+    return TrainedStreetAgent(model, vocab, config, log, best_epoch, table.config)
 
 
 def _street_batch(regions: Mapping[str, CityRegion], config: StreetConfig | None, width: int) -> StreetTaskBatch:
