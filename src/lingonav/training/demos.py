@@ -37,6 +37,7 @@ from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
 from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
+from lingonav.training.dagger import dagger_mix
 from lingonav.world.scene import Scene
 
 #: Observation keys a PointNav trajectory may hold.
@@ -142,8 +143,7 @@ def rollout_trajectories(
             expert[:] = proposed
             return proposed
         expert[:] = batch.expert_actions()  # the label of this state, whoever acts
-        use_learner = rng.random(n) >= beta
-        return np.where(use_learner, proposed, expert)
+        return dagger_mix(expert, proposed, beta, rng)
 
     def record(step: Step) -> list[int]:
         over = []

@@ -103,6 +103,7 @@ from lingonav.tasks.roomnav import RoomNavBatch
 from lingonav.tasks.episode import RoomNavEpisode
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.tasks.roomnav import DEFAULT_TARGET_TYPES, RoomNavConfig
+from lingonav.training.dagger import dagger_mix
 from lingonav.training.ppo import PPOLoss, RecurrentPPOLearner
 from lingonav.world.scene import Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
@@ -1153,9 +1154,8 @@ class MixtureController:
     def choose(self, observations: Mapping[str, np.ndarray], proposed: np.ndarray, batch: GridTaskBatch) -> np.ndarray:
         """The executed actions: per slot the expert's with probability ``beta``, else the navigator's ``proposed``."""
         expert = batch.expert_actions()
-        use_expert = self.rng.random(len(expert)) < self.beta
         self.labels = expert
-        return np.where(use_expert, expert, proposed)
+        return dagger_mix(expert, proposed, self.beta, self.rng)
 
     def record_taken(self, actions: np.ndarray) -> None:
         """The navigator's next previous-action input is the executed action (of the live slots)."""
