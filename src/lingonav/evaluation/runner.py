@@ -271,8 +271,9 @@ def metrics_table(
     columns = (get_task(task).table_metrics if task is not None else ()) or TABLE_METRICS
     names = [k for k in columns if k in present]
     table = Table(title=title, caption="mean [95% interval: Wilson for rates, bootstrap otherwise]")
-    table.add_column("run", no_wrap=True)
-    table.add_column("n", justify="right")
+    # Wide tables (NAV-NF's eleven metrics) are squeezed to the console: keep the run and n whole.
+    table.add_column("run", no_wrap=True, min_width=max([len(r) for r in summaries] + [3]))
+    table.add_column("n", justify="right", no_wrap=True, min_width=7)
     for k in names:
         table.add_column(k.replace("_", " "), justify="right", no_wrap=True)
     for run, s in summaries.items():
