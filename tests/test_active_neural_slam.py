@@ -16,19 +16,13 @@ from lingonav.agents.active_neural_slam import (
     ANSConfig,
     ANSModels,
     GlobalPolicy,
-    MacroExploration,
     NeuralMapper,
     PoseEstimator,
-    Views,
-    collect_views,
     ego_ground_truth,
     ego_projection,
     goal_of_action,
+    mapper_probabilities,
     policy_input,
-    pose_pairs,
-    train_global_policy,
-    train_mapper,
-    train_pose_estimator,
     warp_patch,
 )
 from lingonav.agents.exploration import compose, evaluate_exploration
@@ -36,6 +30,15 @@ from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.loop import agent_actions, is_privileged, run_episodes
 from lingonav.tasks.pointnav import PointNavConfig
 from lingonav.tasks.registry import get_task, make_batch
+from lingonav.training.active_neural_slam import (
+    MacroExploration,
+    Views,
+    collect_views,
+    pose_pairs,
+    train_global_policy,
+    train_mapper,
+    train_pose_estimator,
+)
 from lingonav.world.house import generate_house
 
 SMALL = ANSConfig(vision_range=1.6, mapper_width=8, mapper_epochs=3, mapper_batch=32, pose_epochs=2, pose_width=8,
@@ -117,8 +120,6 @@ def test_trained_mapper_beats_an_all_free_map_on_heldout_patches(views) -> None:
 def test_pose_estimator_reports_against_dead_reckoning(views) -> None:
     train, held, _ = views
     model, _ = train_mapper(train, None, SMALL)
-    from lingonav.agents.active_neural_slam import mapper_probabilities
-
     pairs = pose_pairs(train, mapper_probabilities(model, train.projection), SMALL)
     hp = pose_pairs(held, mapper_probabilities(model, held.projection), SMALL)
     assert len(pairs["true"]) > 100 and pairs["x"].shape[1] == 4
@@ -146,6 +147,35 @@ def test_macro_exploration_and_one_ppo_update() -> None:
     assert gx == gy == pytest.approx(-(cfg.global_window * cfg.global_cell) / 2 + cfg.global_window * cfg.global_cell / cfg.goal_grid / 2)
     crop = policy_input(np.zeros((5, 5)), np.ones((5, 5)), np.zeros((5, 5)), (0.0, 0.0), 0.1, (0.25, 0.25), cfg)
     assert crop.shape == (3, 16, 16) and 0 < crop[1].sum() < 16 * 16
+
+
+def test_global_policy_trains_with_the_projects_one_ppo(monkeypatch) -> None:
+    """train_global_policy calls lingonav.training.ppo's gae and clipped_objective (issue 16, item 8),
+    once per update and once per minibatch, with ANSConfig's hyperparameters."""
+    import lingonav.training.active_neural_slam as ans_training
+    from lingonav.training import ppo
+
+    calls = {"gae": [], "clip": []}
+
+    def spy_gae(*a, **k):
+        calls["gae"].append(k)
+        return ppo.gae(*a, **k)
+
+    def spy_clip(*a, **k):
+        calls["clip"].append(k)
+        return ppo.clipped_objective(*a, **k)
+
+    monkeypatch.setattr(ans_training, "gae", spy_gae)
+    monkeypatch.setattr(ans_training, "clipped_objective", spy_clip)
+    cfg = ANSConfig(global_window=16, global_width=8, episode_steps=30, global_every=10, ppo_updates=2, ppo_envs=2,
+                    ppo_rollout=2, ppo_epochs=2, ppo_minibatches=2, ppo_gamma=0.9, ppo_lambda=0.8, ppo_clip=0.3,
+                    ppo_entropy=0.02, ppo_value=0.7)  # fmt: skip
+    _, report = train_global_policy([generate_house(21, rooms=(4, 6))], cfg)
+    assert calls["gae"] == [{"gamma": 0.9, "gae_lambda": 0.8}] * 2
+    assert len(calls["clip"]) == 2 * 2 * 2  # updates x epochs x minibatches
+    assert all(k == {"clip_coef": 0.3, "ent_coef": 0.02, "vf_coef": 0.7} for k in calls["clip"])
+    row = report["curve"][-1]
+    assert row["clip_fraction"] >= 0.0 and np.isfinite(row["approx_kl"]) and row["entropy"] > 0
 
 
 @pytest.mark.parametrize("pose_source", ["learned", "dead_reckoning"])

@@ -480,9 +480,10 @@ def _train_ans(
     args: argparse.Namespace, train_eps: list[Any], train_scenes: dict[str, Any], val_eps: list[Any],
     val_scenes: dict[str, Any], console: Any,
 ) -> Any:
-    """Active Neural SLAM's networks (:func:`lingonav.agents.active_neural_slam.train_active_neural_slam`),
+    """Active Neural SLAM's networks (:func:`lingonav.training.active_neural_slam.train_active_neural_slam`),
     sized by the ``--ans-*`` options; the val_unseen houses only feed its held-out reports."""
-    from lingonav.agents.active_neural_slam import ANSConfig, train_active_neural_slam
+    from lingonav.agents.active_neural_slam import ANSConfig
+    from lingonav.training.active_neural_slam import train_active_neural_slam
 
     cfg = ANSConfig(
         collect_steps=args.ans_collect_steps, mapper_epochs=args.ans_mapper_epochs, pose_epochs=args.ans_pose_epochs,
