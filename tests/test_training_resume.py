@@ -243,3 +243,20 @@ def test_dagger_resumed_after_an_interruption_gives_the_uninterrupted_weights(wo
     # Equal up to float rounding (as behaviour cloning's resume: oneDNN may sum in another order).
     for a, b in zip(full.policy.state_dict().values(), resumed.policy.state_dict().values()):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_dagger_with_and_without_an_out_dir_gives_the_same_run(world, demos, tmp_path):
+    """The aggregate read back from the round shards trains exactly as the in-memory one, and
+    two runs of the same settings give the same losses."""
+    import copy
+
+    from lingonav.training import bc as B
+
+    scenes, eps = world
+    base = train_bc(demos, demos[:2], bc_config(epochs=1), None).policy
+    dcfg = B.DAggerConfig(bc=bc_config(), iterations=2, episodes_per_iteration=3, epochs_per_iteration=1,
+                          rollout=DemoConfig(resolution=RES, num_slots=3, max_steps=15))
+    runs = [B.train_dagger(copy.deepcopy(base), demos, demos[:2], eps, scenes, dcfg, out) for out in (tmp_path / "a", tmp_path / "b", None)]
+    losses = [[r.train_loss for r in run.history] for run in runs]
+    assert losses[0] == losses[1]
+    assert losses[2] == losses[0]
