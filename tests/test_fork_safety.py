@@ -91,3 +91,34 @@ def test_sb3_subproc_vec_env_fork_after_the_parent_rendered(parent_rendered: np.
         venv.close()
     assert obs["rgb"].shape == (2, 16, 16, 3) and rewards.shape == (2,) and not dones.any()
     np.testing.assert_array_equal(obs["rgb"][0], reference_rgb(1, 1))
+
+
+_TWO_THREADS = r"""
+import threading, numpy as np
+from lingonav.sim.render import RenderConfig, Renderer
+from lingonav.world.house import generate_house
+scene = generate_house(3, rooms=(4, 5))
+r = [Renderer(scene, RenderConfig(width=64, height=64, threads=2)) for _ in range(2)]
+pts = np.array([[rm.center[0], rm.center[1]] for rm in scene.rooms] * 8, dtype=np.float64)
+errors = []
+def work(k):
+    try:
+        for i in range(8):
+            out = r[k].render(pts, np.linspace(0, 6, len(pts)), pitches=np.full(len(pts), 0.3 * (i % 2)))
+            assert out["rgb"].shape == (len(pts), 64, 64, 3)
+    except Exception as e:
+        errors.append(repr(e))
+ts = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+[t.start() for t in ts]; [t.join() for t in ts]
+assert not errors, errors
+print("ok", r[0].last_threads, r[1].last_threads)
+"""
+
+
+def test_two_python_threads_render_in_parallel_under_workqueue() -> None:
+    """numba's workqueue layer aborts the process when two Python threads launch parallel kernels
+    at once; the renderer holds lingonav.jit.parallel_guard around its parallel launches, and its
+    one-thread twins are really serial (they once shared the parallel kernels' cache entries)."""
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", _TWO_THREADS], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.startswith("ok"), (out.returncode, out.stdout[-500:], out.stderr[-2000:])

@@ -80,9 +80,11 @@ faster (see :class:`_ThreadPolicy`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
+import types
 import zlib
 from dataclasses import dataclass
 from typing import Literal
@@ -93,6 +95,7 @@ from numba import njit, prange
 from scipy import ndimage
 
 from lingonav.errors import OptionError
+from lingonav.jit import parallel_guard
 from lingonav.world.scene import OUTSIDE, WALL, Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
 
@@ -2232,11 +2235,23 @@ def _render_tilted(
             )  # fmt: skip
 
 
-#: Serial twins of the parallel kernels, for renders on one thread (see Renderer._kernel):
-#: the same code compiled without parallel=True, so ``prange`` is a plain loop.
-_render_columns_serial = njit(cache=True)(_render_columns.py_func)
-_render_pixels_serial = njit(cache=True)(_render_pixels.py_func)
-_render_tilted_serial = njit(cache=True)(_render_tilted.py_func)
+def _serial_twin(kernel):  # type: ignore[no-untyped-def]
+    """The same code as ``kernel`` compiled without parallel=True (``prange`` a plain loop), for
+    renders on one thread (see Renderer._kernel). It is a function of its own name: numba's cache
+    key (module, qualified name, line, signature) does not hold the parallel flag, so a twin of the
+    same function would load whichever binary was cached first, serial or parallel."""
+    f = kernel.py_func
+    twin = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
+    twin.__qualname__ = f.__qualname__ + "_serial"
+    twin.__module__ = f.__module__
+    twin.__doc__ = f.__doc__
+    return njit(cache=True)(twin)
+
+
+#: Serial twins of the parallel kernels (:func:`_serial_twin`).
+_render_columns_serial = _serial_twin(_render_columns)
+_render_pixels_serial = _serial_twin(_render_pixels)
+_render_tilted_serial = _serial_twin(_render_tilted)
 
 
 # --------------------------------------------------------------------------------------------
@@ -2449,14 +2464,16 @@ class Renderer:
         use = self._threads.choose(kind, pixels, cfg.threads, threads)
         self.last_threads = use
         switch = use > 1 and use != threads  # one thread runs the serial twins: no switch
-        if switch:
-            numba.set_num_threads(use)
-        t0 = time.perf_counter()
-        try:
-            self._kernel(pos, hd, pt, self._cam, self._scene_args, out_args, force_pixels, use)
-        finally:
+        # Parallel kernels from two Python threads at once abort numba's workqueue layer: serialise them there.
+        with parallel_guard() if use > 1 else contextlib.nullcontext():
             if switch:
-                numba.set_num_threads(threads)
+                numba.set_num_threads(use)
+            t0 = time.perf_counter()
+            try:
+                self._kernel(pos, hd, pt, self._cam, self._scene_args, out_args, force_pixels, use)
+            finally:
+                if switch:
+                    numba.set_num_threads(threads)
         self._threads.record(kind, pixels, use, time.perf_counter() - t0)
 
     def _kernel(self, pos, hd, pt, cam, scene_args, out_args, force_pixels, threads=2) -> None:  # type: ignore[no-untyped-def]
