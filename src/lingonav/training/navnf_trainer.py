@@ -1,27 +1,12 @@
-"""Behaviour cloning of the NAV-NF graph agents, and the rollout loop they are evaluated with.
+"""Training of the NAV-NF graph agents: behaviour cloning of the candidate scorers and the
+rollout loop they are evaluated with.
 
-Demonstrations (:func:`collect_demonstrations`): the NAV-NF expert
-(:meth:`lingonav.tasks.navnf.NavNFTaskBatch.expert_actions`) walks each training episode's
-reference path -- the reach path, then the rest of the path to the object and STOP
-(feasible) or the explore path and NOT_FOUND (infeasible) -- through the one episode loop
-(:func:`lingonav.tasks.loop.run_episodes`), and every step is recorded as
-(:func:`lingonav.agents.navnf_agents.step_features` of the step's *observations*, the expert's
-action): the features a learned agent computes at test time, from the same sensors (the
-agents' detector, the room recogniser), so training and test inputs match. The expert's
-labels and the cut of the reach demonstrations are privileged training-time supervision:
-``stage="reach"`` keeps only the steps before the expert first stands in a room of the target
-type (ground truth; ROAM's room navigator learns from reach paths only); ``stage="full"`` keeps
-every step (the one-stage supervised agent).
-
-Training (:func:`train_scorer`), CleanRL style: one loop, hyperparameters in
-:class:`NavNFTrainConfig`, cross-entropy over candidates + STOP + NOT_FOUND, Adam, gradient
-clipping; after every epoch the model is rolled out on the validation episodes and the
-checkpoint with the best ``select_metric`` (``reach_sr`` for the navigator, ``reach_found_sr``
-for the supervised agent) is kept. Every logged number is a named field of :class:`EpochLog`.
-
-The demonstrations, :func:`train_scorer`, its config and log and :func:`rollout` are defined in
-:mod:`lingonav.agents.navnf_bc` (below the evaluation layer, so that an agent fitted when it is
-built, ``lingonav evaluate --agent roam``, reaches them) and re-exported here unchanged.
+The demonstrations (:func:`collect_demonstrations`), :func:`train_scorer`, its config
+(:class:`NavNFTrainConfig`) and log (:class:`EpochLog`) and :func:`rollout` are defined, and
+documented, in :mod:`lingonav.agents.navnf_bc` -- below the evaluation layer, so that an agent
+fitted when it is built (``lingonav evaluate --agent roam``) reaches them -- and re-exported here
+unchanged; this module adds what only the trainers and benchmarks use: the validation
+metric of a rollout, the scorer's checkpoints and the log rows.
 """
 
 from __future__ import annotations
