@@ -91,6 +91,18 @@ def int_range(lo: int, hi: int, *, what: str = "value") -> Callable[[str], tuple
     return parse
 
 
+def choice(kind: str, names: Any) -> Callable[[str], str]:
+    """One of ``names`` (listed in the message when the text is not one); ``kind`` names the value."""
+
+    def parse(text: str) -> str:
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"unknown {kind} {text!r}; choose from {', '.join(names)}")
+        return text
+
+    parse.__name__ = kind
+    return parse
+
+
 def existing_file(text: str) -> str:
     """A path that exists and is a file (``"-"`` is not accepted)."""
     p = Path(text)

@@ -102,7 +102,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         "(--task navnf, not in --task all) makes feasible/infeasible pairs with the offline rewriter "
         "and the verifier.",
     )
-    from lingonav.argtypes import MAX_SEED, int_range, integer, output_dir
+    from lingonav.argtypes import MAX_SEED, choice, int_range, integer, output_dir
     from lingonav.datasets.generate import (
         CITY_DEFAULTS,
         MAX_EPISODES,
@@ -127,12 +127,12 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help=f"rooms per house, A-B within {MIN_ROOMS}-{MAX_ROOMS} (default 5-10)")
     p.add_argument("--regions", type=integer(3, MAX_HOUSES), default=None,
                    help="city tasks: number of city regions, split like houses (default 10)")
-    p.add_argument("--city", type=_choice("city style", CITY_STYLES), default=None,
+    p.add_argument("--city", type=choice("city style", CITY_STYLES), default=None,
                    help=f"city tasks: the city style, one of {', '.join(CITY_STYLES)} (default {CITY_DEFAULTS['city']})")
     p.add_argument("--region-size", type=_metres(MIN_REGION_SIZE, MAX_REGION_SIZE), default=None,
                    help=f"city tasks: region side in metres, {MIN_REGION_SIZE:g}..{MAX_REGION_SIZE:g} "
                    f"(default {CITY_DEFAULTS['region_size']:g})")
-    p.add_argument("--instructions", type=_choice("instruction style", STYLES), default=None,
+    p.add_argument("--instructions", type=choice("instruction style", STYLES), default=None,
                    help=f"city tasks: the route instruction style, {' or '.join(STYLES)} (default {CITY_DEFAULTS['instructions']})")
     p.add_argument("--seed", type=integer(0, MAX_SEED), default=0, help="dataset seed (default 0)")
     p.add_argument("--out", type=output_dir, required=True,
@@ -142,17 +142,6 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     add_executor_args(p)
     p.set_defaults(func=_generate)
 
-
-def _choice(kind: str, names: Any) -> Any:
-    """An argparse type accepting one of ``names`` (listed in the message)."""
-
-    def parse(text: str) -> str:
-        if text not in names:
-            raise argparse.ArgumentTypeError(f"unknown {kind} {text!r}; choose from {', '.join(names)}")
-        return text
-
-    parse.__name__ = kind
-    return parse
 
 
 def _metres(lo: float, hi: float) -> Any:

@@ -187,18 +187,6 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _choice(kind: str, names: Any) -> Any:
-    """An argparse type accepting one of ``names`` (listed in the message)."""
-    import argparse
-
-    def parse(text: str) -> str:
-        if text not in names:
-            raise argparse.ArgumentTypeError(f"unknown {kind} {text!r}; choose from {', '.join(names)}")
-        return text
-
-    parse.__name__ = kind
-    return parse
-
 
 def _agent(text: str) -> str:
     """``--agent``: a registered agent's name, or an existing checkpoint file."""
@@ -232,7 +220,7 @@ def _agent_help() -> str:
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from lingonav.argtypes import MAX_SEED, existing_dir, integer, output_dir
+    from lingonav.argtypes import MAX_SEED, choice, existing_dir, integer, output_dir
     from lingonav.datasets.generate import SPLITS
 
     p.add_argument("--data", type=existing_dir, required=True,
@@ -240,11 +228,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "--work`, `lingonav data reverie-navnf`)")
     from lingonav.tasks.registry import task_names
 
-    p.add_argument("--task", type=_choice("task", task_names(sampled=True)), required=True, help=", ".join(task_names(sampled=True)))
+    p.add_argument("--task", type=choice("task", task_names(sampled=True)), required=True, help=", ".join(task_names(sampled=True)))
     p.add_argument("--agent", type=_agent, default="random",
                    help=f"{_agent_help()} (default random; expert and roam_oracle are privileged), or a trained agent's "
                    "checkpoint PATH.pt")
-    p.add_argument("--split", type=_choice("split", SPLITS), default="val_unseen",
+    p.add_argument("--split", type=choice("split", SPLITS), default="val_unseen",
                    help="train, val_seen, val_unseen or test (default val_unseen)")
     p.add_argument("--out", type=output_dir,
                    help="run directory (default runs/<task>_<agent>_<split>); rerun the same command to resume")
