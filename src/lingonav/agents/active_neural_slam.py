@@ -755,16 +755,10 @@ class ActiveNeuralSLAMAgent:
         return _ClassicalBase._heading_hint(SimpleNamespace(config=st.emap.config), st, mf, mr, set_reference)  # type: ignore[arg-type]
 
     def _integrate_geometric(self, st: _Slot, depth: np.ndarray) -> None:
-        from lingonav.agents.classical import (
-            _agent_frame_points,
-            _column_scan,
-            _to_world,
-        )
+        from lingonav.agents.classical import _to_world, depth_scan
 
         emap = st.emap
-        c = emap.config
-        f, r, cols = _agent_frame_points(depth, c.hfov_deg, c.camera_height, c.max_range, c.min_height, c.max_height, 0.03, c.min_depth)
-        sf, sr = _column_scan(f, r, cols, depth.shape[1])
+        f, r, sf, sr = depth_scan(depth, emap.config)
         x, y, h = st.pose
         emap.integrate(_to_world(f, r, x, y, h), st.pose, sf, sr)
 

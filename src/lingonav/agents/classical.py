@@ -185,6 +185,16 @@ def _agent_frame_points(
     return zk * scale, xr * zk * scale, cols
 
 
+def depth_scan(depth: np.ndarray, cfg: ClassicalConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What one depth image gives the map (:meth:`EgoMap.integrate`): its obstacle points in the
+    agent frame, ``(forward, right)``, and the per-column free-space scan ``(scan_f, scan_r)``."""
+    f, r, cols = _agent_frame_points(
+        depth, cfg.hfov_deg, cfg.camera_height, cfg.max_range, cfg.min_height, cfg.max_height, 0.03, cfg.min_depth
+    )
+    scan_f, scan_r = _column_scan(f, r, cols, depth.shape[1])
+    return f, r, scan_f, scan_r
+
+
 def _to_world(f: np.ndarray, r: np.ndarray, x: float, y: float, heading: float) -> np.ndarray:
     sh, ch = math.sin(heading), math.cos(heading)
     return np.stack([x + f * sh + r * ch, y + f * ch - r * sh], axis=1)
@@ -635,10 +645,7 @@ class _ClassicalBase:
         if st.done:
             return int(GridAction.STOP)
         depth = np.asarray(obs["depth"][b])[..., 0]
-        f, r, cols = _agent_frame_points(
-            depth, cfg.hfov_deg, cfg.camera_height, cfg.max_range, cfg.min_height, cfg.max_height, 0.03, cfg.min_depth
-        )
-        scan_f, scan_r = _column_scan(f, r, cols, depth.shape[1])
+        f, r, scan_f, scan_r = depth_scan(depth, cfg)
         first = st.map is None
         if first:
             # The map frame: the start at the origin, heading turned so that the first view's

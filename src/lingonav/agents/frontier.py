@@ -37,13 +37,12 @@ import numpy as np
 from lingonav.agents.classical import (
     ClassicalConfig,
     EgoMap,
-    _agent_frame_points,
     _ClassicalBase,
-    _column_scan,
     _fold90,
     _Slot,
     _to_world,
     band_scan,
+    depth_scan,
     match_scan,
     wall_orientation,
 )
@@ -144,10 +143,7 @@ class FrontierAgent(_ClassicalBase):
         if st.done:
             return int(GridAction.STOP)
         depth = np.asarray(obs["depth"][b])[..., 0]
-        f, r, cols = _agent_frame_points(
-            depth, cfg.hfov_deg, cfg.camera_height, cfg.max_range, cfg.min_height, cfg.max_height, 0.03, cfg.min_depth
-        )
-        scan_f, scan_r = _column_scan(f, r, cols, depth.shape[1])
+        f, r, scan_f, scan_r = depth_scan(depth, cfg)
         mf, mr = band_scan(depth, cfg.hfov_deg, cfg.max_range, cfg.min_depth, cfg.match_band)
         if st.map is None:
             psi, strength = wall_orientation(mf, mr, cfg.manhattan_span)
