@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from counting_agent import CountingAgent
 
 from lingonav.agents.baselines import agent_names, make_agent
 from lingonav.cli import main
@@ -144,27 +145,12 @@ def test_navnf_runs_resume_without_running_an_episode_twice(data, tmp_path) -> N
     eps = ds.episodes("navnf", "val_unseen")
     scenes = ds.scenes_for(eps)
 
-    class Counting:
-        """NAV-NF's random agent, noting every episode it is started on."""
-
-        def __init__(self, started: list[str]) -> None:
-            self.inner = make_agent("random", task="navnf")
-            self.name = self.inner.name
-            self.started = started
-
-        def reset(self, mask, episode_ids):
-            self.started.extend(str(episode_ids[s]) for s in np.flatnonzero(mask))
-            self.inner.reset(mask, episode_ids)
-
-        def act(self, observations):
-            return self.inner.act(observations)
-
     log = tmp_path / "log.jsonl"
-    first = evaluate(Counting([]), "navnf", eps, scenes, batch_size=2, log_path=log, stop_after=3)
+    first = evaluate(CountingAgent(make_agent("random", task="navnf"), []), "navnf", eps, scenes, batch_size=2, log_path=log, stop_after=3)
     assert len(first.results) == 3
     done = {r["episode_id"] for r in _log(log)}
     started: list[str] = []
-    second = evaluate(Counting(started), "navnf", eps, scenes, batch_size=2, log_path=log)
+    second = evaluate(CountingAgent(make_agent("random", task="navnf"), started), "navnf", eps, scenes, batch_size=2, log_path=log)
     assert second.skipped == 3 and len(second.results) == len(eps)
     assert sorted(started) == sorted({e.episode_id for e in eps} - done)  # each remaining episode once, none again
     assert "reach_found_spl" in second.summary

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from counting_agent import CountingAgent
 
 from lingonav.agents.baselines import agent_names, make_agent
 from lingonav.cli import main
@@ -114,28 +115,13 @@ def test_street_runs_resume_without_running_an_episode_twice(city_data, tmp_path
     eps = ds.episodes("street", "val_unseen")
     scenes = ds.scenes_for(eps)
 
-    class Counting:
-        """The directions program, noting every episode it is started on."""
-
-        def __init__(self, started: list[str]) -> None:
-            self.inner = make_agent("directions_program", task="street")
-            self.name = self.inner.name
-            self.started = started
-
-        def reset(self, mask, episode_ids):
-            self.started.extend(str(episode_ids[s]) for s in np.flatnonzero(mask))
-            self.inner.reset(mask, episode_ids)
-
-        def act(self, observations):
-            return self.inner.act(observations)
-
     log = tmp_path / "log.jsonl"
     first_started: list[str] = []
-    first = evaluate(Counting(first_started), "street", eps, scenes, batch_size=2, log_path=log, stop_after=3)
+    first = evaluate(CountingAgent(make_agent("directions_program", task="street"), first_started), "street", eps, scenes, batch_size=2, log_path=log, stop_after=3)
     assert len(first.results) == 3
     done = {r["episode_id"] for r in _log(log)}
     second_started: list[str] = []
-    second = evaluate(Counting(second_started), "street", eps, scenes, batch_size=2, log_path=log)
+    second = evaluate(CountingAgent(make_agent("directions_program", task="street"), second_started), "street", eps, scenes, batch_size=2, log_path=log)
     assert second.skipped == 3 and len(second.results) == len(eps)
     assert sorted(second_started) == sorted({e.episode_id for e in eps} - done)  # each remaining episode once, none again
     assert sorted(r["episode_id"] for r in _log(log)) == sorted(e.episode_id for e in eps)
