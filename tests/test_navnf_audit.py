@@ -13,8 +13,6 @@ from __future__ import annotations
 import copy
 import csv
 import json
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 from PIL import Image
@@ -36,6 +34,8 @@ from lingonav.datasets.navnf_audit import (
 from lingonav.language.lexicon import verb_fits
 from lingonav.language.rewriter import RewriteError, extract_target, name_of
 from lingonav.language.verifier import objects_seen_from_room
+
+from fake_chat_server import FakeChatServer
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +159,7 @@ def _category_twin(avoid: list[str]) -> str | None:
     return None
 
 
-class _RewriteServer:
+class _RewriteServer(FakeChatServer):
     """Rewrites with the verb "juggle" naming an object the room's annotations hold: a category
     twin of an avoided name (which the verifier's name check lets through), else "antique <avoided
     name>" (which it rejects); or with ``absent`` the first of a few names not on the avoid list;
@@ -168,49 +168,32 @@ class _RewriteServer:
     ABSENT = ("piano", "treadmill", "hot tub", "arcade machine", "lawn mower", "crib")
 
     def __init__(self, absent: bool = False) -> None:
-        self.n = 0
-        outer = self
+        self.absent = absent
+        super().__init__(self._rewrite)
 
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *args: object) -> None:
-                return
+    @property
+    def n(self) -> int:
+        """Requests answered so far."""
+        return len(self.requests)
 
-            def do_POST(self) -> None:
-                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-                user = body["messages"][-1]["content"]
-                instruction = user.split("Instruction: ", 1)[1].split("\n", 1)[0]
-                avoid = user.split("(avoid list): ", 1)[1].split("\n", 1)[0].split(", ")
-                outer.n += 1
-                if outer.n % 3 == 0:
-                    content = "Sure, the room could have an antique something."
-                else:
-                    new = (next(x for x in outer.ABSENT if x not in avoid) if absent
-                           else _category_twin(avoid) or f"antique {avoid[(outer.n // 3) % len(avoid)]}")  # fmt: skip
-                    try:
-                        span = extract_target(instruction)
-                        start, end, target = span.start, span.end, span.phrase
-                    except RewriteError:  # a human instruction naming an unknown object: its last "<verb> the <noun>"
-                        end = len(instruction.rstrip(" .!"))
-                        start = instruction.rfind(" ", 0, instruction.rfind(" the ", 0, end)) + 1
-                        target = instruction[instruction.rfind(" the ", 0, end) + 5 : end]
-                    content = json.dumps({"target": target, "replacement": new, "verb": "juggle",
-                                          "instruction": instruction[:start] + f"juggle the {new}" + instruction[end:]})  # fmt: skip
-                data = json.dumps({"id": "x", "object": "chat.completion", "created": 0, "model": "fake-rewriter",
-                                   "choices": [{"index": 0, "finish_reason": "stop",
-                                                "message": {"role": "assistant", "content": content}}]}).encode()  # fmt: skip
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-
-    def close(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
+    def _rewrite(self, body: dict, i: int) -> str:
+        n = i + 1
+        user = body["messages"][-1]["content"]
+        instruction = user.split("Instruction: ", 1)[1].split("\n", 1)[0]
+        avoid = user.split("(avoid list): ", 1)[1].split("\n", 1)[0].split(", ")
+        if n % 3 == 0:
+            return "Sure, the room could have an antique something."
+        new = (next(x for x in self.ABSENT if x not in avoid) if self.absent
+               else _category_twin(avoid) or f"antique {avoid[(n // 3) % len(avoid)]}")  # fmt: skip
+        try:
+            span = extract_target(instruction)
+            start, end, target = span.start, span.end, span.phrase
+        except RewriteError:  # a human instruction naming an unknown object: its last "<verb> the <noun>"
+            end = len(instruction.rstrip(" .!"))
+            start = instruction.rfind(" ", 0, instruction.rfind(" the ", 0, end)) + 1
+            target = instruction[instruction.rfind(" the ", 0, end) + 5 : end]
+        return json.dumps({"target": target, "replacement": new, "verb": "juggle",
+                           "instruction": instruction[:start] + f"juggle the {new}" + instruction[end:]})  # fmt: skip
 
 
 def test_llm_rewrites_that_slip_past_the_avoid_list_are_flagged(tmp_path):

@@ -12,9 +12,6 @@ import argparse
 import base64
 import io
 import json
-import threading
-from collections.abc import Callable
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 import pytest
@@ -52,50 +49,7 @@ from lingonav.tasks.navnf_sensors import (
 )
 from lingonav.training.navnf_trainer import rollout
 
-Reply = Callable[[dict, int], "tuple[int, str] | str"]
-
-
-class FakeVisionServer:
-    """Answers chat completions with ``reply(body, n)``: a content string or ``(status, content)``."""
-
-    def __init__(self, reply: Reply) -> None:
-        self.reply = reply
-        self.requests: list[dict] = []
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *args: object) -> None:
-                return
-
-            def do_POST(self) -> None:
-                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-                outer.requests.append(body)
-                out = outer.reply(body, len(outer.requests) - 1)
-                status, content = out if isinstance(out, tuple) else (200, out)
-                if status != 200:
-                    data = json.dumps({"error": {"message": content}}).encode()
-                else:
-                    data = json.dumps({
-                        "id": "x", "object": "chat.completion", "created": 0, "model": body.get("model", "m"),
-                        "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}],
-                    }).encode()  # fmt: skip
-                self.send_response(status)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-
-    def config(self, retries: int = 1) -> LLMConfig:
-        return LLMConfig(base_url=self.url, model="fake-vlm", timeout=5.0, retries=retries, max_consecutive_failures=0)
-
-    def close(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
-
+from fake_chat_server import FakeChatServer
 
 def _parts(body: dict) -> list[dict]:
     return body["messages"][-1]["content"]
@@ -262,9 +216,9 @@ def test_som_agent_sends_marked_images_and_acts_on_the_chosen_mark(world):
             return str(objects[0]) if objects else "NOT_FOUND"
         return "NOT_FOUND"
 
-    srv = FakeVisionServer(reply)
+    srv = FakeChatServer(reply)
     try:
-        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=0))
+        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=0, timeout=5.0, model="fake-vlm"))
         assert agent.llm == "fake-vlm" and describe_agent(agent)["privileged"] is False and wants_candidate_views(agent)
         cv = CandidateViewConfig(width=112, height=84)
         b = NavNFTaskBatch(scenes, 1, sensors=with_candidate_views(sensors, cv))
@@ -306,9 +260,9 @@ def test_som_agent_sends_marked_images_and_acts_on_the_chosen_mark(world):
 
 def test_som_agent_survives_garbage_with_counted_safe_actions(world):
     eps, scenes, sensors = world
-    srv = FakeVisionServer(lambda body, n: "The picture shows a hallway, I would go left probably.")
+    srv = FakeChatServer(lambda body, n: "The picture shows a hallway, I would go left probably.")
     try:
-        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=1))
+        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=1, timeout=5.0, model="fake-vlm"))
         recs = rollout(agent, eps[:2], scenes, sensors=with_candidate_views(sensors, CandidateViewConfig(width=64, height=48)))
         steps = sum(r["metrics"]["steps"] for r in recs)
         c = agent.chat.counters
@@ -320,9 +274,9 @@ def test_som_agent_survives_garbage_with_counted_safe_actions(world):
         assert later and all("no valid answer; safe action" in _text(r) for r in later)
     finally:
         srv.close()
-    srv = FakeVisionServer(lambda body, n: "I'm sorry, I can't help with that.")
+    srv = FakeChatServer(lambda body, n: "I'm sorry, I can't help with that.")
     try:
-        nf = SetOfMarkVLMAgent(vlm_config=srv.config(retries=0), fallback="not_found")
+        nf = SetOfMarkVLMAgent(vlm_config=srv.config(retries=0, timeout=5.0, model="fake-vlm"), fallback="not_found")
         recs = rollout(nf, eps[:1], scenes, sensors=with_candidate_views(sensors, CandidateViewConfig(width=64, height=48)))
         assert [r["answer"] for r in recs] == ["not_found"] and nf.fallbacks == 1 and nf.chat.counters.refusals == 1
     finally:
@@ -343,10 +297,10 @@ def test_som_record_then_replay_offline_is_identical_and_keyed_by_pixels(world, 
         return "1" if _step(body) <= 2 else "NOT_FOUND"
 
     path = tmp_path / "vlm.jsonl"
-    srv = FakeVisionServer(reply)
+    srv = FakeChatServer(reply)
     log = ChatLog.record(path)
     try:
-        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=1), chat_log=log)
+        agent = SetOfMarkVLMAgent(vlm_config=srv.config(retries=1, timeout=5.0, model="fake-vlm"), chat_log=log)
         recs = rollout(agent, eps, scenes, sensors=cv_sensors)
         counters = agent.chat.counters.to_dict()
         sent = list(srv.requests)
@@ -424,7 +378,7 @@ def test_bench_navnf_with_a_fake_vision_server(tmp_path, monkeypatch):
 
     for k in ("LINGONAV_VLM_API_KEY",):
         monkeypatch.delenv(k, raising=False)
-    srv = FakeVisionServer(lambda body, n: "garbage" if n % 6 == 5 else ("1" if _step(body) <= 3 else "NOT_FOUND"))
+    srv = FakeChatServer(lambda body, n: "garbage" if n % 6 == 5 else ("1" if _step(body) <= 3 else "NOT_FOUND"))
     base = ["bench", "navnf", "--houses", "4", "--pairs", "1", "--epochs", "1", "--boot", "20", "--work", str(tmp_path / "w")]
     try:
         assert main(base + ["--out", str(tmp_path / "a"), "--vlm-url", srv.url, "--vlm-model", "fake-vlm", "--vlm-retries", "0"]) == 0
