@@ -84,6 +84,7 @@ import numpy as np
 from scipy import ndimage
 
 from lingonav.agents.dstar_lite import CostGrid, DStarLite
+from lingonav.agents.exploration import wrap_angle
 from lingonav.sim.grid_sim import GridAction
 
 
@@ -144,10 +145,6 @@ class ClassicalConfig:
     # Oracle pose only: i.i.d. gaussian noise on the true position (metres).
     pose_noise_std: float = 0.0
     seed: int = 0
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def depth_to_points(
@@ -548,8 +545,8 @@ def match_scan(
             hd = ch + dt
             sh, chh = math.sin(hd), math.cos(hd)
             val = np.log(floor + lik(gx[:, None] + (fs * sh + rs * chh)[None, :], gy[:, None] + (fs * chh - rs * sh)[None, :]))
-            tt = _wrap(hd - h)
-            th = 0.0 if heading_hint is None else 0.5 * _wrap(hd - heading_hint) ** 2 / sm2
+            tt = wrap_angle(hd - h)
+            th = 0.0 if heading_hint is None else 0.5 * wrap_angle(hd - heading_hint) ** 2 / sm2
             score = w_pts * val.sum(1) - config.prior_weight * (prior_xy + 0.5 * tt * tt / st2 + th)
             k = int(np.argmax(score))
             if score[k] > best[0]:
@@ -575,8 +572,8 @@ def match_scan(
     m = float(best.mean())  # how well the scan fits at all
     # Likelihood-ratio test against the prediction: move only on clear evidence.
     def prior(px: float, py: float, ph: float) -> float:
-        tt = _wrap(ph - h)
-        th = 0.0 if heading_hint is None else 0.5 * _wrap(ph - heading_hint) ** 2 / sm2
+        tt = wrap_angle(ph - h)
+        th = 0.0 if heading_hint is None else 0.5 * wrap_angle(ph - heading_hint) ** 2 / sm2
         return config.prior_weight * (0.5 * ((px - x) ** 2 + (py - y) ** 2) / sx2 + 0.5 * tt * tt / st2 + th)
 
     gain = temper * float(np.log(floor + best).sum() - np.log(floor + fit(x, y, h)).sum()) - prior(bx, by, bh) + prior(x, y, h)
@@ -767,7 +764,7 @@ class _ClassicalBase:
         else:
             target = st.goal  # no known route (map noise closed it): head straight for the goal
         bearing = math.atan2(target[0] - xy[0], target[1] - xy[1])
-        err = _wrap(bearing - heading)
+        err = wrap_angle(bearing - heading)
         turn = math.radians(cfg.turn_angle_deg)
         half_turn = 0.5 * turn
         action = int(GridAction.FORWARD)
