@@ -23,6 +23,7 @@ within seconds (:func:`check_ray_address`), one that listens but does not connec
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -50,13 +51,21 @@ def _watch_parent(parent: int) -> None:
 
 def _worker_init(parent: int) -> None:
     """Initializer of local workers: exit as soon as the parent process is gone; leave Ctrl-C to
-    the parent (which cancels what has not started), so a worker prints no traceback of its own."""
+    the parent (which cancels what has not started), so a worker prints no traceback of its own;
+    one torch thread when the parent had imported PyTorch (see below)."""
     import signal
 
     if os.getppid() != parent:  # pragma: no cover - the parent died before we started
         os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="lingonav-parent-watch").start()
+    # A worker forked from a process that already ran PyTorch inherits its OpenMP thread pool
+    # without the threads, and its first parallel op waits for them forever (e.g. a NAV-NF run
+    # whose parent trained ROAM's navigator). One intra-op thread needs no pool (the workers are
+    # the parallelism); a worker that imports PyTorch itself is left alone.
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:

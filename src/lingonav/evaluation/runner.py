@@ -334,24 +334,9 @@ def dataset_agent(name: str, task: str, dataset: Any, seed: int = 0) -> Agent:
     return make_agent(name, seed=seed, task=task, train_episodes=train, training=training)
 
 
-def _one_torch_thread_if_inherited() -> None:
-    """A local worker forked from a process that already ran PyTorch inherits its OpenMP thread
-    pool without the threads, and its first parallel op waits for them forever (a NAV-NF run whose
-    parent trained ROAM's navigator or the room recogniser). One intra-op thread per worker needs no
-    pool (the workers are the parallelism); a worker that imports PyTorch itself is left alone."""
-    import multiprocessing
-    import sys
-
-    torch = sys.modules.get("torch")  # imported before the worker started: the parent's
-    if torch is not None and multiprocessing.parent_process() is not None:
-        torch.set_num_threads(1)
-
-
 def run_scene_job(job: SceneJob) -> int:
     """Run a :class:`SceneJob`; returns the number of episodes in its shard log."""
     from lingonav.datasets.generate import Dataset
-
-    _one_torch_thread_if_inherited()
 
     ds = Dataset(job.data)
     wanted = set(job.episode_ids)
