@@ -19,7 +19,8 @@ Reported: training wall-clock and environment steps per second, the success and 
 training episodes along the way (against wall-clock, in the figure), and the final policy's
 Success and SPL on the unseen houses (``val_unseen`` and ``test``; sampled actions, as the PointNav bench
 evaluates PPO), with Wilson intervals and the paired difference to ours (cluster bootstrap over
-houses). Needs ``pip install 'lingonav[sb3,compare]'``; a trainer whose library is missing is
+houses), beside untrained random-action and forward-only agents on the same episodes. Needs
+``pip install 'lingonav[sb3,compare]'``; a trainer whose library is missing is
 skipped and said so. Trainers run one after another (not interleaved), so the machine load is
 recorded before and after each, and the process's CPU time is reported beside the wall time (on a
 machine shared with other jobs the CPU time is the steadier measure of each trainer's cost).
@@ -281,6 +282,17 @@ def run(cfg: BenchConfig, out: Path, only: tuple[str, ...] = ()) -> dict[str, An
         record(name, seconds, count_parameters(model.policy), curve, SB3Agent(model, name, key == "sb3_recurrent"), before, cpu)
         venv.close()
 
+    # --- trivial baselines on the same episodes (what "learned" has to beat) -----------------
+    from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
+
+    baselines = []
+    for name, agent in (("random actions", RandomAgent(seed=cfg.seed)), ("forward only", ForwardOnlyAgent())):
+        recs = _evaluate(agent, eval_eps, eval_scenes, cfg)
+        succ = [float(r["metrics"]["success"]) for r in recs]
+        lo, hi = wilson_interval(int(sum(succ)), len(succ))
+        baselines.append({"agent": name, "success": float(np.mean(succ)), "success_lo": lo, "success_hi": hi,
+                          "spl": float(np.mean([float(r["metrics"]["spl"]) for r in recs]))})
+
     # --- paired differences against ours, per unseen house ------------------------------------
     ours = "lingonav PPO (LSTM)"
     for r in rows:
@@ -305,13 +317,16 @@ def run(cfg: BenchConfig, out: Path, only: tuple[str, ...] = ()) -> dict[str, An
         t.add_row(r["trainer"], f"{r['parameters']:,}", f"{r['train_seconds']:.0f}", f"{r['train_cpu_seconds']:.0f}",
                   f"{r['steps_per_s']:.0f}", f"{r['steps_per_cpu_s']:.0f}", f"{r.get('cpu_throughput_vs_ours', 1.0):.2f}x", f"{r['success']:.3f} [{r['success_lo']:.3f}, {r['success_hi']:.3f}]",
                   f"{r['spl']:.3f}", "-" if dd is None else f"{dd['mean']:+.3f} [{dd['lo']:+.3f}, {dd['hi']:+.3f}]")
+    for b in baselines:
+        t.add_row(f"{b['agent']} (untrained)", "-", "-", "-", "-", "-", "-",
+                  f"{b['success']:.3f} [{b['success_lo']:.3f}, {b['success_hi']:.3f}]", f"{b['spl']:.3f}", "-")
     con.print(t)
     doc = {"benchmark": "ppo_bench", "config": asdict(cfg), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
            "torch": torch.__version__, "numpy": np.__version__, "torch_threads": 1},
            "dataset": {"train_houses": len(train_scenes), "train_episodes": len(train_eps), "eval_houses": len(eval_scenes),
                        "eval_episodes": len(eval_eps), "eval_splits": "val_unseen + test (unseen houses)"},
            "evaluation": "sampled actions (seeded), lingonav.evaluation.runner.evaluate on PointNavBatch",
-           "order": "trainers run one after another; load recorded before and after each", "rows": rows, "skipped": skipped}
+           "order": "trainers run one after another; load recorded before and after each", "rows": rows, "baselines": baselines, "skipped": skipped}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=2) + "\n")
     con.print(f"wrote {out}")

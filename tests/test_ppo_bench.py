@@ -31,4 +31,6 @@ def test_ppo_bench_quick_writes_every_trainer(tmp_path):
         assert 0.0 <= r["success_lo"] <= r["success"] <= r["success_hi"] <= 1.0 and r["parameters"] > 0
     for r in doc["rows"][1:]:
         assert r["success_minus_ours"]["method"] == "cluster bootstrap over houses"
+    assert [b["agent"] for b in doc["baselines"]] == ["random actions", "forward only"]
+    assert all(0.0 <= b["success_lo"] <= b["success"] <= b["success_hi"] <= 1.0 for b in doc["baselines"])
     assert doc["dataset"]["eval_houses"] >= 2 and out.with_suffix(".png").is_file()
