@@ -365,3 +365,47 @@ def test_env_bench_quick_writes_every_row(tmp_path):
                     "ratio_of_best", "cpu_ratio", "meets_target"):  # fmt: skip
             assert key in r
         assert r["env_steps_per_s"] >= r["env_steps_per_s_median"] > 0
+
+
+# --- RoomNav's panorama, settings in their JSON form, and reset to a chosen episode -----------
+def test_roomnav_panorama_keys_are_declared_and_settings_take_their_json_form():
+    from lingonav.tasks.roomnav import PanoramaSensorConfig
+
+    kw = {**SMALL, "sensors": ()}
+    env = gym.make("lingonav/RoomNav-v0", seed=0, panorama={"depth": True, "width": 16, "height": 16}, **kw)
+    inner = env.unwrapped
+    assert inner.batch.config.panorama == PanoramaSensorConfig(depth=True, width=16, height=16)
+    space = env.observation_space
+    assert set(space) == {"target_room", "panorama_rgb", "panorama_depth"}
+    assert space["panorama_rgb"].shape == (3, 16, 16, 3) and space["panorama_depth"].shape == (3, 16, 16, 1)
+    check_env(inner)
+    obs, _ = env.reset(seed=1)
+    raw = inner.batch.observe()
+    for key in ("panorama_rgb", "panorama_depth"):
+        np.testing.assert_array_equal(obs[key], raw[key][0])
+    assert obs["panorama_rgb"].any()  # rendered, not the zeros of an empty slot
+    assert "panorama_rgb" not in gym.make("lingonav/RoomNav-v0", **kw).observation_space.spaces  # off by default
+    # A whole config as a dict (a checkpoint's task_config), nested dicts and lists included.
+    whole = gym.make("lingonav/RoomNav-v0", config={"turn_angle_deg": 30.0, "target_types": ["kitchen", "bedroom"],
+                                                    "panorama": {"views": 3}}, **kw).unwrapped.batch.config  # fmt: skip
+    assert whole.turn_angle_deg == 30.0 and whole.target_types == ("kitchen", "bedroom") and whole.panorama == PanoramaSensorConfig()
+    with pytest.raises(TypeError, match="config: RoomNavConfig has no field"):
+        gym.make("lingonav/RoomNav-v0", config={"turn_angel_deg": 30.0}, **kw)
+    with pytest.raises(TypeError, match="PanoramaSensorConfig has no field"):
+        gym.make("lingonav/RoomNav-v0", panorama={"colour": True}, **kw)
+
+
+def test_reset_options_play_the_episode_asked_for():
+    env = gym.make("lingonav/PointNav-v0", seed=0, **SMALL)
+    ids = [e.episode_id for e in env.unwrapped.episodes]
+    fresh = gym.make("lingonav/PointNav-v0", seed=0, **SMALL)
+    drawn = [fresh.reset(seed=5)[1]["episode_id"], fresh.reset()[1]["episode_id"]]
+    for want in ids:
+        _, info = env.reset(seed=5, options={"episode_id": want})
+        assert info["episode_id"] == want == env.unwrapped.batch.episodes[0].episode_id
+    assert env.reset()[1]["episode_id"] == drawn[0]  # asking for an episode draws none
+    assert env.reset(options={"episode_id": None})[1]["episode_id"] == drawn[1]
+    with pytest.raises(ValueError, match="'nope' is not one of this env's 3 episodes"):
+        env.reset(options={"episode_id": "nope"})
+    with pytest.raises(ValueError, match="unknown option.*'episode'"):
+        env.reset(options={"episode": ids[0]})

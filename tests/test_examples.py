@@ -39,3 +39,25 @@ def test_evaluate_checkpoint(tmp_path, monkeypatch, capsys) -> None:
     _run("evaluate_checkpoint.py", [str(data), str(ck), "--limit", "2"], monkeypatch)
     out = capsys.readouterr().out
     assert "bc" in out and "random" in out
+
+
+def test_checkpoint_in_gym(tmp_path, monkeypatch, capsys) -> None:
+    torch = pytest.importorskip("torch")
+    from lingonav.agents.roomnav_models import RoomNavModelConfig, RoomNavNavigator
+    from lingonav.agents.visual_encoder import (
+        FrozenVisualEncoder,
+        PanoramaFeaturizer,
+        RoomObjectCNN,
+        VisualEncoderConfig,
+    )
+    from lingonav.tasks.roomnav import RoomNavConfig
+    from lingonav.training.roomnav_trainer import save_roomnav_checkpoint
+
+    torch.manual_seed(0)  # an untrained tiny RoomNav navigator: what matters here is that the script runs it
+    enc = VisualEncoderConfig(channels=(4,), feature_dim=8)
+    featurizer = PanoramaFeaturizer(FrozenVisualEncoder(RoomObjectCNN(enc)), enc)
+    model = RoomNavNavigator(RoomNavModelConfig(feature_dim=featurizer.dim, hidden=8, visual_dim=8))
+    ck = save_roomnav_checkpoint(tmp_path / "rn.pt", model, featurizer, task_config=RoomNavConfig(max_steps=10))
+    _run("checkpoint_in_gym.py", [str(ck), "--episodes", "2", "--houses", "1", "--episodes-per-house", "2"], monkeypatch)
+    out = capsys.readouterr().out
+    assert "in lingonav/RoomNav-v0: observes panorama_rgb, target_room" in out and "mean over 2 episodes" in out

@@ -99,3 +99,22 @@ def test_street_keywords() -> None:
         gym.make(ID, data="somewhere", **SMALL)
     with pytest.raises(gym.error.Error, match="1..1 regions"):
         gym.make(ID, split="dev", houses=2, episodes_per_house=2)
+
+
+def test_instruction_text_is_observed_when_asked() -> None:
+    env = gym.make(ID, seed=0, instruction_text=True, **SMALL)
+    check_env(env.unwrapped)
+    space = env.observation_space["instruction_text"]
+    assert isinstance(space, gym.spaces.Text) and space.max_length >= 2048
+    obs, _ = env.reset(seed=3)
+    batch = env.unwrapped.batch
+    assert obs["instruction_text"] == batch.episodes[0].text(batch.config.parts) and space.contains(obs["instruction_text"])
+    obs, *_ = env.step(1)
+    assert obs["instruction_text"] == batch.episodes[0].text(batch.config.parts)  # the whole episode long
+    assert "instruction_text" not in gym.make(ID, seed=0, **SMALL).observation_space.spaces  # off by default
+    vec = gym.make_vec(ID, num_envs=2, seed=0, instruction_text=True, parts=("goal",), **SMALL)
+    obs, _ = vec.reset(seed=0)
+    assert vec.observation_space.contains(obs)
+    assert list(obs["instruction_text"]) == [e.text(("goal",)) for e in vec.unwrapped.batch.episodes]
+    with pytest.raises(TypeError, match="instruction_text"):
+        gym.make(ID, instruction_text="yes", **SMALL)

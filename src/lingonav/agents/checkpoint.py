@@ -200,27 +200,35 @@ def dataclass_from_dict(cls: type, data: dict[str, Any]) -> Any:
     optional ones (``X | None``), and lists back to tuples where the field is a tuple); unknown
     keys are a ``TypeError``."""
     import dataclasses
-    import types
-    import typing
 
-    hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
         raise TypeError(f"{cls.__name__} has no field(s) {', '.join(unknown)}")
-    kwargs = {}
-    for k, v in data.items():
-        t = hints.get(k)
+    return cls(**{k: field_from_plain(cls, k, v) for k, v in data.items()})
+
+
+def field_from_plain(cls: type, name: str, value: Any) -> Any:
+    """Field ``name`` of dataclass ``cls`` from its ``dataclasses.asdict`` / JSON form: a dict
+    becomes the field's dataclass (also of an optional ``X | None`` field), a list a tuple where
+    the field is a tuple; anything else is returned as it is. (What lets a checkpoint's
+    ``task_config`` entries be passed as keywords: ``gym.make(id, **task_config)``.)"""
+    import dataclasses
+    import types
+    import typing
+
+    if not isinstance(value, (dict, list)):
+        return value
+    t = typing.get_type_hints(cls).get(name)
+    origin = typing.get_origin(t)
+    if origin in (typing.Union, types.UnionType) and isinstance(value, dict):
+        t = next((a for a in typing.get_args(t) if dataclasses.is_dataclass(a)), t)
         origin = typing.get_origin(t)
-        if origin in (typing.Union, types.UnionType) and isinstance(v, dict):
-            t = next((a for a in typing.get_args(t) if dataclasses.is_dataclass(a)), t)
-            origin = typing.get_origin(t)
-        if dataclasses.is_dataclass(t) and isinstance(v, dict):
-            v = dataclass_from_dict(t, v)  # type: ignore[arg-type]
-        elif (t is tuple or origin is tuple) and isinstance(v, list):
-            v = tuple(v)
-        kwargs[k] = v
-    return cls(**kwargs)
+    if dataclasses.is_dataclass(t) and isinstance(value, dict):
+        return dataclass_from_dict(t, value)  # type: ignore[arg-type]
+    if (t is tuple or origin is tuple) and isinstance(value, list):
+        return tuple(value)
+    return value
 
 
 def task_config_from(task: str, data: dict[str, Any]) -> Any:

@@ -10,7 +10,13 @@ comes from the task registry (:mod:`lingonav.tasks.registry`): a task with an ``
 an environment. Each registration's ``max_episode_steps`` is the ``max_steps`` of the config
 its env uses by default (``default_config`` of the entry point's class), so Gymnasium's
 ``TimeLimit`` and the task truncate on the same step. The environments are documented in
-:mod:`lingonav.envs.nav_env` and :mod:`lingonav.envs.navnf_env`.
+:mod:`lingonav.envs.nav_env`, :mod:`lingonav.envs.street_env` and :mod:`lingonav.envs.navnf_env`.
+
+A trained checkpoint runs in its task's env (:mod:`lingonav.envs.checkpoints`)::
+
+    env = lingonav.envs.make_for_checkpoint("agent.pt", seed=0)  # the settings it was trained with
+    policy = lingonav.envs.CheckpointPolicy("agent.pt", env=env)
+    run = policy.run_episode(env, seed=0)                         # actions, rewards, info["metrics"]
 """
 
 from __future__ import annotations
@@ -62,3 +68,8 @@ register_envs()
 
 #: Gymnasium id -> task name (as registered above).
 ENV_IDS: dict[str, str] = env_ids()
+
+from lingonav.envs.checkpoints import CheckpointPolicy, checkpoint_env_kwargs, make_for_checkpoint  # noqa: I001
+
+__all__ = ["ENV_IDS", "CheckpointPolicy", "checkpoint_env_kwargs", "default_max_steps", "env_ids", "make_for_checkpoint",
+           "register_envs"]  # fmt: skip

@@ -51,6 +51,8 @@ A ``Dict``; ``R`` = ``resolution``; the camera has a 90 degree field of view, 0.
 |---|---|---|
 | ``pointgoal`` | ``Box([0, -pi], [100, pi], (2,), float32)``: ``(rho, phi)`` of the goal | PointNav |
 | ``target_room`` | ``Discrete(29)``: index into :data:`lingonav.world.vocab.ROOM_TYPES` | RoomNav |
+| ``panorama_rgb`` | ``Box(0, 255, (V, H, W, 3), uint8)``: the agent's ``V`` level views around it (if ``panorama=``) | RoomNav |
+| ``panorama_depth`` | ``Box(0, far, (V, H, W, 1), float32)``, metres (if ``panorama=`` with ``depth=True``) | RoomNav |
 | ``imagegoal`` | ``Box(0, 255, (R, R, 3), uint8)``: the RGB view from the goal pose | ImageNav |
 | ``rgb`` | ``Box(0, 255, (R, R, 3), uint8)`` (if ``"rgb"`` in ``sensors``) | grid tasks |
 | ``depth`` | ``Box(0, 100, (R, R, 1), float32)``, metres (if ``"depth"`` in ``sensors``) | grid tasks |
@@ -62,6 +64,12 @@ A ``Dict``; ``R`` = ``resolution``; the camera has a 90 degree field of view, 0.
 
 Candidates are ordered by relative heading from just clockwise of behind, through straight
 ahead, to directly behind (:mod:`lingonav.sim.graph_sim`); padding rows are zeros.
+
+RoomNav's panorama is its own camera, apart from ``sensors``: ``gym.make("lingonav/RoomNav-v0",
+panorama=PanoramaSensorConfig(depth=True), sensors=())`` (:class:`~lingonav.tasks.roomnav.PanoramaSensorConfig`:
+``views`` (3: left, front, right), ``width``/``height`` (32), ``hfov_deg`` (90), ``camera_height``
+(1.25 m), ``depth``, ``far`` (15 m)), the views RoomNav's navigator reads; ``panorama=None``
+(the default) observes ``target_room`` (and ``sensors``) only.
 
 PointNav ``pointgoal`` = ``(rho, phi)``: ``rho`` the Euclidean distance to the goal in metres,
 ``phi`` its bearing from the agent's heading in radians, with the sign chosen by the
@@ -117,6 +125,11 @@ its nearest goal viewpoint). The default episodes are generated in memory:
 (32 x 32 = 1,024 episodes by default; ``gym.make`` takes about 1-2 s, see
 ``benchmarks/env_make_bench.py``).
 
+``reset(options={"episode_id": id})`` plays that episode (one of ``env.unwrapped.episodes``)
+instead of a drawn one; it draws nothing, so the episode draws after it go on as if it had not
+been asked. An unknown id or option is a ``ValueError``. (Single envs; the vector env takes no
+options.)
+
 ## Episode End
 
 - **Termination**: the agent takes STOP (action 0), successful or not (``info["success"]``
@@ -159,7 +172,10 @@ oracle success (graph), RoomNav's non-stop SPL/success, VLN's nDTW).
   :class:`~lingonav.tasks.vln.GraphTaskConfig`); ``**task_settings``: any of its fields
   (``success_distance=0.2``, ``max_steps=200``, ``pointgoal_convention="habitat"``) or of its
   ``rewards`` (``success_bonus=10.0``, ``slack=0.0``). Anything else is a ``TypeError`` naming
-  the accepted keywords.
+  the accepted keywords. Settings may be given in their JSON form (``panorama={"depth": True}``,
+  ``config={...}`` as a dict), so ``gym.make(id, **checkpoint["task_config"])`` works; a trained
+  checkpoint's env is :func:`lingonav.envs.make_for_checkpoint` (and
+  :class:`lingonav.envs.CheckpointPolicy` runs the checkpoint's agent on it).
 
 ## Vector environment
 
@@ -199,7 +215,9 @@ behaviour-preserving defaults, new info keys and rendering keep it.
 - v0: initial release. Before the first release (not versioned): default dataset of 32 houses
   x 32 episodes (was 2 x 4), ``spec.max_episode_steps`` set from the task's ``max_steps``,
   fresh entropy when no seed is given (was seed 0), ``render()`` for every task, vector
-  ``info`` with ``_`` masks, ``lingonav/ImageNav-v0`` added.
+  ``info`` with ``_`` masks, ``lingonav/ImageNav-v0`` added. Added since, without a bump (new
+  options; the defaults behave as before): ``reset(options={"episode_id": ...})``, settings in
+  their JSON form (``config`` as a dict), RoomNav's ``panorama`` keys documented.
 """
 
 from __future__ import annotations
@@ -340,11 +358,22 @@ def task_config(spec: TaskSpec, options: dict[str, Any], *, where: str) -> Any:
 
     ``config=`` passes a whole config object; a field name (``success_distance=0.2``) sets
     that field; a field of the config's ``rewards`` (``success_bonus=10``) sets the reward.
+    Values may also come in their ``dataclasses.asdict`` / JSON form (a dict for a nested
+    config such as RoomNav's ``panorama`` or ``rewards``, a list for a tuple; ``config`` as a
+    dict), so a checkpoint's ``task_config`` can be passed as it is stored:
+    ``gym.make(id, **checkpoint["task_config"])``.
     Anything else is an error naming the accepted names: nothing is silently ignored.
     """
+    from lingonav.agents.checkpoint import dataclass_from_dict, field_from_plain
+
     cfg = options.pop("config", None)
     if cfg is None:
         cfg = spec.config_type()
+    elif isinstance(cfg, dict):
+        try:
+            cfg = dataclass_from_dict(spec.config_type, cfg)
+        except TypeError as e:
+            raise TypeError(f"{where}: config: {e}") from None
     elif not isinstance(cfg, spec.config_type):
         raise TypeError(f"{where}: config must be a {spec.config_type.__name__}, not {type(cfg).__name__}")
     if not options:
@@ -360,7 +389,7 @@ def task_config(spec: TaskSpec, options: dict[str, Any], *, where: str) -> Any:
             f"env arguments are {', '.join(a for a in ENV_ARGUMENTS if a != 'config')}; "
             f"task settings are config or {', '.join(accepted)}"
         )
-    mine = {k: v for k, v in options.items() if k in fields}
+    mine = {k: field_from_plain(type(cfg), k, v) for k, v in options.items() if k in fields}
     theirs = {k: v for k, v in options.items() if k not in fields}
     if theirs:
         mine["rewards"] = dataclasses.replace(rewards, **theirs)  # type: ignore[type-var]
@@ -475,13 +504,40 @@ class _NavCore:
         self.render_view = render_view
         self._egocentric = has_rgb and render_view != "topdown"
 
-    def _load(self, slot: int) -> Episode:
-        """Start a new episode in ``slot``, drawn by that slot's generator."""
-        ep = self.episodes[self.draws.next(slot)]
+    def _load(self, slot: int, index: int | None = None) -> Episode:
+        """Start a new episode in ``slot``: episode ``index`` (of :attr:`episodes`), or by
+        default one drawn by that slot's generator."""
+        ep = self.episodes[self.draws.next(slot) if index is None else index]
         self.batch.load(slot, ep)
         if self._graph:
             self._instructions[slot] = self._encoded[ep.episode_id]
         return ep
+
+    def episode_index(self, episode_id: str) -> int:
+        """The index in :attr:`episodes` of the episode ``episode_id`` (``reset(options={"episode_id": ...})``)."""
+        index = self._episode_index
+        if index is None:
+            index = self._episode_index = {e.episode_id: i for i, e in enumerate(self.episodes)}
+        try:
+            return index[str(episode_id)]
+        except KeyError:
+            raise ValueError(
+                f"episode_id {episode_id!r} is not one of this env's {len(self.episodes)} episodes "
+                f"(env.unwrapped.episodes; e.g. {self.episodes[0].episode_id!r})"
+            ) from None
+
+    _episode_index: dict[str, int] | None = None
+
+    def _reset_choice(self, options: dict[str, Any] | None) -> int | None:
+        """The episode a ``reset(options=...)`` asks for (``{"episode_id": id}``), ``None`` for a
+        drawn one; any other option is an error (nothing is silently ignored)."""
+        if not options:
+            return None
+        unknown = sorted(set(options) - {"episode_id"})
+        if unknown:
+            raise ValueError(f"reset(options=...): unknown option(s) {', '.join(map(repr, unknown))}; the option is 'episode_id'")
+        episode_id = options.get("episode_id")
+        return None if episode_id is None else self.episode_index(episode_id)
 
     def _load_many(self, slots: np.ndarray) -> np.ndarray:
         """:meth:`_load` of every slot in ``slots`` (distinct; each draws from its own generator,
@@ -645,7 +701,7 @@ class NavEnv(_NavCore, gym.Env):
         self._check_cut_short()
         if seed is not None:
             self.draws = SlotDraws([seed], len(self.episodes))
-        ep = self._load(0)
+        ep = self._load(0, self._reset_choice(options))
         return {k: v[0] for k, v in self._observe().items()}, {"episode_id": ep.episode_id}
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:

@@ -8,6 +8,7 @@ keywords) is as in :mod:`lingonav.envs.nav_env`.
     import gymnasium as gym
     import lingonav.envs  # noqa: F401  (registers the ids)
     env = gym.make("lingonav/Street-v0", city="oakvale", instructions="google")
+    env = gym.make("lingonav/Street-v0", instruction_text=True)  # also the instruction as text
     vec = gym.make_vec("lingonav/Street-v0", num_envs=16, seed=0)
 
 ## Description
@@ -43,6 +44,12 @@ bag of words of the shop signs readable in the view, :func:`lingonav.tasks.stree
 | ``candidate_distance`` | ``Box(0, 200, (K,), float32)`` | metres to each candidate |
 | ``candidate_mask`` | ``MultiBinary(K)`` | 1 for the node's real candidates |
 | ``candidate_features`` | ``Box(-1, 1, (K, D), float32)`` | the view nearest each candidate's direction |
+| ``instruction_text`` | ``Text(N, min_length=0)``, only with ``instruction_text=True`` | the instruction as text (:meth:`StreetEpisode.text <lingonav.tasks.street.StreetEpisode.text>` of ``parts``), what the street agents tokenise with their own vocabulary |
+
+``instruction_text``'s ``N`` is the longest of the env's instructions, at least 2,048
+characters, and its character set the printable ASCII characters and any other character in
+them. It is off by default (Stable-Baselines3's policies take no ``Text`` space); a trained
+street checkpoint's env (:func:`lingonav.envs.make_for_checkpoint`) has it.
 
 Candidates are ordered by relative heading from just clockwise of behind, through straight
 ahead, to directly behind (:mod:`lingonav.sim.graph_sim`); padding rows are zeros. No node
@@ -84,6 +91,7 @@ On the last step ``info["metrics"]`` holds the episode's metrics
 
 - ``city``: the city style; ``instructions``: the instruction style, ``"google"`` or
   ``"classic"`` (:data:`lingonav.language.route_instructions.STYLES`).
+- ``instruction_text``: also observe the instruction as text (``False``).
 - ``houses``, ``episodes_per_house``: the generic scene and episode counts every lingonav env
   takes; here city regions (of ``split``: at most 7 train, 1 dev, 2 test) and routes per region.
 - ``seed``, ``render_mode``, ``render_view``, ``max_episode_steps``: as in
@@ -94,17 +102,21 @@ On the last step ``info["metrics"]`` holds the episode's metrics
   street views are the fixed 8-view features. ``data=DIR`` is not supported (an error).
 - ``config``: a :class:`~lingonav.tasks.street.StreetConfig`; ``**task_settings``: any of its
   fields (``success_distance``, ``max_steps``, ``success_bonus``, ``score_truncated``,
-  ``parts`` -- the instruction parts given, ``("orientation", "route", "goal")``).
+  ``parts`` -- the instruction parts given, ``("orientation", "route", "goal")``, ``views`` --
+  how the views are encoded, a :class:`~lingonav.tasks.street.ViewConfig` or its dict).
+- ``reset(options={"episode_id": id})`` plays that route (as in :mod:`lingonav.envs.nav_env`).
 
 ## Version History
 
 Bumped as :mod:`lingonav.envs.nav_env` says.
 
-- v0: initial release.
+- v0: initial release. Added since, without a bump (off by default): the ``instruction_text``
+  keyword and observation.
 """
 
 from __future__ import annotations
 
+import string
 from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
@@ -141,7 +153,11 @@ MAX_STEP_DISTANCE = 200.0
 DEFAULT_REGIONS = 2
 DEFAULT_ROUTES_PER_REGION = 500
 #: The env's own keywords besides :data:`lingonav.envs.nav_env.ENV_ARGUMENTS`.
-STREET_ARGUMENTS = ("city", "instructions")
+STREET_ARGUMENTS = ("city", "instructions", "instruction_text")
+#: Least ``max_length`` of the ``instruction_text`` space (characters).
+MIN_INSTRUCTION_CHARS = 2048
+#: Characters the ``instruction_text`` space always allows (printable ASCII, space the only whitespace).
+INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + string.punctuation + " ")
 
 _REGIONS: OrderedDict[tuple[str, int, int], CityRegion] = OrderedDict()
 _ROUTES: OrderedDict[tuple[str, int, int, int, str], list[StreetEpisode]] = OrderedDict()
@@ -186,6 +202,7 @@ class _StreetCore:
 
     _city: str = "gridport"
     _instructions_style: str = "google"
+    _with_text: bool = False
 
     @classmethod
     def default_config(cls, spec: TaskSpec) -> Any:
@@ -228,10 +245,16 @@ class _StreetCore:
             "candidate_mask": spaces.MultiBinary(self.k),
             "candidate_features": spaces.Box(-1.0, 1.0, (self.k, d), np.float32),
         })  # fmt: skip
+        if self._with_text:
+            longest = max(len(t) for t in texts.values())
+            charset = INSTRUCTION_CHARSET | {c for t in texts.values() for c in t}
+            self.single_obs.spaces["instruction_text"] = spaces.Text(
+                max(MIN_INSTRUCTION_CHARS, longest), min_length=0, charset="".join(sorted(charset))
+            )
 
     def _observe(self) -> dict[str, np.ndarray]:
         o = self.batch.observe()
-        return {
+        out = {
             "instruction": self._instructions.copy(),
             "panorama": o["panorama"],
             "compass": np.minimum(o["compass"], np.float32(2 * np.pi))[:, None],
@@ -240,6 +263,9 @@ class _StreetCore:
             "candidate_mask": o["candidate_mask"].astype(np.int8),
             "candidate_features": o["candidate_features"],
         }
+        if self._with_text:
+            out["instruction_text"] = o["instruction_text"]  # (B,) object array of str, a new one each call
+        return out
 
 
 def _street_kwargs(env: _StreetCore, kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -251,6 +277,10 @@ def _street_kwargs(env: _StreetCore, kwargs: dict[str, Any]) -> dict[str, Any]:
     if style not in STYLES:
         raise gym.error.Error(f"instructions={style!r}; choose from {', '.join(STYLES)}")
     env._instructions_style = style
+    with_text = kwargs.pop("instruction_text", False)
+    if not isinstance(with_text, (bool, np.bool_)):
+        raise TypeError(f"instruction_text must be True or False, not {with_text!r}")
+    env._with_text = bool(with_text)
     kwargs.setdefault("sensors", ())
     kwargs.setdefault("houses", DEFAULT_REGIONS)
     kwargs.setdefault("episodes_per_house", DEFAULT_ROUTES_PER_REGION)
