@@ -227,3 +227,31 @@ def test_bench_tiny_path(tmp_path):
     assert "bc_rgb_frozen" in doc["results"]["clean"]
     assert {f["verdict"] for f in doc["findings"]} <= {"holds", "reversed", "undecided"}
     assert "classical (oracle pose) [privileged]" in (tmp_path / "r" / "pointnav.md").read_text()
+    assert doc["resumed_stages"] == []
+
+    # --resume in the same --out: every finished stage is read back, the numbers are the same
+    args.resume = True
+    run_bench(args)
+    again = json.loads((tmp_path / "r" / "pointnav.json").read_text())
+    assert {"train_bc_rgb_frozen", "train_active_neural_slam", "exploration", "data_size",
+            "eval_clean_bc", "eval_noisy_frontier"} <= set(again["resumed_stages"])  # fmt: skip
+    assert again["results"] == doc["results"] and again["findings"] == doc["findings"]
+    assert again["exploration"] == doc["exploration"]
+    assert [h["success"] for h in again["ppo"]["history"]] == [h["success"] for h in doc["ppo"]["history"]]
+
+
+def test_bench_stage_cache_reuses_only_the_same_options(tmp_path):
+    from lingonav.bench.pointnav import _StageCache, configure
+
+    p = argparse.ArgumentParser()
+    configure(p)
+    args = p.parse_args(["--out", str(tmp_path)])
+    _StageCache(tmp_path, args, resume=False).put("eval_clean_bc", {"success": 1.0}, 12.5)
+    assert _StageCache(tmp_path, args, resume=False).get("eval_clean_bc") is None  # without --resume: run it
+    cache = _StageCache(tmp_path, args, resume=True)
+    assert cache.get("eval_clean_bc") == ({"success": 1.0}, 12.5) and cache.reused == ["eval_clean_bc"]
+    assert cache.get("exploration") is None  # never finished
+    other = p.parse_args(["--out", str(tmp_path), "--explore-steps", "400"])
+    assert _StageCache(tmp_path, other, resume=True).get("eval_clean_bc") is None  # other options: run again
+    moved = p.parse_args(["--out", str(tmp_path / "elsewhere"), "--results", "x", "--resume"])
+    assert _StageCache(tmp_path, moved, resume=True).get("eval_clean_bc") is not None  # where results go is no option

@@ -35,6 +35,14 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
    stem is ``pointnav``, plus ``_<size>`` for a reduced size and ``_ans`` for ``--ans-only``
    (or ``--name``).
 
+``--resume`` continues an interrupted run in the same ``--out``: every finished stage
+(the RGB model, Active Neural SLAM, each evaluation, the exploration table, the data-size
+curve) is kept in ``out/stages/<stage>.pt`` with the options it was made with and reused when
+they are the same (a stage made with other options, or by another lingonav version, runs
+again); BC, DAgger and PPO continue inside their training from their own checkpoints
+(:mod:`lingonav.training.resume`; other options are an error there). The results record which
+stages were reused (``"resumed_stages"``) and the seconds each took when it ran.
+
 ``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
 of the pipeline, not results); the default size is the benchmark. ``--ans-only`` runs the
 dataset, Active Neural SLAM, the classical planners, frontier, the baselines, the exploration
@@ -81,6 +89,45 @@ EXPLORE_LABELS = {
     "active_neural_slam": "Active Neural SLAM (PPO global policy)", "active_neural_slam_random_goals": "Active Neural SLAM, random long-term goals",
     "frontier": "frontier exploration (nearest frontier)", "random": "random actions (no STOP)",
 }
+
+
+class _StageCache:
+    """Finished stages of a run in ``out/stages/<name>.pt`` (see ``--resume`` in the module docstring).
+
+    Every stage is written; with ``resume`` a stage whose file holds the same key (the run's
+    options and the lingonav version) is read back instead of run. The files are pickles
+    (``torch.save``) made by this command: read them only from folders you wrote yourself.
+    """
+
+    def __init__(self, out: Path, args: argparse.Namespace, resume: bool) -> None:
+        import lingonav
+
+        skip = {"func", "out", "results", "resume", "name"}
+        self.dir = out / "stages"
+        self.key = {"lingonav": lingonav.__version__, **{k: v for k, v in sorted(vars(args).items()) if k not in skip}}
+        self.resume = resume
+        self.reused: list[str] = []
+
+    def get(self, name: str) -> tuple[Any, float] | None:
+        """``(value, seconds it took)`` of stage ``name`` when it can be reused, else ``None``."""
+        import torch
+
+        path = self.dir / f"{name}.pt"
+        if not (self.resume and path.is_file()):
+            return None
+        saved = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(saved, dict) or saved.get("key") != self.key:
+            return None
+        self.reused.append(name)
+        return saved["value"], float(saved["seconds"])
+
+    def put(self, name: str, value: Any, seconds: float) -> None:
+        import torch
+
+        self.dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.dir / f".{name}.pt.tmp"
+        torch.save({"key": self.key, "value": value, "seconds": seconds}, tmp)
+        os.replace(tmp, self.dir / f"{name}.pt")
 
 
 def _fmt(s: dict[str, float], digits: int = 3) -> str:
@@ -207,6 +254,21 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         timings[name] = round(time.perf_counter() - t0, 1)
         console.print(f"[bold]{name}[/]: {timings[name]:.1f} s")
 
+    cache = _StageCache(out, args, bool(args.resume))
+
+    def cached(name: str, compute: Any) -> Any:
+        """Stage ``name``: reused from an interrupted run (``--resume``) or computed, timed and kept."""
+        hit = cache.get(name)
+        if hit is not None:
+            timings[name] = round(hit[1], 1)
+            console.print(f"[bold]{name}[/]: reused from {cache.dir} (took {hit[1]:.1f} s)")
+            return hit[0]
+        t0 = time.perf_counter()
+        value = compute()
+        stage(name, t0)
+        cache.put(name, value, timings[name])
+        return value
+
     # 1. dataset --------------------------------------------------------------------------
     t0 = time.perf_counter()
     data_dir = out / "data"
@@ -246,7 +308,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             )
 
         t0 = time.perf_counter()
-        bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch)
+        bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch, resume=args.resume)
         stage("train_bc", t0)
         _, bc_tf_acc, _ = run_epoch(bc.policy, val_demos.trajectories, bc_cfg.batch_size)
 
@@ -258,7 +320,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         )
         dagger = train_dagger(
             copy.deepcopy(bc.policy), train_demos.trajectories, val_demos.trajectories, train_eps, train_scenes,
-            dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"),
+            dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"), resume=args.resume,
         )
         for r in dagger.history:
             log_epoch(r)
@@ -276,18 +338,15 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
                     f"spl {r.spl:.2f}, return {r.episode_return:.2f}, entropy {r.entropy:.2f}"
                 )
 
-        ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo)
+        ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo, resume=args.resume)
         stage("train_ppo", t0)
 
         # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
-        t0 = time.perf_counter()
-        rgb = _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)
-        stage("train_bc_rgb_frozen", t0)
+        rgb = cached("train_bc_rgb_frozen",
+                     lambda: _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console))
 
     # 4c. Active Neural SLAM: mapper, pose estimator, global policy ---------------------------------
-    t0 = time.perf_counter()
-    ans = _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console)
-    stage("train_active_neural_slam", t0)
+    ans = cached("train_active_neural_slam", lambda: _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console))
 
     # 5. evaluation under each noise setting -------------------------------------------------------
     def agents_for(setting: str) -> list[tuple[str, Any, Any]]:
@@ -317,34 +376,29 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     for setting in settings:
         runs[setting] = {}
         for name, agent, vis in agents_for(setting):
-            t0 = time.perf_counter()
-            res = _evaluate(
+            res = cached(f"eval_{setting}_{name}", lambda agent=agent, vis=vis, name=name, setting=setting: _evaluate(
                 agent, val_eps, val_scenes, vis, task_configs[setting], args.eval_batch, args.seed,
                 out / "runs" / setting / name, {"task": "pointnav", "agent": name, "split": "val_unseen", "noise": setting},
-            )
+            ))
             who = describe_agent(agent)
             runs[setting][name] = {
                 "label": LABELS[name], "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"],
                 **res.summary,
             }
             records[(setting, name)] = res.results
-            stage(f"eval_{setting}_{name}", t0)
             console.print("  " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
 
     # 5b. exploration: coverage within the step budget from the same starts --------------------------
-    t0 = time.perf_counter()
-    exploration, explore_records = _exploration(args, ans, val_eps, val_scenes, classical_visual, explore_cfg, console)
-    stage("exploration", t0)
+    exploration, explore_records = cached(
+        "exploration", lambda: _exploration(args, ans, val_eps, val_scenes, classical_visual, explore_cfg, console))
 
     # 6. data-size curve ------------------------------------------------------------------------
     curve: dict[str, Any] | None = None
     if full:
-        t0 = time.perf_counter()
-        curve = _data_size_curve(
+        curve = cached("data_size", lambda: _data_size_curve(
             args, data_sizes, train_eps, train_scenes, val_eps, val_scenes, val_demos.trajectories, inputs, visual,
             task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
-        )
-        stage("data_size", t0)
+        ))
 
     # 7. findings --------------------------------------------------------------------------------
     findings: list[dict[str, Any]] = []
@@ -457,6 +511,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "exploration": exploration,
         "findings": findings,
         "wall_seconds": {**timings, "total": total},
+        "resumed_stages": cache.reused,
         "figures": curves,
     }
     (results_dir / f"{stem}.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
@@ -628,7 +683,7 @@ def _train_bc_rgb_frozen(
     val_f = with_features(val_demos.trajectories, encoder.encode)
     inputs = PolicyInputConfig(sensors=("rgb_features",), resolution=res_, feature_dim=encoder.out_dim)
     cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs, fc_layers=2), epochs=args.bc_epochs, seed=args.seed)
-    bc = train_bc(train_f, val_f, cfg, out / "bc_rgb_frozen")
+    bc = train_bc(train_f, val_f, cfg, out / "bc_rgb_frozen", resume=bool(getattr(args, "resume", False)))
     _, tf_acc, _ = run_epoch(bc.policy, val_f, cfg.batch_size)
     console.print(f"  bc_rgb_frozen: teacher-forced step accuracy (val_unseen) {tf_acc:.3f}")
     report = {
@@ -1056,6 +1111,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run only Active Neural SLAM, frontier, the classical planners and the exploration table (no BC/DAgger/PPO/RGB/data size)")
     p.add_argument("--name", default=None, help="results file stem (default pointnav[_SIZE][_ans])")
     p.add_argument("--eval-batch", type=int, default=20)
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in the same --out: reuse its finished stages, resume BC/DAgger/PPO")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)
 
