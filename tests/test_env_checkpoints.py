@@ -146,7 +146,7 @@ def test_roomnav_checkpoint_refuses_an_env_with_other_settings(roomnav) -> None:
     assert env.unwrapped.max_steps == 40 and env.spec.max_episode_steps == 40
 
 
-# --- PointNav and the kinds no env runs ------------------------------------------------------
+# --- PointNav -------------------------------------------------------------------------------
 POINTNAV = {"houses": 1, "episodes_per_house": 2, "rooms": (4, 5)}
 
 
@@ -189,8 +189,129 @@ def test_pointnav_ppo_checkpoint_in_the_env_acts_as_in_the_runner(tmp_path) -> N
     _same_as_runner(path, env, env.unwrapped.episodes, env.unwrapped.scenes)
 
 
-def test_navnf_kinds_are_refused_with_the_way_to_run_them(tmp_path) -> None:
-    path = save_checkpoint_file(tmp_path / "nf.pt", checkpoint_dict(kind="navnf_roam", task="navnf", config={}, state_dict={}, visual={}))
-    with pytest.raises(OptionError, match=r"cannot run in a Gymnasium env.*lingonav evaluate --agent"):
-        make_for_checkpoint(path)
-    assert lingonav.envs.checkpoints.ENV_KINDS == ("bc", "ppo", "street_seq2seq", "roomnav")
+# --- NAV-NF ---------------------------------------------------------------------------------
+NAVNF = {"houses": 2, "episodes_per_house": 8, "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def navnf(tmp_path_factory):
+    """A candidate scorer behaviour-cloned for two epochs on the env's episodes, saved as a
+    ``navnf_supervised`` and a ``navnf_roam`` checkpoint trained with the task's default sensors.
+
+    The default room recogniser takes 10-20 s to train on its 10 houses, so for this module both
+    the env and the runner get a small one trained on the env's house in its place (the same
+    object on both sides, as two parts of one process share the trained default)."""
+    from lingonav.tasks import navnf_sensors
+    from lingonav.training.navnf_trainer import NavNFTrainConfig, collect_demonstrations, save_scorer_checkpoint, train_scorer
+
+    inner = gym.make("lingonav/NavNF-v0", **NAVNF).unwrapped
+    scenes = inner.scenes
+    recognizer = navnf_sensors.RoomRecognizer.train(list(scenes.values()), navnf_sensors.RoomRecognizerConfig(epochs=3, hidden=16))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(navnf_sensors, "default_room_recognizer", lambda *args, **kwargs: recognizer)
+        demos = collect_demonstrations(inner.episodes, scenes, stage="full")
+        model, _log = train_scorer(demos, NavNFTrainConfig(epochs=2, batch_size=32))
+        folder = tmp_path_factory.mktemp("navnf")
+        paths = {kind: save_scorer_checkpoint(folder / f"{kind}.pt", model, kind) for kind in ("supervised", "roam")}
+        yield {"paths": paths, "scenes": scenes, "recognizer": recognizer, "model": model, "folder": folder}
+
+
+@pytest.mark.parametrize("kind", ["supervised", "roam"])
+def test_navnf_checkpoint_in_the_env_acts_as_in_the_runner(navnf, kind) -> None:
+    from lingonav.envs.navnf_env import TASK_SENSOR_KEYS
+    from lingonav.tasks.navnf_sensors import NavNFSensorConfig
+
+    path = navnf["paths"][kind]
+    env_id, kwargs = checkpoint_env_kwargs(path)
+    assert env_id == "lingonav/NavNF-v0" and kwargs == {"task_sensors": NavNFSensorConfig()}  # as recorded: the defaults
+    env = make_for_checkpoint(path, **NAVNF)
+    inner = env.unwrapped
+    assert set(env.observation_space) == {"instruction", "candidate_heading", "candidate_distance", "candidate_mask",
+                                          *TASK_SENSOR_KEYS}  # fmt: skip
+    check_env(inner)
+    episodes = inner.episodes[:4]  # two pairs: a feasible episode and its infeasible twin each
+    runs = _same_as_runner(path, env, episodes, navnf["scenes"])
+    answers = {-1: 0, -2: 1}  # the env's STOP and NOT_FOUND
+    for run in runs:
+        assert run.actions == [answers.get(a, a + 2) for a in run.task_actions]
+        assert run.terminated == (run.task_actions[-1] in answers)  # (an answer on the last step is both)
+    if kind == "supervised":  # it answers both ways on these episodes (ROAM walks until truncated here)
+        assert {r.task_actions[-1] for r in runs} >= set(answers)
+
+
+def test_navnf_env_shows_the_agent_what_the_task_batch_shows(navnf) -> None:
+    """Step by step, the policy's reading of the env's observation (labels decoded, the
+    instruction as text) is the task batch's observation of the same episode, the one
+    ``lingonav evaluate`` gives the agent: every key it reads, detections included."""
+    import numpy as np
+
+    from lingonav.tasks.navnf import NavNFTaskBatch
+
+    path = navnf["paths"]["supervised"]
+    env = make_for_checkpoint(path, **NAVNF)
+    policy = CheckpointPolicy(path, env=env)
+    batch = NavNFTaskBatch(navnf["scenes"], 1)  # the default sensors, as the runner builds them
+    keys = ("active", "instruction", "viewpoint", "candidate_node", "candidate_heading", "candidate_distance", "candidate_mask",
+            "candidate_free", "room_probs", "room_type", "candidate_room_probs", "candidate_room_type", "detection_name",
+            "detection_score", "detection_depth", "detection_heading", "detection_mask")  # fmt: skip
+    steps = detections = 0
+    for ep in env.unwrapped.episodes[::4]:
+        obs, _ = env.reset(options={"episode_id": ep.episode_id})
+        batch.load(0, ep)
+        policy.reset(ep.episode_id)
+        done = False
+        while not done:
+            mine, theirs = policy.batch_observations(obs), batch.observe()
+            k = theirs["candidate_mask"].shape[1]  # the batch's width; the env's K is wider, its extra columns padding
+            assert not mine["candidate_mask"][:, k:].any()
+            for key in keys:
+                got = mine[key][:, :k] if key.startswith("candidate_") else mine[key]
+                np.testing.assert_array_equal(got, theirs[key], err_msg=key)
+                assert got.dtype == theirs[key].dtype or got.dtype.kind == theirs[key].dtype.kind, key
+            steps += 1
+            detections += int(theirs["detection_mask"].sum())
+            a = policy.act_task(obs)
+            obs, _r, terminated, truncated, _info = env.step(policy.to_env_action(a))
+            batch.step(np.array([a]))
+            done = terminated or truncated
+    assert steps > 40 and detections > steps  # many steps, and detections at most of them
+
+
+def test_navnf_checkpoint_refuses_an_env_without_its_sensors(navnf) -> None:
+    from lingonav.tasks.navnf_sensors import AgentDetectorConfig, NavNFSensorConfig
+
+    path = navnf["paths"]["roam"]
+    with pytest.raises(OptionError, match=r"task_sensors: the checkpoint's agent reads the task's sensors"):
+        CheckpointPolicy(path, env=gym.make("lingonav/NavNF-v0", **NAVNF))
+    other = NavNFSensorConfig(detector=AgentDetectorConfig(seed=5))
+    with pytest.raises(OptionError, match=r"task_sensors\.detector\.seed: checkpoint 0, env 5"):
+        make_for_checkpoint(path, task_sensors=other, **NAVNF)
+    env = make_for_checkpoint(path, task_sensors=other, allow_changes=("task_sensors.detector.seed",), **NAVNF)
+    CheckpointPolicy(path, env=env, allow_changes=("task_sensors.detector",))
+    with pytest.raises(OptionError, match="lacks the task's sensors"):
+        CheckpointPolicy(path).act(gym.make("lingonav/NavNF-v0", **NAVNF).reset(seed=0)[0])
+
+
+def test_navnf_checkpoint_with_its_own_recogniser_needs_it_passed(navnf) -> None:
+    """A checkpoint trained with a recogniser of named houses records their names, not the
+    recogniser: the env is refused until it is given that recogniser."""
+    from lingonav.tasks.navnf_sensors import NavNFSensorConfig
+    from lingonav.training.navnf_trainer import save_scorer_checkpoint
+
+    sensors = NavNFSensorConfig(recognizer=navnf["recognizer"])
+    path = save_scorer_checkpoint(navnf["folder"] / "own.pt", navnf["model"], "roam", sensors=sensors)
+    with pytest.raises(OptionError, match=r"task_sensors\.recognizer.*trained on \['house_000000'\].*NavNFSensorConfig\(recognizer="):
+        make_for_checkpoint(path, **NAVNF)
+    with pytest.raises(OptionError, match=r"task_sensors\.recognizer: checkpoint \{.*'trained_on': \['house_000000'\]\}, env 'default_room_recognizer'"):
+        make_for_checkpoint(path, task_sensors=True, **NAVNF)
+    env = make_for_checkpoint(path, task_sensors=sensors, **NAVNF)
+    assert env.unwrapped.batch.sensors.recognizer is navnf["recognizer"]
+    run = CheckpointPolicy(path, env=env).run_episode(env, options={"episode_id": env.unwrapped.episodes[2].episode_id})
+    assert run.episode_id == env.unwrapped.episodes[2].episode_id and run.metrics["steps"] == len(run.actions)
+
+
+def test_every_checkpoint_kind_has_an_env() -> None:
+    from lingonav.agents.checkpoint import AGENT_KINDS
+
+    assert set(lingonav.envs.checkpoints.ENV_KINDS) == set(AGENT_KINDS)
+    assert lingonav.envs.checkpoints.NAVNF_KINDS == ("navnf_supervised", "navnf_roam")

@@ -17,6 +17,9 @@ A trained checkpoint runs in its task's env (:mod:`lingonav.envs.checkpoints`)::
     env = lingonav.envs.make_for_checkpoint("agent.pt", seed=0)  # the settings it was trained with
     policy = lingonav.envs.CheckpointPolicy("agent.pt", env=env)
     run = policy.run_episode(env, seed=0)                         # actions, rewards, info["metrics"]
+
+(A NAV-NF checkpoint's env observes the task's own sensors, ``task_sensors=...``, off by
+default: :mod:`lingonav.envs.navnf_env`.)
 """
 
 from __future__ import annotations

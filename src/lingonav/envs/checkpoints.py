@@ -25,11 +25,17 @@ convention::
 
 Kinds: ``bc`` and ``ppo`` (``lingonav/PointNav-v0``, with the sensors and resolution the
 checkpoint names), ``street_seq2seq`` (``lingonav/Street-v0`` with ``instruction_text=True``:
-the agent tokenises the instruction text with its own vocabulary) and ``roomnav``
-(``lingonav/RoomNav-v0`` with the checkpoint's panorama camera). The NAV-NF kinds read the
-detector and room-recognition sensors of the task, which ``lingonav/NavNF-v0`` does not
-observe: they are an :class:`~lingonav.errors.OptionError` here (run them with ``lingonav
-evaluate``).
+the agent tokenises the instruction text with its own vocabulary), ``roomnav``
+(``lingonav/RoomNav-v0`` with the checkpoint's panorama camera) and the NAV-NF candidate
+scorers ``navnf_supervised`` and ``navnf_roam`` (``lingonav/NavNF-v0`` with ``task_sensors``:
+the task's own sensors these agents read -- the instruction text, the viewpoint and candidate
+indices, FREE, the agents' detector and the room recogniser, with their error models, never
+the verifier's detector -- set as the checkpoint's ``meta["sensors"]`` records them; see
+:mod:`lingonav.envs.navnf_env`). A NAV-NF checkpoint whose room recogniser was trained on named
+houses records only their names, not the recogniser: pass that recogniser,
+``make_for_checkpoint(p, task_sensors=NavNFSensorConfig(recognizer=rec))``; the default one is
+built as ``lingonav evaluate`` builds it. NAV-NF's actions: STOP ``0``, NOT_FOUND ``1``,
+candidate ``k`` is ``k + 2``.
 
 The agent sees the env's observations only (a checkpoint's agent is never privileged; one
 that declares privileged inputs is refused). An env whose task, task settings or sensors
@@ -60,11 +66,14 @@ from lingonav.agents.checkpoint import (
     task_config_from,
 )
 from lingonav.errors import OptionError
+from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.loop import agent_actions, is_privileged
 from lingonav.tasks.registry import get_task
 
 #: Checkpoint kinds the Gymnasium envs can run.
-ENV_KINDS = ("bc", "ppo", "street_seq2seq", "roomnav")
+ENV_KINDS = ("bc", "ppo", "street_seq2seq", "roomnav", "navnf_supervised", "navnf_roam")
+#: The kinds that read the NAV-NF task's sensors (their env needs ``task_sensors``).
+NAVNF_KINDS = ("navnf_supervised", "navnf_roam")
 
 CheckpointLike = str | PathLike[str] | Mapping[str, Any]
 
@@ -98,6 +107,17 @@ def _required_resolution(ck: Mapping[str, Any], name: str) -> int | None:
     return w
 
 
+def _navnf_sensor_settings(ck: Mapping[str, Any]) -> dict[str, Any]:
+    """The NAV-NF sensor settings a checkpoint records (``meta["sensors"]``; the defaults when it
+    records none), without candidate views: the scorer agents do not read them."""
+    from lingonav.envs.navnf_env import task_sensor_settings
+    from lingonav.tasks.navnf_sensors import NavNFSensorConfig
+
+    saved = dict((ck.get("meta") or {}).get("sensors") or task_sensor_settings(NavNFSensorConfig()))
+    saved.pop("candidate_views", None)
+    return saved
+
+
 def checkpoint_env_kwargs(checkpoint: CheckpointLike) -> tuple[str, dict[str, Any]]:
     """``(env_id, kwargs)``: the Gymnasium id of the checkpoint's task and the keywords that give
     its env the checkpoint's task settings and sensors (``gym.make(env_id, **kwargs)``, or
@@ -105,9 +125,16 @@ def checkpoint_env_kwargs(checkpoint: CheckpointLike) -> tuple[str, dict[str, An
 
     ``kwargs`` holds ``config`` (the checkpoint's ``task_config`` as the task's config, where it
     has one) with ``max_episode_steps`` equal to its ``max_steps``, ``sensors`` (and
-    ``resolution``) for an agent that reads images, and ``instruction_text=True`` for a street
-    agent."""
+    ``resolution``) for an agent that reads images, ``instruction_text=True`` for a street
+    agent, and ``task_sensors`` (a :class:`~lingonav.tasks.navnf_sensors.NavNFSensorConfig` of
+    the recorded sensor settings) for a NAV-NF agent; one whose room recogniser was trained on
+    named houses is an :class:`~lingonav.errors.OptionError` (the checkpoint names it, it does
+    not hold it: pass it to :func:`make_for_checkpoint` as ``task_sensors``)."""
     ck, name = _read(checkpoint)
+    return _env_kwargs(ck, name, sensors_given=False)
+
+
+def _env_kwargs(ck: Mapping[str, Any], name: str, *, sensors_given: bool) -> tuple[str, dict[str, Any]]:
     env_id = _env_id(ck, name)
     kwargs: dict[str, Any] = {}
     if ck.get("task_config"):
@@ -121,6 +148,14 @@ def checkpoint_env_kwargs(checkpoint: CheckpointLike) -> tuple[str, dict[str, An
             kwargs["resolution"] = resolution
     if ck["kind"] == "street_seq2seq":
         kwargs["instruction_text"] = True
+    if ck["kind"] in NAVNF_KINDS and not sensors_given:
+        from lingonav.envs.navnf_env import task_sensor_config
+
+        try:
+            kwargs["task_sensors"] = task_sensor_config(_navnf_sensor_settings(ck), where="task_sensors")
+        except OptionError as e:
+            raise OptionError("task_sensors", f"{name} records the sensors its agent was trained with, but {e.option}: "
+                              f"{e.message}") from None  # fmt: skip
     return env_id, kwargs
 
 
@@ -131,11 +166,13 @@ def make_for_checkpoint(checkpoint: CheckpointLike, *, allow_changes: Sequence[s
     ``episodes_per_house``, ``render_mode``, ...). Task settings among them must equal the
     checkpoint's unless named in ``allow_changes`` (``make_for_checkpoint(p, max_steps=200,
     allow_changes=("max_steps",))``); ``sensors`` may add sensors to those the agent reads (for
-    rendering). Anything else that differs is an :class:`~lingonav.errors.OptionError` naming
-    each field (see :func:`env_differences`).
+    rendering); ``task_sensors`` (NAV-NF) replaces the recorded sensor settings, e.g. with the
+    room recogniser a checkpoint names but cannot hold, and must agree with them. Anything
+    else that differs is an :class:`~lingonav.errors.OptionError` naming each field (see
+    :func:`env_differences`).
     """
     ck, name = _read(checkpoint)
-    env_id, base = checkpoint_env_kwargs(ck)
+    env_id, base = _env_kwargs(ck, name, sensors_given="task_sensors" in kwargs)
     if "config" in kwargs and "config" in base:
         raise OptionError("config", f"{name}: make_for_checkpoint builds the task config from the checkpoint; "
                           "pass single settings (and allow_changes) instead")  # fmt: skip
@@ -164,7 +201,9 @@ def env_differences(checkpoint: CheckpointLike, env: Any, *, allow_changes: Sequ
     checkpoint's agent was trained with, one ``"field: checkpoint X, env Y"`` line each: the
     task, every task-config field the checkpoint records (nested fields dotted, e.g.
     ``panorama.depth``; those in ``allow_changes`` and below them are not compared), the sensors
-    and resolution it reads, and observations it needs that the env lacks."""
+    and resolution it reads, and observations it needs that the env lacks (NAV-NF: the task's
+    sensors, and each of their recorded settings, dotted under ``task_sensors.``, e.g.
+    ``task_sensors.detector.seed`` or ``task_sensors.recognizer``)."""
     ck, _name = _read(checkpoint)
     inner = getattr(env, "unwrapped", env)
     task = getattr(inner, "task", None)
@@ -190,6 +229,18 @@ def env_differences(checkpoint: CheckpointLike, env: Any, *, allow_changes: Sequ
     if ck["kind"] == "street_seq2seq" and "instruction_text" not in inner.observation_space.spaces:
         out.append("instruction_text: the checkpoint's agent reads it, the env does not observe it (make it with "
                    "instruction_text=True)")  # fmt: skip
+    if ck["kind"] in NAVNF_KINDS:
+        from lingonav.envs.navnf_env import task_sensor_settings
+
+        sensors = getattr(inner, "task_sensors", None)
+        if sensors is None:
+            out.append("task_sensors: the checkpoint's agent reads the task's sensors (detector, room recogniser, FREE), "
+                       "the env does not observe them (make it with task_sensors=True)")  # fmt: skip
+        else:
+            have = task_sensor_settings(sensors)
+            have.pop("candidate_views", None)
+            diffs = settings_differences(_navnf_sensor_settings(ck), have, "task_sensors.")
+            out += [d.replace(", this run ", ", env ") for d in diffs if not _allowed(d, allow_changes)]
     return out
 
 
@@ -199,7 +250,8 @@ class EpisodeRun:
 
     ``actions`` are in the env's convention (what was passed to ``env.step``);
     ``task_actions`` in the task batch's (what the evaluation runner's logs record as
-    ``actions``: street's STOP is ``-1`` and candidate ``k`` is ``k``)."""
+    ``actions``: a graph task's STOP is ``-1``, NAV-NF's NOT_FOUND ``-2`` and candidate ``k`` is
+    ``k``)."""
 
     episode_id: str | None
     actions: list[int]
@@ -224,8 +276,11 @@ class CheckpointPolicy:
     :meth:`act` after construction starts one by itself. :meth:`act` (also the call
     ``policy(obs)``) takes one observation of the env and returns the env's action: the
     agent's action in the task's convention, moved to the env's (graph tasks: STOP ``-1`` ->
-    ``0``, candidate ``k`` -> ``k + 1``), and tells the agent it was executed (its
-    ``record_taken``, as the episode loop does).
+    ``0``, candidate ``k`` -> ``k + 1``; NAV-NF: STOP ``-1`` -> ``0``, NOT_FOUND ``-2`` -> ``1``,
+    candidate ``k`` -> ``k + 2``), and tells the agent it was executed (its ``record_taken``, as
+    the episode loop does). A NAV-NF observation's ``detection_name`` ids are read with the
+    env's ``detection_names`` (learnt from ``env`` or :meth:`check_env`; without one, the
+    procedural houses' table, :func:`lingonav.envs.navnf_env.detection_names`).
     """
 
     def __init__(
@@ -237,7 +292,8 @@ class CheckpointPolicy:
         else:
             self.loaded, self.source = load_agent(checkpoint, seed=seed), str(Path(checkpoint))
         lo = self.loaded
-        self._checkpoint: dict[str, Any] = {"kind": lo.kind, "task": lo.task, "visual": lo.visual, "task_config": lo.task_config}
+        self._checkpoint: dict[str, Any] = {"kind": lo.kind, "task": lo.task, "visual": lo.visual, "task_config": lo.task_config,
+                                            "meta": lo.meta}  # fmt: skip
         _env_id(self._checkpoint, self.source)
         self.agent = self.loaded.agent
         if is_privileged(self.agent):
@@ -246,7 +302,19 @@ class CheckpointPolicy:
         self.task = self.loaded.task
         self.allow_changes = tuple(allow_changes)
         # Graph tasks: the env's action 0 is STOP and k + 1 candidate k; the batch's STOP is -1.
-        self._offset = 1 if get_task(self.task).kind == "graph" else 0
+        # NAV-NF: 0 STOP, 1 NOT_FOUND, k + 2 candidate k; the batch's NOT_FOUND is -2.
+        self._graph = get_task(self.task).kind == "graph"
+        self._navnf = self.loaded.kind in NAVNF_KINDS
+        self._answer_actions: dict[int, int] = {}  # the batch's answers -> the env's actions
+        self._offset = 0  # the env's action of candidate k is k + offset
+        if self._navnf:
+            from lingonav.envs import navnf_env
+
+            self._answer_actions = {GraphSim.STOP: navnf_env.STOP_ACTION, GraphSim.NOT_FOUND: navnf_env.NOT_FOUND_ACTION}
+            self._offset = navnf_env.FIRST_MOVE
+        elif self._graph:
+            self._answer_actions, self._offset = {GraphSim.STOP: 0}, 1
+        self._names: tuple[str, ...] | None = None
         self._started = False
         if env is not None:
             self.check_env(env)
@@ -263,6 +331,8 @@ class CheckpointPolicy:
         if diffs:
             raise OptionError("env", f"{self.source} was trained with other settings than this env's: " + "; ".join(diffs)
                               + " (build the env with lingonav.envs.make_for_checkpoint)")  # fmt: skip
+        if self._navnf:
+            self._names = tuple(getattr(env, "unwrapped", env).detection_names)
 
     def reset(self, episode_id: str | None = None) -> None:
         """A new episode starts (``episode_id``: the env's ``info["episode_id"]``, if known)."""
@@ -277,11 +347,32 @@ class CheckpointPolicy:
                 out[key] = np.array([value], dtype=object)
             else:
                 out[key] = np.asarray(value)[None]
-        if self._offset:
+        if self._navnf:
+            return self._navnf_observations(out)
+        if self._graph:
             if "compass" in out:
                 out["compass"] = out["compass"].reshape(1)  # the env's (1,) Box; the batch's is per slot
             if "candidate_mask" in out:
                 out["candidate_mask"] = out["candidate_mask"].astype(bool)  # the env's MultiBinary
+        return out
+
+    def _navnf_observations(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The env's NAV-NF observation (``task_sensors``) as the task batch's: the instruction as
+        text, detection labels as names, boolean masks and ``active`` (a single env's episode
+        runs while it is stepped)."""
+        if "instruction_text" not in out:
+            raise OptionError("env", f"{self.source}: the observation lacks the task's sensors (make the env with "
+                              "task_sensors=True, or lingonav.envs.make_for_checkpoint)")  # fmt: skip
+        if self._names is None:
+            from lingonav.envs.navnf_env import detection_names
+
+            self._names = detection_names()
+        names = np.asarray(self._names, dtype=object)
+        out["instruction"] = out.pop("instruction_text")
+        out["detection_name"] = np.where(out["detection_mask"].astype(bool), names[out["detection_name"]], "")
+        out["detection_mask"] = out["detection_mask"].astype(bool)
+        out["candidate_mask"] = out["candidate_mask"].astype(bool)
+        out["active"] = np.ones(1, dtype=bool)
         return out
 
     def act_task(self, observation: Mapping[str, Any]) -> int:
@@ -293,9 +384,14 @@ class CheckpointPolicy:
             self.agent.record_taken(a)
         return int(a[0])
 
+    def to_env_action(self, task_action: int) -> int:
+        """An action in the task batch's convention as the env's (see the class docstring)."""
+        a = int(task_action)
+        return self._answer_actions.get(a, a + self._offset)
+
     def act(self, observation: Mapping[str, Any]) -> int:
         """The env action for ``observation`` (see the class docstring)."""
-        return self.act_task(observation) + self._offset
+        return self.to_env_action(self.act_task(observation))
 
     __call__ = act
 
@@ -312,8 +408,8 @@ class CheckpointPolicy:
         while True:
             a = self.act_task(obs)
             task_actions.append(a)
-            actions.append(a + self._offset)
-            obs, reward, terminated, truncated, info = env.step(a + self._offset)
+            actions.append(self.to_env_action(a))
+            obs, reward, terminated, truncated, info = env.step(actions[-1])
             rewards.append(float(reward))
             if terminated or truncated:
                 break
@@ -321,4 +417,4 @@ class CheckpointPolicy:
         return EpisodeRun(episode_id, actions, task_actions, rewards, bool(terminated), bool(truncated), metrics)
 
 
-__all__ = ["ENV_KINDS", "CheckpointPolicy", "EpisodeRun", "checkpoint_env_kwargs", "env_differences", "make_for_checkpoint"]
+__all__ = ["ENV_KINDS", "NAVNF_KINDS", "CheckpointPolicy", "EpisodeRun", "checkpoint_env_kwargs", "env_differences", "make_for_checkpoint"]
