@@ -227,14 +227,16 @@ def test_bench_tiny_path(tmp_path):
     assert "bc_rgb_frozen" in doc["results"]["clean"]
     assert {f["verdict"] for f in doc["findings"]} <= {"holds", "reversed", "undecided"}
     assert "classical (oracle pose) [privileged]" in (tmp_path / "r" / "pointnav.md").read_text()
-    assert doc["resumed_stages"] == []
+    assert doc["resumed_stages"] == [] and set(doc["training_seconds_from_logs"]) == {"train_bc", "train_dagger", "train_ppo"}
 
     # --resume in the same --out: every finished stage is read back, the numbers are the same
     args.resume = True
     run_bench(args)
     again = json.loads((tmp_path / "r" / "pointnav.json").read_text())
     assert {"train_bc_rgb_frozen", "train_active_neural_slam", "exploration", "data_size",
-            "eval_clean_bc", "eval_noisy_frontier"} <= set(again["resumed_stages"])  # fmt: skip
+            "eval_clean_bc", "eval_noisy_frontier", "train_bc", "train_ppo"} <= set(again["resumed_stages"])  # fmt: skip
+    assert again["training_seconds_from_logs"]["train_bc"] == doc["training_seconds_from_logs"]["train_bc"]
+    assert "train_ppo" not in again["training_seconds_from_logs"]
     assert again["results"] == doc["results"] and again["findings"] == doc["findings"]
     assert again["exploration"] == doc["exploration"]
     assert [h["success"] for h in again["ppo"]["history"]] == [h["success"] for h in doc["ppo"]["history"]]

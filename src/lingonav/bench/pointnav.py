@@ -41,7 +41,9 @@ curve) is kept in ``out/stages/<stage>.pt`` with the options it was made with an
 they are the same (a stage made with other options, or by another lingonav version, runs
 again); BC, DAgger and PPO continue inside their training from their own checkpoints
 (:mod:`lingonav.training.resume`; other options are an error there). The results record which
-stages were reused (``"resumed_stages"``) and the seconds each took when it ran.
+stages were reused (``"resumed_stages"``) and the seconds each took when it ran; for BC and
+DAgger ``"training_seconds_from_logs"`` adds up the seconds of every epoch and rollout their
+logs hold, across the runs that made them (PPO's only when it was not resumed).
 
 ``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
 of the pipeline, not results); the default size is the benchmark. ``--ans-only`` runs the
@@ -255,6 +257,11 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         console.print(f"[bold]{name}[/]: {timings[name]:.1f} s")
 
     cache = _StageCache(out, args, bool(args.resume))
+    # Trainers that continue from their own checkpoints: their stage time above is only this
+    # run's share, so the seconds their logs record (every epoch / update, across runs) go beside it.
+    resumed_training = [name for name, d in (("train_bc", "bc"), ("train_dagger", "dagger"), ("train_ppo", "ppo"))
+                        if args.resume and (out / d / "checkpoint.pt").is_file()]  # fmt: skip
+    training_seconds: dict[str, float] = {}
 
     def cached(name: str, compute: Any) -> Any:
         """Stage ``name``: reused from an interrupted run (``--resume``) or computed, timed and kept."""
@@ -340,6 +347,13 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
 
         ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo, resume=args.resume)
         stage("train_ppo", t0)
+        training_seconds = {
+            "train_bc": round(sum(r.seconds for r in bc.history), 1),
+            "train_dagger": round(sum(r.seconds for r in dagger.history)
+                                  + sum(float(i.get("collect_seconds", 0.0)) for i in dagger.iterations), 1),
+        }  # fmt: skip
+        if "train_ppo" not in resumed_training:  # PPO's log has throughput since its last start, not durations
+            training_seconds["train_ppo"] = timings["train_ppo"]
 
         # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
         rgb = cached("train_bc_rgb_frozen",
@@ -511,7 +525,8 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "exploration": exploration,
         "findings": findings,
         "wall_seconds": {**timings, "total": total},
-        "resumed_stages": cache.reused,
+        "resumed_stages": cache.reused + resumed_training,
+        "training_seconds_from_logs": training_seconds,
         "figures": curves,
     }
     (results_dir / f"{stem}.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
