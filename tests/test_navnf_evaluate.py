@@ -226,3 +226,143 @@ def test_a_pipeline_written_navnf_directory_evaluates_directly(tmp_path) -> None
     with pytest.raises(FormatError, match="train/test leakage") as e:
         dataset_manifest(splits, scenes, scene_splits={"val_unseen": [train_house]}, path=tmp_path / "x" / "dataset.json")
     assert e.value.field == "scenes.val_unseen" and "dataset.json" in str(e.value)
+
+
+# --- NAV-NF checkpoints run on the sensors they were trained with ----------------------------
+TUNED_DETECTOR = {"threshold": 0.55, "miss_rate": 0.2, "seed": 7}  # the default threshold is 0.75
+
+
+@pytest.fixture(scope="module")
+def scorer_checkpoints(data, tmp_path_factory):
+    """A candidate scorer behaviour-cloned for two epochs on the train split, saved three times:
+    with the task's default sensors; with another detector and its own small room recogniser
+    trained on one train house; and with a recogniser trained on a house outside the dataset.
+
+    The default room recogniser takes 10-20 s to train on its 10 houses: a small one trained on
+    a train house (``stand_in``) takes its place while the demonstrations are collected and in
+    the tests that run on the default sensors."""
+    from lingonav.tasks import navnf_sensors
+    from lingonav.training.navnf_trainer import (
+        NavNFTrainConfig,
+        collect_demonstrations,
+        save_scorer_checkpoint,
+        train_scorer,
+    )
+    from lingonav.world.house import generate_house
+
+    ds = Dataset(data)
+    train = ds.episodes("navnf", "train")
+    house = ds.scene(train[0].scene_id)
+    small = navnf_sensors.RoomRecognizerConfig(epochs=2, hidden=8)
+    stand_in = navnf_sensors.RoomRecognizer.train([house], small)
+    own = navnf_sensors.RoomRecognizer.train([house], navnf_sensors.RoomRecognizerConfig(epochs=2, hidden=8, seed=3))
+    outside = navnf_sensors.RoomRecognizer.train([generate_house(424242, rooms=(4, 4))], small)
+    assert outside.trained_on == ["house_424242"] and "house_424242" not in {s for v in ds.manifest["scenes"].values() for s in v}
+    tuned = navnf_sensors.NavNFSensorConfig(detector=navnf_sensors.AgentDetectorConfig(**TUNED_DETECTOR), recognizer=own)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(navnf_sensors, "default_room_recognizer", lambda *args, **kwargs: stand_in)
+        demos = collect_demonstrations(train, ds.scenes_for(train), stage="full")
+    model, _log = train_scorer(demos, NavNFTrainConfig(epochs=2, batch_size=32))
+    folder = tmp_path_factory.mktemp("scorers")
+    paths = {
+        "default": save_scorer_checkpoint(folder / "default.pt", model, "supervised"),
+        "tuned": save_scorer_checkpoint(folder / "tuned.pt", model, "supervised", sensors=tuned),
+        "outside": save_scorer_checkpoint(folder / "outside.pt", model, "supervised",
+                                          sensors=navnf_sensors.NavNFSensorConfig(recognizer=outside)),
+    }  # fmt: skip
+    return {"paths": paths, "tuned": tuned, "own": own, "stand_in": stand_in}
+
+
+def _spy_batches(monkeypatch) -> list:
+    """The task batches the runner builds, in order."""
+    from lingonav.evaluation import runner
+
+    built: list = []
+
+    def spy(*args, **kwargs):
+        built.append(runner_make(*args, **kwargs))
+        return built[-1]
+
+    runner_make = runner.make_batch
+    monkeypatch.setattr(runner, "make_batch", spy)
+    return built
+
+
+def test_a_navnf_checkpoint_evaluates_with_the_sensors_it_was_trained_with(data, tmp_path, scorer_checkpoints, monkeypatch) -> None:
+    from lingonav.agents.checkpoint import load_agent
+    from lingonav.tasks.navnf_sensors import NavNFSensorConfig, sensor_settings
+
+    path, tuned = scorer_checkpoints["paths"]["tuned"], scorer_checkpoints["tuned"]
+    loaded = load_agent(path)
+    assert loaded.sensors == loaded.agent.required_sensors == json.loads(json.dumps(sensor_settings(tuned)))
+    assert loaded.sensors["detector"]["threshold"] == 0.55 and loaded.sensors["recognizer"]["trained_on"] == tuned.recognizer.trained_on
+    built = _spy_batches(monkeypatch)
+    run_evaluation(str(data), "navnf", str(path), "val_unseen", str(tmp_path / "ck"), batch_size=3, quiet=True)
+    meta = json.loads((tmp_path / "ck" / "metrics.json").read_text())["meta"]
+    assert meta["sensors"] == loaded.sensors  # the run records what it was built with
+    used = built[-1].sensors.config
+    assert used.detector == tuned.detector and used.camera == tuned.camera and used.free == tuned.free
+    assert used.recognizer is not tuned.recognizer and used.recognizer.trained_on == tuned.recognizer.trained_on
+    assert sensor_settings(used) == sensor_settings(tuned)
+    ds = Dataset(data)
+    eps = ds.episodes("navnf", "val_unseen")
+    scenes = ds.scenes_for(eps)
+    for sid, scene in scenes.items():  # trained again on the same house: the same recogniser
+        for mine, theirs in zip(used.recognizer.probabilities(scene), tuned.recognizer.probabilities(scene)):
+            np.testing.assert_array_equal(mine, theirs, err_msg=sid)
+    # A run built explicitly with those sensors gives the same results; the task's defaults do not
+    # show the agent what it was trained on (detections below the default threshold of 0.75).
+    agent = load_agent(path).agent
+    explicit = evaluate(agent, "navnf", eps, scenes, batch_size=3, sensors=tuned)
+    assert sorted(_log(tmp_path / "ck" / "trajectories.jsonl"), key=lambda r: r["episode_id"]) == sorted(
+        explicit.results, key=lambda r: r["episode_id"])  # fmt: skip
+    scores = {}
+    for name, sensors in (("tuned", tuned), ("default", NavNFSensorConfig(recognizer=tuned.recognizer))):
+        evaluate(agent, "navnf", eps, scenes, batch_size=3, sensors=sensors)
+        assert built[-1].sensors.config is sensors
+        scores[name] = np.concatenate([built[-1].sensors.detections(scene, node, eps[0].episode_id).scores
+                                       for scene in scenes.values() for node in range(len(scene.navgraph))])  # fmt: skip
+    assert len(scores["tuned"]) > len(scores["default"]) > 0
+    assert scores["tuned"].min() < 0.75 <= scores["default"].min()
+    # Sharded, every shard builds the same sensors.
+    from lingonav.parallel import Executor
+
+    a = run_evaluation(str(data), "navnf", str(path), "val_unseen", str(tmp_path / "one"), quiet=True)
+    b = run_evaluation(str(data), "navnf", str(path), "val_unseen", str(tmp_path / "two"), quiet=True, executor=Executor("local", 2))
+    assert a == b and json.loads((tmp_path / "two" / "metrics.json").read_text())["meta"]["sensors"] == loaded.sensors
+
+
+def test_a_navnf_checkpoint_whose_recogniser_the_dataset_lacks_is_refused(data, tmp_path, scorer_checkpoints) -> None:
+    path = scorer_checkpoints["paths"]["outside"]
+    with pytest.raises(OptionError, match=r"meta\.sensors\.recognizer\.trained_on") as e:
+        run_evaluation(str(data), "navnf", str(path), "val_unseen", str(tmp_path / "out"), quiet=True)
+    msg = str(e.value)
+    assert str(path) in msg and "house_424242" in msg and "evaluate on a dataset that holds them" in msg
+    assert not (tmp_path / "out" / "metrics.json").exists()
+    ds = Dataset(data)
+    with pytest.raises(OptionError, match=r"meta\.sensors\.recognizer\.trained_on"):  # the runner alone, too
+        eps = ds.episodes("navnf", "val_unseen")
+        evaluate(make_agent(str(path)), "navnf", eps, ds.scenes_for(eps))
+
+
+def test_a_default_sensor_navnf_checkpoint_evaluates_as_before(data, tmp_path, scorer_checkpoints, monkeypatch) -> None:
+    from lingonav.agents.checkpoint import load_agent
+    from lingonav.tasks import navnf_sensors
+
+    stand_in = scorer_checkpoints["stand_in"]
+    monkeypatch.setattr(navnf_sensors, "default_room_recognizer", lambda *args, **kwargs: stand_in)
+    path = scorer_checkpoints["paths"]["default"]
+    built = _spy_batches(monkeypatch)
+    run_evaluation(str(data), "navnf", str(path), "val_unseen", str(tmp_path / "ck"), batch_size=3, quiet=True)
+    meta = json.loads((tmp_path / "ck" / "metrics.json").read_text())["meta"]
+    assert meta["sensors"] == json.loads(json.dumps(navnf_sensors.sensor_settings(navnf_sensors.NavNFSensorConfig())))
+    assert built[-1].sensors.config == navnf_sensors.NavNFSensorConfig() and built[-1].sensors.recognizer is stand_in
+    # Before: the same agent on the batch's default sensors (no recorded sensors read).
+    agent = load_agent(path).agent
+    del agent.required_sensors
+    ds = Dataset(data)
+    eps = ds.episodes("navnf", "val_unseen")
+    before = evaluate(agent, "navnf", eps, ds.scenes_for(eps), batch_size=3)
+    assert before.sensors is None
+    assert sorted(_log(tmp_path / "ck" / "trajectories.jsonl"), key=lambda r: r["episode_id"]) == sorted(
+        before.results, key=lambda r: r["episode_id"])  # fmt: skip

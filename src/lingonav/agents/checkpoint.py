@@ -63,6 +63,8 @@ class LoadedAgent:
     visual: dict[str, Any]
     meta: dict[str, Any]
     task_config: dict[str, Any] = field(default_factory=dict)
+    #: The task sensor settings it was trained with (:func:`required_sensors`; ``None``: the task's defaults).
+    sensors: dict[str, Any] | None = None
 
 
 def is_checkpoint_path(name: str) -> bool:
@@ -120,8 +122,30 @@ def read_checkpoint(path: str | PathLike[str]) -> dict[str, Any]:
     return ck
 
 
+def required_sensors(checkpoint: Mapping[str, Any], path: str | PathLike[str] | None = None) -> dict[str, Any] | None:
+    """The task sensor settings a checkpoint's agent was trained with: its ``meta["sensors"]``
+    (NAV-NF's scorers: detector, camera, FREE view, candidate views, room recogniser), for a task
+    whose batch takes sensor settings (:attr:`~lingonav.tasks.registry.TaskSpec.sensors_from`);
+    ``None`` when it records none (the task's defaults). Settings that are not an object are a
+    :class:`FormatError` naming ``path`` and the field."""
+    from lingonav.tasks.registry import get_task
+
+    saved = (checkpoint.get("meta") or {}).get("sensors")
+    if saved is None or get_task(checkpoint["task"]).sensors_from is None:
+        return None
+    if not isinstance(saved, Mapping):
+        raise FormatError(f"sensor settings must be an object, not {type(saved).__name__}", path=path, field="meta.sensors")
+    return _plain(dict(saved))
+
+
 def load_agent(path: str | PathLike[str], *, seed: int = 0) -> LoadedAgent:
-    """The agent saved in ``path``, ready for :func:`lingonav.tasks.loop.run_episodes`."""
+    """The agent saved in ``path``, ready for :func:`lingonav.tasks.loop.run_episodes`.
+
+    What the task must be set up with rides on the agent, for a runner to build its batch from:
+    ``required_task_config`` (the checkpoint's ``task_config``), ``required_sensors`` (the task
+    sensors it was trained with, :func:`required_sensors`; built by the task's
+    :attr:`~lingonav.tasks.registry.TaskSpec.sensors_from`) and ``checkpoint_path`` (to name
+    the file in errors)."""
     ck = read_checkpoint(path)
     module, _, fn = AGENT_KINDS[ck["kind"]].partition(":")
     agent = getattr(importlib.import_module(module), fn)(ck, seed)
@@ -129,7 +153,11 @@ def load_agent(path: str | PathLike[str], *, seed: int = 0) -> LoadedAgent:
     if task_config:
         # What the task must be set up with (a runner builds its batch from it).
         agent.required_task_config = task_config
-    return LoadedAgent(agent, ck["kind"], ck["task"], dict(ck["visual"]), dict(ck.get("meta", {})), task_config)
+    sensors = required_sensors(ck, path)
+    if sensors is not None:
+        agent.required_sensors = sensors
+    agent.checkpoint_path = str(path)
+    return LoadedAgent(agent, ck["kind"], ck["task"], dict(ck["visual"]), dict(ck.get("meta", {})), task_config, sensors)
 
 
 def _plain(value: Any) -> Any:

@@ -136,7 +136,6 @@ Bumped as :mod:`lingonav.envs.nav_env` says.
 
 from __future__ import annotations
 
-import dataclasses
 import string
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -159,11 +158,12 @@ from lingonav.sim.graph_sim import GraphSim
 from lingonav.tasks.episode import Episode
 from lingonav.tasks.navnf import NavNFConfig, NavNFTaskBatch
 from lingonav.tasks.navnf_sensors import (
-    AgentDetectorConfig,
-    CameraConfig,
-    FreeConfig,
+    DEFAULT_RECOGNIZER,
+    SENSOR_SETTINGS,
     NavNFSensorConfig,
     RoomRecognizer,
+    sensor_config_from_settings,
+    sensor_settings,
 )
 from lingonav.tasks.registry import TaskSpec, get_task
 from lingonav.world.priors import OBJECTS
@@ -185,9 +185,7 @@ TASK_SENSOR_KEYS = (
 MIN_INSTRUCTION_CHARS = 2048
 #: Characters the ``instruction_text`` space always allows (printable ASCII, space the only whitespace).
 INSTRUCTION_CHARSET = frozenset(string.ascii_letters + string.digits + string.punctuation + " ")
-#: How sensor settings name the task's default room recogniser (``meta["sensors"]["recognizer"]``).
-DEFAULT_RECOGNIZER = "default_room_recognizer"
-_SENSOR_FIELDS = ("detector", "camera", "free", "candidate_views", "recognizer")
+_SENSOR_FIELDS = SENSOR_SETTINGS
 
 
 def detection_names(scenes: Mapping[str, Scene] | Sequence[Scene] = ()) -> tuple[str, ...]:
@@ -200,10 +198,6 @@ def detection_names(scenes: Mapping[str, Scene] | Sequence[Scene] = ()) -> tuple
     return ("", *sorted(OBJECTS), *extra)
 
 
-def _similar(value: Any) -> tuple[tuple[str, tuple[str, ...]], ...]:
-    return tuple((str(c), tuple(str(n) for n in names)) for c, names in value)
-
-
 def task_sensor_config(value: Any, *, where: str = "task_sensors") -> NavNFSensorConfig | None:
     """The sensor config a ``task_sensors`` value asks for (``None``: the option is off).
 
@@ -213,7 +207,6 @@ def task_sensor_config(value: Any, *, where: str = "task_sensors") -> NavNFSenso
     ``"default_room_recognizer"`` (or absent, or a :class:`~lingonav.tasks.navnf_sensors.RoomRecognizer`).
     A config with candidate views, a trained recogniser named only by its settings, or another
     type is an error naming ``where``."""
-    from lingonav.agents.checkpoint import dataclass_from_dict
     from lingonav.errors import OptionError
 
     if value is None or value is False:
@@ -232,19 +225,7 @@ def task_sensor_config(value: Any, *, where: str = "task_sensors") -> NavNFSenso
                               "settings, not stored in them; pass task_sensors=NavNFSensorConfig(recognizer=<that recogniser>)")  # fmt: skip
         if not (rec is None or rec == DEFAULT_RECOGNIZER or isinstance(rec, RoomRecognizer)):
             raise TypeError(f"{where}.recognizer must be {DEFAULT_RECOGNIZER!r} or a RoomRecognizer, not {rec!r}")
-        kw: dict[str, Any] = {"recognizer": rec if isinstance(rec, RoomRecognizer) else None}
-        for name, cls in (("detector", AgentDetectorConfig), ("camera", CameraConfig), ("free", FreeConfig)):
-            v = value.get(name)
-            if isinstance(v, Mapping):
-                v = dict(v)
-                if name == "detector" and "similar_categories" in v:
-                    v["similar_categories"] = _similar(v["similar_categories"])  # hashable, as the dataclass's
-                v = dataclass_from_dict(cls, v)
-            if v is not None:
-                kw[name] = v
-        if value.get("candidate_views") is not None:
-            kw["candidate_views"] = value["candidate_views"]  # refused below
-        cfg = NavNFSensorConfig(**kw)
+        cfg = sensor_config_from_settings(value, where=where)
     else:
         raise TypeError(f"{where} must be True, False, a NavNFSensorConfig or its settings, not {type(value).__name__}")
     if cfg.candidate_views is not None:
@@ -255,17 +236,10 @@ def task_sensor_config(value: Any, *, where: str = "task_sensors") -> NavNFSenso
 
 def task_sensor_settings(config: NavNFSensorConfig) -> dict[str, Any]:
     """A sensor config as plain data, in the form a NAV-NF checkpoint records the sensors it was
-    trained on (``meta["sensors"]``; :func:`lingonav.training.navnf_trainer.sensor_settings`):
+    trained on (``meta["sensors"]``; :func:`lingonav.tasks.navnf_sensors.sensor_settings`, the one conversion):
     the detector, camera, FREE view and candidate-view settings, and the room recogniser as
     ``"default_room_recognizer"`` or its config and training houses."""
-    rec = config.recognizer
-    return {
-        "detector": dataclasses.asdict(config.detector), "camera": dataclasses.asdict(config.camera),
-        "free": dataclasses.asdict(config.free),
-        "candidate_views": None if config.candidate_views is None else dataclasses.asdict(config.candidate_views),
-        "recognizer": DEFAULT_RECOGNIZER if rec is None
-        else {"config": dataclasses.asdict(rec.config), "trained_on": list(rec.trained_on)},
-    }  # fmt: skip
+    return sensor_settings(config)
 
 
 class _NavNFCore:

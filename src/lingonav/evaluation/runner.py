@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 
 from lingonav.evaluation.metrics import summarize_many
-from lingonav.tasks.batch import VisualConfig, make_batch
-from lingonav.tasks.loop import Agent, run_episodes
+from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
+from lingonav.tasks.loop import Agent, run_episodes
+from lingonav.tasks.registry import make_batch
 
 
 def read_log(
@@ -86,6 +87,9 @@ class EvalResult:
     by_difficulty: dict[str, dict[str, dict[str, float]]]
     skipped: int  # episodes found finished in the log
     notes: list[str] = field(default_factory=list)  # repairs made to the logs (a cut-off last line)
+    #: The task sensor settings the batch was built with, as the agent's checkpoint records them
+    #: (``required_sensors``); ``None``: the task's defaults (or sensors given to :func:`evaluate`).
+    sensors: dict[str, Any] | None = None
 
 
 def summarize_results(results: Sequence[dict[str, Any]], seed: int = 0) -> dict[str, dict[str, float]]:
@@ -115,6 +119,35 @@ def _by_difficulty(task: str, results: Sequence[dict[str, Any]], seed: int) -> d
             for level in sorted({r.get("difficulty", "") for r in results} - {""})}  # fmt: skip
 
 
+def _agent_source(agent: Any) -> str:
+    """How errors name where an agent came from: its checkpoint file, else its name."""
+    path = getattr(agent, "checkpoint_path", None)
+    return str(path) if path else f"agent {getattr(agent, 'name', type(agent).__name__)!r}"
+
+
+def task_sensors(task: str, settings: Mapping[str, Any], houses: Mapping[str, Any] | None, *, where: str) -> Any:
+    """The ``sensors=`` of ``task``'s batch from the plain sensor settings a checkpoint records
+    (its ``meta["sensors"]``: :attr:`TaskSpec.sensors_from <lingonav.tasks.registry.TaskSpec.sensors_from>`),
+    a sensor trained on named houses trained again on ``houses``. Errors name ``where`` (the
+    checkpoint file) and the field: settings that cannot be met (a room recogniser trained on
+    houses that ``houses`` lacks) are an :class:`~lingonav.errors.OptionError`, malformed ones a
+    :class:`~lingonav.errors.FormatError`."""
+    from lingonav.errors import FormatError, OptionError
+    from lingonav.tasks.registry import get_task
+
+    spec = get_task(task)
+    if spec.sensors_from is None:
+        raise OptionError("--agent", f"{where} records the task sensors its agent was trained with (meta.sensors), but "
+                          f"{task}'s batch takes no sensor settings")  # fmt: skip
+    try:
+        return spec.sensors_from(dict(settings), houses, where="meta.sensors")
+    except OptionError as e:
+        raise OptionError("--agent", f"{where}: {e.option}: {e.message}; or build the batch's sensors yourself "
+                          "(evaluate(..., sensors=...))") from None  # fmt: skip
+    except TypeError as e:
+        raise FormatError(str(e), path=where, field="meta.sensors") from None
+
+
 def evaluate(
     agent: Agent,
     task: str,
@@ -127,23 +160,39 @@ def evaluate(
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
     stop_after: int | None = None,
+    sensors: Any = None,
 ) -> EvalResult:
     """Run ``agent`` on ``episodes`` and summarise.
 
     ``scenes`` are what the task's batch plays on, by id (:meth:`Dataset.scenes_for
     <lingonav.datasets.generate.Dataset.scenes_for>`: Scenes, or city regions for street).
 
+    A checkpoint's agent is shown what it was trained on: its ``required_visual`` sensors, its
+    ``required_task_config`` and its ``required_sensors`` (the task sensors it was trained with:
+    NAV-NF's detector, camera, FREE view, candidate views and room recogniser), built as
+    :func:`dataset_agent` built them (``agent.task_sensors``) or else by :func:`task_sensors`
+    over ``scenes``; :attr:`EvalResult.sensors` records them.
+
     Args:
         batch_size: number of episodes run together.
         log_path: JSON Lines log; finished episodes found there are not run again.
         progress: called with the number of episodes just finished.
         stop_after: end after this many newly finished episodes (used to test resumption).
+        sensors: the batch's sensors (its ``sensors=``, e.g. a
+            :class:`~lingonav.tasks.navnf_sensors.NavNFSensorConfig`), in place of the agent's.
     """
     trained = getattr(agent, "trained_task", None)
     if trained is not None and trained != task:
         from lingonav.errors import OptionError
 
         raise OptionError("--agent", f"the checkpoint's agent was trained on {trained!r}, not {task!r}")
+    recorded = None
+    if sensors is None:
+        required = getattr(agent, "required_sensors", None)
+        sensors = getattr(agent, "task_sensors", None)
+        if sensors is None and required is not None:
+            sensors = task_sensors(task, required, scenes, where=_agent_source(agent))
+        recorded = None if required is None else dict(required)
     if visual is None and getattr(agent, "required_visual", None):
         # A checkpoint says what its agent must be shown: render those sensors.
         visual = VisualConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in agent.required_visual.items()})
@@ -159,7 +208,7 @@ def evaluate(
             from lingonav.agents.checkpoint import task_config_from
 
             config = task_config_from(task, agent.required_task_config)
-        batch = make_batch(task, scenes, min(batch_size, len(todo)), config=config, visual=visual, seed=seed)
+        batch = make_batch(task, scenes, min(batch_size, len(todo)), config=config, visual=visual, seed=seed, sensors=sensors)
         log = open(log_path, "a", encoding="utf-8") if log_path is not None else None
         try:
             for _slot, _ep, rec in run_episodes(batch, agent, todo, stop_after=stop_after):
@@ -175,7 +224,8 @@ def evaluate(
                 log.close()
     order = {e.episode_id: k for k, e in enumerate(episodes)}
     results = sorted((r for r in results if r["episode_id"] in order), key=lambda r: order[r["episode_id"]])
-    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), len(done_before), notes)
+    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), len(done_before), notes,
+                      recorded)  # fmt: skip
 
 
 #: What a run directory holds (what ``--force`` removes before starting clean).
@@ -234,7 +284,12 @@ def claim_run_dir(root: Path, settings: dict[str, Any], *, force: bool = False) 
 
 
 def write_outputs(result: EvalResult, out_dir: str | os.PathLike[str], meta: dict[str, Any]) -> dict[str, Path]:
-    """Write ``metrics.json`` (summary, per difficulty, meta) and ``episodes.csv`` (one row per episode)."""
+    """Write ``metrics.json`` (summary, per difficulty, meta) and ``episodes.csv`` (one row per episode).
+
+    ``meta`` gains ``sensors``, the task sensor settings the run was built with
+    (:attr:`EvalResult.sensors`), when a checkpoint named them."""
+    if result.sensors is not None:
+        meta = {**meta, "sensors": result.sensors}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mj = out / "metrics.json"
@@ -310,7 +365,11 @@ def dataset_agent(name: str, task: str, dataset: Any, seed: int = 0) -> Agent:
     an agent that does not apply to ``task`` is an :class:`~lingonav.errors.OptionError`; one
     whose stop length is the mean training route length gets the dataset's train split; one
     fitted when it is built (ROAM's room navigator) is trained on the train split, val_seen
-    picking its epoch, seeded by ``seed`` (:class:`~lingonav.agents.baselines.TrainingData`)."""
+    picking its epoch, seeded by ``seed`` (:class:`~lingonav.agents.baselines.TrainingData`). A
+    checkpoint's agent that records the task sensors it was trained with (``required_sensors``)
+    gets them built, as ``agent.task_sensors``, over the dataset's houses (:func:`task_sensors`:
+    NAV-NF's room recogniser trained on named houses is trained again on them, once per process
+    and dataset; houses the dataset lacks are an :class:`~lingonav.errors.OptionError`)."""
     from lingonav.agents.baselines import (
         AGENT_TABLE,
         TrainingData,
@@ -331,7 +390,49 @@ def dataset_agent(name: str, task: str, dataset: Any, seed: int = 0) -> Agent:
         val = dataset.episodes(task, "val_seen") if "val_seen" in dataset.splits else []
         training = TrainingData(eps, dataset.scenes_for([*eps, *val]), val,
                                 key=(str(Path(dataset.root).resolve()), dataset_fingerprint(dataset.root), task))
-    return make_agent(name, seed=seed, task=task, train_episodes=train, training=training)
+    agent = make_agent(name, seed=seed, task=task, train_episodes=train, training=training)
+    required = getattr(agent, "required_sensors", None)
+    if required is not None and getattr(agent, "trained_task", task) == task:
+        agent.task_sensors = _dataset_sensors(task, required, dataset, where=_agent_source(agent))
+    return agent
+
+
+class _DatasetHouses(Mapping[str, Any]):
+    """A dataset's scenes by id, every split's, each loaded when first read."""
+
+    def __init__(self, dataset: Any) -> None:
+        self._dataset = dataset
+        self._ids = sorted({s for ids in dataset.manifest["scenes"].values() for s in ids})
+        self._known = set(self._ids)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._known
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._known:
+            raise KeyError(key)
+        return self._dataset.scene(key)
+
+    def __iter__(self) -> Any:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+
+#: Task sensors built from a checkpoint's settings over a dataset, per (dataset, fingerprint, task, settings).
+_DATASET_SENSORS: dict[tuple[str, str, str, str], Any] = {}
+
+
+def _dataset_sensors(task: str, settings: Mapping[str, Any], dataset: Any, *, where: str) -> Any:
+    fingerprint = dataset_fingerprint(dataset.root)
+    key = (str(Path(dataset.root).resolve()), fingerprint or "", task, json.dumps(settings, sort_keys=True, default=str))
+    if fingerprint is not None and key in _DATASET_SENSORS:
+        return _DATASET_SENSORS[key]
+    built = task_sensors(task, settings, _DatasetHouses(dataset), where=where)
+    if fingerprint is not None:
+        _DATASET_SENSORS[key] = built
+    return built
 
 
 def run_scene_job(job: SceneJob) -> int:
@@ -379,6 +480,13 @@ def evaluate_sharded(
     notes: list[str] = []
     before = sum(len(read_log(j.log_path, notes=notes)) for j in jobs)  # repairs cut-off lines before the workers start
     executor.map(run_scene_job, jobs, on_done=(lambda _i, n: on_shard(n)) if on_shard else None)
+    from lingonav.agents.checkpoint import (
+        is_checkpoint_path,
+        read_checkpoint,
+        required_sensors,
+    )
+
+    sensors = required_sensors(read_checkpoint(agent), agent) if is_checkpoint_path(agent) else None  # what each shard built
     order = {e.episode_id: k for k, e in enumerate(episodes)}
     results = sorted(
         (r for j in jobs for r in read_log(j.log_path) if r["episode_id"] in order), key=lambda r: order[r["episode_id"]]
@@ -388,4 +496,4 @@ def evaluate_sharded(
     atomic_write_bytes(
         run / "trajectories.jsonl", "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in results).encode()
     )
-    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), before, notes)
+    return EvalResult(results, summarize_task(task, results, seed), _by_difficulty(task, results, seed), before, notes, sensors)

@@ -68,6 +68,7 @@ from lingonav.tasks.navnf_sensors import (
     OBSERVATION_KEYS,
     NavNFSensorConfig,
     NavNFSensors,
+    sensor_config_from_settings,
 )
 from lingonav.tasks.registry import TaskSpec, register_task
 from lingonav.tasks.vln import GraphTaskConfig, graph_route, sample_objectnav_episodes
@@ -526,8 +527,11 @@ NAVNF = register_task(TaskSpec(
     name="navnf",
     episode_type=NavNFEpisode,
     config_type=GraphTaskConfig,
-    make_batch=lambda scenes, n, *, config=None, visual=None, seed=0: NavNFTaskBatch(
-        scenes, n, config=config, visual=visual, seed=seed),
+    make_batch=lambda scenes, n, *, config=None, visual=None, seed=0, sensors=None: NavNFTaskBatch(
+        scenes, n, config=config, visual=visual, seed=seed, sensors=sensors),
+    # A checkpoint's recorded sensors (meta["sensors"]) as the batch's NavNFSensorConfig.
+    sensors_from=lambda settings, houses=None, *, where="meta.sensors": sensor_config_from_settings(
+        settings, houses=houses, where=where),
     # Pairs per house (offline rewriter + verifier); lingonav.datasets.navnf.generate_navnf and the
     # REVERIE pipeline build them with other rewriters. Not in `--task all` (in_datasets False).
     sample=sample_navnf_episodes,  # type: ignore[arg-type]

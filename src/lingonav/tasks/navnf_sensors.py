@@ -808,6 +808,113 @@ class NavNFSensorConfig:
     candidate_views: CandidateViewConfig | None = None
 
 
+# --- the sensor settings as plain data (what NAV-NF checkpoints record) ---------------------
+#: How plain sensor settings name the task's default room recogniser (``"recognizer"``).
+DEFAULT_RECOGNIZER = "default_room_recognizer"
+#: The fields of plain sensor settings (:func:`sensor_settings`).
+SENSOR_SETTINGS = ("detector", "camera", "free", "candidate_views", "recognizer")
+_PERCEPTION = (("camera", CameraConfig), ("free", FreeConfig), ("detector", AgentDetectorConfig))
+
+
+def sensor_settings(config: NavNFSensorConfig | None = None) -> dict[str, Any]:
+    """A sensor config as plain (JSON) data: what a NAV-NF checkpoint records as ``meta["sensors"]``
+    (the one conversion; :func:`sensor_config_from_settings` is its inverse).
+
+    The detector, camera, FREE view and candidate-view settings as ``dataclasses.asdict``; the
+    room recogniser, a trained model, is named rather than stored: ``"default_room_recognizer"``
+    (``recognizer=None``) or ``{"config": its RoomRecognizerConfig, "trained_on": [house ids, in
+    training order]}``, plus its own ``camera`` / ``free`` / ``detector`` settings where they
+    differ from the suite's (training it again on those houses with those settings rebuilds it)."""
+    from dataclasses import asdict
+
+    cfg = config or NavNFSensorConfig()
+    rec = cfg.recognizer
+    out: dict[str, Any] = {
+        "detector": asdict(cfg.detector), "camera": asdict(cfg.camera), "free": asdict(cfg.free),
+        "candidate_views": None if cfg.candidate_views is None else asdict(cfg.candidate_views),
+    }  # fmt: skip
+    if rec is None:
+        out["recognizer"] = DEFAULT_RECOGNIZER
+    else:
+        named: dict[str, Any] = {"config": asdict(rec.config), "trained_on": list(rec.trained_on)}
+        for name, _cls in _PERCEPTION:
+            if getattr(rec, name) != getattr(cfg, name):
+                named[name] = asdict(getattr(rec, name))
+        out["recognizer"] = named
+    return out
+
+
+def _config_from(cls: type, value: Mapping[str, Any], where: str) -> Any:
+    """Flat sensor dataclass ``cls`` from its ``asdict`` / JSON form (lists back to tuples where needed)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(value) - names)
+    if unknown:
+        raise TypeError(f"{where}: {cls.__name__} has no field(s) {', '.join(unknown)}")
+    kw = dict(value)
+    if "similar_categories" in kw:  # hashable, as the dataclass's default
+        kw["similar_categories"] = tuple((str(c), tuple(str(n) for n in names_)) for c, names_ in kw["similar_categories"])
+    return cls(**kw)
+
+
+def sensor_config_from_settings(
+    settings: Mapping[str, Any], *, houses: Mapping[str, Scene] | None = None, where: str = "meta.sensors",
+    recognizer: RoomRecognizer | None = None,
+) -> NavNFSensorConfig:
+    """The :class:`NavNFSensorConfig` that plain ``settings`` (:func:`sensor_settings`, e.g. a NAV-NF
+    checkpoint's ``meta["sensors"]``) describe; absent fields keep their defaults.
+
+    The room recogniser: ``recognizer`` when given; else ``"default_room_recognizer"`` (or absent)
+    gives ``None`` (the task's default one); ``{"config": ..., "trained_on": [ids]}`` is rebuilt
+    deterministically by :meth:`RoomRecognizer.train` on ``houses[id]`` for those ids, in that
+    order, with the recorded config and perception (its own ``camera`` / ``free`` / ``detector``,
+    else the suite's); houses that ``houses`` does not hold are an
+    :class:`~lingonav.errors.OptionError` naming ``where + ".recognizer.trained_on"``. A
+    ``RoomRecognizer`` object in the settings is used as it is. Unknown fields are a ``TypeError``
+    naming ``where``."""
+    unknown = sorted(set(settings) - set(SENSOR_SETTINGS))
+    if unknown:
+        raise TypeError(f"{where}: unknown sensor setting(s) {', '.join(unknown)}; settings are {', '.join(SENSOR_SETTINGS)}")
+    kw: dict[str, Any] = {}
+    for name, cls in _PERCEPTION:
+        v = settings.get(name)
+        if v is not None:
+            kw[name] = v if isinstance(v, cls) else _config_from(cls, v, f"{where}.{name}")
+    views = settings.get("candidate_views")
+    if views is not None:
+        kw["candidate_views"] = views if isinstance(views, CandidateViewConfig) else _config_from(
+            CandidateViewConfig, views, f"{where}.candidate_views")  # fmt: skip
+    cfg = NavNFSensorConfig(**kw)
+    rec = recognizer if recognizer is not None else settings.get("recognizer", DEFAULT_RECOGNIZER)
+    if rec is None or rec == DEFAULT_RECOGNIZER:
+        return cfg
+    if isinstance(rec, RoomRecognizer):
+        cfg.recognizer = rec
+        return cfg
+    if not isinstance(rec, Mapping) or "trained_on" not in rec:
+        raise TypeError(f"{where}.recognizer must be {DEFAULT_RECOGNIZER!r}, a RoomRecognizer or "
+                        f"{{'config': ..., 'trained_on': [house ids]}}, not {rec!r}")  # fmt: skip
+    ids = [str(i) for i in rec["trained_on"]]
+    missing = [i for i in ids if houses is None or i not in houses]
+    if missing or not ids:
+        held = "no houses were given" if houses is None else f"missing {', '.join(missing) or '(no house named)'}"
+        raise OptionError(f"{where}.recognizer.trained_on", f"the room recogniser was trained on houses {ids} ({held}); "
+                          "evaluate on a dataset that holds them (the one it was trained on), or pass the recogniser "
+                          "itself")  # fmt: skip
+    perception = {name: _config_from(cls, rec[name], f"{where}.recognizer.{name}") if isinstance(rec.get(name), Mapping)
+                  else getattr(cfg, name) for name, cls in _PERCEPTION}  # fmt: skip
+    rconfig = _config_from(RoomRecognizerConfig, rec.get("config") or {}, f"{where}.recognizer.config")
+    import torch
+
+    with torch.random.fork_rng():  # training seeds torch's global generator: leave the caller's stream alone
+        cfg.recognizer = RoomRecognizer.train([houses[i] for i in ids], rconfig, **perception)  # type: ignore[index]
+    if cfg.recognizer.trained_on != ids:
+        raise OptionError(f"{where}.recognizer.trained_on", f"houses {sorted(set(ids) - set(cfg.recognizer.trained_on))} "
+                          "cannot be rendered here, so the recogniser cannot be rebuilt")  # fmt: skip
+    return cfg
+
+
 #: Observation keys of :meth:`NavNFSensors.observe` (beyond the graph task's candidate tables).
 OBSERVATION_KEYS = (
     "active", "instruction", "viewpoint", "viewpoint_id", "candidate_node", "candidate_id", "candidate_heading",

@@ -42,7 +42,8 @@ class TaskSpec:
         make_batch: ``make_batch(scenes, num_slots, *, config=None, visual=None, seed=0)`` ->
             the task's batch (a :class:`~lingonav.tasks.batch.GridTaskBatch` or
             :class:`~lingonav.tasks.batch.GraphTaskBatch` subclass with the task's hooks);
-            ``None`` for a task that has no batch yet (asking for one is then an error).
+            ``None`` for a task that has no batch yet (asking for one is then an error). A task
+            with :attr:`sensors_from` also takes ``sensors=`` (what that hook returns).
         sample: ``sample(scene, count, *, seed, split, config=None)`` -> episodes in ``scene``
             (dataset generation; ``config`` is the task's config, whose sampling fields apply):
             a house :class:`~lingonav.world.scene.Scene` for ``world="house"``, a
@@ -73,6 +74,13 @@ class TaskSpec:
         sampling: optional ``sampling()`` -> a JSON object saying how the sampler builds episodes
             beyond its arguments (NAV-NF: the rewriter, the verifier, the pipeline's settings);
             ``lingonav dataset generate`` records it in the manifest under ``"sampling"``.
+        sensors_from: optional ``sensors_from(settings, houses=None, *, where)`` -> the ``sensors=``
+            of the task's batch from the plain sensor settings a checkpoint records (its
+            ``meta["sensors"]``, a loaded agent's ``required_sensors``; NAV-NF: a
+            :class:`~lingonav.tasks.navnf_sensors.NavNFSensorConfig`). ``houses`` (scenes by id,
+            e.g. a dataset's) are what a sensor trained on named houses is trained on again
+            (NAV-NF's room recogniser); ``where`` names the settings in errors. ``None``: the
+            task's batch takes no sensor settings.
     """
 
     name: str
@@ -96,6 +104,7 @@ class TaskSpec:
     summarize: Callable[..., dict[str, dict[str, Any]]] | None = None
     table_metrics: tuple[str, ...] = ()
     sampling: Callable[[], dict[str, Any]] | None = None
+    sensors_from: Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("grid", "graph"):
@@ -178,9 +187,15 @@ def episode_types() -> dict[str, type[Episode]]:
 
 def make_batch(
     task: str, scenes: Mapping[str, Any], num_slots: int, *, config: Any = None, visual: Any = None, seed: int = 0,
+    sensors: Any = None,
 ) -> Any:
-    """The batch of ``task`` over ``scenes`` with ``num_slots`` slots (see :attr:`TaskSpec.make_batch`)."""
+    """The batch of ``task`` over ``scenes`` with ``num_slots`` slots (see :attr:`TaskSpec.make_batch`);
+    ``sensors`` (passed on when given) is the batch's sensor config (see :attr:`TaskSpec.sensors_from`)."""
     spec = get_task(task)
     if spec.make_batch is None:
         raise ValueError(f"task {task!r} has no task batch; see its module, {spec.episode_type.__module__}")
+    if sensors is not None:
+        if spec.sensors_from is None:
+            raise ValueError(f"task {task!r} takes no sensor settings (its TaskSpec has no sensors_from)")
+        return spec.make_batch(scenes, num_slots, config=config, visual=visual, seed=seed, sensors=sensors)
     return spec.make_batch(scenes, num_slots, config=config, visual=visual, seed=seed)

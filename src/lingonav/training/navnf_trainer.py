@@ -26,6 +26,7 @@ from lingonav.agents.navnf_bc import (
 from lingonav.evaluation.navnf_metrics import navnf_metrics
 from lingonav.tasks.navnf import NavNFEpisode
 from lingonav.tasks.navnf_sensors import NavNFSensorConfig
+from lingonav.tasks.navnf_sensors import sensor_settings as _sensor_settings
 from lingonav.world.scene import Scene
 
 __all__ = ["Demonstrations", "EpochLog", "NavNFTrainConfig", "collect_demonstrations", "log_rows", "rollout",
@@ -52,14 +53,10 @@ SCORER_AGENTS = {"supervised": "navnf_supervised", "roam": "navnf_roam"}
 def sensor_settings(sensors: NavNFSensorConfig | None) -> dict[str, Any]:
     """The NAV-NF sensor settings as plain data (what a checkpoint's ``meta["sensors"]`` holds: the
     task sensors it was trained on; the room recogniser, a sensor of the task, is named by its
-    config and training houses, not stored)."""
-    cfg = sensors or NavNFSensorConfig()
-    rec = cfg.recognizer
-    return {
-        "detector": asdict(cfg.detector), "camera": asdict(cfg.camera), "free": asdict(cfg.free),
-        "candidate_views": None if cfg.candidate_views is None else asdict(cfg.candidate_views),
-        "recognizer": "default_room_recognizer" if rec is None else {"config": asdict(rec.config), "trained_on": list(rec.trained_on)},
-    }  # fmt: skip
+    config and training houses, not stored): :func:`lingonav.tasks.navnf_sensors.sensor_settings`,
+    the one conversion, which ``lingonav evaluate`` inverts
+    (:func:`~lingonav.tasks.navnf_sensors.sensor_config_from_settings`)."""
+    return _sensor_settings(sensors)
 
 
 def scorer_checkpoint(
