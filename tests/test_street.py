@@ -35,7 +35,7 @@ TINY = CityStyle("tiny", block_x=90.0, block_y=80.0, jitter=8.0, diagonals=1, co
 
 @pytest.fixture(scope="module", params=sorted(CITY_STYLES))
 def region_and_routes(request: pytest.FixtureRequest):
-    r = generate_region(CITY_STYLES[request.param], seed=11, index=1)
+    r = generate_region(replace(CITY_STYLES[request.param], size=700.0), seed=11, index=1)  # ten styles: keep each brisk
     return r, sample_routes(r, 60, seed=0)
 
 
@@ -285,3 +285,118 @@ def test_seq2seq_trains_end_to_end_and_is_deterministic() -> None:
     o2 = dict(o, instruction_text=np.array(["", "something else entirely"], dtype=object))
     blind.reset(np.ones(2, bool), ["x", "y"])
     np.testing.assert_array_equal(blind.act(o2), first)
+
+
+def test_unpacked_encoder_equals_the_packed_lstm() -> None:
+    """The encoder runs without packing (linear backward) and gives nn.LSTM's packed numbers."""
+    import torch
+    from torch import nn
+
+    from lingonav.agents.seq2seq_street import Seq2SeqConfig, Seq2SeqStreetAgent
+
+    torch.manual_seed(0)
+    m = Seq2SeqStreetAgent(Seq2SeqConfig(vocab_size=40, direction_dim=12, word_dim=8, hidden=6)).eval()
+    lengths = torch.tensor([9, 3, 1, 6])
+    mask = torch.arange(9)[None, :] < lengths[:, None]
+    tokens = torch.randint(2, 40, (4, 9)).masked_fill(~mask, 0)
+    out, last = m.encode(tokens, mask)
+    packed = nn.utils.rnn.pack_padded_sequence(m.embed(tokens), lengths, batch_first=True, enforce_sorted=False)
+    ref, (h_n, _) = m.encoder(packed)
+    ref, _ = nn.utils.rnn.pad_packed_sequence(ref, batch_first=True, total_length=9)
+    torch.testing.assert_close(out, ref)
+    torch.testing.assert_close(last, torch.cat([h_n[-2], h_n[-1]], dim=1))
+    # Gradients reach every encoder weight of both directions and both layers.
+    m.train()
+    m.encode(tokens, mask)[0].sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for n, p in m.encoder.named_parameters() if "weight" in n)
+
+
+def test_teacher_steps_of_many_routes_equal_one_at_a_time() -> None:
+    from lingonav.tasks.street import StepRecords, teacher_steps_many
+
+    r = generate_region(TINY, 4, 0)
+    eps = sample_routes(r, 9, seed=1, min_length=120, max_length=300)
+    assert len({len(e.path) for e in eps}) > 1  # routes of different lengths walk side by side
+    many = teacher_steps_many(r, eps, offset=5)
+    for e, rec in zip(eps, many):
+        one = teacher_steps(r, e, 5)
+        for f in StepRecords.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(rec, f), getattr(one, f))
+        assert rec.action[-1] == MAX_CANDIDATES and len(rec) == len(e.path)
+    assert teacher_steps_many(r, [], 0) == []
+
+
+def test_fast_teacher_forced_accuracy_early_stopping_and_chunked_encoding() -> None:
+    import torch
+
+    from lingonav.agents.seq2seq_street import Seq2SeqStreetPolicy
+    from lingonav.tasks.street import FeatureTable
+    from lingonav.training.street_trainer import (
+        StreetTrainConfig,
+        evaluate_street_agent,
+        seq2seq_teacher_forced_accuracy,
+        teacher_forced_accuracy,
+        train_street_agent,
+    )
+
+    r = generate_region(replace(TINY, one_way_fraction=0.0), 3, 0)
+    eps = sample_routes(r, 10, seed=0, min_length=120, max_length=300)
+    table = FeatureTable([r])
+    cfg = StreetTrainConfig(epochs=2, batch_size=4, learning_rate=0.05, hidden=16, word_dim=8, select_on_dev=False)
+    a = train_street_agent([r], eps, table, cfg)
+    # The one batched pass gives the episode loop's per-route accuracy, for any instruction parts.
+    for parts in (PARTS, ("route",)):
+        loop = teacher_forced_accuracy(a.policy(), [r], eps, replace(a.task_config(), parts=parts))
+        np.testing.assert_allclose(seq2seq_teacher_forced_accuracy(a, [r], eps, table, parts=parts), loop)
+    # Encoding new instructions in chunks of one changes no action.
+    whole = evaluate_street_agent(a.policy(), [r], eps, batch_size=10)
+    one = a.policy()
+    one.ENCODE_CHUNK = 1
+    assert [m["steps"] for m in evaluate_street_agent(one, [r], eps, batch_size=10)] == [m["steps"] for m in whole]
+    assert isinstance(one, Seq2SeqStreetPolicy)
+    # Early stopping: with a zero learning rate nothing improves after the first epoch, so
+    # patience 2 stops after 3 epochs of 20; the chosen epoch is the first.
+    frozen = train_street_agent([r], eps[:6], table, replace(cfg, epochs=20, learning_rate=0.0, patience=2, select_on_dev=True),
+                                dev_episodes=eps[6:])  # fmt: skip
+    assert len(frozen.log) == 3 and frozen.best_epoch == 1 and {"dev_loss", "train_cpu_seconds"} <= set(frozen.log[0])
+    # Without patience every epoch runs; Adam is the other optimizer.
+    adam = train_street_agent([r], eps[:6], table, replace(cfg, epochs=3, optimizer="adam"), dev_episodes=eps[6:])
+    assert len(adam.log) == 3
+    with pytest.raises(ValueError, match="optimizer"):
+        train_street_agent([r], eps[:2], table, replace(cfg, epochs=1, optimizer="rmsprop"))
+    with pytest.raises(ValueError, match="feature table"):
+        seq2seq_teacher_forced_accuracy(a, [r], eps, FeatureTable([r], replace(table.config, ocr_dim=8)))
+    assert torch.get_num_threads() >= 1
+
+
+def test_place_searches_equal_a_plain_loop() -> None:
+    """The array-based nearest-place searches of the directions pick what a loop over the places picks."""
+    from lingonav.language import route_instructions as RI
+
+    r = generate_region(replace(CITY_STYLES["gridport"], size=500.0), 2, 3)
+    g = r.graph
+    places = r.named_places()
+    rng = np.random.default_rng(0)
+    for node in rng.integers(len(g), size=40).tolist():
+        h = float(rng.uniform(0, 2 * math.pi))
+        pos = g.positions[node, :2]
+        fwd, right = np.array([math.sin(h), math.cos(h)]), np.array([math.cos(h), -math.sin(h)])
+        best, best_d = None, math.inf
+        for b in places:
+            c = np.asarray(b.center) - pos
+            along, lateral = float(c @ fwd), float(c @ right)
+            if -45.0 <= along <= -5.0 and abs(lateral) <= 35.0 and abs(along) < best_d:
+                best, best_d = (b, lateral), abs(along)
+        want = None if best is None else ("the park" if best[0].kind == "park" else f"the {best[0].category}",
+                                          "right" if best[1] > 0 else "left")  # fmt: skip
+        assert RI._after_place(r, node, h) == want
+        nb = int(g.neighbor_indices(node)[0])
+        d = [math.hypot(min(max(g.positions[nb, 0], b.footprint[0]), b.footprint[2]) - g.positions[nb, 0],
+                        min(max(g.positions[nb, 1], b.footprint[1]), b.footprint[3]) - g.positions[nb, 1]) for b in places]  # fmt: skip
+        got = RI._goal_place(r, [node, nb])
+        assert (got is None) == (min(d) >= RI.GOAL_RADIUS)
+        if got is not None:
+            b = places[int(np.argmin(d))]
+            assert got[2] == ("the park" if b.kind == "park" else f"the {b.category}")
+    path = g.shortest_path_indices(0, len(g) - 1)
+    assert RI._walk_length(g, path) == pytest.approx(g.path_length([g.node_ids[i] for i in path]))

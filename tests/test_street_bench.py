@@ -8,6 +8,7 @@ import json
 import pytest
 
 from lingonav.bench import street as bench
+from lingonav.world.city import CITY_STYLES
 
 
 @pytest.mark.slow  # ~15 s idle (10 regions to build and render, torch import, 2 trainings): run with -m slow
@@ -16,11 +17,21 @@ def test_bench_street_tiny_path(tmp_path) -> None:
     bench.configure(parser)
     args = parser.parse_args([
         "--cities", "1", "--region-size", "400", "--train-routes", "2", "--dev-routes", "1", "--test-routes", "2",
-        "--epochs", "1", "--no-ablation", "--size", "tiny", "--out", str(tmp_path),
+        "--epochs", "1", "--no-ablation", "--workers", "1", "--size", "tiny", "--out", str(tmp_path),
     ])  # fmt: skip
     assert args.func(args) == 0
     res = json.loads((tmp_path / "street.json").read_text())
-    assert res["size"] == "tiny" and res["options"]["train_routes"] == 2 and res["defaults"]["train_routes"] == 250
+    assert res["size"] == "tiny" and res["options"]["train_routes"] == 2
+    # The defaults are issue 18's spec: 10 cities (one per style), >= 5k training routes per city, 50 epochs or convergence.
+    d = res["defaults"]
+    assert d["cities"] == 10 == len(CITY_STYLES) and 7 * d["train_routes"] >= 5000 and d["epochs"] == 50 and d["patience"] > 0
+    est = res["timings"]["default_estimate"]
+    for clock in ("cpu", "wall"):
+        e = est[clock]
+        assert e["at_the_epoch_cap"]["epochs_per_training"] == 50 and e["at_this_runs_mean_epochs"]["epochs_per_training"] == 1
+        assert e["at_the_epoch_cap"]["total_s"] > e["at_this_runs_mean_epochs"]["total_s"] > 0
+        assert e["seconds_per_route_epoch"]["seq2seq"] > 0 and e["unmeasured"] == ["cross_city_s"]  # one city: no pairs
+    assert "cpu_timings" in res and res["machine"]["cpu_count"] >= 1
     city = "gridport"
     assert set(res["baselines"][city]) == {"go straight, stop at mean length", "instruction-blind seq2seq", "random walk"}
     assert res["baselines"][city]["instruction-blind seq2seq"]["agent"]["privileged"] is False
@@ -35,3 +46,26 @@ def test_bench_street_tiny_path(tmp_path) -> None:
     assert res["cross_city"][city][city]["success"] == res["results"][city]["seq2seq"]["success"]
     md = (tmp_path / "street.md").read_text()
     assert "Size **tiny**" in md and "directions program" in md and "instruction-blind" in md
+
+
+@pytest.mark.slow  # ~15 s idle (torch import, a 500 m region, every stage once): run with -m slow
+def test_street_train_bench_quick(tmp_path) -> None:
+    """benchmarks/street_train_bench.py --quick writes every stage, old against new, and the new paths agree with the old."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "street_train_bench.py"
+    spec = importlib.util.spec_from_file_location("street_train_bench", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "street_train_bench.json").read_text())
+    assert res["size"] == "quick" and len(res["machine"]["load_avg_before"]) == 3
+    stages = res["stages"]
+    assert set(stages) == {"train_epoch", "teacher_forced_accuracy", "greedy_evaluation", "teacher_steps", "place_search"}
+    for s in stages.values():
+        assert s["old_cpu_s"]["best"] > 0 and s["new_cpu_s"]["best"] > 0 and len(s["trials"]) == 1
+    assert stages["teacher_forced_accuracy"]["equal"] and stages["teacher_steps"]["equal"] and stages["place_search"]["equal"]
+    assert stages["greedy_evaluation"]["same_success_and_steps_fraction"] >= 0.95
+    t = stages["train_epoch"]["trials"][0]
+    assert t["old_loss"] == pytest.approx(t["new_loss"], rel=0.05)  # same model, same data, another batch order

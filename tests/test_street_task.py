@@ -97,6 +97,17 @@ def test_truncated_episodes_are_scored_where_they_stand() -> None:
         assert batch.result(0)["metrics"]["success"] == want
 
 
+def test_success_only_results_skip_the_path_metrics() -> None:
+    g = _line([0.0, 20.0, 40.0, 61.0, 100.0])
+    ep = StreetEpisode(episode_id="e", scene_id="line", start_node="p0", start_heading=0.0, path=g.node_ids, distance=100.0)
+    full = _walk(StreetTaskBatch({"line": g}, 1), ep, 3)["metrics"]
+    light = _walk(StreetTaskBatch({"line": g}, 1, metrics="success"), ep, 3)["metrics"]
+    assert set(light) == {"success", "oracle_success", "distance_to_goal", "steps", "moves"}
+    assert all(light[k] == full[k] for k in light) and light["success"] == 1.0 and "ndtw" in full
+    with pytest.raises(Exception, match="metrics"):
+        StreetTaskBatch({"line": g}, 1, metrics="some")
+
+
 def test_one_way_goal_distances_use_the_reversed_graph() -> None:
     # A one-way loop a -> b -> c -> a: from b the goal a is 2 edges away, not 1.
     pos = np.array([[0.0, 0.0, 0.0], [0.0, 30.0, 0.0], [30.0, 30.0, 0.0]])

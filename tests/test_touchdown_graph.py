@@ -266,6 +266,7 @@ def test_bench_touchdown_part_on_the_excerpt(tmp_path) -> None:
     parser = argparse.ArgumentParser()
     bench.configure(parser)
     args = parser.parse_args(["--touchdown-only", "--touchdown-graph", str(DATA), "--touchdown-routes", "12",
+                              "--touchdown-train-routes", "16", "--epochs", "2", "--batch-size", "8",
                               "--touchdown-commit", "2ad8ef2", "--out", str(tmp_path)])  # fmt: skip
     assert args.func(args) == 0
     res = json.loads((tmp_path / "street_touchdown.json").read_text())
@@ -276,7 +277,15 @@ def test_bench_touchdown_part_on_the_excerpt(tmp_path) -> None:
     assert res["results"]["expert (privileged)"]["agent"]["privileged"] is True
     assert res["results"]["expert (privileged)"]["success"]["mean"] == 1.0
     assert all(res["results"][k]["observations"] for k in res["results"])
-    assert res["seq2seq"]["run"] is False and res["findings"]["program_success_goal_50"]["verdict"] in ("holds", "undecided", "does not hold")
+    assert res["findings"]["program_success_goal_50"]["verdict"] in ("holds", "undecided", "does not hold")
+    # The seq2seq without views, trained on other routes of the graph, and its instruction-blind twin.
+    s2s = res["seq2seq"]
+    assert s2s["run"] is True and s2s["train_routes"] == 16 and set(s2s["training"]) == {"seq2seq (no views)", "instruction-blind seq2seq (no views)"}
+    assert all(1 <= v["epochs_run"] <= 2 and "dev_success" in v["log"][0] for v in s2s["training"].values())
+    for label in ("seq2seq (no views)", "instruction-blind seq2seq (no views)", "go straight, stop at mean length"):
+        assert 0.0 <= res["results"][label]["action_accuracy"]["mean"] <= 1.0
+    assert res["results"]["seq2seq (no views)"]["agent"]["privileged"] is False
+    assert res["findings"]["seq2seq_vs_instruction_blind"]["success_verdict"] in ("holds", "undecided", "reversed")
     assert "Size **custom**" in (tmp_path / "street_touchdown.md").read_text()
     with pytest.raises(OptionError, match="--touchdown-graph"):
         bench.run(parser.parse_args(["--touchdown-only", "--touchdown-graph", str(tmp_path)]))

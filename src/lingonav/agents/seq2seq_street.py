@@ -139,17 +139,45 @@ class Seq2SeqStreetAgent(nn.Module):
 
     def start(self, tokens: torch.Tensor, mask: torch.Tensor) -> DecoderState:
         """Encode instructions ``(B, L)`` and return the initial decoder state."""
-        lengths = mask.sum(dim=1).clamp(min=1).cpu()
-        emb = self.drop(self.embed(tokens))
-        packed = nn.utils.rnn.pack_padded_sequence(emb, lengths, batch_first=True, enforce_sorted=False)
-        out, (h_n, _c_n) = self.encoder(packed)
-        out, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=tokens.shape[1])
-        last = torch.cat([h_n[-2], h_n[-1]], dim=1)  # top layer, forward and backward
+        out, last = self.encode(tokens, mask)
         b = tokens.shape[0]
         return DecoderState(
             h=torch.tanh(self.init_h(last)), c=torch.tanh(self.init_c(last)),
             prev_action=self.start_action.expand(b, -1), context=self.context_proj(self.drop(out)), context_mask=mask,
         )  # fmt: skip
+
+    def encode(self, tokens: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The bidirectional encoder over right-padded ``tokens`` ``(B, L)``: ``(outputs (B, L,
+        2H), last (B, 2H))``, ``last`` the top layer's final forward and backward states.
+
+        The numbers of ``nn.LSTM`` on a packed sequence (``self.encoder``'s weights), computed
+        without packing: each layer runs forward over the padded batch, and backward over each
+        sequence reversed within its length (so its padding comes last), then un-reversed.
+        A packed LSTM's backward pass on CPU costs O(L) full-size gradients per layer and
+        direction (quadratic in the instruction length); this one is linear.
+        """
+        lstm = self.encoder
+        b, n = tokens.shape
+        lengths = mask.sum(dim=1).clamp(min=1)
+        pos = torch.arange(n)[None, :].expand(b, n)
+        rev = torch.where(pos < lengths[:, None], lengths[:, None] - 1 - pos, pos)  # an involution
+        rows = torch.arange(b)[:, None]
+        last_t = (lengths - 1)[:, None, None]
+        x = self.drop(self.embed(tokens))
+        for layer in range(lstm.num_layers):
+            outs, finals = [], []
+            for suffix in ("", "_reverse"):
+                w = [getattr(lstm, f"{k}_l{layer}{suffix}") for k in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+                inp = x if not suffix else x[rows, rev]
+                h0 = inp.new_zeros(1, b, lstm.hidden_size)
+                y = torch.lstm(inp, (h0, h0), w, True, 1, 0.0, self.training, False, True)[0]
+                finals.append(torch.gather(y, 1, last_t.expand(b, 1, y.shape[2]))[:, 0])
+                outs.append(y if not suffix else y[rows, rev])
+            x = torch.cat(outs, dim=2)
+            if layer + 1 < lstm.num_layers and lstm.dropout > 0:
+                x = nn.functional.dropout(x, lstm.dropout, self.training)
+        # Positions past a sequence's end hold what nn.LSTM's padded output holds there: zeros.
+        return x * mask[:, :, None], torch.cat(finals, dim=1)
 
     def project_views(self, panorama: torch.Tensor) -> torch.Tensor:
         """Projected view vectors ``tanh(W_v v)`` of ``(..., 8, D)`` panoramas (no recurrence,
@@ -194,20 +222,51 @@ class Seq2SeqStreetAgent(nn.Module):
         if views is None:
             assert panorama is not None
             views = self.project_views(panorama)  # (B, 8, V)
-        w = torch.softmax(torch.einsum("bv,bnv->bn", self.view_query(state.h), views), dim=1)
-        visual = torch.einsum("bn,bnv->bv", w, views)
-        h, c = self.decoder(torch.cat([state.prev_action, self.drop(visual)], dim=1), (state.h, state.c))
-        scores = torch.einsum("bh,blh->bl", self.text_query(h), state.context)
-        scores = scores.masked_fill(~state.context_mask, float("-inf"))
-        alpha = torch.softmax(scores, dim=1)
-        ctx = torch.einsum("bl,blh->bh", alpha, state.context)
-        att = torch.tanh(self.attended(self.drop(torch.cat([h, ctx], dim=1))))
-        q = self.bilinear(att)  # (B, D)
-        b = candidates.shape[0]
-        logits = torch.einsum("bd,bkd->bk", q, self.directions(candidates))
-        full_mask = torch.cat([cand_mask, torch.ones((b, 1), dtype=torch.bool)], dim=1)
-        logits = logits.masked_fill(~full_mask, float("-inf"))
+        h, c = self._recur(state.h, state.c, state.prev_action, views)
+        logits = self.scores(h[:, None], state.context, state.context_mask, candidates[:, None], cand_mask[:, None])[:, 0]
         return logits, DecoderState(h, c, state.prev_action, state.context, state.context_mask)
+
+    def _recur(self, h: torch.Tensor, c: torch.Tensor, prev_action: torch.Tensor, views: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The recurrence: visual attention from ``h_{t-1}`` over ``views`` ``(B, 8, V)``, then the LSTM cell."""
+        w = torch.softmax(torch.bmm(views, self.view_query(h)[:, :, None])[:, :, 0], dim=1)
+        visual = torch.bmm(w[:, None], views)[:, 0]
+        return self.decoder(torch.cat([prev_action, self.drop(visual)], dim=1), (h, c))
+
+    def scores(
+        self, h: torch.Tensor, context: torch.Tensor, context_mask: torch.Tensor, candidates: torch.Tensor, cand_mask: torch.Tensor
+    ) -> torch.Tensor:
+        """Action scores of decoder states ``h`` ``(B, T, H)`` (nothing recurrent: instruction
+        attention, ``h~``, the bilinear product): ``(B, T, K + 1)`` logits over candidates
+        ``(B, T, K, D)`` (``cand_mask`` ``(B, T, K)``) then STOP, ``-inf`` where masked."""
+        s = torch.bmm(self.text_query(h), context.transpose(1, 2))  # (B, T, L)
+        alpha = torch.softmax(s.masked_fill(~context_mask[:, None, :], float("-inf")), dim=2)
+        ctx = torch.bmm(alpha, context)  # (B, T, H)
+        att = torch.tanh(self.attended(self.drop(torch.cat([h, ctx], dim=2))))
+        q = self.bilinear(att)  # (B, T, D)
+        logits = torch.einsum("btd,btkd->btk", q, self.directions(candidates))
+        stop = torch.ones((*cand_mask.shape[:-1], 1), dtype=torch.bool)
+        return logits.masked_fill(~torch.cat([cand_mask, stop], dim=-1), float("-inf"))
+
+    def teacher_forced(
+        self, state: DecoderState, candidates: torch.Tensor, cand_mask: torch.Tensor, panorama: torch.Tensor, actions: torch.Tensor
+    ) -> torch.Tensor:
+        """Logits ``(B, T, K + 1)`` of a whole teacher-forced sequence: step ``t`` is fed the
+        expert's action ``t - 1`` (``actions`` ``(B, T)``, index ``K`` = STOP, negative =
+        padding), as :meth:`step` + :meth:`advance` would be, but only the recurrence (visual
+        attention and the LSTM cell) runs step by step; the view projection, the action
+        embeddings, the instruction attention and the scores run once over all steps.
+
+        ``candidates`` ``(B, T, K, D)``, ``cand_mask`` ``(B, T, K)``, ``panorama`` ``(B, T, 8, D)``.
+        """
+        views = self.project_views(panorama).unbind(1)  # T x (B, 8, V)
+        # Per-step tensors by unbind (one backward for all steps), not by slicing (one full-size
+        # gradient per step).
+        prev = self.embed_actions(candidates[:, :-1], actions[:, :-1].clamp(min=0)).unbind(1)  # embedding of a_{t-1}
+        h, c, hs = state.h, state.c, []
+        for t in range(candidates.shape[1]):
+            h, c = self._recur(h, c, state.prev_action if t == 0 else prev[t - 1], views[t])
+            hs.append(h)
+        return self.scores(torch.stack(hs, dim=1), state.context, state.context_mask, candidates, cand_mask)
 
     def advance(self, state: DecoderState, candidates: torch.Tensor, actions: torch.Tensor) -> DecoderState:
         """Set the previous-action embedding from the chosen actions (index ``K`` = STOP)."""
@@ -225,6 +284,9 @@ class Seq2SeqStreetPolicy:
         name: what reports call it.
     """
 
+    #: New instructions are encoded this many at a time, sorted by length.
+    ENCODE_CHUNK = 32
+
     def __init__(self, model: Seq2SeqStreetAgent, vocab: Vocab, *, blind: bool = False, max_tokens: int = 160, name: str | None = None) -> None:
         self.model = model.eval()
         self.vocab = vocab
@@ -234,6 +296,7 @@ class Seq2SeqStreetPolicy:
         self.state: DecoderState | None = None
         self._new = np.zeros(0, dtype=bool)
         self._cands: torch.Tensor | None = None
+        self._used = 1  # context columns some instruction in the state uses
 
     def reset(self, mask: np.ndarray, episode_ids: Sequence[str | None]) -> None:
         m = np.asarray(mask, dtype=bool)
@@ -262,18 +325,29 @@ class Seq2SeqStreetPolicy:
             )
         if self.state is None or self.state.h.shape[0] != b:
             self.state = self._allocate(b)
+            self._used = 1
         if len(self._new) != b:
             self._new = np.resize(self._new, b)
         new = np.flatnonzero(self._new)
         if len(new):
-            texts = [str(t) for t in np.asarray(observations["instruction_text"])[new]]
-            length = self.state.context.shape[1]
-            tokens, tmask = self.vocab.batch(texts, self.max_tokens, length=length, blind=self.blind)
-            init = self.model.start(tokens, tmask)
-            rows = torch.from_numpy(new)
-            self.state.h[rows], self.state.c[rows] = init.h, init.c
-            self.state.prev_action[rows] = init.prev_action
-            self.state.context[rows], self.state.context_mask[rows] = init.context, init.context_mask
+            # Encode the new instructions in chunks of similar length, each at its own length
+            # (the encoder's cost is linear in it), and place them in the state's
+            # max_tokens-wide context, masked beyond.
+            texts = np.asarray(observations["instruction_text"])[new]
+            enc = [[0] if self.blind else self.vocab.encode(str(t), self.max_tokens) for t in texts]
+            order = np.argsort([len(e) for e in enc], kind="stable")
+            for s in range(0, len(order), self.ENCODE_CHUNK):
+                part = order[s : s + self.ENCODE_CHUNK]
+                tokens, tmask = self.vocab.batch([str(texts[i]) for i in part], self.max_tokens, blind=self.blind)
+                init = self.model.start(tokens, tmask)
+                rows = torch.from_numpy(new[part])
+                n = tokens.shape[1]
+                self.state.h[rows], self.state.c[rows] = init.h, init.c
+                self.state.prev_action[rows] = init.prev_action
+                self.state.context[rows] = 0.0
+                self.state.context_mask[rows] = False
+                self.state.context[rows, :n], self.state.context_mask[rows, :n] = init.context, init.context_mask
+                self._used = max(self._used, n)
             self._new[new] = False
         compass = np.asarray(observations["compass"], dtype=np.float64).reshape(b)
         rel = np.asarray(observations["candidate_heading"], dtype=np.float64)
@@ -282,7 +356,11 @@ class Seq2SeqStreetPolicy:
             np.asarray(observations["panorama"]), compass,
         )  # fmt: skip
         c = torch.from_numpy(cand)
-        logits, self.state = self.model.step(self.state, c, torch.from_numpy(mask), torch.from_numpy(pano))
+        # Attend over the context columns some instruction uses (the rest are masked out everywhere).
+        st = self.state
+        used = DecoderState(st.h, st.c, st.prev_action, st.context[:, : self._used], st.context_mask[:, : self._used])
+        logits, out = self.model.step(used, c, torch.from_numpy(mask), torch.from_numpy(pano))
+        self.state = DecoderState(out.h, out.c, out.prev_action, st.context, st.context_mask)
         self._cands = c
         best = logits.argmax(dim=1).numpy().astype(np.int64)
         return np.where(best >= k, GraphSim.STOP, best)

@@ -3,14 +3,15 @@ directions-program agent, instruction patterns, the cross-city matrix and the pa
 
 What a run does (every number in the outputs comes from it):
 
-1. builds ``--cities`` cities (the :data:`~lingonav.world.city.CITY_STYLES`), ``--regions``
+1. builds ``--cities`` cities (the ten :data:`~lingonav.world.city.CITY_STYLES`), ``--regions``
    regions each (10: 7 train, 1 dev, 2 test), renders and encodes every (node, view);
 2. samples ``--train-routes`` / ``--dev-routes`` / ``--test-routes`` routes per train / dev /
    test region with ``--style`` instructions (``google`` by default: Google-Maps-style
    directions); writes per-city statistics and the instruction-pattern distribution of both
    styles (``pattern_coverage``: which of the directions patterns of issue 18 the generator
    emits, how often, and the mean tokens per instruction beside the seed's 27.6);
-3. per city, trains the seq2seq agent (teacher forcing, SGD, the epoch chosen on the dev
+3. per city, trains the seq2seq agent (teacher forcing, at most ``--epochs`` epochs, stopping
+   after ``--patience`` epochs without progress on the dev region, the epoch chosen on the dev
    region's success) and the instruction-blind seq2seq (the same model and training, one
    padding token instead of the instruction), and evaluates on the city's test regions,
    through :func:`lingonav.tasks.loop.run_episodes` on
@@ -26,6 +27,17 @@ What a run does (every number in the outputs comes from it):
    seq2seq on the first city unless ``--no-ablation``); a finding whose interval contains 0 is
    reported as undecided;
 5. the cross-city matrix of the seq2seq agents (unless ``--no-cross-city``).
+
+The defaults (:data:`DEFAULTS`) are issue 18's spec: 10 cities x 10 regions, 5,005 training
+routes per city, the seed's 50 epochs or convergence, word embeddings of 128. That is hours of
+CPU, not the 90 minutes the issue hoped for: the JSON's ``timings["default_estimate"]``
+(:func:`estimate_default_time`) extrapolates any run's stage timings to the default size, so a
+reduced run says what the default would cost and where the time goes (mostly the 23 seq2seq
+trainings: the bi-LSTM encoder over ~60-token instructions is compute-bound on one core).
+Speed: features are rendered once per (node, view) and cached; training is padded, bucketed,
+teacher-forced batches over them; teacher-forced accuracy of a seq2seq is one batched pass;
+greedy evaluation runs ``EVAL_WIDTH`` episodes side by side (``benchmarks/street_train_bench.py``
+measures each against the path it replaced).
 
 Checkpoints: every trained seq2seq agent is saved as a self-describing agent checkpoint
 (:meth:`~lingonav.training.street_trainer.TrainedStreetAgent.save`, ``lingonav evaluate --agent
@@ -51,6 +63,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from collections import Counter
@@ -61,6 +74,7 @@ from typing import Any
 import numpy as np
 
 from lingonav.errors import OptionError
+from lingonav.parallel import Executor, default_workers
 
 PART_VARIANTS: dict[str, tuple[str, ...]] = {
     "route only": ("route",),
@@ -90,28 +104,42 @@ TARGET_PATTERNS: dict[str, str | None] = {
 }
 SEED_TOKENS = 27.6  # mean tokens per instruction in the seed's data (Google Directions)
 #: Defaults of the full run; any other value makes the run's "size" "custom" (or the --size label).
-DEFAULTS = {"cities": 4, "regions": 10, "train_routes": 250, "dev_routes": 100, "test_routes": 200, "epochs": 6,
-            "region_size": 1000.0}  # fmt: skip
+#: Issue 18's spec: 10 cities x 10 regions (7 train, 1 dev, 2 test), >= 5k training routes per
+#: city (7 x 715 = 5,005), the seed's 50 epochs or convergence (dev early stopping, patience 5).
+DEFAULTS = {"cities": 10, "regions": 10, "train_routes": 715, "dev_routes": 200, "test_routes": 200, "epochs": 50,
+            "patience": 5, "min_delta": 0.01, "region_size": 1000.0}  # fmt: skip
 
+
+#: Episodes run side by side when evaluating an agent (StreetTaskBatch slots).
+EVAL_WIDTH = 128
 
 #: Defaults of the Touchdown-graph part (any other value makes its "size" "custom").
-TOUCHDOWN_DEFAULTS = {"touchdown_routes": 300}
+TOUCHDOWN_DEFAULTS = {"touchdown_routes": 300, "touchdown_train_routes": 2000}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     d = DEFAULTS
-    parser.add_argument("--cities", type=int, default=d["cities"], help="number of cities (styles), 1-4 (default 4)")
+    parser.add_argument("--cities", type=int, default=d["cities"], help="number of cities (styles), 1-10 (default 10)")
     parser.add_argument("--regions", type=int, default=d["regions"], help="regions per city (default 10: 7 train, 1 dev, 2 test)")
-    parser.add_argument("--train-routes", type=int, default=d["train_routes"], help="routes per train region (default 250: 1,750 per city)")
-    parser.add_argument("--dev-routes", type=int, default=d["dev_routes"], help="routes of the dev region (model selection; default 100)")
+    parser.add_argument("--train-routes", type=int, default=d["train_routes"], help="routes per train region (default 715: 5,005 per city)")
+    parser.add_argument("--dev-routes", type=int, default=d["dev_routes"], help="routes of the dev region (model selection, early stopping; default 200)")
     parser.add_argument("--test-routes", type=int, default=d["test_routes"], help="routes per test region (default 200)")
-    parser.add_argument("--epochs", type=int, default=d["epochs"], help="training epochs per agent (default 6)")
+    parser.add_argument("--epochs", type=int, default=d["epochs"], help="most training epochs per agent (default 50, the seed's)")
+    parser.add_argument("--patience", type=int, default=d["patience"],
+                        help="stop training after this many epochs without a better dev success or a dev loss lower by "
+                             "--min-delta (0: every epoch; default 5)")
+    parser.add_argument("--min-delta", type=float, default=d["min_delta"],
+                        help="relative decrease of the dev loss that counts as progress for --patience (default 0.01)")
     parser.add_argument("--region-size", type=float, default=d["region_size"], help="region side in metres (default 1000)")
     parser.add_argument("--style", default="google", choices=("google", "classic"), help="instruction style (default google)")
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--lr", type=float, default=0.001, help="SGD learning rate (default 0.001)")
+    parser.add_argument("--optimizer", default="adam", choices=("sgd", "adam"),
+                        help="training optimizer (default adam: SGD at lr 0.001 stays at the language-blind prior for many epochs)")
+    parser.add_argument("--lr", type=float, default=0.001, help="learning rate (default 0.001)")
     parser.add_argument("--momentum", type=float, default=0.9, help="SGD momentum (default 0.9)")
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1)")
+    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads per training (default 1)")
+    parser.add_argument("--workers", type=int, default=default_workers(),
+                        help=f"trainings run side by side, one process each (default: the cores, {default_workers()} here)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--size", default=None, help="a label for the run's size recorded in the JSON (default: 'default' or 'custom')")
     parser.add_argument("--no-ablation", action="store_true", help="skip the seq2seq instruction-part ablation (3 more trainings)")
@@ -128,6 +156,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--touchdown-only", action="store_true", help="run only the Touchdown-graph part (needs --touchdown-graph)")
     parser.add_argument("--touchdown-routes", type=int, default=TOUCHDOWN_DEFAULTS["touchdown_routes"],
                         help=f"test routes sampled on the Touchdown graph (default {TOUCHDOWN_DEFAULTS['touchdown_routes']})")  # fmt: skip
+    parser.add_argument("--touchdown-train-routes", type=int, default=TOUCHDOWN_DEFAULTS["touchdown_train_routes"],
+                        help="routes the seq2seq (no views) is trained on there (default "
+                             f"{TOUCHDOWN_DEFAULTS['touchdown_train_routes']}; the training options are the bench's)")  # fmt: skip
+    parser.add_argument("--no-touchdown-seq2seq", action="store_true", help="skip the seq2seq (no views) on the Touchdown graph")
     parser.add_argument("--touchdown-commit", default=None, help="the commit of the graph files, recorded in the JSON (e.g. lil-lab/touchdown's)")
     parser.set_defaults(func=run)
 
@@ -198,6 +230,152 @@ def pattern_report(texts_by_style: dict[str, list[str]]) -> dict[str, Any]:
     return out
 
 
+def _command(opts: dict[str, Any]) -> str:
+    """The command line of a run's options (the bench's own; the Touchdown ones only with a graph)."""
+    skip = {"passthrough_args", "passthrough", "debug"}
+    if not opts.get("touchdown_graph"):
+        skip |= {"touchdown_routes", "touchdown_train_routes", "no_touchdown_seq2seq", "touchdown_commit", "touchdown_only"}
+    return "lingonav bench street " + " ".join(
+        f"--{k.replace('_', '-')}" + ("" if isinstance(v, bool) else f" {v}")
+        for k, v in opts.items() if k not in skip and v is not False and v is not None and not isinstance(v, (list, dict))
+    )  # fmt: skip
+
+
+def _now() -> tuple[float, float]:
+    """``(wall, CPU)`` seconds now (``perf_counter``, ``process_time``)."""
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t: tuple[float, float]) -> float:
+    return time.perf_counter() - t[0]
+
+
+def _mark(wall: dict[str, Any], cpu: dict[str, float], key: str, t: tuple[float, float]) -> None:
+    """Record the wall and the CPU seconds since ``t`` (:func:`_now`) under ``key``."""
+    wall[key] = time.perf_counter() - t[0]
+    cpu[key] = time.process_time() - t[1]
+
+
+def estimate_default_time(
+    timings: dict[str, Any], args: argparse.Namespace, logs: dict[str, Any], stats: dict[str, Any], clock: str = "wall"
+) -> dict[str, Any]:
+    """Seconds the default run (:data:`DEFAULTS`) would take on this machine, extrapolated
+    stage by stage from this run's own timings: building and rendering per square kilometre
+    of region, route sampling per route, training per (route, epoch) of each model (seq2seq,
+    instruction-blind) plus the dev evaluation per (dev route, epoch), evaluation per test
+    route, the cross-city matrix per (pair, test route). The default's epochs per training are
+    not known before it runs (early stopping): the estimate is given at this run's mean
+    epochs per training and at the cap (every training running ``epochs``). Routes of a run
+    with another region size differ in length, so its per-route costs carry over less well.
+
+    ``clock``: ``"wall"`` (``timings`` are wall seconds, the logs' ``train_seconds``) or
+    ``"cpu"`` (CPU seconds of the process, the logs' ``train_cpu_seconds``): on a machine
+    shared with other work the CPU seconds are what the run would take alone (one torch
+    thread; the renderer's parallel loops make them an upper bound there)."""
+    tkey, dkey = ("train_seconds", "dev_seconds") if clock == "wall" else ("train_cpu_seconds", "dev_cpu_seconds")
+    d = DEFAULTS
+    cities, regions = args.cities, args.regions
+    area = cities * regions * (args.region_size / 1000.0) ** 2
+    d_area = d["cities"] * d["regions"] * (d["region_size"] / 1000.0) ** 2
+    train_n = {n: stats[n]["train_routes"] for n in stats}
+    per: dict[str, float] = {}
+    epochs: list[float] = []
+    dev_per: list[float] = []
+    for who in ("seq2seq", "seq2seq_blind"):
+        route_epochs = sum(train_n[n] * len(logs[n][who]) for n in logs)
+        secs = sum(r.get(tkey, r.get("seconds", 0.0)) for n in logs for r in logs[n][who])
+        per[who] = secs / max(1, route_epochs)
+        epochs += [len(logs[n][who]) for n in logs]
+        dev_per += [r[dkey] / max(1, stats[n]["dev_routes"]) for n in logs for r in logs[n][who] if dkey in r]
+    dev_route_epoch = float(np.mean(dev_per)) if dev_per else 0.0
+    sampled = sum(stats[n]["train_routes"] + stats[n]["dev_routes"] + 2 * stats[n]["test_routes"] for n in stats)
+    d_train, d_dev, d_test = 7 * d["train_routes"], d["dev_routes"], 2 * d["test_routes"]
+    d_sampled = d["cities"] * (d_train + d_dev + 2 * d_test)
+    test_n = sum(stats[n]["test_routes"] for n in stats)
+    eval_s = sum(v for k, v in timings.items() if k.startswith("evaluate_") and isinstance(v, float))
+    ablation_program = timings.get("ablation_directions_program_s", 0.0) / max(1, test_n)
+    pairs = cities * (cities - 1)
+    cross = timings.get("cross_city_s", 0.0) / max(1, pairs * test_n / cities) if pairs else None
+    fixed = {
+        "generate_cities_s": timings["generate_cities_s"] / area * d_area,
+        "render_features_s": timings["render_features_s"] / area * d_area,
+        "sample_routes_s": timings["sample_routes_s"] / max(1, sampled) * d_sampled,
+        "evaluate_s": eval_s / max(1, test_n) * d["cities"] * d_test,
+        "ablation_directions_program_s": ablation_program * d["cities"] * d_test,
+        "cross_city_s": None if cross is None else cross * d["cities"] * (d["cities"] - 1) * d_test,
+    }
+
+    def training(e: float) -> dict[str, float]:
+        # 10 cities x (seq2seq + blind) + the seq2seq ablation's 3 trainings on the first city.
+        s2s = (d["cities"] + 3) * d_train * e * per["seq2seq"]
+        blind = d["cities"] * d_train * e * per["seq2seq_blind"]
+        dev = (2 * d["cities"] + 3) * d_dev * e * dev_route_epoch
+        return {"train_seq2seq_s": s2s, "train_blind_s": blind, "dev_evaluation_s": dev}
+
+    mean_e = float(np.mean(epochs)) if epochs else float(args.epochs)
+    out: dict[str, Any] = {
+        "clock": clock,
+        "basis": f"this run ({cities} cities x {regions} regions of {args.region_size:.0f} m, {train_n and min(train_n.values())} "
+                 f"training routes per city, torch threads {args.threads}), scaled stage by stage to the defaults",
+        "seconds_per_route_epoch": per, "dev_seconds_per_route_epoch": dev_route_epoch,
+        "fixed_stages_s": fixed, "unmeasured": [k for k, v in fixed.items() if v is None],
+    }  # fmt: skip
+    base = sum(v for v in fixed.values() if v is not None)
+    workers = max(1, default_workers())
+    out["workers"] = workers
+    for label, e in (("at_this_runs_mean_epochs", mean_e), ("at_the_epoch_cap", float(d["epochs"]))):
+        t = training(e)
+        # The trainings run --workers at a time (default: the cores): their stage shrinks by
+        # about that factor (23 trainings of two sizes; the seq2seq ones are 2-3x the blind ones).
+        out[label] = {"epochs_per_training": e, **t, "total_s": base + sum(t.values()),
+                      "total_s_with_workers": base + sum(t.values()) / workers}  # fmt: skip
+    return out
+
+
+#: What :func:`_train_job` reads: set by :func:`run` before its worker processes fork (they
+#: share it copy-on-write), cleared after.
+_TRAIN_CONTEXT: dict[str, Any] = {}
+
+
+def _train_config(args: argparse.Namespace, parts: tuple[str, ...], blind: bool) -> Any:
+    from lingonav.training.street_trainer import StreetTrainConfig
+
+    return StreetTrainConfig(
+        epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr, momentum=args.momentum, seed=args.seed,
+        threads=args.threads, parts=parts, blind=blind, patience=args.patience, optimizer=args.optimizer, min_delta=args.min_delta,
+    )  # fmt: skip
+
+
+def _train_job(job: dict[str, Any]) -> dict[str, Any]:
+    """Train one seq2seq agent of ``job`` (city, label, config, settings) on the city in
+    :data:`_TRAIN_CONTEXT`; its checkpoint dict and the wall and CPU seconds it took."""
+    from lingonav.training.street_trainer import train_street_agent
+    from lingonav.ui import console
+
+    ctx, city, label = _TRAIN_CONTEXT, job["city"], job["label"]
+    con = console()
+    t = _now()
+    tb = None
+    if ctx.get("tensorboard"):
+        from lingonav.training.tensorboard import TensorBoardLog
+
+        tb = TensorBoardLog(Path(ctx["tensorboard"]) / job["name"][:-3], prefix="street", step_field="epoch")
+
+    def log_fn(row: dict[str, float]) -> None:
+        con.print(f"  [{label}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()), markup=False)
+        if tb is not None:
+            tb(row)
+
+    try:
+        agent = train_street_agent(ctx["regions"][city], ctx["train_eps"][city], ctx["tables"][city], job["config"],
+                                   dev_episodes=ctx["dev_eps"][city], log_fn=log_fn)  # fmt: skip
+    finally:
+        if tb is not None:
+            tb.close()
+    return {"checkpoint": agent.checkpoint(meta={"settings": job["settings"], "label": label}),
+            "wall_s": time.perf_counter() - t[0], "cpu_s": time.process_time() - t[1]}  # fmt: skip
+
+
 def _train_settings(args: argparse.Namespace, city: str, config: Any, views: Any) -> dict[str, Any]:
     """What a seq2seq agent of ``city`` is trained with (a checkpoint's ``meta["settings"]``,
     compared by ``--reuse-checkpoints``): the options that make the city's regions and routes,
@@ -242,26 +420,28 @@ def run(args: argparse.Namespace) -> int:
         view_features,
     )
     from lingonav.training.street_trainer import (
-        StreetTrainConfig,
         TrainedStreetAgent,
         evaluate_street_agent,
         mean_route_steps,
+        record_steps,
+        seq2seq_teacher_forced_accuracy,
         teacher_forced_accuracy,
-        train_street_agent,
     )
     from lingonav.ui import console
     from lingonav.world.city import CITY_STYLES, City, generate_region
 
-    if args.tensorboard:
-        from lingonav.training.tensorboard import TensorBoardLog
+    if args.tensorboard:  # fail now, not after the cities are built, when the extra is missing
+        from lingonav.training.tensorboard import TensorBoardLog  # noqa: F401
 
     con = console()
     if not 1 <= args.cities <= len(CITY_STYLES):
         raise OptionError("--cities", f"must be in 1..{len(CITY_STYLES)}, got {args.cities}")
     if args.regions < 10:
         raise OptionError("--regions", "needs at least 10 regions (7 train, 1 dev, 2 test)")
-    t_start = time.perf_counter()
-    timings: dict[str, float] = {}
+    t_start = _now()
+    load_start = list(os.getloadavg())
+    timings: dict[str, Any] = {}
+    cpu_timings: dict[str, float] = {}
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     opts = {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")}
@@ -270,17 +450,17 @@ def run(args: argparse.Namespace) -> int:
     reuse_dir = checkpoint_folder(args.reuse_checkpoints, "street") if args.reuse_checkpoints else None
 
     # 1-2. Cities, features, routes.
-    t0 = time.perf_counter()
+    t0 = _now()
     names = list(CITY_STYLES)[: args.cities]
     cities = {}
     for k, n in enumerate(names):
         style = replace(CITY_STYLES[n], size=float(args.region_size))
         cities[n] = City(n, style, args.seed + k, [generate_region(style, args.seed + k, i) for i in range(args.regions)])
-    timings["generate_cities_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    _mark(timings, cpu_timings, "generate_cities_s", t0)
+    t0 = _now()
     tables = {n: FeatureTable(c.regions) for n, c in cities.items()}
-    timings["render_features_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    _mark(timings, cpu_timings, "render_features_s", t0)
+    t0 = _now()
     train_eps, dev_eps, test_eps, classic_texts = {}, {}, {}, []
     for n, c in cities.items():
         train_eps[n] = [e for r in c.split("train") for e in sample_routes(r, args.train_routes, args.seed, style=args.style)]
@@ -288,8 +468,8 @@ def run(args: argparse.Namespace) -> int:
         test_eps[n] = [e for r in c.split("test") for e in sample_routes(r, args.test_routes, args.seed + 1, style=args.style)]
         other = "classic" if args.style == "google" else "google"
         classic_texts += [e.instruction for r in c.split("test") for e in sample_routes(r, args.test_routes, args.seed + 1, style=other)]
-    timings["sample_routes_s"] = time.perf_counter() - t0
-    con.print(f"cities built in {time.perf_counter() - t_start:.0f} s")
+    _mark(timings, cpu_timings, "sample_routes_s", t0)
+    con.print(f"cities built in {_since(t_start):.0f} s")
     texts_main = [e.instruction for n in names for e in train_eps[n] + test_eps[n]]
     patterns = pattern_report({args.style: texts_main, ("classic" if args.style == "google" else "google"): classic_texts})
 
@@ -330,12 +510,27 @@ def run(args: argparse.Namespace) -> int:
 
     street_cfg = StreetConfig()
 
-    def evaluate(agent: Any, city: str, tf: bool, cfg: StreetConfig = street_cfg) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    test_steps: dict[str, Any] = {}
+
+    def evaluate(
+        agent: Any, city: str, tf: bool, cfg: StreetConfig = street_cfg, trained: Any = None
+    ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Test-region metrics of ``agent`` (or of ``trained``'s policy) in ``city``; with ``tf``,
+        teacher-forced accuracy too: one batched pass for a trained seq2seq (the same numbers),
+        the episode loop for any other agent."""
         regions = {r.id: r for r in cities[city].regions}
-        per = evaluate_street_agent(agent, regions, test_eps[city], cfg)
+        if trained is not None:
+            agent = trained.policy()
+        per = evaluate_street_agent(agent, regions, test_eps[city], cfg, batch_size=EVAL_WIDTH)
         values = {k: np.array([m[k] for m in per], dtype=float) for k in ROW_METRICS}
-        if tf:
-            values["action_accuracy"] = teacher_forced_accuracy(agent, regions, test_eps[city], cfg)
+        if tf and trained is not None:
+            if city not in test_steps:
+                test_steps[city] = record_steps(regions, test_eps[city], tables[city])
+            values["action_accuracy"] = seq2seq_teacher_forced_accuracy(
+                trained, regions, test_eps[city], tables[city], steps=test_steps[city], parts=cfg.parts
+            )
+        elif tf:
+            values["action_accuracy"] = teacher_forced_accuracy(agent, regions, test_eps[city], cfg, batch_size=EVAL_WIDTH)
         row = _summ(values, args.seed)
         row["agent"] = describe_agent(agent)
         return row, values
@@ -343,67 +538,80 @@ def run(args: argparse.Namespace) -> int:
     checkpoints: dict[str, Any] = {"dir": str(ck_dir), "reused_from": None if reuse_dir is None else str(reuse_dir),
                                    "trained": [], "reused": []}  # fmt: skip
 
-    def train(city: str, parts: tuple[str, ...], blind: bool) -> Any:
-        cfg = StreetTrainConfig(
-            epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr, momentum=args.momentum,
-            seed=args.seed, threads=args.threads, parts=parts, blind=blind,
-        )  # fmt: skip
-        t = time.perf_counter()
+    # 3a. Train every seq2seq agent: each city's seq2seq and instruction-blind one, and the
+    # ablation's three on the first city; checkpoints of the same settings are reused, the rest
+    # trained --workers at a time (one process each, one torch thread; the same numbers as in
+    # one process: every training seeds itself).
+    plan = [(n, PART_VARIANTS["all"], b) for n in names for b in (False, True)]
+    if not args.no_ablation:
+        plan += [(names[0], parts, False) for label, parts in PART_VARIANTS.items() if label != "all"]
+    trained_agents: dict[tuple[str, tuple[str, ...], bool], Any] = {}
+    jobs: list[dict[str, Any]] = []
+    t_train = _now()
+    for city, parts, blind in plan:
+        cfg = _train_config(args, parts, blind)
         label = f"{city} {'blind' if blind else '+'.join(parts)}"
         name = f"{label.replace(' ', '_')}.pt"
         settings = _train_settings(args, city, cfg, tables[city].config)
         reused = reuse_checkpoint(reuse_dir / name, settings) if reuse_dir is not None else None
         if reused is not None:
-            agent = TrainedStreetAgent.from_checkpoint(reused)
+            trained_agents[(city, parts, blind)] = TrainedStreetAgent.from_checkpoint(reused)
             if (reuse_dir / name).resolve() != (ck_dir / name).resolve():  # type: ignore[operator]
                 save_checkpoint_file(ck_dir / name, reused)
             checkpoints["reused"].append(name)
             con.print(f"  [{label}] reused {reuse_dir / name} (trained with the same settings)", markup=False)  # type: ignore[operator]
         else:
-            tb = TensorBoardLog(Path(args.tensorboard) / name[:-3], prefix="street", step_field="epoch") if args.tensorboard else None
+            jobs.append({"key": (city, parts, blind), "label": label, "name": name, "settings": settings, "config": cfg})
 
-            def log_fn(row: dict[str, float]) -> None:
-                con.print(f"  [{label}] " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()), markup=False)
-                if tb is not None:
-                    tb(row)
+    def trained_one(i: int, out: dict[str, Any]) -> None:
+        job = jobs[i]
+        agent = TrainedStreetAgent.from_checkpoint(out["checkpoint"])
+        save_checkpoint_file(ck_dir / job["name"], out["checkpoint"])
+        trained_agents[job["key"]] = agent
+        checkpoints["trained"].append(job["name"])
+        timings[f"train_{job['label'].replace(' ', '_')}_s"] = out["wall_s"]
+        cpu_timings[f"train_{job['label'].replace(' ', '_')}_s"] = out["cpu_s"]
+        con.print(f"  [{job['label']}] trained: {len(agent.log)} epochs (chose {agent.best_epoch}) in {out['wall_s']:.0f} s", markup=False)
 
-            try:
-                agent = train_street_agent(cities[city].regions, train_eps[city], tables[city], cfg, dev_episodes=dev_eps[city], log_fn=log_fn)
-            finally:
-                if tb is not None:
-                    tb.close()
-            agent.save(ck_dir / name, meta={"settings": settings, "label": label})
-            checkpoints["trained"].append(name)
-        timings[f"train_{label.replace(' ', '_')}_s"] = time.perf_counter() - t
-        return agent
+    _TRAIN_CONTEXT.update(regions={n: c.regions for n, c in cities.items()}, train_eps=train_eps, dev_eps=dev_eps, tables=tables,
+                          tensorboard=args.tensorboard)  # fmt: skip
+    try:
+        workers = max(1, min(args.workers, len(jobs)))
+        with Executor("local", workers=workers) as ex:
+            ex.map(_train_job, [{k: v for k, v in j.items() if k != "key"} | {"city": j["key"][0]} for j in jobs], on_done=trained_one)
+    finally:
+        _TRAIN_CONTEXT.clear()
+    _mark(timings, cpu_timings, "train_all_s", t_train)
+    timings["train_workers"] = workers if jobs else 0
 
-    # 3. Per city: train, evaluate every agent.
+    # 3b. Per city: evaluate every agent.
     results: dict[str, dict[str, Any]] = {}
     values: dict[str, dict[str, dict[str, np.ndarray]]] = {}
     models: dict[str, Any] = {}
     training_logs: dict[str, Any] = {}
     for n in names:
-        t = time.perf_counter()
-        learned = train(n, PART_VARIANTS["all"], blind=False)
-        blind = train(n, PART_VARIANTS["all"], blind=True)
+        t = _now()
+        learned = trained_agents[(n, PART_VARIANTS["all"], False)]
+        blind = trained_agents[(n, PART_VARIANTS["all"], True)]
         models[n] = learned
         training_logs[n] = {"seq2seq": learned.log, "seq2seq_blind": blind.log,
                             "best_epoch": {"seq2seq": learned.best_epoch, "seq2seq_blind": blind.best_epoch}}  # fmt: skip
         moves = mean_route_steps(train_eps[n])
         agents = {
-            "seq2seq": (learned.policy(), True),
-            "instruction-blind seq2seq": (blind.policy(), True),
-            "go straight, stop at mean length": (GoStraightAgent(int(round(moves))), True),
-            "random walk": (RandomWalkAgent(args.seed, 1.0 / moves), False),
-            "directions program": (DirectionsProgramAgent(), False),
-            "expert (privileged)": (ExpertAgent(), False),
+            "seq2seq": (None, True, learned),
+            "instruction-blind seq2seq": (None, True, blind),
+            "go straight, stop at mean length": (GoStraightAgent(int(round(moves))), True, None),
+            "random walk": (RandomWalkAgent(args.seed, 1.0 / moves), False, None),
+            "directions program": (DirectionsProgramAgent(), False, None),
+            "expert (privileged)": (ExpertAgent(), False, None),
         }
         results[n], values[n] = {}, {}
-        for label, (agent, tf) in agents.items():
-            results[n][label], values[n][label] = evaluate(agent, n, tf)
+        te = _now()
+        for label, (agent, tf, trained) in agents.items():
+            results[n][label], values[n][label] = evaluate(agent, n, tf, trained=trained)
+        _mark(timings, cpu_timings, f"evaluate_{n}_s", te)
         results[n]["go straight, stop at mean length"]["moves"] = int(round(moves))
-        timings[f"train_and_evaluate_{n}_s"] = time.perf_counter() - t
-        con.print(f"{n}: trained and evaluated in {time.perf_counter() - t:.0f} s; "
+        con.print(f"{n}: evaluated in {_since(t):.0f} s; "
                   + ", ".join(f"{k} {v['success']['mean']:.3f}" for k, v in results[n].items()), markup=False)  # fmt: skip
 
     baselines = {n: {k: results[n][k] for k in ("go straight, stop at mean length", "instruction-blind seq2seq", "random walk")} for n in names}
@@ -429,6 +637,7 @@ def run(args: argparse.Namespace) -> int:
 
     # Part ablation: the program agent on every city (no training), the seq2seq on the first.
     ablation: dict[str, Any] = {"directions program": {}, "seq2seq": {}}
+    t0 = _now()
     for n in names:
         per_parts = {}
         for label, parts in PART_VARIANTS.items():
@@ -440,12 +649,14 @@ def run(args: argparse.Namespace) -> int:
                     "success_minus_route_only": _diff(v, base, args.seed), "verdict": _verdict(_diff(v, base, args.seed))}
             for label, v in per_parts.items()
         }  # fmt: skip
+    _mark(timings, cpu_timings, "ablation_directions_program_s", t0)
+    t0 = _now()
     if not args.no_ablation:
         city = names[0]
         per_parts = {"all": values[city]["seq2seq"]}
         for label, parts in PART_VARIANTS.items():
             if label != "all":
-                per_parts[label] = evaluate(train(city, parts, blind=False).policy(), city, True, replace(street_cfg, parts=parts))[1]
+                per_parts[label] = evaluate(None, city, True, replace(street_cfg, parts=parts), trained=trained_agents[(city, parts, False)])[1]
         base = per_parts["route only"]
         ablation["seq2seq"][city] = {
             label: {"parts": list(PART_VARIANTS[label]), **_summ({k: v[k] for k in ("success", "oracle_success", "action_accuracy")}, args.seed),
@@ -458,14 +669,19 @@ def run(args: argparse.Namespace) -> int:
             for part in ("+ orientation", "+ goal description"):
                 findings.setdefault("instruction_parts", {}).setdefault(who, {}).setdefault(n, {})[part] = rows[part]["verdict"]
 
+    if not args.no_ablation:
+        _mark(timings, cpu_timings, "ablation_seq2seq_s", t0)
+
     # 5. Cross-city matrix (seq2seq).
     matrix: dict[str, dict[str, Any]] = {}
+    t0 = _now()
     if not args.no_cross_city:
         for src in names:
             matrix[src] = {}
             for dst in names:
-                matrix[src][dst] = results[src]["seq2seq"] if src == dst else evaluate(models[src].policy(), dst, True)[0]
-    timings["total_s"] = time.perf_counter() - t_start
+                matrix[src][dst] = results[src]["seq2seq"] if src == dst else evaluate(None, dst, True, trained=models[src])[0]
+        _mark(timings, cpu_timings, "cross_city_s", t0)
+    _mark(timings, cpu_timings, "total_s", t_start)
 
     # Plots: cross-city heatmaps and training curves.
     for metric in HEATMAP_METRICS if matrix else ():
@@ -484,32 +700,38 @@ def run(args: argparse.Namespace) -> int:
         fig.tight_layout()
         fig.savefig(out_dir / f"street_heatmap_{metric}.png", dpi=100)
         plt.close(fig)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for n in names:
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.5))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, n in enumerate(names):
         for who, style in (("seq2seq", "-"), ("seq2seq_blind", "--")):
             log = training_logs[n][who]
             ep = [r["epoch"] for r in log]
-            axes[0].plot(ep, [r["loss"] for r in log], style, label=f"{n} {who}")
-            axes[1].plot(ep, [r.get("dev_success", np.nan) * 100 for r in log], style, label=f"{n} {who}")
-            axes[2].plot(ep, [r.get("dev_action_accuracy", np.nan) * 100 for r in log], style, label=f"{n} {who}")
-    for ax, title in zip(axes, ("training loss", "dev success (%)", "dev teacher-forced accuracy (%)")):
-        ax.set_title(title)
+            kw = {"color": colors[i % len(colors)], "label": f"{n} {'blind' if who.endswith('blind') else 'seq2seq'}"}
+            axes[0].plot(ep, [r["loss"] for r in log], style, **kw)
+            axes[1].plot(ep, [r.get("dev_loss", np.nan) for r in log], style, **kw)
+            axes[2].plot(ep, [r.get("dev_success", np.nan) * 100 for r in log], style, **kw)
+            axes[3].plot(ep, [r.get("dev_action_accuracy", np.nan) * 100 for r in log], style, **kw)
+        gs = results[n]["go straight, stop at mean length"]["action_accuracy"]["mean"] * 100
+        axes[3].axhline(gs, color=colors[i % len(colors)], linestyle=":", linewidth=0.8)
+    for ax, title in zip(axes, ("training loss (per route)", "dev loss (per route)", "dev success (%)",
+                                "dev teacher-forced accuracy (%); dotted: go straight (test)")):  # fmt: skip
+        ax.set_title(title, fontsize=9)
         ax.set_xlabel("epoch")
-        ax.legend(fontsize=7)
+    axes[0].legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(out_dir / "street_curves.png", dpi=100)
     plt.close(fig)
 
+    timings["default_estimate"] = {"cpu": estimate_default_time(cpu_timings, args, training_logs, stats, "cpu"),
+                                   "wall": estimate_default_time(timings, args, training_logs, stats, "wall")}  # fmt: skip
     result = {
         "benchmark": "street",
         "size": size,
-        "command": "lingonav bench street " + " ".join(
-            f"--{k.replace('_', '-')}" + ("" if isinstance(v, bool) else f" {v}")
-            for k, v in opts.items() if v is not False and v is not None
-        ),  # fmt: skip
+        "command": _command(opts),
         "options": opts,
         "defaults": DEFAULTS,
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "cpu_count": os.cpu_count(), "load_avg_start": load_start, "load_avg_end": list(os.getloadavg())},
         "intervals": INTERVALS,
         "stats": stats,
         "pattern_coverage": patterns,
@@ -522,6 +744,7 @@ def run(args: argparse.Namespace) -> int:
         "training_logs": training_logs,
         "checkpoints": checkpoints,
         "timings": timings,
+        "cpu_timings": cpu_timings,
     }
     if args.touchdown_graph:
         td = run_touchdown(args)
@@ -566,7 +789,9 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
         "(instruction text, 8-view panorama features, compass, candidate headings/distances/view features); the expert is "
         "privileged (it reads the route) and marked so. Seq2seq: bi-LSTM 2x128 encoder over 128-d word embeddings, LSTM "
         "decoder with previous-action embedding and attention-pooled panorama, instruction attention, bilinear direction "
-        f"scores; SGD lr {o['lr']}, momentum {o['momentum']}, batch {o['batch_size']}, {o['epochs']} epochs, the epoch chosen "
+        f"scores; {o.get('optimizer', 'sgd').upper()} lr {o['lr']}" + (f", momentum {o['momentum']}" if o.get("optimizer", "sgd") == "sgd" else "") + f", batch {o['batch_size']} (bucketed by instruction length), at most "
+        f"{o['epochs']} epochs, stopping after {o.get('patience', 0)} epochs without a better dev success or a dev loss "
+        f"{o.get('min_delta', 0) * 100:g}% lower (0: never), the epoch chosen "
         "on the dev region's success; teacher forcing for training, student forcing (greedy) for evaluation, at most 80 actions, "
         "an episode cut off at 80 scored where it stands. Instruction-blind seq2seq: the same model and training with one "
         "padding token instead of the instruction. Directions program: parses the directions into maneuvers and executes "
@@ -627,6 +852,7 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
     m = fd["seq2seq_beats_blind_on_most_cities"]
     lines.append(f"- The learned seq2seq beats the instruction-blind one (SR or SPD interval clear of 0) on {m['cities']}/{m['of']} "
                  f"cities: **{'holds' if m['holds'] else 'does not hold'}**. Training curves: `street_curves.png`.")  # fmt: skip
+    lines += _training_lines(res, names)
     for n in names:
         g, p = fd["program_success_goal_50"][n], fd["program_vs_seq2seq"][n]
         lines.append(f"- {n}: directions program success {_fmt(g['success'])}% vs the 50% goal: **{g['verdict']}**; minus "
@@ -653,9 +879,64 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
                 lines.append(f"| {s} | " + " | ".join(_fmt(mx[s][d][metric]) for d in names) + " |")
             lines.append("")
     lines += ["## Timings", "", "| step | seconds |", "|---|---|"]
-    lines += [f"| {k} | {v:.0f} |" for k, v in res["timings"].items()]
+    lines += [f"| {k} | {v:.0f} |" for k, v in res["timings"].items() if isinstance(v, (int, float))]
     lines.append("")
+    lines += _estimate_lines(res["timings"].get("default_estimate"), res.get("machine", {}))
     return "\n".join(lines)
+
+
+def _training_lines(res: dict[str, Any], names: list[str]) -> list[str]:
+    """Per city, what training reached (the "why" behind the seq2seq-vs-blind finding): epochs
+    run and chosen, why training ended, the best dev success, and the test teacher-forced
+    accuracy of seq2seq, instruction-blind and go-straight (the language-blind prior)."""
+    o, rs, logs = res["options"], res["results"], res["training_logs"]
+    lines = []
+    for n in names:
+        parts = []
+        for who, label in (("seq2seq", "seq2seq"), ("seq2seq_blind", "instruction-blind")):
+            log = logs[n][who]
+            ended = "the epoch cap" if len(log) >= o["epochs"] else f"{o.get('patience', 0)} epochs without progress"
+            best_dev = max((r.get("dev_success", 0.0) for r in log), default=0.0)
+            parts.append(f"{label} {len(log)} epochs (ended by {ended}; chose {logs[n]['best_epoch'][who]}; best dev success "
+                         f"{best_dev * 100:.1f}%)")  # fmt: skip
+        a, b = rs[n]["seq2seq"]["action_accuracy"], rs[n]["instruction-blind seq2seq"]["action_accuracy"]
+        g = rs[n]["go straight, stop at mean length"]["action_accuracy"]
+        reads = ("the seq2seq's interval lies above the blind one's" if a["lo"] > b["hi"] else
+                 "the seq2seq's and the blind one's intervals overlap: at this accuracy the seq2seq is not shown to read "
+                 "more than the language-blind prior (both above go straight's, the prior they share)")  # fmt: skip
+        lines.append(f"- {n} training: " + "; ".join(parts) + f". Test teacher-forced accuracy: seq2seq {_fmt(a)}%, "
+                     f"instruction-blind {_fmt(b)}%, go straight {_fmt(g)}% ({reads}).")  # fmt: skip
+    return lines
+
+
+def _estimate_lines(both: dict[str, Any] | None, machine: dict[str, Any]) -> list[str]:
+    """The markdown's estimate of the default run's time (:func:`estimate_default_time`): the
+    CPU-second one in a table, the wall-second one's totals beside it."""
+    if not both:
+        return []
+    est, wall = both["cpu"], both["wall"]
+    load = machine.get("load_avg_start")
+    lines = ["## Estimated time of the default run", "",
+             f"Extrapolated from {est['basis']} (`estimate_default_time`), in CPU seconds of the process (what the run "
+             "takes on an otherwise idle machine)"
+             + (f"; this machine's load average was {load[0]:.1f} on {machine.get('cpu_count')} cores at the start" if load else "")
+             + f". Training costs {est['seconds_per_route_epoch']['seq2seq'] * 1000:.1f} ms per (route, epoch) for the "
+             f"seq2seq and {est['seconds_per_route_epoch']['seq2seq_blind'] * 1000:.1f} ms for the instruction-blind one; the "
+             "epochs per training of the default run are known only once it has run (early stopping), so two columns. "
+             f"From this run's wall seconds instead: {wall['at_this_runs_mean_epochs']['total_s'] / 60:.0f} and "
+             f"{wall['at_the_epoch_cap']['total_s'] / 60:.0f} min.", "",
+             "| stage | at this run's mean epochs | at the 50-epoch cap |", "|---|---|---|"]  # fmt: skip
+    a, b = est["at_this_runs_mean_epochs"], est["at_the_epoch_cap"]
+    for k, v in est["fixed_stages_s"].items():
+        cell = "not measured (run without it)" if v is None else f"{v / 60:.1f} min"
+        lines.append(f"| {k[:-2].replace('_', ' ')} | {cell} | {cell} |")
+    for k in ("train_seq2seq_s", "train_blind_s", "dev_evaluation_s"):
+        lines.append(f"| {k[:-2].replace('_', ' ')} | {a[k] / 60:.1f} min | {b[k] / 60:.1f} min |")
+    lines.append(f"| epochs per training | {a['epochs_per_training']:.1f} | {b['epochs_per_training']:.0f} |")
+    lines += [f"| **total, one training at a time** | **{a['total_s'] / 60:.0f} min** | **{b['total_s'] / 60:.0f} min** |",
+              f"| **total, {est['workers']} trainings side by side (`--workers`, default: the cores)** | "
+              f"**{a['total_s_with_workers'] / 60:.0f} min** | **{b['total_s_with_workers'] / 60:.0f} min** |", ""]
+    return lines
 
 
 # --------------------------------------------------------------------------------------------
@@ -666,6 +947,10 @@ TOUCHDOWN_SKIPPED = ("Touchdown-graph part skipped: no --touchdown-graph DIR giv
 #: What each agent of the Touchdown table reads (the real graph has no imagery: panorama and
 #: candidate view features are zeros there).
 TOUCHDOWN_OBSERVATIONS = {
+    "seq2seq (no views)": "instruction_text, compass, candidate_heading, candidate_mask (panorama and candidate_features are "
+                          "zeros on this graph: no imagery)",
+    "instruction-blind seq2seq (no views)": "compass, candidate_heading, candidate_mask (one padding token instead of the "
+                                            "instruction; zero views)",
     "go straight, stop at mean length": "candidate_heading, candidate_mask (the candidate nearest ahead; stops after the dev routes' mean moves)",
     "random walk": "candidate_mask (a uniformly random candidate; STOP with probability 1 / the dev routes' mean moves)",
     "directions program": "instruction_text, compass (the first heading), candidate_heading (turn classes, and intersections "
@@ -673,7 +958,8 @@ TOUCHDOWN_OBSERVATIONS = {
                           "(shop signs) unused: the directions name no shop and the views are zeros",
     "expert (privileged)": "the batch's reference route and goal distances (privileged: the ceiling)",
 }  # fmt: skip
-TOUCHDOWN_AGENT_ORDER = ("go straight, stop at mean length", "random walk", "directions program", "expert (privileged)")
+TOUCHDOWN_AGENT_ORDER = ("seq2seq (no views)", "instruction-blind seq2seq (no views)", "go straight, stop at mean length",
+                         "random walk", "directions program", "expert (privileged)")  # fmt: skip
 
 
 def _touchdown_files(directory: str) -> tuple[Path, Path]:
@@ -716,7 +1002,12 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
     from lingonav.language.speaker import instruction_stats
     from lingonav.sim.graph_sim import GraphSim
     from lingonav.tasks.loop import describe_agent, run_episodes
-    from lingonav.tasks.street import StreetConfig, StreetScene, StreetTaskBatch
+    from lingonav.tasks.street import FeatureTable, StreetConfig, StreetScene, StreetTaskBatch
+    from lingonav.training.street_trainer import (
+        TrainedStreetAgent,
+        seq2seq_teacher_forced_accuracy,
+        teacher_forced_accuracy,
+    )
     from lingonav.ui import console
 
     con = console()
@@ -771,11 +1062,51 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
     }  # fmt: skip
     if replayed != len(test_eps):
         raise RuntimeError(f"Touchdown's rules reached the goal on {replayed} of {len(test_eps)} sampled routes")
+    for k, e in enumerate(dev_eps):
+        e.episode_id = f"{scene}_dev_{k:05d}"  # apart from the test routes' ids
+
+    # The seq2seq without views: trained on routes of this graph (seed + 3; none with a test
+    # route's start and goal), the dev routes for model selection and early stopping.
+    trained: dict[str, Any] = {}
+    s2s_info: dict[str, Any] = {"run": False, "reason": "--no-touchdown-seq2seq"}
+    scenes = {scene: StreetScene(scene, graph)}
+    table = FeatureTable.zeros(scenes)
+    if not args.no_touchdown_seq2seq:
+        t0 = time.perf_counter()
+        pairs = {(e.path[0], e.path[-1]) for e in test_eps}
+        pool = sample_touchdown_routes(graph, args.touchdown_train_routes + 20, args.seed + 3, scene_id=scene, split="train")
+        train_eps = [e for e in pool if (e.path[0], e.path[-1]) not in pairs][: args.touchdown_train_routes]
+        for k, e in enumerate(train_eps):
+            e.episode_id = f"{scene}_train_{k:05d}"
+        timings["sample_train_routes_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jobs = [{"city": scene, "label": f"touchdown {label}", "name": f"touchdown_{'blind' if blind else 'seq2seq'}.pt",
+                 "settings": {}, "config": _train_config(args, PART_VARIANTS["all"], blind), "row": label}
+                for label, blind in (("seq2seq (no views)", False), ("instruction-blind seq2seq (no views)", True))]  # fmt: skip
+        _TRAIN_CONTEXT.update(regions={scene: [scenes[scene]]}, train_eps={scene: train_eps}, dev_eps={scene: dev_eps},
+                              tables={scene: table}, tensorboard=None)  # fmt: skip
+        try:
+            with Executor("local", workers=max(1, min(args.workers, len(jobs)))) as ex:
+                outs = ex.map(_train_job, jobs)
+        finally:
+            _TRAIN_CONTEXT.clear()
+        for job, out_j in zip(jobs, outs):
+            trained[job["row"]] = TrainedStreetAgent.from_checkpoint(out_j["checkpoint"])
+            timings[f"train_{job['name'][10:-3]}_s"] = out_j["wall_s"]
+        timings["train_all_s"] = time.perf_counter() - t0
+        s2s_info = {
+            "run": True, "train_routes": len(train_eps), "train_seed": args.seed + 3,
+            "views": "none: the released graph has no imagery, so the panorama and candidate view features are zeros "
+                     "(FeatureTable.zeros); the model reads the instruction, the candidates' relative and absolute headings "
+                     "and its previous action",
+            "training": {k: {"log": a.log, "best_epoch": a.best_epoch, "epochs_run": len(a.log)} for k, a in trained.items()},
+        }  # fmt: skip
 
     # Agents: the metric rows of the routes' reference nodes are shared by every agent, so
     # evaluate chunk by chunk with a cache that holds a chunk's rows.
     graph.lazy_cache_size = max(graph.lazy_cache_size, 1500)
     agents = {
+        **{label: a.policy() for label, a in trained.items()},
         "go straight, stop at mean length": GoStraightAgent(int(round(dev_moves))),
         "random walk": RandomWalkAgent(args.seed, 1.0 / dev_moves),
         "directions program": DirectionsProgramAgent(),
@@ -808,6 +1139,18 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
         row["observations"] = TOUCHDOWN_OBSERVATIONS[label]
         results[label] = row
     results["go straight, stop at mean length"]["moves"] = int(round(dev_moves))
+    # Teacher-forced action accuracy of the seq2seq agents and of go-straight (the prior they must beat).
+    t0 = time.perf_counter()
+    if trained:
+        for label, a in trained.items():
+            acc = seq2seq_teacher_forced_accuracy(a, scenes, test_eps, table)
+            values[label]["action_accuracy"] = acc
+            results[label]["action_accuracy"] = _summ({"action_accuracy": acc}, args.seed)["action_accuracy"]
+        label = "go straight, stop at mean length"
+        acc = teacher_forced_accuracy(agents[label], scenes, test_eps, cfg, batch_size=12)
+        values[label]["action_accuracy"] = acc
+        results[label]["action_accuracy"] = _summ({"action_accuracy": acc}, args.seed)["action_accuracy"]
+        timings["teacher_forced_accuracy_s"] = time.perf_counter() - t0
     prog = values["directions program"]
     by_units = {
         u: _summ({"success": prog["success"][mask]}, args.seed)["success"] | {"routes": int(mask.sum())}
@@ -819,15 +1162,31 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
         findings[f"program_minus_{other.split(',')[0].replace(' ', '_')}_success"] = {"difference": d, "verdict": _verdict(d)}
     s50 = results["directions program"]["success"]
     findings["program_success_goal_50"] = {"success": s50, "verdict": "holds" if s50["lo"] > 0.5 else "does not hold" if s50["hi"] < 0.5 else "undecided"}
+    if trained:
+        a, b = values["seq2seq (no views)"], values["instruction-blind seq2seq (no views)"]
+        ds, dd = _diff(a["success"], b["success"], args.seed), _diff(a["spd"], b["spd"], args.seed)
+        findings["seq2seq_vs_instruction_blind"] = {
+            "success_difference": ds, "success_verdict": _verdict(ds), "spd_difference": dd,
+            "spd_verdict": _verdict(dd, better="lower"),
+            "holds": _verdict(ds) == "holds" or _verdict(dd, better="lower") == "holds",
+        }  # fmt: skip
+        dp = _diff(prog["success"], a["success"], args.seed)
+        findings["program_minus_seq2seq_success"] = {"difference": dp, "verdict": _verdict(dp)}
     timings["total_s"] = time.perf_counter() - t_start
     opts = {k: v for k, v in vars(args).items() if k not in ("func", "entry", "command")}
-    size = args.size or ("default" if all(opts.get(k) == v for k, v in TOUCHDOWN_DEFAULTS.items()) else "custom")
+    size = args.size or ("default" if all(opts.get(k) == v for k, v in TOUCHDOWN_DEFAULTS.items())
+                         and all(opts.get(k) == DEFAULTS[k] for k in ("epochs", "patience")) and not args.no_touchdown_seq2seq
+                         else "custom")  # fmt: skip
     out = {
         "benchmark": "street_touchdown",
         "size": size,
         "command": f"lingonav bench street --touchdown-only --touchdown-graph {args.touchdown_graph} --touchdown-routes "
-                   f"{args.touchdown_routes} --seed {args.seed}" + (f" --touchdown-commit {args.touchdown_commit}" if args.touchdown_commit else ""),
-        "options": {k: opts.get(k) for k in ("touchdown_graph", "touchdown_routes", "touchdown_commit", "seed")},
+                   f"{args.touchdown_routes} --seed {args.seed}" + (f" --touchdown-commit {args.touchdown_commit}" if args.touchdown_commit else "")
+                   + (" --no-touchdown-seq2seq" if args.no_touchdown_seq2seq else
+                      f" --touchdown-train-routes {args.touchdown_train_routes} --epochs {args.epochs} --patience {args.patience} "
+                      f"--optimizer {args.optimizer} --lr {args.lr}"),
+        "options": {k: opts.get(k) for k in ("touchdown_graph", "touchdown_routes", "touchdown_commit", "seed", "touchdown_train_routes",
+                                             "no_touchdown_seq2seq", "epochs", "patience", "optimizer", "lr", "momentum", "batch_size")},
         "defaults": TOUCHDOWN_DEFAULTS,
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
         "intervals": INTERVALS.replace("test episodes", "test routes"),
@@ -841,9 +1200,7 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
         "results": results,
         "directions_program_success_by_units": by_units,
         "findings": findings,
-        "seq2seq": {"run": False, "reason": "the seq2seq trainer (lingonav.training.street_trainer) records its "
-                    "training steps and feature tables from procedural CityRegions' rendered views; the real graph has no "
-                    "imagery, so a seq2seq there would see only the instruction and candidate headings; left for a follow-up"},
+        "seq2seq": s2s_info,
         "timings": timings,
     }  # fmt: skip
     (out_dir / "street_touchdown.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n", encoding="utf-8")
@@ -896,17 +1253,25 @@ def _touchdown_markdown(res: dict[str, Any]) -> str:
         "",
         "## Agents (test routes)",
         "",
-        "| agent | observations | success % | oracle success % | SPD hops | nDTW % | error distance m | TC % | SED % | SPL % |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| agent | observations | success % | oracle success % | SPD hops | nDTW % | error distance m | TC % | SED % | SPL % | TF action accuracy % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for label in TOUCHDOWN_AGENT_ORDER:
+    for label in [k for k in TOUCHDOWN_AGENT_ORDER if k in rs]:
         row = rs[label]
+        acc = _fmt(row["action_accuracy"]) if "action_accuracy" in row else "-"
         lines.append(
             f"| {label} | {row['observations']} | {_fmt(row['success'])} | {_fmt(row['oracle_success'])} | "
             f"{_fmt(row['spd'], False, 1)} | {_fmt(row['ndtw'])} | {_fmt(row['error_distance'], False, 0)} | {_fmt(row['tc'])} | "
-            f"{_fmt(row['sed'])} | {_fmt(row['spl'])} |"
+            f"{_fmt(row['sed'])} | {_fmt(row['spl'])} | {acc} |"
         )
     lines += ["", "## Findings", ""]
+    if "seq2seq_vs_instruction_blind" in fd:
+        f = fd["seq2seq_vs_instruction_blind"]
+        lines.append(f"- Seq2seq (no views) minus instruction-blind, success: {_fmt(f['success_difference'])} pp "
+                     f"(**{f['success_verdict']}**); SPD {_fmt(f['spd_difference'], False, 2)} hops (lower is better: "
+                     f"**{f['spd_verdict']}**).")  # fmt: skip
+        f = fd["program_minus_seq2seq_success"]
+        lines.append(f"- Directions program minus seq2seq (no views), success: {_fmt(f['difference'])} pp: **{f['verdict']}**.")
     for key, label in (("program_minus_random_walk_success", "random walk"), ("program_minus_go_straight_success", "go straight")):
         f = fd[key]
         lines.append(f"- Directions program minus {label}, success: {_fmt(f['difference'])} pp (paired over routes): **{f['verdict']}**.")
@@ -916,7 +1281,17 @@ def _touchdown_markdown(res: dict[str, Any]) -> str:
     lines.append("- Directions program success by distance units: " + "; ".join(
         f"{u} {_fmt(v)}% ({v['routes']} routes)" for u, v in bu.items()) + ". Imperial distances are coarser (\"0.2 mi\" "
         "stands for 241-402 m, wider than the 40 m success radius), so the stop is less certain there.")  # fmt: skip
-    lines += ["", f"Seq2seq: {res['seq2seq']['reason']}.", "",
+    s2s = res["seq2seq"]
+    if s2s["run"]:
+        tr = s2s["training"]
+        lines += ["", f"Seq2seq (no views): the bench's seq2seq (the same model, training and dev early stopping as on the "
+                  f"procedural cities) trained on {s2s['train_routes']} routes of this graph (seed {s2s['train_seed']}; none with "
+                  "a test route's start and goal; Touchdown's own splits are routes of one graph too), the dev routes choosing "
+                  f"the epoch. Views: {s2s['views']}. Epochs run (chosen): "
+                  + ", ".join(f"{k} {v['epochs_run']} ({v['best_epoch']})" for k, v in tr.items()) + "."]  # fmt: skip
+    else:
+        lines += ["", f"Seq2seq: not run ({s2s['reason']})."]
+    lines += ["",
               "The directions-program agent is trained on nothing; its rules were developed on the procedural cities and on "
               "routes of seed 0 of this graph (not the test seed).", "",
               "## Timings", "",

@@ -174,14 +174,15 @@ def _goal_place(region: CityRegion, path: Sequence[int]) -> tuple[str, str, str]
     h = _heading(pos[path[-2]], pos[path[-1]]) if len(path) >= 2 else 0.0
     fwd = np.array([math.sin(h), math.cos(h)])
     right = np.array([math.cos(h), -math.sin(h)])
-    best: Building | None = None
-    best_d = GOAL_RADIUS
-    for b in region.named_places():
-        d = float(np.linalg.norm(_nearest_point(b, g) - g))
-        if d < best_d:
-            best, best_d = b, d
-    if best is None:
+    places, fp, _centers = _place_arrays(region)
+    # Distance from the goal to each place's footprint (its nearest point); the nearest within
+    # GOAL_RADIUS, the first of equals.
+    dx = np.minimum(np.maximum(g[0], fp[:, 0]), fp[:, 2]) - g[0]
+    dy = np.minimum(np.maximum(g[1], fp[:, 1]), fp[:, 3]) - g[1]
+    d = np.sqrt(dx * dx + dy * dy)
+    if not len(d) or not bool((d < GOAL_RADIUS).any()):
         return None
+    best = places[int(np.argmin(d))]
     c = np.asarray(best.center) - g
     side = "right" if float(np.dot(c, right)) > 0 else "left"
     along = float(np.dot(c, fwd))
@@ -198,9 +199,34 @@ def _goal_sentence(region: CityRegion, path: Sequence[int]) -> str:
     return f"The destination is on your {side}, {relation} {what}."
 
 
-def _nearest_point(b: Building, p: np.ndarray) -> np.ndarray:
-    x0, y0, x1, y1 = b.footprint
-    return np.array([min(max(p[0], x0), x1), min(max(p[1], y0), y1)])
+def _walk_length(graph: NavGraph, nodes: Sequence[int]) -> float:
+    """:meth:`NavGraph.path_length` of a walk given as node indices, read from the CSR arrays
+    (the same sum, without a sparse-matrix lookup per edge)."""
+    adj = graph.adjacency
+    total = 0.0
+    for a, b in zip(nodes[:-1], nodes[1:]):
+        if a == b:
+            continue
+        lo, hi = adj.indptr[a], adj.indptr[a + 1]
+        w = adj.data[lo:hi][adj.indices[lo:hi] == b]
+        if len(w) == 0 or float(w.sum()) == 0:
+            raise ValueError(f"{graph.node_ids[a]!r} -> {graph.node_ids[b]!r} is not an edge")
+        total += float(w.sum())
+    return total
+
+
+def _place_arrays(region: CityRegion) -> tuple[list[Building], np.ndarray, np.ndarray]:
+    """The region's named places (:meth:`~lingonav.world.city.CityRegion.named_places`), their
+    footprints ``(P, 4)`` and centres ``(P, 2)``, cached on the region (the place searches of
+    every sentence are array operations over them)."""
+    key = "lingonav.route_instructions.places"
+    got = region.cache.get(key)
+    if got is None:
+        places = region.named_places()
+        fp = np.array([b.footprint for b in places], dtype=np.float64).reshape(-1, 4)
+        centers = np.column_stack([(fp[:, 0] + fp[:, 2]) / 2.0, (fp[:, 1] + fp[:, 3]) / 2.0])
+        got = region.cache[key] = (places, fp, centers)
+    return got
 
 
 def describe_route(
@@ -238,7 +264,7 @@ def describe_route(
     orientation = f"Head {compass(h0)} on {first_street}" + (f" toward {toward}." if toward else ".")
     sentences = []
     for k, (street, nodes) in enumerate(legs):
-        length = region.graph.path_length([region.graph.node_ids[i] for i in nodes])
+        length = _walk_length(region.graph, nodes)
         if k > 0:
             prev_nodes = legs[k - 1][1]
             h_in = _heading(pos[prev_nodes[-2]], pos[prev_nodes[-1]])
@@ -332,15 +358,14 @@ def _after_place(region: CityRegion, node: int, h_in: float) -> tuple[str, str] 
     pos = region.graph.positions[node, :2]
     fwd = np.array([math.sin(h_in), math.cos(h_in)])
     right = np.array([math.cos(h_in), -math.sin(h_in)])
-    best, best_d = None, math.inf
-    for b in region.named_places():
-        c = np.asarray(b.center) - pos
-        along, lateral = float(np.dot(c, fwd)), float(np.dot(c, right))
-        if -45.0 <= along <= -5.0 and abs(lateral) <= 35.0 and abs(along) < best_d:
-            best, best_d = (b, lateral), abs(along)
-    if best is None:
+    places, _fp, centers = _place_arrays(region)
+    cx, cy = centers[:, 0] - pos[0], centers[:, 1] - pos[1]
+    along, lateral = cx * fwd[0] + cy * fwd[1], cx * right[0] + cy * right[1]
+    ok = (along >= -45.0) & (along <= -5.0) & (np.abs(lateral) <= 35.0)
+    if not bool(ok.any()):
         return None
-    b, lateral = best
+    k = int(np.argmin(np.where(ok, np.abs(along), np.inf)))  # the nearest, the first of equals
+    b, lateral = places[k], float(lateral[k])
     what = "the park" if b.kind == "park" else f"the {b.category}"
     return what, "right" if lateral > 0 else "left"
 
@@ -392,11 +417,11 @@ def _describe_google(region: CityRegion, path: Sequence[int], parts: Sequence[st
     for k in range(1, len(legs)):
         street_in, nodes_in = legs[k - 1]
         street_out, nodes_out = legs[k]
-        length = g.path_length([g.node_ids[i] for i in nodes_in])
+        length = _walk_length(g, nodes_in)
         junctions = sum(1 for a, b in zip(nodes_in[:-1], nodes_in[1:]) if len(_ways_on(g, a, b)) >= 2)
         m = _maneuver_google(region, nodes_in[-2], nodes_in[-1], nodes_out[1], street_in, street_out, junctions, rng)
         sentences.append(f"In {format_distance(length, units)}, {m}.")
-    last = g.path_length([g.node_ids[i] for i in legs[-1][1]])
+    last = _walk_length(g, legs[-1][1])
     sentences.append(f"In {format_distance(last, units)}, arrive at the destination.")
     route = " ".join(sentences)
     place = _goal_place(region, path)

@@ -87,6 +87,7 @@ __all__ = [
     "street_route",
     "street_scene",
     "teacher_steps",
+    "teacher_steps_many",
     "view_features",
 ]
 
@@ -269,6 +270,19 @@ class FeatureTable:
             total += v.shape[0]
         self.vectors = np.concatenate(parts, axis=0) if parts else np.zeros((0, N_VIEWS, config.cnn_dim + config.ocr_dim), np.float32)
 
+    @classmethod
+    def zeros(cls, scenes: Mapping[str, Any], config: ViewConfig = ViewConfig()) -> FeatureTable:
+        """A table of zero features for scenes without imagery (by id: a loaded Touchdown graph
+        or anything :func:`street_scene` takes): what :class:`StreetTaskBatch` observes there,
+        so a seq2seq trained on it reads only the instruction and the candidates' headings."""
+        table = cls([], config)
+        total = 0
+        for sid, scene in scenes.items():
+            table.offsets[sid] = total
+            total += len(_graph_of(scene))
+        table.vectors = np.zeros((total, N_VIEWS, config.cnn_dim + config.ocr_dim), np.float32)
+        return table
+
     @property
     def dim(self) -> int:
         return int(self.vectors.shape[2])
@@ -320,31 +334,52 @@ def _records_from_sim(sim: GraphSim, offset: int) -> StepRecords:
     )  # fmt: skip
 
 
-def _stack(records: Sequence[StepRecords]) -> StepRecords:
-    return StepRecords(*(np.concatenate([getattr(r, f) for r in records]) for f in StepRecords.__dataclass_fields__))
+def _graph_of(scene: Any) -> NavGraph:
+    if isinstance(scene, NavGraph):
+        return scene
+    g = getattr(scene, "navgraph", None)
+    return g if isinstance(g, NavGraph) else scene.graph
 
 
-def teacher_steps(region: CityRegion, episode: StreetEpisode, offset: int = 0) -> StepRecords:
+def teacher_steps(region: Any, episode: StreetEpisode, offset: int = 0) -> StepRecords:
     """Walk the reference path in a GraphSim and record each step with the expert's action
-    (candidate index of the next reference node; ``MAX_CANDIDATES`` = STOP at the end)."""
-    g = region.graph
-    sim = GraphSim(g, 1)
-    sim.reset([episode.start_node], np.array([episode.start_heading]))
-    path = [g.index(n) for n in episode.path]
-    recs = []
-    for t in range(len(path)):
+    (candidate index of the next reference node; ``MAX_CANDIDATES`` = STOP at the end).
+    ``region``: a :class:`~lingonav.world.city.CityRegion`, a :class:`StreetScene` or a bare
+    :class:`NavGraph` (a Touchdown graph)."""
+    return teacher_steps_many(region, [episode], offset)[0]
+
+
+def teacher_steps_many(region: Any, episodes: Sequence[StreetEpisode], offset: int = 0) -> list[StepRecords]:
+    """:func:`teacher_steps` of many episodes of one region at once: one GraphSim agent per
+    episode, all stepped together (an agent past its route's end stops); the same records."""
+    if not len(episodes):
+        return []
+    g = _graph_of(region)
+    paths = [np.array([g.index(n) for n in e.path], dtype=np.int64) for e in episodes]
+    lengths = np.array([len(p) for p in paths])
+    b = len(episodes)
+    sim = GraphSim(g, b)
+    sim.reset(np.array([g.index(e.start_node) for e in episodes]), np.array([e.start_heading for e in episodes], dtype=np.float64))
+    padded = np.full((b, int(lengths.max()) + 1), -1, dtype=np.int64)
+    for i, p in enumerate(paths):
+        padded[i, : len(p)] = p
+    recs: list[StepRecords] = []
+    for t in range(int(lengths.max())):
         rec = _records_from_sim(sim, offset)
-        if t == len(path) - 1:
-            rec.action[0] = MAX_CANDIDATES
-        else:
-            idx, _, _, mask = sim.candidate_arrays()
-            hit = np.flatnonzero(mask[0] & (idx[0] == path[t + 1]))
-            if len(hit) == 0:
-                raise ValueError(f"episode {episode.episode_id}: {episode.path[t]} -> {episode.path[t + 1]} is not an edge")
-            rec.action[0] = int(hit[0])
-            sim.step(np.array([int(hit[0])]))
+        idx, _, _, mask = sim.candidate_arrays()
+        live = t < lengths - 1  # agents that move on this step
+        hit = mask & (idx == padded[:, t + 1][:, None])
+        ok = hit.any(axis=1)
+        if bool((live & ~ok).any()):
+            i = int(np.flatnonzero(live & ~ok)[0])
+            e = episodes[i]
+            raise ValueError(f"episode {e.episode_id}: {e.path[t]} -> {e.path[t + 1]} is not an edge")
+        move = np.where(live, hit.argmax(axis=1), GraphSim.STOP)
+        rec.action[:] = np.where(live, move, MAX_CANDIDATES)
         recs.append(rec)
-    return _stack(recs)
+        sim.step(np.where(t < lengths, move, GraphSim.STOP))
+    by_field = [np.stack([getattr(r, f) for r in recs], axis=1) for f in StepRecords.__dataclass_fields__]  # (B, T, ...)
+    return [StepRecords(*(a[i, : int(lengths[i])].copy() for a in by_field)) for i in range(b)]
 
 
 def encode_directions(
@@ -506,6 +541,10 @@ class StreetTaskBatch(GraphTaskBatch):
         config: a :class:`StreetConfig`.
         max_candidates: the least candidate width ``K`` of the observations (at least the
             largest out-degree).
+        metrics: ``"all"`` (default) or ``"success"``: :meth:`result` then gives only success,
+            oracle success, the distance to the goal, steps and moves, without the path metrics
+            (nDTW, SED, ... need the reference route's distance rows: on a Touchdown-size
+            graph about a second per route; what a trainer's per-epoch dev success does without).
     """
 
     task = "street"
@@ -515,8 +554,11 @@ class StreetTaskBatch(GraphTaskBatch):
 
     def __init__(
         self, scenes: Mapping[str, Any], num_slots: int, config: StreetConfig | None = None, visual: Any = None,
-        seed: int = 0, *, max_candidates: int = MAX_CANDIDATES,
+        seed: int = 0, *, max_candidates: int = MAX_CANDIDATES, metrics: str = "all",
     ) -> None:
+        if metrics not in ("all", "success"):
+            raise OptionError("metrics", f"'all' or 'success', not {metrics!r}")
+        self.metrics = metrics
         views = {sid: street_scene(sid, s) for sid, s in scenes.items()}
         super().__init__(views, num_slots, config=config, seed=seed)  # type: ignore[arg-type]
         self.street_scenes: dict[str, StreetScene] = views
@@ -639,8 +681,16 @@ class StreetTaskBatch(GraphTaskBatch):
         idx = self._path[slot, : self._path_len[slot]]
         ref = self._refs[slot]
         assert ref is not None
-        sm = street_episode_metrics(idx, ref, g, success_distance=self.config.success_distance)
         success = bool(self.success[slot])
+        if self.metrics == "success":
+            return {
+                "episode_id": ep.episode_id, "scene_id": ep.scene_id, "task": ep.task, "difficulty": getattr(ep, "difficulty", ""),
+                "metrics": {"success": float(success), "oracle_success": float(self._is_goal[slot, idx].any()),
+                            "distance_to_goal": float(self._goal_dist[slot, idx[-1]]), "steps": int(self.steps[slot]),
+                            "moves": int(len(idx) - 1)},
+                "trajectory": [g.node_ids[i] for i in idx], "actions": self._action_log[slot, : self.steps[slot]].tolist(),
+            }  # fmt: skip
+        sm = street_episode_metrics(idx, ref, g, success_distance=self.config.success_distance)
         metrics: dict[str, Any] = {
             "success": float(success),
             "oracle_success": float(self._is_goal[slot, idx].any()),

@@ -160,14 +160,24 @@ class CityStyle:
                 raise OptionError(key, f"must be in [0, 1], got {getattr(self, key)}")
 
 
-#: Built-in city styles: a numbered downtown grid, an old town of tree-named streets with
-#: small jittered blocks, a suburb of long blocks and houses, and a harbour town with one-way
-#: streets.
+#: Built-in city styles (ten, as the source benchmark's ten cities): a numbered downtown grid,
+#: an old town of tree-named streets with small jittered blocks, a suburb of long blocks and
+#: houses, a harbour town with one-way streets, a river town with many broken streets, a
+#: tree-named suburb of courts, a dense downtown with diagonals and one-way streets, a port of
+#: long narrow blocks and many one-way streets, a sparse hill suburb of parks, and a mill town
+#: of small blocks and three diagonals. The first four are the original set (their regions
+#: are unchanged).
 CITY_STYLES: dict[str, CityStyle] = {
     "gridport": CityStyle("gridport", 110.0, 90.0, 4.0, "numbered", "numbered", 1, 0.04, 3, 0.0, 0.65, 0.04, 0.05, 1.6),
     "oakvale": CityStyle("oakvale", 90.0, 80.0, 12.0, "trees", "people", 1, 0.10, 6, 0.0, 0.45, 0.08, 0.03, 1.0),
     "elmhurst": CityStyle("elmhurst", 160.0, 120.0, 9.0, "people", "places", 0, 0.08, 8, 0.0, 0.2, 0.12, 0.02, 0.7),
     "bayview": CityStyle("bayview", 130.0, 100.0, 7.0, "places", "trees", 2, 0.06, 4, 0.25, 0.55, 0.05, 0.04, 1.2),
+    "riverton": CityStyle("riverton", 120.0, 95.0, 6.0, "numbered", "places", 1, 0.12, 5, 0.10, 0.5, 0.06, 0.04, 1.1),
+    "maplewood": CityStyle("maplewood", 150.0, 110.0, 10.0, "trees", "trees", 0, 0.05, 10, 0.0, 0.25, 0.10, 0.02, 0.8),
+    "ashford": CityStyle("ashford", 100.0, 100.0, 3.0, "people", "numbered", 2, 0.03, 2, 0.15, 0.6, 0.04, 0.05, 1.4),
+    "kingsport": CityStyle("kingsport", 140.0, 85.0, 8.0, "places", "people", 1, 0.08, 4, 0.35, 0.55, 0.05, 0.05, 1.3),
+    "pinecrest": CityStyle("pinecrest", 170.0, 130.0, 12.0, "trees", "places", 0, 0.10, 9, 0.0, 0.15, 0.15, 0.02, 0.6),
+    "millbrook": CityStyle("millbrook", 95.0, 75.0, 11.0, "people", "trees", 3, 0.07, 6, 0.05, 0.45, 0.07, 0.03, 0.9),
 }
 
 
