@@ -1,17 +1,21 @@
 """Demo benchmark: ``lingonav demo`` end to end against its stages, and against the demo as it was.
 
-Run: ``.venv/bin/python benchmarks/demo_bench.py [--quick] [--trials N]``. Prints a table and
+Run: ``.venv/bin/python benchmarks/demo_bench.py [--quick] [--trials N] [--baseline-src DIR]``. Prints a table and
 writes ``benchmarks/results/demo_bench.json`` (issue 21, target 4: the demo in <= 15 s on 2 cores).
 
 - **End to end**: ``python -m lingonav.cli demo --out <fresh dir>`` as a subprocess (dataset
   generation included, as on a user's first run), numba's on-disk cache warm (one untimed
-  run first). The baseline is the same demo with the previous drawing code patched back in
-  (``--baseline-demo``: every map a Matplotlib figure through
-  :func:`lingonav.world.topdown.save_topdown`, the report's plots with pyplot and
-  ``tight_layout``, copied below as :func:`old_success_by_length` / :func:`old_histograms`).
-  New and baseline alternate (A, B, A, B, ...); each row gives the best and the median.
+  run first), wall and CPU seconds (the process and its workers). Variants: ``demo`` (as it
+  is), ``demo_workers`` (``--workers <cores>``), ``demo_baseline`` (the same demo with the
+  previous drawing code patched back in, ``--baseline-demo``: every map a Matplotlib figure
+  through :func:`lingonav.world.topdown.save_topdown`, the report's plots with pyplot and
+  ``tight_layout``, copied below as :func:`old_success_by_length` / :func:`old_histograms`)
+  and, with ``--baseline-src DIR``, ``demo_src_baseline`` (the demo of another source tree,
+  e.g. a snapshot of HEAD, with its own warm-up run). They alternate (A, B, C, ..., then
+  reversed); each row gives the best and the median.
 - **Stages**, in this process on the warm-up run's dataset and runs, interleaved the same
-  way: dataset generation, the six evaluations, the 18 maps (Pillow vs the Matplotlib
+  way, wall and CPU seconds: dataset generation (in this process, and over one worker per
+  core: ``dataset_workers``), the six evaluations, the 18 maps (Pillow vs the Matplotlib
   ``save_topdown`` on the same maps, each trial with the scenes' map caches cleared, as in a
   fresh demo process), the report plots (new vs old functions on the same runs) and the
   three reports whole (new vs old plots). The demo's own per-stage lines (``(x.y s)``) of
@@ -174,6 +178,22 @@ def numba_cache_stamp() -> tuple[int, float]:
     return len(files), max((f.stat().st_mtime for f in files), default=0.0)
 
 
+def cpu_seconds() -> float:
+    """User + system seconds of this process (all threads) and of its finished child processes."""
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def with_cpu(fn: Callable[[], float]) -> Callable[[], tuple[float, float]]:
+    """``fn`` (returning its wall seconds) returning ``(wall, CPU seconds)``; the CPU time counts
+    worker processes too (a stage's pool is shut down, so its workers are reaped, before it returns)."""
+    def run() -> tuple[float, float]:
+        c0 = cpu_seconds()
+        wall = fn()
+        return wall, cpu_seconds() - c0
+    return run
+
+
 def warm_trial(fn: Callable[[], Any], redo: int = 2) -> tuple[Any, int, bool]:
     """``fn()`` again (up to ``redo`` times) while kernels were compiled during it; returns
     (result, discarded trials, whether the kept trial was clean)."""
@@ -190,15 +210,19 @@ STAGE_LINE = re.compile(r"^\u2713 (?P<what>.*?) \((?P<s>[0-9.]+) s\)\s*$")
 TOTAL_LINE = re.compile(r"demo took (?P<s>[0-9.]+) s")
 
 
-def run_demo_process(out: Path, demo_args: list[str], baseline: bool) -> tuple[float, dict[str, float], float | None, float]:
+def run_demo_process(out: Path, demo_args: list[str], baseline: bool, src: str | None = None) -> tuple[float, dict[str, float], float | None, float]:
     """Wall seconds of one demo process, its per-stage lines, its own total and its CPU seconds
-    (user + system: less sensitive than wall time to what else the machine runs)."""
+    (user + system of the process and its workers: less sensitive than wall time to what else
+    the machine runs). ``src``: import lingonav from this source folder (a snapshot of another tree)."""
     shutil.rmtree(out, ignore_errors=True)
     cmd = ([sys.executable, str(Path(__file__).resolve()), "--baseline-demo", "--out", str(out), *demo_args] if baseline
            else [sys.executable, "-m", "lingonav.cli", "demo", "--out", str(out), *demo_args])
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, check=False, cwd=ROOT, capture_output=True, text=True)
+    p = subprocess.run(cmd, check=False, cwd=ROOT, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
@@ -257,6 +281,16 @@ def bench_stages(root: Path, houses: int, episodes: int, trials: int, work: Path
         demo.make_dataset(d, houses, episodes, 0)
         return time.perf_counter() - t0
 
+    def t_dataset_workers() -> float:
+        from lingonav.parallel import Executor
+
+        d = work / "data_workers"
+        shutil.rmtree(d, ignore_errors=True)
+        t0 = time.perf_counter()
+        with Executor("local", workers=_default_workers()) as ex:
+            demo.make_dataset(d, houses, episodes, 0, executor=ex if ex.workers > 1 else None)
+        return time.perf_counter() - t0
+
     def t_evaluate() -> float:
         shutil.rmtree(work / "runs", ignore_errors=True)  # evaluate() resumes from an existing log
         t0 = time.perf_counter()
@@ -303,7 +337,7 @@ def bench_stages(root: Path, houses: int, episodes: int, trials: int, work: Path
         return run
 
     cases: dict[str, Callable[[], float]] = {
-        "dataset": t_dataset, "evaluate": t_evaluate,
+        "dataset": t_dataset, "dataset_workers": t_dataset_workers, "evaluate": t_evaluate,
         "maps": t_maps(save_topdown_image), "maps_baseline": t_maps(save_topdown),
         "plots": t_plots(False), "plots_baseline": t_plots(True),
         "reports": t_reports(False), "reports_baseline": t_reports(True),
@@ -312,6 +346,7 @@ def bench_stages(root: Path, houses: int, episodes: int, trials: int, work: Path
         for f in cases.values():
             f()  # warm-up round: imports, fonts, numba kernels, file caches
     times: dict[str, list[float]] = {k: [] for k in cases}
+    cpu_times: dict[str, list[float]] = {k: [] for k in cases}
     discarded: dict[str, int] = {k: 0 for k in cases}
     unclean: dict[str, int] = {k: 0 for k in cases}
     order = list(cases)
@@ -319,15 +354,29 @@ def bench_stages(root: Path, houses: int, episodes: int, trials: int, work: Path
         # Interleaved: every case once per round, each pair (new, baseline) adjacent, the
         # order reversed on odd rounds so that neither side always runs first.
         for k in (order if r % 2 == 0 else order[::-1]):
-            t, n, clean = warm_trial(cases[k])
+            (t, cpu), n, clean = warm_trial(with_cpu(cases[k]))
             times[k].append(t)
+            cpu_times[k].append(cpu)
             discarded[k] += n
             unclean[k] += not clean
-    out = {k: stats(v) | {"discarded_compiling_trials": discarded[k], "kept_trials_during_compiles": unclean[k]}
+    out = {k: stats(v) | {"cpu": stats(cpu_times[k]), "discarded_compiling_trials": discarded[k],
+                          "kept_trials_during_compiles": unclean[k]}
            for k, v in times.items()}
     out["maps"]["maps"] = len(jobs)
+    out["dataset_workers"]["workers"] = _default_workers()
     out["reports"]["reports"] = len(report_tasks)
     return out
+
+
+#: End-to-end variants, in trial order (reversed on odd trials); ``demo_src_baseline`` is added with --baseline-src.
+E2E_VARIANTS: tuple[str, ...] = ("demo", "demo_workers", "demo_baseline")
+
+
+def _default_workers() -> int:
+    """Workers of the ``demo_workers`` variant and the ``dataset_workers`` stage: one per core."""
+    from lingonav.parallel import default_workers
+
+    return default_workers()
 
 
 def ratio(base: dict[str, Any], new: dict[str, Any]) -> dict[str, float]:
@@ -343,6 +392,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="a smoke run for the tests: a tiny demo (3 houses, 2 episodes) built in this process, one "
                          "trial of each stage on two maps and one report, no end-to-end subprocesses")
     ap.add_argument("--trials", type=int, default=None, help="interleaved trials (default 3; 1 with --quick)")
+    ap.add_argument("--src", default=None,
+                    help="run the end-to-end demo variants (demo, demo_workers) importing lingonav from this source folder "
+                         "instead of the installed one (a snapshot of a tree that others are editing)")
+    ap.add_argument("--baseline-src", default=None,
+                    help="also time the demo end to end importing lingonav from this source folder (holding lingonav/), "
+                         "e.g. a snapshot of HEAD: git archive HEAD src | tar -x -C /tmp/base; --baseline-src /tmp/base/src")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     from rich.console import Console
@@ -370,13 +425,23 @@ def main(argv: list[str] | None = None) -> int:
         else:
             console.print(f"warm-up demo run (fills numba's cache; {houses} houses, {episodes} episodes per house)")
             run_demo_process(work / "warm", demo_args, baseline=False)
-            e2e: dict[str, list[float]] = {"demo": [], "demo_baseline": []}
-            cpu_s: dict[str, list[float]] = {"demo": [], "demo_baseline": []}
-            own: dict[str, list[Any]] = {"demo": [], "demo_baseline": []}
+            if args.src:
+                console.print(f"warm-up demo run of {args.src} (its own numba cache)")
+                run_demo_process(work / "warm_own", demo_args, baseline=False, src=args.src)
+            if args.baseline_src:
+                console.print(f"warm-up demo run of {args.baseline_src} (its own numba cache)")
+                run_demo_process(work / "warm_src", demo_args, baseline=False, src=args.baseline_src)
+            variants = E2E_VARIANTS + (("demo_src_baseline",) if args.baseline_src else ())
+            e2e: dict[str, list[float]] = {v: [] for v in variants}
+            cpu_s: dict[str, list[float]] = {v: [] for v in variants}
+            own: dict[str, list[Any]] = {v: [] for v in variants}
             for k in range(trials):
-                for name in (("demo", "demo_baseline") if k % 2 == 0 else ("demo_baseline", "demo")):
+                for name in (variants if k % 2 == 0 else variants[::-1]):
+                    extra = ["--workers", str(_default_workers())] if name == "demo_workers" else []
+                    src = args.baseline_src if name == "demo_src_baseline" else args.src if name in ("demo", "demo_workers") else None
                     (wall, lines, total, cpu), n, clean = warm_trial(
-                        lambda name=name, k=k: run_demo_process(work / f"{name}_{k}", demo_args, baseline=name == "demo_baseline"))
+                        lambda name=name, k=k, extra=extra, src=src: run_demo_process(
+                            work / f"{name}_{k}", demo_args + extra, baseline=name == "demo_baseline", src=src))
                     e2e[name].append(wall)
                     cpu_s[name].append(cpu)
                     own[name].append({"stages_s": lines, "demo_total_s": total, "discarded_compiling_trials": n,
@@ -399,14 +464,21 @@ def main(argv: list[str] | None = None) -> int:
     share: dict[str, float] = {}
     meets = None
     if end_to_end:
-        new, old = end_to_end["demo"], end_to_end["demo_baseline"]
-        comparisons["end_to_end"] = ratio(old, new)
-        comparisons["end_to_end_cpu"] = ratio(old["cpu"], new["cpu"])
+        new = end_to_end["demo"]
+        for base_name, key, label in (("demo_baseline", "end_to_end", "vs Matplotlib drawing"),
+                                      ("demo_workers", "end_to_end_vs_workers", f"vs --workers {_default_workers()}"),
+                                      ("demo_src_baseline", "end_to_end_vs_src_baseline", "vs --baseline-src")):
+            if base_name not in end_to_end:
+                continue
+            old = end_to_end[base_name]
+            comparisons[key] = ratio(old, new)
+            comparisons[key + "_cpu"] = ratio(old["cpu"], new["cpu"])
+            t.add_row(f"demo end to end, {label} (subprocess, warm numba cache)", f"{new['best_s']:.2f}", f"{new['median_s']:.2f}",
+                      f"{old['best_s']:.2f}", f"{old['median_s']:.2f}", f"{comparisons[key]['median']:.2f}x")
+            t.add_row("  the same, CPU seconds (user + system, workers included)", f"{new['cpu']['best_s']:.2f}",
+                      f"{new['cpu']['median_s']:.2f}", f"{old['cpu']['best_s']:.2f}", f"{old['cpu']['median_s']:.2f}",
+                      f"{comparisons[key + '_cpu']['median']:.2f}x")
         share = {k: stages[k]["median_s"] / new["median_s"] for k in ("dataset", "evaluate", "maps", "reports")}
-        t.add_row("demo end to end (subprocess, warm numba cache)", f"{new['best_s']:.2f}", f"{new['median_s']:.2f}",
-                  f"{old['best_s']:.2f}", f"{old['median_s']:.2f}", f"{comparisons['end_to_end']['median']:.2f}x")
-        t.add_row("  the same, CPU seconds (user + system)", f"{new['cpu']['best_s']:.2f}", f"{new['cpu']['median_s']:.2f}",
-                  f"{old['cpu']['best_s']:.2f}", f"{old['cpu']['median_s']:.2f}", f"{comparisons['end_to_end_cpu']['median']:.2f}x")
         meets = new["median_s"] <= TARGET_S
     for k, label in (("maps", f"{stages['maps']['maps']} top-down maps (Pillow vs Matplotlib)"),
                      ("plots", f"report plots, {stages['reports']['reports']} report(s)"),
@@ -417,6 +489,10 @@ def main(argv: list[str] | None = None) -> int:
     for k in ("dataset", "evaluate"):
         pct = f" ({100 * share[k]:.0f}% of the demo)" if share else ""
         t.add_row(f"{k}{pct}", f"{stages[k]['best_s']:.2f}", f"{stages[k]['median_s']:.2f}", "", "", "")
+    dw = stages["dataset_workers"]
+    t.add_row(f"dataset, {stages['dataset_workers']['workers']} worker(s) vs in-process", f"{dw['best_s']:.2f}", f"{dw['median_s']:.2f}",
+              f"{stages['dataset']['best_s']:.2f}", f"{stages['dataset']['median_s']:.2f}",
+              f"{stages['dataset']['median_s'] / dw['median_s']:.2f}x")
     console.print(t)
     if end_to_end:
         new = end_to_end["demo"]
@@ -433,6 +509,12 @@ def main(argv: list[str] | None = None) -> int:
                      "demo_command": "python -m lingonav.cli demo --out <fresh dir> " + " ".join(demo_args),
                      "baseline": "the same demo with Matplotlib maps (save_topdown) and the pre-issue-21 report plots "
                                  "(pyplot + tight_layout), via demo_bench.py --baseline-demo",
+                     "end_to_end_variants": {"demo": "the demo as it is (default: one process)",
+                                             "demo_workers": "the same with --workers <cores> (speedups.end_to_end_vs_workers: "
+                                                             "its time over the default's; above 1 means the workers lose)",
+                                             "demo_baseline": "the demo with the Matplotlib drawing patched back in",
+                                             "demo_src_baseline": "the demo of --baseline-src (if given)"},
+                     "src": args.src, "baseline_src": args.baseline_src, "workers": None if args.quick else _default_workers(),
                      "numba_cache": "warm (one untimed demo run first)" if not args.quick else "as found (quick)",
                      "end_to_end": "skipped in --quick" if args.quick else "subprocess per trial, fresh --out"},
         "machine": {"cpu_count": cpus, "load_before": load_before, "load_after": load_after, "loaded": loaded,

@@ -142,7 +142,8 @@ def cold_start() -> list[str]:
     out = [f"### Cold start (`benchmarks/cold_start_bench.py`, first `reset()` + `step()` of `{d['settings']['env']}`)", "",
            "A fresh install has no compiled kernels on disk; a warm one reuses numba's cache." + _load_note(d), "",
            "| numba cache | CPU s, median (best) | wall s, median (best) | of which compiling, CPU s |", "|---|---|---|---|"]
-    names = {"cold": "cold (first run)", "warm": "warm", "cold_baseline": "cold, before issue 21's changes"}
+    base = "the baseline tree (`--baseline-src`, HEAD before the change measured)"
+    names = {"cold": "cold (first run)", "warm": "warm", "cold_baseline": f"cold, {base}", "warm_baseline": f"warm, {base}"}
     for key, label in names.items():
         r = d["rows"].get(key)
         if r:
@@ -161,6 +162,12 @@ def demo() -> list[str]:
            "| | now, median | before, median | speed-up |", "|---|---|---|---|",
            f"| wall time | {e['demo']['median_s']:.1f} s | {e['demo_baseline']['median_s']:.1f} s | {d['speedups']['end_to_end']['median']:.2f}x |",
            f"| CPU time | {e['demo']['cpu']['median_s']:.1f} s | {e['demo_baseline']['cpu']['median_s']:.1f} s | {d['speedups']['end_to_end_cpu']['median']:.2f}x |"]
+    for name, key, label in (("demo_workers", "end_to_end_vs_workers", "the same with `--workers <cores>`"),
+                             ("demo_src_baseline", "end_to_end_vs_src_baseline", "the baseline tree (`--baseline-src`)")):
+        if name in e and key in d["speedups"]:
+            out += [f"| wall time vs {label} | {e['demo']['median_s']:.1f} s | {e[name]['median_s']:.1f} s | {d['speedups'][key]['median']:.2f}x |",
+                    (f"| CPU time vs {label} | {e['demo']['cpu']['median_s']:.1f} s | {e[name]['cpu']['median_s']:.1f} s | "
+                     f"{d['speedups'][key + '_cpu']['median']:.2f}x |")]
     st = d["stages"]
     for k in ("maps", "plots", "reports"):
         if k in st and f"{k}_baseline" in st:

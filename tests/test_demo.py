@@ -1,11 +1,11 @@
-"""The demo's drawing: Pillow top-down maps drawn from the arrays, the report plots' fixed
-layout, the demo end to end at a tiny size, and ``benchmarks/demo_bench.py --quick``."""
+"""The demo's drawing: Pillow top-down maps drawn from the arrays, the report plots (SVG,
+fixed layout), the demo end to end at a tiny size, and ``benchmarks/demo_bench.py --quick``."""
 
 from __future__ import annotations
 
 import base64
-import io
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -132,22 +132,49 @@ def test_maps_need_no_matplotlib() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
-def test_report_plots_have_fixed_sizes_and_no_pyplot_figures() -> None:
-    from lingonav.report.plots import histograms, success_by_length
+def _svg(data_url: str):
+    import xml.etree.ElementTree as ET
+
+    head, b64 = data_url.split(",", 1)
+    assert head == "data:image/svg+xml;base64"
+    return ET.fromstring(base64.b64decode(b64))
+
+
+def test_report_plots_are_svg_of_fixed_sizes_drawn_without_matplotlib() -> None:
+    code = """
+import sys
+import numpy as np
+from lingonav.report.plots import histograms, success_by_length
+rng = np.random.default_rng(0)
+success_by_length(rng.uniform(1, 10, 40), [rng.random(40) < 0.7], ["a"])
+histograms({"spl": [rng.random(40)]}, ["a"])
+assert not any(m.split(".")[0] == "matplotlib" for m in sys.modules), "matplotlib imported"
+"""
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+    from lingonav.report.plots import RUN_COLORS, histograms, success_by_length
 
     rng = np.random.default_rng(0)
     lengths = rng.uniform(1, 10, 40)
-    png, table = success_by_length(lengths, [rng.random(40) < 0.7, rng.random(40) < 0.2], ["a", "b"])
-    with Image.open(io.BytesIO(base64.b64decode(png.split(",", 1)[1]))) as im:
-        assert im.size == (640, 360)
+    url, table = success_by_length(lengths, [rng.random(40) < 0.7, rng.random(40) < 0.2], ["a", "b<&>"])
+    root = _svg(url)
+    ns = "{http://www.w3.org/2000/svg}"
+    assert (root.get("width"), root.get("height")) == ("640", "360")
     assert table and {"run", "n", "mean", "ci_lo", "ci_hi"} <= set(table[0])
-    hist = histograms({m: [rng.random(40), rng.random(40)] for m in ("spl", "steps", "path_length")}, ["a", "b"])
-    with Image.open(io.BytesIO(base64.b64decode(hist.split(",", 1)[1]))) as im:
-        assert im.size == (960, 280)
-        px = np.asarray(im.convert("RGB"))
-    assert (np.abs(px.astype(int) - [31, 119, 180]).max(axis=2) < 10).any()  # run a's colour is drawn
-    if "matplotlib.pyplot" in sys.modules:
-        assert not sys.modules["matplotlib.pyplot"].get_fignums()
+    texts = [t.text for t in root.iter(ns + "text")]
+    assert "b<&>" in texts and "success rate" in texts  # labels escaped and parsed back
+    # One marker per plotted (run, bin) at its mean: y = bottom - (mean + 0.05) / 1.1 * (bottom - top).
+    circles = list(root.iter(ns + "circle"))
+    assert len(circles) == len(table)
+    top, bottom = 0.09 * 360, 0.86 * 360
+    for c, row in zip(circles, table):
+        assert float(c.get("cy")) == pytest.approx(bottom - (row["mean"] + 0.05) / 1.1 * (bottom - top), abs=0.01)
+    assert {c.get("fill") for c in circles} == {RUN_COLORS[0], RUN_COLORS[1]}
+    hist = _svg(histograms({m: [rng.random(40), rng.random(40)] for m in ("spl", "steps", "path_length")}, ["a", "b"]))
+    assert (hist.get("width"), hist.get("height")) == ("960", "280")
+    lines = [p for p in hist.iter(ns + "polyline") if p.get("stroke") == RUN_COLORS[0]]
+    assert len(lines) == 3  # run a's outline in each panel
+    # A step outline: 20 bins give 2 points per bin plus the two ends on the axis.
+    assert all(len(p.get("points").split()) == 42 for p in lines)
 
 
 @pytest.mark.slow  # ~8 s idle: dataset, six evaluations, 18 maps, three reports
@@ -167,6 +194,27 @@ def test_demo_tiny_end_to_end(tmp_path, capsys) -> None:
             with Image.open(maps[0]) as im:
                 assert im.mode == "RGB" and max(im.size) > 600
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summaries))
+
+
+@pytest.mark.slow  # two tiny demos, ~16 s idle
+def test_demo_with_workers_writes_the_same_bytes_and_lines(tmp_path, capsys) -> None:
+    from lingonav.demo import run_demo
+
+    texts = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        run_demo(str(out), houses=3, episodes=2, maps=1, workers=w)
+        # The same lines in the same order; the timings and the folder differ.
+        texts[w] = [re.sub(r"[0-9]+\.[0-9] s\)", "s)", ln).replace(str(out), "OUT")
+                    for ln in capsys.readouterr().out.splitlines() if "\u2713" in ln or "demo took" in ln]
+    files = {w: sorted(p.relative_to(tmp_path / f"w{w}") for p in (tmp_path / f"w{w}").rglob("*") if p.is_file()) for w in (1, 2)}
+    assert files[1] == files[2] and len(files[1]) > 20
+    for rel in files[1]:
+        a, b = (tmp_path / "w1" / rel).read_bytes(), (tmp_path / "w2" / rel).read_bytes()
+        if rel.suffix in (".html", ".json", ".js"):  # they name the output folder
+            a, b = a.replace(str(tmp_path / "w1").encode(), b"OUT"), b.replace(str(tmp_path / "w2").encode(), b"OUT")
+        assert a == b, rel
+    assert texts[1] == texts[2] and len(texts[1]) == 11
 
 
 @pytest.mark.slow  # ~10 s idle: a tiny demo's dataset and runs, then each stage once, new and baseline

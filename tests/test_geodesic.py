@@ -135,3 +135,57 @@ def test_snap_and_point_goals(houses):
     assert snapped.reachable.any()
     assert snapped.at(*sc.cell_to_world(r, c)) == 0.0
     assert np.isinf(snapped.at(-100.0, -100.0))
+
+
+def test_field_is_scipys_undirected_dijkstra_bit_for_bit(houses):
+    """distance_field runs the directed search on the symmetric grid graph (issue #21: half
+    the cost); the distances are exactly SciPy's undirected ones, multi-source included."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from lingonav.world.geodesic import grid_graph
+
+    for sc in houses:
+        mask = traversable_mask(sc, 0.18)
+        graph = grid_graph(mask, sc.resolution)
+        for goals in ([sc.doors[0].center], [sc.doors[-1].center, sc.rooms[0].center]):
+            field = distance_field(sc, goals, 0.18)
+            ref = dijkstra(graph, directed=False, indices=np.flatnonzero(field.goal_mask), min_only=True).reshape(mask.shape)
+            ref[~mask] = np.inf
+            assert np.array_equal(field.distance, ref)
+
+
+def _descent_reference(field, start):
+    """The route rule written with arrays: the 8-neighbour of least distance (np.argmin's
+    first minimum in row-major neighbour order), while it is strictly lower."""
+    d = field.distance
+    h, w = d.shape
+    steps = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
+    r, c = start
+    path = [(r, c)]
+    while np.isfinite(d[r, c]) and d[r, c] > 0:
+        rr, cc = r + steps[:, 0], c + steps[:, 1]
+        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+        vals = np.full(8, np.inf)
+        vals[ok] = d[rr[ok], cc[ok]]
+        k = int(np.argmin(vals))
+        if not vals[k] < d[r, c]:
+            break
+        r, c = int(rr[k]), int(cc[k])
+        path.append((r, c))
+    return path
+
+
+def test_descent_path_follows_the_least_neighbour_rule(houses):
+    from lingonav.world.geodesic import descent_path
+
+    rng = np.random.default_rng(0)
+    for sc in houses:
+        field = distance_field(sc, [sc.doors[0].center], 0.18)
+        cells = np.argwhere(field.reachable)
+        for r, c in cells[rng.integers(len(cells), size=20)]:
+            path = descent_path(field, (int(r), int(c)))
+            assert path == _descent_reference(field, (int(r), int(c)))
+            assert field.distance[path[-1]] == 0.0 and all(isinstance(v, int) for p in path for v in p)
+            assert descent_path(field, (int(r), int(c)), max_cells=3) == path[:4]
+        blocked = tuple(int(v) for v in np.argwhere(~field.reachable)[0])
+        assert descent_path(field, blocked) == [blocked]

@@ -63,9 +63,9 @@ F = TypeVar("F", bound=Callable[..., Any])
 DEFAULT_THREADING_LAYER = "forksafe"
 
 #: Seconds of first-run compilation announced when no caller said what to expect: a grid task's
-#: first ``reset()`` + ``step()`` with RGB-D (``benchmarks/cold_start_bench.py``: 12 CPU s on the
+#: first ``reset()`` + ``step()`` with RGB-D (``benchmarks/cold_start_bench.py``: 8.9 CPU s on the
 #: 2-core machine; more wall time when it is shared).
-COMPILE_ESTIMATE_S = 15.0
+COMPILE_ESTIMATE_S = 10.0
 
 #: Environment variable that turns the cold-start notice off (``0``, ``false``, ``no``, ``off``).
 NOTICE_ENV = "LINGONAV_JIT_NOTICE"

@@ -1,6 +1,6 @@
 """Building the HTML report of one or more runs.
 
-Layout on disk: ``report.html`` (everything needed to open it: tables, plots as base64 PNG,
+Layout on disk: ``report.html`` (everything needed to open it: tables, plots as base64 SVG,
 the episode index as inline JSON, the browser's CSS and JavaScript) and a sibling folder
 ``report_assets/`` with one script per scene (``scenes/<i>.js``: map image and outline) and
 one per episode detail (``episodes/<k>.js``: paths, metrics, frames as base64 JPEG). The

@@ -74,9 +74,9 @@ _BACKOFF_CELLS = 1e-4
 # instead of creeping by rounding-sized amounts.
 _MIN_MOVE = 1e-9
 #: Seconds a grid task's first reset + step spends compiling on a cold numba cache, RGB-D
-#: rendering included (``benchmarks/cold_start_bench.py``: 12 CPU s on the 2-core machine, more
+#: rendering included (``benchmarks/cold_start_bench.py``: 8.9 CPU s on the 2-core machine, more
 #: wall time when it is shared): the notice's ``~N s``.
-COLD_COMPILE_ESTIMATE_S = 15.0
+COLD_COMPILE_ESTIMATE_S = 10.0
 
 
 class GridAction(IntEnum):
@@ -371,69 +371,61 @@ class StepResult:
 
 
 @helper
-def _first_blocked(mask: np.ndarray, gx: float, gy: float, dx: float, dy: float) -> float:
-    """Segment parameter ``t`` in ``[0, 1]`` where the segment ``(gx, gy) + t * (dx, dy)``
-    (grid units: column, row) first enters a cell outside the grid or not in ``mask``;
-    ``2.0`` when it never does. The start cell is assumed open.
-
-    Amanatides & Woo traversal; at an exact corner both side cells are checked, so a segment
-    never squeezes diagonally between two blocked cells.
-    """
-    h, w = mask.shape
-    c = int(math.floor(gx))
-    r = int(math.floor(gy))
-    inf = math.inf
-    if dx > 0.0:
-        step_c, t_max_c, t_delta_c = 1, (c + 1.0 - gx) / dx, 1.0 / dx
-    elif dx < 0.0:
-        step_c, t_max_c, t_delta_c = -1, (c - gx) / dx, -1.0 / dx
-    else:
-        step_c, t_max_c, t_delta_c = 0, inf, inf
-    if dy > 0.0:
-        step_r, t_max_r, t_delta_r = 1, (r + 1.0 - gy) / dy, 1.0 / dy
-    elif dy < 0.0:
-        step_r, t_max_r, t_delta_r = -1, (r - gy) / dy, -1.0 / dy
-    else:
-        step_r, t_max_r, t_delta_r = 0, inf, inf
-    while True:
-        if t_max_c < t_max_r:
-            t = t_max_c
-            if t > 1.0:
-                return 2.0
-            c += step_c
-            t_max_c += t_delta_c
-        else:
-            t = t_max_r
-            if t > 1.0:
-                return 2.0
-            r += step_r
-            t_max_r += t_delta_r
-        if r < 0 or r >= h or c < 0 or c >= w or not mask[r, c]:
-            return t
-
-
-@helper
-def _cell_open(mask: np.ndarray, x: float, y: float, ox: float, oy: float, res: float) -> bool:
-    h, w = mask.shape
-    gx = (x - ox) / res
-    gy = (y - oy) / res
-    if not (gx >= 0.0 and gy >= 0.0):  # also rejects NaN
-        return False
-    c = int(math.floor(gx))
-    r = int(math.floor(gy))
-    return r < h and c < w and mask[r, c]
-
-
-@helper
 def _move_along(
     mask: np.ndarray, x: float, y: float, dx: float, dy: float, ox: float, oy: float, res: float
 ) -> tuple[float, float, float]:
     """Move from ``(x, y)`` by up to ``(dx, dy)`` metres, stopping short of the first blocked
-    cell. Returns ``(new_x, new_y, fraction_of_the_motion_done)``."""
+    cell. Returns ``(new_x, new_y, fraction_of_the_motion_done)``.
+
+    The segment is walked in grid units (column ``gx``, row ``gy``) with the Amanatides & Woo
+    traversal: ``t`` in ``[0, 1]`` where it first enters a cell outside the grid or not in
+    ``mask`` (the start cell is assumed open), ``2.0`` when it never does; at an exact corner
+    both side cells are checked, so a segment never squeezes diagonally between two blocked
+    cells. A motion cut short ends :data:`_BACKOFF_CELLS` before that boundary; if rounding
+    still puts the end in a closed cell, the agent stays. (One compiled function: the traversal
+    and the end-cell check used to be helpers of their own, each a separate compilation on a
+    cold cache, ``benchmarks/cold_start_bench.py``.)
+    """
     length = math.hypot(dx, dy)
     if length == 0.0:
         return x, y, 1.0
-    t = _first_blocked(mask, (x - ox) / res, (y - oy) / res, dx / res, dy / res)
+    h, w = mask.shape
+    gx = (x - ox) / res
+    gy = (y - oy) / res
+    sx = dx / res
+    sy = dy / res
+    c = int(math.floor(gx))
+    r = int(math.floor(gy))
+    inf = math.inf
+    if sx > 0.0:
+        step_c, t_max_c, t_delta_c = 1, (c + 1.0 - gx) / sx, 1.0 / sx
+    elif sx < 0.0:
+        step_c, t_max_c, t_delta_c = -1, (c - gx) / sx, -1.0 / sx
+    else:
+        step_c, t_max_c, t_delta_c = 0, inf, inf
+    if sy > 0.0:
+        step_r, t_max_r, t_delta_r = 1, (r + 1.0 - gy) / sy, 1.0 / sy
+    elif sy < 0.0:
+        step_r, t_max_r, t_delta_r = -1, (r - gy) / sy, -1.0 / sy
+    else:
+        step_r, t_max_r, t_delta_r = 0, inf, inf
+    t = 2.0  # the segment never enters a blocked cell
+    while True:
+        if t_max_c < t_max_r:
+            tc = t_max_c
+            if tc > 1.0:
+                break
+            c += step_c
+            t_max_c += t_delta_c
+        else:
+            tc = t_max_r
+            if tc > 1.0:
+                break
+            r += step_r
+            t_max_r += t_delta_r
+        if r < 0 or r >= h or c < 0 or c >= w or not mask[r, c]:
+            t = tc
+            break
     if t > 1.0:
         f = 1.0
     else:
@@ -442,7 +434,14 @@ def _move_along(
             return x, y, 0.0
     nx = x + f * dx
     ny = y + f * dy
-    if not _cell_open(mask, nx, ny, ox, oy, res):  # rounding put it across a boundary: stay
+    # The end cell must be open (rounding may have put it across a boundary): else stay.
+    ex = (nx - ox) / res
+    ey = (ny - oy) / res
+    if not (ex >= 0.0 and ey >= 0.0):  # also rejects NaN
+        return x, y, 0.0
+    ec = int(math.floor(ex))
+    er = int(math.floor(ey))
+    if not (er < h and ec < w and mask[er, ec]):
         return x, y, 0.0
     return nx, ny, f
 

@@ -15,6 +15,8 @@ the viewpoint's candidates NOOP.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from lingonav.jit import helper, kernel
@@ -157,7 +159,8 @@ def grid_task_record_kernel(
         hit = stopped and success_ok[m]
         prev = distance[i]
         cur = d_new[m]
-        progress = prev - cur if (np.isfinite(prev) and np.isfinite(cur)) else 0.0
+        # math.isfinite on the float64 scalars (np.isfinite's ufunc typing costs more to compile)
+        progress = prev - cur if (math.isfinite(prev) and math.isfinite(cur)) else 0.0
         r = progress_scale * progress + slack + collision_penalty * collided[m] + (success_bonus if hit else 0.0)
         steps[i] += 1
         t = steps[i]

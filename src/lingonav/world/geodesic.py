@@ -9,6 +9,7 @@ line. Unreachable cells hold ``inf`` and are flagged in ``reachable``; no value 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,12 +160,16 @@ def distance_field(
     if len(sources) == 0:
         dist = np.full((h, w), np.inf)
     else:
-        dist = dijkstra(_graph(scene, radius), directed=False, indices=sources, min_only=True).reshape(h, w)
+        # The grid graph already holds both directions of every edge with the same weight, so
+        # the directed search gives the undirected distances bit for bit, without SciPy building
+        # and scanning the transpose (half the cost of a field; make() computes one per episode).
+        dist = dijkstra(_graph(scene, radius), directed=True, indices=sources, min_only=True).reshape(h, w)
         dist[~mask] = np.inf
     return DistanceField(dist, np.isfinite(dist), goal_mask, scene.origin, scene.resolution)
 
 
 _STEPS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], dtype=np.int64)
+_STEP_LIST = tuple((int(dr), int(dc)) for dr, dc in _STEPS)
 
 
 def descent_path(field: DistanceField, start: tuple[int, int], max_cells: int | None = None) -> list[tuple[int, int]]:
@@ -181,17 +186,23 @@ def descent_path(field: DistanceField, start: tuple[int, int], max_cells: int | 
     if not np.isfinite(d[r, c]):
         return path
     limit = max_cells if max_cells is not None else h * w
+    # Scalar reads of the eight neighbours (Python floats, the same float64 values): a step
+    # is a few microseconds, where building arrays per step cost ~20x that (RoomNav's
+    # sampler and the report's reference routes walk hundreds of paths).
+    get = d.item
+    cur = float(d[r, c])
     for _ in range(limit):
-        if d[r, c] <= 0.0:
+        if cur <= 0.0:
             break
-        rr = r + _STEPS[:, 0]
-        cc = c + _STEPS[:, 1]
-        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-        vals = np.full(8, np.inf)
-        vals[ok] = d[rr[ok], cc[ok]]
-        k = int(np.argmin(vals))
-        if not vals[k] < d[r, c]:
+        best, br, bc = math.inf, -1, -1
+        for dr, dc in _STEP_LIST:  # first strict minimum in _STEPS order, as np.argmin breaks ties
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w:
+                v = get(rr, cc)
+                if v < best:
+                    best, br, bc = v, rr, cc
+        if not best < cur:
             break
-        r, c = int(rr[k]), int(cc[k])
+        r, c, cur = int(br), int(bc), best
         path.append((r, c))
     return path
