@@ -4,6 +4,8 @@ agent, labels, IL, PPO, SIL, embeddings, the appearance probe and the bench."""
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +108,52 @@ def test_il_ppo_sil_end_to_end(world) -> None:
         torch.testing.assert_close(p, rd_before[n])  # SU_RD makes the labels: frozen
 
 
+def test_il_on_a_handful_of_episodes_reproduces_their_stop(world) -> None:
+    """The sanity check of the STOP pipeline: labels (one STOP, at the last step), loss, the
+    navigator's inputs and the evaluation's action indexing. A model fitted to three expert
+    episodes calls STOP exactly where they do, teacher-forced and closed loop; one epoch does not."""
+    _, scenes, train_eps, _, feat, records = world
+    samples = RT.make_samples(records[:3], scenes)
+    assert len(samples) == 3 and all(s.labels.actions[-1] == 0 and (s.labels.actions[:-1] != 0).all() for s in samples)
+    mcfg = RoomNavModelConfig(feature_dim=feat.dim, hidden=32, visual_dim=32)
+    cfg = RT.ILConfig(model=mcfg, epochs=1, batch_size=3, learning_rate=1e-2, prev_action_dropout=0.0, seed=0)
+
+    def stops_where_the_expert_does(m: RoomNavNavigator) -> bool:
+        return all(p[-1] == 0 and (p[:-1] != 0).all() for p in RT.teacher_forced_actions(m, samples))
+
+    underfitted, logs = RT.train_il(samples, cfg)
+    assert not stops_where_the_expert_does(underfitted) and logs[0].stop_precision < 0.5  # the check can fail
+    model, logs = RT.train_il(samples, replace(cfg, epochs=80))
+    assert logs[-1].stop_recall == 1.0 and logs[-1].stop_precision == 1.0
+    assert stops_where_the_expert_does(model)  # STOP at each episode's last step, nowhere else
+    res = RT.evaluate_navigator(model, feat, train_eps[:3], scenes, task_config=TASK)
+    for s, r in zip(samples, res):
+        assert r["metrics"]["success"] == 1.0 and r["actions"] == s.labels.actions.tolist()
+
+
+def test_bucketed_il_batches_cover_every_sample_once() -> None:
+    gen = torch.Generator().manual_seed(0)
+    lengths = [int(v) for v in np.random.default_rng(0).integers(5, 200, 100)]
+    plain = RT._epoch_batches(100, 8, torch.Generator().manual_seed(0))
+    bucketed = RT._epoch_batches(100, 8, gen, lengths, pool=4)
+    for batches in (plain, bucketed):
+        assert sorted(i for b in batches for i in b) == list(range(100))
+    def spread(bs: list[list[int]]) -> float:
+        return float(np.mean([max(lengths[i] for i in b) - min(lengths[i] for i in b) for b in bs]))
+
+    assert spread(bucketed) < 0.5 * spread(plain)  # similar lengths share a batch: fewer padded LSTM steps
+    assert bucketed == RT._epoch_batches(100, 8, torch.Generator().manual_seed(0), lengths, pool=4)  # deterministic
+
+
+def test_step_limit_is_a_multiple_of_the_expert_lengths() -> None:
+    from lingonav.bench.roomnav import step_limit
+
+    steps = list(range(1, 101))  # 95th percentile 95.05
+    assert step_limit(steps, 2.0, 0.95) == 200 and step_limit(steps, 1.0, 0.5) == 60 and step_limit([3], 1.0) == 10
+    with pytest.raises(OptionError, match="expert"):
+        step_limit([])
+
+
 def test_sil_needs_room_detection(world) -> None:
     _, scenes, _, unseen_eps, feat, _ = world
     model = RoomNavNavigator(RoomNavModelConfig(modules=("su_cr",), feature_dim=feat.dim, hidden=8))
@@ -156,7 +204,7 @@ def test_room_layout_and_plot(tmp_path: Path) -> None:
 
 
 def test_bench_tiny_writes_table(tmp_path: Path) -> None:
-    from lingonav.bench.roomnav import CI_METHOD, POSE_CAMERA_ROW, SIZES, run_bench
+    from lingonav.bench.roomnav import CI_METHOD, EXPERT_ROW, POSE_CAMERA_ROW, SIZES, run_bench
 
     report = run_bench(SIZES["tiny"], tmp_path, presets=("paper",), only=("baseline", "SU_PN+SU_RD"), log=lambda s: None, size_name="tiny")
     md = (tmp_path / "roomnav.md").read_text()
@@ -176,6 +224,11 @@ def test_bench_tiny_writes_table(tmp_path: Path) -> None:
     assert findings["cs_helps_long_routes"]["difference"] is None  # no CS model ran
     assert (tmp_path / "roomnav_ppo.png").exists() and (tmp_path / "roomnav_embeddings.png").exists()
     assert summaries["forward-only"]["overall"]["success"]["mean"] == 0.0  # never stops
+    # The step limit comes from the expert's training-episode lengths (tiny: 1 x their 95th percentile).
+    lim = data["results"]["paper"]["step_limit"]
+    assert lim["max_steps"] == data["results"]["paper"]["task"]["max_steps"] == max(10, math.ceil(lim["expert_steps_train"]["p95"] / 10) * 10)
+    assert f"| {EXPERT_ROW} |" in md and summaries[EXPERT_ROW]["overall"]["success"]["mean"] == lim["expert_success_eval"] > 0.5
+    assert f"Step limit {lim['max_steps']}:" in md
     assert report["results"]["paper"]["task"]["turn_angle_deg"] == 10.0 and len(report["results"]["paper"]["task"]["target_types"]) == 27
 
 

@@ -12,7 +12,12 @@ Pipeline (per preset, one model per module combination and seed):
 3. the shared visual encoder pre-trained on views of the training houses, then frozen, and a
    linear room-type probe of its features on unseen-house views (what the frozen features
    know about room type);
-4. expert demonstrations (the shortest-path follower) on the training houses;
+4. expert demonstrations (the shortest-path follower) on the training houses, and from their
+   lengths the episode step limit (:func:`step_limit`: ``step_limit_factor`` x the expert's
+   ``step_limit_quantile`` length, rounded up to 10; 2 x the 95th percentile by default -- with
+   10-degree turns the expert needs ~9 steps per metre, so the former fixed 80 steps cut 7-17 %
+   of the expert's own episodes short); the expert is also evaluated within that limit, as a
+   privileged reference row;
 5. per module combination and seed: IL (and DAgger rounds where the preset has them), then
    PPO fine-tuning (CS/SU frozen), evaluated greedily on val_unseen after IL and after PPO; SIL
    (on the val_unseen houses, from SU_RD's pseudo labels) for SU_CR+SU_RD and SU_PN+SU_RD.
@@ -38,6 +43,12 @@ on room, object and depth targets, 30-degree turns, 12 target types, DART noise 
 
 Outputs: ``<out>/roomnav.md``, ``roomnav.json``, ``roomnav_ppo.png``, ``roomnav_embeddings.png``.
 No hyperparameter is chosen on the evaluation episodes.
+
+Time. The presets run side by side in ``--jobs`` processes (default 2, one core each). Where it
+goes (``timings_seconds`` per preset, ``model_seconds`` per model and stage): IL is dominated by
+the LSTM's backward pass (batches are length-bucketed, ``ILConfig.bucket_pool``); PPO and
+evaluation by rendering the panorama sensor, once per house and step, so all evaluation
+episodes run in one wave (``BenchSize.eval_slots``).
 
 Checkpoints: every trained navigator is saved after each stage as a self-describing agent
 checkpoint (:func:`~lingonav.training.roomnav_trainer.save_roomnav_checkpoint`: the navigator,
@@ -85,6 +96,12 @@ IL_SUFFIX = " (IL)"
 SIL_SUFFIX = " + SIL"
 #: Row of the privileged diagnostic (the baseline model on the pre-sensor pose camera).
 POSE_CAMERA_ROW = "baseline, pose camera (privileged)"
+#: Row of the privileged reference: the shortest-path follower the demonstrations come from.
+EXPERT_ROW = "shortest-path expert (privileged)"
+PRIVILEGED_ROWS = (POSE_CAMERA_ROW, EXPERT_ROW)
+TRIVIAL_ROWS = ("random", "forward-only")
+#: Step cap of the expert's demonstrations when the step limit is derived from their lengths.
+EXPERT_STEP_CAP = 2000
 CI_METHOD = "cluster bootstrap over houses"
 REPORT_METRICS = ("success", "spl", "non_stop_spl", "non_stop_success", "steps")
 
@@ -153,8 +170,9 @@ class BenchSize:
     """Evaluation (and SIL) episodes sampled per unseen house."""
     rooms: tuple[int, int]
     """Range of rooms per house."""
-    max_steps: int
-    """Episode step limit."""
+    max_steps: int | None
+    """Episode step limit; ``None``: derived per preset from the expert's episode lengths on the
+    training episodes (:func:`step_limit`, with ``step_limit_factor`` and ``step_limit_quantile``)."""
     pretrain_views: int
     """Views per training house for the encoder's pre-training."""
     pretrain_epochs: int
@@ -185,20 +203,55 @@ class BenchSize:
     """Unseen-house rollouts per SIL round."""
     probe_views: int = 40
     """Views per house for the encoder's room-type probe."""
+    step_limit_factor: float = 2.0
+    """With ``max_steps=None``: the step limit is this multiple of the expert's episode length at
+    ``step_limit_quantile`` (over the training episodes), rounded up to a multiple of 10."""
+    step_limit_quantile: float = 0.95
+    """The quantile of the expert's training-episode lengths that ``step_limit_factor`` multiplies."""
+    eval_slots: int = 600
+    """Evaluation episodes run side by side (one wave: rendering is per house and step, so a wide
+    wave costs little more than a narrow one)."""
 
 
 SIZES: dict[str, BenchSize] = {
-    "tiny": BenchSize(3, 2, 4, 2, (5, 6), 40, 40, 1, 1, 1 * 4 * 8, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4,
-                      dagger_epochs=1, sil_episodes=4, probe_views=8),
-    # ~10 minutes on a shared 2-core machine for both presets: 20 unseen houses (the clusters of
-    # the bootstrap), few training houses and updates.
-    "small": BenchSize(8, 20, 12, 2, (5, 7), 80, 100, 3, 6, 2 * 8 * 32, 8, 32, 2, 1, hidden=32, il_batch=16, dagger_iterations=1,
-                       dagger_episodes=24, dagger_epochs=1, sil_episodes=16, probe_views=20),
-    # 30 training houses and 25 IL epochs: chosen on the houses of --seed 1 (baseline only, one
-    # seed); 20 unseen houses x 30 episodes: the power the findings need (issue 19).
-    "default": BenchSize(30, 20, 30, 30, (6, 10), 150, 250, 6, 25, 4 * 16 * 48, 16, 48, 3, 3, dagger_episodes=60),
-    "large": BenchSize(40, 30, 50, 40, (6, 12), 300, 400, 10, 20, 30 * 32 * 64, 32, 64, 10, 5, hidden=128),
+    "tiny": BenchSize(3, 2, 4, 2, (5, 6), None, 40, 1, 1, 1 * 4 * 8, 4, 8, 1, 1, hidden=16, dagger_iterations=1, dagger_episodes=4,
+                      dagger_epochs=1, sil_episodes=4, probe_views=8, step_limit_factor=1.0),
+    # <= 15 minutes for both presets: 20 unseen houses (the clusters of the bootstrap) x 4
+    # episodes in one evaluation wave; 30 training houses x 11 = 330 demonstrations and 12 IL
+    # epochs (~250 updates: with the former 6 epochs on 96 demonstrations, 36 updates, every model
+    # stayed a majority-class predictor that never called STOP); the encoder sees 30 houses (8
+    # houses x 100 views left its room-type probe at chance); PPO only checks the pipeline here.
+    "small": BenchSize(30, 20, 11, 4, (5, 7), None, 150, 5, 12, 2 * 64 * 32, 64, 32, 2, 1, hidden=64, il_batch=16, dagger_iterations=1,
+                       dagger_episodes=40, dagger_epochs=1, sil_episodes=16, probe_views=20),
+    # 20 unseen houses x 30 episodes: the power the findings need (issue 19); 900 demonstrations,
+    # 15 IL epochs (~850 updates); PPO 49 updates of 64 x 64 steps (200,704 environment steps) per
+    # model; 2 seeds (repeated measures). Estimated from reduced runs (issue 19): ~43 CPU-minutes
+    # per preset and seed (PPO ~55 %, evaluation 15-25 %, IL 20-25 %), so ~1.5 h on 2 free cores
+    # with --jobs 2 (~2.9 h on one).
+    "default": BenchSize(30, 20, 30, 30, (6, 10), None, 250, 6, 15, 49 * 64 * 64, 64, 64, 3, 2, hidden=64, il_batch=16, dagger_episodes=60),
+    "large": BenchSize(40, 30, 50, 40, (6, 12), None, 400, 10, 20, 120 * 64 * 64, 64, 64, 10, 3, hidden=128),
 }  # fmt: skip
+
+
+def step_limit(expert_steps: Sequence[int], factor: float = 2.0, quantile: float = 0.95) -> int:
+    """The episode step limit from the expert's episode lengths: ``ceil(factor * q / 10) * 10``
+    with ``q`` the ``quantile`` of ``expert_steps`` (at least 10).
+
+    The source paper's step limits leave the agent several times the shortest route; a limit
+    tied to the expert's lengths keeps that slack whatever the turn angle and house size (with
+    10-degree turns the expert needs ~9 steps per metre, with 30-degree turns ~6).
+    """
+    if len(expert_steps) == 0:
+        raise OptionError("max_steps", "no expert episodes to derive the step limit from")
+    q = float(np.quantile(np.asarray(expert_steps, dtype=float), quantile))
+    return max(10, math.ceil(factor * q / 10.0) * 10)
+
+
+def _length_stats(steps: Sequence[int]) -> dict[str, float]:
+    """Mean and quantiles (50, 75, 90, 95, 99, max) of episode lengths."""
+    v = np.asarray(steps, dtype=float)
+    qs = {f"p{q}": float(np.quantile(v, q / 100)) for q in (50, 75, 90, 95, 99)}
+    return {"episodes": len(v), "mean": float(v.mean()), **qs, "max": float(v.max())}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -210,6 +263,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed of houses, episodes and training")
     parser.add_argument("--out", default="benchmarks/results", help="output directory (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="presets trained side by side in separate processes, one core each (default: %(default)s; 1: one after the other)")  # fmt: skip
     parser.add_argument("--only", default=None, help="comma-separated module combinations to run (default: all)")
     parser.add_argument("--reuse-checkpoints", default=None, metavar="DIR",
                         help="load trained stages from an earlier run's checkpoints (its --out, or OUT/checkpoints) instead of "
@@ -231,8 +286,10 @@ def _main(args: argparse.Namespace) -> int:
         size = replace(size, seeds=args.seeds)
     only = None if args.only is None else tuple(s.strip() for s in args.only.split(",") if s.strip())
     presets = tuple(PRESETS) if args.preset == "both" else (args.preset,)
+    if args.jobs < 1:
+        raise OptionError("--jobs", f"must be at least 1, got {args.jobs}")
     report = run_bench(size, Path(args.out), presets=presets, seed=args.seed, threads=args.threads, only=only, log=con.print, size_name=args.size,
-                       reuse_checkpoints=args.reuse_checkpoints, tensorboard=args.tensorboard)  # fmt: skip
+                       reuse_checkpoints=args.reuse_checkpoints, tensorboard=args.tensorboard, jobs=args.jobs)  # fmt: skip
     con.print(f"wrote {report['outputs']} in {report['wall_seconds']:.0f} s")
     return 0
 
@@ -400,15 +457,17 @@ def run_bench(
     size_name: str = "custom",
     reuse_checkpoints: str | os.PathLike[str] | None = None,
     tensorboard: str | os.PathLike[str] | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """Run the ablation for each of ``presets`` and write the tables, JSON and figures under
     ``out``; returns the JSON report. ``reuse_checkpoints`` and ``tensorboard``: see the module
-    docstring (checkpoints)."""
+    docstring (checkpoints). With ``jobs > 1`` the presets run side by side in that many spawned
+    processes (each regenerates the same houses from ``seed``; their progress lines go to
+    stdout, not ``log``); the results are those of a sequential run."""
     passive = _passive_openmp()
     import torch
 
     from lingonav.agents.roomnav_models import modules_label, parse_modules
-    from lingonav.world.house import generate_house
 
     unknown = [p for p in presets if p not in PRESETS]
     if unknown or not presets:
@@ -426,17 +485,25 @@ def run_bench(
         from lingonav.training.tensorboard import TensorBoardLog  # noqa: F401  (fails now, not after an hour, without the extra)
 
     t0 = time.perf_counter()
-    train_houses = [generate_house(seed * 1_000_003 + k, rooms=size.rooms) for k in range(size.train_houses)]
-    unseen_houses = [generate_house(seed * 1_000_003 + 10_000 + k, rooms=size.rooms) for k in range(size.unseen_houses)]
+    train_houses, unseen_houses = _houses(size, seed)
     probe = appearance_probe(train_houses, unseen_houses)
     log(f"appearance probe: accuracy {probe['accuracy']:.3f} [{probe['accuracy_lo']:.3f}, {probe['accuracy_hi']:.3f}] vs chance {probe['chance']:.3f} ({probe['test_items']} rooms)")
     houses_seconds = time.perf_counter() - t0
 
     per_preset: dict[str, dict[str, Any]] = {}
-    for name in presets:
-        store = _Checkpoints(out / "checkpoints" / "roomnav" / name, None if reuse_dir is None else reuse_dir / name, log)
-        per_preset[name] = _run_preset(PRESETS[name], size, train_houses, unseen_houses, combos, sil_combos, seed=seed, threads=threads, log=log,
-                                       checkpoints=store, tensorboard=None if tb_dir is None else tb_dir / name)  # fmt: skip
+    jobs = max(1, min(int(jobs), len(presets)))
+    args = [(name, size, seed, threads, tuple(combos), tuple(sil_combos), out, reuse_dir, tb_dir) for name in presets]
+    if jobs > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        log(f"presets {', '.join(presets)} in {jobs} processes side by side")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for name, r in zip(presets, pool.map(_preset_job, args)):
+                per_preset[name] = r
+    else:
+        for a in args:
+            per_preset[a[0]] = _preset_job(a, log=log, houses=(train_houses, unseen_houses))
     comparison = _preset_comparison(per_preset, seed)
 
     outputs = {"markdown": str(out / "roomnav.md"), "json": str(out / "roomnav.json")}
@@ -462,7 +529,7 @@ def run_bench(
     report = {
         "bench": "roomnav",
         "size": size_name,
-        "config": asdict(size) | {"seed": seed, "threads": threads, "omp_wait_policy_passive": passive},
+        "config": asdict(size) | {"seed": seed, "threads": threads, "jobs": jobs, "omp_wait_policy_passive": passive},
         "presets": {n: asdict(PRESETS[n]) | {"target_type_count": len(PRESETS[n].targets())} for n in presets},
         "test_houses": len(unseen_houses),
         "train_houses": len(train_houses),
@@ -475,6 +542,7 @@ def run_bench(
         "results": {n: r for n, r in per_preset.items()},
         "findings": {n: r["findings"] for n, r in per_preset.items()},
         "preset_comparison": comparison,
+        "load_average_1_5_15min_at_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "timings_seconds": {"houses_and_probe": houses_seconds} | {f"{n}_{k}": v for n, r in per_preset.items() for k, v in r["timings_seconds"].items()} | {"wall": wall},
         "outputs": outputs,
         "checkpoints": checkpoints,
@@ -483,6 +551,33 @@ def run_bench(
     Path(outputs["json"]).write_text(json.dumps(report, indent=1, default=float) + "\n")
     Path(outputs["markdown"]).write_text(_markdown(report))
     return report
+
+
+def _houses(size: BenchSize, seed: int) -> tuple[list[Any], list[Any]]:
+    """The training and unseen houses of a run (deterministic in ``seed``)."""
+    from lingonav.world.house import generate_house
+
+    train = [generate_house(seed * 1_000_003 + k, rooms=size.rooms) for k in range(size.train_houses)]
+    unseen = [generate_house(seed * 1_000_003 + 10_000 + k, rooms=size.rooms) for k in range(size.unseen_houses)]
+    return train, unseen
+
+
+def _preset_job(
+    args: tuple[Any, ...], log: Callable[[str], None] | None = None, houses: tuple[list[Any], list[Any]] | None = None
+) -> dict[str, Any]:
+    """One preset of :func:`run_bench` (in this process, or in a spawned one with ``jobs > 1``)."""
+    name, size, seed, threads, combos, sil_combos, out, reuse_dir, tb_dir = args
+    _passive_openmp()
+    import torch
+
+    torch.set_num_threads(threads)
+    if log is None:
+        def log(msg: str) -> None:
+            print(msg, flush=True)
+    train_houses, unseen_houses = houses if houses is not None else _houses(size, seed)
+    store = _Checkpoints(out / "checkpoints" / "roomnav" / name, None if reuse_dir is None else reuse_dir / name, log)
+    return _run_preset(PRESETS[name], size, train_houses, unseen_houses, combos, sil_combos, seed=seed, threads=threads, log=log,
+                       checkpoints=store, tensorboard=None if tb_dir is None else tb_dir / name)  # fmt: skip
 
 
 def _run_preset(
@@ -503,7 +598,7 @@ def _run_preset(
 
     Each trained stage is saved to (and, when there with the same settings, loaded from)
     ``checkpoints``; ``tensorboard``: the folder of this preset's TensorBoard logs."""
-    from lingonav.agents.baselines import ForwardOnlyAgent, RandomAgent
+    from lingonav.agents.baselines import ExpertAgent, ForwardOnlyAgent, RandomAgent
     from lingonav.agents.roomnav_models import RoomNavModelConfig, parse_modules
     from lingonav.agents.visual_encoder import PanoramaFeaturizer, PretrainConfig, VisualEncoderConfig, pretrain_visual_encoder
     from lingonav.datasets.generate import derived_seed
@@ -514,19 +609,24 @@ def _run_preset(
 
     store = checkpoints or _Checkpoints(None, None, log)
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}  # CPU seconds of this process (all threads) per stage: what a busy machine does not inflate
     t0 = time.perf_counter()
-    task = RoomNavConfig(max_steps=size.max_steps, turn_angle_deg=preset.turn_angle_deg, target_types=preset.targets())
+    c0 = time.process_time()
+    # The episodes do not depend on the step limit; the demonstrations run to EXPERT_STEP_CAP when
+    # the limit is to be derived from their lengths (below), else to the size's limit.
+    task = RoomNavConfig(max_steps=size.max_steps or EXPERT_STEP_CAP, turn_angle_deg=preset.turn_angle_deg, target_types=preset.targets())
     scenes = {s.id: s for s in [*train_houses, *unseen_houses]}
     train_eps = [e for s in train_houses for e in sample_roomnav_episodes(s, size.train_episodes_per_house, seed=derived_seed(seed, "train", s.id), config=task)]
     eval_eps = [e for s in unseen_houses for e in sample_roomnav_episodes(s, size.eval_episodes_per_house, seed=derived_seed(seed, "val_unseen", s.id), config=task, split="val_unseen")]
     sil_eps = [e for s in unseen_houses for e in sample_roomnav_episodes(s, size.eval_episodes_per_house, seed=derived_seed(seed, "sil", s.id), config=task, split="val_unseen")]
     bounds = assign_difficulty(eval_eps)
-    eval_slots = min(100, len(eval_eps))  # one wave per 100 episodes (slots are cheap, waves are not)
-    data_settings = {k: v for k, v in asdict(size).items() if k in _DATA_FIELDS} | {"seed": seed, "task": asdict(task)}
+    eval_slots = min(size.eval_slots, len(eval_eps))  # rendering is per house and step: wide waves are cheap
     timings["data"] = time.perf_counter() - t0
+    cpu["data"] = time.process_time() - c0
     log(f"{preset.name}: houses: {len(train_houses)} train, {len(unseen_houses)} val_unseen; episodes: {len(train_eps)} train, {len(eval_eps)} eval")
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     enc_cfg = VisualEncoderConfig()
     pre_cfg = PretrainConfig(
         encoder=enc_cfg, views_per_scene=size.pretrain_views, epochs=size.pretrain_epochs, seed=seed, threads=threads,
@@ -545,15 +645,25 @@ def _run_preset(
     featurizer = PanoramaFeaturizer(pre.encoder, enc_cfg, depth_bins=preset.depth_bins)
     enc_probe = encoder_room_probe(pre.encoder, enc_cfg, train_houses, unseen_houses, size.probe_views, seed)
     timings["encoder"] = time.perf_counter() - t0
+    cpu["encoder"] = time.process_time() - c0
     log(f"{preset.name}: encoder: {pre.views} views; room-type probe on unseen views {enc_probe['accuracy']:.3f} vs chance {enc_probe['chance']:.3f} ({timings['encoder']:.0f} s)")
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     demo_records = RT.rollout(train_eps, scenes, featurizer, RT.ExpertController(noise=preset.demo_noise, seed=seed), task_config=task, num_slots=40)
-    samples = RT.make_samples(demo_records, scenes, seed=seed)
+    expert_steps = [len(r) for r in demo_records if r.result["metrics"]["success"] > 0]
+    limit = size.max_steps if size.max_steps is not None else step_limit(expert_steps, size.step_limit_factor, size.step_limit_quantile)
+    task = replace(task, max_steps=limit)
+    samples = RT.make_samples([r for r in demo_records if len(r) <= limit], scenes, seed=seed)
+    data_settings = {k: v for k, v in asdict(size).items() if k in _DATA_FIELDS} | {"seed": seed, "task": asdict(task)}
+    stop_share = float(np.mean(np.concatenate([s.labels.actions for s in samples]) == 0)) if samples else math.nan
     timings["demos"] = time.perf_counter() - t0
-    log(f"{preset.name}: demos: {len(samples)} of {len(demo_records)} expert episodes, {sum(len(s.labels.actions) for s in samples)} steps ({timings['demos']:.0f} s)")
+    cpu["demos"] = time.process_time() - c0
+    log(f"{preset.name}: demos: {len(samples)} of {len(demo_records)} expert episodes, {sum(len(s.labels.actions) for s in samples)} steps "
+        f"(STOP {stop_share:.3f} of the labels); step limit {limit} ({timings['demos']:.0f} s)")  # fmt: skip
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     results: dict[str, list[list[dict[str, Any]]]] = {}
     for name, agent_cls in (("random", RandomAgent), ("forward-only", ForwardOnlyAgent)):
         runs = []
@@ -562,7 +672,22 @@ def _run_preset(
             got = {ep.episode_id: r for _, ep, r in run_episodes(batch, agent_cls(seed=seed + k), eval_eps)}
             runs.append([got[e.episode_id] for e in eval_eps])
         results[name] = runs
+    # The privileged reference: the shortest-path follower on the evaluation episodes, within the limit.
+    got = {ep.episode_id: r for _, ep, r in run_episodes(RoomNavBatch(scenes, eval_slots, config=task), ExpertAgent(), eval_eps)}
+    results[EXPERT_ROW] = [[got[e.episode_id] for e in eval_eps]]
+    limit_record = {
+        "max_steps": limit,
+        "rule": "given by the size" if size.max_steps is not None else
+                f"{size.step_limit_factor:g} x the expert's {100 * size.step_limit_quantile:g}th-percentile episode length on the "
+                "training episodes, rounded up to a multiple of 10",
+        "expert_steps_train": _length_stats(expert_steps) if expert_steps else None,
+        "expert_success_train_within_limit": float(np.mean([r.result["metrics"]["success"] > 0 and len(r) <= limit for r in demo_records])),
+        "expert_steps_eval": _length_stats([r["metrics"]["steps"] for r in results[EXPERT_ROW][0]]),
+        "expert_success_eval": float(np.mean(_per_episode(results[EXPERT_ROW][0], "success"))),
+        "stop_label_share": stop_share,
+    }  # fmt: skip
     timings["baselines"] = time.perf_counter() - t0
+    cpu["baselines"] = time.process_time() - c0
 
     ppo_curves: dict[str, list[list[dict[str, float]]]] = {}
     il_logs: dict[str, list[list[dict[str, float]]]] = {}
@@ -571,11 +696,14 @@ def _run_preset(
     embedding_tables: dict[str, dict[str, np.ndarray]] = {}
     embedding_by_house: dict[str, list[dict[str, Any]]] = {}
     model_seconds: dict[str, dict[str, float]] = {}
+    model_cpu_seconds: dict[str, dict[str, float]] = {}
     for combo in combos:
         mods = parse_modules(combo)
         for k in range(size.seeds):
             stage: dict[str, float] = {}
+            stage_cpu: dict[str, float] = {}
             t0 = time.perf_counter()
+            c0 = time.process_time()
             s = seed * 100 + k
             mcfg = RoomNavModelConfig(modules=mods, feature_dim=featurizer.dim, hidden=size.hidden, visual_dim=size.hidden)
             il_cfg = RT.ILConfig(model=mcfg, epochs=size.il_epochs, batch_size=size.il_batch, seed=s, threads=threads)
@@ -606,10 +734,14 @@ def _run_preset(
             if dagger_rows is not None:
                 dagger_logs.setdefault(combo, []).append(dagger_rows)
             stage["il"] = time.perf_counter() - t0
+            stage_cpu["il"] = time.process_time() - c0
             t1 = time.perf_counter()
+            c1 = time.process_time()
             results.setdefault(f"{combo}{IL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
             stage["eval"] = time.perf_counter() - t1
+            stage_cpu["eval"] = time.process_time() - c1
             t1 = time.perf_counter()
+            c1 = time.process_time()
             pcfg = RT.PPOConfig(total_steps=size.ppo_total_steps, num_envs=size.ppo_num_envs, rollout_steps=size.ppo_rollout_steps, seed=s, threads=threads,
                                 success_bonus=preset.ppo_success_bonus, gamma=preset.ppo_gamma)  # fmt: skip
             settings = {**settings, "ppo": _without_threads(pcfg)}
@@ -624,15 +756,19 @@ def _run_preset(
                                                                      meta={"settings": settings, "ppo_log": ppo_rows}))  # fmt: skip
             ppo_curves.setdefault(combo, []).append(ppo_rows)
             stage["ppo"] = time.perf_counter() - t1
+            stage_cpu["ppo"] = time.process_time() - c1
             t1 = time.perf_counter()
+            c1 = time.process_time()
             results.setdefault(combo, []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
             if combo == "baseline" and k == 0:
                 batch = RoomNavBatch(scenes, eval_slots, config=RT.sensor_task_config(task, featurizer))
                 got = {ep.episode_id: r for _, ep, r in run_episodes(batch, PoseCameraAgent(model, featurizer), eval_eps)}
                 results[POSE_CAMERA_ROW] = [[got[e.episode_id] for e in eval_eps]]
             stage["eval"] += time.perf_counter() - t1
+            stage_cpu["eval"] += time.process_time() - c1
             if combo in sil_combos:
                 t1 = time.perf_counter()
+                c1 = time.process_time()
                 before = model.room_embedding.weight.detach().numpy().copy()
                 scfg = RT.SILConfig(rounds=size.sil_rounds, episodes_per_round=size.sil_episodes, seed=s, threads=threads, label_steps=preset.sil_label_steps)
                 settings = {**settings, "sil": _without_threads(scfg)}
@@ -648,32 +784,45 @@ def _run_preset(
                                                                          meta={"settings": settings, "sil_log": sil_rows}))  # fmt: skip
                 sil_logs.setdefault(combo, []).append(sil_rows)
                 stage["sil"] = time.perf_counter() - t1
+                stage_cpu["sil"] = time.process_time() - c1
                 t1 = time.perf_counter()
+                c1 = time.process_time()
                 results.setdefault(f"{combo}{SIL_SUFFIX}", []).append(RT.evaluate_navigator(model, featurizer, eval_eps, scenes, task_config=task, num_slots=eval_slots))
                 stage["eval"] += time.perf_counter() - t1
+                stage_cpu["eval"] += time.process_time() - c1
                 after = model.room_embedding.weight.detach().numpy().copy()
                 if k == 0:
                     embedding_tables[combo] = {"before SIL": before, "after SIL": after}
                 embedding_by_house.setdefault(combo, []).append(
                     {h.id: embedding_report(h, {"before": before, "after": after}) for h in unseen_houses})
             stage["total"] = time.perf_counter() - t0
+            stage_cpu["total"] = time.process_time() - c0
             model_seconds[f"{combo}/seed{k}"] = stage
+            model_cpu_seconds[f"{combo}/seed{k}"] = stage_cpu
             r = results[combo][-1]
+            il_fit = il_rows[-1] if il_rows else {}
             log(f"{preset.name}: {combo:>18} seed {k}: SR {np.mean(_per_episode(r, 'success')):.3f}  non-stop SR "
-                f"{np.mean(_per_episode(r, 'non_stop_success')):.3f}  ({stage['total']:.0f} s)")  # fmt: skip
+                f"{np.mean(_per_episode(r, 'non_stop_success')):.3f}  steps {np.mean(_per_episode(r, 'steps')):.0f}; IL fit: accuracy "
+                f"{il_fit.get('action_accuracy', math.nan):.3f}, STOP recall {il_fit.get('stop_recall', math.nan):.3f} "
+                f"({stage['total']:.0f} s: " + ", ".join(f"{k2} {v:.0f}" for k2, v in stage.items() if k2 != "total") + ")")  # fmt: skip
     timings["models"] = float(sum(m["total"] for m in model_seconds.values()))
+    cpu["models"] = float(sum(m["total"] for m in model_cpu_seconds.values()))
     for part in ("il", "ppo", "sil", "eval"):
         timings[f"models_{part}"] = float(sum(m.get(part, 0.0) for m in model_seconds.values()))
+        cpu[f"models_{part}"] = float(sum(m.get(part, 0.0) for m in model_cpu_seconds.values()))
     timings["featurizer_cache_hit_rate"] = featurizer.hits / max(1, featurizer.hits + featurizer.misses)
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     clusters = np.array([e.scene_id for e in eval_eps])
     summaries = {name: _summarize_runs(runs, clusters, seed) for name, runs in results.items()}
     findings = _findings(results, clusters, embedding_by_house, seed)
     timings["summaries"] = time.perf_counter() - t0
+    cpu["summaries"] = time.process_time() - c0
     return {
         "task": {"turn_angle_deg": task.turn_angle_deg, "forward_step": task.forward_step, "max_steps": task.max_steps,
                  "target_types": list(task.target_types), "difficulty_bounds_m": list(bounds)},
+        "step_limit": limit_record,
         "episodes": {"train": len(train_eps), "eval_val_unseen": len(eval_eps), "sil_val_unseen": len(sil_eps), "demos_kept": len(samples)},
         "encoder": {"views": pre.views, "log": [asdict(x) for x in pre.log], "room_probe": enc_probe,
                     "feature_dim": featurizer.dim, "depth_bins": preset.depth_bins},
@@ -686,7 +835,9 @@ def _run_preset(
         "dagger_logs": dagger_logs,
         "sil_logs": sil_logs,
         "timings_seconds": timings,
+        "timings_cpu_seconds": cpu,
         "model_seconds": model_seconds,
+        "model_cpu_seconds": model_cpu_seconds,
         "results": results,
         "embedding_tables": embedding_tables,
         "ppo_curves_steps": _ppo_steps_run(size),
@@ -1037,7 +1188,7 @@ def _row_order(summaries: Mapping[str, Any]) -> list[str]:
     order = ["random", "forward-only"]
     for c in COMBINATIONS:
         order += [f"{c}{IL_SUFFIX}", c] + ([f"{c}{SIL_SUFFIX}"] if c in SIL_COMBINATIONS else [])
-    order.append(POSE_CAMERA_ROW)
+    order += [POSE_CAMERA_ROW, EXPERT_ROW]
     return [n for n in order if n in summaries]
 
 
@@ -1045,8 +1196,18 @@ def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> l
     p = PRESETS[name]
     s = r["summaries"]
     t = r["task"]
+    lim = r.get("step_limit") or {}
+    st = lim.get("expert_steps_train") or {}
+    limit_line = (
+        f"Step limit {t['max_steps']}: {lim['rule']} (expert on the {st.get('episodes', 0)} training episodes: median "
+        f"{st.get('p50', math.nan):.0f}, 95th percentile {st.get('p95', math.nan):.0f}, longest {st.get('max', math.nan):.0f} steps; "
+        f"within the limit it succeeds on {lim['expert_success_train_within_limit']:.3f} of them and on "
+        f"{lim['expert_success_eval']:.3f} of the evaluation episodes). STOP is {lim['stop_label_share']:.3f} of the "
+        "demonstrations' action labels (one per episode)."
+    ) if lim else ""
     lines = [
         f"## Preset `{name}`", "",
+        *([limit_line, ""] if limit_line else []),
         f"{p.description}. Turns {t['turn_angle_deg']:g} degrees, forward {t['forward_step']:g} m, step limit {t['max_steps']}, "
         f"{len(t['target_types'])} target types; features per view: {r['encoder']['feature_dim']} "
         f"({'RGB only' if not r['encoder']['depth_bins'] else 'RGB + ' + str(r['encoder']['depth_bins']) + ' depth strips'}); "
@@ -1059,6 +1220,7 @@ def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> l
         f"Frozen encoder, linear room-type probe on unseen-house views: {r['encoder']['room_probe']['accuracy']:.3f} "
         f"(chance {r['encoder']['room_probe']['chance']:.3f}, {r['encoder']['room_probe']['test_items']} views).",
         "",
+        *_il_fit_line(r),
         "| agent | SR | SPL | non-stop SPL | non-stop SR | steps | SR easy | SR medium | SR hard |",
         "|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
@@ -1075,10 +1237,32 @@ def _preset_table(name: str, r: Mapping[str, Any], size: Mapping[str, Any]) -> l
         d = fd["difference"]
         lines.append(f"| {fd['claim']} | {fd['measure']} | {_cell(d)} | {d['verdict'] if d else 'not run'} |")
     tm = r["timings_seconds"]
-    lines += ["", f"Time: data {tm['data']:.0f} s, encoder {tm['encoder']:.0f} s, demonstrations {tm['demos']:.0f} s, baselines "
-              f"{tm['baselines']:.0f} s, models {tm['models']:.0f} s (IL/DAgger {tm['models_il']:.0f}, PPO {tm['models_ppo']:.0f}, "
-              f"SIL {tm['models_sil']:.0f}, evaluation {tm['models_eval']:.0f}); feature cache hit rate {tm['featurizer_cache_hit_rate']:.2f}.", ""]  # fmt: skip
+    cp = r.get("timings_cpu_seconds") or {}
+
+    def t(key: str) -> str:
+        return f"{tm[key]:.0f}" + (f" ({cp[key]:.0f})" if key in cp else "")
+
+    head = "Time in s, wall (CPU of this preset's process)" if cp else "Time in s (wall)"
+    lines += ["", f"{head}: data {t('data')}, encoder {t('encoder')}, demonstrations {t('demos')}, "
+              f"baselines {t('baselines')}, models {t('models')} (IL/DAgger {t('models_il')}, PPO {t('models_ppo')}, "
+              f"SIL {t('models_sil')}, evaluation {t('models_eval')}); feature cache hit rate {tm['featurizer_cache_hit_rate']:.2f}.", ""]  # fmt: skip
     return lines
+
+
+def _il_fit_line(r: Mapping[str, Any]) -> list[str]:
+    """How well IL fitted its demonstrations (teacher-forced, last epoch, mean over models and seeds)."""
+    last = [runs[-1] for seeds in r.get("il_logs", {}).values() for runs in seeds if runs]
+    if not last:
+        return []
+
+    def mean(key: str) -> float:
+        v = [float(x.get(key, math.nan)) for x in last]
+        v = [x for x in v if math.isfinite(x)]
+        return float(np.mean(v)) if v else math.nan
+
+    return [f"IL fit on the demonstrations (teacher-forced, last epoch, mean over the {len(last)} models): action accuracy "
+            f"{mean('action_accuracy'):.3f}, STOP recall {mean('stop_recall'):.3f}, STOP precision {mean('stop_precision'):.3f} "
+            "(per model in `il_logs`).", ""]  # fmt: skip
 
 
 def _checkpoint_lines(checkpoints: Mapping[str, Any]) -> list[str]:
@@ -1110,8 +1294,10 @@ def _markdown(report: Mapping[str, Any]) -> str:
         f"Every cell: mean over evaluation episodes (seed-averaged per episode) [95% interval, {report['ci_method']}]. "
         "Rows marked (IL) stop after imitation (and DAgger in `strong`); unmarked rows continue with PPO; + SIL continues on "
         "the unseen houses without labels. Success = stopped in a room of the target type; non-stop = entered one at any step. "
-        "Learned agents see only their observations (the target room and the task's panorama sensor); the one privileged "
-        f"row, *{POSE_CAMERA_ROW}*, is a diagnostic.",
+        "Learned agents see only their observations (the target room and the task's panorama sensor); the privileged "
+        f"rows are a diagnostic (*{POSE_CAMERA_ROW}*) and the reference the demonstrations come from (*{EXPERT_ROW}*, the "
+        "shortest-path follower within the same step limit). The step limit of each preset is derived from the expert's episode "
+        "lengths on the training episodes (see each preset); models are evaluated greedily (argmax).",
         "",
         "## Appearance probe",
         "",
@@ -1139,26 +1325,39 @@ def _markdown(report: Mapping[str, Any]) -> str:
 
 
 def _floor_note(report: Mapping[str, Any]) -> list[str]:
-    """A warning when no learned agent beats the trivial baselines (the size only checks the pipeline)."""
+    """A warning when no learned agent is told apart from the trivial baselines: no learned row's
+    95% success interval lies above the better trivial agent's (a conservative, unpaired check;
+    the paired findings are in each preset's table)."""
     notes = []
     for name, r in report["results"].items():
         s = r["summaries"]
-        trivial = max(s[n]["overall"]["success"]["mean"] for n in ("random", "forward-only") if n in s)
-        learned = [v["overall"]["success"]["mean"] for k, v in s.items() if k not in ("random", "forward-only", POSE_CAMERA_ROW)]
-        if learned and max(learned) <= trivial + 0.02:
-            notes.append(name)
+        trivial = [s[n]["overall"]["success"] for n in TRIVIAL_ROWS if n in s]
+        if not trivial:
+            continue
+        ceiling = max(t["hi"] if math.isfinite(t["hi"]) else t["mean"] for t in trivial)
+        learned = [v["overall"]["success"] for k, v in s.items() if k not in (*TRIVIAL_ROWS, *PRIVILEGED_ROWS)]
+        if learned and not any(math.isfinite(m["lo"]) and m["lo"] > ceiling for m in learned):
+            best = max(learned, key=lambda m: m["mean"])
+            notes.append(f"`{name}` (best learned row {_cell(best)}, trivial agents at most {max(t['mean'] for t in trivial):.3f})")
     if not notes:
         return []
-    return [f"**At this size no learned agent of the {' and '.join(f'`{n}`' for n in notes)} preset(s) succeeds more often than the "
-            "random and forward-only agents** (success within 0.02 of theirs): the run checks the pipeline, the appearance and "
-            "the intervals, and every finding below is undecided at this power; the default size is the one that can decide them.", ""]  # fmt: skip
+    return [f"**At this size no learned agent is told apart from the random and forward-only agents** -- no learned row's 95% "
+            f"interval lies above theirs: {'; '.join(notes)}. The run checks the pipeline, the appearance and the intervals; "
+            "its findings compare agents at the trivial agents' level and say nothing yet about the source paper's claims.", ""]  # fmt: skip
 
 
 def _what_moved(report: Mapping[str, Any]) -> list[str]:
     """Which numbers moved, and why (the agent lost its privileged camera; rooms lost their colour code)."""
     probe = report["appearance_probe"]
     lines = ["## What moved, and why", "",
-             "Two changes separate this table from the previous one (default size, 3 test houses, episode-level intervals):", ""]
+             "Three changes separate this table from the previous ones (default size, 3 test houses, episode-level intervals):", "",
+             "- **Step limit and imitation.** The step limit was a fixed 80 steps at `--size small` (150 at default); with "
+             "10-degree turns the expert needs ~9 steps per metre and 7 % (small) to 17 % (default houses) of its own episodes "
+             "ran past 80. It is now derived per preset from the expert's training-episode lengths (each preset's paragraph). "
+             "The previous `--size small` ran 36 IL updates (6 epochs of 96 demonstrations in batches of 16): every model "
+             "stayed a majority-class predictor (teacher-forced action accuracy = the share of FORWARD labels, 0.47 / 0.63) "
+             "that never called STOP, since STOP is one label per episode (~2 %); IL now runs ~250 updates at small (the fit "
+             "is in each preset's paragraph)."]
     for name, r in report["results"].items():
         d = r["findings"].get("privileged_camera_effect", {}).get("difference")
         if d:

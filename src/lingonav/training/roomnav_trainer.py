@@ -636,6 +636,13 @@ def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weig
     Token losses are means over labelled (non-:data:`IGNORE`) steps; SU_PN is the mean BCE of
     its questions at each episode's last step.
     """
+    return _losses_and_output(model, batch, weights, terms=terms)[0]
+
+
+def _losses_and_output(
+    model: RoomNavNavigator, batch: dict[str, torch.Tensor], weights: LossWeights, *, terms: Sequence[str] | None = None
+) -> tuple[dict[str, torch.Tensor], Any]:
+    """:func:`roomnav_losses` and the forward pass's :class:`NavigatorOutput` they were computed from."""
     cfg = model.config
     wanted = set(("action",) + cfg.modules) if terms is None else set(terms)
     out = model(batch["features"], batch["prev_actions"], batch["targets"], batch["lengths"],
@@ -663,7 +670,7 @@ def roomnav_losses(model: RoomNavNavigator, batch: dict[str, torch.Tensor], weig
         losses["su_pn"] = (bce * valid).sum() / valid.sum().clamp(min=1)
     losses = {k: torch.nan_to_num(v) for k, v in losses.items()}  # a term with no labels in the batch
     losses["total"] = sum(getattr(weights, k) * v for k, v in losses.items())  # type: ignore[assignment]
-    return losses
+    return losses, out
 
 
 # --------------------------------------------------------------------------------------------
@@ -688,6 +695,11 @@ class ILConfig:
     prev_action_dropout: float = 0.5
     """Replace the previous-action input by START with this probability per step: expert actions
     come in runs, and a model that copies its last action turns in circles closed loop."""
+    bucket_pool: int = 8
+    """Batches drawn per length-sorted pool: each epoch shuffles the episodes, cuts them into pools
+    of ``bucket_pool * batch_size``, sorts each pool by length and cuts it into batches (then
+    shuffles the batches), so episodes of similar length share a batch and the LSTM runs fewer
+    padded steps (its backward pass is most of IL's time); 1: plain random batches."""
     seed: int = 0
     """Seeds the weights, the batch order and the previous-action dropout."""
     threads: int = 1
@@ -696,7 +708,10 @@ class ILConfig:
 
 @dataclass
 class ILLog:
-    """One epoch of IL: mean losses over batches and the action accuracy."""
+    """One epoch of IL: mean losses over batches, and the teacher-forced action accuracy and STOP
+    recall / precision over the epoch's batches (each measured on the forward pass its update
+    was computed from, i.e. before that update; ``stop_recall`` = steps labelled STOP that the
+    argmax calls STOP, ``stop_precision`` = argmax STOPs that are labelled STOP)."""
 
     epoch: int
     total: float
@@ -708,6 +723,8 @@ class ILLog:
     su_pn: float
     action_accuracy: float
     seconds: float
+    stop_recall: float = math.nan
+    stop_precision: float = math.nan
 
 
 def make_samples(records: Sequence[EpisodeRecord], scenes: Mapping[str, Scene], *, sequence_length: int = 4, seed: int = 0) -> list[Sample]:
@@ -719,9 +736,20 @@ def make_samples(records: Sequence[EpisodeRecord], scenes: Mapping[str, Scene], 
     ]
 
 
-def _epoch_batches(n: int, batch_size: int, gen: torch.Generator) -> list[list[int]]:
+def _epoch_batches(n: int, batch_size: int, gen: torch.Generator, lengths: Sequence[int] | None = None, pool: int = 1) -> list[list[int]]:
+    """One epoch's batches of sample indices: a random permutation cut into batches; with
+    ``lengths`` and ``pool > 1``, each pool of ``pool * batch_size`` shuffled samples is sorted by
+    length before it is cut, and the batches are then shuffled (see ``ILConfig.bucket_pool``)."""
     perm = torch.randperm(n, generator=gen).tolist()
-    return [perm[k : k + batch_size] for k in range(0, n, batch_size)]
+    if lengths is None or pool <= 1:
+        return [perm[k : k + batch_size] for k in range(0, n, batch_size)]
+    width = pool * batch_size
+    batches: list[list[int]] = []
+    for k in range(0, n, width):
+        chunk = sorted(perm[k : k + width], key=lambda i: (lengths[i], i))
+        batches += [chunk[j : j + batch_size] for j in range(0, len(chunk), batch_size)]
+    order = torch.randperm(len(batches), generator=gen).tolist()
+    return [batches[i] for i in order]
 
 
 def train_il(
@@ -739,17 +767,20 @@ def train_il(
     model.train()
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.learning_rate)
     gen = torch.Generator().manual_seed(cfg.seed)
+    lengths = [len(s.labels.actions) for s in samples]
     logs: list[ILLog] = []
     for epoch in range(cfg.epochs):
         t0 = time.perf_counter()
         sums: dict[str, float] = {}
-        nb, correct, counted = 0, 0, 0
-        for idx in _epoch_batches(len(samples), cfg.batch_size, gen):
+        nb = 0
+        counts = np.zeros(4, dtype=np.int64)  # correct, labelled, STOP hits, STOP labels; + STOP calls below
+        stop_calls = 0
+        for idx in _epoch_batches(len(samples), cfg.batch_size, gen, lengths, cfg.bucket_pool):
             batch = collate([samples[i] for i in idx])
             if cfg.prev_action_dropout > 0:
                 drop = torch.rand(batch["prev_actions"].shape, generator=gen) < cfg.prev_action_dropout
                 batch["prev_actions"] = batch["prev_actions"].masked_fill(drop, START_ACTION)
-            losses = roomnav_losses(model, batch, cfg.weights)
+            losses, out = _losses_and_output(model, batch, cfg.weights)
             opt.zero_grad()
             losses["total"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -757,22 +788,42 @@ def train_il(
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + v.item()
             nb += 1
-            with torch.no_grad():
-                acc_c, acc_n = _action_accuracy(model, batch)
-            correct += acc_c
-            counted += acc_n
+            c, calls = _action_counts(out.action_logits.detach(), batch["actions"])
+            counts += c
+            stop_calls += calls
         mean = {k: sums.get(k, math.nan) / nb for k in ("total", "action", *MODULES)}
-        logs.append(ILLog(epoch, action_accuracy=correct / max(counted, 1), seconds=time.perf_counter() - t0, **mean))
+        logs.append(ILLog(epoch, action_accuracy=counts[0] / max(counts[1], 1), seconds=time.perf_counter() - t0,
+                          stop_recall=counts[2] / counts[3] if counts[3] else math.nan,
+                          stop_precision=counts[2] / stop_calls if stop_calls else math.nan, **mean))  # fmt: skip
         if log is not None:
             log(logs[-1])
     model.eval()
     return model, logs
 
 
-def _action_accuracy(model: RoomNavNavigator, batch: dict[str, torch.Tensor]) -> tuple[int, int]:
-    out = model(batch["features"], batch["prev_actions"], batch["targets"], batch["lengths"])
-    valid = batch["actions"] != IGNORE
-    return int(((out.action_logits.argmax(-1) == batch["actions"]) & valid).sum()), int(valid.sum())
+def _action_counts(logits: torch.Tensor, actions: torch.Tensor) -> tuple[np.ndarray, int]:
+    """``[correct, labelled, STOP labels called STOP, STOP labels]`` of argmax ``logits`` against
+    ``actions`` (:data:`IGNORE` skipped), and the number of argmax STOP calls on labelled steps."""
+    valid = actions != IGNORE
+    pred = logits.argmax(-1)
+    stop = (actions == 0) & valid
+    out = np.array([int(((pred == actions) & valid).sum()), int(valid.sum()), int(((pred == 0) & stop).sum()), int(stop.sum())])
+    return out, int(((pred == 0) & valid).sum())
+
+
+def teacher_forced_actions(model: RoomNavNavigator, samples: Sequence[Sample]) -> list[np.ndarray]:
+    """The argmax action at every step of each sample, teacher-forced (the sample's features and
+    its taken previous actions, no dropout): what :class:`RoomNavAgent` would do at each of the
+    episode's states had it reached them (IL's training fit, e.g. whether it calls STOP at the
+    last step of its training episodes)."""
+    if not samples:
+        return []
+    model.eval()
+    batch = collate(samples)
+    with torch.no_grad():
+        out = model(batch["features"], batch["prev_actions"], batch["targets"], batch["lengths"])
+    pred = out.action_logits.argmax(-1).numpy()
+    return [pred[i, : len(s.labels.actions)].copy() for i, s in enumerate(samples)]
 
 
 # --------------------------------------------------------------------------------------------
