@@ -175,6 +175,23 @@ def _mapper_scores(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     return {"accuracy": float((cls_p == cls_t).mean()), "obstacle_iou": iou(p_obs & p_exp, t_obs), "explored_iou": iou(p_exp, t_exp)}
 
 
+def _minibatch_epoch(
+    opt: torch.optim.Optimizer, order: np.ndarray, batch_size: int, batch_loss: Callable[[np.ndarray], torch.Tensor],
+) -> float:
+    """One optimiser pass over ``order`` in minibatches (indices sorted within a batch, for
+    contiguous reads); returns the sample-weighted mean of ``batch_loss``."""
+    total, count = 0.0, 0
+    for i in range(0, len(order), batch_size):
+        idx = np.sort(order[i : i + batch_size])
+        loss = batch_loss(idx)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        total += float(loss.detach()) * len(idx)
+        count += len(idx)
+    return total / max(count, 1)
+
+
 def train_mapper(train: Views, heldout: Views | None, cfg: ANSConfig, log: Callable[[str], None] | None = None) -> tuple[Any, dict[str, Any]]:
     """Train :class:`NeuralMapper` (binary cross-entropy on both channels) on ``train``; report
     its held-out scores beside the geometric projection and an all-free map (every cell
@@ -192,20 +209,16 @@ def train_mapper(train: Views, heldout: Views | None, cfg: ANSConfig, log: Calla
     for epoch in range(cfg.mapper_epochs):
         model.train()
         order = rng.permutation(len(train))
-        total, count = 0.0, 0
-        for i in range(0, len(order), cfg.mapper_batch):
-            idx = np.sort(order[i : i + cfg.mapper_batch])
+
+        def bce(idx: np.ndarray) -> torch.Tensor:
             x = torch.from_numpy(x_all[idx].astype(np.float32))
             y = torch.from_numpy(y_all[idx].astype(np.float32))
-            loss = F.binary_cross_entropy_with_logits(model(x), y, pos_weight=pos_weight)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
-        history.append({"epoch": epoch + 1, "train_bce": total / max(count, 1)})
+            return F.binary_cross_entropy_with_logits(model(x), y, pos_weight=pos_weight)
+
+        mean = _minibatch_epoch(opt, order, cfg.mapper_batch, bce)
+        history.append({"epoch": epoch + 1, "train_bce": mean})
         if log:
-            log(f"mapper epoch {epoch + 1}: train BCE {total / max(count, 1):.4f}")
+            log(f"mapper epoch {epoch + 1}: train BCE {mean:.4f}")
     report: dict[str, Any] = {
         "parameters": int(sum(p.numel() for p in model.parameters())), "train_views": len(train),
         "history": history, "seconds": round(time.perf_counter() - t0, 1),
@@ -275,19 +288,15 @@ def train_pose_estimator(
     for epoch in range(cfg.pose_epochs):
         model.train()
         order = rng.permutation(len(y_all))
-        total, count = 0.0, 0
-        for i in range(0, len(order), cfg.pose_batch):
-            idx = np.sort(order[i : i + cfg.pose_batch])
+
+        def smooth_l1(idx: np.ndarray) -> torch.Tensor:
             pred = model(torch.from_numpy(train["x"][idx]), torch.from_numpy(a_all[idx]))
-            loss = F.smooth_l1_loss(pred, torch.from_numpy(y_all[idx]))
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
-        history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1)})
+            return F.smooth_l1_loss(pred, torch.from_numpy(y_all[idx]))
+
+        mean = _minibatch_epoch(opt, order, cfg.pose_batch, smooth_l1)
+        history.append({"epoch": epoch + 1, "train_loss": mean})
         if log:
-            log(f"pose estimator epoch {epoch + 1}: train loss {total / max(count, 1):.4f}")
+            log(f"pose estimator epoch {epoch + 1}: train loss {mean:.4f}")
     report: dict[str, Any] = {
         "parameters": int(sum(p.numel() for p in model.parameters())), "train_pairs": len(y_all), "history": history,
         "seconds": round(time.perf_counter() - t0, 1),
