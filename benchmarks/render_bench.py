@@ -22,27 +22,36 @@ depth + semantic_room + semantic_object:
   renderer's policy: one thread for small jobs, the faster count by measurement for large
   ones) and forced onto 2 threads (no policy): ``policy_over_one`` (target >= 1: never slower).
 * memory of a B=256 render at 128x128 with all outputs.
+* ``baseline`` (with ``--baseline-src DIR``, e.g. ``git archive HEAD src | tar -x -C /tmp/base``
+  then ``--baseline-src /tmp/base/src``): this tree's renderer against ``DIR``'s
+  ``lingonav/sim/render.py``, level and tilted, interleaved in one run, 1 thread:
+  ``level_cost_over_baseline`` and ``tilted_cost_over_baseline`` (< 1: this tree is faster),
+  with the images of both checked equal.
 
 numba compile time is excluded (every configuration renders once first); outputs are
 preallocated (``render(..., out=)``). The machine's load average (before and after) and CPU
 count are recorded, and the run says when the machine was loaded (load > 1.5 per core).
 Writes ``benchmarks/results/render_bench.json``.
 
-Run: ``.venv/bin/python benchmarks/render_bench.py [--size small|default] [--quick]``.
+Run: ``.venv/bin/python benchmarks/render_bench.py [--size small|default] [--quick]
+[--baseline-src DIR]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
 import platform
+import sys
 import time
 import tracemalloc
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numba
@@ -367,6 +376,55 @@ def threads_section(scenes: list[Scene], rng: np.random.Generator, batches: tupl
     return rows
 
 
+def load_baseline(src: str) -> ModuleType:
+    """``lingonav/sim/render.py`` of another source tree, imported under a module name of its own
+    (its numba cache lives next to that file); it imports the rest of lingonav from this tree."""
+    path = Path(src) / "lingonav" / "sim" / "render.py"
+    spec = importlib.util.spec_from_file_location("render_bench_baseline_render", path)
+    if spec is None or spec.loader is None:
+        raise FileNotFoundError(path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def baseline_section(base: ModuleType, scenes: list[Scene], rng: np.random.Generator, batch: int, trials: int, min_time: float) -> list[dict[str, Any]]:
+    rows = []
+    for name, opts in CONFIGS.items():
+        fps: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "level_baseline", "tilted", "tilted_baseline")}
+        equal = True
+        for scene in scenes:
+            r = Renderer(scene, RenderConfig(**opts, threads=1))
+            rb = base.Renderer(scene, base.RenderConfig(**opts, threads=1))
+            pos, hd = random_poses(scene, batch, rng)
+            pt = np.where(rng.random(batch) < 0.5, PITCH, -PITCH)
+            bufs = [r.allocate(batch), rb.allocate(batch), r.allocate(batch), rb.allocate(batch)]
+            got = interleaved(
+                {
+                    "level": (partial(r.render, pos, hd, out=bufs[0]), batch),
+                    "level_baseline": (partial(rb.render, pos, hd, out=bufs[1]), batch),
+                    "tilted": (partial(r.render, pos, hd, pt, out=bufs[2]), batch),
+                    "tilted_baseline": (partial(rb.render, pos, hd, pt, out=bufs[3]), batch),
+                },
+                trials, min_time, cpu=True,
+            )  # fmt: skip
+            for k, v in got.items():
+                fps[k].append(v)
+            equal &= all(np.array_equal(bufs[0][k], bufs[1][k]) and np.array_equal(bufs[2][k], bufs[3][k]) for k in bufs[0])
+        m = {k: np.mean(v, axis=0) for k, v in fps.items()}
+        rows.append({
+            "config": name, "batch": batch, "threads": 1,
+            **{f"{k}_fps": {"best": float(v.max()), "median": float(np.median(v))} for k, v in m.items()},
+            "level_cost_over_baseline": ratio_stats(m["level"], m["level_baseline"]),
+            "tilted_cost_over_baseline": ratio_stats(m["tilted"], m["tilted_baseline"]),
+            "tilted_over_level": ratio_stats(m["tilted"], m["level"]),
+            "baseline_tilted_over_level": ratio_stats(m["tilted_baseline"], m["level_baseline"]),
+            "images_equal": bool(equal),
+        })  # fmt: skip
+    return rows
+
+
 # --------------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -374,6 +432,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--quick", action="store_true", help="a smoke run of a few seconds (size 'quick')")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "render_bench.json"))
+    ap.add_argument("--baseline-src", default=None, help="a lingonav source folder (holding lingonav/) whose renderer to time beside this one")
     args = ap.parse_args(argv)
     size = "quick" if args.quick else args.size
     n_scenes, trials, min_time, batch, thread_batches = SIZES[size]
@@ -387,6 +446,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     bound = bound_section(scenes, rng, batch, trials, min_time)
     threads = threads_section(scenes, rng, thread_batches, trials, min_time)
     memory = measure_memory(scenes[0], rng, 16 if size == "quick" else 256)
+    baseline = baseline_section(load_baseline(args.baseline_src), scenes, rng, batch, trials, min_time) if args.baseline_src else None
     load_after = os.getloadavg()
 
     t = Table(title="tilted (pitch +-30 deg) vs level, 1 thread, interleaved")
@@ -416,6 +476,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   f"{r['forced_over_one']['median']:.2f}", str(r["policy_threads_last_used"]))  # fmt: skip
     console.print(t)
 
+    if baseline:
+        t = Table(title=f"this tree vs {args.baseline_src}, 1 thread, interleaved (cost ratios: < 1 is faster)")
+        for c in ("config", "level cost best", "median", "tilted cost best", "median", "tilted/level now", "before", "images equal"):
+            t.add_column(c, justify="right")
+        for r in baseline:
+            t.add_row(r["config"], f"{r['level_cost_over_baseline']['best']:.3f}", f"{r['level_cost_over_baseline']['median']:.3f}",
+                      f"{r['tilted_cost_over_baseline']['best']:.3f}", f"{r['tilted_cost_over_baseline']['median']:.3f}",
+                      f"{r['tilted_over_level']['median']:.2f}", f"{r['baseline_tilted_over_level']['median']:.2f}", str(r["images_equal"]))  # fmt: skip
+        console.print(t)
+
     best = {name: max(max(r["fps_1_thread"]["best"], r["fps_policy_2"]["best"]) for r in threads if r["config"] == name and r["view"] == "level") for name in CONFIGS}
     load = max(load_before[0], load_after[0])
     result = {
@@ -423,7 +493,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "size": size,
         "settings": {
             "scenes": [s.id for s in scenes], "trials": trials, "seconds_per_trial": min_time, "batch": batch,
-            "thread_batches": list(thread_batches), "pitch_deg": 30.0, "seed": args.seed,
+            "thread_batches": list(thread_batches), "pitch_deg": 30.0, "seed": args.seed, "baseline_src": args.baseline_src,
             "poses": "uniform on cells traversable by a 0.18 m agent, uniform headings; tilted: pitch +30 or -30 deg at random",
             "timing": "variants interleaved trial by trial; best and median over trials; 1-thread sections per CPU second of "
                       "the process, thread section per wall-clock second; compile excluded; preallocated outputs",
@@ -435,6 +505,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "best_fps": best,
         "targets_fps": TARGETS,
         "memory": memory,
+        **({"baseline": baseline} if baseline is not None else {}),
         "machine": {
             "cpu_count": cpus,
             "numba_threads_available": numba.config.NUMBA_NUM_THREADS,

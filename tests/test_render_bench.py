@@ -35,3 +35,31 @@ def test_render_bench_quick_writes_its_sections(tmp_path: Path) -> None:
         if r["batch"] == 1:
             assert r["policy_threads_last_used"] == 1  # a one-frame job never wakes the pool
     assert set(data["best_fps"]) == set(data["targets_fps"]) and data["memory"]["tracemalloc_peak_mib"] > 0
+    assert "baseline" not in data and data["settings"]["baseline_src"] is None
+
+
+def test_render_bench_baseline_section_compares_two_renderers(tmp_path: Path) -> None:
+    # The section --baseline-src adds, against this tree's own renderer (no second compile):
+    # every ratio is there and the images agree.
+    import numpy as np
+
+    from lingonav.sim import render
+
+    spec = importlib.util.spec_from_file_location("render_bench", ROOT / "benchmarks" / "render_bench.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    scenes = bench.make_scenes(1, 0)
+    rows = bench.baseline_section(render, scenes, np.random.default_rng(0), 2, 2, 0.001)
+    assert [r["config"] for r in rows] == list(bench.CONFIGS)
+    for r in rows:
+        assert r["images_equal"]
+        for key in ("level_cost_over_baseline", "tilted_cost_over_baseline", "tilted_over_level", "baseline_tilted_over_level"):
+            assert {"best", "median"} <= set(r[key]) and r[key]["median"] > 0
+    missing = tmp_path / "nowhere"
+    try:
+        bench.load_baseline(str(missing))
+    except FileNotFoundError:
+        pass
+    else:
+        raise AssertionError("a folder without lingonav/sim/render.py must not load")

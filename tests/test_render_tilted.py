@@ -2,8 +2,9 @@
 
 The tilted path (``lingonav.sim.render``, "Tilted cameras") is designed to give the per-pixel
 images exactly; these tests hold it to that, bit for bit, on generated houses at random poses
-(cameras in walls, objects and outside included), and check that the shared rays are really
-used (so a regression to per-pixel rays everywhere would show).
+(cameras in walls, objects and outside included), check that the shared rays are really used
+(so a regression to per-pixel rays everywhere would show), and that the wide-wedge certificate
+covers a long wall but not a pillar hidden between its two rays.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import pytest
 
 from lingonav.errors import OptionError
 from lingonav.sim import render as render_mod
-from lingonav.sim.render import RenderConfig, Renderer
+from lingonav.sim.render import RenderConfig, Renderer, scene_tables, tilt_tables
 from lingonav.world.house import generate_house
+from lingonav.world.scene import FREE, WALL, Room, Scene, SceneObject
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +66,9 @@ def test_shared_rays_draw_most_pixels_at_30_degrees(house) -> None:  # type: ign
     out = r.render(pos, hd, pt)
     shared, own, rays, partly = r._tilt_tally.sum(0)
     assert shared + own + partly == pos.shape[0] * 64 * 64
-    assert shared / (shared + own + partly) > 0.9  # from the sample rays alone
-    assert own / (shared + own + partly) < 0.02  # walked by their own ray from the camera
-    assert rays / pos.shape[0] < 400  # sample rays per frame, against 4096 pixel rays
+    assert shared / (shared + own + partly) > 0.97  # from the sample rays alone
+    assert own / (shared + own + partly) < 0.01  # walked by their own ray from the camera
+    assert rays / pos.shape[0] < 200  # sample rays per frame, against 4096 pixel rays
     assert_same(out, per_pixel(r, pos, hd, pt))
 
 
@@ -126,3 +128,89 @@ def test_thread_policy_uses_one_thread_for_small_jobs_and_measures_large_ones() 
         policy.record("level", big, 2, 0.1)  # two got fast again
     assert policy.choose("level", big, None, 2) == 2
     assert policy.choose("tilted", big, None, 2) == 2  # kernels are measured apart
+
+
+def open_room(pillar: tuple[int, int] | None = None, box: bool = False) -> Scene:
+    """A 6 m x 6 m room of 0.1 m cells walled all round, optionally one wall cell (a pillar) at
+    grid ``(column, row)`` and a 1 m x 0.4 m box."""
+    n = 60
+    occ = np.full((n, n), FREE, np.uint8)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = WALL
+    if pillar is not None:
+        occ[pillar[1], pillar[0]] = WALL
+    rid = np.where(occ == WALL, -1, 0).astype(np.int16)
+    objects = [SceneObject(3, "table", "table", (1.0, 2.5, 0.4), (1.0, 0.4, 0.8), 0, (120, 90, 60))] if box else []
+    return Scene("open", "house", 0.1, (0.0, 0.0), occ, rid, [Room(0, "living room", [[0.1, 0.1], [5.9, 0.1], [5.9, 5.9], [0.1, 5.9]])], [], objects)
+
+
+def certify(scene: Scene, gx: float, gy: float, heading: float, half_angle: float) -> tuple[int, bool, float]:
+    """The certificate of the two sample rays at ``heading -+ half_angle`` from grid ``(gx, gy)``."""
+    t = scene_tables(scene)
+    sat_solid, sat_wall, rect = tilt_tables(scene, t)
+    evi = np.zeros((2 * render_mod._TILT_MAXEV, 6), np.int32)
+    evf = np.zeros((2 * render_mod._TILT_MAXEV, 4))
+    n_ev = np.zeros(2, np.int64)
+    dirs = []
+    for k, ang in enumerate((heading - half_angle, heading + half_angle)):
+        dx, dy = math.sin(ang), math.cos(ang)
+        n_ev[k] = render_mod._trace_sample(gx, gy, dx, dy, 200.0, t.code, t.obj, t.clear, evi, evf, k * render_mod._TILT_MAXEV)
+        dirs += [dx, dy]
+    return render_mod._pair_certificate(evi, evf, n_ev, 0, 1, 2 * half_angle, gx, gy, *dirs, sat_solid, sat_wall, rect, 1e9, True)
+
+
+def test_wedge_certificate_covers_a_long_wall_but_not_a_pillar_between_the_rays() -> None:
+    # Two rays 6 degrees apart from (10.5, 10.5) to the wall row y = 59, about 5 cells apart
+    # there: too far apart for "less than a cell", but nothing stands between them.
+    n, full, _ = certify(open_room(), 10.5, 10.5, 0.0, math.radians(3.0))
+    assert full and n == 1
+    # A wall cell between the two rays, 20 cells out, that neither ray touches: the rays still
+    # see the same far wall, so only the triangle's count can tell; it must not certify beyond it.
+    n, full, lim2 = certify(open_room(pillar=(10, 30)), 10.5, 10.5, 0.0, math.radians(3.0))
+    assert not full and math.sqrt(max(lim2, 0.0)) < 19.5
+    # A box both rays cross through the same faces: covered to the wall behind it.
+    n, full, _ = certify(open_room(box=True), 10.5, 10.5, 0.0, math.radians(1.5))
+    assert full and n == 2
+
+
+def test_views_past_a_pillar_between_sample_rays_equal_the_per_pixel_path() -> None:
+    scene = open_room(pillar=(10, 30), box=True)
+    r = Renderer(scene, RenderConfig(width=96, height=72, outputs=("rgb", "depth", "semantic_object")))
+    hd = np.radians(np.arange(-6.0, 6.5, 0.75))
+    pos = np.tile([[1.05, 1.05]], (hd.shape[0], 1))
+    for pitch in (0.5, -0.5):
+        pt = np.full(hd.shape[0], pitch)
+        assert_same(r.render(pos, hd, pt), per_pixel(r, pos, hd, pt))
+
+
+def test_tilt_tables_mark_boxes_whose_cells_fill_a_rectangle() -> None:
+    scene = open_room(box=True)
+    t = scene_tables(scene)
+    sat_solid, sat_wall, rect = tilt_tables(scene, t)
+    c0, r0, c1, r1 = rect[0]
+    assert (c1 - c0 + 1, r1 - r0 + 1) == (10, 4)
+    assert np.all(t.obj[r0 : r1 + 1, c0 : c1 + 1] == 0) and (t.obj == 0).sum() == 40
+    solid = (t.code == render_mod._WALL) | (t.code == render_mod._FRAME) | (t.obj >= 0)
+    assert sat_solid[-1, -1] == solid.sum() and sat_wall[-1, -1] == (t.code == render_mod._WALL).sum()
+    assert sat_solid[31, 11] - sat_solid[30, 11] - sat_solid[31, 10] + sat_solid[30, 10] == 0  # cell (10, 30)
+    # A box partly hidden under another one is no rectangle: its runs are not certified by area.
+    t.obj[r0, c0] = -1
+    scene.cache.clear()
+    scene.cache[("lingonav.render.tables", 0, True)] = t
+    assert np.all(tilt_tables(scene, t)[2][0] == -1)
+
+
+def test_textures_are_the_ones_the_compiled_bakers_made() -> None:
+    # CRC32 of textures baked by the former numba kernels (_bake_wall / _bake_floor, before
+    # they became numpy): every pattern, three frequencies and salts each.
+    import zlib
+
+    a = np.array([200.0, 180.5, 90.25])
+    b = np.array([40.0, 60.75, 250.0])
+    cw = cf = 0
+    for pat in range(10):
+        for f, salt in ((2.0, 12345), (3.0, 2147483000), (4.0, 7)):
+            cw = zlib.crc32(render_mod._bake_wall(pat, f, salt, a, b, 2.5).tobytes(), cw)
+    for pat in range(5):
+        for f, salt in ((1.0, 12345), (2.0, 2147483000), (3.0, 7)):
+            cf = zlib.crc32(render_mod._bake_floor(pat, f, salt, a, b).tobytes(), cf)
+    assert (cw, cf) == (2924913533, 3597729603)

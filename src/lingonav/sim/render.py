@@ -50,25 +50,31 @@ brighter than their sides. The same inputs always give identical frames, whateve
 size or thread count.
 
 Tilted cameras (non-zero pitch): what a pixel sees depends only on its ray's horizontal
-direction (the 2-D ray through the grid) and its slope. Each frame casts 2-D *sample rays* at
-angles ``k * dphi`` (about 1.5 degrees apart) around the heading and records what each
-crosses: every run of cells of one box (its entry and exit grid lines) and the first wall face
-(or the grid's edge). A pixel takes the pair of sample rays whose angles bracket its own. When
-the two agree on every crossing -- same boxes, same grid lines, crossing points under one cell
-apart, same wall face -- every ray between them crosses exactly those cells (a cell the pixel's
-ray crosses but neither sample ray touches would have to fit inside the thin triangle between
-them, which is under one cell wide), so the pixel's hit is found from the sample's crossings
-with the pixel's own ray for every distance, hit point, floor point and texture coordinate:
-the same formulas as the per-pixel ray, so the image is the per-pixel image, not an
-approximation (floor and ceiling pixels bit for bit by construction; a wall's distance comes
-from its grid line rather than the walk's running sum, which could differ in the last bit --
-the tests and the benchmark find no differing pixel). Where the pair disagrees only beyond the pixel's reach (its walk ends at the
-floor or ceiling first, and the wedge is under a cell wide there), the same holds. A pair that
-disagrees within reach is split lazily into up to ``_TILT_FMAX`` finer rays; a pixel still not
-covered walks the grid itself from the distance its pair certifies (from the camera when none:
-then exactly the per-pixel ray). Rows that turn more than 80 degrees from the heading (pitch
-plus half the vertical field of view near 90 degrees) and cameras outside the grid use one ray
-per pixel. ``benchmarks/render_bench.py`` checks the images against the per-pixel path.
+direction (the 2-D ray through the grid: every pixel of one image line through the vertical
+vanishing point shares it) and its slope. Each frame casts 2-D *sample rays* around the heading
+and records what each crosses: every run of cells of one box (its entry and exit grid lines) and
+the first wall face (or the grid's edge). A pixel takes the pair of neighbouring sample rays
+whose angles bracket its own, and the pair's *certificate* says how far every ray between them
+crosses exactly the pair's cells: then the pixel's hit is found from the pair's grid lines with
+the pixel's own ray, for every distance, hit point, floor point and texture coordinate, with the
+same formulas as the per-pixel ray, so the image is the per-pixel image, not an approximation
+(floor and ceiling pixels bit for bit by construction; a wall's distance comes from its grid
+line rather than the walk's running sum, which could differ in the last bit -- the tests and the
+benchmark find no differing pixel). Two certificates, the better one wins: (1) the two rays cross
+the same lines less than a cell apart, so no cell fits between them; (2) the triangle between
+the two rays holds no solid cell but the cells of the boxes both cross (each box's cells filling
+a rectangle, entered and left through the same grid lines: a summed-area table of solid cells
+counts them) and the wall face both end on is wall all the way between them, so every ray
+between crosses those boxes through those lines and ends on that face, however far apart the
+two rays are. Either holds to the end (the pair agrees on everything), or up to the first
+crossing they disagree on. Sample rays start ``_TILT_STEP`` apart; an interval whose certificate
+stops short of its pixels' walks (to the floor, ceiling or ``far``) is halved, depth first,
+until it does or fewer than ``_TILT_MIN_PIXELS`` pixels are left between its rays; a pixel its
+pair does not cover walks the grid itself from the distance the certificate reaches (from the
+camera when none: then exactly the per-pixel ray). Rows that turn more than 80 degrees from the
+heading (pitch plus half the vertical field of view near 90 degrees) and cameras outside the grid
+use one ray per pixel. ``benchmarks/render_bench.py`` checks the images against the per-pixel
+path.
 
 Speed: numba kernels parallel over (frame, block of 8 columns), tilted frames over (frame,
 band of rows), with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses
@@ -148,13 +154,12 @@ _EV_EXIT = 3  # the grid's edge (the end)
 _EV_LIMIT = 4  # the distance no pixel's ray can reach (the end)
 _TILT_MAXEV = 24  # events per sample ray; a ray with more leaves its pixels to their own rays
 _TILT_BAND_PIXELS = 32768  # a tilted frame is split into row bands of about this many pixels
-_TILT_POOL = 160  # rays a band may add by splitting pairs
+_TILT_POOL = 192  # rays a band may add by halving intervals
 _TILT_LIST = 2048  # pixels a band hands from pass to pass at a time (>= 2 rows)
-_TILT_STEP = math.radians(1.5)  # coarse angle between neighbouring sample rays
-_TILT_FMAX = 16  # an interval whose rays disagree is split into at most this many
+_TILT_STEP = math.radians(6.0)  # angle between neighbouring coarse sample rays
 _TILT_MARGIN = 1.5  # cells (> sqrt 2, the diagonal of a cell)
-_TILT_FMIN = 4  # ...and into at least this many
-_TILT_SPLIT_GAP = 0.6  # cells: a split interval's rays are at most this far apart at its far end
+_TILT_MIN_PIXELS = 12.0  # an interval holding fewer pixels (an estimate) is not halved
+_TILT_DEPTH = 24  # halvings of one coarse interval at most
 _TILT_MAX_ANGLE = math.radians(80.0)  # rows turning further than this from the heading: own rays
 
 # Materials. Every room type draws from the same tables: a house picks a few paints and floor
@@ -344,6 +349,95 @@ def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
     return np.array(rgb) * 255.0
 
 
+def _hash01_np(i: np.ndarray, j: np.ndarray | int, salt: int) -> np.ndarray:
+    """Integer hash of cells ``(i, j)`` to [0, 1] (int64 arithmetic: no product overflows)."""
+    h = (np.asarray(i, np.int64) * 73856093) ^ (np.asarray(j, np.int64) * 19349663) ^ (int(salt) * 83492791)
+    h &= 0xFFFFFFFF
+    h ^= h >> 13
+    h = (h * 1274126177) & 0xFFFFFFFF
+    h ^= h >> 16
+    return (h & 0xFFFF) / 65535.0
+
+
+def _frac_np(v: np.ndarray) -> np.ndarray:
+    return v - np.floor(v)
+
+
+def _ifloor(v: np.ndarray) -> np.ndarray:
+    return np.floor(v).astype(np.int64)
+
+
+def _wall_pattern(pat: int, u: np.ndarray, z: np.ndarray, f: float, salt: int) -> np.ndarray:
+    """Mix weight in [0, 1] of the secondary colour at wall coordinates (u along, z up), metres."""
+    one, zero = np.ones_like(u), np.zeros_like(u)
+    if pat == 0:  # plain, faint mottling
+        return 0.15 * _hash01_np(_ifloor(u * 8.0), _ifloor(z * 8.0), salt)
+    if pat == 1:  # vertical stripes
+        return np.where(_frac_np(u * f) < 0.5, one, zero)
+    if pat == 2:  # horizontal bands
+        return np.where(_frac_np(z * f * 0.8) < 0.35, one, zero)
+    if pat == 3:  # square tiles with grout lines
+        return np.where((_frac_np(u * f * 2.0) < 0.1) | (_frac_np(z * f * 2.0) < 0.1), one, zero)
+    if pat == 4:  # wainscot below a trim line
+        low = np.where(_frac_np(u * f * 2.0) < 0.08, one, 0.75 * one)
+        return np.where(z < 0.85, low, np.where(z < 0.92, one, zero))
+    if pat == 5:  # checker
+        return np.where((_ifloor(u * f * 2.0) + _ifloor(z * f * 2.0)) % 2 == 0, one, zero)
+    if pat == 6:  # coarse noise blocks
+        return _hash01_np(_ifloor(u * f * 2.0), _ifloor(z * f * 2.0), salt)
+    if pat == 7:  # diagonal stripes
+        return np.where(_frac_np((u + z) * f) < 0.5, one, zero)
+    if pat == 8:  # bricks: staggered rows, mortar lines
+        row_h = 1.0 / (f * 1.6)
+        row = np.floor(z / row_h)
+        off = np.where(row.astype(np.int64) % 2 == 1, 0.5, 0.0)
+        return np.where((_frac_np(z / row_h) < 0.12) | (_frac_np(u * f + off) < 0.06), one, zero)
+    # 9: polka dots
+    du = _frac_np(u * f) - 0.5
+    dz = _frac_np(z * f) - 0.5
+    return np.where(du * du + dz * dz < 0.06, one, zero)
+
+
+def _floor_pattern(pat: int, x: np.ndarray, y: np.ndarray, f: float, salt: int) -> np.ndarray:
+    """Mix weight of the secondary floor colour at world (x, y)."""
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    if pat == 0:  # concrete / plain ground: fine noise
+        return 0.35 * _hash01_np(_ifloor(x * 10.0), _ifloor(y * 10.0), salt + 3)
+    if pat == 1:  # planks along x, staggered seams
+        pw = 0.5 / f
+        row = np.floor(y / pw)
+        seam = _frac_np(x + 0.37 * row)
+        plank = np.where(seam < 0.02, one, 0.25 * _hash01_np(row.astype(np.int64), 0, salt + 5))
+        return np.where(_frac_np(y / pw) < 0.08, one, plank)
+    if pat == 2:  # tiles with grout
+        return np.where((_frac_np(x * f) < 0.07) | (_frac_np(y * f) < 0.07), one, zero)
+    if pat == 3:  # checker
+        return np.where((_ifloor(x * f * 2.0) + _ifloor(y * f * 2.0)) % 2 == 0, one, zero)
+    # 4: carpet: fine noise
+    return 0.6 * _hash01_np(_ifloor(x * 20.0), _ifloor(y * 20.0), salt + 9)
+
+
+def _mix(m: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Texels: colour ``a`` mixed towards ``b`` by ``m``, rounded and clipped to uint8."""
+    v = np.asarray(a, np.float64) + m[..., None] * (np.asarray(b, np.float64) - np.asarray(a, np.float64)) + 0.5
+    return np.minimum(255.0, np.maximum(0.0, v)).astype(np.uint8)
+
+
+def _bake_wall(pat: int, f: float, salt: int, a: np.ndarray, b: np.ndarray, wall_h: float) -> np.ndarray:
+    """Wall texture of one style row: (z, u) texels, colour ``a`` mixed towards ``b`` (numpy: no
+    kernel to compile on a first run)."""
+    z = ((np.arange(_TEX_Z) + 0.5) * wall_h / _TEX_Z)[:, None] * np.ones((1, _TEX_U))
+    u = np.ones((_TEX_Z, 1)) * ((np.arange(_TEX_U) + 0.5) / _TEX_U)[None, :]
+    return _mix(_wall_pattern(int(pat), u, z, float(f), int(salt)), a, b)
+
+
+def _bake_floor(pat: int, f: float, salt: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Floor texture of one style row over a 1 m tile: (y, x) texels."""
+    y = ((np.arange(_TEX_F) + 0.5) / _TEX_F)[:, None] * np.ones((1, _TEX_F))
+    x = np.ones((_TEX_F, 1)) * ((np.arange(_TEX_F) + 0.5) / _TEX_F)[None, :]
+    return _mix(_floor_pattern(int(pat), x, y, float(f), int(salt)), a, b)
+
+
 def _build_tables(scene: Scene, seed: int, door_frames: bool) -> _SceneTables:
     occ = np.asarray(scene.occupancy)
     room_ids = np.asarray(scene.room_ids)
@@ -491,103 +585,47 @@ def scene_tables(scene: Scene, seed: int = 0, door_frames: bool = True) -> _Scen
     return scene.cache[key]
 
 
+def tilt_tables(scene: Scene, tables: _SceneTables) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tables tilted views certify shared rays with (see "Tilted cameras"), cached:
+    summed-area tables ``(H + 1, W + 1)`` int32 of solid cells (walls, door frames and box
+    cells) and of wall cells (``sat[r, c]``: cells in rows ``< r`` and columns ``< c``), and
+    each box's footprint ``(n, 4)`` int32 ``(c0, r0, c1, r1)`` when its cells fill that
+    rectangle of the object grid (else ``-1`` rows)."""
+    key = ("lingonav.render.tilt", id(tables))
+    hit = scene.cache.get(key)
+    if hit is not None and hit[0] is tables:
+        return hit[1]
+    wall = (tables.code == _WALL) | (tables.code == _FRAME)
+    solid = wall | (tables.obj >= 0)
+    sats = []
+    for mask in (solid, wall):
+        sat = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), np.int32)
+        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1, dtype=np.int32)
+        sats.append(sat)
+    n_obj = tables.obj_id.shape[0]
+    rect = np.full((n_obj, 4), -1, np.int32)
+    rows, cols = np.nonzero(tables.obj >= 0)
+    if rows.size:
+        ids = tables.obj[rows, cols]
+        count = np.bincount(ids, minlength=n_obj)
+        c0 = np.full(n_obj, np.iinfo(np.int32).max)
+        r0 = np.full(n_obj, np.iinfo(np.int32).max)
+        c1 = np.full(n_obj, -1)
+        r1 = np.full(n_obj, -1)
+        np.minimum.at(c0, ids, cols)
+        np.minimum.at(r0, ids, rows)
+        np.maximum.at(c1, ids, cols)
+        np.maximum.at(r1, ids, rows)
+        full = (count > 0) & (count == (c1 - c0 + 1) * (r1 - r0 + 1))
+        rect[full] = np.stack([c0, r0, c1, r1], axis=1)[full]
+    result = (sats[0], sats[1], np.ascontiguousarray(rect))
+    scene.cache[key] = (tables, result)
+    return result
+
+
 # --------------------------------------------------------------------------------------------
 # Kernels
 # --------------------------------------------------------------------------------------------
-@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
-def _hash01(i: int, j: int, salt: int) -> float:
-    h = (i * 73856093) ^ (j * 19349663) ^ (salt * 83492791)
-    h &= 0xFFFFFFFF
-    h ^= h >> 13
-    h = (h * 1274126177) & 0xFFFFFFFF
-    h ^= h >> 16
-    return (h & 0xFFFF) / 65535.0
-
-
-@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
-def _frac(v: float) -> float:
-    return v - math.floor(v)
-
-
-@njit(cache=True)
-def _wall_pattern(pat: int, u: float, z: float, f: float, salt: int) -> float:
-    """Mix weight in [0, 1] of the secondary colour at wall coordinates (u along, z up), metres."""
-    if pat == 0:  # plain, faint mottling
-        return 0.15 * _hash01(int(math.floor(u * 8.0)), int(math.floor(z * 8.0)), salt)
-    if pat == 1:  # vertical stripes
-        return 1.0 if _frac(u * f) < 0.5 else 0.0
-    if pat == 2:  # horizontal bands
-        return 1.0 if _frac(z * f * 0.8) < 0.35 else 0.0
-    if pat == 3:  # square tiles with grout lines
-        return 1.0 if (_frac(u * f * 2.0) < 0.1 or _frac(z * f * 2.0) < 0.1) else 0.0
-    if pat == 4:  # wainscot below a trim line
-        if z < 0.85:
-            return 1.0 if _frac(u * f * 2.0) < 0.08 else 0.75
-        return 1.0 if z < 0.92 else 0.0
-    if pat == 5:  # checker
-        return 1.0 if (int(math.floor(u * f * 2.0)) + int(math.floor(z * f * 2.0))) % 2 == 0 else 0.0
-    if pat == 6:  # coarse noise blocks
-        return _hash01(int(math.floor(u * f * 2.0)), int(math.floor(z * f * 2.0)), salt)
-    if pat == 7:  # diagonal stripes
-        return 1.0 if _frac((u + z) * f) < 0.5 else 0.0
-    if pat == 8:  # bricks: staggered rows, mortar lines
-        row_h = 1.0 / (f * 1.6)
-        row = math.floor(z / row_h)
-        off = 0.5 if int(row) % 2 == 1 else 0.0
-        if _frac(z / row_h) < 0.12 or _frac(u * f + off) < 0.06:
-            return 1.0
-        return 0.0
-    # 9: polka dots
-    du = _frac(u * f) - 0.5
-    dz = _frac(z * f) - 0.5
-    return 1.0 if du * du + dz * dz < 0.06 else 0.0
-
-
-@njit(cache=True)
-def _floor_pattern(pat: int, x: float, y: float, f: float, salt: int) -> float:
-    """Mix weight of the secondary floor colour at world (x, y)."""
-    if pat == 0:  # concrete / plain ground: fine noise
-        return 0.35 * _hash01(int(math.floor(x * 10.0)), int(math.floor(y * 10.0)), salt + 3)
-    if pat == 1:  # planks along x, staggered seams
-        pw = 0.5 / f
-        row = math.floor(y / pw)
-        if _frac(y / pw) < 0.08:
-            return 1.0
-        seam = _frac(x + 0.37 * row)
-        return 1.0 if seam < 0.02 else 0.25 * _hash01(int(row), 0, salt + 5)
-    if pat == 2:  # tiles with grout
-        return 1.0 if (_frac(x * f) < 0.07 or _frac(y * f) < 0.07) else 0.0
-    if pat == 3:  # checker
-        return 1.0 if (int(math.floor(x * f * 2.0)) + int(math.floor(y * f * 2.0))) % 2 == 0 else 0.0
-    # 4: carpet: fine noise
-    return 0.6 * _hash01(int(math.floor(x * 20.0)), int(math.floor(y * 20.0)), salt + 9)
-
-
-@njit(cache=True)
-def _bake_wall(pat, f, salt, a, b, wall_h):
-    """Wall texture of one style row: (z, u) texels, colour ``a`` mixed towards ``b``."""
-    tex = np.empty((_TEX_Z, _TEX_U, 3), np.uint8)
-    for iz in range(_TEX_Z):
-        z = (iz + 0.5) * wall_h / _TEX_Z
-        for iu in range(_TEX_U):
-            m = _wall_pattern(pat, (iu + 0.5) / _TEX_U, z, f, salt)
-            for k in range(3):
-                tex[iz, iu, k] = np.uint8(min(255.0, max(0.0, a[k] + m * (b[k] - a[k]) + 0.5)))
-    return tex
-
-
-@njit(cache=True)
-def _bake_floor(pat, f, salt, a, b):
-    """Floor texture of one style row over a 1 m tile: (y, x) texels."""
-    tex = np.empty((_TEX_F, _TEX_F, 3), np.uint8)
-    for iy in range(_TEX_F):
-        for ix in range(_TEX_F):
-            m = _floor_pattern(pat, (ix + 0.5) / _TEX_F, (iy + 0.5) / _TEX_F, f, salt)
-            for k in range(3):
-                tex[iy, ix, k] = np.uint8(min(255.0, max(0.0, a[k] + m * (b[k] - a[k]) + 0.5)))
-    return tex
-
-
 @numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _write_pixel(b, r, c, kind, s, dnorm, wx, wy, wz, side, srow, oi, outs, wants, cam, style):
     """Write one pixel of every requested output from a hit description.
@@ -754,6 +792,26 @@ def _dda_start(gx, gy, ddx, ddy, s, gw, gh):
 
 
 @numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _dda_advance(gx, gy, ddx, ddy, cheb, s, s_stop, k, ix, iy, stx, sty, nsx, nsy, dsx, dsy, gw, gh):
+    """One move of a grid walk (the ray ``(gx, gy) + s (ddx, ddy)``, grid units, in the state of
+    :func:`_dda_start`; ``stx, sty, dsx, dsy`` stay as they are along a ray) out of cell
+    ``(ix, iy)`` of clearance ``k``: a jump over the open cells around it when ``k >= 3`` (every
+    cell within ``k - 1``, Chebyshev, is open), else one cell. Returns ``(s, ix, iy, nsx, nsy,
+    side)``: ``side`` 0 / 1 (crossed an x / y grid line), -1 (jumped), -3 (the jump would reach
+    ``s_stop``: the walk ends there, the state unchanged). The one traversal of the level
+    columns, the per-pixel rays, the tilted views' sample rays and their pixels' own walks."""
+    if k >= 3:
+        s_new = s + (k - 1.001) / cheb
+        if s_new >= s_stop:
+            return s, ix, iy, nsx, nsy, -3
+        jx, jy, _, _, jnx, jny, _, _ = _dda_start(gx, gy, ddx, ddy, s_new, gw, gh)
+        return s_new, jx, jy, jnx, jny, -1
+    if nsx < nsy:
+        return nsx, ix + stx, iy, nsx + dsx, nsy, 0
+    return nsy, ix, iy + sty, nsx, nsy + dsy, 1
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _object_hit(zc, dz, s0, s1, zmin, zmax):
     """First hit of the ray z(s) = zc + dz s with the slab [zmin, zmax] over s in [s0, s1]:
     returns (kind, s) with kind 0 for a miss."""
@@ -769,6 +827,95 @@ def _object_hit(zc, dz, s0, s1, zmin, zmax):
         if st <= s1:
             return _K_OBJ_BOTTOM, st
     return 0, 0.0
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _plane_depth(zc, dz, wall_h):
+    """z-depth at which a ray of vertical slope ``dz`` from height ``zc`` meets the floor
+    (``dz < 0``) or the ceiling (``dz > 0``); 1e30 for a level ray."""
+    if dz < 0.0:
+        return -zc / dz
+    if dz > 0.0:
+        return (wall_h - zc) / dz
+    return 1e30
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _walk_cells(gx, gy, ddx, ddy, s, s_stop, s_plane, far, zc, dz, resumed, code, room, obj, clear, obj_zmin, obj_zmax):
+    """Walk a ray's grid cells from z-depth ``s`` to ``s_stop`` (the DDA of :func:`_dda_start`
+    and :func:`_dda_advance`, ``s`` inside the grid): the first wall or door-frame cell, or
+    the first box face met before the floor / ceiling plane ``s_plane``.
+
+    Returns ``(kind, s_hit, side, srow, oi, last_row, last_set, bad)``: ``kind`` is
+    ``_K_NOTHING`` (and ``s_hit`` is ``far``) when the walk ends on nothing; ``last_row`` is
+    the room of the last open cell walked (``last_set``). With ``resumed`` (a walk that
+    starts past the camera) a wall before any open cell means the start rounded into it:
+    ``bad``."""
+    gh, gw = code.shape
+    kind = _K_NOTHING
+    s_hit = far
+    side_hit = 0
+    srow = 0
+    oi_hit = 0
+    last_row = 0
+    last_set = False
+    bad = False
+    cheb = max(abs(ddx), abs(ddy))
+    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+    side = -1
+    while True:
+        if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+            break
+        cc = code[iy, ix]
+        if cc == _WALL or cc == _FRAME:
+            if resumed and not last_set:
+                bad = True
+                break
+            kind = _K_WALL if cc == _WALL else _K_FRAME
+            s_hit = s
+            side_hit = side if side >= 0 else 0
+            srow = last_row if last_set else room[iy, ix]
+            break
+        last_row = room[iy, ix]
+        last_set = True
+        s_exit = nsx if nsx < nsy else nsy
+        oi = obj[iy, ix]
+        if oi >= 0:
+            s1 = s_exit if s_exit < s_stop else s_stop
+            k2, st = _object_hit(zc, dz, s, s1, obj_zmin[oi], obj_zmax[oi])
+            if k2 != 0 and st < s_plane:
+                kind = k2
+                s_hit = st
+                side_hit = side if side >= 0 else 0
+                oi_hit = oi
+                break
+        if s_exit >= s_stop:
+            break
+        s, ix, iy, nsx, nsy, side = _dda_advance(
+            gx, gy, ddx, ddy, cheb, s, s_stop, clear[iy, ix], ix, iy, stx, sty, nsx, nsy, dsx, dsy, gw, gh
+        )  # fmt: skip
+        if side == -3:
+            break
+    return kind, s_hit, side_hit, srow, oi_hit, last_row, last_set, bad
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _wall_event_cells(evi, e, ax, gx, gy, ddx, ddy):
+    """Wall-face event ``e`` of a sample ray, met by a ray with grid steps ``(ddx, ddy)``:
+    its z-depth on this ray, the wall cell hit and the open cell in front of it
+    (``ax`` 0: the face lies on an x grid line, 1: on a y grid line)."""
+    line = evi[e, 3]
+    if ax == 0:
+        s_w = (line - gx) / ddx
+        wix = line if ddx > 0.0 else line - 1
+        nix = wix - 1 if ddx > 0.0 else wix + 1
+        wiy = int(math.floor(gy + s_w * ddy))
+        return s_w, wix, wiy, nix, wiy
+    s_w = (line - gy) / ddy
+    wiy = line if ddy > 0.0 else line - 1
+    niy = wiy - 1 if ddy > 0.0 else wiy + 1
+    wix = int(math.floor(gx + s_w * ddx))
+    return s_w, wix, wiy, wix, niy
 
 
 @numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
@@ -911,26 +1058,11 @@ def _column(
                 if s_exit >= s_stop:
                     run_end = s_stop
                     break
-                k = clear[iy, ix]
-                if k >= 3:
-                    # Every cell within k-1 (Chebyshev) is open: jump there in one go.
-                    s_new = s + (k - 1.001) / cheb
-                    if s_new >= s_stop:
-                        break
-                    s = s_new
-                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
-                    side = -1
-                    continue
-                if nsx < nsy:
-                    s = nsx
-                    nsx += dsx
-                    ix += stx
-                    side = 0
-                else:
-                    s = nsy
-                    nsy += dsy
-                    iy += sty
-                    side = 1
+                s, ix, iy, nsx, nsy, side = _dda_advance(
+                    gx, gy, ddx, ddy, cheb, s, s_stop, clear[iy, ix], ix, iy, stx, sty, nsx, nsy, dsx, dsy, gw, gh
+                )  # fmt: skip
+                if side == -3:
+                    break
             if run_oi >= 0:
                 _draw_box_run(b, c, run_oi, run_s0, run_end, run_side, done, yn, s_fc, tv, zc, dnorm_h2,
                               obj_zmin, obj_zmax, outs, wants, near, far, ray_mode, style)  # fmt: skip
@@ -1090,12 +1222,7 @@ def _pixel_row(
     gy = (py[b] - oy) / res
     fwd_h = cp - yn[r] * sp  # horizontal forward component of the row's ray
     dz = sp + yn[r] * cp
-    if dz < 0.0:
-        s_fc = -zc / dz
-    elif dz > 0.0:
-        s_fc = (wall_h - zc) / dz
-    else:
-        s_fc = 1e30
+    s_fc = _plane_depth(zc, dz, wall_h)
     for c in range(w):
         dxw = sh * fwd_h + xn[c] * chh
         dyw = chh * fwd_h - xn[c] * sh
@@ -1115,53 +1242,9 @@ def _pixel_row(
         if s_in <= s_out and s_in < s_stop:
             if s_out < s_stop:
                 s_stop = s_out
-            s = s_in
-            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
-            side = -1
-            while True:
-                if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
-                    break
-                cc = code[iy, ix]
-                if cc == _WALL or cc == _FRAME:
-                    kind = _K_WALL if cc == _WALL else _K_FRAME
-                    s_hit = s
-                    side_hit = side if side >= 0 else 0
-                    srow = last_row if last_set else room[iy, ix]
-                    break
-                last_row = room[iy, ix]
-                last_set = True
-                s_exit = nsx if nsx < nsy else nsy
-                oi = obj[iy, ix]
-                if oi >= 0:
-                    s1 = s_exit if s_exit < s_stop else s_stop
-                    k2, st = _object_hit(zc, dz, s, s1, obj_zmin[oi], obj_zmax[oi])
-                    if k2 != 0 and st < s_fc:
-                        kind = k2
-                        s_hit = st
-                        side_hit = side if side >= 0 else 0
-                        oi_hit = oi
-                        break
-                if s_exit >= s_stop:
-                    break
-                k = clear[iy, ix]
-                if k >= 3:
-                    s_new = s + (k - 1.001) / cheb
-                    if s_new >= s_stop:
-                        break
-                    s = s_new
-                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
-                    side = -1
-                    continue
-                if nsx < nsy:
-                    s = nsx
-                    nsx += dsx
-                    ix += stx
-                    side = 0
-                else:
-                    s = nsy
-                    nsy += dsy
-                    iy += sty
-                    side = 1
+            kind, s_hit, side_hit, srow, oi_hit, last_row, last_set, _ = _walk_cells(
+                gx, gy, ddx, ddy, s_in, s_stop, s_fc, far, zc, dz, False, code, room, obj, clear, obj_zmin, obj_zmax
+            )  # fmt: skip
         if kind == _K_NOTHING and s_fc <= s_stop and s_fc < far:
             # Reached the floor or ceiling (the walk stops there: s_stop <= s_fc).
             s_hit = s_fc
@@ -1202,7 +1285,7 @@ def _render_pixels(
 # --------------------------------------------------------------------------------------------
 # Tilted views: shared 2-D sample rays (see the module docstring, "Tilted cameras")
 # --------------------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _line_point(side, s, gx, gy, dx, dy):
     """Where the ray crosses the grid line it just crossed: the other coordinate."""
     return gy + s * dy if side == 0 else gx + s * dx
@@ -1269,27 +1352,17 @@ def _trace_sample(gx, gy, dx, dy, t_lim, code, obj, clear, evi, evf, base):
         s_exit = nsx if nsx < nsy else nsy
         if s_exit >= t_end:
             break
-        k = clear[iy, ix]
-        if k >= 3:
-            s_new = s + (k - 1.001) / cheb
-            if s_new >= t_end:
-                break
-            s = s_new
-            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, dx, dy, s, gw, gh)
-            side = -2
-            continue
-        if nsx < nsy:
-            s = nsx
-            nsx += dsx
-            ix += stx
-            side = 0
+        s, ix, iy, nsx, nsy, side = _dda_advance(
+            gx, gy, dx, dy, cheb, s, t_end, clear[iy, ix], ix, iy, stx, sty, nsx, nsy, dsx, dsy, gw, gh
+        )  # fmt: skip
+        if side == -3:
+            break
+        if side == 0:
             line = ix if stx > 0 else ix + 1
-        else:
-            s = nsy
-            nsy += dsy
-            iy += sty
-            side = 1
+        elif side == 1:
             line = iy if sty > 0 else iy + 1
+        else:
+            side = -2  # jumped: not on a grid line
     # The end: the grid's edge (where the ray leaves the grid) or the distance limit.
     e = base + n
     evi[e, 1] = 0
@@ -1323,7 +1396,7 @@ def _trace_sample(gx, gy, dx, dy, t_lim, code, obj, clear, evi, evf, base):
     return n + 1
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _events_match(evi, evf, ea, eb):
     """Whether event rows ``ea`` and ``eb`` of two neighbouring sample rays are the same
     crossing: same kind, box and grid lines, crossing points less than one cell apart."""
@@ -1344,18 +1417,141 @@ def _events_match(evi, evf, ea, eb):
     return True
 
 
-@njit(cache=True)
-def _pair_certificate(evi, evf, n_ev, sa, sb, dphi):
-    """What a pixel between sample rays ``sa`` and ``sb`` (``dphi`` radians apart) may take
-    from ``sa``'s events: ``(n_trusted, full, limit2)``. ``full``: both saw the same crossings up
-    to the same end, so every ray between them does too (exact for any pixel). Otherwise the
-    first ``n_trusted`` events agree and a pixel whose walk stops within ``sqrt(limit2)`` cells
-    sees only those (``limit2 < 0``: none)."""
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _events_alike(evi, ea, eb, obj_rect):
+    """Whether event rows ``ea`` and ``eb`` name the same crossing whatever the distance between
+    them: same kind, box and grid lines (a run: of a box whose cells fill a rectangle, entered and
+    left through grid lines)."""
+    k = evi[ea, 0]
+    if k != evi[eb, 0] or k == _EV_LIMIT or k == _EV_EXIT:
+        return False
+    for i in range(1, 6 if k == _EV_RUN else 4):
+        if evi[ea, i] != evi[eb, i]:
+            return False
+    if evi[ea, 2] == -2:
+        return False
+    if k == _EV_RUN and (evi[ea, 4] < 0 or obj_rect[evi[ea, 1], 0] < 0):
+        return False
+    return True
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _wedge_piece(u0, v0, u1, v1, u2, v2, umin, umax, ia, ib, swap, nv, sat, obj_rect, evi, e0, n_runs):
+    """Solid cells, less the cells of the run events' boxes, among the cells of columns
+    ``ia..ib`` (along the triangle's longer axis) that the triangle's extent over them spans."""
+    ul = max(float(ia), umin)
+    ur = min(float(ib + 1), umax)
+    vlo = 1e300
+    vhi = -1e300
+    for k in range(3):  # the triangle's extent over [ul, ur]: its edges' extents
+        if k == 0:
+            pu, pv, qu, qv = u0, v0, u1, v1
+        elif k == 1:
+            pu, pv, qu, qv = u1, v1, u2, v2
+        else:
+            pu, pv, qu, qv = u2, v2, u0, v0
+        lo = min(pu, qu)
+        hi = max(pu, qu)
+        if hi < ul or lo > ur:
+            continue
+        if hi - lo < 1e-12:
+            vlo = min(vlo, min(pv, qv))
+            vhi = max(vhi, max(pv, qv))
+            continue
+        slope = (qv - pv) / (qu - pu)
+        va = pv + (max(lo, ul) - pu) * slope
+        vb = pv + (min(hi, ur) - pu) * slope
+        vlo = min(vlo, min(va, vb))
+        vhi = max(vhi, max(va, vb))
+    if vlo > vhi:
+        return 0
+    j0 = max(int(math.floor(vlo - 1e-9)), 0)
+    j1 = min(int(math.ceil(vhi + 1e-9)) - 1, nv - 1)
+    if j0 > j1:
+        return 0
+    if swap:
+        cnt = sat[ib + 1, j1 + 1] - sat[ia, j1 + 1] - sat[ib + 1, j0] + sat[ia, j0]
+    else:
+        cnt = sat[j1 + 1, ib + 1] - sat[j0, ib + 1] - sat[j1 + 1, ia] + sat[j0, ia]
+    for k in range(n_runs):
+        if cnt == 0:
+            break
+        oi = evi[e0 + k, 1]
+        c0 = obj_rect[oi, 0]
+        r0 = obj_rect[oi, 1]
+        c1 = obj_rect[oi, 2]
+        r1 = obj_rect[oi, 3]
+        if swap:
+            du = min(ib, r1) - max(ia, r0) + 1
+            dv = min(j1, c1) - max(j0, c0) + 1
+        else:
+            du = min(ib, c1) - max(ia, c0) + 1
+            dv = min(j1, r1) - max(j0, r0) + 1
+        if du > 0 and dv > 0:
+            cnt -= du * dv
+    return cnt
+
+
+@njit(cache=True, error_model="numpy")
+def _wedge_clear(cx, cy, ax_, ay_, bx_, by_, sat, obj_rect, evi, e0, n_runs):
+    """Whether every solid cell (wall or box) meeting the triangle ``C, A, B`` (grid units) is a
+    cell of one of the boxes of the run events ``evi[e0 : e0 + n_runs]``. The cells are counted
+    in the summed-area table ``sat`` of solid cells, less the cells of those boxes (rectangles,
+    ``obj_rect``), over the cells the triangle spans in a few bands across its longer axis,
+    and where a band holds others, column by column (the cells the triangle meets there)."""
+    gh = sat.shape[0] - 1
+    gw = sat.shape[1] - 1
+    swap = abs(0.5 * (ay_ + by_) - cy) > abs(0.5 * (ax_ + bx_) - cx)  # columns along y
+    if swap:
+        u0, v0, u1, v1, u2, v2, nu, nv = cy, cx, ay_, ax_, by_, bx_, gh, gw
+    else:
+        u0, v0, u1, v1, u2, v2, nu, nv = cx, cy, ax_, ay_, bx_, by_, gw, gh
+    umin = min(u0, min(u1, u2)) - 1e-9
+    umax = max(u0, max(u1, u2)) + 1e-9
+    i0 = max(int(math.floor(umin)), 0)
+    i1 = min(int(math.ceil(umax)) - 1, nu - 1)
+    n = i1 - i0 + 1
+    if n <= 0:
+        return True
+    n_bands = 1 if n <= 4 else (2 if n <= 12 else 4)
+    for band in range(n_bands):
+        ia = i0 + (n * band) // n_bands
+        ib = i0 + (n * (band + 1)) // n_bands - 1
+        if ia > ib:
+            continue
+        if _wedge_piece(u0, v0, u1, v1, u2, v2, umin, umax, ia, ib, swap, nv, sat, obj_rect, evi, e0, n_runs) == 0:
+            continue
+        if ia == ib:
+            return False
+        for i in range(ia, ib + 1):
+            if _wedge_piece(u0, v0, u1, v1, u2, v2, umin, umax, i, i, swap, nv, sat, obj_rect, evi, e0, n_runs) != 0:
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_certificate(evi, evf, n_ev, sa, sb, dphi, gx, gy, da_x, da_y, db_x, db_y, sat_solid, sat_wall, obj_rect, need2, best):
+    """What a pixel between sample rays ``sa`` and ``sb`` (``dphi`` radians apart, unit grid
+    directions ``da``, ``db``) may take from ``sa``'s events: ``(n_trusted, full, limit2)``.
+    ``full``: every ray between them crosses the same boxes and grid lines and ends on the same
+    wall face (exact for any pixel). Otherwise a pixel whose walk stops within
+    ``sqrt(limit2)`` cells sees only the first ``n_trusted`` events (``limit2 < 0``: none).
+
+    Two proofs, the better one wins: (1) the rays cross the same lines less than a cell apart,
+    so no cell fits between them (the first disagreeing event, or where the rays drift a cell
+    apart, bounds the distance); (2) the triangle between the rays holds no solid cell but the
+    cells of the boxes both cross (each box's cells a rectangle, entered and left through the
+    same lines), and the wall face they end on is wall all the way between them: every ray in
+    between then crosses those boxes through those lines and ends on that face. Unless ``best``,
+    a certificate reaching ``need2`` (cells squared) ends the search, and one that cannot is
+    not tried."""
     na = n_ev[sa]
     nb = n_ev[sb]
     if na <= 0 or nb <= 0:
         return 0, False, -1.0
     m = na if na < nb else nb
+    n1 = m
+    lim1 = 0.0
     for j in range(m):
         ea = sa * _TILT_MAXEV + j
         eb = sb * _TILT_MAXEV + j
@@ -1365,47 +1561,336 @@ def _pair_certificate(evi, evf, n_ev, sa, sb, dphi):
             if d < lim:
                 lim = d
             lim -= _TILT_MARGIN
-            return j, False, (lim * lim if lim > 0.0 else -1.0)
-    return m, True, 0.0
+            n1 = j
+            lim1 = lim * lim if lim > 0.0 else -1.0
+            break
+    else:
+        return m, True, 0.0
+    if not best and lim1 > need2:
+        return n1, False, lim1
+    # (2): the events alike whatever their distance, then the triangle up to the first other one.
+    n2 = 0
+    while n2 < m and _events_alike(evi, sa * _TILT_MAXEV + n2, sb * _TILT_MAXEV + n2, obj_rect):
+        n2 += 1
+    ea = sa * _TILT_MAXEV
+    eb = sb * _TILT_MAXEV
+    if n2 == na and n2 == nb and evi[ea + n2 - 1, 0] == _EV_WALL and evi[ea + n2 - 1, 2] >= 0:
+        ew = ea + n2 - 1
+        ax = evi[ew, 2]
+        line = evi[ew, 3]
+        va = evf[ew, 0]
+        vb = evf[eb + n2 - 1, 0]
+        # The face: wall cells beyond the line all the way between the two crossings.
+        lo = int(math.floor(min(va, vb)))
+        hi = int(math.floor(max(va, vb)))
+        gh = sat_wall.shape[0] - 1
+        gw = sat_wall.shape[1] - 1
+        ok = False
+        if ax == 0:
+            wc = line if line > gx else line - 1
+            if 0 <= wc < gw and lo >= 0 and hi < gh:
+                ok = sat_wall[hi + 1, wc + 1] - sat_wall[lo, wc + 1] - sat_wall[hi + 1, wc] + sat_wall[lo, wc] == hi - lo + 1
+        else:
+            wr = line if line > gy else line - 1
+            if 0 <= wr < gh and lo >= 0 and hi < gw:
+                ok = sat_wall[wr + 1, hi + 1] - sat_wall[wr, hi + 1] - sat_wall[wr + 1, lo] + sat_wall[wr, lo] == hi - lo + 1
+        if ok:
+            # The triangle up to (just short of) the face.
+            ta = evf[ew, 1] * (1.0 - 1e-7)
+            tb = evf[eb + n2 - 1, 1] * (1.0 - 1e-7)
+            if _wedge_clear(gx, gy, gx + ta * da_x, gy + ta * da_y, gx + tb * db_x, gy + tb * db_y, sat_solid, obj_rect, evi, ea, n2 - 1):
+                return n2, True, 0.0
+    # The triangle up to half a cell short of the first event that differs (or of the end).
+    k = n2 if n2 < m else m - 1
+    d = min(evf[ea + k, 1], evf[eb + k, 1]) - 0.5
+    if d > 0.0:
+        lim = d * math.cos(0.5 * dphi) - 0.01
+        if lim > 0.0 and lim * lim > lim1 and (best or lim * lim > need2):
+            if _wedge_clear(gx, gy, gx + d * da_x, gy + d * da_y, gx + d * db_x, gy + d * db_y, sat_solid, obj_rect, evi, ea, min(n2, k)):
+                return min(n2, k), False, lim * lim
+    return n1, False, lim1
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _tilt_reach(ta, tb, xmax, a_sorted, reach_max, n_sr, res):
+    """The farthest walk (cells) of a pixel of the band whose angle from the heading has its
+    tangent between ``ta`` and ``tb``: only rows with a small forward component turn far, and
+    they look steeply down or up, so their walks are short."""
+    turn = 0.0 if ta <= 0.0 <= tb else min(abs(ta), abs(tb))
+    i = n_sr - 1
+    if turn > 0.0:
+        lim = xmax / turn * (1.0 + 1e-9)
+        lo = 0
+        hi = n_sr
+        while lo < hi:  # the last row whose forward component is at most lim
+            mid = (lo + hi) // 2
+            if a_sorted[mid] <= lim:
+                lo = mid + 1
+            else:
+                hi = mid
+        i = lo - 1
+        if i < 0:
+            return 0.0
+    t2 = min(max(ta * ta, tb * tb), 199.0)  # (tan 1.5)^2
+    return reach_max[i] * math.sqrt(1.0 + t2) / res
+
+
+@njit(cache=True, error_model="numpy")
+def _tilt_band(
+    b, r0, r1, n_samples, phi_lo, dphi, counts, ws, tilt,
+    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """Rows ``r0:r1`` of tilted frame ``b``: cast the sample rays those rows need (angles
+    ``phi_lo + k dphi`` from the heading, ``k < n_samples``, and between two that do not
+    certify each other for the pixels between them, halving the interval until few pixels are
+    left in it), then draw every pixel from the pair of sample rays around its own, or by its
+    own ray from where the pair's certificate ends. ``n_samples == 0``: every pixel by its own
+    ray. ``counts`` (4,) adds pixels fully drawn from samples, pixels by their own ray, sample
+    rays cast, and pixels drawn from samples up to a distance then by their own ray."""
+    w = xn.shape[0]
+    sat_solid, sat_wall, obj_rect = tilt
+    sh = math.sin(heading[b])
+    chh = math.cos(heading[b])
+    sp = math.sin(pitch[b])
+    cp = math.cos(pitch[b])
+    gx = (px[b] - ox) / res
+    gy = (py[b] - oy) / res
+    xmax = max(abs(xn[0]), abs(xn[w - 1]))
+    a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
+    n_own = 0
+    a_lo = 1e300
+    a_hi = 0.0
+    density = 0.0  # pixels per unit of u (the tangent of a pixel's angle), summed over rows
+    pitch_x = 2.0 * xmax / w if w > 1 else 1.0
+    for r in range(r0, r1):
+        a = cp - yn[r] * sp
+        if n_samples == 0 or a < a_ok:
+            _pixel_row(
+                b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+            n_own += w
+        else:
+            a_lo = min(a_lo, a)
+            a_hi = max(a_hi, a)
+            density += a / pitch_x
+    if a_lo == 1e300:
+        counts[1] += n_own
+        return
+    (evi, evf, n_ev, sphi, sdir, order, otau, ic_n, ic_full, ic_lim, iw, a_sorted, reach_max, stack,
+     state, rec_i, rec_f, pend) = ws  # fmt: skip
+    n_slots = n_ev.shape[0]
+    t_lim = far * math.sqrt(a_hi * a_hi + xmax * xmax) / res + 2.0 * _TILT_MARGIN + 2.0
+    phi_band = math.atan(xmax / a_lo)
+    k_lo = max(0, int(math.floor((-phi_band - phi_lo) / dphi)) - 1)
+    k_hi = min(n_samples - 1, int(math.ceil((phi_band - phi_lo) / dphi)) + 1)
+    nc = k_hi - k_lo + 1
+    # Rows in increasing forward component, with the running maximum of their reach.
+    n_sr = 0
+    for q in range(r1 - r0):
+        r = r0 + q if sp > 0.0 else r1 - 1 - q
+        a = cp - yn[r] * sp
+        if a < a_ok:
+            continue
+        dzq = sp + yn[r] * cp
+        sfq = -zc / dzq if dzq < 0.0 else ((wall_h - zc) / dzq if dzq > 0.0 else 1e30)
+        reach = (far if far < sfq else sfq) * a
+        a_sorted[n_sr] = a
+        reach_max[n_sr] = reach if n_sr == 0 or reach > reach_max[n_sr - 1] else reach_max[n_sr - 1]
+        n_sr += 1
+    # The coarse rays, each as far as a pixel that may use it walks (and a margin).
+    for q in range(nc):
+        phi = phi_lo + (k_lo + q) * dphi
+        t = _tilt_reach(math.tan(phi - dphi), math.tan(phi + dphi), xmax, a_sorted, reach_max, n_sr, res) + 2.0 * _TILT_MARGIN + 3.0
+        ang = heading[b] + phi
+        sphi[q] = phi
+        sdir[q, 0] = math.sin(ang)
+        sdir[q, 1] = math.cos(ang)
+        sdir[q, 2] = math.tan(phi)
+        n_ev[q] = _trace_sample(gx, gy, sdir[q, 0], sdir[q, 1], t if t < t_lim else t_lim, code, obj, clear, evi, evf, q * _TILT_MAXEV)
+    # The intervals, in order of angle: a coarse pair whose certificate does not reach as far as
+    # its pixels walk is halved (depth first), until it does or few pixels are left between.
+    n_used = nc
+    order[0] = 0
+    otau[0] = sdir[0, 2]
+    n_out = 1
+    for q in range(nc - 1):
+        sa = q
+        stack[0] = q + 1
+        depth = 1
+        while depth > 0:
+            sb = stack[depth - 1]
+            ta = sdir[sa, 2]
+            tb = sdir[sb, 2]
+            need = _tilt_reach(ta, tb, xmax, a_sorted, reach_max, n_sr, res)
+            leaf = n_used >= n_slots or depth >= stack.shape[0] or (tb - ta) * density <= _TILT_MIN_PIXELS
+            cn, cf, cl = _pair_certificate(
+                evi, evf, n_ev, sa, sb, sphi[sb] - sphi[sa], gx, gy, sdir[sa, 0], sdir[sa, 1], sdir[sb, 0], sdir[sb, 1],
+                sat_solid, sat_wall, obj_rect, need * need, leaf,
+            )  # fmt: skip
+            done = need <= 0.0 or cf or cl > need * need
+            if not done and not leaf:
+                pm = 0.5 * (sphi[sa] + sphi[sb])
+                am = heading[b] + pm
+                t = need + 2.0 * _TILT_MARGIN + 3.0
+                sphi[n_used] = pm
+                sdir[n_used, 0] = math.sin(am)
+                sdir[n_used, 1] = math.cos(am)
+                sdir[n_used, 2] = math.tan(pm)
+                n_ev[n_used] = _trace_sample(gx, gy, sdir[n_used, 0], sdir[n_used, 1], t if t < t_lim else t_lim, code, obj, clear, evi, evf, n_used * _TILT_MAXEV)
+                stack[depth] = n_used
+                depth += 1
+                n_used += 1
+                continue
+            ic_n[n_out - 1] = cn
+            ic_full[n_out - 1] = cf
+            ic_lim[n_out - 1] = cl
+            order[n_out] = sb
+            otau[n_out] = tb
+            n_out += 1
+            sa = sb
+            depth -= 1
+    n_int = n_out - 1
+    # The intervals whose first event on both rays is one wall face: its line, the cells of
+    # the face between the two crossings, and their kind and front room when one for all.
+    gh, gw = code.shape
+    for q in range(n_int):
+        iw[q, 0] = -1
+        if ic_n[q] < 1:
+            continue
+        ea = order[q] * _TILT_MAXEV
+        eb = order[q + 1] * _TILT_MAXEV
+        ax = evi[ea, 2]
+        line = evi[ea, 3]
+        if evi[ea, 0] != _EV_WALL or ax < 0 or evi[eb, 0] != _EV_WALL or evi[eb, 2] != ax or evi[eb, 3] != line:
+            continue
+        lo = int(math.floor(min(evf[ea, 0], evf[eb, 0])))
+        hi = int(math.floor(max(evf[ea, 0], evf[eb, 0])))
+        g = gx if ax == 0 else gy
+        wc = line if line > g else line - 1
+        ncell = wc - 1 if line > g else wc + 1
+        n_along = gh if ax == 0 else gw
+        n_across = gw if ax == 0 else gh
+        if lo < 0 or hi >= n_along or min(wc, ncell) < 0 or max(wc, ncell) >= n_across:
+            continue
+        kind = -2
+        srow = -2
+        ok = True
+        for v in range(lo, hi + 1 if hi - lo < 16 else lo):  # (a longer face: its cells one by one)
+            cw = code[v, wc] if ax == 0 else code[wc, v]
+            cnn = code[v, ncell] if ax == 0 else code[ncell, v]
+            if (cw != _WALL and cw != _FRAME) or cnn == _WALL or cnn == _FRAME:
+                ok = False
+                break
+            k = _K_WALL if cw == _WALL else _K_FRAME
+            rr = room[v, ncell] if ax == 0 else room[ncell, v]
+            kind = k if kind == -2 else (kind if kind == k else -1)
+            srow = rr if srow == -2 else (srow if srow == rr else -1)
+        if not ok:
+            continue
+        if kind == -2:
+            kind = -1
+            srow = -1
+        iw[q, 0] = ax
+        iw[q, 1] = line
+        iw[q, 2] = lo
+        iw[q, 3] = hi
+        iw[q, 4] = wc
+        iw[q, 5] = ncell
+        iw[q, 6] = kind
+        iw[q, 7] = srow
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    style_type, wall_tex, floor_tex, ceil_rgb, frame_rgb, obj_id, obj_rgb, obj_type, light_lut = style
+    rgb_f = out_rgb.reshape(-1)  # flat views (the buffers are C-contiguous)
+    depth_f = out_depth.reshape(-1)
+    sroom_f = out_sroom.reshape(-1)
+    sobj_f = out_sobj.reshape(-1)
+    wall_f = wall_tex.reshape(-1)
+    floor_f = floor_tex.reshape(-1)
+    # Three passes (see _tilt_pass_a, _b, _c), each its own function; the lists that pass the
+    # rare pixels on are flushed whenever they might fill up.
+    state[:] = 0  # -, rays cast, pixels from samples, partly, own rays
+    state[1] = n_used
+    ra = r0
+    while ra < r1:
+        n_pend, ra = _tilt_pass_a(
+            b, ra, r1, sh, chh, sp, cp, gx, gy, px[b], py[b], zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
+            n_int, order, otau, ic_n, ic_full, ic_lim, iw, xn, yn, evi, state,
+            code, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f, frame_rgb, obj_id, obj_rgb, obj_type,
+            rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, pend,
+        )  # fmt: skip
+        if n_pend > 0:
+            n_rec = _tilt_pass_b(
+                b, sh, chh, sp, cp, gx, gy, px[b], py[b], zc, wall_h, far, ox, oy, res,
+                order, ic_n, ic_full, ic_lim, xn, yn, evi, state,
+                code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, pend, n_pend,
+            )  # fmt: skip
+            _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants)
+    counts[0] += state[2]
+    counts[1] += n_own + state[4]
+    counts[2] += state[1]
+    counts[3] += state[3]
+
+
+@njit(cache=True)
+def _tilt_workspace(max_samples, h, w):
+    """Scratch of :func:`_tilt_band` for frames of at most ``max_samples`` coarse sample rays
+    and ``h x w`` pixels, allocated once per run of tasks (see :func:`_render_tilted`)."""
+    n_slots = max_samples + _TILT_POOL
+    cap = max(_TILT_LIST, 2 * w)
+    return (
+        np.empty((n_slots * _TILT_MAXEV, 6), np.int32), np.empty((n_slots * _TILT_MAXEV, 4)), np.empty(n_slots, np.int64),
+        np.empty(n_slots), np.empty((n_slots, 3)), np.empty(n_slots, np.int64), np.empty(n_slots),
+        np.empty(n_slots, np.int64), np.empty(n_slots, np.bool_), np.empty(n_slots), np.empty((n_slots, 8), np.int64),
+        np.empty(h), np.empty(h), np.empty(_TILT_DEPTH, np.int64),
+        np.zeros(5, np.int64), np.empty((cap, 5), np.int64), np.empty((cap, 5)), np.empty((cap, 3), np.int64),
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def _tilt_pass_a(
-    b, r0, r1, sh, chh, sp, cp, gx, gy, bx, by, heading_b, zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
-    nc, k_lo, phi_lo, dphi, xn, yn,
-    evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
-    code, obj, clear, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f,
-    rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, rec_i, rec_f, pend,
+    b, r0, r1, sh, chh, sp, cp, gx, gy, bx, by, zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
+    n_int, order, otau, ic_n, ic_full, ic_lim, iw, xn, yn, evi, state,
+    code, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f, frame_rgb, obj_id, obj_rgb, obj_type,
+    rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, pend,
 ):  # fmt: skip
     """Pass A of rows ``r0:r1`` of tilted frame ``b`` (see :func:`_tilt_band`): every pixel
-    whose pair of sample rays (coarse, or of the split pair) covers its whole walk, with every
-    distance and hit point from the pixel's own ray and the crossings from the sample ray
-    below it. Floors, ceilings and walls are written here; other hits go to ``rec_i/rec_f``
-    (for :func:`_tilt_pass_c`), uncovered pixels to ``pend`` (for :func:`_tilt_pass_b`).
-    Returns ``(n_rec, n_pend, next_row)``: it stops after a row when the lists could overflow
-    in the next, and the caller hands them on and calls again from ``next_row``. A pass of its own: with the rare paths in the same function
-    the compiler keeps far fewer of this loop's values in registers."""
+    whose pair of sample rays covers its whole walk (the pairs' intervals ``order``, ``otau``,
+    certificates ``ic_*``), with every distance and hit point from the pixel's own ray and the
+    grid lines from the pair: the arithmetic of :func:`_pixel_row` and :func:`_write_pixel`.
+    A row is walked left to right (``u = xn / fw``, the tangent of a pixel's angle from the
+    heading, grows with the column), its pair's data kept at hand while it stays in one
+    interval. A pair whose first event is a wall face (``iw``: its line, the cells it spans
+    between the two rays, their kind and the room in front when one for all) needs no event
+    list: one division tells the face from what lies before it. Textured pixels are textured
+    after the row, in loops of their own (many texel loads in flight). Uncovered pixels, and
+    the few whose hit point rounds off its cell, go to ``pend`` (for :func:`_tilt_pass_b`).
+    Returns ``(n_pend, next_row)``: it stops after a row when ``pend`` could overflow in the
+    next, and the caller hands it on and calls again from ``next_row``. A pass of its own:
+    with the rare paths in the same function the compiler keeps far fewer of this loop's
+    values in registers."""
     h = yn.shape[0]
     w = xn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
     n_light = light_lut.shape[0]
     tz_scale = _TEX_Z / wall_h
-    n_rec = 0
     n_pend = 0
     n_shared = 0
+    fl_pix = np.empty(w, np.int64)  # a row's floor and wall pixels, their texels and light
+    fl_tex = np.empty(w, np.int64)
+    wl_pix = np.empty(w, np.int64)
+    wl_tex = np.empty(w, np.int64)
+    wl_light = np.empty(w)
     r = r0
     for r in range(r0, r1):
         fw = cp - yn[r] * sp
         if fw < a_ok:
             continue
         dz = sp + yn[r] * cp
-        if dz < 0.0:
-            sf = -zc / dz
-        elif dz > 0.0:
-            sf = (wall_h - zc) / dz
-        else:
-            sf = 1e30
+        sf = _plane_depth(zc, dz, wall_h)
         s_st = far if far < sf else sf
         ia = 1.0 / fw
         # Row constants of floor / ceiling pixels (the arithmetic of _write_pixel).
@@ -1415,134 +1900,144 @@ def _tilt_pass_a(
         li = int(sf * _LIGHT_RES) if sf < far else n_light - 1
         if li >= n_light:
             li = n_light - 1
-        light_fl = light_lut[li]
-        light_fl *= 0.9
-        light_ce = light_lut[li]
-        light_ce *= 0.85
+        light_fc = light_lut[li]
+        light_fc *= 0.9 if dz < 0.0 else 0.85
+        floor_row = sf < far
         pix0 = (b * h + r) * w
-        q = 0
+        n_fl = 0
+        n_wl = 0
+        q = -1
+        q_end = -1e300  # u where the pixel's interval ends
+        q_base = 0
+        q_n = 0
+        q_full = False
+        q_lim = 0.0
+        w_ax = -1
+        w_line = 0
+        w_lo = 0
+        w_hi = 0
+        w_wc = 0
+        w_nc = 0
+        w_kind = 0
+        w_srow = 0
         for c in range(w):
             u = xn[c] * ia
-            while q < nc - 2 and u >= tau[q + 1]:
-                q += 1
+            if u >= q_end:
+                while q < n_int - 1 and u >= otau[q + 1]:
+                    q += 1
+                if q < 0:
+                    q = 0
+                q_end = otau[q + 1] if q < n_int - 1 else 1e300
+                q_base = order[q] * _TILT_MAXEV
+                q_n = ic_n[q]
+                q_full = ic_full[q]
+                q_lim = ic_lim[q]
+                w_ax = iw[q, 0]
+                w_line = iw[q, 1]
+                w_lo = iw[q, 2]
+                w_hi = iw[q, 3]
+                w_wc = iw[q, 4]
+                w_nc = iw[q, 5]
+                w_kind = iw[q, 6]
+                w_srow = iw[q, 7]
             dxw = sh * fw + xn[c] * chh
             dyw = chh * fw - xn[c] * sh
             ddx = dxw * inv_res
             ddy = dyw * inv_res
-            reach2 = s_st * s_st * (ddx * ddx + ddy * ddy)  # (cells the walk may cover)^2
-            base = q * _TILT_MAXEV
-            p_n = pc_n[q]
-            if not pc_full[q] and reach2 >= pc_lim[q]:
-                # Not covered by the coarse pair: try the finer rays it splits into.
-                if split_first[q] == -1:
-                    state[0], n_add = _split_pair(
-                        q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, max(t_need[q], t_need[q + 1]), state[0],
-                        code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
-                    )  # fmt: skip
-                    state[1] += n_add
-                first = split_first[q]
-                covered = False
-                if first >= 0:
-                    ns = split_n[q]
-                    # sub-interval: estimated linearly in u (the angles are close), then exact
-                    f = int((u - tau[q]) / (tau[q + 1] - tau[q]) * ns)
-                    f = min(max(f, 0), ns - 1)
-                    while f > 0 and u < sub_tau[first + f]:
-                        f -= 1
-                    while f < ns - 1 and u >= sub_tau[first + f + 1]:
-                        f += 1
-                    g = first + f
-                    if sub_full[g] or reach2 < sub_lim[g]:
-                        covered = True
-                        base = (q if f == 0 else nc + g) * _TILT_MAXEV
-                        p_n = sub_n[g]
-                if not covered:
-                    pend[n_pend, 0] = r
-                    pend[n_pend, 1] = c
-                    pend[n_pend, 2] = q
-                    n_pend += 1
-                    continue
-            s_stop = s_st
+            if not q_full and s_st * s_st * (ddx * ddx + ddy * ddy) >= q_lim:
+                pend[n_pend, 0] = r  # not covered: pass B
+                pend[n_pend, 1] = c
+                pend[n_pend, 2] = q
+                n_pend += 1
+                continue
             kind = _K_NOTHING
             s_hit = far
             side_hit = 0
             srow = 0
             oi_hit = 0
             bad = False
-            for j in range(p_n):
-                e = base + j
-                # The pixel's ray crosses an event's segment within a cell of the sample
-                # ray's crossing: an event over a cell beyond the walk's reach is not reached.
-                te = evf[e, 1] - 1.01
-                if te > 0.0 and te * te > reach2:
-                    break
-                ek = evi[e, 0]
-                ax = evi[e, 2]
-                if ek == _EV_RUN:
-                    if ax < 0:
-                        s0 = 0.0
-                    elif ax == 0:
-                        s0 = (evi[e, 3] - gx) / ddx
-                    else:
-                        s0 = (evi[e, 3] - gy) / ddy
-                    if s0 >= s_stop:
-                        break
-                    ex = evi[e, 4]
-                    if ex == 0:
-                        s1 = (evi[e, 5] - gx) / ddx
-                    elif ex == 1:
-                        s1 = (evi[e, 5] - gy) / ddy
-                    else:
-                        s1 = s_stop
-                    if s1 > s_stop:
-                        s1 = s_stop
-                    oi = evi[e, 1]
-                    k2, st = _object_hit(zc, dz, s0, s1, obj_zmin[oi], obj_zmax[oi])
-                    if k2 != 0 and st < sf:
-                        kind = k2
-                        s_hit = st
-                        side_hit = ax if ax > 0 else 0
-                        oi_hit = oi
-                        break
-                elif ek == _EV_WALL:
-                    if ax < 0:
-                        bad = True  # the camera stands in a wall: leave it to the own ray
-                        break
-                    if ax == 0:
-                        s_w = (evi[e, 3] - gx) / ddx
-                        if s_w >= s_stop:
+            if w_ax >= 0:
+                # A wall face first: the face, or the floor / ceiling before it.
+                if w_ax == 0:
+                    s_w = (w_line - gx) / ddx
+                    if s_w < s_st:
+                        vi = int(math.floor(gy + s_w * ddy))
+                        if vi < w_lo or vi > w_hi:
+                            bad = True  # off the face's cells: rounding
+                        else:
+                            kind = w_kind if w_kind > 0 else (_K_WALL if code[vi, w_wc] == _WALL else _K_FRAME)
+                            srow = w_srow if w_srow >= 0 else room[vi, w_nc]
+                            s_hit = s_w
+                else:
+                    s_w = (w_line - gy) / ddy
+                    if s_w < s_st:
+                        vi = int(math.floor(gx + s_w * ddx))
+                        if vi < w_lo or vi > w_hi:
+                            bad = True
+                        else:
+                            kind = w_kind if w_kind > 0 else (_K_WALL if code[w_wc, vi] == _WALL else _K_FRAME)
+                            srow = w_srow if w_srow >= 0 else room[w_nc, vi]
+                            s_hit = s_w
+                side_hit = w_ax
+            else:
+                # The trusted events (boxes, then maybe a wall face): the arithmetic of _pixel_row,
+                # with every distance from the pixel's own ray and the grid lines the pair crossed.
+                for j in range(q_n):
+                    e = q_base + j
+                    ek = evi[e, 0]
+                    ax = evi[e, 2]
+                    if ek == _EV_RUN:
+                        if ax < 0:
+                            s0 = 0.0
+                        elif ax == 0:
+                            s0 = (evi[e, 3] - gx) / ddx
+                        else:
+                            s0 = (evi[e, 3] - gy) / ddy
+                        if s0 >= s_st:
                             break
-                        wix = evi[e, 3] if ddx > 0.0 else evi[e, 3] - 1
-                        nix = wix - 1 if ddx > 0.0 else wix + 1
-                        wiy = int(math.floor(gy + s_w * ddy))
-                        niy = wiy
-                    else:
-                        s_w = (evi[e, 3] - gy) / ddy
-                        if s_w >= s_stop:
+                        ex = evi[e, 4]
+                        if ex == 0:
+                            s1 = (evi[e, 5] - gx) / ddx
+                        elif ex == 1:
+                            s1 = (evi[e, 5] - gy) / ddy
+                        else:
+                            s1 = s_st
+                        if s1 > s_st:
+                            s1 = s_st
+                        oi = evi[e, 1]
+                        k2, st = _object_hit(zc, dz, s0, s1, obj_zmin[oi], obj_zmax[oi])
+                        if k2 != 0 and st < sf:
+                            kind = k2
+                            s_hit = st
+                            side_hit = ax if ax > 0 else 0
+                            oi_hit = oi
                             break
-                        wiy = evi[e, 3] if ddy > 0.0 else evi[e, 3] - 1
-                        niy = wiy - 1 if ddy > 0.0 else wiy + 1
-                        wix = int(math.floor(gx + s_w * ddx))
-                        nix = wix
-                    if wix < 0 or wiy < 0 or wix >= gw or wiy >= gh or nix < 0 or niy < 0 or nix >= gw or niy >= gh:
+                    elif ek == _EV_WALL:
+                        if ax < 0:
+                            bad = True  # the camera stands in a wall: leave it to the own ray
+                            break
+                        s_w, wix, wiy, nix, niy = _wall_event_cells(evi, e, ax, gx, gy, ddx, ddy)
+                        if s_w >= s_st:
+                            break
+                        if wix < 0 or wiy < 0 or wix >= gw or wiy >= gh or nix < 0 or niy < 0 or nix >= gw or niy >= gh:
+                            bad = True
+                            break
+                        cw = code[wiy, wix]
+                        cn = code[niy, nix]
+                        if (cw != _WALL and cw != _FRAME) or cn == _WALL or cn == _FRAME:
+                            bad = True  # the hit point rounded off its cell
+                            break
+                        kind = _K_WALL if cw == _WALL else _K_FRAME
+                        s_hit = s_w
+                        side_hit = ax
+                        srow = room[niy, nix]
+                        break
+                    else:  # the grid's edge: the pixel's own ray decides where it leaves the grid
                         bad = True
                         break
-                    cc = code[wiy, wix]
-                    ncc = code[niy, nix]
-                    if (cc != _WALL and cc != _FRAME) or ncc == _WALL or ncc == _FRAME:
-                        bad = True  # the hit point rounded off its cell
-                        break
-                    kind = _K_WALL if cc == _WALL else _K_FRAME
-                    s_hit = s_w
-                    side_hit = ax
-                    srow = room[niy, nix]
-                    break
-                else:  # the grid's edge: the pixel's own ray decides where it leaves the grid
-                    bad = True
-                    break
             fx = 0.0
             fy = 0.0
-            if not bad and kind == _K_NOTHING and sf <= s_stop and sf < far:
+            if not bad and kind == _K_NOTHING and floor_row:
                 s_hit = sf
                 fx = bx + sf * dxw
                 fy = by + sf * dyw
@@ -1565,8 +2060,8 @@ def _tilt_pass_a(
                 n_pend += 1
                 continue
             pix = pix0 + c
-            if kind == _K_FLOOR or kind == _K_CEILING:
-                # The arithmetic of _write_pixel's _K_FLOOR / _K_CEILING, with the row's constants.
+            if kind == _K_FLOOR or kind == _K_CEILING or kind == _K_GROUND:
+                # The arithmetic of _write_pixel's _K_FLOOR / _K_GROUND / _K_CEILING, with the row's constants.
                 if want_depth:
                     if ray_mode:
                         d = sf * math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
@@ -1582,20 +2077,19 @@ def _tilt_pass_a(
                 if want_sobj:
                     sobj_f[pix] = -1
                 if want_rgb:
-                    if kind == _K_FLOOR:
+                    if kind != _K_CEILING:
                         tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
                         ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
-                        t3 = ((srow * _TEX_F + ty) * _TEX_F + tx) * 3
-                        rgb_f[3 * pix] = np.uint8(min(255.0, float(floor_f[t3]) * light_fl + 0.5))
-                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, float(floor_f[t3 + 1]) * light_fl + 0.5))
-                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, float(floor_f[t3 + 2]) * light_fl + 0.5))
+                        fl_pix[n_fl] = 3 * pix  # textured after the row (see below)
+                        fl_tex[n_fl] = ((srow * _TEX_F + ty) * _TEX_F + tx) * 3
+                        n_fl += 1
                     else:
-                        rgb_f[3 * pix] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light_ce + 0.5))
-                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light_ce + 0.5))
-                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light_ce + 0.5))
+                        rgb_f[3 * pix] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light_fc + 0.5))
+                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light_fc + 0.5))
+                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light_fc + 0.5))
                 continue
-            if kind == _K_WALL:
-                # The arithmetic of _write_pixel's _K_WALL.
+            if kind == _K_WALL or kind == _K_FRAME:
+                # The arithmetic of _write_pixel's _K_WALL / _K_FRAME.
                 if want_depth:
                     d = s_hit
                     if ray_mode:
@@ -1614,25 +2108,88 @@ def _tilt_pass_a(
                     if li >= n_light:
                         li = n_light - 1
                     light = light_lut[li]
-                    uu = by + s_hit * dyw if side_hit == 0 else bx + s_hit * dxw
-                    iu = min(max(int((uu - math.floor(uu)) * _TEX_U), 0), _TEX_U - 1)
-                    iz = min(max(int((zc + dz * s_hit) * tz_scale), 0), _TEX_Z - 1)
-                    t3 = ((srow * _TEX_Z + iz) * _TEX_U + iu) * 3
                     if side_hit == 0:
                         light *= 0.8
-                    rgb_f[3 * pix] = np.uint8(min(255.0, float(wall_f[t3]) * light + 0.5))
-                    rgb_f[3 * pix + 1] = np.uint8(min(255.0, float(wall_f[t3 + 1]) * light + 0.5))
-                    rgb_f[3 * pix + 2] = np.uint8(min(255.0, float(wall_f[t3 + 2]) * light + 0.5))
+                    if kind == _K_WALL:
+                        uu = by + s_hit * dyw if side_hit == 0 else bx + s_hit * dxw
+                        iu = min(max(int((uu - math.floor(uu)) * _TEX_U), 0), _TEX_U - 1)
+                        iz = min(max(int((zc + dz * s_hit) * tz_scale), 0), _TEX_Z - 1)
+                        wl_pix[n_wl] = 3 * pix
+                        wl_tex[n_wl] = ((srow * _TEX_Z + iz) * _TEX_U + iu) * 3
+                        wl_light[n_wl] = light
+                        n_wl += 1
+                    else:
+                        rgb_f[3 * pix] = np.uint8(min(255.0, frame_rgb[0] * light + 0.5))
+                        rgb_f[3 * pix + 1] = np.uint8(min(255.0, frame_rgb[1] * light + 0.5))
+                        rgb_f[3 * pix + 2] = np.uint8(min(255.0, frame_rgb[2] * light + 0.5))
                 continue
-            n_rec = _tilt_record(rec_i, rec_f, n_rec, pix, kind, srow, oi_hit, side_hit, s_hit, bx, by, dxw, dyw, zc, dz, ray_mode)
+            if kind == _K_NOTHING or kind == _K_SKY:
+                # The arithmetic of _write_pixel's _K_NOTHING / _K_SKY.
+                if want_depth:
+                    depth_f[pix] = far
+                if want_sroom:
+                    sroom_f[pix] = -1
+                if want_sobj:
+                    sobj_f[pix] = -1
+                if want_rgb:
+                    sky = kind == _K_SKY
+                    rgb_f[3 * pix] = 150 if sky else 0
+                    rgb_f[3 * pix + 1] = 185 if sky else 0
+                    rgb_f[3 * pix + 2] = 225 if sky else 0
+                continue
+            # A box face: the arithmetic of _write_pixel's _K_OBJ_*.
+            if want_depth:
+                d = s_hit
+                if ray_mode:
+                    d = s_hit * math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
+                if d < near:
+                    d = near
+                if d > far:
+                    d = far
+                depth_f[pix] = d
+            if want_sroom:
+                sroom_f[pix] = obj_type[oi_hit]
+            if want_sobj:
+                sobj_f[pix] = obj_id[oi_hit]
+            if want_rgb:
+                li = int(s_hit * _LIGHT_RES)
+                if li >= n_light:
+                    li = n_light - 1
+                light = light_lut[li]
+                if kind == _K_OBJ_TOP:
+                    light *= 1.1
+                elif kind == _K_OBJ_BOTTOM:
+                    light *= 0.55
+                elif side_hit == 0:
+                    light *= 0.75
+                else:
+                    light *= 0.92
+                rgb_f[3 * pix] = np.uint8(min(255.0, obj_rgb[oi_hit, 0] * light + 0.5))
+                rgb_f[3 * pix + 1] = np.uint8(min(255.0, obj_rgb[oi_hit, 1] * light + 0.5))
+                rgb_f[3 * pix + 2] = np.uint8(min(255.0, obj_rgb[oi_hit, 2] * light + 0.5))
+        # The row's textured pixels, now that their texels are known: a loop of its own keeps
+        # many texel loads in flight.
+        for k in range(n_fl):
+            o = fl_pix[k]
+            t3 = fl_tex[k]
+            rgb_f[o] = np.uint8(min(255.0, float(floor_f[t3]) * light_fc + 0.5))
+            rgb_f[o + 1] = np.uint8(min(255.0, float(floor_f[t3 + 1]) * light_fc + 0.5))
+            rgb_f[o + 2] = np.uint8(min(255.0, float(floor_f[t3 + 2]) * light_fc + 0.5))
+        for k in range(n_wl):
+            o = wl_pix[k]
+            t3 = wl_tex[k]
+            light = wl_light[k]
+            rgb_f[o] = np.uint8(min(255.0, float(wall_f[t3]) * light + 0.5))
+            rgb_f[o + 1] = np.uint8(min(255.0, float(wall_f[t3 + 1]) * light + 0.5))
+            rgb_f[o + 2] = np.uint8(min(255.0, float(wall_f[t3 + 2]) * light + 0.5))
         n_shared += w
-        if n_rec > rec_i.shape[0] - w or n_pend > pend.shape[0] - w:
+        if n_pend > pend.shape[0] - w:
             break  # the lists could overflow in the next row: hand over to the caller
     state[2] += n_shared  # the rows' pixels; pass B moves its own out of this tally
-    return n_rec, n_pend, r + 1 if r0 < r1 else r0
+    return n_pend, r + 1 if r0 < r1 else r0
 
 
-@njit(cache=True, inline="always")
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
 def _tilt_record(rec_i, rec_f, n, pix, kind, srow, oi, side, s_hit, bx, by, dxw, dyw, zc, dz, ray_mode):
     """Append a hit to pass C's list: pixel, kind, style row, object, side; z-depth, hit
     point (x, y, z) and the ray's length per unit z-depth."""
@@ -1651,62 +2208,36 @@ def _tilt_record(rec_i, rec_f, n, pix, kind, srow, oi, side, s_hit, bx, by, dxw,
 
 @njit(cache=True, error_model="numpy")
 def _tilt_pass_b(
-    b, sh, chh, sp, cp, gx, gy, bx, by, heading_b, zc, wall_h, far, ox, oy, res,
-    nc, k_lo, phi_lo, dphi, xn, yn,
-    evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
-    code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, n_rec, pend, n_pend,
+    b, sh, chh, sp, cp, gx, gy, bx, by, zc, wall_h, far, ox, oy, res,
+    order, ic_n, ic_full, ic_lim, xn, yn, evi, state,
+    code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, pend, n_pend,
 ):  # fmt: skip
     """Pass B of a tilted band: the pixels pass A left (``pend``): the certified distance
-    from their (split) pair, then their own walk from there (all the way when nothing
+    from their pair, then their own walk from there (all the way when nothing
     certifies it: then this is :func:`_pixel_row`'s arithmetic, bit for bit). Hits go to
-    pass C's list; returns its new length."""
+    pass C's list; returns its length."""
     h = yn.shape[0]
     w = xn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
+    n_rec = 0
     for i in range(n_pend):
         r = pend[i, 0]
         c = pend[i, 1]
         q = pend[i, 2]
         fw = cp - yn[r] * sp
         dz = sp + yn[r] * cp
-        if dz < 0.0:
-            sf = -zc / dz
-        elif dz > 0.0:
-            sf = (wall_h - zc) / dz
-        else:
-            sf = 1e30
+        sf = _plane_depth(zc, dz, wall_h)
         s_st = far if far < sf else sf
-        u = xn[c] * (1.0 / fw)
         dxw = sh * fw + xn[c] * chh
         dyw = chh * fw - xn[c] * sh
         ddx = dxw * inv_res
         ddy = dyw * inv_res
         hn2 = ddx * ddx + ddy * ddy
-        base = q * _TILT_MAXEV
-        p_n = pc_n[q]
-        p_full = pc_full[q]
-        p_lim = pc_lim[q]
-        if not p_full and s_st * s_st * hn2 >= p_lim:
-            if split_first[q] == -1:
-                state[0], n_add = _split_pair(
-                    q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, max(t_need[q], t_need[q + 1]), state[0],
-                    code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
-                )  # fmt: skip
-                state[1] += n_add
-            first = split_first[q]
-            if first >= 0:
-                ns = split_n[q]
-                f = int((u - tau[q]) / (tau[q + 1] - tau[q]) * ns)
-                f = min(max(f, 0), ns - 1)
-                while f > 0 and u < sub_tau[first + f]:
-                    f -= 1
-                while f < ns - 1 and u >= sub_tau[first + f + 1]:
-                    f += 1
-                base = (q if f == 0 else nc + first + f) * _TILT_MAXEV
-                p_n = sub_n[first + f]
-                p_full = sub_full[first + f]
-                p_lim = sub_lim[first + f]
+        base = order[q] * _TILT_MAXEV
+        p_n = ic_n[q]
+        p_full = ic_full[q]
+        p_lim = ic_lim[q]
         pass2 = False
         while True:
             s_stop = s_st
@@ -1732,11 +2263,6 @@ def _tilt_pass_b(
             ry = 0.0
             for j in range(p_n):
                 e = base + j
-                # The pixel's ray crosses an event's segment within a cell of the sample
-                # ray's crossing: an event over a cell beyond the walk's reach is not reached.
-                te = evf[e, 1] - 1.01
-                if te > 0.0 and te * te > reach2:
-                    break
                 ek = evi[e, 0]
                 ax = evi[e, 2]
                 if ek == _EV_RUN:
@@ -1780,22 +2306,10 @@ def _tilt_pass_b(
                         wiy = int(math.floor(gy))
                         nix = wix
                         niy = wiy
-                    elif ax == 0:
-                        s_w = (evi[e, 3] - gx) / ddx
-                        if s_w >= s_lim:
-                            break
-                        wix = evi[e, 3] if ddx > 0.0 else evi[e, 3] - 1
-                        nix = wix - 1 if ddx > 0.0 else wix + 1
-                        wiy = int(math.floor(gy + s_w * ddy))
-                        niy = wiy
                     else:
-                        s_w = (evi[e, 3] - gy) / ddy
+                        s_w, wix, wiy, nix, niy = _wall_event_cells(evi, e, ax, gx, gy, ddx, ddy)
                         if s_w >= s_lim:
                             break
-                        wiy = evi[e, 3] if ddy > 0.0 else evi[e, 3] - 1
-                        niy = wiy - 1 if ddy > 0.0 else wiy + 1
-                        wix = int(math.floor(gx + s_w * ddx))
-                        nix = wix
                     if wix < 0 or wiy < 0 or wix >= gw or wiy >= gh or nix < 0 or niy < 0 or nix >= gw or niy >= gh:
                         bad = True
                         break
@@ -1829,57 +2343,10 @@ def _tilt_pass_b(
                 if s_in <= s_out and s_in < s_stop:
                     if s_out < s_stop:
                         s_stop = s_out
-                    cheb = max(abs(ddx), abs(ddy))
-                    s = s_in
-                    ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
-                    side = -1
-                    while True:
-                        if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
-                            break
-                        cc = code[iy, ix]
-                        if cc == _WALL or cc == _FRAME:
-                            if s_cap > 0.0 and not last_set:
-                                bad = True  # resumed inside a wall: rounding
-                                break
-                            kind = _K_WALL if cc == _WALL else _K_FRAME
-                            s_hit = s
-                            side_hit = side if side >= 0 else 0
-                            srow = last_row if last_set else room[iy, ix]
-                            break
-                        last_row = room[iy, ix]
-                        last_set = True
-                        s_exit = nsx if nsx < nsy else nsy
-                        oi = obj[iy, ix]
-                        if oi >= 0:
-                            s1 = s_exit if s_exit < s_stop else s_stop
-                            k2, st = _object_hit(zc, dz, s, s1, obj_zmin[oi], obj_zmax[oi])
-                            if k2 != 0 and st < sf:
-                                kind = k2
-                                s_hit = st
-                                side_hit = side if side >= 0 else 0
-                                oi_hit = oi
-                                break
-                        if s_exit >= s_stop:
-                            break
-                        k = clear[iy, ix]
-                        if k >= 3:
-                            s_new = s + (k - 1.001) / cheb
-                            if s_new >= s_stop:
-                                break
-                            s = s_new
-                            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
-                            side = -1
-                            continue
-                        if nsx < nsy:
-                            s = nsx
-                            nsx += dsx
-                            ix += stx
-                            side = 0
-                        else:
-                            s = nsy
-                            nsy += dsy
-                            iy += sty
-                            side = 1
+                    # resumed inside a wall (s_cap > 0, no open cell first): rounding, bad
+                    kind, s_hit, side_hit, srow, oi_hit, last_row, last_set, bad = _walk_cells(
+                        gx, gy, ddx, ddy, s_in, s_stop, sf, far, zc, dz, s_cap > 0.0, code, room, obj, clear, obj_zmin, obj_zmax
+                    )  # fmt: skip
                 elif s_out < s_stop:
                     s_stop = s_out
             if not bad and kind == _K_NOTHING and sf <= s_stop and sf < far:
@@ -2008,187 +2475,15 @@ def _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f,
         rgb_f[3 * pix + 2] = np.uint8(min(255.0, cb * light + 0.5))
 
 
-@njit(cache=True)
-def _split_pair(
-    q, nc, k_lo, phi_lo, dphi, heading_b, gx, gy, t_lim, pool_used,
-    code, obj, clear, evi, evf, n_ev, sub_tau, sub_n, sub_full, sub_lim, split_first, split_n,
-):  # fmt: skip
-    """Split the pair of sample rays ``q, q + 1`` so that neighbouring rays end well under a
-    cell apart (on one wall: the gap between their ends there; else at the farther end's
-    distance): cast the rays in between into the pool and certify the sub-pairs. Returns the
-    pool slots now used and the rays cast (pool full: the pair is marked unsplittable, -2)."""
-    e_a = q * _TILT_MAXEV + (n_ev[q] - 1 if n_ev[q] > 0 else 0)
-    e_b = (q + 1) * _TILT_MAXEV + (n_ev[q + 1] - 1 if n_ev[q + 1] > 0 else 0)
-    gap = max(evf[e_a, 1], evf[e_b, 1]) * 2.0 * math.tan(0.5 * dphi)
-    if n_ev[q] == n_ev[q + 1] and evi[e_a, 0] == evi[e_b, 0] and evi[e_a, 2] == evi[e_b, 2] and evi[e_a, 3] == evi[e_b, 3]:
-        gap = max(gap, abs(evf[e_a, 0] - evf[e_b, 0]))
-    ns = int(math.ceil(gap / _TILT_SPLIT_GAP))
-    ns = min(max(ns, _TILT_FMIN), _TILT_FMAX)
-    if pool_used + ns > _TILT_POOL:
-        split_first[q] = -2
-        return pool_used, 0
-    first = pool_used
-    split_first[q] = first
-    split_n[q] = ns
-    # pool slot first + f holds the ray at fraction f / ns (f >= 1)
-    for f in range(1, ns):
-        phi = phi_lo + (k_lo + q + f / ns) * dphi
-        ang = heading_b + phi
-        slot = nc + first + f
-        n_ev[slot] = _trace_sample(gx, gy, math.sin(ang), math.cos(ang), t_lim, code, obj, clear, evi, evf, slot * _TILT_MAXEV)
-        sub_tau[first + f] = math.tan(phi)
-    for f in range(ns):
-        sa = q if f == 0 else nc + first + f
-        sb = q + 1 if f == ns - 1 else nc + first + f + 1
-        sub_n[first + f], sub_full[first + f], sub_lim[first + f] = _pair_certificate(evi, evf, n_ev, sa, sb, dphi / ns)
-    return pool_used + ns, ns - 1
-
-
-@njit(cache=True, error_model="numpy")
-def _tilt_band(
-    b, r0, r1, n_samples, phi_lo, dphi, counts, ws,
-    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
-):  # fmt: skip
-    """Rows ``r0:r1`` of tilted frame ``b``: cast the sample rays those rows need (angles
-    ``phi_lo + k dphi`` from the heading, ``k < n_samples``), then draw every pixel from the pair
-    of sample rays around its own (splitting a pair whose rays disagree, lazily, into up to
-    ``_TILT_FMAX``), or by its own ray where no certificate covers it. ``n_samples == 0``: every
-    pixel by its own ray. ``counts`` (4,) adds pixels fully drawn from samples, pixels by their
-    own ray, sample rays cast, and pixels drawn from samples up to a distance then by their own
-    ray."""
-    w = xn.shape[0]
-    sh = math.sin(heading[b])
-    chh = math.cos(heading[b])
-    sp = math.sin(pitch[b])
-    cp = math.cos(pitch[b])
-    gx = (px[b] - ox) / res
-    gy = (py[b] - oy) / res
-    xmax = max(abs(xn[0]), abs(xn[w - 1]))
-    a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
-    n_own = 0
-    a_lo = 1e300
-    a_hi = 0.0
-    for r in range(r0, r1):
-        a = cp - yn[r] * sp
-        if n_samples == 0 or a < a_ok:
-            _pixel_row(
-                b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
-            )  # fmt: skip
-            n_own += w
-        else:
-            a_lo = min(a_lo, a)
-            a_hi = max(a_hi, a)
-    if a_lo == 1e300:
-        counts[1] += n_own
-        return
-    # The sample rays these rows need, cast once.
-    t_lim = far * math.sqrt(a_hi * a_hi + xmax * xmax) / res + 2.0 * _TILT_MARGIN + 2.0
-    phi_band = math.atan(xmax / a_lo)
-    k_lo = max(0, int(math.floor((-phi_band - phi_lo) / dphi)) - 1)
-    k_hi = min(n_samples - 1, int(math.ceil((phi_band - phi_lo) / dphi)) + 1)
-    nc = k_hi - k_lo + 1
-    # How far each sample ray must go: the farthest walk (to the floor, ceiling or far) of a
-    # pixel that may use it. Only rows with a small forward component turn as far as a wide
-    # sample ray, and they look steeply down or up: their walks are short.
-    (evi, evf, n_ev, tau, t_need, a_sorted, reach_max, pc_n, pc_full, pc_lim, split_first, split_n,
-     sub_tau, sub_n, sub_full, sub_lim, state, rec_i, rec_f, pend) = ws  # fmt: skip
-    n_sr = 0
-    for q in range(r1 - r0):
-        r = r0 + q if sp > 0.0 else r1 - 1 - q  # increasing forward component
-        a = cp - yn[r] * sp
-        if a < a_ok:
-            continue
-        dzq = sp + yn[r] * cp
-        sfq = -zc / dzq if dzq < 0.0 else ((wall_h - zc) / dzq if dzq > 0.0 else 1e30)
-        reach = (far if far < sfq else sfq) * a
-        a_sorted[n_sr] = a
-        reach_max[n_sr] = reach if n_sr == 0 or reach > reach_max[n_sr - 1] else reach_max[n_sr - 1]
-        n_sr += 1
-    for q in range(nc):
-        phi = phi_lo + (k_lo + q) * dphi
-        turn = abs(phi) - dphi  # pixels using this ray turn at least this far
-        i = n_sr - 1
-        if turn > 0.0:
-            i = np.searchsorted(a_sorted[:n_sr], xmax / math.tan(turn) * (1.0 + 1e-9), side="right") - 1
-        t = reach_max[max(i, 0)] / math.cos(min(abs(phi), 1.5)) / res + 2.0 * _TILT_MARGIN + 3.0
-        t_need[q] = t if t < t_lim else t_lim
-    for q in range(nc):
-        phi = phi_lo + (k_lo + q) * dphi
-        ang = heading[b] + phi
-        n_ev[q] = _trace_sample(gx, gy, math.sin(ang), math.cos(ang), t_need[q], code, obj, clear, evi, evf, q * _TILT_MAXEV)
-        tau[q] = math.tan(phi)
-    # Certificates of the coarse pairs; sub-pairs of split pairs live in the pool.
-    for q in range(nc - 1):
-        pc_n[q], pc_full[q], pc_lim[q] = _pair_certificate(evi, evf, n_ev, q, q + 1, dphi)
-    split_first[: nc - 1] = -1  # first pool slot of each pair's split (-2: could not split)
-    split_n[: nc - 1] = 0
-    out_rgb, out_depth, out_sroom, out_sobj = outs
-    want_rgb, want_depth, want_sroom, want_sobj = wants
-    style_type, wall_tex, floor_tex, ceil_rgb, _, _, _, _, light_lut = style
-    rgb_f = out_rgb.reshape(-1)  # flat views (the buffers are C-contiguous)
-    depth_f = out_depth.reshape(-1)
-    sroom_f = out_sroom.reshape(-1)
-    sobj_f = out_sobj.reshape(-1)
-    wall_f = wall_tex.reshape(-1)
-    floor_f = floor_tex.reshape(-1)
-    # Three passes (see _tilt_pass_a, _b, _c), each its own function; the lists that pass the
-    # rare pixels on are flushed whenever they might fill up.
-    state[:] = 0  # pool slots used, rays cast, pixels from samples, partly, own rays
-    state[1] = nc
-    cap = rec_i.shape[0]
-    ra = r0
-    while ra < r1:
-        n_rec, n_pend, ra = _tilt_pass_a(
-            b, ra, r1, sh, chh, sp, cp, gx, gy, px[b], py[b], heading[b], zc, wall_h, near, far, ray_mode, ox, oy, res, a_ok,
-            nc, k_lo, phi_lo, dphi, xn, yn,
-            evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
-            code, obj, clear, room, obj_zmin, obj_zmax, style_type, light_lut, ceil_rgb, wall_f, floor_f,
-            rgb_f, depth_f, sroom_f, sobj_f, want_rgb, want_depth, want_sroom, want_sobj, rec_i, rec_f, pend,
-        )  # fmt: skip
-        if n_pend > 0:
-            if n_rec > cap - n_pend:
-                _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants)
-                n_rec = 0
-            n_rec = _tilt_pass_b(
-                b, sh, chh, sp, cp, gx, gy, px[b], py[b], heading[b], zc, wall_h, far, ox, oy, res,
-                nc, k_lo, phi_lo, dphi, xn, yn,
-                evi, evf, n_ev, tau, t_need, pc_n, pc_full, pc_lim, split_first, split_n, sub_tau, sub_n, sub_full, sub_lim, state,
-                code, obj, clear, room, obj_zmin, obj_zmax, ray_mode, rec_i, rec_f, n_rec, pend, n_pend,
-            )  # fmt: skip
-        if n_rec > 0:
-            _tilt_pass_c(rec_i, rec_f, n_rec, near, far, ray_mode, wall_h, style, rgb_f, depth_f, sroom_f, sobj_f, wants)
-    counts[0] += state[2]
-    counts[1] += n_own + state[4]
-    counts[2] += state[1]
-    counts[3] += state[3]
-
-
-@njit(cache=True)
-def _tilt_workspace(max_samples, h, w):
-    """Scratch of :func:`_tilt_band` for frames of at most ``max_samples`` coarse sample rays
-    and ``h x w`` pixels, allocated once per run of tasks (see :func:`_render_tilted`)."""
-    n_slots = max_samples + _TILT_POOL
-    cap = max(_TILT_LIST, 2 * w)
-    return (
-        np.empty((n_slots * _TILT_MAXEV, 6), np.int32), np.empty((n_slots * _TILT_MAXEV, 4)), np.empty(n_slots, np.int64),
-        np.empty(max_samples), np.empty(max_samples), np.empty(h), np.empty(h),
-        np.empty(max_samples, np.int64), np.empty(max_samples, np.bool_), np.empty(max_samples),
-        np.empty(max_samples, np.int64), np.empty(max_samples, np.int64),
-        np.empty(_TILT_POOL + 1), np.empty(_TILT_POOL + 1, np.int64), np.empty(_TILT_POOL + 1, np.bool_), np.empty(_TILT_POOL + 1),
-        np.zeros(5, np.int64), np.empty((cap, 5), np.int64), np.empty((cap, 5)), np.empty((cap, 3), np.int64),
-    )  # fmt: skip
-
-
 @njit(parallel=True, cache=True)
 def _render_tilted(
-    n_runs, frames, counts, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    n_runs, frames, counts, tilt, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
     ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
     """Tilted-view kernel for the frames ``frames``: every (frame, band of rows) in parallel;
-    see :func:`_tilt_band`. ``counts`` (tasks x 4, zeroed; fewer rows: not collected) gets
-    each task's tally."""
+    see :func:`_tilt_band`. ``tilt``: the scene's summed-area tables of solid and wall cells
+    and its boxes' rectangles (:func:`_tilt_tables`). ``counts`` (tasks x 4, zeroed; fewer
+    rows: not collected) gets each task's tally."""
     nf = frames.shape[0]
     h = yn.shape[0]
     w = xn.shape[0]
@@ -2229,7 +2524,7 @@ def _render_tilted(
             i = t // n_bands
             j = t % n_bands
             _tilt_band(
-                frames[i], (j * h) // n_bands, ((j + 1) * h) // n_bands, nsamp[i], phi_lo[i], dphi[i], tally[t], ws,
+                frames[i], (j * h) // n_bands, ((j + 1) * h) // n_bands, nsamp[i], phi_lo[i], dphi[i], tally[t], ws, tilt,
                 px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
                 ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
             )  # fmt: skip
@@ -2494,7 +2789,8 @@ class Renderer:
             columns(threads, level, px, py, hd, self._xn, self._yn, self._tv, self._s_fc, self._row_light, *cam, *scene_args, *out_args)
         if tilted is not None and tilted.shape[0]:
             kernel = _render_tilted_serial if serial else _render_tilted
-            kernel(threads, tilted, self._tilt_tally, px, py, hd, pt, self._xn, self._yn, *cam, *scene_args, *out_args)
+            tilt = tilt_tables(self.scene, self.tables)
+            kernel(threads, tilted, self._tilt_tally, tilt, px, py, hd, pt, self._xn, self._yn, *cam, *scene_args, *out_args)
 
     def render_panorama(
         self,
