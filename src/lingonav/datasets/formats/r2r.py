@@ -22,7 +22,7 @@ import gzip
 import json
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import chain
 from operator import itemgetter
@@ -375,6 +375,30 @@ def parse_r2r_results(data: Any, *, source: str = "<memory>") -> list[R2RResult]
     return cols.to_results() if cols is not None else _parse_r2r_results_records(data, source=source)
 
 
+def result_record_id(
+    item: Any, k: int, seen: dict[str, int], parse_id: Callable[[str], object], *, source: str
+) -> str:
+    """The ``instr_id`` of results record ``k`` (an object with ``instr_id`` and ``trajectory``),
+    checked with ``parse_id`` (which raises ``ValueError``) and against the ids already in
+    ``seen`` (id -> record; updated). Every error names ``source``, the record and the field."""
+    if not isinstance(item, dict):
+        raise FormatError("expected an object", path=source, record=k)
+    for key in ("instr_id", "trajectory"):
+        if key not in item:
+            raise FormatError("missing field", path=source, record=k, field=key)
+    iid = item["instr_id"]
+    if not isinstance(iid, str):
+        raise FormatError(f"expected a string, got {iid!r}", path=source, record=k, field="instr_id")
+    try:
+        parse_id(iid)
+    except ValueError as e:
+        raise FormatError(str(e), path=source, record=k, field="instr_id") from None
+    if iid in seen:
+        raise FormatError(f"duplicate instr_id {iid!r} (first at record {seen[iid]})", path=source, record=k, field="instr_id")
+    seen[iid] = k
+    return iid
+
+
 def _parse_r2r_results_records(data: Any, *, source: str) -> list[R2RResult]:
     """:func:`parse_r2r_results` record by record: raises at the first bad record and field."""
     if not isinstance(data, list):
@@ -382,21 +406,7 @@ def _parse_r2r_results_records(data: Any, *, source: str) -> list[R2RResult]:
     results: list[R2RResult] = []
     seen: dict[str, int] = {}
     for k, item in enumerate(data):
-        if not isinstance(item, dict):
-            raise FormatError("expected an object", path=source, record=k)
-        for key in ("instr_id", "trajectory"):
-            if key not in item:
-                raise FormatError("missing field", path=source, record=k, field=key)
-        iid = item["instr_id"]
-        if not isinstance(iid, str):
-            raise FormatError(f"expected a string, got {iid!r}", path=source, record=k, field="instr_id")
-        try:
-            parse_instr_id(iid)
-        except ValueError as e:
-            raise FormatError(str(e), path=source, record=k, field="instr_id") from None
-        if iid in seen:
-            raise FormatError(f"duplicate instr_id {iid!r} (first at record {seen[iid]})", path=source, record=k, field="instr_id")
-        seen[iid] = k
+        iid = result_record_id(item, k, seen, parse_instr_id, source=source)
         traj = item["trajectory"]
         if not isinstance(traj, list) or not traj:
             raise FormatError("expected a non-empty list of [viewpoint, heading, elevation] steps", path=source, record=k, field="trajectory")

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from lingonav.datasets.formats.records import Skipped, parse_records
-from lingonav.datasets.formats.r2r import LINGONAV_KEY, R2RResult, _read_json, _write_json, parse_r2r_results
+from lingonav.datasets.formats.r2r import LINGONAV_KEY, R2RResult, _read_json, _write_json, parse_r2r_results, result_record_id
 from lingonav.datasets.formats.views import NUM_VIEWS
 from lingonav.errors import FormatError
 from lingonav.tasks.episode import ObjectNavEpisode
@@ -259,22 +259,7 @@ def parse_reverie_results(data: Any, *, source: str = "<memory>") -> list[Reveri
     seen: dict[str, int] = {}
     ids: list[str] = []
     for k, item in enumerate(data):
-        if not isinstance(item, dict):
-            raise FormatError("expected an object", path=source, record=k)
-        for key in ("instr_id", "trajectory"):
-            if key not in item:
-                raise FormatError("missing field", path=source, record=k, field=key)
-        iid = item["instr_id"]
-        if not isinstance(iid, str):
-            raise FormatError(f"expected a string, got {iid!r}", path=source, record=k, field="instr_id")
-        try:
-            parse_reverie_instr_id(iid)
-        except ValueError as e:
-            raise FormatError(str(e), path=source, record=k, field="instr_id") from None
-        if iid in seen:
-            raise FormatError(f"duplicate instr_id {iid!r} (first at record {seen[iid]})", path=source, record=k, field="instr_id")
-        seen[iid] = k
-        ids.append(iid)
+        ids.append(result_record_id(item, k, seen, parse_reverie_instr_id, source=source))
     # The trajectories are R2R's: validate them with the R2R reader under placeholder ids
     # (record k -> "k_0"), so its errors name the same record and field.
     base = parse_r2r_results([{"instr_id": f"{k}_0", "trajectory": item["trajectory"]} for k, item in enumerate(data)],
