@@ -138,6 +138,25 @@ class HabitatEpisode:
         return scene_name(self.scene_id)
 
 
+def _episode_head(item: Any, k: int, extra: tuple[str, ...], *, source: str) -> tuple[str | int, list[float], list[float]]:
+    """``(episode_id, start_position, start_rotation)`` of episode record ``k``, checked: an
+    object with ``episode_id`` (string or integer), a non-empty ``scene_id``, 3 + 4 numbers, and
+    the ``extra`` fields present. Errors name ``source``, the record and the field."""
+    if not isinstance(item, dict):
+        raise FormatError("expected an object", path=source, record=k)
+    for key in ("episode_id", "scene_id", "start_position", "start_rotation", *extra):
+        if key not in item:
+            raise FormatError("missing field", path=source, record=k, field=key)
+    eid = item["episode_id"]
+    if isinstance(eid, bool) or not isinstance(eid, (str, int)):
+        raise FormatError(f"expected a string or integer, got {eid!r}", path=source, record=k, field="episode_id")
+    if not isinstance(item["scene_id"], str) or not item["scene_id"]:
+        raise FormatError("expected a non-empty string", path=source, record=k, field="scene_id")
+    start = _vec(item["start_position"], 3, source=source, record=k, fld="start_position")
+    rot = _vec(item["start_rotation"], 4, source=source, record=k, fld="start_rotation")
+    return eid, start, rot
+
+
 def _vec(value: Any, n: int, *, source: str, record: int, fld: str) -> list[float]:
     if not isinstance(value, list) or len(value) != n:
         raise FormatError(f"expected {n} numbers", path=source, record=record, field=fld)
@@ -165,18 +184,7 @@ def parse_habitat_pointnav(
         raise FormatError("expected a list", path=source, field="episodes")
 
     def one(k: int, item: Any) -> HabitatEpisode:
-        if not isinstance(item, dict):
-            raise FormatError("expected an object", path=source, record=k)
-        for key in ("episode_id", "scene_id", "start_position", "start_rotation", "goals"):
-            if key not in item:
-                raise FormatError("missing field", path=source, record=k, field=key)
-        eid = item["episode_id"]
-        if isinstance(eid, bool) or not isinstance(eid, (str, int)):
-            raise FormatError(f"expected a string or integer, got {eid!r}", path=source, record=k, field="episode_id")
-        if not isinstance(item["scene_id"], str) or not item["scene_id"]:
-            raise FormatError("expected a non-empty string", path=source, record=k, field="scene_id")
-        start = _vec(item["start_position"], 3, source=source, record=k, fld="start_position")
-        rot = _vec(item["start_rotation"], 4, source=source, record=k, fld="start_rotation")
+        eid, start, rot = _episode_head(item, k, ("goals",), source=source)
         if math.sqrt(sum(v * v for v in rot)) < 1e-9:
             raise FormatError("zero quaternion", path=source, record=k, field="start_rotation")
         goals = item["goals"]
@@ -377,18 +385,7 @@ def parse_habitat_objectnav(
             out.goals_by_category[str(key)] = [_parse_goal(g, source=source, record=key, fld=f"goals_by_category[{t}]") for t, g in enumerate(goals)]
 
     def one(k: int, item: Any) -> HabitatObjectNavEpisode:
-        if not isinstance(item, dict):
-            raise FormatError("expected an object", path=source, record=k)
-        for key in ("episode_id", "scene_id", "start_position", "start_rotation"):
-            if key not in item:
-                raise FormatError("missing field", path=source, record=k, field=key)
-        eid = item["episode_id"]
-        if isinstance(eid, bool) or not isinstance(eid, (str, int)):
-            raise FormatError(f"expected a string or integer, got {eid!r}", path=source, record=k, field="episode_id")
-        if not isinstance(item["scene_id"], str) or not item["scene_id"]:
-            raise FormatError("expected a non-empty string", path=source, record=k, field="scene_id")
-        start = _vec(item["start_position"], 3, source=source, record=k, fld="start_position")
-        rot = _vec(item["start_rotation"], 4, source=source, record=k, fld="start_rotation")
+        eid, start, rot = _episode_head(item, k, (), source=source)
         inline = item.get("goals") or []
         if not isinstance(inline, list):
             raise FormatError("expected a list", path=source, record=k, field="goals")

@@ -39,7 +39,7 @@ from typing import Any
 
 from lingonav.datasets.episodes import read_text
 from lingonav.datasets.formats.records import Skipped, habitat_kind, parse_records
-from lingonav.datasets.formats.habitat import _vec, from_habitat_position, quaternion_to_heading, scene_name
+from lingonav.datasets.formats.habitat import _episode_head, _vec, from_habitat_position, quaternion_to_heading, scene_name
 from lingonav.datasets.formats.r2r import R2REpisode
 from lingonav.errors import FormatError
 from lingonav.tasks.episode import PointNavEpisode, VLNEpisode
@@ -124,18 +124,7 @@ def parse_vlnce_episodes(
         words = list(wl)
 
     def one(k: int, item: Any) -> VLNCEEpisode:
-        if not isinstance(item, dict):
-            raise FormatError("expected an object", path=source, record=k)
-        for key in ("episode_id", "scene_id", "start_position", "start_rotation", "instruction"):
-            if key not in item:
-                raise FormatError("missing field", path=source, record=k, field=key)
-        eid = item["episode_id"]
-        if isinstance(eid, bool) or not isinstance(eid, (str, int)):
-            raise FormatError(f"expected a string or integer, got {eid!r}", path=source, record=k, field="episode_id")
-        if not isinstance(item["scene_id"], str) or not item["scene_id"]:
-            raise FormatError("expected a non-empty string", path=source, record=k, field="scene_id")
-        start = _vec(item["start_position"], 3, source=source, record=k, fld="start_position")
-        rot = _vec(item["start_rotation"], 4, source=source, record=k, fld="start_rotation")
+        eid, start, rot = _episode_head(item, k, ("instruction",), source=source)
         ins = item["instruction"]
         if not isinstance(ins, dict) or not isinstance(ins.get("instruction_text"), str):
             raise FormatError("expected {'instruction_text': str, ...}", path=source, record=k, field="instruction.instruction_text")
