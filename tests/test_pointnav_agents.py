@@ -161,16 +161,26 @@ def _records(values: dict[str, list[float]], metric: str = "spl") -> list[dict]:
 
 
 def test_bench_findings_verdicts():
-    from lingonav.bench.pointnav import _finding
+    from lingonav.bench.pointnav import MIN_DECIDING_HOUSES, _finding, _stage_seconds
 
-    a = _records({"h1": [0.9, 0.8, 0.9], "h2": [0.7, 0.9, 0.8], "h3": [0.9, 0.9, 0.7]})
-    b = _records({"h1": [0.2, 0.1, 0.3], "h2": [0.2, 0.3, 0.1], "h3": [0.1, 0.2, 0.2]})
+    n = MIN_DECIDING_HOUSES
+    a = _records({f"h{i}": [0.9, 0.8, 0.9 - 0.01 * i] for i in range(n)})
+    b = _records({f"h{i}": [0.2, 0.1, 0.3 - 0.01 * i] for i in range(n)})
     assert _finding("x", "a beats b", a, b, "spl", 0)["verdict"] == "holds"
     assert _finding("x", "b beats a", b, a, "spl", 0)["verdict"] == "reversed"
-    mixed = _records({"h1": [0.9, 0.1, 0.5], "h2": [0.1, 0.9, 0.5], "h3": [0.5, 0.5, 0.5]})
-    assert _finding("x", "?", mixed, _records({"h1": [0.5] * 3, "h2": [0.5] * 3, "h3": [0.5] * 3}), "spl", 0)["verdict"] == "undecided"
+    mixed = _records({f"h{i}": [0.9, 0.1, 0.5] if i % 2 else [0.1, 0.9, 0.5] for i in range(n)})
+    assert _finding("x", "?", mixed, _records({f"h{i}": [0.5] * 3 for i in range(n)}), "spl", 0)["verdict"] == "undecided"
+    # The same clear difference on three houses: the interval is reported, the finding is not decided.
+    few = _finding("x", "a beats b", a[:9], b[:9], "spl", 0)
+    assert few["houses"] == 3 and few["difference"]["lo"] > 0
+    assert few["verdict"] == "undecided" and few["interval_side"] == "holds" and "3 houses" in few["reason"]
     one_house = _finding("x", "?", _records({"h1": [1.0]}), _records({"h1": [0.0]}), "spl", 0)
     assert one_house["verdict"] == "undecided" and "two houses" in one_house["reason"]
+    # Stage seconds: a reused stage keeps its own time, BC's comes from its log, a resumed PPO's is estimated.
+    st = _stage_seconds({"eval": 5.0, "train_bc": 0.1, "train_ppo": 0.2, "total": 5.3}, {"train_bc": 40.0},
+                        {"history": [{"env_steps": 1000}], "final_fps": 10.0}, ["train_bc", "train_ppo"])
+    assert st["stages"] == {"eval": 5.0, "train_bc": 40.0, "train_ppo": 100.0} and st["total"] == 145.0
+    assert st["estimated"] == ["train_ppo"]
 
 
 def test_bench_size_preset_fills_only_defaults():

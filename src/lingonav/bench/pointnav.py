@@ -66,6 +66,9 @@ from pathlib import Path
 from typing import Any
 
 TABLE = ("success", "spl", "soft_spl", "distance_to_goal", "steps", "collisions")
+#: Fewest test houses on which a finding is decided; with fewer its interval is reported and the
+#: verdict is "undecided" (a cluster bootstrap over 3 houses has 10 distinct resamples).
+MIN_DECIDING_HOUSES = 10
 
 #: Option values of ``--size small`` (applied to the options left at their defaults).
 SIZES: dict[str, dict[str, Any]] = {
@@ -191,12 +194,19 @@ def _finding(
     va = [read(x, metric) for x, _ in pairs]
     vb = [float(get_b(y)) if get_b is not None else read(y, metric) for _, y in pairs]
     houses = [x["scene_id"] for x, _ in pairs]
-    out: dict[str, Any] = {"finding": name, "claim": claim, "metric": metric, "episodes": len(pairs), "houses": len(set(houses))}
-    if len(set(houses)) < 2:
+    n_houses = len(set(houses))
+    out: dict[str, Any] = {"finding": name, "claim": claim, "metric": metric, "episodes": len(pairs), "houses": n_houses}
+    if n_houses < 2:
         return {**out, "verdict": "undecided", "reason": "fewer than two houses"}
     d = paired_difference(va, vb, clusters=houses, seed=seed)
-    verdict = "holds" if d.lo > 0 else "reversed" if d.hi < 0 else "undecided"
-    return {**out, "difference": {"mean": d.mean, "lo": d.lo, "hi": d.hi, "method": d.method}, "verdict": verdict}
+    out["difference"] = {"mean": d.mean, "lo": d.lo, "hi": d.hi, "method": d.method}
+    side = "holds" if d.lo > 0 else "reversed" if d.hi < 0 else "undecided"
+    if n_houses < MIN_DECIDING_HOUSES:
+        # A bootstrap over a handful of houses has few distinct resamples and covers far less
+        # than its nominal 95%: the interval is shown, the finding is not decided on it.
+        return {**out, "verdict": "undecided", "interval_side": side,
+                "reason": f"{n_houses} houses: a cluster bootstrap decides nothing under {MIN_DECIDING_HOUSES}"}
+    return {**out, "verdict": side}
 
 
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
@@ -504,6 +514,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         }
     curves.append(_plot_exploration(results_dir, exploration, stem))
     total = round(time.perf_counter() - t_all, 1)
+    stage_seconds = _stage_seconds(timings, training_seconds, doc_parts.get("ppo"), resumed_training)
     doc: dict[str, Any] = {
         "benchmark": "pointnav" if full else "pointnav (Active Neural SLAM and exploration only: --ans-only)",
         "size": args.size,
@@ -527,6 +538,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "wall_seconds": {**timings, "total": total},
         "resumed_stages": cache.reused + resumed_training,
         "training_seconds_from_logs": training_seconds,
+        "stage_seconds": stage_seconds,
         "figures": curves,
     }
     (results_dir / f"{stem}.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
@@ -879,9 +891,32 @@ def _plot_exploration(results_dir: Path, exploration: dict[str, Any], stem: str 
     return p.name
 
 
+def _stage_seconds(
+    timings: dict[str, float], from_logs: dict[str, float], ppo: dict[str, Any] | None, resumed_training: list[str]
+) -> dict[str, Any]:
+    """Seconds of every stage as measured when it ran (a reused stage's from its cache, BC's and
+    DAgger's from their logs; a resumed PPO's estimated as its steps over its last logged
+    throughput, which spans only its last start), and their sum: what the whole benchmark
+    took, however many invocations made it."""
+    per = {k: v for k, v in timings.items() if k != "total"}
+    per.update(from_logs)
+    estimated = []
+    if "train_ppo" in resumed_training and ppo and ppo.get("history") and ppo.get("final_fps"):
+        per["train_ppo"] = round(ppo["history"][-1]["env_steps"] / ppo["final_fps"], 1)
+        estimated.append("train_ppo")
+    return {"stages": per, "total": round(sum(per.values()), 1), "estimated": estimated}
+
+
 def _markdown(doc: dict[str, Any]) -> str:
     d = doc["dataset"]
     w = doc["wall_seconds"]
+    st = doc.get("stage_seconds")
+    if st and doc.get("resumed_stages"):
+        timing = (f"The stages took {st['total'] / 60:.1f} min in all, each measured when it ran"
+                  + (f" ({', '.join(st['estimated'])} estimated from its logged throughput)" if st["estimated"] else "")
+                  + f"; this invocation {w['total'] / 60:.1f} min, reusing {len(doc['resumed_stages'])} finished stages (`--resume`).")
+    else:
+        timing = f"Total wall time {w['total'] / 60:.1f} min."
     full = "bc" in doc
     size_note = (
         f" **Reduced size ({doc['size']})**: a smoke test of the pipeline, not the benchmark's numbers."
@@ -897,7 +932,7 @@ def _markdown(doc: dict[str, Any]) -> str:
         "# PointNav benchmark" + ("" if full else ": Active Neural SLAM and exploration"),
         "",
         f"Command: `{doc['command']}` on {doc['machine']['cpus']} CPU cores ({doc['machine']['platform']}), "
-        f"torch {doc['machine']['torch']}. Total wall time {w['total'] / 60:.1f} min.{size_note}{only_note}",
+        f"torch {doc['machine']['torch']}. {timing}{size_note}{only_note}",
         "",
         f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
         f"seen in training ({d['train_episodes']} training episodes in the other houses). Every agent runs the same "
@@ -944,15 +979,21 @@ def _markdown(doc: dict[str, Any]) -> str:
                 f"{r['teacher_forcing_step_accuracy_val_unseen']:.3f} | {_fmt(r['success'])} | {_fmt(r['spl'])} |"
             )
         lines.append("")
+    few = sorted({f["houses"] for f in doc["findings"] if f["houses"] < MIN_DECIDING_HOUSES})
     lines += [
         "## Findings (paired differences on the same episodes, cluster bootstrap over houses)",
         "",
-        "| finding | metric | difference [95%] | verdict |",
-        "|---|---|---|---|",
+        *([f"**Not decided: {', '.join(map(str, few))} test houses.** A finding is decided only on at least "
+           f"{MIN_DECIDING_HOUSES} houses (a bootstrap over a handful of houses has few distinct resamples and covers "
+           "far less than 95%); below that the interval is shown, with the side it lies on in brackets, and the "
+           "verdict is undecided.", ""] if few else []),
+        "| finding | metric | houses | difference [95%] | verdict |",
+        "|---|---|---|---|---|",
     ]
     for f in doc["findings"]:
         diff = f"{f['difference']['mean']:+.3f} [{f['difference']['lo']:+.3f}, {f['difference']['hi']:+.3f}]" if "difference" in f else "-"
-        lines.append(f"| {f['claim']} | {f['metric']} | {diff} | {f['verdict']} |")
+        verdict = f["verdict"] + (f" (interval: {f['interval_side']})" if "interval_side" in f else "")
+        lines.append(f"| {f['claim']} | {f['metric']} | {f['houses']} | {diff} | {verdict} |")
     if full:
         bc, dg = doc["bc"], doc["dagger"]
         lines += [
