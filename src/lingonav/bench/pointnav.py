@@ -985,7 +985,7 @@ def _markdown(doc: dict[str, Any]) -> str:
         "",
         *([f"**Not decided: {', '.join(map(str, few))} test houses.** A finding is decided only on at least "
            f"{MIN_DECIDING_HOUSES} houses (a bootstrap over a handful of houses has few distinct resamples and covers "
-           "far less than 95%); below that the interval is shown, with the side it lies on in brackets, and the "
+           "far less than 95%); below that the interval is shown, with the side it lies on in parentheses, and the "
            "verdict is undecided.", ""] if few else []),
         "| finding | metric | houses | difference [95%] | verdict |",
         "|---|---|---|---|---|",
@@ -1183,5 +1183,5 @@ def _command(args: argparse.Namespace) -> str:
     for k, v in vars(args).items():
         if k not in defaults or k == "func" or v == defaults[k] or (k in preset and v == preset[k]):
             continue
-        opts.append(f"--{k.replace('_', '-')} {v}")
+        opts.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}"))  # store_true flags bare
     return " ".join(["lingonav bench pointnav", *opts])
