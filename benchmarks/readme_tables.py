@@ -225,9 +225,7 @@ def families() -> list[str]:
     out = ["### Task families (`lingonav bench <family>`)", "",
            "The first agent table of each suite's report; the reports hold the rest (ablations, per-split and "
            "per-difficulty tables, training curves, wall times).", ""]
-    # PointNav: the reduced run of the current code (pointnav.md predates the noise models, the
-    # estimated-pose agent and Active Neural SLAM; its default-size rerun is still to be made).
-    for fam in ("pointnav_small", "roomnav", "street", "street_touchdown", "navnf"):
+    for fam in ("pointnav", "roomnav", "street", "street_touchdown", "navnf"):
         md = RESULTS / f"{fam}.md"
         if md.exists():
             text = md.read_text()
