@@ -230,8 +230,9 @@ def families() -> list[str]:
         if md.exists():
             text = md.read_text()
             first = next((ln for ln in text.splitlines() if ln.startswith("# ")), f"# {fam}")[2:]
-            if "--size small" in text and "small" not in first:
-                first += " (`--size small`, a reduced run)"
+            size = (_load(fam) or {}).get("size")  # the run's own record, not a mention in the prose
+            if size not in (None, "default") and str(size) not in first:
+                first += f" (`--size {size}`, a reduced run)"
             out += [f"**[{first}](benchmarks/results/{fam}.md)**", "", *_first_table(text), ""]
     return out
 
