@@ -1229,7 +1229,6 @@ def _pixel_row(
         dn = math.sqrt(dxw * dxw + dyw * dyw + dz * dz)
         ddx = dxw / res
         ddy = dyw / res
-        cheb = max(abs(ddx), abs(ddy))
         s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
         s_stop = far if far < s_fc else s_fc
         kind = _K_NOTHING
