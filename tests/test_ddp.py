@@ -114,6 +114,21 @@ def test_ppo_two_processes_keep_equal_weights(tmp_path):
            "--rollout-steps", "16", "--fingerprint", str(fp), "--out", str(tmp_path / "run")]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # Local rank 0 compiles the kernels first; the other rank loads them from numba's cache.
+    assert proc.stderr.count("compiling kernels") <= 1, proc.stderr[-3000:]
     f0, f1 = (np.array(json.loads((tmp_path / f"fp.rank{r}.json").read_text())["fingerprint"]) for r in (0, 1))
     np.testing.assert_array_equal(f0, f1)
     assert (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_a_rank_error_reaches_torchrun_report(tmp_path):
+    """A trainer that fails under torchrun shows the error's traceback in torchrun's report,
+    not only the signal of a rank that the teardown aborted."""
+    missing = tmp_path / "no_such_data"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "lingonav.training.ddp", "ppo", "--data", str(missing), "--steps", "16"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    report = proc.stdout + proc.stderr
+    assert "FormatError" in report and f"{missing}: no such dataset directory" in report, report[-3000:]
+    assert "error_file: <N/A>" not in report  # the traceback went into torchrun's error file

@@ -23,12 +23,15 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
+from torch.distributed.elastic.multiprocessing.errors import record
 
 from lingonav.errors import OptionError
 from lingonav.training import distributed as D
@@ -118,10 +121,7 @@ def train_bc_ddp(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from lingonav.agents.pointnav_models import BCPolicyConfig, PolicyInputConfig
-    from lingonav.training.bc import BCConfig
-    from lingonav.training.demos import load_demonstrations
-
+    """The command line (see the module docstring); returns the exit status."""
     ap = argparse.ArgumentParser(prog="python -m lingonav.training.ddp", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="trainer", required=True)
     bc = sub.add_parser("bc", help="behaviour cloning on cached PointNav demonstrations")
@@ -151,30 +151,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     ppo.add_argument("--device", default="auto", help="auto (each rank's own GPU when present), cpu, cuda")
     args = ap.parse_args(argv)
     ctx = D.init_from_env(device=args.device)
-    if args.trainer == "ppo":
-        try:
-            return _run_ppo(args, ctx)
-        finally:
-            D.shutdown(ctx)
+    run = _run_ppo if args.trainer == "ppo" else _run_bc
     try:
-        demos = load_demonstrations(args.demos)
-        collected = demos.meta.get("config", {})  # the policy reads what the demonstrations hold
-        inputs = PolicyInputConfig(
-            sensors=tuple(collected.get("sensors", ("depth",))), resolution=int(collected.get("resolution", 32))
-        )
-        policy_cfg = BCPolicyConfig(inputs=inputs)
-        if args.dropout is not None:
-            policy_cfg.dropout = args.dropout
-        cfg = BCConfig(policy=policy_cfg, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
-                       optimizer=args.optimizer, learning_rate=args.learning_rate, device=args.device)
-        policy, rows = train_bc_ddp(demos.trajectories, cfg, args.out, ctx, resume=args.resume)
-        if args.fingerprint:
-            fp = D.params_fingerprint(policy).tolist()
-            Path(f"{args.fingerprint}.rank{ctx.rank}.json").write_text(json.dumps({"fingerprint": fp, "log": rows}))
-        if ctx.is_main:
-            print(json.dumps(rows[-1]))
+        # ``record`` writes the traceback to torchrun's error file before the teardown below runs:
+        # tearing a process group down while the other rank still waits in a collective can abort
+        # the process (``terminate called without an active exception``), which would otherwise
+        # leave only "Signal 6" in torchrun's report and hide the error that started it.
+        return record(run)(args, ctx)
+    except BaseException:
+        if ctx.distributed:
+            traceback.print_exc()
+            sys.stderr.flush()
+        raise
     finally:
         D.shutdown(ctx)
+
+
+def _run_bc(args: argparse.Namespace, ctx: D.DistContext) -> int:
+    from lingonav.agents.pointnav_models import BCPolicyConfig, PolicyInputConfig
+    from lingonav.training.bc import BCConfig
+    from lingonav.training.demos import load_demonstrations
+
+    demos = load_demonstrations(args.demos)
+    collected = demos.meta.get("config", {})  # the policy reads what the demonstrations hold
+    inputs = PolicyInputConfig(
+        sensors=tuple(collected.get("sensors", ("depth",))), resolution=int(collected.get("resolution", 32))
+    )
+    policy_cfg = BCPolicyConfig(inputs=inputs)
+    if args.dropout is not None:
+        policy_cfg.dropout = args.dropout
+    cfg = BCConfig(policy=policy_cfg, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
+                   optimizer=args.optimizer, learning_rate=args.learning_rate, device=args.device)
+    policy, rows = train_bc_ddp(demos.trajectories, cfg, args.out, ctx, resume=args.resume)
+    if args.fingerprint:
+        fp = D.params_fingerprint(policy).tolist()
+        Path(f"{args.fingerprint}.rank{ctx.rank}.json").write_text(json.dumps({"fingerprint": fp, "log": rows}))
+    if ctx.is_main:
+        print(json.dumps(rows[-1]))
     return 0
 
 

@@ -14,8 +14,9 @@ result equals one process that averages the per-shard losses (tested).
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -124,6 +125,21 @@ def broadcast_parameters(model: torch.nn.Module, ctx: DistContext) -> None:
 
 def barrier(ctx: DistContext) -> None:
     if ctx.distributed:
+        dist.barrier()
+
+
+@contextlib.contextmanager
+def local_main_first(ctx: DistContext) -> Iterator[None]:
+    """Run the body on each machine's local rank 0 first; the machine's other ranks wait at a
+    barrier and run it after. For work whose result the other ranks then load instead of
+    redoing, such as compiling the numba kernels into the on-disk cache: two ranks compiling
+    the same kernels at once spend the CPU twice over and write the same cache files together.
+    A no-op outside ``torchrun``. Every rank enters it the same number of times (one barrier
+    each), so it never deadlocks on a uniform code path."""
+    if ctx.distributed and ctx.local_rank != 0:
+        dist.barrier()
+    yield
+    if ctx.distributed and ctx.local_rank == 0:
         dist.barrier()
 
 

@@ -71,13 +71,14 @@ from lingonav.agents.pointnav_models import (
     prepare_observations,
 )
 from lingonav.errors import OptionError
+from lingonav.sim.grid_sim import GridAction
 from lingonav.tasks.batch import VisualConfig
 from lingonav.tasks.episode import Episode
 from lingonav.tasks.loop import Step, run_episodes
 from lingonav.tasks.pointnav import PointNavBatch, PointNavConfig
 from lingonav.tasks.rewards import RewardConfig
 from lingonav.training.device import resolve_device
-from lingonav.training.distributed import DistContext, average_gradients
+from lingonav.training.distributed import DistContext, average_gradients, local_main_first
 from lingonav.training.resume import (
     load_rank_state,
     load_training_state,
@@ -517,6 +518,24 @@ class PointNavLearner(RecurrentPPOLearner):
         tmp.replace(out / "checkpoint.pt")  # a crash mid-write keeps the previous checkpoint
 
 
+def _compile_kernels(
+    scenes: Mapping[str, Scene], episodes: Sequence[Episode], num_envs: int, task: PointNavConfig, visual: VisualConfig
+) -> None:
+    """Compile (or load from numba's cache) the kernels that training will run, on a throwaway
+    batch of the training batch's size: loads, observations, and a step of each kind of move
+    (looking up renders through the tilted-camera kernels, the costliest to compile). The
+    training batch and its random streams are untouched."""
+    if not episodes:
+        return
+    probe = PointNavBatch(scenes, num_envs, config=task, visual=visual, seed=0)
+    for slot in range(num_envs):
+        probe.load(slot, episodes[slot % len(episodes)])
+    probe.observe()
+    for action in (GridAction.FORWARD, GridAction.TURN_LEFT, GridAction.LOOK_UP, GridAction.LOOK_DOWN):
+        probe.step(np.full(num_envs, int(action), dtype=np.int64))
+        probe.observe()
+
+
 def train_ppo(
     episodes: Sequence[Episode],
     scenes: Mapping[str, Scene],
@@ -550,7 +569,7 @@ def train_ppo(
         raise ValueError(f"num_envs ({cfg.num_envs}) must be divisible by minibatches ({cfg.minibatches})")
     inputs = cfg.policy.inputs
     visual = VisualConfig(sensors=tuple(inputs.sensors), width=inputs.resolution, height=inputs.resolution)
-    batch = PointNavBatch(scenes, cfg.num_envs, config=PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards), visual=visual, seed=cfg.seed)
+    task = PointNavConfig(max_steps=cfg.max_episode_steps, rewards=cfg.rewards)
     model = RecurrentActorCritic(cfg.policy).to(device)
     torch.manual_seed(cfg.seed + 1000 * ctx.rank)  # ranks sample their own actions
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
@@ -575,6 +594,10 @@ def train_ppo(
         restore_rng(streams, rng)
         history = [PPOLog(**row) for row in state["history"]]
         first_update, env_steps = int(state["update"]) + 1, int(state["env_steps"])
+    if ctx.distributed:  # compile once per machine, not once per rank at the same time
+        with local_main_first(ctx):
+            _compile_kernels(scenes, episodes, cfg.num_envs, task, visual)
+    batch = PointNavBatch(scenes, cfg.num_envs, config=task, visual=visual, seed=cfg.seed)
     learner = PointNavLearner(
         model, optimizer, cfg, rng=rng, num_updates=max(1, cfg.total_steps // (cfg.num_envs * cfg.rollout_steps)),
         first_update=first_update, env_steps=env_steps, history=history, device=device, dist_ctx=ctx, out=out, log=log,
