@@ -215,7 +215,7 @@ def test_bench_ans_only_path(tmp_path) -> None:
     p = argparse.ArgumentParser()
     configure(p)
     args = p.parse_args([
-        "--out", str(tmp_path / "w"), "--results", str(tmp_path / "r"), "--houses", "4", "--episodes", "3", "--max-val", "2",
+        "--out", str(tmp_path / "w"), "--results", str(tmp_path / "r"), "--houses", "4", "--episodes", "3", "--test-houses", "2", "--test-episodes", "1",
         "--classical-resolution", "48", "--eval-batch", "2", "--explore-steps", "20", "--explore-episodes", "2",
         "--ans-collect-steps", "10", "--ans-heldout-steps", "6", "--ans-mapper-epochs", "1", "--ans-pose-epochs", "1",
         "--ans-ppo-updates", "1", "--ans-only",

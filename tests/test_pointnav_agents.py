@@ -215,7 +215,7 @@ def test_bench_tiny_path(tmp_path):
     configure(p)
     args = p.parse_args([
         "--out", str(tmp_path / "w"), "--results", str(tmp_path / "r"), "--houses", "3", "--episodes", "4",
-        "--max-val", "2", "--resolution", "16", "--classical-resolution", "32", "--bc-epochs", "1",
+        "--test-houses", "2", "--test-episodes", "1", "--resolution", "16", "--classical-resolution", "32", "--bc-epochs", "1",
         "--dagger-iterations", "1", "--dagger-episodes", "2", "--dagger-epochs", "1", "--ppo-steps", "1024",
         "--data-sizes", "2,4", "--data-size-min-updates", "1", "--eval-batch", "2", "--rgb-resolution", "16",
         "--rgb-pretrain-views", "16", "--rgb-pretrain-steps", "1", "--explore-steps", "20", "--explore-episodes", "2",
@@ -267,3 +267,74 @@ def test_bench_stage_cache_reuses_only_the_same_options(tmp_path):
     assert _StageCache(tmp_path, other, resume=True).get("eval_clean_bc") is None  # other options: run again
     moved = p.parse_args(["--out", str(tmp_path / "elsewhere"), "--results", "x", "--resume"])
     assert _StageCache(tmp_path, moved, resume=True).get("eval_clean_bc") is not None  # where results go is no option
+
+
+def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
+    """--jobs: a stage another live process has claimed is left to it and read back once written;
+    a claim whose process is gone is taken over; the test-set options leave training stages' keys alone."""
+    import subprocess
+    import sys
+    import threading
+
+    from lingonav.bench.pointnav import _run_stages, _StageCache, configure
+
+    p = argparse.ArgumentParser()
+    configure(p)
+    args = p.parse_args(["--out", str(tmp_path), "--jobs", "2", "--run-token", "t1"])
+    mine, other = _StageCache(tmp_path, args, resume=False), _StageCache(tmp_path, args, resume=False)
+    other_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        (tmp_path / "stages").mkdir()
+        (tmp_path / "stages" / ".eval_clean_bc.claim").write_text(str(other_proc.pid))  # the other process has it
+        computed: list[str] = []
+
+        def cached(name, compute):
+            hit = mine.get(name)
+            if hit is not None:
+                return hit[0]
+            computed.append(name)
+            value = compute()
+            mine.put(name, value, 1.0)
+            return value
+
+        def the_other_finishes():
+            while "exploration" not in computed:
+                time.sleep(0.01)
+            other.put("eval_clean_bc", "from the other process", 3.0)
+            other.release("eval_clean_bc")
+
+        import time
+
+        t = threading.Thread(target=the_other_finishes)
+        t.start()
+        out = _run_stages({"eval_clean_bc": lambda: "computed here", "exploration": lambda: "mine"}, cached, mine, True, poll_s=0.01)
+        t.join()
+        assert out == {"eval_clean_bc": "from the other process", "exploration": "mine"} and computed == ["exploration"]
+    finally:
+        other_proc.kill()
+        other_proc.wait()
+    (tmp_path / "stages" / ".data_size.claim").write_text(str(other_proc.pid))  # its process is gone
+    assert mine.claim("data_size") and not other.claim("data_size")
+    # another run (no --resume) does not read this run's stages; the test set is no training option
+    later = _StageCache(tmp_path, p.parse_args(["--out", str(tmp_path)]), resume=False)
+    assert later.get("exploration") is None
+    mine.put("train_active_neural_slam", "ans", 5.0)
+    moved = p.parse_args(["--out", str(tmp_path), "--test-houses", "20", "--max-test", "7", "--resume"])
+    assert _StageCache(tmp_path, moved, resume=True).get("train_active_neural_slam") == ("ans", 5.0)
+    assert _StageCache(tmp_path, moved, resume=True).get("exploration") is None
+
+
+def test_bench_test_set_is_apart_from_the_dataset():
+    from lingonav.bench.pointnav import _test_set, configure
+    from lingonav.datasets.generate import DatasetSpec, house_id, house_seed
+
+    p = argparse.ArgumentParser()
+    configure(p)
+    args = p.parse_args(["--test-houses", "3", "--test-episodes", "2"])
+    spec = DatasetSpec(tasks=("pointnav",), houses=30, episodes=4, seed=0, rooms=(5, 9))
+    eps, scenes = _test_set(args, spec)
+    dataset_ids = {house_id(house_seed(spec, i)) for i in range(spec.houses)}
+    assert len(scenes) == 3 and not set(scenes) & dataset_ids
+    assert len(eps) == 6 and {e.scene_id for e in eps} == set(scenes) and all(e.split == "test" for e in eps)
+    again, _ = _test_set(args, spec)
+    assert [e.to_dict() for e in again] == [e.to_dict() for e in eps]  # same seed, same test set

@@ -4,7 +4,11 @@ frontier exploration and baselines on the same episodes, and an exploration tabl
 Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
 
 1. a PointNav dataset of procedural houses (``train`` houses for learning, ``val_unseen``
-   houses for every number in the table);
+   houses for validation: BC's held-out loss, teacher-forced step accuracy, the learned
+   modules' held-out reports), and a separate **test set** of ``--test-houses`` houses
+   (``--test-episodes`` each) generated from the next dataset seed, so none of its houses is
+   in the dataset: every number in the agent, exploration and data-size tables is measured
+   there, and ``MIN_DECIDING_HOUSES`` of them are needed to decide a finding;
 2. expert demonstrations of the train episodes and of the val_unseen episodes (the latter
    only to measure step accuracy under teacher forcing);
 3. behaviour cloning (:mod:`lingonav.training.bc`), then DAgger starting from a copy of it;
@@ -13,7 +17,7 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
    views (SimCLR) or loaded from ``--rgb-weights``, 2 FC + ReLU + BN, the 3-layer LSTM;
    then Active Neural SLAM (:mod:`lingonav.agents.active_neural_slam`: neural mapper, pose
    estimator, PPO global policy; sized by the ``--ans-*`` options);
-5. closed-loop evaluation on the same val_unseen episodes under each noise setting
+5. closed-loop evaluation on the same test episodes under each noise setting
    (``--noise-settings``; :mod:`lingonav.tasks.noise`: ``clean``, and ``noisy`` = Habitat
    Challenge 2020 actuation and sensors): BC, BC+DAgger, PPO, ``classical_estimated_pose``
    (:class:`~lingonav.agents.classical.EstimatedPoseClassicalAgent`, observations only),
@@ -23,7 +27,7 @@ Steps (each timed; everything lands in ``--out``, the tables in ``--results``):
    random and forward-only: Success, SPL, distance to goal, mean and 95% interval (Wilson
    score interval for a 0/1 rate, percentile bootstrap otherwise);
 5b. exploration (``--explore-noise``, ``--explore-steps``, ``--explore-episodes`` starts of the
-   val_unseen episodes spread over the houses): explored free area in m^2
+   test episodes spread over the houses): explored free area in m^2
    (:func:`lingonav.agents.exploration.coverage_curve`, from the true trajectories) of Active
    Neural SLAM, Active Neural SLAM with random long-term goals (the global policy's ablation),
    nearest-frontier exploration and random actions, mean and bootstrap interval;
@@ -43,7 +47,16 @@ again); BC, DAgger and PPO continue inside their training from their own checkpo
 (:mod:`lingonav.training.resume`; other options are an error there). The results record which
 stages were reused (``"resumed_stages"``) and the seconds each took when it ran; for BC and
 DAgger ``"training_seconds_from_logs"`` adds up the seconds of every epoch and rollout their
-logs hold, across the runs that made them (PPO's only when it was not resumed).
+logs hold, across the runs that made them (PPO's only when it was not resumed). The test-set
+options (``--test-houses``, ``--test-episodes``, ``--max-test``) are not part of the training
+stages' key: evaluating on another test set reuses the trained models.
+
+``--jobs N`` runs the stages after PPO (the RGB model and Active Neural SLAM, then every
+evaluation, the exploration table and the data-size curve) in N processes: this one starts
+N - 1 helpers of the same command (``--resume``, logs in ``out/worker<k>.log``), and each
+process takes the next stage nobody has claimed (``out/stages/.<stage>.claim``), so the
+results are the ones one process would compute; the report's ``stage_seconds`` still add up
+every stage, and ``wall_seconds.total`` is the elapsed time.
 
 ``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
 of the pipeline, not results); the default size is the benchmark. ``--ans-only`` runs the
@@ -70,11 +83,18 @@ TABLE = ("success", "spl", "soft_spl", "distance_to_goal", "steps", "collisions"
 #: verdict is "undecided" (a cluster bootstrap over 3 houses has 10 distinct resamples).
 MIN_DECIDING_HOUSES = 10
 
+#: Options that choose only the test set: the training stages' cache key leaves them out.
+TEST_SET_OPTIONS = ("test_houses", "test_episodes", "max_test")
+#: Options that change no stage's result (how the work is spread), left out of every key.
+SCHEDULING_OPTIONS = ("jobs", "worker", "run_token")
+#: Stages that train a model on the training houses (their key leaves out :data:`TEST_SET_OPTIONS`).
+TRAINING_STAGES = ("train_bc_rgb_frozen", "train_active_neural_slam")
+
 #: Option values of ``--size small`` (applied to the options left at their defaults).
 SIZES: dict[str, dict[str, Any]] = {
     "default": {},
     "small": {
-        "houses": 30, "episodes": 6, "bc_epochs": 2, "dagger_iterations": 1, "dagger_episodes": 20, "dagger_epochs": 1,
+        "houses": 30, "episodes": 6, "test_houses": 10, "test_episodes": 2, "bc_epochs": 2, "dagger_iterations": 1, "dagger_episodes": 20, "dagger_epochs": 1,
         "ppo_steps": 16384, "data_sizes": "25,50,100", "data_size_min_updates": 20, "rgb_pretrain_views": 400,
         "rgb_pretrain_steps": 10, "explore_steps": 250, "explore_episodes": 9, "ans_collect_steps": 80,
         "ans_mapper_epochs": 3, "ans_pose_epochs": 4, "ans_ppo_updates": 30, "ans_heldout_steps": 40,
@@ -100,39 +120,130 @@ class _StageCache:
     """Finished stages of a run in ``out/stages/<name>.pt`` (see ``--resume`` in the module docstring).
 
     Every stage is written; with ``resume`` a stage whose file holds the same key (the run's
-    options and the lingonav version) is read back instead of run. The files are pickles
-    (``torch.save``) made by this command: read them only from folders you wrote yourself.
+    options and the lingonav version; a training stage's without the test-set options) is read
+    back instead of run. Under ``--jobs`` a stage is also read back when a process of the same
+    run (``run_token``) wrote it. The files are pickles (``torch.save``) made by this command:
+    read them only from folders you wrote yourself.
     """
 
     def __init__(self, out: Path, args: argparse.Namespace, resume: bool) -> None:
         import lingonav
 
-        skip = {"func", "out", "results", "resume", "name"}
+        skip = {"func", "out", "results", "resume", "name", *SCHEDULING_OPTIONS}
         self.dir = out / "stages"
         self.key = {"lingonav": lingonav.__version__, **{k: v for k, v in sorted(vars(args).items()) if k not in skip}}
+        self.training_key = {k: v for k, v in self.key.items() if k not in TEST_SET_OPTIONS}
         self.resume = resume
+        self.run_token = getattr(args, "run_token", None)
         self.reused: list[str] = []
+
+    def key_for(self, name: str) -> dict[str, Any]:
+        """The options stage ``name`` depends on (training stages: all but the test set's)."""
+        return self.training_key if name in TRAINING_STAGES else self.key
 
     def get(self, name: str) -> tuple[Any, float] | None:
         """``(value, seconds it took)`` of stage ``name`` when it can be reused, else ``None``."""
         import torch
 
         path = self.dir / f"{name}.pt"
-        if not (self.resume and path.is_file()):
+        if not path.is_file():
             return None
         saved = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(saved, dict) or saved.get("key") != self.key:
+        if not isinstance(saved, dict) or saved.get("key") != self.key_for(name):
             return None
-        self.reused.append(name)
+        this_run = self.run_token is not None and saved.get("run") == self.run_token
+        if not (self.resume or this_run):
+            return None
+        if not this_run:
+            self.reused.append(name)
         return saved["value"], float(saved["seconds"])
 
     def put(self, name: str, value: Any, seconds: float) -> None:
         import torch
 
         self.dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.dir / f".{name}.pt.tmp"
-        torch.save({"key": self.key, "value": value, "seconds": seconds}, tmp)
+        tmp = self.dir / f".{name}.pt.{os.getpid()}.tmp"
+        torch.save({"key": self.key_for(name), "value": value, "seconds": seconds, "run": self.run_token}, tmp)
         os.replace(tmp, self.dir / f"{name}.pt")
+
+    def claim(self, name: str) -> bool:
+        """Take stage ``name`` for this process (``--jobs``): False when a live process holds it."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        path = self.dir / f".{name}.claim"
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    pid = int(path.read_text() or "0")
+                except (OSError, ValueError):
+                    pid = 0
+                if pid and _alive(pid):
+                    return False
+                path.unlink(missing_ok=True)  # its process is gone: take it over
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return True
+        return False
+
+    def release(self, name: str) -> None:
+        (self.dir / f".{name}.claim").unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _run_stages(
+    stages: dict[str, Any], cached: Any, cache: _StageCache, parallel: bool, poll_s: float = 2.0
+) -> dict[str, Any]:
+    """Every stage of ``stages`` (``name -> compute``), in order; with ``parallel`` (``--jobs``)
+    a stage another process has claimed is left for later and read back once it is written."""
+    if not parallel:
+        return {name: cached(name, compute) for name, compute in stages.items()}
+    done: dict[str, Any] = {}
+    while len(done) < len(stages):
+        progressed = False
+        for name, compute in stages.items():
+            if name in done:
+                continue
+            hit = cache.get(name)
+            if hit is not None:
+                done[name] = cached(name, compute)  # reads it back (and records its time)
+            elif cache.claim(name):
+                try:  # (read back if another process finished it between the look and the claim)
+                    done[name] = cached(name, compute)
+                finally:
+                    cache.release(name)
+            else:
+                continue
+            progressed = True
+            break  # back to the first stage: what the others finished meanwhile comes first
+        if not progressed:
+            time.sleep(poll_s)
+    return {name: done[name] for name in stages}
+
+
+def _start_helpers(args: argparse.Namespace, out: Path, console: Any) -> list[Any]:
+    """``--jobs N``: N - 1 processes of this command that share the stages (see the module docstring)."""
+    import subprocess
+    import sys
+
+    procs = []
+    argv = _argv(args) + ["--resume", "--out", str(out), "--results", str(out / "worker_results"), "--run-token", str(args.run_token)]
+    for k in range(1, int(args.jobs)):
+        log = open(out / f"worker{k}.log", "w")  # noqa: SIM115 - kept open for the child's lifetime
+        procs.append(subprocess.Popen([sys.executable, "-m", "lingonav", "bench", "pointnav", *argv, "--worker", str(k)],
+                                      stdout=log, stderr=subprocess.STDOUT))
+        console.print(f"  helper {k}: pid {procs[-1].pid}, log {out / f'worker{k}.log'}")
+    return procs
 
 
 def _fmt(s: dict[str, float], digits: int = 3) -> str:
@@ -266,6 +377,10 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         timings[name] = round(time.perf_counter() - t0, 1)
         console.print(f"[bold]{name}[/]: {timings[name]:.1f} s")
 
+    if int(args.jobs) > 1 and args.run_token is None:
+        import uuid
+
+        args.run_token = uuid.uuid4().hex  # what this run's processes write, they read back without --resume
     cache = _StageCache(out, args, bool(args.resume))
     # Trainers that continue from their own checkpoints: their stage time above is only this
     # run's share, so the seconds their logs record (every epoch / update, across runs) go beside it.
@@ -295,10 +410,12 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     ds = Dataset(data_dir)
     train_eps = ds.episodes("pointnav", "train")
     val_eps = ds.episodes("pointnav", "val_unseen")
-    if args.max_val is not None:
-        val_eps = val_eps[: args.max_val]
     train_scenes = ds.scenes_for(train_eps)
     val_scenes = ds.scenes_for(val_eps)
+    test_eps, test_scenes = _test_set(args, spec)
+    if args.max_test is not None:
+        test_eps = test_eps[: args.max_test]
+        test_scenes = {k: v for k, v in test_scenes.items() if k in {e.scene_id for e in test_eps}}
     stage("dataset", t0)
 
     inputs = PolicyInputConfig(sensors=("depth",), resolution=args.resolution)
@@ -365,12 +482,20 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         if "train_ppo" not in resumed_training:  # PPO's log has throughput since its last start, not durations
             training_seconds["train_ppo"] = timings["train_ppo"]
 
-        # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
-        rgb = cached("train_bc_rgb_frozen",
-                     lambda: _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console))
+    # From here on, stages can run side by side (--jobs): helpers start now, when what every stage
+    # needs (dataset, demonstrations, BC, DAgger, PPO) is on disk for them to resume.
+    parallel = int(args.jobs) > 1 or int(args.worker) > 0
+    helpers = _start_helpers(args, out, console) if int(args.jobs) > 1 and int(args.worker) == 0 else []
 
-    # 4c. Active Neural SLAM: mapper, pose estimator, global policy ---------------------------------
-    ans = cached("train_active_neural_slam", lambda: _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console))
+    # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
+    # 4c. Active Neural SLAM: mapper, pose estimator, global policy
+    trained = _run_stages({
+        **({"train_bc_rgb_frozen": lambda: _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)}
+           if full else {}),
+        "train_active_neural_slam": lambda: _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console),
+    }, cached, cache, parallel)  # fmt: skip
+    rgb = trained.get("train_bc_rgb_frozen")
+    ans = trained["train_active_neural_slam"]
 
     # 5. evaluation under each noise setting -------------------------------------------------------
     def agents_for(setting: str) -> list[tuple[str, Any, Any]]:
@@ -395,34 +520,44 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         ]
         return rows
 
+    # 5b. exploration: coverage within the step budget from the same starts
+    # 6. data-size curve
+    # (one list of stages, so that --jobs spreads them; the costliest first)
+    agents = {setting: agents_for(setting) for setting in settings}
+    stages: dict[str, Any] = {}
+    if full:
+        stages["data_size"] = lambda: _data_size_curve(
+            args, data_sizes, train_eps, train_scenes, test_eps, test_scenes, val_demos.trajectories, inputs, visual,
+            task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
+        )
+    stages["exploration"] = lambda: _exploration(args, ans, test_eps, test_scenes, classical_visual, explore_cfg, console)
+    for setting in settings:
+        for name, agent, vis in agents[setting]:
+            stages[f"eval_{setting}_{name}"] = lambda agent=agent, vis=vis, name=name, setting=setting: _evaluate(
+                agent, test_eps, test_scenes, vis, task_configs[setting], args.eval_batch, args.seed,
+                out / "runs" / setting / name, {"task": "pointnav", "agent": name, "split": "test", "noise": setting},
+            )
+    done = _run_stages(stages, cached, cache, parallel)
+    if int(args.worker) > 0:  # a helper: its share is on disk, the first process writes the report
+        return {}
+    for proc in helpers:
+        proc.wait()
+
     runs: dict[str, dict[str, Any]] = {}
     records: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for setting in settings:
         runs[setting] = {}
-        for name, agent, vis in agents_for(setting):
-            res = cached(f"eval_{setting}_{name}", lambda agent=agent, vis=vis, name=name, setting=setting: _evaluate(
-                agent, val_eps, val_scenes, vis, task_configs[setting], args.eval_batch, args.seed,
-                out / "runs" / setting / name, {"task": "pointnav", "agent": name, "split": "val_unseen", "noise": setting},
-            ))
+        for name, agent, _vis in agents[setting]:
+            res = done[f"eval_{setting}_{name}"]
             who = describe_agent(agent)
             runs[setting][name] = {
                 "label": LABELS[name], "privileged": who["privileged"], "privileged_inputs": who["privileged_inputs"],
                 **res.summary,
             }
             records[(setting, name)] = res.results
-            console.print("  " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
-
-    # 5b. exploration: coverage within the step budget from the same starts --------------------------
-    exploration, explore_records = cached(
-        "exploration", lambda: _exploration(args, ans, val_eps, val_scenes, classical_visual, explore_cfg, console))
-
-    # 6. data-size curve ------------------------------------------------------------------------
-    curve: dict[str, Any] | None = None
-    if full:
-        curve = cached("data_size", lambda: _data_size_curve(
-            args, data_sizes, train_eps, train_scenes, val_eps, val_scenes, val_demos.trajectories, inputs, visual,
-            task_configs.get("clean", PointNavConfig()), out, console, sample_pointnav_episodes,
-        ))
+            console.print(f"  {setting} {name}: " + ", ".join(f"{k} {_fmt(res.summary[k])}" for k in ("success", "spl", "distance_to_goal")))
+    exploration, explore_records = done["exploration"]
+    curve: dict[str, Any] | None = done.get("data_size")
 
     # 7. findings --------------------------------------------------------------------------------
     findings: list[dict[str, Any]] = []
@@ -525,6 +660,9 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             "houses": spec.houses, "episodes_per_house": spec.episodes, "seed": spec.seed, "rooms": list(spec.rooms),
             "train_episodes": len(train_eps), "val_unseen_episodes": len(val_eps),
             "val_unseen_scenes": sorted(val_scenes),
+            "test_set": {"houses": len(test_scenes), "episodes": len(test_eps), "episodes_per_house": args.test_episodes,
+                         "house_seeds_from": _test_seed_base(args), "scenes": sorted(test_scenes),
+                         "rule": "houses of the next dataset seed (none in the dataset), PointNav episodes of split 'test'"},
         },
         "actions": list(POINTNAV.actions),
         "noise": {name: cfg.noise_settings().describe() for name, cfg in task_configs.items()},
@@ -536,6 +674,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "exploration": exploration,
         "findings": findings,
         "wall_seconds": {**timings, "total": total},
+        "jobs": int(args.jobs),
         "resumed_stages": cache.reused + resumed_training,
         "training_seconds_from_logs": training_seconds,
         "stage_seconds": stage_seconds,
@@ -606,7 +745,7 @@ EXPLORATION_AGENTS = ("active_neural_slam", "active_neural_slam_random_goals", "
 
 
 def _exploration(
-    args: argparse.Namespace, ans: Any, val_eps: list[Any], val_scenes: dict[str, Any], visual: Any, task_config: Any,
+    args: argparse.Namespace, ans: Any, test_eps: list[Any], test_scenes: dict[str, Any], visual: Any, task_config: Any,
     console: Any,
 ) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
     """Coverage (m^2 of free floor seen within ``vision_range``) after ``--explore-steps`` steps from
@@ -625,7 +764,7 @@ def _exploration(
     from lingonav.metrics.core import summarize_many
     from lingonav.tasks.loop import describe_agent
 
-    eps = _exploration_episodes(val_eps, args.explore_episodes)
+    eps = _exploration_episodes(test_eps, args.explore_episodes)
     cover = CoverageConfig(vision_range=ans.config.vision_range, hfov_deg=ans.config.hfov_deg)
     no_policy = ANSModels(ans.mapper, ans.pose_estimator, None, ans.config, ans.pose_source, ans.report)
     agents = {
@@ -639,7 +778,7 @@ def _exploration(
     recs: dict[str, list[dict[str, Any]]] = {}
     for name, (agent, vis) in agents.items():
         t0 = time.perf_counter()
-        rows = evaluate_exploration(agent, eps, val_scenes, visual=vis, task_config=task_config, coverage=cover,
+        rows = evaluate_exploration(agent, eps, test_scenes, visual=vis, task_config=task_config, coverage=cover,
                                     batch_size=args.eval_batch, seed=args.seed)  # fmt: skip
         recs[name] = rows
         cols = {k: [r[k] for r in rows] for k in ("coverage_m2", "coverage_ratio", "collisions")}
@@ -655,7 +794,7 @@ def _exploration(
         console.print(f"  exploration {name}: coverage {_fmt(summary['coverage_m2'], 1)} m^2 ({table[name]['seconds']:.0f} s)")
     doc = {
         "noise": args.explore_noise, "steps": args.explore_steps, "episodes": len(eps), "houses": sorted({e.scene_id for e in eps}),
-        "free_area_m2": {sid: free_area(val_scenes[sid]) for sid in sorted({e.scene_id for e in eps})},
+        "free_area_m2": {sid: free_area(test_scenes[sid]) for sid in sorted({e.scene_id for e in eps})},
         "coverage": asdict(cover),
         "measure": "m^2 of free floor cells seen (rays over the field of view up to vision_range, stopped by walls and "
                    "objects) from the true poses of the episode, start included; the evaluator's, not the agent's",
@@ -724,11 +863,12 @@ def _train_bc_rgb_frozen(
 
 
 def _data_size_curve(
-    args: argparse.Namespace, sizes: list[int], train_eps: list[Any], train_scenes: dict[str, Any], val_eps: list[Any],
-    val_scenes: dict[str, Any], val_trajs: list[Any], inputs: Any, visual: Any, task_config: Any, out: Path, console: Any,
+    args: argparse.Namespace, sizes: list[int], train_eps: list[Any], train_scenes: dict[str, Any], test_eps: list[Any],
+    test_scenes: dict[str, Any], val_trajs: list[Any], inputs: Any, visual: Any, task_config: Any, out: Path, console: Any,
     sampler: Any,
 ) -> dict[str, Any]:
-    """BC success and SPL against the number of demonstrations (nested subsets of one pool).
+    """BC success and SPL on the test episodes against the number of demonstrations (nested
+    subsets of one pool); ``val_trajs`` (val_unseen) give the held-out loss and step accuracy.
 
     The pool is the training episodes, topped up with extra episodes sampled in the same
     training houses (ids suffixed ``_ds``) when the largest size needs more, shuffled once
@@ -767,8 +907,8 @@ def _data_size_curve(
         res = train_bc(trajs, val_trajs, cfg, None)
         _, tf_acc, _ = run_epoch(res.policy, val_trajs, cfg.batch_size)
         ev = _evaluate(
-            BCAgent(res.policy, f"bc_{n}"), val_eps, val_scenes, visual, task_config, args.eval_batch, args.seed,
-            out / "runs" / "data_size" / f"bc_{n}", {"task": "pointnav", "agent": f"bc_{n}", "split": "val_unseen"},
+            BCAgent(res.policy, f"bc_{n}"), test_eps, test_scenes, visual, task_config, args.eval_batch, args.seed,
+            out / "runs" / "data_size" / f"bc_{n}", {"task": "pointnav", "agent": f"bc_{n}", "split": "test"},
         )
         row = {
             "demonstrations": n, "trajectories": len(trajs), "steps": int(sum(len(t) for t in trajs)), "epochs": epochs,
@@ -803,7 +943,7 @@ def _plot_data_size(results_dir: Path, curve: dict[str, Any], stem: str = "point
         ax.errorbar(n, m, yerr=[lo, hi], marker="o", capsize=3, label=label)
     ax.set_xscale("log")
     ax.set_xlabel("expert demonstrations (episodes)")
-    ax.set_ylabel("val_unseen (95% interval)")
+    ax.set_ylabel("test houses (95% interval)")
     ax.set_title("PointNav BC: data size")
     ax.legend()
     fig.tight_layout()
@@ -907,6 +1047,22 @@ def _stage_seconds(
     return {"stages": per, "total": round(sum(per.values()), 1), "estimated": estimated}
 
 
+def _eval_split_name(doc: dict[str, Any]) -> str:
+    """Where the tables were measured: the test set, or (reports made before it) val_unseen."""
+    return "test" if "test_set" in doc["dataset"] else "val_unseen"
+
+
+def _episodes_line(d: dict[str, Any]) -> list[str]:
+    if "test_set" not in d:  # a report made before the test set
+        return [f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
+                f"seen in training ({d['train_episodes']} training episodes in the other houses). "]
+    t = d["test_set"]
+    return [f"Episodes: {t['episodes']} test PointNav episodes in {t['houses']} houses ({t['episodes_per_house']} each) generated "
+            f"apart from the dataset (house seeds from {t['house_seeds_from']}): never seen in training nor in any choice "
+            f"(model selection and tuning used the {len(d['val_unseen_scenes'])} val_unseen houses; "
+            f"{d['train_episodes']} training episodes in the dataset's train houses). "]
+
+
 def _markdown(doc: dict[str, Any]) -> str:
     d = doc["dataset"]
     w = doc["wall_seconds"]
@@ -917,6 +1073,9 @@ def _markdown(doc: dict[str, Any]) -> str:
                   + f"; this invocation {w['total'] / 60:.1f} min, reusing {len(doc['resumed_stages'])} finished stages (`--resume`).")
     else:
         timing = f"Total wall time {w['total'] / 60:.1f} min."
+    if int(doc.get("jobs", 1)) > 1:
+        timing += (f" The stages after PPO ran in {doc['jobs']} processes (`--jobs`), so this invocation's elapsed time is "
+                   "less than the sum of its stages.")
     full = "bc" in doc
     size_note = (
         f" **Reduced size ({doc['size']})**: a smoke test of the pipeline, not the benchmark's numbers."
@@ -934,8 +1093,8 @@ def _markdown(doc: dict[str, Any]) -> str:
         f"Command: `{doc['command']}` on {doc['machine']['cpus']} CPU cores ({doc['machine']['platform']}), "
         f"torch {doc['machine']['torch']}. {timing}{size_note}{only_note}",
         "",
-        f"Episodes: {d['val_unseen_episodes']} val_unseen PointNav episodes in {len(d['val_unseen_scenes'])} houses never "
-        f"seen in training ({d['train_episodes']} training episodes in the other houses). Every agent runs the same "
+        *_episodes_line(d),
+        "Every agent runs the same "
         "episodes; values are means with 95% intervals: Wilson score intervals for success (and any other metric whose "
         "per-episode values are all 0 or 1), percentile bootstrap with 1000 resamples otherwise. " + learned +
         f"agents, Active Neural SLAM and frontier see depth ({doc['classical']['resolution']}x{doc['classical']['resolution']}) "
@@ -1053,7 +1212,7 @@ def _markdown_exploration(doc: dict[str, Any]) -> list[str]:
     lines = [
         f"## Exploration ({ex['noise']}, {ex['steps']} steps)",
         "",
-        f"{ex['episodes']} starts (of the val_unseen episodes, spread over {len(ex['houses'])} houses; free floor m^2: "
+        f"{ex['episodes']} starts (of the {_eval_split_name(doc)} episodes, spread over {len(ex['houses'])} houses; free floor m^2: "
         f"{areas}). Coverage: {ex['measure']} (vision range {cov['vision_range']:g} m, field of view {cov['hfov_deg']:g} "
         "degrees). Means with 95% percentile-bootstrap intervals. Pose errors: the agent's own estimate against the "
         "true pose, mean over the steps (dead reckoning: the executed actions' nominal motion along the same trajectory).",
@@ -1136,7 +1295,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--results", default="benchmarks/results", help="where pointnav.md/.json and the PNGs go")
     p.add_argument("--houses", type=int, default=30, help="houses in the dataset (70%% train, 10%% val_unseen)")
     p.add_argument("--episodes", type=int, default=40, help="PointNav episodes per house and split")
-    p.add_argument("--max-val", type=int, default=None, help="evaluate only the first N val_unseen episodes")
+    p.add_argument("--test-houses", type=int, default=12, help="houses of the test set (generated apart from the dataset)")
+    p.add_argument("--test-episodes", type=int, default=10, help="PointNav episodes per test house")
+    p.add_argument("--max-test", type=int, default=None, help="evaluate only the first N test episodes")
     p.add_argument("--resolution", type=int, default=32, help="depth image size of the learned agents")
     p.add_argument("--classical-resolution", type=int, default=128, help="depth image size of the classical agents")
     p.add_argument("--noise-settings", default="clean,noisy", help="task noise presets to evaluate under (lingonav.tasks.noise)")
@@ -1154,7 +1315,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-sizes", default="100,300,1000,3000", help="demonstration counts of the BC data-size curve")
     p.add_argument("--data-size-min-updates", type=int, default=200, help="fewest optimiser steps of a data-size model")
     p.add_argument("--explore-steps", type=int, default=500, help="step budget of the exploration episodes")
-    p.add_argument("--explore-episodes", type=int, default=15, help="exploration episodes (starts of val_unseen episodes, spread over the houses)")
+    p.add_argument("--explore-episodes", type=int, default=15, help="exploration episodes (starts of test episodes, spread over the houses)")
     p.add_argument("--explore-noise", default="noisy", help="noise preset of the exploration runs")
     p.add_argument("--ans-collect-steps", type=int, default=200, help="ANS: steps of each of the 16 random walks per noise preset (training views)")
     p.add_argument("--ans-heldout-steps", type=int, default=80, help="ANS: steps of each held-out walk (reports only)")
@@ -1167,21 +1328,55 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run only Active Neural SLAM, frontier, the classical planners and the exploration table (no BC/DAgger/PPO/RGB/data size)")
     p.add_argument("--name", default=None, help="results file stem (default pointnav[_SIZE][_ans])")
     p.add_argument("--eval-batch", type=int, default=20)
+    p.add_argument("--jobs", type=int, default=1, help="processes for the stages after PPO (evaluations, exploration, data size, RGB, ANS)")
+    p.add_argument("--worker", type=int, default=0, help=argparse.SUPPRESS)  # a --jobs helper's number
+    p.add_argument("--run-token", default=None, help=argparse.SUPPRESS)  # the run a --jobs helper belongs to
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in the same --out: reuse its finished stages, resume BC/DAgger/PPO")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_run)
 
 
-def _command(args: argparse.Namespace) -> str:
-    """The command line that reproduces this run (options that differ from the defaults and the size's)."""
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The options that reproduce this run (those that differ from the defaults and the size's), as arguments."""
     p = argparse.ArgumentParser()
     configure(p)
     defaults = vars(p.parse_args([]))
     preset = SIZES.get(getattr(args, "size", "default"), {})
-    opts = []
+    opts: list[str] = []
     for k, v in vars(args).items():
-        if k not in defaults or k == "func" or v == defaults[k] or (k in preset and v == preset[k]):
+        if k not in defaults or k in ("func", "worker", "run_token") or v == defaults[k] or (k in preset and v == preset[k]):
             continue
-        opts.append(f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}"))  # store_true flags bare
-    return " ".join(["lingonav bench pointnav", *opts])
+        opts += [f"--{k.replace('_', '-')}"] + ([] if v is True else [str(v)])  # store_true flags bare
+    return opts
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line that reproduces this run (options that differ from the defaults and the size's)."""
+    return " ".join(["lingonav bench pointnav", *_argv(args)])
+
+
+def _test_seed_base(args: argparse.Namespace) -> int:
+    """The first test house's seed: the houses of dataset seed ``seed + 1`` (the dataset's are ``seed * 1_000_003 + i``)."""
+    from lingonav.datasets.generate import DatasetSpec, house_seed
+
+    return house_seed(DatasetSpec(tasks=("pointnav",), houses=1, episodes=1, seed=args.seed + 1), 0)
+
+
+def _test_set(args: argparse.Namespace, spec: Any) -> tuple[list[Any], dict[str, Any]]:
+    """The test episodes and houses: ``--test-houses`` houses with the dataset's room counts, seeds
+    from :func:`_test_seed_base` (so none is a dataset house), ``--test-episodes`` each."""
+    from lingonav.datasets.generate import derived_seed
+    from lingonav.tasks.pointnav import sample_pointnav_episodes
+    from lingonav.world.house import generate_house
+
+    base = _test_seed_base(args)
+    if args.seed * 1_000_003 + spec.houses > base:
+        raise ValueError(f"--houses {spec.houses}: the dataset's house seeds would reach the test set's ({base})")
+    episodes: list[Any] = []
+    scenes: dict[str, Any] = {}
+    for k in range(int(args.test_houses)):
+        scene = generate_house(base + k, rooms=spec.rooms, **spec.house_options)
+        scenes[scene.id] = scene
+        episodes += sample_pointnav_episodes(scene, int(args.test_episodes), seed=derived_seed(args.seed, "pointnav", scene.id, "test"), split="test")
+    return episodes, scenes
