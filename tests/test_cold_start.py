@@ -159,3 +159,30 @@ def test_cold_start_bench_quick_writes_its_rows(tmp_path: Path) -> None:
     assert res["rows"]["cold"]["compiles"]["lingonav.sim.grid_sim._step_kernel"]["count"] == 1
     assert res["rows"]["warm"]["compiles"] == {}
     assert {"cold_over_warm_wall_median", "cold_over_warm_cpu_median"} <= set(res["ratios"])
+
+
+def test_an_announced_group_gets_its_own_line_after_the_first_notice(capsys: pytest.CaptureFixture[str]) -> None:
+    notice = jit._ColdCompileNotice()
+    notice.groups[("lingonav.sim.render", "_render_tilted")] = ("the tilted-camera kernels", 30.0)
+    notice.groups[("lingonav.sim.render", "_render_tilted_serial")] = ("the tilted-camera kernels", 30.0)
+    notice.on_start(_fake_event("lingonav.sim.grid_sim"))  # the first step: the general notice
+    tilted = _fake_event("lingonav.sim.render")
+    tilted.data["dispatcher"].py_func.__qualname__ = "_render_tilted"
+    notice.on_start(tilted)
+    serial = _fake_event("lingonav.sim.render")
+    serial.data["dispatcher"].py_func.__qualname__ = "_render_tilted_serial"
+    notice.on_start(serial)  # the same group: already said
+    notice.on_start(_fake_event("lingonav.sim.render"))  # an unannounced kernel after the first notice: quiet
+    assert capsys.readouterr().err == (
+        "lingonav: compiling kernels (first run only, ~10 s)\n"
+        "lingonav: compiling the tilted-camera kernels (first use only, ~30 s)\n"
+    )
+
+
+def test_the_renderer_announces_its_tilted_kernels() -> None:
+    from lingonav.sim import render
+
+    what = {jit._NOTICE.groups[("lingonav.sim.render", n)][0] for n in ("_render_tilted", "_render_tilted_serial")}
+    assert len(what) == 1 and "tilted" in what.pop()
+    assert render._render_tilted.py_func.__qualname__ == "_render_tilted"
+    assert render._render_tilted_serial.py_func.__qualname__ == "_render_tilted_serial"

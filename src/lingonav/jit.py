@@ -30,7 +30,10 @@ the simulators normalise their arrays' dtypes instead, so each kernel sees one s
 emits its ``numba:compile`` event only on a cache miss), one line goes to stderr: ``lingonav:
 compiling kernels (first run only, ~N s)``, N from :func:`expect_compile` (set by the code that
 knows what it is about to run, e.g. :class:`~lingonav.sim.grid_sim.GridSim`) or
-:data:`COMPILE_ESTIMATE_S`. ``LINGONAV_JIT_NOTICE=0`` silences it.
+:data:`COMPILE_ESTIMATE_S`. Kernels that compile much later than the first step and for long
+(the tilted-camera renderer: a first LOOK_UP) are registered with :func:`announce_compile` and
+get a line of their own when they compile, even after the first notice. ``LINGONAV_JIT_NOTICE=0``
+silences both.
 
 **Threading layer.** numba's default layer on Linux is GNU OpenMP when TBB is missing, and a
 child process forked after the parent ran a parallel kernel dies on its first parallel kernel
@@ -103,27 +106,40 @@ def helper(func: F | None = None, /, **options: Any) -> Any:
 # Cold-start notice
 # --------------------------------------------------------------------------------------------
 class _ColdCompileNotice(_event.Listener):
-    """Prints the one-line notice at the first compilation of a lingonav function."""
+    """Prints the one-line notice at the first compilation of a lingonav function, and a line of
+    its own at the first compilation of each group registered with :func:`announce_compile`."""
 
     def __init__(self) -> None:
         self.printed = False
         self.estimate_s: float | None = None
+        self.groups: dict[tuple[str, str], tuple[str, float]] = {}  # (module, qualname) -> (what, seconds)
+        self.groups_printed: set[str] = set()
         self._lock = threading.Lock()
 
     def on_start(self, ev: Any) -> None:
-        if self.printed:
-            return
         dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        func = getattr(dispatcher, "py_func", None)
+        module = getattr(func, "__module__", "") or ""
         if not module.startswith(_PREFIX):
             return
+        group = self.groups.get((module, getattr(func, "__qualname__", "")))
         with self._lock:
-            if self.printed:
+            if group is not None:
+                if group[0] in self.groups_printed:
+                    return
+                self.groups_printed.add(group[0])
+                self.printed = True  # its line says all the first notice would
+            elif self.printed:
                 return
-            self.printed = True
+            else:
+                self.printed = True
         if notice_enabled():
-            n = self.estimate_s if self.estimate_s is not None else COMPILE_ESTIMATE_S
-            print(f"lingonav: compiling kernels (first run only, ~{n:.0f} s)", file=sys.stderr, flush=True)
+            if group is not None:
+                line = f"lingonav: compiling {group[0]} (first use only, ~{group[1]:.0f} s)"
+            else:
+                n = self.estimate_s if self.estimate_s is not None else COMPILE_ESTIMATE_S
+                line = f"lingonav: compiling kernels (first run only, ~{n:.0f} s)"
+            print(line, file=sys.stderr, flush=True)
 
     def on_end(self, ev: Any) -> None:
         pass
@@ -144,6 +160,14 @@ def expect_compile(seconds: float) -> None:
     the union). Cheap: call it where the kernels are about to be needed."""
     prev = _NOTICE.estimate_s
     _NOTICE.estimate_s = float(seconds) if prev is None else max(prev, float(seconds))
+
+
+def announce_compile(module: str, names: tuple[str, ...], what: str, seconds: float) -> None:
+    """Give the kernels ``names`` of ``module`` (qualified names) a notice of their own when
+    they compile (``lingonav: compiling <what> (first use only, ~<seconds> s)``), once per
+    process for the group, whether or not the first notice was printed before."""
+    for name in names:
+        _NOTICE.groups[(module, name)] = (what, float(seconds))
 
 
 def notice_printed() -> bool:

@@ -101,7 +101,7 @@ from numba import njit, prange
 from scipy import ndimage
 
 from lingonav.errors import OptionError
-from lingonav.jit import parallel_guard
+from lingonav.jit import announce_compile, parallel_guard
 from lingonav.world.scene import OUTSIDE, WALL, Scene
 from lingonav.world.vocab import ROOM_TYPE_INDEX
 
@@ -2546,6 +2546,12 @@ def _serial_twin(kernel):  # type: ignore[no-untyped-def]
 _render_columns_serial = _serial_twin(_render_columns)
 _render_pixels_serial = _serial_twin(_render_pixels)
 _render_tilted_serial = _serial_twin(_render_tilted)
+
+#: CPU seconds of the tilted kernels' first compilation (``benchmarks/cold_start_bench.py``: a
+#: first LOOK_UP step 34.8 s on the idle 2-core machine, 29 s of it compiling them).
+TILTED_COMPILE_ESTIMATE_S = 30.0
+announce_compile(__name__, ("_render_tilted", "_render_tilted_serial"),
+                 "the tilted-camera kernels for LOOK_UP/LOOK_DOWN", TILTED_COMPILE_ESTIMATE_S)
 
 
 # --------------------------------------------------------------------------------------------
