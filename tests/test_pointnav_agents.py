@@ -251,6 +251,18 @@ def test_bench_tiny_path(tmp_path):
     assert again["exploration"] == doc["exploration"]
     assert [h["success"] for h in again["ppo"]["history"]] == [h["success"] for h in doc["ppo"]["history"]]
 
+    # --jobs 2 in a fresh folder: the stages spread over two processes, the same numbers
+    args.resume = False
+    args.jobs = 2
+    args.out, args.results = str(tmp_path / "w2"), str(tmp_path / "r2")
+    run_bench(args)
+    two = json.loads((tmp_path / "r2" / "pointnav.json").read_text())
+    assert two["jobs"] == 2 and two["results"] == doc["results"] and two["findings"] == doc["findings"]
+    untimed = lambda ex: {k: {kk: vv for kk, vv in row.items() if kk != "seconds"} for k, row in ex["table"].items()}  # noqa: E731
+    assert untimed(two["exploration"]) == untimed(doc["exploration"]) and two["exploration"]["records"] == doc["exploration"]["records"]
+    assert [r["success"] for r in two["data_size"]["rows"]] == [r["success"] for r in doc["data_size"]["rows"]]
+    assert (tmp_path / "w2" / "worker1.log").exists() and not list((tmp_path / "w2" / "stages").glob(".*.claim"))
+
 
 def test_bench_stage_cache_reuses_only_the_same_options(tmp_path):
     from lingonav.bench.pointnav import _StageCache, configure

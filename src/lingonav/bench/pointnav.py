@@ -51,12 +51,13 @@ logs hold, across the runs that made them (PPO's only when it was not resumed). 
 options (``--test-houses``, ``--test-episodes``, ``--max-test``) are not part of the training
 stages' key: evaluating on another test set reuses the trained models.
 
-``--jobs N`` runs the stages after PPO (the RGB model and Active Neural SLAM, then every
-evaluation, the exploration table and the data-size curve) in N processes: this one starts
-N - 1 helpers of the same command (``--resume``, logs in ``out/worker<k>.log``), and each
-process takes the next stage nobody has claimed (``out/stages/.<stage>.claim``), so the
-results are the ones one process would compute; the report's ``stage_seconds`` still add up
-every stage, and ``wall_seconds.total`` is the elapsed time.
+``--jobs N`` runs the stages after the dataset in N processes: this one starts N - 1 helpers of
+the same command (logs in ``out/worker<k>.log``), and each process takes the next stage nobody
+has claimed (``out/stages/.<stage>.claim``) and reads the others' back: the demonstrations,
+then PPO, BC + DAgger, the RGB model and Active Neural SLAM side by side, then every
+evaluation, the exploration table and the data-size curve. The results are the ones one
+process computes (tested); the report's ``stage_seconds`` still add up every stage, and
+``wall_seconds.total`` is the elapsed time.
 
 ``--size small`` shrinks every stage to a few minutes on 2 cores (its numbers are a smoke test
 of the pipeline, not results); the default size is the benchmark. ``--ans-only`` runs the
@@ -88,7 +89,7 @@ TEST_SET_OPTIONS = ("test_houses", "test_episodes", "max_test")
 #: Options that change no stage's result (how the work is spread), left out of every key.
 SCHEDULING_OPTIONS = ("jobs", "worker", "run_token")
 #: Stages that train a model on the training houses (their key leaves out :data:`TEST_SET_OPTIONS`).
-TRAINING_STAGES = ("train_bc_rgb_frozen", "train_active_neural_slam")
+TRAINING_STAGES = ("demonstrations", "train_ppo", "train_bc_dagger", "train_bc_rgb_frozen", "train_active_neural_slam")
 
 #: Option values of ``--size small`` (applied to the options left at their defaults).
 SIZES: dict[str, dict[str, Any]] = {
@@ -237,7 +238,8 @@ def _start_helpers(args: argparse.Namespace, out: Path, console: Any) -> list[An
     import sys
 
     procs = []
-    argv = _argv(args) + ["--resume", "--out", str(out), "--results", str(out / "worker_results"), "--run-token", str(args.run_token)]
+    # (--resume only when this run has it: a helper reads this run's stages by its token)
+    argv = _argv(args) + ["--out", str(out), "--results", str(out / "worker_results"), "--run-token", str(args.run_token)]
     for k in range(1, int(args.jobs)):
         log = open(out / f"worker{k}.log", "w")  # noqa: SIM115 - kept open for the child's lifetime
         procs.append(subprocess.Popen([sys.executable, "-m", "lingonav", "bench", "pointnav", *argv, "--worker", str(k)],
@@ -424,46 +426,41 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     doc_parts: dict[str, Any] = {}
     curves: list[str] = []
 
-    if full:
-        # 2. demonstrations ----------------------------------------------------------------------
-        t0 = time.perf_counter()
-        demo_cfg = DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.demo_cap, seed=args.seed)
-        train_demos = collect_demonstrations(train_eps, train_scenes, out / "demos" / "train", demo_cfg)
-        val_demos = collect_demonstrations(val_eps, val_scenes, out / "demos" / "val_unseen", demo_cfg)
-        stage("demonstrations", t0)
+    # From here on, stages can run side by side (--jobs): helpers start once the dataset is on
+    # disk (every process reads it; two generating it at once would collide).
+    parallel = int(args.jobs) > 1 or int(args.worker) > 0
+    helpers = _start_helpers(args, out, console) if int(args.jobs) > 1 and int(args.worker) == 0 else []
 
-        # 3. behaviour cloning and DAgger -----------------------------------------------------------
+    training: dict[str, Any] = {}
+    if full:
+        # 2. demonstrations (one process collects them; the others read them from their folders)
+        demo_cfg = DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.demo_cap, seed=args.seed)
+
+        def demonstrations(show: bool = True) -> tuple[Any, Any]:
+            return (collect_demonstrations(train_eps, train_scenes, out / "demos" / "train", demo_cfg, show_progress=show),
+                    collect_demonstrations(val_eps, val_scenes, out / "demos" / "val_unseen", demo_cfg, show_progress=show))
+
+        def collect_both() -> None:  # the stage's value: none (they are in their folders)
+            demonstrations()
+
+        _run_stages({"demonstrations": collect_both}, cached, cache, parallel)
+        train_demos, val_demos = demonstrations(show=False)
+
+        # 3. behaviour cloning, then DAgger from a copy of it
         bc_cfg = BCConfig(policy=BCPolicyConfig(inputs=inputs), epochs=args.bc_epochs, seed=args.seed)
+        dagger_cfg = DAggerConfig(
+            bc=bc_cfg, iterations=args.dagger_iterations, episodes_per_iteration=args.dagger_episodes,
+            epochs_per_iteration=args.dagger_epochs,
+            rollout=DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.dagger_cap), seed=args.seed,
+        )
+        # 4. PPO
+        ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
 
         def log_epoch(r: Any) -> None:
             console.print(
                 f"  {r.phase} epoch {r.epoch}: train loss {r.train_loss:.3f} acc {r.train_accuracy:.3f} | "
                 f"val_unseen loss {r.val_loss:.3f} acc {r.val_accuracy:.3f} ({r.seconds:.0f} s)"
             )
-
-        t0 = time.perf_counter()
-        bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch, resume=args.resume)
-        stage("train_bc", t0)
-        _, bc_tf_acc, _ = run_epoch(bc.policy, val_demos.trajectories, bc_cfg.batch_size)
-
-        t0 = time.perf_counter()
-        dagger_cfg = DAggerConfig(
-            bc=bc_cfg, iterations=args.dagger_iterations, episodes_per_iteration=args.dagger_episodes,
-            epochs_per_iteration=args.dagger_epochs,
-            rollout=DemoConfig(sensors=("depth",), resolution=args.resolution, max_steps=args.dagger_cap), seed=args.seed,
-        )
-        dagger = train_dagger(
-            copy.deepcopy(bc.policy), train_demos.trajectories, val_demos.trajectories, train_eps, train_scenes,
-            dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"), resume=args.resume,
-        )
-        for r in dagger.history:
-            log_epoch(r)
-        stage("train_dagger", t0)
-        _, dagger_tf_acc, _ = run_epoch(dagger.policy, val_demos.trajectories, bc_cfg.batch_size)
-
-        # 4. PPO ---------------------------------------------------------------------------------
-        t0 = time.perf_counter()
-        ppo_cfg = PPOConfig(policy=ActorCriticConfig(inputs=inputs), total_steps=args.ppo_steps, seed=args.seed)
 
         def log_ppo(r: Any) -> None:
             if r.update % 10 == 0:
@@ -472,8 +469,41 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
                     f"spl {r.spl:.2f}, return {r.episode_return:.2f}, entropy {r.entropy:.2f}"
                 )
 
-        ppo = train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo, resume=args.resume)
-        stage("train_ppo", t0)
+        def bc_and_dagger() -> dict[str, Any]:
+            t0 = time.perf_counter()
+            bc = train_bc(train_demos.trajectories, val_demos.trajectories, bc_cfg, out / "bc", log=log_epoch, resume=args.resume)
+            t1 = time.perf_counter()
+            dagger = train_dagger(
+                copy.deepcopy(bc.policy), train_demos.trajectories, val_demos.trajectories, train_eps, train_scenes,
+                dagger_cfg, out / "dagger", log=lambda s: console.print(f"  dagger: {s}"), resume=args.resume,
+            )
+            for r in dagger.history:
+                log_epoch(r)
+            return {"bc": bc, "dagger": dagger, "seconds": {"train_bc": t1 - t0, "train_dagger": time.perf_counter() - t1}}
+
+        training = {
+            "train_ppo": lambda: train_ppo(train_eps, train_scenes, ppo_cfg, out / "ppo", log=log_ppo, resume=args.resume),
+            "train_bc_dagger": bc_and_dagger,
+        }
+
+    # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
+    # 4c. Active Neural SLAM: mapper, pose estimator, global policy
+    # (the costliest first, so that --jobs starts it first)
+    trained = _run_stages({
+        **training,
+        **({"train_bc_rgb_frozen": lambda: _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)}
+           if full else {}),
+        "train_active_neural_slam": lambda: _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console),
+    }, cached, cache, parallel)  # fmt: skip
+    rgb = trained.get("train_bc_rgb_frozen")
+    ans = trained["train_active_neural_slam"]
+    if full:
+        bc, dagger, ppo = trained["train_bc_dagger"]["bc"], trained["train_bc_dagger"]["dagger"], trained["train_ppo"]
+        for name, seconds in trained["train_bc_dagger"]["seconds"].items():
+            timings[name] = round(seconds, 1)
+        timings.pop("train_bc_dagger", None)  # its two parts are timed on their own
+        _, bc_tf_acc, _ = run_epoch(bc.policy, val_demos.trajectories, bc_cfg.batch_size)
+        _, dagger_tf_acc, _ = run_epoch(dagger.policy, val_demos.trajectories, bc_cfg.batch_size)
         training_seconds = {
             "train_bc": round(sum(r.seconds for r in bc.history), 1),
             "train_dagger": round(sum(r.seconds for r in dagger.history)
@@ -481,21 +511,6 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         }  # fmt: skip
         if "train_ppo" not in resumed_training:  # PPO's log has throughput since its last start, not durations
             training_seconds["train_ppo"] = timings["train_ppo"]
-
-    # From here on, stages can run side by side (--jobs): helpers start now, when what every stage
-    # needs (dataset, demonstrations, BC, DAgger, PPO) is on disk for them to resume.
-    parallel = int(args.jobs) > 1 or int(args.worker) > 0
-    helpers = _start_helpers(args, out, console) if int(args.jobs) > 1 and int(args.worker) == 0 else []
-
-    # 4b. BC on RGB through a frozen ResNet-18 (pre-trained here without labels, or local weights)
-    # 4c. Active Neural SLAM: mapper, pose estimator, global policy
-    trained = _run_stages({
-        **({"train_bc_rgb_frozen": lambda: _train_bc_rgb_frozen(args, train_eps, train_scenes, val_eps, val_scenes, out, console)}
-           if full else {}),
-        "train_active_neural_slam": lambda: _train_ans(args, train_eps, train_scenes, val_eps, val_scenes, console),
-    }, cached, cache, parallel)  # fmt: skip
-    rgb = trained.get("train_bc_rgb_frozen")
-    ans = trained["train_active_neural_slam"]
 
     # 5. evaluation under each noise setting -------------------------------------------------------
     def agents_for(setting: str) -> list[tuple[str, Any, Any]]:
@@ -1328,7 +1343,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run only Active Neural SLAM, frontier, the classical planners and the exploration table (no BC/DAgger/PPO/RGB/data size)")
     p.add_argument("--name", default=None, help="results file stem (default pointnav[_SIZE][_ans])")
     p.add_argument("--eval-batch", type=int, default=20)
-    p.add_argument("--jobs", type=int, default=1, help="processes for the stages after PPO (evaluations, exploration, data size, RGB, ANS)")
+    p.add_argument("--jobs", type=int, default=1, help="processes that share the stages after the dataset (training, evaluations)")
     p.add_argument("--worker", type=int, default=0, help=argparse.SUPPRESS)  # a --jobs helper's number
     p.add_argument("--run-token", default=None, help=argparse.SUPPRESS)  # the run a --jobs helper belongs to
     p.add_argument("--resume", action="store_true",
