@@ -1089,8 +1089,8 @@ def _markdown(doc: dict[str, Any]) -> str:
     else:
         timing = f"Total wall time {w['total'] / 60:.1f} min."
     if int(doc.get("jobs", 1)) > 1:
-        timing += (f" The stages after PPO ran in {doc['jobs']} processes (`--jobs`), so this invocation's elapsed time is "
-                   "less than the sum of its stages.")
+        timing += (f" The stages after the dataset ran in {doc['jobs']} processes (`--jobs`), so the elapsed time is less "
+                   "than the sum of the stages.")
     full = "bc" in doc
     size_note = (
         f" **Reduced size ({doc['size']})**: a smoke test of the pipeline, not the benchmark's numbers."
@@ -1197,13 +1197,16 @@ def _markdown(doc: dict[str, Any]) -> str:
                 f"| {it['iteration']} | {it['beta']:.3f} | {it['kept']} | {it['steps']} | {it['steps'] - it['expert_steps']} | "
                 f"{it['rollout_success_rate']:.2f} | {it['aggregate_trajectories']} | {it['collect_seconds'] + it['train_seconds']:.0f} |"
             )
+    jobs = int(doc.get("jobs", 1))
     lines += [
         "",
         "## Wall time of each stage (s)",
         "",
+        *([f"In {jobs} processes (`--jobs {jobs}`): the stages add up to {sum(v for k, v in w.items() if k != 'total'):.0f} s, "
+           f"the invocation took {w['total']:.0f} s.", ""] if jobs > 1 else []),
         "| stage | seconds |",
         "|---|---|",
-        *[f"| {k} | {v:.0f} |" for k, v in w.items()],
+        *[f"| {'total (elapsed)' if k == 'total' and jobs > 1 else k} | {v:.0f} |" for k, v in w.items()],
         "",
     ]
     if full:
