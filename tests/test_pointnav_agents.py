@@ -220,7 +220,7 @@ def test_bench_tiny_path(tmp_path):
         "--data-sizes", "2,4", "--data-size-min-updates", "1", "--eval-batch", "2", "--rgb-resolution", "16",
         "--rgb-pretrain-views", "16", "--rgb-pretrain-steps", "1", "--explore-steps", "20", "--explore-episodes", "2",
         "--ans-collect-steps", "10", "--ans-heldout-steps", "6", "--ans-mapper-epochs", "1", "--ans-pose-epochs", "1",
-        "--ans-ppo-updates", "1",
+        "--ans-ppo-updates", "1", "--jobs", "1",
     ])
     run_bench(args)
     doc = json.loads((tmp_path / "r" / "pointnav.json").read_text())

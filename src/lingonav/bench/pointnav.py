@@ -1346,7 +1346,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run only Active Neural SLAM, frontier, the classical planners and the exploration table (no BC/DAgger/PPO/RGB/data size)")
     p.add_argument("--name", default=None, help="results file stem (default pointnav[_SIZE][_ans])")
     p.add_argument("--eval-batch", type=int, default=20)
-    p.add_argument("--jobs", type=int, default=1, help="processes that share the stages after the dataset (training, evaluations)")
+    p.add_argument("--jobs", type=int, default=default_jobs(),
+                   help="processes that share the stages after the dataset (training, evaluations); default: the cores, at most 4")
     p.add_argument("--worker", type=int, default=0, help=argparse.SUPPRESS)  # a --jobs helper's number
     p.add_argument("--run-token", default=None, help=argparse.SUPPRESS)  # the run a --jobs helper belongs to
     p.add_argument("--resume", action="store_true",
@@ -1367,6 +1368,14 @@ def _argv(args: argparse.Namespace) -> list[str]:
             continue
         opts += [f"--{k.replace('_', '-')}"] + ([] if v is True else [str(v)])  # store_true flags bare
     return opts
+
+
+def default_jobs() -> int:
+    """``--jobs`` by default: the cores this process may use, at most 4 (each process holds the
+    dataset, the demonstrations and the models)."""
+    from lingonav.parallel import default_workers
+
+    return max(1, min(4, default_workers()))
 
 
 def _command(args: argparse.Namespace) -> str:
