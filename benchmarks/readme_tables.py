@@ -225,7 +225,7 @@ def families() -> list[str]:
     out = ["### Task families (`lingonav bench <family>`)", "",
            "The first agent table of each suite's report; the reports hold the rest (ablations, per-split and "
            "per-difficulty tables, training curves, wall times).", ""]
-    for fam in ("pointnav", "roomnav", "street", "street_touchdown", "navnf"):
+    for fam in ("pointnav", "roomnav", "street", "street_cities2/street", "street_touchdown", "navnf"):
         md = RESULTS / f"{fam}.md"
         if md.exists():
             text = md.read_text()
