@@ -332,7 +332,9 @@ def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
     assert later.get("exploration") is None
     mine.put("train_active_neural_slam", "ans", 5.0)
     moved = p.parse_args(["--out", str(tmp_path), "--test-houses", "20", "--max-test", "7", "--resume"])
-    assert _StageCache(tmp_path, moved, resume=True).get("train_active_neural_slam") == ("ans", 5.0)
+    resumed = _StageCache(tmp_path, moved, resume=True)
+    assert resumed.get("train_active_neural_slam") == ("ans", 5.0) == resumed.get("train_active_neural_slam")
+    assert resumed.reused == ["train_active_neural_slam"]  # looked up twice, reused once
     assert _StageCache(tmp_path, moved, resume=True).get("exploration") is None
 
 

@@ -155,7 +155,7 @@ class _StageCache:
         this_run = self.run_token is not None and saved.get("run") == self.run_token
         if not (self.resume or this_run):
             return None
-        if not this_run:
+        if not this_run and name not in self.reused:  # (--jobs looks a stage up twice: before claiming, then to read it)
             self.reused.append(name)
         return saved["value"], float(saved["seconds"])
 
@@ -395,7 +395,8 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         hit = cache.get(name)
         if hit is not None:
             timings[name] = round(hit[1], 1)
-            console.print(f"[bold]{name}[/]: reused from {cache.dir} (took {hit[1]:.1f} s)")
+            where = f"reused from {cache.dir}" if name in cache.reused else "made by another process of this run (--jobs)"
+            console.print(f"[bold]{name}[/]: {where} (took {hit[1]:.1f} s)")
             return hit[0]
         t0 = time.perf_counter()
         value = compute()
