@@ -300,8 +300,8 @@ def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
         (tmp_path / "stages" / ".eval_clean_bc.claim").write_text(str(other_proc.pid))  # the other process has it
         computed: list[str] = []
 
-        def cached(name, compute):
-            hit = mine.get(name)
+        def cached(name, compute, hit=None):  # run_bench's, with the cache above
+            hit = hit if hit is not None else mine.get(name)
             if hit is not None:
                 return hit[0]
             computed.append(name)

@@ -128,11 +128,9 @@ class _ColdCompileNotice(_event.Listener):
                 if group[0] in self.groups_printed:
                     return
                 self.groups_printed.add(group[0])
-                self.printed = True  # its line says all the first notice would
             elif self.printed:
                 return
-            else:
-                self.printed = True
+            self.printed = True  # (a group's line says all the first notice would)
         if notice_enabled():
             if group is not None:
                 line = f"lingonav: compiling {group[0]} (first use only, ~{group[1]:.0f} s)"

@@ -217,7 +217,7 @@ def _run_stages(
                 continue
             hit = cache.get(name)
             if hit is not None:
-                done[name] = cached(name, compute)  # reads it back (and records its time)
+                done[name] = cached(name, compute, hit)  # (records its time)
             elif cache.claim(name):
                 try:  # (read back if another process finished it between the look and the claim)
                     done[name] = cached(name, compute)
@@ -390,9 +390,10 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
                         if args.resume and (out / d / "checkpoint.pt").is_file()]  # fmt: skip
     training_seconds: dict[str, float] = {}
 
-    def cached(name: str, compute: Any) -> Any:
-        """Stage ``name``: reused from an interrupted run (``--resume``) or computed, timed and kept."""
-        hit = cache.get(name)
+    def cached(name: str, compute: Any, hit: tuple[Any, float] | None = None) -> Any:
+        """Stage ``name``: reused from an interrupted run (``--resume``) or computed, timed and kept
+        (``hit``: what the caller has just read back with ``cache.get``)."""
+        hit = hit if hit is not None else cache.get(name)
         if hit is not None:
             timings[name] = round(hit[1], 1)
             where = f"reused from {cache.dir}" if name in cache.reused else "made by another process of this run (--jobs)"
@@ -1394,12 +1395,12 @@ def _test_seed_base(args: argparse.Namespace) -> int:
 def _test_set(args: argparse.Namespace, spec: Any) -> tuple[list[Any], dict[str, Any]]:
     """The test episodes and houses: ``--test-houses`` houses with the dataset's room counts, seeds
     from :func:`_test_seed_base` (so none is a dataset house), ``--test-episodes`` each."""
-    from lingonav.datasets.generate import derived_seed
+    from lingonav.datasets.generate import derived_seed, house_seed
     from lingonav.tasks.pointnav import sample_pointnav_episodes
     from lingonav.world.house import generate_house
 
     base = _test_seed_base(args)
-    if args.seed * 1_000_003 + spec.houses > base:
+    if house_seed(spec, spec.houses - 1) >= base:
         raise ValueError(f"--houses {spec.houses}: the dataset's house seeds would reach the test set's ({base})")
     episodes: list[Any] = []
     scenes: dict[str, Any] = {}
