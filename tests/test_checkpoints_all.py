@@ -377,7 +377,7 @@ def _street_args(tmp_path: Path, out: str, *extra: str):
     bench.configure(parser)
     return parser.parse_args([
         "--cities", "1", "--region-size", "400", "--train-routes", "2", "--dev-routes", "1", "--test-routes", "2",
-        "--epochs", "1", "--no-ablation", "--no-cross-city", "--size", "tiny", "--out", str(tmp_path / out), *extra,
+        "--epochs", "1", "--no-cross-city", "--size", "tiny", "--out", str(tmp_path / out), *extra,
     ])  # fmt: skip
 
 

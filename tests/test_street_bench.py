@@ -17,19 +17,23 @@ def test_bench_street_tiny_path(tmp_path) -> None:
     bench.configure(parser)
     args = parser.parse_args([
         "--cities", "1", "--region-size", "400", "--train-routes", "2", "--dev-routes", "1", "--test-routes", "2",
-        "--epochs", "1", "--no-ablation", "--workers", "1", "--size", "tiny", "--out", str(tmp_path),
+        "--epochs", "1", "--workers", "1", "--size", "tiny", "--out", str(tmp_path),
     ])  # fmt: skip
     assert args.func(args) == 0
     res = json.loads((tmp_path / "street.json").read_text())
     assert res["size"] == "tiny" and res["options"]["train_routes"] == 2
-    # The defaults are issue 18's spec: 10 cities (one per style), >= 5k training routes per city, 50 epochs or convergence.
+    # The defaults are issue 18's scale: 10 cities (one per style), >= 5k training routes per city, early stopping.
     d = res["defaults"]
-    assert d["cities"] == 10 == len(CITY_STYLES) and 7 * d["train_routes"] >= 5000 and d["epochs"] == 50 and d["patience"] > 0
+    assert d["cities"] == 10 == len(CITY_STYLES) and 7 * d["train_routes"] >= 5000 and d["patience"] > 0
+    assert d == bench.DEFAULTS and res["options"]["ablation"] is False
     est = res["timings"]["default_estimate"]
     for clock in ("cpu", "wall"):
         e = est[clock]
-        assert e["at_the_epoch_cap"]["epochs_per_training"] == 50 and e["at_this_runs_mean_epochs"]["epochs_per_training"] == 1
-        assert e["at_the_epoch_cap"]["total_s"] > e["at_this_runs_mean_epochs"]["total_s"] > 0
+        assert e["at_the_epoch_cap"]["epochs_per_training"] == d["epochs"] and e["at_this_runs_mean_epochs"]["epochs_per_training"] == 1
+        assert e["at_the_seeds_epochs"]["epochs_per_training"] == bench.SEED_EPOCHS == 50
+        assert e["at_the_seeds_epochs"]["total_s"] > e["at_the_epoch_cap"]["total_s"] > e["at_this_runs_mean_epochs"]["total_s"] > 0
+        assert e["at_the_epoch_cap"]["total_s_with_workers"] == pytest.approx(e["at_the_epoch_cap"]["total_s"] / e["workers"])
+        assert e["at_the_epoch_cap"]["not_in_total_with_ablation_s"] > 0
         assert e["seconds_per_route_epoch"]["seq2seq"] > 0 and e["unmeasured"] == ["cross_city_s"]  # one city: no pairs
     assert "cpu_timings" in res and res["machine"]["cpu_count"] >= 1
     city = "gridport"
@@ -69,3 +73,25 @@ def test_street_train_bench_quick(tmp_path) -> None:
     assert stages["greedy_evaluation"]["same_success_and_steps_fraction"] >= 0.95
     t = stages["train_epoch"]["trials"][0]
     assert t["old_loss"] == pytest.approx(t["new_loss"], rel=0.05)  # same model, same data, another batch order
+
+
+@pytest.mark.slow  # ~60 s idle: two cities built, trained and evaluated twice
+def test_bench_street_workers_give_the_same_results(tmp_path) -> None:
+    """Cities, trainings and evaluations run as jobs --workers at a time: two workers give the
+    numbers one gives, the cross-city matrix included (every job seeds itself)."""
+    out = {}
+    for workers in (1, 2):
+        parser = argparse.ArgumentParser()
+        bench.configure(parser)
+        args = parser.parse_args([
+            "--cities", "2", "--region-size", "300", "--train-routes", "2", "--dev-routes", "1", "--test-routes", "2",
+            "--epochs", "1", "--workers", str(workers), "--size", "tiny", "--out", str(tmp_path / str(workers)),
+        ])  # fmt: skip
+        assert args.func(args) == 0
+        out[workers] = json.loads((tmp_path / str(workers) / "street.json").read_text())
+    one, two = out[1], out[2]
+    assert set(one["cross_city"]) == {"gridport", "oakvale"} and set(one["cross_city"]["gridport"]) == {"gridport", "oakvale"}
+    for key in ("stats", "results", "findings", "ablation", "cross_city", "pattern_coverage"):
+        assert one[key] == two[key], key
+    t = two["timings"]
+    assert t["prepare_cities_elapsed_s"] > 0 and t["evaluate_elapsed_s"] > 0 and t["cross_city_s"] > 0

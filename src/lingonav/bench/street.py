@@ -24,16 +24,24 @@ What a run does (every number in the outputs comes from it):
 4. findings: seq2seq vs instruction-blind per city (paired differences of success and SPD
    over test episodes), the program agent's success against the 50 % goal and against
    seq2seq, and whether the orientation and goal parts help (the program agent always; the
-   seq2seq on the first city unless ``--no-ablation``); a finding whose interval contains 0 is
+   seq2seq on the first city with ``--ablation``); a finding whose interval contains 0 is
    reported as undecided;
 5. the cross-city matrix of the seq2seq agents (unless ``--no-cross-city``).
 
-The defaults (:data:`DEFAULTS`) are issue 18's spec: 10 cities x 10 regions, 5,005 training
-routes per city, the seed's 50 epochs or convergence, word embeddings of 128. That is hours of
-CPU, not the 90 minutes the issue hoped for: the JSON's ``timings["default_estimate"]``
-(:func:`estimate_default_time`) extrapolates any run's stage timings to the default size, so a
-reduced run says what the default would cost and where the time goes (mostly the 23 seq2seq
-trainings: the bi-LSTM encoder over ~60-token instructions is compute-bound on one core).
+The defaults (:data:`DEFAULTS`) are issue 18's scale: 10 cities x 10 regions, 5,005 training
+routes per city, model selection on the dev region, word embeddings of 128, in at most 90
+minutes on 2 cores. At that scale an epoch of the seq2seq costs about 70 CPU seconds (the bi-LSTM
+encoder over ~70-token instructions is compute-bound on one core, at about half its peak), so
+the budget holds about 7 epochs per training, not the seed's 50: the default stops at 7 (or
+after 3 without progress on the dev region), and its learning curves (``street_curves.png``)
+show where that leaves each city. ``--epochs 50`` is the seed's schedule (hours); the JSON's
+``timings["default_estimate"]`` (:func:`estimate_default_time`) extrapolates any run's stage
+timings to the default size at its mean epochs, at the default's cap and at the seed's 50. The
+seq2seq instruction-part ablation (3 more trainings) is ``--ablation``; the directions
+program's part ablation needs no training and runs on every city. Every stage is jobs run
+``--workers`` at a time, one process each: a city's build, a training (longest first), a city's
+evaluation (its agents, the program ablation, its column of the cross-city matrix); every job
+seeds itself, so the numbers do not depend on ``--workers``.
 Speed: features are rendered once per (node, view) and cached; training is padded, bucketed,
 teacher-forced batches over them; teacher-forced accuracy of a seq2seq is one batched pass;
 greedy evaluation runs ``EVAL_WIDTH`` episodes side by side (``benchmarks/street_train_bench.py``
@@ -103,11 +111,14 @@ TARGET_PATTERNS: dict[str, str | None] = {
     "Destination will be on the left/right": "destination_side",
 }
 SEED_TOKENS = 27.6  # mean tokens per instruction in the seed's data (Google Directions)
+SEED_EPOCHS = 50  # the seed's training epochs
 #: Defaults of the full run; any other value makes the run's "size" "custom" (or the --size label).
 #: Issue 18's spec: 10 cities x 10 regions (7 train, 1 dev, 2 test), >= 5k training routes per
-#: city (7 x 715 = 5,005), the seed's 50 epochs or convergence (dev early stopping, patience 5).
-DEFAULTS = {"cities": 10, "regions": 10, "train_routes": 715, "dev_routes": 200, "test_routes": 200, "epochs": 50,
-            "patience": 5, "min_delta": 0.01, "region_size": 1000.0}  # fmt: skip
+#: city (7 x 715 = 5,005), in at most 90 minutes on 2 cores. That budget allows about 7 epochs
+#: per training at this scale, not the seed's 50 (module docstring): at most 7, stopping after 3
+#: without progress on the dev region (the blind model plateaus in about 4).
+DEFAULTS = {"cities": 10, "regions": 10, "train_routes": 715, "dev_routes": 200, "test_routes": 200, "epochs": 7,
+            "patience": 3, "min_delta": 0.01, "region_size": 1000.0}  # fmt: skip
 
 
 #: Episodes run side by side when evaluating an agent (StreetTaskBatch slots).
@@ -124,10 +135,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-routes", type=int, default=d["train_routes"], help="routes per train region (default 715: 5,005 per city)")
     parser.add_argument("--dev-routes", type=int, default=d["dev_routes"], help="routes of the dev region (model selection, early stopping; default 200)")
     parser.add_argument("--test-routes", type=int, default=d["test_routes"], help="routes per test region (default 200)")
-    parser.add_argument("--epochs", type=int, default=d["epochs"], help="most training epochs per agent (default 50, the seed's)")
+    parser.add_argument("--epochs", type=int, default=d["epochs"], help=f"most training epochs per agent (default {d['epochs']}: what fits 90 minutes on 2 cores; the seed trained {SEED_EPOCHS})")
     parser.add_argument("--patience", type=int, default=d["patience"],
                         help="stop training after this many epochs without a better dev success or a dev loss lower by "
-                             "--min-delta (0: every epoch; default 5)")
+                             f"--min-delta (0: every epoch; default {d['patience']})")
     parser.add_argument("--min-delta", type=float, default=d["min_delta"],
                         help="relative decrease of the dev loss that counts as progress for --patience (default 0.01)")
     parser.add_argument("--region-size", type=float, default=d["region_size"], help="region side in metres (default 1000)")
@@ -142,7 +153,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"trainings run side by side, one process each (default: the cores, {default_workers()} here)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--size", default=None, help="a label for the run's size recorded in the JSON (default: 'default' or 'custom')")
-    parser.add_argument("--no-ablation", action="store_true", help="skip the seq2seq instruction-part ablation (3 more trainings)")
+    parser.add_argument("--ablation", action=argparse.BooleanOptionalAction, default=False,
+                        help="also train the seq2seq instruction-part ablation on the first city (3 more trainings, about "
+                             "+25%% time; default off: the directions program's part ablation runs on every city either way)")  # fmt: skip
     parser.add_argument("--no-cross-city", action="store_true", help="skip the cross-city matrix")
     parser.add_argument("--out", default="benchmarks/results", help="output folder (default benchmarks/results)")
     parser.add_argument("--reuse-checkpoints", default=None, metavar="DIR",
@@ -306,11 +319,13 @@ def estimate_default_time(
     }
 
     def training(e: float) -> dict[str, float]:
-        # 10 cities x (seq2seq + blind) + the seq2seq ablation's 3 trainings on the first city.
-        s2s = (d["cities"] + 3) * d_train * e * per["seq2seq"]
+        # 10 cities x (seq2seq + blind); the seq2seq ablation (--ablation, not the default) would
+        # add 3 seq2seq trainings on the first city, given apart.
+        s2s = d["cities"] * d_train * e * per["seq2seq"]
         blind = d["cities"] * d_train * e * per["seq2seq_blind"]
-        dev = (2 * d["cities"] + 3) * d_dev * e * dev_route_epoch
-        return {"train_seq2seq_s": s2s, "train_blind_s": blind, "dev_evaluation_s": dev}
+        dev = 2 * d["cities"] * d_dev * e * dev_route_epoch
+        return {"train_seq2seq_s": s2s, "train_blind_s": blind, "dev_evaluation_s": dev,
+                "not_in_total_with_ablation_s": 3 * (d_train * per["seq2seq"] + d_dev * dev_route_epoch) * e}  # fmt: skip
 
     mean_e = float(np.mean(epochs)) if epochs else float(args.epochs)
     out: dict[str, Any] = {
@@ -323,13 +338,46 @@ def estimate_default_time(
     base = sum(v for v in fixed.values() if v is not None)
     workers = max(1, default_workers())
     out["workers"] = workers
-    for label, e in (("at_this_runs_mean_epochs", mean_e), ("at_the_epoch_cap", float(d["epochs"]))):
+    for label, e in (("at_this_runs_mean_epochs", mean_e), ("at_the_epoch_cap", float(d["epochs"])),
+                     ("at_the_seeds_epochs", float(SEED_EPOCHS))):  # fmt: skip
         t = training(e)
-        # The trainings run --workers at a time (default: the cores): their stage shrinks by
-        # about that factor (23 trainings of two sizes; the seq2seq ones are 2-3x the blind ones).
-        out[label] = {"epochs_per_training": e, **t, "total_s": base + sum(t.values()),
-                      "total_s_with_workers": base + sum(t.values()) / workers}  # fmt: skip
+        # Every stage is jobs run --workers at a time (default: the cores): a city's build, a
+        # training, a city's evaluation. It shrinks by about that factor (20 trainings of two
+        # sizes: the seq2seq ones are 2x the blind ones; 10 cities).
+        total = base + t["train_seq2seq_s"] + t["train_blind_s"] + t["dev_evaluation_s"]
+        out[label] = {"epochs_per_training": e, **t, "total_s": total, "total_s_with_workers": total / workers}
     return out
+
+
+def _prepare_city(job: dict[str, Any]) -> dict[str, Any]:
+    """One city of the run (a worker job): its regions (``job["name"]``, the ``k``-th style,
+    seed ``seed + k``), their rendered view features, and its train / dev / test routes (and
+    the test routes' texts in the other instruction style, for the pattern report), with the
+    wall and CPU seconds of each part."""
+    from lingonav.tasks.street import FeatureTable, sample_routes
+    from lingonav.world.city import CITY_STYLES, City, generate_region
+
+    wall: dict[str, Any] = {}
+    cpu: dict[str, float] = {}
+    n, k, seed, style_name = job["name"], job["k"], job["seed"], job["style"]
+    t = _now()
+    style = replace(CITY_STYLES[n], size=float(job["region_size"]))
+    city = City(n, style, seed + k, [generate_region(style, seed + k, i) for i in range(job["regions"])])
+    _mark(wall, cpu, "generate_cities_s", t)
+    t = _now()
+    table = FeatureTable(city.regions)
+    _mark(wall, cpu, "render_features_s", t)
+    t = _now()
+    other = "classic" if style_name == "google" else "google"
+    out = {
+        "name": n, "city": city, "table": table,
+        "train": [e for r in city.split("train") for e in sample_routes(r, job["train_routes"], seed, style=style_name)],
+        "dev": [e for r in city.split("dev") for e in sample_routes(r, job["dev_routes"], seed + 2, style=style_name)],
+        "test": [e for r in city.split("test") for e in sample_routes(r, job["test_routes"], seed + 1, style=style_name)],
+        "other_texts": [e.instruction for r in city.split("test") for e in sample_routes(r, job["test_routes"], seed + 1, style=other)],
+    }  # fmt: skip
+    _mark(wall, cpu, "sample_routes_s", t)
+    return out | {"wall": wall, "cpu": cpu}
 
 
 #: What :func:`_train_job` reads: set by :func:`run` before its worker processes fork (they
@@ -376,6 +424,95 @@ def _train_job(job: dict[str, Any]) -> dict[str, Any]:
             "wall_s": time.perf_counter() - t[0], "cpu_s": time.process_time() - t[1]}  # fmt: skip
 
 
+#: What :func:`_evaluate_city` reads: set by :func:`run` before its worker processes fork, cleared after.
+_EVAL_CONTEXT: dict[str, Any] = {}
+
+
+def _evaluate(ctx: dict[str, Any], agent: Any, city: str, tf: bool, cfg: Any = None, trained: Any = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Test-region metrics of ``agent`` (or of ``trained``'s policy) in ``city`` (of ``ctx``,
+    :data:`_EVAL_CONTEXT`); with ``tf``, teacher-forced accuracy too: one batched pass for a
+    trained seq2seq (the same numbers), the episode loop for any other agent."""
+    from lingonav.tasks.loop import describe_agent
+    from lingonav.tasks.street import StreetConfig
+    from lingonav.training.street_trainer import (
+        evaluate_street_agent,
+        record_steps,
+        seq2seq_teacher_forced_accuracy,
+        teacher_forced_accuracy,
+    )
+
+    cfg = StreetConfig() if cfg is None else cfg
+    regions = {r.id: r for r in ctx["cities"][city].regions}
+    test_eps, table = ctx["test_eps"][city], ctx["tables"][city]
+    if trained is not None:
+        agent = trained.policy()
+    per = evaluate_street_agent(agent, regions, test_eps, cfg, batch_size=EVAL_WIDTH)
+    values = {k: np.array([m[k] for m in per], dtype=float) for k in ROW_METRICS}
+    if tf and trained is not None:
+        steps = ctx.setdefault("test_steps", {})
+        if city not in steps:
+            steps[city] = record_steps(regions, test_eps, table)
+        values["action_accuracy"] = seq2seq_teacher_forced_accuracy(trained, regions, test_eps, table, steps=steps[city], parts=cfg.parts)
+    elif tf:
+        values["action_accuracy"] = teacher_forced_accuracy(agent, regions, test_eps, cfg, batch_size=EVAL_WIDTH)
+    row = _summ(values, ctx["seed"])
+    row["agent"] = describe_agent(agent)
+    return row, values
+
+
+def _evaluate_city(city: str) -> dict[str, Any]:
+    """Everything measured on ``city``'s test routes (a worker job of :func:`run`): each agent's
+    row and per-episode values, the directions program's success per instruction-part variant,
+    the seq2seq ablation's agents (on the first city, when trained), and the cross-city column
+    (each other city's seq2seq here); with the wall and CPU seconds of each part."""
+    from lingonav.agents.baselines import ExpertAgent
+    from lingonav.agents.street_agents import (
+        DirectionsProgramAgent,
+        GoStraightAgent,
+        RandomWalkAgent,
+    )
+    from lingonav.tasks.street import StreetConfig
+    from lingonav.training.street_trainer import mean_route_steps
+
+    ctx, seed, trained = _EVAL_CONTEXT, _EVAL_CONTEXT["seed"], _EVAL_CONTEXT["trained"]
+    all_parts = PART_VARIANTS["all"]
+    wall: dict[str, Any] = {}
+    cpu: dict[str, float] = {}
+    t = _now()
+    moves = mean_route_steps(ctx["train_eps"][city])
+    agents = {
+        "seq2seq": (None, True, trained[(city, all_parts, False)]),
+        "instruction-blind seq2seq": (None, True, trained[(city, all_parts, True)]),
+        "go straight, stop at mean length": (GoStraightAgent(int(round(moves))), True, None),
+        "random walk": (RandomWalkAgent(seed, 1.0 / moves), False, None),
+        "directions program": (DirectionsProgramAgent(), False, None),
+        "expert (privileged)": (ExpertAgent(), False, None),
+    }
+    results, values = {}, {}
+    for label, (agent, tf, model) in agents.items():
+        results[label], values[label] = _evaluate(ctx, agent, city, tf, trained=model)
+    results["go straight, stop at mean length"]["moves"] = int(round(moves))
+    _mark(wall, cpu, f"evaluate_{city}_s", t)
+    t = _now()
+    program = {label: _evaluate(ctx, DirectionsProgramAgent(), city, False, StreetConfig(parts=parts))[1]["success"]
+               for label, parts in PART_VARIANTS.items()}  # fmt: skip
+    _mark(wall, cpu, "ablation_directions_program_s", t)
+    out: dict[str, Any] = {"results": results, "values": values, "program_ablation": program, "seq2seq_ablation": {}, "cross": {}}
+    if ctx["ablation"] and city == ctx["names"][0]:
+        t = _now()
+        out["seq2seq_ablation"] = {
+            label: _evaluate(ctx, None, city, True, StreetConfig(parts=parts), trained=trained[(city, parts, False)])[1]
+            for label, parts in PART_VARIANTS.items() if label != "all"
+        }  # fmt: skip
+        _mark(wall, cpu, "ablation_seq2seq_s", t)
+    if ctx["cross_city"]:
+        t = _now()
+        out["cross"] = {src: _evaluate(ctx, None, city, True, trained=trained[(src, all_parts, False)])[0]
+                        for src in ctx["names"] if src != city}  # fmt: skip
+        _mark(wall, cpu, "cross_city_s", t)
+    return out | {"wall": wall, "cpu": cpu}
+
+
 def _train_settings(args: argparse.Namespace, city: str, config: Any, views: Any) -> dict[str, Any]:
     """What a seq2seq agent of ``city`` is trained with (a checkpoint's ``meta["settings"]``,
     compared by ``--reuse-checkpoints``): the options that make the city's regions and routes,
@@ -400,35 +537,16 @@ def run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lingonav.agents.baselines import ExpertAgent
     from lingonav.agents.checkpoint import (
         checkpoint_folder,
         reuse_checkpoint,
         save_checkpoint_file,
     )
-    from lingonav.agents.street_agents import (
-        DirectionsProgramAgent,
-        GoStraightAgent,
-        RandomWalkAgent,
-    )
     from lingonav.language.speaker import instruction_stats, tokenize
-    from lingonav.tasks.loop import describe_agent
-    from lingonav.tasks.street import (
-        FeatureTable,
-        StreetConfig,
-        sample_routes,
-        view_features,
-    )
-    from lingonav.training.street_trainer import (
-        TrainedStreetAgent,
-        evaluate_street_agent,
-        mean_route_steps,
-        record_steps,
-        seq2seq_teacher_forced_accuracy,
-        teacher_forced_accuracy,
-    )
+    from lingonav.tasks.street import view_features
+    from lingonav.training.street_trainer import TrainedStreetAgent
     from lingonav.ui import console
-    from lingonav.world.city import CITY_STYLES, City, generate_region
+    from lingonav.world.city import CITY_STYLES
 
     if args.tensorboard:  # fail now, not after the cities are built, when the extra is missing
         from lingonav.training.tensorboard import TensorBoardLog  # noqa: F401
@@ -449,26 +567,23 @@ def run(args: argparse.Namespace) -> int:
     ck_dir = out_dir / "checkpoints" / "street"
     reuse_dir = checkpoint_folder(args.reuse_checkpoints, "street") if args.reuse_checkpoints else None
 
-    # 1-2. Cities, features, routes.
-    t0 = _now()
+    # 1-2. Cities, features, routes: one job per city, --workers at a time.
     names = list(CITY_STYLES)[: args.cities]
-    cities = {}
-    for k, n in enumerate(names):
-        style = replace(CITY_STYLES[n], size=float(args.region_size))
-        cities[n] = City(n, style, args.seed + k, [generate_region(style, args.seed + k, i) for i in range(args.regions)])
-    _mark(timings, cpu_timings, "generate_cities_s", t0)
     t0 = _now()
-    tables = {n: FeatureTable(c.regions) for n, c in cities.items()}
-    _mark(timings, cpu_timings, "render_features_s", t0)
-    t0 = _now()
-    train_eps, dev_eps, test_eps, classic_texts = {}, {}, {}, []
-    for n, c in cities.items():
-        train_eps[n] = [e for r in c.split("train") for e in sample_routes(r, args.train_routes, args.seed, style=args.style)]
-        dev_eps[n] = [e for r in c.split("dev") for e in sample_routes(r, args.dev_routes, args.seed + 2, style=args.style)]
-        test_eps[n] = [e for r in c.split("test") for e in sample_routes(r, args.test_routes, args.seed + 1, style=args.style)]
-        other = "classic" if args.style == "google" else "google"
-        classic_texts += [e.instruction for r in c.split("test") for e in sample_routes(r, args.test_routes, args.seed + 1, style=other)]
-    _mark(timings, cpu_timings, "sample_routes_s", t0)
+    city_args = {k: getattr(args, k) for k in ("seed", "region_size", "regions", "train_routes", "dev_routes", "test_routes", "style")}
+    with Executor("local", workers=max(1, min(args.workers, len(names)))) as ex:
+        prepared = ex.map(_prepare_city, [{"name": n, "k": k, **city_args} for k, n in enumerate(names)])
+    cities = {p["name"]: p["city"] for p in prepared}
+    tables = {p["name"]: p["table"] for p in prepared}
+    train_eps = {p["name"]: p["train"] for p in prepared}
+    dev_eps = {p["name"]: p["dev"] for p in prepared}
+    test_eps = {p["name"]: p["test"] for p in prepared}
+    classic_texts = [t for p in prepared for t in p["other_texts"]]
+    # The stage keys hold the work (summed over the cities' jobs); prepare_cities_elapsed_s the stage's wall time.
+    for key in ("generate_cities_s", "render_features_s", "sample_routes_s"):
+        timings[key] = sum(p["wall"][key] for p in prepared)
+        cpu_timings[key] = sum(p["cpu"][key] for p in prepared)
+    _mark(timings, cpu_timings, "prepare_cities_elapsed_s", t0)
     con.print(f"cities built in {_since(t_start):.0f} s")
     texts_main = [e.instruction for n in names for e in train_eps[n] + test_eps[n]]
     patterns = pattern_report({args.style: texts_main, ("classic" if args.style == "google" else "google"): classic_texts})
@@ -508,33 +623,6 @@ def run(args: argparse.Namespace) -> int:
     fig.savefig(out_dir / "street_stats.png", dpi=100)
     plt.close(fig)
 
-    street_cfg = StreetConfig()
-
-    test_steps: dict[str, Any] = {}
-
-    def evaluate(
-        agent: Any, city: str, tf: bool, cfg: StreetConfig = street_cfg, trained: Any = None
-    ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """Test-region metrics of ``agent`` (or of ``trained``'s policy) in ``city``; with ``tf``,
-        teacher-forced accuracy too: one batched pass for a trained seq2seq (the same numbers),
-        the episode loop for any other agent."""
-        regions = {r.id: r for r in cities[city].regions}
-        if trained is not None:
-            agent = trained.policy()
-        per = evaluate_street_agent(agent, regions, test_eps[city], cfg, batch_size=EVAL_WIDTH)
-        values = {k: np.array([m[k] for m in per], dtype=float) for k in ROW_METRICS}
-        if tf and trained is not None:
-            if city not in test_steps:
-                test_steps[city] = record_steps(regions, test_eps[city], tables[city])
-            values["action_accuracy"] = seq2seq_teacher_forced_accuracy(
-                trained, regions, test_eps[city], tables[city], steps=test_steps[city], parts=cfg.parts
-            )
-        elif tf:
-            values["action_accuracy"] = teacher_forced_accuracy(agent, regions, test_eps[city], cfg, batch_size=EVAL_WIDTH)
-        row = _summ(values, args.seed)
-        row["agent"] = describe_agent(agent)
-        return row, values
-
     checkpoints: dict[str, Any] = {"dir": str(ck_dir), "reused_from": None if reuse_dir is None else str(reuse_dir),
                                    "trained": [], "reused": []}  # fmt: skip
 
@@ -542,9 +630,12 @@ def run(args: argparse.Namespace) -> int:
     # ablation's three on the first city; checkpoints of the same settings are reused, the rest
     # trained --workers at a time (one process each, one torch thread; the same numbers as in
     # one process: every training seeds itself).
-    plan = [(n, PART_VARIANTS["all"], b) for n in names for b in (False, True)]
-    if not args.no_ablation:
+    # Longest first (the seq2seq trainings cost about twice the blind ones), so the last jobs
+    # to finish are short ones and no worker idles long at the end.
+    plan = [(n, PART_VARIANTS["all"], False) for n in names]
+    if args.ablation:
         plan += [(names[0], parts, False) for label, parts in PART_VARIANTS.items() if label != "all"]
+    plan += [(n, PART_VARIANTS["all"], True) for n in names]
     trained_agents: dict[tuple[str, tuple[str, ...], bool], Any] = {}
     jobs: list[dict[str, Any]] = []
     t_train = _now()
@@ -568,7 +659,6 @@ def run(args: argparse.Namespace) -> int:
         agent = TrainedStreetAgent.from_checkpoint(out["checkpoint"])
         save_checkpoint_file(ck_dir / job["name"], out["checkpoint"])
         trained_agents[job["key"]] = agent
-        checkpoints["trained"].append(job["name"])
         timings[f"train_{job['label'].replace(' ', '_')}_s"] = out["wall_s"]
         cpu_timings[f"train_{job['label'].replace(' ', '_')}_s"] = out["cpu_s"]
         con.print(f"  [{job['label']}] trained: {len(agent.log)} epochs (chose {agent.best_epoch}) in {out['wall_s']:.0f} s", markup=False)
@@ -581,37 +671,36 @@ def run(args: argparse.Namespace) -> int:
             ex.map(_train_job, [{k: v for k, v in j.items() if k != "key"} | {"city": j["key"][0]} for j in jobs], on_done=trained_one)
     finally:
         _TRAIN_CONTEXT.clear()
+    checkpoints["trained"] = [j["name"] for j in jobs]  # in the plan's order, not the order they finished in
     _mark(timings, cpu_timings, "train_all_s", t_train)
     timings["train_workers"] = workers if jobs else 0
 
-    # 3b. Per city: evaluate every agent.
+    # 3b. Per city, a job each (--workers at a time): every agent on the city's test regions, the
+    # directions program's part ablation, the seq2seq ablation (first city), and the cross-city
+    # column (every other city's seq2seq on these test routes).
+    _EVAL_CONTEXT.update(cities=cities, tables=tables, train_eps=train_eps, test_eps=test_eps, trained=trained_agents,
+                         names=names, seed=args.seed, ablation=args.ablation, cross_city=not args.no_cross_city)  # fmt: skip
+    t0 = _now()
+    try:
+        with Executor("local", workers=max(1, min(args.workers, len(names)))) as ex:
+            evaluated = dict(zip(names, ex.map(_evaluate_city, names)))
+    finally:
+        _EVAL_CONTEXT.clear()
+    _mark(timings, cpu_timings, "evaluate_elapsed_s", t0)
     results: dict[str, dict[str, Any]] = {}
     values: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    models: dict[str, Any] = {}
     training_logs: dict[str, Any] = {}
     for n in names:
-        t = _now()
         learned = trained_agents[(n, PART_VARIANTS["all"], False)]
         blind = trained_agents[(n, PART_VARIANTS["all"], True)]
-        models[n] = learned
         training_logs[n] = {"seq2seq": learned.log, "seq2seq_blind": blind.log,
                             "best_epoch": {"seq2seq": learned.best_epoch, "seq2seq_blind": blind.best_epoch}}  # fmt: skip
-        moves = mean_route_steps(train_eps[n])
-        agents = {
-            "seq2seq": (None, True, learned),
-            "instruction-blind seq2seq": (None, True, blind),
-            "go straight, stop at mean length": (GoStraightAgent(int(round(moves))), True, None),
-            "random walk": (RandomWalkAgent(args.seed, 1.0 / moves), False, None),
-            "directions program": (DirectionsProgramAgent(), False, None),
-            "expert (privileged)": (ExpertAgent(), False, None),
-        }
-        results[n], values[n] = {}, {}
-        te = _now()
-        for label, (agent, tf, trained) in agents.items():
-            results[n][label], values[n][label] = evaluate(agent, n, tf, trained=trained)
-        _mark(timings, cpu_timings, f"evaluate_{n}_s", te)
-        results[n]["go straight, stop at mean length"]["moves"] = int(round(moves))
-        con.print(f"{n}: evaluated in {_since(t):.0f} s; "
+        ev = evaluated[n]
+        results[n], values[n] = ev["results"], ev["values"]
+        for key, secs in ev["wall"].items():  # the work of each part, summed over the cities' jobs
+            timings[key] = timings.get(key, 0.0) + secs
+            cpu_timings[key] = cpu_timings.get(key, 0.0) + ev["cpu"][key]
+        con.print(f"{n}: evaluated in {ev['wall'][f'evaluate_{n}_s']:.0f} s; "
                   + ", ".join(f"{k} {v['success']['mean']:.3f}" for k, v in results[n].items()), markup=False)  # fmt: skip
 
     baselines = {n: {k: results[n][k] for k in ("go straight, stop at mean length", "instruction-blind seq2seq", "random walk")} for n in names}
@@ -637,26 +726,17 @@ def run(args: argparse.Namespace) -> int:
 
     # Part ablation: the program agent on every city (no training), the seq2seq on the first.
     ablation: dict[str, Any] = {"directions program": {}, "seq2seq": {}}
-    t0 = _now()
     for n in names:
-        per_parts = {}
-        for label, parts in PART_VARIANTS.items():
-            cfg = replace(street_cfg, parts=parts)
-            per_parts[label] = evaluate(DirectionsProgramAgent(), n, False, cfg)[1]["success"]
+        per_parts = evaluated[n]["program_ablation"]
         base = per_parts["route only"]
         ablation["directions program"][n] = {
             label: {"parts": list(PART_VARIANTS[label]), "success": _summ({"success": v}, args.seed)["success"],
                     "success_minus_route_only": _diff(v, base, args.seed), "verdict": _verdict(_diff(v, base, args.seed))}
             for label, v in per_parts.items()
         }  # fmt: skip
-    _mark(timings, cpu_timings, "ablation_directions_program_s", t0)
-    t0 = _now()
-    if not args.no_ablation:
+    if args.ablation:
         city = names[0]
-        per_parts = {"all": values[city]["seq2seq"]}
-        for label, parts in PART_VARIANTS.items():
-            if label != "all":
-                per_parts[label] = evaluate(None, city, True, replace(street_cfg, parts=parts), trained=trained_agents[(city, parts, False)])[1]
+        per_parts = {"all": values[city]["seq2seq"], **evaluated[city]["seq2seq_ablation"]}
         base = per_parts["route only"]
         ablation["seq2seq"][city] = {
             label: {"parts": list(PART_VARIANTS[label]), **_summ({k: v[k] for k in ("success", "oracle_success", "action_accuracy")}, args.seed),
@@ -669,18 +749,10 @@ def run(args: argparse.Namespace) -> int:
             for part in ("+ orientation", "+ goal description"):
                 findings.setdefault("instruction_parts", {}).setdefault(who, {}).setdefault(n, {})[part] = rows[part]["verdict"]
 
-    if not args.no_ablation:
-        _mark(timings, cpu_timings, "ablation_seq2seq_s", t0)
-
-    # 5. Cross-city matrix (seq2seq).
+    # 5. Cross-city matrix (seq2seq): the diagonal is the city's own row.
     matrix: dict[str, dict[str, Any]] = {}
-    t0 = _now()
     if not args.no_cross_city:
-        for src in names:
-            matrix[src] = {}
-            for dst in names:
-                matrix[src][dst] = results[src]["seq2seq"] if src == dst else evaluate(None, dst, True, trained=models[src])[0]
-        _mark(timings, cpu_timings, "cross_city_s", t0)
+        matrix = {src: {dst: results[src]["seq2seq"] if src == dst else evaluated[dst]["cross"][src] for dst in names} for src in names}
     _mark(timings, cpu_timings, "total_s", t_start)
 
     # Plots: cross-city heatmaps and training curves.
@@ -772,6 +844,19 @@ def _checkpoint_lines(ck: dict[str, Any] | None) -> list[str]:
     return [text + f"; {len(ck['trained'])} trained in this run.", ""]
 
 
+def _epochs_lines(res: dict[str, Any]) -> list[str]:
+    """The markdown's sentence on the training budget: this run's epoch cap against the seed's,
+    and what the seed's would cost here (:func:`estimate_default_time`)."""
+    o = res["options"]
+    est = res.get("timings", {}).get("default_estimate", {}).get("cpu", {}).get("at_the_seeds_epochs")
+    if o["epochs"] >= SEED_EPOCHS or est is None:
+        return []
+    return [f"Training budget: at most {o['epochs']} epochs per agent, not the seed's {SEED_EPOCHS} (the default's cap is "
+            f"{DEFAULTS['epochs']}: what the default size fits in 90 minutes on 2 cores); `--epochs {SEED_EPOCHS}` at the default size would take about "
+            f"{est['total_s_with_workers'] / 3600:.1f} h here (estimated from this run). The curves (`street_curves.png`) "
+            "show how far each training got.", ""]  # fmt: skip
+
+
 def _markdown(res: dict[str, Any], names: list[str]) -> str:
     o = res["options"]
     st, rs, fd, ab, pc = res["stats"], res["results"], res["findings"], res["ablation"], res["pattern_coverage"]
@@ -782,8 +867,9 @@ def _markdown(res: dict[str, Any], names: list[str]) -> str:
         f"machine (2 shared CPU cores; torch threads {o['threads']}). Intervals: {res['intervals']}.",
         "",
         *([f"**A reduced run.** The default size ({', '.join(f'{k.replace(chr(95), chr(45))} {v}' for k, v in res['defaults'].items())}, "
-           "the seq2seq ablation and the cross-city matrix) has not been run for these numbers; what holds below holds "
+           "and the cross-city matrix) has not been run for these numbers; what holds below holds "
            "at this size only.", ""] if res["size"] != "default" else []),
+        *_epochs_lines(res),
         *_checkpoint_lines(res.get("checkpoints")),
         "Every agent runs through `lingonav.tasks.loop.run_episodes` on `StreetTaskBatch` and sees only its observations "
         "(instruction text, 8-view panorama features, compass, candidate headings/distances/view features); the expert is "
@@ -922,20 +1008,23 @@ def _estimate_lines(both: dict[str, Any] | None, machine: dict[str, Any]) -> lis
              + (f"; this machine's load average was {load[0]:.1f} on {machine.get('cpu_count')} cores at the start" if load else "")
              + f". Training costs {est['seconds_per_route_epoch']['seq2seq'] * 1000:.1f} ms per (route, epoch) for the "
              f"seq2seq and {est['seconds_per_route_epoch']['seq2seq_blind'] * 1000:.1f} ms for the instruction-blind one; the "
-             "epochs per training of the default run are known only once it has run (early stopping), so two columns. "
+             "epochs per training of the default run are known only once it has run (early stopping), so one column per count. "
              f"From this run's wall seconds instead: {wall['at_this_runs_mean_epochs']['total_s'] / 60:.0f} and "
              f"{wall['at_the_epoch_cap']['total_s'] / 60:.0f} min.", "",
-             "| stage | at this run's mean epochs | at the 50-epoch cap |", "|---|---|---|"]  # fmt: skip
-    a, b = est["at_this_runs_mean_epochs"], est["at_the_epoch_cap"]
+             f"| stage | at this run's mean epochs | at the default's {DEFAULTS['epochs']}-epoch cap | at the seed's "
+             f"{SEED_EPOCHS} epochs |", "|---|---|---|---|"]  # fmt: skip
+    cols = [est[k] for k in ("at_this_runs_mean_epochs", "at_the_epoch_cap", "at_the_seeds_epochs") if k in est]
     for k, v in est["fixed_stages_s"].items():
         cell = "not measured (run without it)" if v is None else f"{v / 60:.1f} min"
-        lines.append(f"| {k[:-2].replace('_', ' ')} | {cell} | {cell} |")
+        lines.append(f"| {k[:-2].replace('_', ' ')} | " + " | ".join(cell for _ in cols) + " |")
     for k in ("train_seq2seq_s", "train_blind_s", "dev_evaluation_s"):
-        lines.append(f"| {k[:-2].replace('_', ' ')} | {a[k] / 60:.1f} min | {b[k] / 60:.1f} min |")
-    lines.append(f"| epochs per training | {a['epochs_per_training']:.1f} | {b['epochs_per_training']:.0f} |")
-    lines += [f"| **total, one training at a time** | **{a['total_s'] / 60:.0f} min** | **{b['total_s'] / 60:.0f} min** |",
-              f"| **total, {est['workers']} trainings side by side (`--workers`, default: the cores)** | "
-              f"**{a['total_s_with_workers'] / 60:.0f} min** | **{b['total_s_with_workers'] / 60:.0f} min** |", ""]
+        lines.append(f"| {k[:-2].replace('_', ' ')} | " + " | ".join(f"{c[k] / 60:.1f} min" for c in cols) + " |")
+    lines.append("| epochs per training | " + " | ".join(f"{c['epochs_per_training']:.1f}" for c in cols) + " |")
+    lines += ["| **total, one job at a time** | " + " | ".join(f"**{c['total_s'] / 60:.0f} min**" for c in cols) + " |",
+              f"| **total, {est['workers']} jobs side by side (`--workers`, default: the cores)** | "
+              + " | ".join(f"**{c['total_s_with_workers'] / 60:.0f} min**" for c in cols) + " |",
+              "| (`--ablation` would add, one job at a time) | "
+              + " | ".join(f"{c.get('not_in_total_with_ablation_s', 0.0) / 60:.0f} min" for c in cols) + " |", ""]  # fmt: skip
     return lines
 
 
@@ -1002,7 +1091,12 @@ def run_touchdown(args: argparse.Namespace) -> dict[str, Any]:
     from lingonav.language.speaker import instruction_stats
     from lingonav.sim.graph_sim import GraphSim
     from lingonav.tasks.loop import describe_agent, run_episodes
-    from lingonav.tasks.street import FeatureTable, StreetConfig, StreetScene, StreetTaskBatch
+    from lingonav.tasks.street import (
+        FeatureTable,
+        StreetConfig,
+        StreetScene,
+        StreetTaskBatch,
+    )
     from lingonav.training.street_trainer import (
         TrainedStreetAgent,
         seq2seq_teacher_forced_accuracy,
