@@ -132,3 +132,6 @@ def test_a_rank_error_reaches_torchrun_report(tmp_path):
     report = proc.stdout + proc.stderr
     assert "FormatError" in report and f"{missing}: no such dataset directory" in report, report[-3000:]
     assert "error_file: <N/A>" not in report  # the traceback went into torchrun's error file
+    # each rank prints its traceback once (before the teardown), not again on the way out
+    printed = [ln for ln in report.splitlines() if ln.startswith("lingonav.errors.FormatError: ")]  # (the report's are indented)
+    assert len(printed) == 2, report[-3000:]

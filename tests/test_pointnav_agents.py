@@ -261,7 +261,9 @@ def test_bench_tiny_path(tmp_path):
     untimed = lambda ex: {k: {kk: vv for kk, vv in row.items() if kk != "seconds"} for k, row in ex["table"].items()}  # noqa: E731
     assert untimed(two["exploration"]) == untimed(doc["exploration"]) and two["exploration"]["records"] == doc["exploration"]["records"]
     assert [r["success"] for r in two["data_size"]["rows"]] == [r["success"] for r in doc["data_size"]["rows"]]
-    assert (tmp_path / "w2" / "worker1.log").exists() and not list((tmp_path / "w2" / "stages").glob(".*.claim"))
+    assert (tmp_path / "w2" / "worker1.log").exists()
+    claims = list((tmp_path / "w2" / "stages").glob(".*.claim"))
+    assert claims and all(_nobody_holds(c) for c in claims)  # every claim given back
 
 
 def test_bench_stage_cache_reuses_only_the_same_options(tmp_path):
@@ -281,11 +283,30 @@ def test_bench_stage_cache_reuses_only_the_same_options(tmp_path):
     assert _StageCache(tmp_path, moved, resume=True).get("eval_clean_bc") is not None  # where results go is no option
 
 
-def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
-    """--jobs: a stage another live process has claimed is left to it and read back once written;
-    a claim whose process is gone is taken over; the test-set options leave training stages' keys alone."""
+def _nobody_holds(path) -> bool:
+    from lingonav.outdir import try_lock, unlock
+
+    fd = try_lock(path)
+    if fd is not None:
+        unlock(fd)
+    return fd is not None
+
+
+def _hold_lock_in_a_child(path):
+    """A child process that holds a flock on ``path`` until killed (started once it holds it)."""
     import subprocess
     import sys
+
+    code = ("import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT); "
+            "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)")  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
+    """--jobs: a stage another live process has claimed is left to it and read back once written;
+    a claim whose process is gone (killed) is taken over; the test-set options leave training stages' keys alone."""
     import threading
 
     from lingonav.bench.pointnav import _run_stages, _StageCache, configure
@@ -294,10 +315,9 @@ def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
     configure(p)
     args = p.parse_args(["--out", str(tmp_path), "--jobs", "2", "--run-token", "t1"])
     mine, other = _StageCache(tmp_path, args, resume=False), _StageCache(tmp_path, args, resume=False)
-    other_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    (tmp_path / "stages").mkdir()
+    other_proc = _hold_lock_in_a_child(tmp_path / "stages" / ".eval_clean_bc.claim")  # the other process has it
     try:
-        (tmp_path / "stages").mkdir()
-        (tmp_path / "stages" / ".eval_clean_bc.claim").write_text(str(other_proc.pid))  # the other process has it
         computed: list[str] = []
 
         def cached(name, compute, hit=None):  # run_bench's, with the cache above
@@ -313,7 +333,6 @@ def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
             while "exploration" not in computed:
                 time.sleep(0.01)
             other.put("eval_clean_bc", "from the other process", 3.0)
-            other.release("eval_clean_bc")
 
         import time
 
@@ -325,8 +344,14 @@ def test_bench_stages_side_by_side_take_only_unclaimed_ones(tmp_path):
     finally:
         other_proc.kill()
         other_proc.wait()
-    (tmp_path / "stages" / ".data_size.claim").write_text(str(other_proc.pid))  # its process is gone
-    assert mine.claim("data_size") and not other.claim("data_size")
+    gone = _hold_lock_in_a_child(tmp_path / "stages" / ".data_size.claim")
+    assert not mine.claim("data_size")
+    gone.kill()  # (SIGKILL: no clean-up of its own)
+    gone.wait()
+    assert mine.claim("data_size") and mine.claim("data_size") and not other.claim("data_size")
+    mine.release("data_size")
+    assert other.claim("data_size")
+    other.release("data_size")
     # another run (no --resume) does not read this run's stages; the test set is no training option
     later = _StageCache(tmp_path, p.parse_args(["--out", str(tmp_path)]), resume=False)
     assert later.get("exploration") is None

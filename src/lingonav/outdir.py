@@ -114,6 +114,33 @@ class Claim:
         self.cleaned = cleaned  # stale temporary files deleted
 
 
+def try_lock(path: str | PathLike[str]) -> int | None:
+    """Take an exclusive ``flock`` on ``path`` (created if missing) without waiting: the open
+    descriptor that holds it, or ``None`` when another process holds it. The kernel drops the
+    lock when the holder's descriptor closes, its process exits or is killed, so a lock is never
+    stale. Give it back with :func:`unlock`; the file stays (removing a lock file while another
+    process may be opening it would let two processes hold "the" lock)."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def unlock(fd: int) -> None:
+    """Give back a lock taken by :func:`try_lock`."""
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
 @contextmanager
 def lock_dir(root: str | PathLike[str]) -> Iterator[Path]:
     """Hold ``root/.lingonav.lock`` (exclusive, non-blocking) while the block runs.
@@ -121,28 +148,24 @@ def lock_dir(root: str | PathLike[str]) -> Iterator[Path]:
     Raises:
         OutputError: another process holds it (its pid and command are named).
     """
-    import fcntl
-
     p = Path(root) / LOCK_FILE
-    fd = os.open(p, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
+    fd = try_lock(p)
+    if fd is None:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip() or "another process"
-            raise OutputError(
-                root, f"another lingonav run is writing here ({holder})",
-                hint="wait for it to finish, or give --out another directory",
-            ) from None
+            holder = p.read_text(encoding="utf-8", errors="replace").strip()
+        except OSError:
+            holder = ""
+        raise OutputError(
+            root, f"another lingonav run is writing here ({holder or 'another process'})",
+            hint="wait for it to finish, or give --out another directory",
+        )
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
-        try:
-            yield p
-        finally:
-            os.ftruncate(fd, 0)  # an idle lock file is empty (a finished directory's bytes do not name a pid)
-            fcntl.flock(fd, fcntl.LOCK_UN)
+        yield p
     finally:
-        os.close(fd)
+        os.ftruncate(fd, 0)  # an idle lock file is empty (a finished directory's bytes do not name a pid)
+        unlock(fd)
 
 
 def claim(

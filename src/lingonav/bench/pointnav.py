@@ -53,7 +53,7 @@ stages' key: evaluating on another test set reuses the trained models.
 
 ``--jobs N`` runs the stages after the dataset in N processes: this one starts N - 1 helpers of
 the same command (logs in ``out/worker<k>.log``), and each process takes the next stage nobody
-has claimed (``out/stages/.<stage>.claim``) and reads the others' back: the demonstrations,
+has claimed (a ``flock`` on ``out/stages/.<stage>.claim``) and reads the others' back: the demonstrations,
 then PPO, BC + DAgger, the RGB model and Active Neural SLAM side by side, then every
 evaluation, the exploration table and the data-size curve. The results are the ones one
 process computes (tested); the report's ``stage_seconds`` still add up every stage, and
@@ -137,6 +137,7 @@ class _StageCache:
         self.resume = resume
         self.run_token = getattr(args, "run_token", None)
         self.reused: list[str] = []
+        self._claims: dict[str, int] = {}  # stage -> the descriptor holding its lock
 
     def key_for(self, name: str) -> dict[str, Any]:
         """The options stage ``name`` depends on (training stages: all but the test set's)."""
@@ -168,38 +169,26 @@ class _StageCache:
         os.replace(tmp, self.dir / f"{name}.pt")
 
     def claim(self, name: str) -> bool:
-        """Take stage ``name`` for this process (``--jobs``): False when a live process holds it."""
-        self.dir.mkdir(parents=True, exist_ok=True)
-        path = self.dir / f".{name}.claim"
-        for _ in range(2):
-            try:
-                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                try:
-                    pid = int(path.read_text() or "0")
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and _alive(pid):
-                    return False
-                path.unlink(missing_ok=True)  # its process is gone: take it over
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
+        """Take stage ``name`` for this process (``--jobs``): False when another process holds it.
+        The claim is a ``flock`` on ``stages/.<name>.claim`` (:func:`lingonav.outdir.try_lock`):
+        the kernel gives it back when its process ends, however it ends."""
+        from lingonav.outdir import try_lock
+
+        if name in self._claims:
             return True
-        return False
+        self.dir.mkdir(parents=True, exist_ok=True)
+        fd = try_lock(self.dir / f".{name}.claim")
+        if fd is None:
+            return False
+        self._claims[name] = fd
+        return True
 
     def release(self, name: str) -> None:
-        (self.dir / f".{name}.claim").unlink(missing_ok=True)
+        from lingonav.outdir import unlock
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        fd = self._claims.pop(name, None)
+        if fd is not None:
+            unlock(fd)
 
 
 def _run_stages(

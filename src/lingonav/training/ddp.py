@@ -158,11 +158,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the process (``terminate called without an active exception``), which would otherwise
         # leave only "Signal 6" in torchrun's report and hide the error that started it.
         return record(run)(args, ctx)
-    except BaseException:
-        if ctx.distributed:
-            traceback.print_exc()
-            sys.stderr.flush()
-        raise
+    except Exception:
+        if not ctx.distributed:
+            raise
+        # Printed here, before the teardown, and not raised again: Python would print it a
+        # second time when the teardown does not abort the process.
+        traceback.print_exc()
+        sys.stderr.flush()
+        return 1
     finally:
         D.shutdown(ctx)
 
