@@ -116,7 +116,8 @@ SEED_EPOCHS = 50  # the seed's training epochs
 #: Issue 18's spec: 10 cities x 10 regions (7 train, 1 dev, 2 test), >= 5k training routes per
 #: city (7 x 715 = 5,005), in at most 90 minutes on 2 cores. That budget allows about 7 epochs
 #: per training at this scale, not the seed's 50 (module docstring): at most 7, stopping after 3
-#: without progress on the dev region (the blind model plateaus in about 4).
+#: without progress on the dev region. (In the default run every training went to 7: the seq2seq
+#: still improving, most blind models' dev loss still falling by over 1 % within 3 epochs.)
 DEFAULTS = {"cities": 10, "regions": 10, "train_routes": 715, "dev_routes": 200, "test_routes": 200, "epochs": 7,
             "patience": 3, "min_delta": 0.01, "region_size": 1000.0}  # fmt: skip
 
