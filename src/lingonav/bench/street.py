@@ -151,12 +151,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--momentum", type=float, default=0.9, help="SGD momentum (default 0.9)")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads per training (default 1)")
     parser.add_argument("--workers", type=int, default=default_workers(),
-                        help=f"trainings run side by side, one process each (default: the cores, {default_workers()} here)")
+                        help=f"jobs run side by side, one process each: a city's build, a training, a city's evaluation "
+                             f"(default: the cores, {default_workers()} here)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--size", default=None, help="a label for the run's size recorded in the JSON (default: 'default' or 'custom')")
     parser.add_argument("--ablation", action=argparse.BooleanOptionalAction, default=False,
-                        help="also train the seq2seq instruction-part ablation on the first city (3 more trainings, about "
-                             "+25%% time; default off: the directions program's part ablation runs on every city either way)")  # fmt: skip
+                        help="also train the seq2seq instruction-part ablation on the first city (3 more seq2seq trainings: "
+                             "timings.default_estimate gives their cost; default off: the directions program's part ablation "
+                             "runs on every city either way)")  # fmt: skip
     parser.add_argument("--no-cross-city", action="store_true", help="skip the cross-city matrix")
     parser.add_argument("--out", default="benchmarks/results", help="output folder (default benchmarks/results)")
     parser.add_argument("--reuse-checkpoints", default=None, metavar="DIR",
