@@ -66,7 +66,7 @@ def test_shared_rays_draw_most_pixels_at_30_degrees(house) -> None:  # type: ign
     out = r.render(pos, hd, pt)
     shared, own, rays, partly = r._tilt_tally.sum(0)
     assert shared + own + partly == pos.shape[0] * 64 * 64
-    assert shared / (shared + own + partly) > 0.97  # from the sample rays alone
+    assert shared / (shared + own + partly) > 0.95  # from the sample rays alone (0.959 here with _TILT_MIN_PIXELS = 24; 0.97 with 12)
     assert own / (shared + own + partly) < 0.01  # walked by their own ray from the camera
     assert rays / pos.shape[0] < 200  # sample rays per frame, against 4096 pixel rays
     assert_same(out, per_pixel(r, pos, hd, pt))

@@ -158,7 +158,7 @@ _TILT_POOL = 192  # rays a band may add by halving intervals
 _TILT_LIST = 2048  # pixels a band hands from pass to pass at a time (>= 2 rows)
 _TILT_STEP = math.radians(6.0)  # angle between neighbouring coarse sample rays
 _TILT_MARGIN = 1.5  # cells (> sqrt 2, the diagonal of a cell)
-_TILT_MIN_PIXELS = 12.0  # an interval holding fewer pixels (an estimate) is not halved
+_TILT_MIN_PIXELS = 24.0  # an interval holding fewer pixels (an estimate) is not halved: its pixels walk on from where its certificate ends (render_bench: 4-8 % faster than 12, same images)
 _TILT_DEPTH = 24  # halvings of one coarse interval at most
 _TILT_MAX_ANGLE = math.radians(80.0)  # rows turning further than this from the heading: own rays
 
