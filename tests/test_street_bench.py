@@ -48,6 +48,11 @@ def test_bench_street_tiny_path(tmp_path) -> None:
     assert f["success_verdict"] in ("holds", "reversed", "undecided") and {"mean", "lo", "hi"} <= set(f["success_difference"])
     assert res["pattern_coverage"]["styles"]["google"]["target_patterns_total"] == len(bench.TARGET_PATTERNS)
     assert res["cross_city"][city][city]["success"] == res["results"][city]["seq2seq"]["success"]
+    # The program ablation's "all" is the "directions program" row (same agent, same parts: StreetConfig's default).
+    from lingonav.tasks.street import StreetConfig
+
+    assert bench.PART_VARIANTS["all"] == StreetConfig().parts
+    assert res["ablation"]["directions program"][city]["all"]["success"] == res["results"][city]["directions program"]["success"]
     md = (tmp_path / "street.md").read_text()
     assert "Size **tiny**" in md and "directions program" in md and "instruction-blind" in md
 

@@ -497,7 +497,9 @@ def _evaluate_city(city: str) -> dict[str, Any]:
     results["go straight, stop at mean length"]["moves"] = int(round(moves))
     _mark(wall, cpu, f"evaluate_{city}_s", t)
     t = _now()
-    program = {label: _evaluate(ctx, DirectionsProgramAgent(), city, False, StreetConfig(parts=parts))[1]["success"]
+    # Every part (PART_VARIANTS["all"], StreetConfig's default) is the "directions program" row above.
+    program = {label: values["directions program"]["success"] if label == "all"
+               else _evaluate(ctx, DirectionsProgramAgent(), city, False, StreetConfig(parts=parts))[1]["success"]
                for label, parts in PART_VARIANTS.items()}  # fmt: skip
     _mark(wall, cpu, "ablation_directions_program_s", t)
     out: dict[str, Any] = {"results": results, "values": values, "program_ablation": program, "seq2seq_ablation": {}, "cross": {}}
