@@ -7,12 +7,18 @@ machine this project runs on is shared and absolute timings drift. On procedural
 depth + semantic_room + semantic_object:
 
 * ``tilted``: the same poses rendered level and pitched by +-30 degrees (PointNav's LOOK_UP /
-  LOOK_DOWN), 1 thread: ``tilted_over_level`` is the cost ratio (target <= 2), next to the
-  per-pixel-ray path every pitch used before (``speedup_vs_per_pixel``). The tilted images are
-  compared with that exact per-pixel path: max / mean absolute difference per output and the
-  fraction of differing pixels (the design makes them identical; see
-  ``lingonav.sim.render``, "Tilted cameras"), and the share of pixels drawn from shared sample
-  rays, partly, or by their own ray.
+  LOOK_DOWN), 1 thread, four ways: level, tilted by columns (``RenderConfig(tilt="columns")``,
+  the default), tilted exactly (``tilt="exact"``) and with one ray per pixel.
+  ``tilted_over_level`` is the default's cost ratio (target <= 2), next to ``exact_over_level``
+  and the speed-ups over the per-pixel path. The columns image is checked against its
+  definition (``difference_vs_snapped_rays``: the per-pixel path cast through each pixel's
+  snapped point, identical by design), its rays' shift on the image plane is measured
+  (``ray_shift_px``, at most half a pixel by design), and its difference from the exact image is
+  reported (``difference_vs_exact``: per output the fraction of differing pixels and the
+  max / mean absolute difference, depth's median and 99th percentile, object labels found within
+  one pixel along the row). The exact image is compared with the per-pixel path (identical by
+  design), with the share of its pixels drawn from shared sample rays, partly, or by their own
+  ray (see ``lingonav.sim.render``, "Tilted cameras").
 * ``bound``: the renderer's level path against a minimal textured numba raycaster written
   here (:func:`bound_render`: one DDA per column without empty-space skipping, textured walls
   and floor, flat ceiling, distance shading, RGB only; no objects, semantics, door frames or
@@ -26,7 +32,7 @@ depth + semantic_room + semantic_object:
   then ``--baseline-src /tmp/base/src``): this tree's renderer against ``DIR``'s
   ``lingonav/sim/render.py``, level and tilted, interleaved in one run, 1 thread:
   ``level_cost_over_baseline`` and ``tilted_cost_over_baseline`` (< 1: this tree is faster),
-  with the images of both checked equal.
+  with the images of both compared (``level_images_equal``, ``tilted_images_equal``).
 
 numba compile time is excluded (every configuration renders once first); outputs are
 preallocated (``render(..., out=)``). The machine's load average (before and after) and CPU
@@ -267,45 +273,80 @@ def measure_memory(scene: Scene, rng: np.random.Generator, batch: int) -> dict[s
 # --------------------------------------------------------------------------------------------
 # Sections
 # --------------------------------------------------------------------------------------------
+def column_difference(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, Any]:
+    """How the columns image ``a`` differs from the exact image ``b``, beyond
+    :func:`image_difference`: depth's absolute difference (median, 99th percentile) and the share
+    of ``semantic_object`` labels found in ``b`` at the same pixel or a neighbour along the row."""
+    res: dict[str, Any] = dict(image_difference(a, b))
+    if "depth" in a:
+        d = np.abs(a["depth"].astype(np.float64) - b["depth"].astype(np.float64))
+        res["depth"] = {**res["depth"], "median_abs": float(np.median(d)), "p99_abs": float(np.quantile(d, 0.99))}
+    if "semantic_object" in a:
+        sa, sb = a["semantic_object"], b["semantic_object"]
+        near = (sa == sb) | (sa == np.roll(sb, 1, axis=2)) | (sa == np.roll(sb, -1, axis=2))
+        res["semantic_object"] = {**res["semantic_object"], "label_within_1px_along_row": float(near[:, :, 1:-1].mean())}
+    return res
+
+
 def tilted_section(scenes: list[Scene], rng: np.random.Generator, batch: int, trials: int, min_time: float) -> list[dict[str, Any]]:
     rows = []
     for name, opts in CONFIGS.items():
-        level, tilted, pixels, diffs, tallies = [], [], [], [], []
+        fps: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "columns", "exact", "per_pixel")}
+        diffs, snapped, exact_diffs, tallies, shifts = [], [], [], [], []
         for scene in scenes:
-            r = Renderer(scene, RenderConfig(**opts, threads=1))
+            r = Renderer(scene, RenderConfig(**opts, threads=1))  # tilt="columns", the default
+            rx = Renderer(scene, RenderConfig(**opts, threads=1, tilt="exact"))
             pos, hd = random_poses(scene, batch, rng)
             pt = np.where(rng.random(batch) < 0.5, PITCH, -PITCH)
-            b1, b2, b3 = r.allocate(batch), r.allocate(batch), r.allocate(batch)
-            fps = interleaved(
+            bufs = [r.allocate(batch) for _ in range(4)]
+            got = interleaved(
                 {
-                    "level": (partial(r.render, pos, hd, out=b1), batch),
-                    "tilted": (partial(r.render, pos, hd, pt, out=b2), batch),
-                    "per_pixel": (partial(r._launch, pos, hd, pt, b3, force_pixels=True), batch),
+                    "level": (partial(r.render, pos, hd, out=bufs[0]), batch),
+                    "columns": (partial(r.render, pos, hd, pt, out=bufs[1]), batch),
+                    "exact": (partial(rx.render, pos, hd, pt, out=bufs[2]), batch),
+                    "per_pixel": (partial(r._launch, pos, hd, pt, bufs[3], force_pixels=True), batch),
                 },
                 trials, min_time, cpu=True,
             )  # fmt: skip
-            level.append(fps["level"])
-            tilted.append(fps["tilted"])
-            pixels.append(fps["per_pixel"])
-            diffs.append(image_difference(b2, b3))
-            r._tilt_tally = np.zeros((batch * 64, 4), np.int64)
-            r.render(pos, hd, pt, out=b2)
-            tallies.append(r._tilt_tally.sum(0))
-            r._tilt_tally = np.zeros((0, 4), np.int64)
-        lv, tv, pv = (np.mean(x, axis=0) for x in (level, tilted, pixels))  # mean over scenes, per trial
+            for k, v in got.items():
+                fps[k].append(v)
+            diffs.append(column_difference(bufs[1], bufs[2]))
+            exact_diffs.append(image_difference(bufs[2], bufs[3]))
+            ref = r.allocate(batch)
+            for p in (PITCH, -PITCH):  # the columns' reference: one ray per pixel through its snapped point
+                sel = np.flatnonzero(pt == p)
+                part = r.allocate(sel.shape[0])
+                r._launch_snapped(pos[sel], hd[sel], p, part)
+                for k in ref:
+                    ref[k][sel] = part[k]
+                dx = (r._xn[-1] - r._xn[0]) / (r._xn.shape[0] - 1)
+                shifts.append(np.abs(r.snapped_x(p) - r._xn[None, :]) / dx)
+            snapped.append(image_difference(bufs[1], ref))
+            rx._tilt_tally = np.zeros((batch * 64, 4), np.int64)
+            rx.render(pos, hd, pt, out=bufs[2])
+            tallies.append(rx._tilt_tally.sum(0))
+        m = {k: np.mean(v, axis=0) for k, v in fps.items()}  # mean over scenes, per trial
         tally = np.sum(tallies, axis=0)
         n_pix = float(tally[0] + tally[1] + tally[3])
-        diff = {k: {m: max(d[k][m] for d in diffs) if m == "max_abs" else float(np.mean([d[k][m] for d in diffs])) for m in diffs[0][k]} for k in diffs[0]}
+
+        def pooled(ds: list[dict[str, Any]]) -> dict[str, Any]:
+            return {k: {s: max(d[k][s] for d in ds) if s == "max_abs" else float(np.mean([d[k][s] for d in ds])) for s in ds[0][k]} for k in ds[0]}
+
+        shift = np.concatenate([x.ravel() for x in shifts])
         rows.append({
             "config": name, "batch": batch, "threads": 1, "pitch_deg": [-30.0, 30.0],
-            "level_fps": {"best": float(lv.max()), "median": float(np.median(lv))},
-            "tilted_fps": {"best": float(tv.max()), "median": float(np.median(tv))},
-            "per_pixel_fps": {"best": float(pv.max()), "median": float(np.median(pv))},
-            "tilted_over_level": ratio_stats(tv, lv),
+            **{f"{k}_fps": {"best": float(v.max()), "median": float(np.median(v))} for k, v in m.items()},
+            "tilted_over_level": ratio_stats(m["columns"], m["level"]),
             "target_tilted_over_level": 2.0,
-            "speedup_vs_per_pixel": ratio_stats(pv, tv),
-            "difference_vs_per_pixel": diff,
-            "pixels": {
+            "exact_over_level": ratio_stats(m["exact"], m["level"]),
+            "columns_over_exact": ratio_stats(m["columns"], m["exact"]),
+            "speedup_vs_per_pixel": ratio_stats(m["per_pixel"], m["columns"]),
+            "exact_speedup_vs_per_pixel": ratio_stats(m["per_pixel"], m["exact"]),
+            "ray_shift_px": {"max": float(shift.max()), "mean": float(shift.mean()), "bound": 0.5},
+            "difference_vs_snapped_rays": pooled(snapped),
+            "difference_vs_exact": pooled(diffs),
+            "exact_difference_vs_per_pixel": pooled(exact_diffs),
+            "exact_pixels": {
                 "from_samples": float(tally[0]) / n_pix, "partly_own_ray": float(tally[3]) / n_pix,
                 "own_ray": float(tally[1]) / n_pix, "sample_rays_per_frame": float(tally[2]) / (batch * len(scenes)),
             },
@@ -393,7 +434,7 @@ def baseline_section(base: ModuleType, scenes: list[Scene], rng: np.random.Gener
     rows = []
     for name, opts in CONFIGS.items():
         fps: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "level_baseline", "tilted", "tilted_baseline")}
-        equal = True
+        equal = {"level": True, "tilted": True}
         for scene in scenes:
             r = Renderer(scene, RenderConfig(**opts, threads=1))
             rb = base.Renderer(scene, base.RenderConfig(**opts, threads=1))
@@ -411,7 +452,8 @@ def baseline_section(base: ModuleType, scenes: list[Scene], rng: np.random.Gener
             )  # fmt: skip
             for k, v in got.items():
                 fps[k].append(v)
-            equal &= all(np.array_equal(bufs[0][k], bufs[1][k]) and np.array_equal(bufs[2][k], bufs[3][k]) for k in bufs[0])
+            equal["level"] &= all(np.array_equal(bufs[0][k], bufs[1][k]) for k in bufs[0])
+            equal["tilted"] &= all(np.array_equal(bufs[2][k], bufs[3][k]) for k in bufs[0])
         m = {k: np.mean(v, axis=0) for k, v in fps.items()}
         rows.append({
             "config": name, "batch": batch, "threads": 1,
@@ -420,7 +462,9 @@ def baseline_section(base: ModuleType, scenes: list[Scene], rng: np.random.Gener
             "tilted_cost_over_baseline": ratio_stats(m["tilted"], m["tilted_baseline"]),
             "tilted_over_level": ratio_stats(m["tilted"], m["level"]),
             "baseline_tilted_over_level": ratio_stats(m["tilted_baseline"], m["level_baseline"]),
-            "images_equal": bool(equal),
+            "images_equal": bool(equal["level"] and equal["tilted"]),
+            "level_images_equal": bool(equal["level"]),
+            "tilted_images_equal": bool(equal["tilted"]),
         })  # fmt: skip
     return rows
 
@@ -449,15 +493,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     baseline = baseline_section(load_baseline(args.baseline_src), scenes, rng, batch, trials, min_time) if args.baseline_src else None
     load_after = os.getloadavg()
 
-    t = Table(title="tilted (pitch +-30 deg) vs level, 1 thread, interleaved")
-    for c in ("config", "tilted/level best", "median", "target", "vs per-pixel", "differing px", "own/part rays", "rays/frame"):
+    t = Table(title="tilted (pitch +-30 deg) vs level, 1 thread, interleaved: columns (default) and exact")
+    for c in ("config", "columns/level best", "median", "target", "exact/level median", "ray shift max", "vs snapped rays", "vs exact: px differing"):
         t.add_column(c, justify="right")
     for r in tilted:
-        dmax = max(v["fraction_differing"] for v in r["difference_vs_per_pixel"].values())
+        snap = max(v["fraction_differing"] for v in r["difference_vs_snapped_rays"].values())
+        vs_exact = ", ".join(f"{k} {v['fraction_differing']:.1%}" for k, v in r["difference_vs_exact"].items())
         t.add_row(
             r["config"], f"{r['tilted_over_level']['best']:.2f}", f"{r['tilted_over_level']['median']:.2f}", "<= 2",
-            f"{r['speedup_vs_per_pixel']['best']:.1f}x faster", f"{dmax:.2%}",
-            f"{r['pixels']['own_ray']:.1%} / {r['pixels']['partly_own_ray']:.1%}", f"{r['pixels']['sample_rays_per_frame']:.0f}",
+            f"{r['exact_over_level']['median']:.2f}", f"{r['ray_shift_px']['max']:.3f} px", f"{snap:.2%} differ", vs_exact,
         )  # fmt: skip
     console.print(t)
     t = Table(title="renderer (level) vs minimal textured raycaster, RGB, 1 thread, interleaved")

@@ -182,7 +182,8 @@ def test_an_announced_group_gets_its_own_line_after_the_first_notice(capsys: pyt
 def test_the_renderer_announces_its_tilted_kernels() -> None:
     from lingonav.sim import render
 
-    what = {jit._NOTICE.groups[("lingonav.sim.render", n)][0] for n in ("_render_tilted", "_render_tilted_serial")}
-    assert len(what) == 1 and "tilted" in what.pop()
-    assert render._render_tilted.py_func.__qualname__ == "_render_tilted"
-    assert render._render_tilted_serial.py_func.__qualname__ == "_render_tilted_serial"
+    for group in (("_render_spans", "_render_spans_serial"), ("_render_tilted", "_render_tilted_serial")):  # columns, exact
+        what = {jit._NOTICE.groups[("lingonav.sim.render", n)][0] for n in group}
+        assert len(what) == 1 and "tilted" in what.pop()
+        for name in group:
+            assert getattr(render, name).py_func.__qualname__ == name

@@ -22,10 +22,17 @@ def test_render_bench_quick_writes_its_sections(tmp_path: Path) -> None:
     assert {r["config"] for r in data["tilted"]} == set(bench.CONFIGS)
     for r in data["tilted"]:
         assert {"best", "median"} <= set(r["tilted_over_level"]) and r["tilted_over_level"]["best"] > 0
-        diff = r["difference_vs_per_pixel"]
-        assert set(diff) == set(bench.CONFIGS[r["config"]]["outputs"])
-        assert all(d["fraction_differing"] == 0.0 and d["max_abs"] == 0.0 for d in diff.values())  # exact
-        assert abs(sum(r["pixels"][k] for k in ("from_samples", "partly_own_ray", "own_ray")) - 1.0) < 1e-9
+        outputs = set(bench.CONFIGS[r["config"]]["outputs"])
+        for key in ("exact_difference_vs_per_pixel", "difference_vs_snapped_rays"):  # both identical by design
+            assert set(r[key]) == outputs
+            assert all(d["fraction_differing"] == 0.0 and d["max_abs"] == 0.0 for d in r[key].values()), key
+        assert set(r["difference_vs_exact"]) == outputs
+        assert r["ray_shift_px"]["bound"] == 0.5 and 0.0 < r["ray_shift_px"]["max"] <= 0.5 + 1e-9  # (to rounding)
+        assert {"best", "median"} <= set(r["exact_over_level"]) and r["speedup_vs_per_pixel"]["median"] > 0
+        assert abs(sum(r["exact_pixels"][k] for k in ("from_samples", "partly_own_ray", "own_ray")) - 1.0) < 1e-9
+    full = next(r for r in data["tilted"] if "semantic_object" in r["difference_vs_exact"])
+    assert full["difference_vs_exact"]["semantic_object"]["label_within_1px_along_row"] > 0.99
+    assert full["difference_vs_exact"]["depth"]["median_abs"] < 0.05
     assert [r["resolution"] for r in data["bound"]] == ["64x64 rgb", "128x128 rgb"]
     assert all(r["renderer_over_bound"]["median"] > 0 for r in data["bound"])
     views = {(r["config"], r["view"], r["batch"]) for r in data["threads"]}
@@ -53,7 +60,7 @@ def test_render_bench_baseline_section_compares_two_renderers(tmp_path: Path) ->
     rows = bench.baseline_section(render, scenes, np.random.default_rng(0), 2, 2, 0.001)
     assert [r["config"] for r in rows] == list(bench.CONFIGS)
     for r in rows:
-        assert r["images_equal"]
+        assert r["images_equal"] and r["level_images_equal"] and r["tilted_images_equal"]
         for key in ("level_cost_over_baseline", "tilted_cost_over_baseline", "tilted_over_level", "baseline_tilted_over_level"):
             assert {"best", "median"} <= set(r[key]) and r[key]["median"] > 0
     missing = tmp_path / "nowhere"

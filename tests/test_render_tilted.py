@@ -1,6 +1,7 @@
-"""Tilted views (shared sample rays) against the exact per-pixel path, and the thread policy.
+"""Tilted views drawn exactly (``tilt="exact"``: shared sample rays) against the per-pixel
+path, and the thread policy (``tilt="columns"``, the default: tests/test_render_columns.py).
 
-The tilted path (``lingonav.sim.render``, "Tilted cameras") is designed to give the per-pixel
+The exact tilted path (``lingonav.sim.render``, "Tilted cameras") is designed to give the per-pixel
 images exactly; these tests hold it to that, bit for bit, on generated houses at random poses
 (cameras in walls, objects and outside included), check that the shared rays are really used
 (so a regression to per-pixel rays everywhere would show), and that the wide-wedge certificate
@@ -46,7 +47,7 @@ def assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
     ],
 )
 def test_tilted_views_equal_the_per_pixel_path(house, cfg) -> None:  # type: ignore[no-untyped-def]
-    r = Renderer(house, RenderConfig(**cfg))
+    r = Renderer(house, RenderConfig(**cfg, tilt="exact"))
     rng = np.random.default_rng(4)
     x0, y0, x1, y1 = house.extent
     n = 24
@@ -57,7 +58,7 @@ def test_tilted_views_equal_the_per_pixel_path(house, cfg) -> None:  # type: ign
 
 
 def test_shared_rays_draw_most_pixels_at_30_degrees(house) -> None:  # type: ignore[no-untyped-def]
-    r = Renderer(house, RenderConfig(width=64, height=64, outputs=("depth", "semantic_object")))
+    r = Renderer(house, RenderConfig(width=64, height=64, outputs=("depth", "semantic_object"), tilt="exact"))
     rng = np.random.default_rng(0)
     pos = np.asarray(house.navgraph.positions)[:, :2][:12]
     hd = rng.uniform(-math.pi, math.pi, pos.shape[0])
@@ -74,7 +75,7 @@ def test_shared_rays_draw_most_pixels_at_30_degrees(house) -> None:  # type: ign
 
 def test_mixed_batches_bands_and_single_frames_agree(house) -> None:  # type: ignore[no-untyped-def]
     # 260 x 140 pixels: more than one band of rows per frame; level frames in the same batch.
-    r = Renderer(house, RenderConfig(width=260, height=140, outputs=("rgb", "depth")))
+    r = Renderer(house, RenderConfig(width=260, height=140, outputs=("rgb", "depth"), tilt="exact"))
     pos = np.asarray(house.navgraph.positions)[:, :2][:3]
     hd = np.array([0.3, 2.0, -1.1])
     pt = np.array([0.5, 0.0, -0.4])
@@ -93,14 +94,15 @@ def test_images_do_not_depend_on_threads(house) -> None:  # type: ignore[no-unty
     pos = np.asarray(house.navgraph.positions)[:, :2][:16]
     hd = rng.uniform(-math.pi, math.pi, pos.shape[0])
     pt = rng.choice([-0.5, 0.0, 0.5], pos.shape[0])
-    one = Renderer(house, RenderConfig(width=64, height=64, threads=1))
-    two = Renderer(house, RenderConfig(width=64, height=64, threads=2))
-    two._threads.force = True
-    for pitches in (None, pt):
-        a = one.render(pos, hd, pitches)
-        b = two.render(pos, hd, pitches)
-        assert one.last_threads == 1
-        assert_same(a, b)
+    for tilt in ("columns", "exact"):
+        one = Renderer(house, RenderConfig(width=64, height=64, threads=1, tilt=tilt))
+        two = Renderer(house, RenderConfig(width=64, height=64, threads=2, tilt=tilt))
+        two._threads.force = True
+        for pitches in (None, pt):
+            a = one.render(pos, hd, pitches)
+            b = two.render(pos, hd, pitches)
+            assert one.last_threads == 1
+            assert_same(a, b)
 
 
 def test_threads_option_is_checked() -> None:
@@ -174,7 +176,7 @@ def test_wedge_certificate_covers_a_long_wall_but_not_a_pillar_between_the_rays(
 
 def test_views_past_a_pillar_between_sample_rays_equal_the_per_pixel_path() -> None:
     scene = open_room(pillar=(10, 30), box=True)
-    r = Renderer(scene, RenderConfig(width=96, height=72, outputs=("rgb", "depth", "semantic_object")))
+    r = Renderer(scene, RenderConfig(width=96, height=72, outputs=("rgb", "depth", "semantic_object"), tilt="exact"))
     hd = np.radians(np.arange(-6.0, 6.5, 0.75))
     pos = np.tile([[1.05, 1.05]], (hd.shape[0], 1))
     for pitch in (0.5, -0.5):

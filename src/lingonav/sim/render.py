@@ -51,8 +51,23 @@ size or thread count.
 
 Tilted cameras (non-zero pitch): what a pixel sees depends only on its ray's horizontal
 direction (the 2-D ray through the grid: every pixel of one image line through the vertical
-vanishing point shares it) and its slope. Each frame casts 2-D *sample rays* around the heading
-and records what each crosses: every run of cells of one box (its entry and exit grid lines) and
+vanishing point shares it) and its slope. Two ways to draw them (``RenderConfig.tilt``):
+
+* ``"columns"`` (the default): the image lines through the vanishing point become columns. The
+  horizontal directions are cut into buckets no wider than a pixel of any row that reaches them
+  (:func:`tilt_column_spans`, cached per pitch); each bucket casts one 2-D DDA, as a level
+  column does, and each of its pixels is drawn along it with the pixel's own slope and
+  z-depth. **The bound:** every pixel is exactly the image of one ray, the ray through a point
+  of the image plane at most half a pixel from the pixel's centre along its row (its height
+  exact); ``Renderer.snapped_x`` gives those points and the tests check the image against the
+  per-pixel path cast through them, bit for bit. Against the exact image, edges and textures
+  move by up to half a pixel: at 64x64 and 128x128, +-30 degrees, ``benchmarks/render_bench.py``
+  finds under 1 % of semantic labels changed (nearly all to a neighbour's along the row), depth
+  changed by a median of about 1 mm, and 5-10 % of RGB pixels changed by a texel. It costs
+  about 1.6 times a level view (the exact path 2.1-3x) and compiles in a quarter of the time.
+* ``"exact"``: the image of one ray per pixel, through shared *sample rays*, below.
+
+The exact way: each frame casts 2-D *sample rays* around the heading and records what each crosses: every run of cells of one box (its entry and exit grid lines) and
 the first wall face (or the grid's edge). A pixel takes the pair of neighbouring sample rays
 whose angles bracket its own, and the pair's *certificate* says how far every ray between them
 crosses exactly the pair's cells: then the pixel's hit is found from the pair's grid lines with
@@ -73,11 +88,11 @@ until it does or fewer than ``_TILT_MIN_PIXELS`` pixels are left between its ray
 pair does not cover walks the grid itself from the distance the certificate reaches (from the
 camera when none: then exactly the per-pixel ray). Rows that turn more than 80 degrees from the
 heading (pitch plus half the vertical field of view near 90 degrees) and cameras outside the grid
-use one ray per pixel. ``benchmarks/render_bench.py`` checks the images against the per-pixel
-path.
+use one ray per pixel (in both ways). ``benchmarks/render_bench.py`` checks the images against the
+per-pixel path.
 
-Speed: numba kernels parallel over (frame, block of 8 columns), tilted frames over (frame,
-band of rows), with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses
+Speed: numba kernels parallel over (frame, block of 8 columns), tilted frames over frames
+(columns) or (frame, band of rows) (exact), with per-scene tables cached in ``scene.cache``; ``render(..., out=)`` reuses
 buffers. A render on one thread calls serial twins of the kernels (numba's pool would still
 hand a one-thread loop to a worker and wait for it). ``RenderConfig.threads`` caps the thread
 count; small jobs run on one thread and large ones on more only while that is measured to be
@@ -160,6 +175,7 @@ _TILT_STEP = math.radians(6.0)  # angle between neighbouring coarse sample rays
 _TILT_MARGIN = 1.5  # cells (> sqrt 2, the diagonal of a cell)
 _TILT_MIN_PIXELS = 24.0  # an interval holding fewer pixels (an estimate) is not halved: its pixels walk on from where its certificate ends (render_bench: 4-8 % faster than 12, same images)
 _TILT_DEPTH = 24  # halvings of one coarse interval at most
+_SPAN_CACHE = 64  # pitches whose columns a Renderer keeps (tilt="columns")
 _TILT_MAX_ANGLE = math.radians(80.0)  # rows turning further than this from the heading: own rays
 
 # Materials. Every room type draws from the same tables: a house picks a few paints and floor
@@ -233,6 +249,12 @@ class RenderConfig:
             per thread) or when, measured on this machine during this session, more
             threads rendered slower than one (a loaded machine); see the module docstring,
             "Speed". Images never depend on the thread count.
+        tilt: how views with a non-zero pitch (LOOK_UP / LOOK_DOWN) are drawn. ``"columns"``:
+            pixels share 2-D rays as a level view's columns do, each pixel on a ray at most
+            half a pixel (along its row) from its own, its vertical slope its own
+            (:func:`tilt_column_spans`; module docstring, "Tilted cameras"). ``"exact"``:
+            every pixel on its own ray (the image of one ray per pixel), from shared sample
+            rays where a certificate allows.
     """
 
     width: int = 64
@@ -246,6 +268,7 @@ class RenderConfig:
     seed: int = 0
     door_frames: bool = True
     threads: int | None = None
+    tilt: Literal["columns", "exact"] = "columns"
 
     def __post_init__(self) -> None:
         if int(self.width) < 1 or int(self.height) < 1:
@@ -261,6 +284,8 @@ class RenderConfig:
             raise OptionError("outputs", f"unknown or empty {unknown or list(self.outputs)}; choose from {', '.join(OUTPUTS)}")
         if self.depth_mode not in ("z", "ray"):
             raise OptionError("depth_mode", f"must be 'z' or 'ray', got {self.depth_mode!r}")
+        if self.tilt not in ("columns", "exact"):
+            raise OptionError("tilt", f"must be 'columns' or 'exact', got {self.tilt!r}")
         if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) != self.threads or int(self.threads) < 1):
             raise OptionError("threads", f"must be None or an integer >= 1, got {self.threads!r}")
 
@@ -2529,6 +2554,401 @@ def _render_tilted(
             )  # fmt: skip
 
 
+# --------------------------------------------------------------------------------------------
+# Tilted views by columns (RenderConfig(tilt="columns")): every pixel on a shared 2-D ray
+# --------------------------------------------------------------------------------------------
+def tilt_column_spans(
+    xn: np.ndarray, yn: np.ndarray, pitch: float, zc: float, wall_h: float, far: float, light_lut: np.ndarray
+) -> tuple[tuple[np.ndarray, ...], float]:
+    """The columns of a view pitched by ``pitch`` (radians): which pixels share which 2-D ray.
+
+    With pitch only, the ray of pixel ``(r, c)`` is ``fw (F + u R) + dz U`` (``F``, ``R``,
+    ``U``: the heading's forward, right and up; ``fw = cos p - yn sin p``, ``dz = sin p + yn
+    cos p``, ``u = xn / fw``): a *level* camera's ray through ``(u, dz / fw)``, scaled by
+    ``fw``. Pixels of one ``u`` share the 2-D ray ``F + u R``. The ``u`` axis is cut into
+    buckets no wider than one pixel of any row that has a pixel in them (``dx / fw_max`` around
+    ``u = 0``, growing with ``|u|`` where only rows that look steeply up or down reach), and
+    each pixel takes the 2-D ray through its bucket's centre: where it meets the image plane
+    it lies at most half a pixel from the pixel's centre, along the row (the pixel's own
+    vertical slope is kept). Rows turning more than ``_TILT_MAX_ANGLE`` from the heading keep
+    their own rays (``own_rows``).
+
+    Returns ``(spans, max_shift_px)``: ``spans`` is the tuple the kernel reads -- bucket
+    centres ``u_k``, entry offsets ``k_ptr``, each bucket's reach ``s_lim`` (the farthest
+    distance along the 2-D ray any of its pixels needs, in units of the 2-D ray ``F + u R``),
+    the entries' row, column and slope ``dz / fw`` (bucket after bucket, rows in order), per
+    row ``fw``, the floor / ceiling distance in the 2-D ray's units and in z-depth, and the
+    light of its floor / ceiling pixels, and ``own_rows``; ``max_shift_px`` is the largest
+    shift of a pixel's ray on the image plane, in pixels (at most 0.5).
+    """
+    h, w = yn.shape[0], xn.shape[0]
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    xmax = float(max(abs(xn[0]), abs(xn[-1])))
+    a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
+    fw = cp - yn * sp
+    dz = sp + yn * cp
+    ok = fw >= a_ok
+    own_rows = np.flatnonzero(~ok).astype(np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(ok, dz / np.where(ok, fw, 1.0), 0.0)
+        t_fc = np.where(dz < 0.0, -zc / dz, np.where(dz > 0.0, (wall_h - zc) / dz, 1e30))
+    t_fc = np.minimum(t_fc, 1e30)
+    s_fc = t_fc * np.where(ok, fw, 1.0)
+    li = np.minimum((np.minimum(t_fc, far + 1.0) * _LIGHT_RES).astype(np.int64), light_lut.shape[0] - 1)
+    # light_lut[li] * 0.9 (floor) or * 0.85 (ceiling): the arithmetic of _write_pixel
+    row_light = np.where(dz < 0.0, light_lut[li] * 0.9, light_lut[li] * 0.85)
+    rows = np.flatnonzero(ok)
+    empty_i = np.zeros(0, np.int64)
+    if rows.shape[0] == 0:
+        spans = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0), empty_i, empty_i, np.zeros(0),
+                 fw.copy(), s_fc, t_fc, row_light, own_rows)  # fmt: skip
+        return spans, 0.0
+    fw_ok = fw[rows]
+    fw_max, fw_min = float(fw_ok.max()), float(fw_ok.min())
+    dx = float(xn[-1] - xn[0]) / (w - 1) if w > 1 else 2.0 * xmax + 1.0
+    # Bucket edges on u >= 0, mirrored: a pixel's width in u at row r is dx / fw(r), and only
+    # rows with fw <= xmax / |u| have pixels at u, so beyond xmax / fw_max a bucket may grow
+    # with |u| (by the factor 1 + dx / xmax) and still be no wider than any of its pixels.
+    u_top = xmax / fw_min * (1.0 + 1e-9) + 1e-12
+    u_mid = xmax / fw_max
+    w_mid = dx / fw_max
+    grow = 1.0 + dx / xmax if xmax > 0.0 else 2.0
+    pos = [0.5 * w_mid]  # the middle bucket is centred on u = 0
+    while pos[-1] < u_top:
+        e = pos[-1]
+        pos.append(e + w_mid if e < u_mid else e * grow)
+    edges = np.concatenate([-np.asarray(pos[::-1]), np.asarray(pos)])
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    rr = np.repeat(rows, w)
+    cc = np.tile(np.arange(w, dtype=np.int64), rows.shape[0])
+    u = xn[cc] / fw[rr]
+    k = np.searchsorted(edges, u, side="right") - 1
+    shift = np.abs(centres[k] - u) * fw[rr] / dx if w > 1 else np.zeros(u.shape[0])
+    order = np.lexsort((rr, k))
+    k, rr, cc = k[order], rr[order], cc[order]
+    used, first = np.unique(k, return_index=True)
+    k_ptr = np.append(first, k.shape[0]).astype(np.int64)
+    reach = np.minimum(far * fw[rr], s_fc[rr])
+    s_lim = np.maximum.reduceat(reach, first)
+    spans = (
+        np.ascontiguousarray(centres[used]), k_ptr, np.ascontiguousarray(s_lim), rr, cc,
+        np.ascontiguousarray(slope[rr]), fw.copy(), s_fc, t_fc, row_light, own_rows,
+    )  # fmt: skip
+    return spans, float(shift.max())
+
+
+@numba.extending.register_jitable(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # = lingonav.jit.helper
+def _span_box_run(b, oi, s0, s_end, side, e0, e1, done, e_r, e_c, e_y, fw_r, s_fc, zc, dnorm_h2, obj_zmin, obj_zmax,
+                  outs, wants, near, far, ray_mode, style):  # fmt: skip
+    """Draw the pixels of a bucket (entries ``e0:e1``) whose rays first meet box ``oi`` while
+    the bucket's 2-D ray runs through the box's cells, ``s`` in ``[s0, s_end]`` (the
+    arithmetic of :func:`_draw_box_run`, with each row's z-depth ``s / fw``)."""
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    obj_id = style[5]
+    obj_rgb = style[6]
+    obj_type = style[7]
+    light_lut = style[8]
+    zmin = obj_zmin[oi]
+    zmax = obj_zmax[oi]
+    s0c = s0 if s0 > 1e-9 else 1e-9
+    s1c = s_end if s_end > 1e-9 else 1e-9
+    y_lo = (zmin - zc) / s0c if zmin < zc else (zmin - zc) / s1c
+    y_hi = (zmax - zc) / s0c if zmax > zc else (zmax - zc) / s1c
+    lo = e0
+    hi = e1
+    while lo < hi:  # the first entry with slope <= y_hi (entries come in decreasing slope)
+        mid = (lo + hi) // 2
+        if e_y[mid] > y_hi:
+            lo = mid + 1
+        else:
+            hi = mid
+    for i in range(lo, e1):
+        y = e_y[i]
+        if y < y_lo:
+            break
+        r = e_r[i]
+        if done[i - e0] or s_fc[r] <= s0:
+            continue
+        fw = fw_r[r]
+        s1 = far * fw
+        if s0 >= s1:
+            continue  # the run starts beyond the pixel's far plane (the bucket reaches further)
+        if s_end < s1:
+            s1 = s_end
+        kind, sh_ = _object_hit(zc, y, s0, s1, zmin, zmax)
+        if kind != 0 and sh_ < s_fc[r]:
+            done[i - e0] = 1
+            c = e_c[i]
+            t = sh_ / fw
+            if want_depth:
+                d = t * fw * math.sqrt(dnorm_h2 + y * y) if ray_mode else t
+                if d < near:
+                    d = near
+                if d > far:
+                    d = far
+                out_depth[b, r, c] = d
+            if want_sroom:
+                out_sroom[b, r, c] = obj_type[oi]
+            if want_sobj:
+                out_sobj[b, r, c] = obj_id[oi]
+            if want_rgb:
+                li = int(t * _LIGHT_RES)
+                if li >= light_lut.shape[0]:
+                    li = light_lut.shape[0] - 1
+                light = light_lut[li]
+                if kind == _K_OBJ_TOP:
+                    light *= 1.1
+                elif kind == _K_OBJ_BOTTOM:
+                    light *= 0.55
+                elif side <= 0:
+                    light *= 0.75
+                else:
+                    light *= 0.92
+                out_rgb[b, r, c, 0] = np.uint8(min(255.0, obj_rgb[oi, 0] * light + 0.5))
+                out_rgb[b, r, c, 1] = np.uint8(min(255.0, obj_rgb[oi, 1] * light + 0.5))
+                out_rgb[b, r, c, 2] = np.uint8(min(255.0, obj_rgb[oi, 2] * light + 0.5))
+
+
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)  # called from kernels only
+def _span_frame(
+    b, spans, done,
+    px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """Tilted frame ``b`` by columns (:func:`tilt_column_spans`): per bucket one 2-D DDA shared
+    by its pixels, each drawn with its own slope and z-depth, as :func:`_column` draws a
+    level column; rows of ``own_rows`` and cameras outside the grid by :func:`_pixel_row`."""
+    u_k, k_ptr, s_lim, e_r, e_c, e_y, fw_r, s_fc, t_fc, row_light, own_rows = spans
+    h = yn.shape[0]
+    gh, gw = code.shape
+    inv_res = 1.0 / res
+    gx = (px[b] - ox) / res
+    gy = (py[b] - oy) / res
+    if not (gx >= 0.0 and gy >= 0.0 and gx < gw and gy < gh):
+        for r in range(h):
+            _pixel_row(
+                b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+        return
+    for r in own_rows:
+        _pixel_row(
+            b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+        )  # fmt: skip
+    out_rgb, out_depth, out_sroom, out_sobj = outs
+    want_rgb, want_depth, want_sroom, want_sobj = wants
+    style_type, wall_tex, floor_tex, ceil_rgb, frame_rgb, _, _, _, light_lut = style
+    n_light = light_lut.shape[0]
+    tz_scale = _TEX_Z / wall_h
+    sh = math.sin(heading[b])
+    ch = math.cos(heading[b])
+    for k in range(u_k.shape[0]):
+        e0 = k_ptr[k]
+        e1 = k_ptr[k + 1]
+        u = u_k[k]
+        dxw = sh + u * ch
+        dyw = ch - u * sh
+        dnorm_h2 = dxw * dxw + dyw * dyw
+        ddx = dxw / res
+        ddy = dyw / res
+        cheb = max(abs(ddx), abs(ddy))
+        for i in range(e1 - e0):
+            done[i] = 0
+        s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
+        s_stop = s_lim[k]
+        hit_wall = False
+        wall_kind = _K_WALL
+        wall_side = 0
+        last_row = 0
+        last_set = False
+        if s_in <= s_out and s_in < s_stop:
+            if s_out < s_stop:
+                s_stop = s_out
+            s = s_in
+            ix, iy, stx, sty, nsx, nsy, dsx, dsy = _dda_start(gx, gy, ddx, ddy, s, gw, gh)
+            side = -1
+            run_oi = -1
+            run_s0 = 0.0
+            run_side = -1
+            run_end = s
+            while True:
+                if ix < 0 or iy < 0 or ix >= gw or iy >= gh:
+                    run_end = s
+                    break
+                cc = code[iy, ix]
+                if cc == _WALL or cc == _FRAME:
+                    hit_wall = True
+                    s_stop = s
+                    run_end = s
+                    wall_kind = _K_WALL if cc == _WALL else _K_FRAME
+                    wall_side = side if side >= 0 else 0
+                    if not last_set:
+                        last_row = room[iy, ix]
+                    break
+                last_row = room[iy, ix]
+                last_set = True
+                s_exit = nsx if nsx < nsy else nsy
+                oi = obj[iy, ix]
+                if oi != run_oi:
+                    if run_oi >= 0:
+                        _span_box_run(b, run_oi, run_s0, s, run_side, e0, e1, done, e_r, e_c, e_y, fw_r, s_fc, zc, dnorm_h2,
+                                      obj_zmin, obj_zmax, outs, wants, near, far, ray_mode, style)  # fmt: skip
+                    run_oi = oi
+                    run_s0 = s
+                    run_side = side
+                if s_exit >= s_stop:
+                    run_end = s_stop
+                    break
+                s, ix, iy, nsx, nsy, side = _dda_advance(
+                    gx, gy, ddx, ddy, cheb, s, s_stop, clear[iy, ix], ix, iy, stx, sty, nsx, nsy, dsx, dsy, gw, gh
+                )  # fmt: skip
+                if side == -3:
+                    break
+            if run_oi >= 0:
+                _span_box_run(b, run_oi, run_s0, run_end, run_side, e0, e1, done, e_r, e_c, e_y, fw_r, s_fc, zc, dnorm_h2,
+                              obj_zmin, obj_zmax, outs, wants, near, far, ray_mode, style)  # fmt: skip
+        # Pixels no box claimed: floor / ceiling before the stop, else the wall, else nothing
+        # (the arithmetic of _column; distances over fw are the pixel's z-depth).
+        whx = px[b] + s_stop * dxw
+        why = py[b] + s_stop * dyw
+        wu = why if wall_side == 0 else whx
+        w_iu = min(max(int((wu - math.floor(wu)) * _TEX_U), 0), _TEX_U - 1)
+        w_sem = style_type[last_row]
+        for i in range(e0, e1):
+            if done[i - e0]:
+                continue
+            r = e_r[i]
+            c = e_c[i]
+            y = e_y[i]
+            fw = fw_r[r]
+            sf = s_fc[r]
+            nothing = False
+            sky = False
+            if sf <= s_stop and t_fc[r] < far:
+                fx = px[b] + sf * dxw
+                fy = py[b] + sf * dyw
+                fix = int(math.floor((fx - ox) * inv_res))
+                fiy = int(math.floor((fy - oy) * inv_res))
+                if fix < 0 or fiy < 0 or fix >= gw or fiy >= gh:
+                    nothing = True
+                else:
+                    fc = code[fiy, fix]
+                    srow = room[fiy, fix] if (fc != _WALL and fc != _FRAME) else last_row
+                    if fc == _OUTDOOR and y >= 0.0:
+                        nothing = True  # the sky
+                        sky = True
+                    else:
+                        if want_depth:
+                            d = t_fc[r] * fw * math.sqrt(dnorm_h2 + y * y) if ray_mode else t_fc[r]
+                            if d < near:
+                                d = near
+                            if d > far:
+                                d = far
+                            out_depth[b, r, c] = d
+                        if want_sroom:
+                            out_sroom[b, r, c] = style_type[srow]
+                        if want_sobj:
+                            out_sobj[b, r, c] = -1
+                        if want_rgb:
+                            light = row_light[r]
+                            if y < 0.0:
+                                tx = min(max(int((fx - math.floor(fx)) * _TEX_F), 0), _TEX_F - 1)
+                                ty = min(max(int((fy - math.floor(fy)) * _TEX_F), 0), _TEX_F - 1)
+                                out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 0]) * light + 0.5))
+                                out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 1]) * light + 0.5))
+                                out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(floor_tex[srow, ty, tx, 2]) * light + 0.5))
+                            else:
+                                out_rgb[b, r, c, 0] = np.uint8(min(255.0, ceil_rgb[srow, 0] * light + 0.5))
+                                out_rgb[b, r, c, 1] = np.uint8(min(255.0, ceil_rgb[srow, 1] * light + 0.5))
+                                out_rgb[b, r, c, 2] = np.uint8(min(255.0, ceil_rgb[srow, 2] * light + 0.5))
+            elif hit_wall and s_stop < far * fw:
+                t = s_stop / fw
+                if want_depth:
+                    d = s_stop * math.sqrt(dnorm_h2 + y * y) if ray_mode else t
+                    if d < near:
+                        d = near
+                    if d > far:
+                        d = far
+                    out_depth[b, r, c] = d
+                if want_sroom:
+                    out_sroom[b, r, c] = w_sem
+                if want_sobj:
+                    out_sobj[b, r, c] = -1
+                if want_rgb:
+                    li = int(t * _LIGHT_RES)
+                    if li >= n_light:
+                        li = n_light - 1
+                    light = light_lut[li]
+                    if wall_side == 0:
+                        light *= 0.8
+                    if wall_kind == _K_WALL:
+                        iz = min(max(int((zc + y * s_stop) * tz_scale), 0), _TEX_Z - 1)
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 0]) * light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 1]) * light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, float(wall_tex[last_row, iz, w_iu, 2]) * light + 0.5))
+                    else:
+                        out_rgb[b, r, c, 0] = np.uint8(min(255.0, frame_rgb[0] * light + 0.5))
+                        out_rgb[b, r, c, 1] = np.uint8(min(255.0, frame_rgb[1] * light + 0.5))
+                        out_rgb[b, r, c, 2] = np.uint8(min(255.0, frame_rgb[2] * light + 0.5))
+            else:
+                nothing = True
+            if nothing:
+                if want_depth:
+                    out_depth[b, r, c] = far
+                if want_sroom:
+                    out_sroom[b, r, c] = -1
+                if want_sobj:
+                    out_sobj[b, r, c] = -1
+                if want_rgb:
+                    out_rgb[b, r, c, 0] = 150 if sky else 0
+                    out_rgb[b, r, c, 1] = 185 if sky else 0
+                    out_rgb[b, r, c, 2] = 225 if sky else 0
+
+
+@njit(cache=True)
+def _render_snapped(
+    xs, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """The per-pixel path with pixel ``(r, c)``'s ray through image-plane ``(xs[r, c], yn[r])``
+    instead of its centre (cameras outside the grid: its centre, as :func:`_span_frame` draws
+    them): the reference of ``tilt="columns"`` (:meth:`Renderer._launch_snapped`)."""
+    gh, gw = code.shape
+    for b in range(px.shape[0]):
+        gx = (px[b] - ox) / res
+        gy = (py[b] - oy) / res
+        inside = gx >= 0.0 and gy >= 0.0 and gx < gw and gy < gh
+        for r in range(yn.shape[0]):
+            _pixel_row(
+                b, r, px, py, heading, pitch, xs[r] if inside else xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+
+
+@njit(parallel=True, cache=True)
+def _render_spans(
+    n_runs, frames, spans, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+):  # fmt: skip
+    """Tilted frames ``frames`` of one pitch by columns (:func:`_span_frame`), in ``n_runs``
+    contiguous runs of frames (one per thread), each allocating its scratch once."""
+    nf = frames.shape[0]
+    k_ptr = spans[1]
+    most = 1
+    for k in range(k_ptr.shape[0] - 1):
+        most = max(most, k_ptr[k + 1] - k_ptr[k])
+    n_runs = max(1, min(nf, n_runs))
+    for run in prange(n_runs):
+        done = np.empty(most, np.uint8)  # a bucket's pixels already drawn (by a box)
+        for i in range((run * nf) // n_runs, ((run + 1) * nf) // n_runs):
+            _span_frame(
+                frames[i], spans, done, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+            )  # fmt: skip
+
+
 def _serial_twin(kernel):  # type: ignore[no-untyped-def]
     """The same code as ``kernel`` compiled without parallel=True (``prange`` a plain loop), for
     renders on one thread (see Renderer._kernel). It is a function of its own name: numba's cache
@@ -2546,12 +2966,18 @@ def _serial_twin(kernel):  # type: ignore[no-untyped-def]
 _render_columns_serial = _serial_twin(_render_columns)
 _render_pixels_serial = _serial_twin(_render_pixels)
 _render_tilted_serial = _serial_twin(_render_tilted)
+_render_spans_serial = _serial_twin(_render_spans)
 
 #: CPU seconds of the tilted kernels' first compilation (``benchmarks/cold_start_bench.py``: a
 #: first LOOK_UP step 34.8 s on the idle 2-core machine, 29 s of it compiling them).
 TILTED_COMPILE_ESTIMATE_S = 30.0
 announce_compile(__name__, ("_render_tilted", "_render_tilted_serial"),
-                 "the tilted-camera kernels for LOOK_UP/LOOK_DOWN", TILTED_COMPILE_ESTIMATE_S)
+                 "the exact tilted-camera kernels (RenderConfig(tilt='exact'))", TILTED_COMPILE_ESTIMATE_S)
+#: CPU seconds of the tilted-by-columns kernel's first compilation (a first tilted render on
+#: the idle 2-core machine: 7.3 s; one kernel, the serial or the parallel twin).
+SPANS_COMPILE_ESTIMATE_S = 8.0
+announce_compile(__name__, ("_render_spans", "_render_spans_serial"),
+                 "the tilted-camera kernels for LOOK_UP/LOOK_DOWN", SPANS_COMPILE_ESTIMATE_S)
 
 
 # --------------------------------------------------------------------------------------------
@@ -2680,6 +3106,7 @@ class Renderer:
         self._dummies = (np.zeros((1, 1, 1, 3), np.uint8), np.zeros((1, 1, 1), np.float32), np.zeros((1, 1, 1), np.int16), np.zeros((1, 1, 1), np.int32))
         #: numba threads the last render used
         self.last_threads = 1
+        self._span_cache: dict[float, tuple[np.ndarray, ...]] = {}
 
     # -- buffers --------------------------------------------------------------------------
     def allocate(self, batch: int, outputs: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
@@ -2792,10 +3219,49 @@ class Renderer:
         if level.shape[0]:
             columns = _render_columns_serial if serial else _render_columns
             columns(threads, level, px, py, hd, self._xn, self._yn, self._tv, self._s_fc, self._row_light, *cam, *scene_args, *out_args)
-        if tilted is not None and tilted.shape[0]:
+        if tilted is not None and tilted.shape[0] and self.config.tilt == "columns":
+            kernel = _render_spans_serial if serial else _render_spans
+            pitch_of = pt[tilted]
+            for p in np.unique(pitch_of):
+                frames = tilted[pitch_of == p] if pitch_of.shape[0] > 1 else tilted
+                kernel(threads, frames, self._spans(float(p)), px, py, hd, pt, self._xn, self._yn, *cam, *scene_args, *out_args)
+        elif tilted is not None and tilted.shape[0]:
             kernel = _render_tilted_serial if serial else _render_tilted
             tilt = tilt_tables(self.scene, self.tables)
             kernel(threads, tilted, self._tilt_tally, tilt, px, py, hd, pt, self._xn, self._yn, *cam, *scene_args, *out_args)
+
+    def snapped_x(self, pitch: float) -> np.ndarray:
+        """``(H, W)`` image-plane x (normalised, as ``xn``) where each pixel's ray meets the image
+        plane in a view pitched by ``pitch`` drawn with ``tilt="columns"``: its bucket's 2-D ray
+        at the pixel's own height (:func:`tilt_column_spans`); rows with their own rays keep
+        their centres."""
+        u_k, k_ptr, _, e_r, e_c, _, fw_r = self._spans(float(pitch))[:7]
+        xs = np.tile(self._xn, (self._yn.shape[0], 1))
+        xs[e_r, e_c] = np.repeat(u_k, np.diff(k_ptr)) * fw_r[e_r]
+        return xs
+
+    def _launch_snapped(self, pos: np.ndarray, hd: np.ndarray, pitch: float, result: dict[str, np.ndarray]) -> None:
+        """Render views pitched by ``pitch`` with one ray per pixel through :meth:`snapped_x`: the
+        image ``tilt="columns"`` must give (tests and ``benchmarks/render_bench.py``)."""
+        d = self._dummies
+        out_args = (
+            (result.get("rgb", d[0]), result.get("depth", d[1]), result.get("semantic_room", d[2]), result.get("semantic_object", d[3])),
+            ("rgb" in result, "depth" in result, "semantic_room" in result, "semantic_object" in result),
+        )
+        pos = np.asarray(pos, np.float64).reshape(-1, 2)
+        _render_snapped(self.snapped_x(pitch), pos[:, 0].copy(), pos[:, 1].copy(), np.asarray(hd, np.float64).reshape(-1),
+                        np.full(pos.shape[0], float(pitch)), self._xn, self._yn, *self._cam, *self._scene_args, *out_args)  # fmt: skip
+
+    def _spans(self, pitch: float) -> tuple[np.ndarray, ...]:
+        """The columns of this camera pitched by ``pitch`` (:func:`tilt_column_spans`), cached."""
+        spans = self._span_cache.get(pitch)
+        if spans is None:
+            cfg = self.config
+            spans = tilt_column_spans(self._xn, self._yn, pitch, float(cfg.camera_height), float(self.scene.wall_height), float(cfg.far), self._light_lut)[0]
+            if len(self._span_cache) >= _SPAN_CACHE:
+                self._span_cache.pop(next(iter(self._span_cache)))  # the oldest
+            self._span_cache[pitch] = spans
+        return spans
 
     def render_panorama(
         self,
