@@ -64,6 +64,10 @@ def sim() -> list[str]:
             for t in r.get("tilted", []):
                 out.append(f"| tilted view cost / level view cost | {t['config']} | {t['tilted_over_level']['median']:.2f}x "
                            f"| {t['tilted_over_level']['best']:.2f}x | <= {t['target_tilted_over_level']:.0f}x |")
+            for t in r.get("tilted", []):
+                if "exact_over_level" in t:
+                    out.append(f"| the same, `tilt=\"exact\"` (one ray per pixel's image) | {t['config']} | "
+                               f"{t['exact_over_level']['median']:.2f}x | {t['exact_over_level']['best']:.2f}x | |")
             for b in r.get("bound", []):
                 out.append(f"| renderer time / minimal textured raycaster | {b['resolution']} | {b['renderer_over_bound']['median']:.2f}x "
                            f"| {b['renderer_over_bound']['best']:.2f}x | <= {b['target_renderer_over_bound']:.0f}x |")

@@ -119,3 +119,13 @@ def test_span_cache_is_bounded_and_tilt_is_checked(house) -> None:  # type: igno
     assert 0.01 not in r._span_cache  # the oldest went first
     with pytest.raises(OptionError, match="tilt"):
         RenderConfig(tilt="fast")  # type: ignore[arg-type]
+
+
+def test_a_grid_task_passes_its_tilt_to_the_renderer(house) -> None:  # type: ignore[no-untyped-def]
+    from lingonav.tasks.batch import VisualConfig
+    from lingonav.tasks.pointnav import PointNavBatch
+
+    for tilt in ("columns", "exact"):
+        batch = PointNavBatch({house.id: house}, 1, visual=VisualConfig(sensors=("depth",), tilt=tilt), seed=0)
+        assert batch._renderer(house.id).config.tilt == tilt
+    assert VisualConfig().tilt == "columns"

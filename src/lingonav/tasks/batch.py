@@ -53,6 +53,7 @@ class VisualConfig:
     height: int = 64
     hfov_deg: float = 90.0
     camera_height: float = 0.88
+    tilt: str = "columns"  # how LOOK_UP / LOOK_DOWN views are drawn: RenderConfig.tilt ("columns" or "exact")
 
 
 class _SlotBatch:
@@ -326,7 +327,8 @@ class GridTaskBatch(_SlotBatch):
             wanted = {"rgb": ("rgb",), "depth": ("depth",), "semantic": ("semantic_room",)}
             outputs = tuple(o for s in v.sensors for o in wanted[s])
             cfg = RenderConfig(
-                width=v.width, height=v.height, hfov_deg=v.hfov_deg, camera_height=v.camera_height, outputs=outputs
+                width=v.width, height=v.height, hfov_deg=v.hfov_deg, camera_height=v.camera_height, outputs=outputs,
+                tilt=v.tilt,  # type: ignore[arg-type]  # RenderConfig checks it
             )
             self._renderers[scene_id] = Renderer(self.scenes[scene_id], cfg)
         return self._renderers[scene_id]

@@ -523,7 +523,7 @@ def _compile_kernels(
 ) -> None:
     """Compile (or load from numba's cache) the kernels that training will run, on a throwaway
     batch of the training batch's size: loads, observations, and a step of each kind of move
-    (looking up renders through the tilted-camera kernels, the costliest to compile). The
+    (looking up renders through the tilted-camera kernels, which compile apart). The
     training batch and its random streams are untouched."""
     if not episodes:
         return
