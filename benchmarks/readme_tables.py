@@ -153,6 +153,16 @@ def cold_start() -> list[str]:
         if r:
             out.append(f"| {label} | {r['cpu_s']['median']:.1f} ({r['cpu_s']['best']:.1f}) | {r['wall_s']['median']:.1f} "
                        f"({r['wall_s']['best']:.1f}) | {r.get('compile_cpu_s_median', 0):.1f} |")
+    up = _load("cold_start_bench_look_up")
+    if up is not None:
+        out += ["", f"The same with LOOK_UP (action {up['settings']['action']}) as the first step, which also compiles the "
+                "tilted-camera kernels (`cold_start_bench_look_up.json`)." + _load_note(up), "",
+                "| numba cache | CPU s, median (best) | wall s, median (best) | of which compiling, CPU s |", "|---|---|---|---|"]
+        for key, label in names.items():
+            r = up["rows"].get(key)
+            if r:
+                out.append(f"| {label} | {r['cpu_s']['median']:.1f} ({r['cpu_s']['best']:.1f}) | {r['wall_s']['median']:.1f} "
+                           f"({r['wall_s']['best']:.1f}) | {r.get('compile_cpu_s_median', 0):.1f} |")
     return out + [""]
 
 

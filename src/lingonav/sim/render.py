@@ -61,10 +61,11 @@ vanishing point shares it) and its slope. Two ways to draw them (``RenderConfig.
   of the image plane at most half a pixel from the pixel's centre along its row (its height
   exact); ``Renderer.snapped_x`` gives those points and the tests check the image against the
   per-pixel path cast through them, bit for bit. Against the exact image, edges and textures
-  move by up to half a pixel: at 64x64 and 128x128, +-30 degrees, ``benchmarks/render_bench.py``
-  finds under 1 % of semantic labels changed (nearly all to a neighbour's along the row), depth
-  changed by a median of about 1 mm, and 5-10 % of RGB pixels changed by a texel. It costs
-  about 1.6 times a level view (the exact path 2.1-3x) and compiles in a quarter of the time.
+  move by up to half a pixel (0.19 px on average): at 64x64 and 128x128, +-30 degrees,
+  ``benchmarks/render_bench.py`` finds 0.14 % of semantic labels changed (nearly all to a
+  neighbour's along the row), depth changed by a median of 0.3 mm (99th percentile 2.8 cm;
+  metres only at occlusion edges), and 7-12 % of RGB pixels changed. It costs about 1.65 times
+  a level view (the exact path 2.4-3.3x) and compiles in about 7 s instead of 20-26 s.
 * ``"exact"``: the image of one ray per pixel, through shared *sample rays*, below.
 
 The exact way: each frame casts 2-D *sample rays* around the heading and records what each crosses: every run of cells of one box (its entry and exit grid lines) and
@@ -2968,13 +2969,15 @@ _render_pixels_serial = _serial_twin(_render_pixels)
 _render_tilted_serial = _serial_twin(_render_tilted)
 _render_spans_serial = _serial_twin(_render_spans)
 
-#: CPU seconds of the tilted kernels' first compilation (``benchmarks/cold_start_bench.py``: a
-#: first LOOK_UP step 34.8 s on the idle 2-core machine, 29 s of it compiling them).
+#: CPU seconds of the exact tilted kernels' first compilation (``benchmarks/cold_start_bench.py``
+#: with ``tilt="exact"``, before "columns" became the default: a first LOOK_UP step 34.8 s on the
+#: idle 2-core machine, 29 s of it compiling them).
 TILTED_COMPILE_ESTIMATE_S = 30.0
 announce_compile(__name__, ("_render_tilted", "_render_tilted_serial"),
                  "the exact tilted-camera kernels (RenderConfig(tilt='exact'))", TILTED_COMPILE_ESTIMATE_S)
 #: CPU seconds of the tilted-by-columns kernel's first compilation (a first tilted render on
-#: the idle 2-core machine: 7.3 s; one kernel, the serial or the parallel twin).
+#: the idle 2-core machine: 7.3 s, one of the twins; ``cold_start_bench_look_up.json``: a first
+#: LOOK_UP step 14.0 s, 10.6 s of it compiling, the level kernels included).
 SPANS_COMPILE_ESTIMATE_S = 8.0
 announce_compile(__name__, ("_render_spans", "_render_spans_serial"),
                  "the tilted-camera kernels for LOOK_UP/LOOK_DOWN", SPANS_COMPILE_ESTIMATE_S)
