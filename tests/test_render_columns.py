@@ -80,7 +80,7 @@ def test_the_columns_share_rays_and_stay_close_to_the_exact_image(house) -> None
         n_buckets, n_entries = spans[0].shape[0], spans[3].shape[0]
         assert n_entries == 64 * 64 and spans[10].shape[0] == 0  # every pixel on a shared ray
         assert n_buckets < 3 * 64  # 147 2-D rays per frame, not 4096
-        assert 0.45 < max_shift <= 0.5
+        assert 0.45 < max_shift <= 0.5 + 1e-9  # (to rounding)
         # Shifts are spread, not all at the bound: a pixel's ray moves by about a quarter pixel.
         assert 0.15 < float(shift_px(cols, pitch).mean()) < 0.35
         pt = np.full(pos.shape[0], pitch)
@@ -129,3 +129,24 @@ def test_a_grid_task_passes_its_tilt_to_the_renderer(house) -> None:  # type: ig
         batch = PointNavBatch({house.id: house}, 1, visual=VisualConfig(sensors=("depth",), tilt=tilt), seed=0)
         assert batch._renderer(house.id).config.tilt == tilt
     assert VisualConfig().tilt == "columns"
+
+
+@pytest.mark.parametrize("cfg", [dict(width=1, height=1), dict(width=1, height=30), dict(width=8, height=1), dict(width=33, height=17, hfov_deg=170.0)])
+def test_tiny_wide_and_backward_views_equal_their_reference(house, cfg) -> None:  # type: ignore[no-untyped-def]
+    r = Renderer(house, RenderConfig(**cfg))
+    pos = np.asarray(house.navgraph.positions)[:, :2][:6]
+    hd = np.linspace(-3.0, 3.0, pos.shape[0])
+    for pitch in (0.5, -1.57, 3.0):  # 3.0: every row looks backwards (no bucket, own rays only)
+        assert_same(r.render(pos, hd, np.full(pos.shape[0], pitch)), snapped(r, pos, hd, pitch))
+    if cfg == dict(width=8, height=1):  # one row, an even width: its pixels keep their own rays
+        np.testing.assert_allclose(r.snapped_x(0.5), r._xn[None, :], rtol=0, atol=1e-12)
+
+
+def test_bad_pitches_and_tilts_are_refused(house) -> None:  # type: ignore[no-untyped-def]
+    from lingonav.tasks.batch import VisualConfig
+
+    r = Renderer(house, RenderConfig(width=8, height=8))
+    with pytest.raises(OptionError, match="finite"):
+        r.render(np.zeros((2, 2)), np.zeros(2), np.array([0.5, np.nan]))
+    with pytest.raises(OptionError, match="tilt"):
+        VisualConfig(tilt="fast")  # type: ignore[arg-type]

@@ -215,7 +215,9 @@ behaviour-preserving defaults, new info keys and rendering keep it.
 - v0: initial release. Before the first release (not versioned): default dataset of 32 houses
   x 32 episodes (was 2 x 4), ``spec.max_episode_steps`` set from the task's ``max_steps``,
   fresh entropy when no seed is given (was seed 0), ``render()`` for every task, vector
-  ``info`` with ``_`` masks, ``lingonav/ImageNav-v0`` added. Added since, without a bump (new
+  ``info`` with ``_`` masks, ``lingonav/ImageNav-v0`` added, tilted views (LOOK_UP / LOOK_DOWN,
+  36-view panoramas) drawn by columns, each pixel's ray within half a pixel of its own
+  (``lingonav.sim.render``, ``RenderConfig.tilt``). Added since, without a bump (new
   options; the defaults behave as before): ``reset(options={"episode_id": ...})``, settings in
   their JSON form (``config`` as a dict), RoomNav's ``panorama`` keys documented.
 """

@@ -61,10 +61,10 @@ vanishing point shares it) and its slope. Two ways to draw them (``RenderConfig.
   of the image plane at most half a pixel from the pixel's centre along its row (its height
   exact); ``Renderer.snapped_x`` gives those points and the tests check the image against the
   per-pixel path cast through them, bit for bit. Against the exact image, edges and textures
-  move by up to half a pixel (0.19 px on average): at 64x64 and 128x128, +-30 degrees,
-  ``benchmarks/render_bench.py`` finds 0.14 % of semantic labels changed (nearly all to a
-  neighbour's along the row), depth changed by a median of 0.3 mm (99th percentile 2.8 cm;
-  metres only at occlusion edges), and 7-12 % of RGB pixels changed. It costs about 1.65 times
+  move by up to half a pixel (0.19 px on average): at +-30 degrees ``benchmarks/render_bench.py``
+  finds, at 128x128, 0.14 % of semantic labels changed (nearly all to a neighbour's along the
+  row) and depth changed by a median of 0.3 mm (99th percentile 2.8 cm; metres only at
+  occlusion edges), and 7-12 % of RGB pixels changed at 64x64 and 128x128. It costs about 1.65 times
   a level view (the exact path 2.4-3.3x) and compiles in about 7 s instead of 20-26 s.
 * ``"exact"``: the image of one ray per pixel, through shared *sample rays*, below.
 
@@ -2580,7 +2580,7 @@ def tilt_column_spans(
     the entries' row, column and slope ``dz / fw`` (bucket after bucket, rows in order), per
     row ``fw``, the floor / ceiling distance in the 2-D ray's units and in z-depth, and the
     light of its floor / ceiling pixels, and ``own_rows``; ``max_shift_px`` is the largest
-    shift of a pixel's ray on the image plane, in pixels (at most 0.5).
+    shift of a pixel's ray on the image plane, in pixels (at most 0.5, to rounding).
     """
     h, w = yn.shape[0], xn.shape[0]
     sp, cp = math.sin(pitch), math.cos(pitch)
@@ -2588,7 +2588,7 @@ def tilt_column_spans(
     a_ok = xmax / math.tan(_TILT_MAX_ANGLE)
     fw = cp - yn * sp
     dz = sp + yn * cp
-    ok = fw >= a_ok
+    ok = (fw >= a_ok) & (fw > 0.0)  # (a one-column image has a_ok = 0: a row looking straight up or down has no u)
     own_rows = np.flatnonzero(~ok).astype(np.int64)
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(ok, dz / np.where(ok, fw, 1.0), 0.0)
@@ -2614,11 +2614,15 @@ def tilt_column_spans(
     u_mid = xmax / fw_max
     w_mid = dx / fw_max
     grow = 1.0 + dx / xmax if xmax > 0.0 else 2.0
-    pos = [0.5 * w_mid]  # the middle bucket is centred on u = 0
+    # The buckets around u = 0 are centred on the pixels of the row with the largest fw (its
+    # pixels then keep their own rays): a bucket centred on u = 0 for an odd width, an edge there
+    # for an even one.
+    pos = [0.5 * w_mid] if w % 2 else [w_mid]
     while pos[-1] < u_top:
         e = pos[-1]
         pos.append(e + w_mid if e < u_mid else e * grow)
-    edges = np.concatenate([-np.asarray(pos[::-1]), np.asarray(pos)])
+    middle = [] if w % 2 else [0.0]
+    edges = np.concatenate([-np.asarray(pos[::-1]), middle, np.asarray(pos)])
     centres = 0.5 * (edges[:-1] + edges[1:])
     rr = np.repeat(rows, w)
     cc = np.tile(np.arange(w, dtype=np.int64), rows.shape[0])
@@ -3158,6 +3162,8 @@ class Renderer:
             pt = np.ascontiguousarray(np.asarray(pitches, dtype=np.float64).reshape(-1))
             if pt.shape[0] != nb:
                 raise OptionError("pitches", f"need one pitch per position ({nb}), got {pt.shape[0]}")
+            if not np.all(np.isfinite(pt)):
+                raise OptionError("pitches", f"must be finite, got {pt[~np.isfinite(pt)][:3].tolist()}")
             if not np.any(pt != 0.0):
                 pt = None
         outs = self.config.outputs if outputs is None else tuple(outputs)

@@ -26,10 +26,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from lingonav.errors import OptionError
 from lingonav.jit import kernel
 from lingonav.metrics import core as M
 from lingonav.experts.grid_follower import GridShortestPathFollower
@@ -53,7 +54,11 @@ class VisualConfig:
     height: int = 64
     hfov_deg: float = 90.0
     camera_height: float = 0.88
-    tilt: str = "columns"  # how LOOK_UP / LOOK_DOWN views are drawn: RenderConfig.tilt ("columns" or "exact")
+    tilt: Literal["columns", "exact"] = "columns"  # how LOOK_UP / LOOK_DOWN views are drawn: RenderConfig.tilt
+
+    def __post_init__(self) -> None:
+        if self.tilt not in ("columns", "exact"):
+            raise OptionError("tilt", f"must be 'columns' or 'exact', got {self.tilt!r}")
 
 
 class _SlotBatch:
@@ -328,7 +333,7 @@ class GridTaskBatch(_SlotBatch):
             outputs = tuple(o for s in v.sensors for o in wanted[s])
             cfg = RenderConfig(
                 width=v.width, height=v.height, hfov_deg=v.hfov_deg, camera_height=v.camera_height, outputs=outputs,
-                tilt=v.tilt,  # type: ignore[arg-type]  # RenderConfig checks it
+                tilt=v.tilt,
             )
             self._renderers[scene_id] = Renderer(self.scenes[scene_id], cfg)
         return self._renderers[scene_id]
