@@ -150,3 +150,19 @@ def test_bad_pitches_and_tilts_are_refused(house) -> None:  # type: ignore[no-un
         r.render(np.zeros((2, 2)), np.zeros(2), np.array([0.5, np.nan]))
     with pytest.raises(OptionError, match="tilt"):
         VisualConfig(tilt="fast")  # type: ignore[arg-type]
+
+
+def test_large_frames_share_their_buckets_between_tasks(house) -> None:  # type: ignore[no-untyped-def]
+    # 300 x 230 pixels: two blocks of buckets per frame (so one frame can use two threads).
+    cfg = dict(width=300, height=230, outputs=("rgb", "depth", "semantic_object"))
+    one = Renderer(house, RenderConfig(**cfg, threads=1))
+    two = Renderer(house, RenderConfig(**cfg, threads=2))
+    two._threads.force = True
+    x0, y0, _, _ = house.extent
+    pos = np.r_[np.asarray(house.navgraph.positions)[:, :2][:2], [[x0 - 1.0, y0 - 1.0]]]  # one camera off the grid
+    hd = np.array([0.4, -2.0, 0.8])
+    for pitch in (0.5, -1.4):  # -1.4: the top rows keep their own rays
+        assert 300 * 230 // render_mod._TILT_BAND_PIXELS == 2
+        a = one.render(pos, hd, np.full(3, pitch))
+        assert_same(a, snapped(one, pos, hd, pitch))
+        assert_same(a, two.render(pos, hd, np.full(3, pitch)))

@@ -2717,13 +2717,14 @@ def _span_box_run(b, oi, s0, s_end, side, e0, e1, done, e_r, e_c, e_y, fw_r, s_f
 
 @njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)  # called from kernels only
 def _span_frame(
-    b, spans, done,
+    b, k_lo, k_hi, first, spans, done,
     px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
     ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
-    """Tilted frame ``b`` by columns (:func:`tilt_column_spans`): per bucket one 2-D DDA shared
-    by its pixels, each drawn with its own slope and z-depth, as :func:`_column` draws a
-    level column; rows of ``own_rows`` and cameras outside the grid by :func:`_pixel_row`."""
+    """Buckets ``k_lo:k_hi`` of tilted frame ``b`` by columns (:func:`tilt_column_spans`): per
+    bucket one 2-D DDA shared by its pixels, each drawn with its own slope and z-depth, as
+    :func:`_column` draws a level column. The ``first`` task of a frame also draws the rows of
+    ``own_rows``, and a camera outside the grid (all of it), by :func:`_pixel_row`."""
     u_k, k_ptr, s_lim, e_r, e_c, e_y, fw_r, s_fc, t_fc, row_light, own_rows = spans
     h = yn.shape[0]
     gh, gw = code.shape
@@ -2731,17 +2732,19 @@ def _span_frame(
     gx = (px[b] - ox) / res
     gy = (py[b] - oy) / res
     if not (gx >= 0.0 and gy >= 0.0 and gx < gw and gy < gh):
-        for r in range(h):
+        if first:
+            for r in range(h):
+                _pixel_row(
+                    b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                    ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
+                )  # fmt: skip
+        return
+    if first:
+        for r in own_rows:
             _pixel_row(
                 b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
                 ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
             )  # fmt: skip
-        return
-    for r in own_rows:
-        _pixel_row(
-            b, r, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
-            ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
-        )  # fmt: skip
     out_rgb, out_depth, out_sroom, out_sobj = outs
     want_rgb, want_depth, want_sroom, want_sobj = wants
     style_type, wall_tex, floor_tex, ceil_rgb, frame_rgb, _, _, _, light_lut = style
@@ -2749,7 +2752,7 @@ def _span_frame(
     tz_scale = _TEX_Z / wall_h
     sh = math.sin(heading[b])
     ch = math.cos(heading[b])
-    for k in range(u_k.shape[0]):
+    for k in range(k_lo, k_hi):
         e0 = k_ptr[k]
         e1 = k_ptr[k + 1]
         u = u_k[k]
@@ -2937,19 +2940,27 @@ def _render_spans(
     n_runs, frames, spans, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
     ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
 ):  # fmt: skip
-    """Tilted frames ``frames`` of one pitch by columns (:func:`_span_frame`), in ``n_runs``
-    contiguous runs of frames (one per thread), each allocating its scratch once."""
+    """Tilted frames ``frames`` of one pitch by columns (:func:`_span_frame`), as (frame, block of
+    buckets) tasks (a block per ``_TILT_BAND_PIXELS`` pixels, so a large frame is shared too) in
+    ``n_runs`` contiguous runs (one per thread), each allocating its scratch once."""
     nf = frames.shape[0]
     k_ptr = spans[1]
+    n_k = k_ptr.shape[0] - 1
     most = 1
-    for k in range(k_ptr.shape[0] - 1):
+    for k in range(n_k):
         most = max(most, k_ptr[k + 1] - k_ptr[k])
-    n_runs = max(1, min(nf, n_runs))
+    n_blocks = max(1, min(n_k, k_ptr[n_k] // _TILT_BAND_PIXELS))
+    k_blk = np.searchsorted(k_ptr, (np.arange(n_blocks + 1) * k_ptr[n_k]) // n_blocks)  # blocks of about equal pixels
+    k_blk[n_blocks] = n_k
+    n_tasks = nf * n_blocks
+    n_runs = max(1, min(n_tasks, n_runs))
     for run in prange(n_runs):
         done = np.empty(most, np.uint8)  # a bucket's pixels already drawn (by a box)
-        for i in range((run * nf) // n_runs, ((run + 1) * nf) // n_runs):
+        for t in range((run * n_tasks) // n_runs, ((run + 1) * n_tasks) // n_runs):
+            j = t % n_blocks
             _span_frame(
-                frames[i], spans, done, px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
+                frames[t // n_blocks], k_blk[j], k_blk[j + 1], j == 0, spans, done,
+                px, py, heading, pitch, xn, yn, zc, wall_h, near, far, ray_mode,
                 ox, oy, res, code, room, obj, clear, obj_zmin, obj_zmax, style, outs, wants,
             )  # fmt: skip
 
