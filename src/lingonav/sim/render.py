@@ -61,11 +61,11 @@ vanishing point shares it) and its slope. Two ways to draw them (``RenderConfig.
   of the image plane at most half a pixel from the pixel's centre along its row (its height
   exact); ``Renderer.snapped_x`` gives those points and the tests check the image against the
   per-pixel path cast through them, bit for bit. Against the exact image, edges and textures
-  move by up to half a pixel (0.19 px on average): at +-30 degrees ``benchmarks/render_bench.py``
-  finds, at 128x128, 0.14 % of semantic labels changed (nearly all to a neighbour's along the
-  row) and depth changed by a median of 0.3 mm (99th percentile 2.8 cm; metres only at
-  occlusion edges), and 7-12 % of RGB pixels changed at 64x64 and 128x128. It costs about 1.65 times
-  a level view (the exact path 2.4-3.3x) and compiles in about 7 s instead of 20-26 s.
+  move by up to half a pixel (0.18 px on average): at +-30 degrees ``benchmarks/render_bench.py``
+  finds, at 128x128, 0.13 % of semantic labels changed (nearly all to a neighbour's along the
+  row) and depth changed by a median of 0.3 mm (99th percentile 2.7 cm; metres only at
+  occlusion edges), and 7-11 % of RGB pixels changed at 64x64 and 128x128. It costs about 1.6
+  times a level view (the exact path 2.2-3.1x) and compiles in about 7 s instead of 20-26 s.
 * ``"exact"``: the image of one ray per pixel, through shared *sample rays*, below.
 
 The exact way: each frame casts 2-D *sample rays* around the heading and records what each crosses: every run of cells of one box (its entry and exit grid lines) and
