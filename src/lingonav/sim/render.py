@@ -2579,7 +2579,8 @@ def tilt_column_spans(
     distance along the 2-D ray any of its pixels needs, in units of the 2-D ray ``F + u R``),
     the entries' row, column and slope ``dz / fw`` (bucket after bucket, rows in order), per
     row ``fw``, the floor / ceiling distance in the 2-D ray's units and in z-depth, and the
-    light of its floor / ceiling pixels, and ``own_rows``; ``max_shift_px`` is the largest
+    light of its floor / ceiling pixels, ``own_rows``, and the first bucket of each block of
+    about ``_TILT_BAND_PIXELS`` pixels (a large frame's tasks); ``max_shift_px`` is the largest
     shift of a pixel's ray on the image plane, in pixels (at most 0.5, to rounding).
     """
     h, w = yn.shape[0], xn.shape[0]
@@ -2602,7 +2603,7 @@ def tilt_column_spans(
     empty_i = np.zeros(0, np.int64)
     if rows.shape[0] == 0:
         spans = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0), empty_i, empty_i, np.zeros(0),
-                 fw.copy(), s_fc, t_fc, row_light, own_rows)  # fmt: skip
+                 fw.copy(), s_fc, t_fc, row_light, own_rows, np.zeros(2, np.int64))  # fmt: skip
         return spans, 0.0
     fw_ok = fw[rows]
     fw_max, fw_min = float(fw_ok.max()), float(fw_ok.min())
@@ -2635,9 +2636,14 @@ def tilt_column_spans(
     k_ptr = np.append(first, k.shape[0]).astype(np.int64)
     reach = np.minimum(far * fw[rr], s_fc[rr])
     s_lim = np.maximum.reduceat(reach, first)
+    # Blocks of buckets of about _TILT_BAND_PIXELS pixels each: a large frame's tasks.
+    n_k, n_e = used.shape[0], k.shape[0]
+    n_blocks = max(1, min(n_k, n_e // _TILT_BAND_PIXELS))
+    k_blk = np.searchsorted(k_ptr, (np.arange(n_blocks + 1) * n_e) // n_blocks).astype(np.int64)
+    k_blk[-1] = n_k
     spans = (
         np.ascontiguousarray(centres[used]), k_ptr, np.ascontiguousarray(s_lim), rr, cc,
-        np.ascontiguousarray(slope[rr]), fw.copy(), s_fc, t_fc, row_light, own_rows,
+        np.ascontiguousarray(slope[rr]), fw.copy(), s_fc, t_fc, row_light, own_rows, k_blk,
     )  # fmt: skip
     return spans, float(shift.max())
 
@@ -2725,7 +2731,7 @@ def _span_frame(
     bucket one 2-D DDA shared by its pixels, each drawn with its own slope and z-depth, as
     :func:`_column` draws a level column. The ``first`` task of a frame also draws the rows of
     ``own_rows``, and a camera outside the grid (all of it), by :func:`_pixel_row`."""
-    u_k, k_ptr, s_lim, e_r, e_c, e_y, fw_r, s_fc, t_fc, row_light, own_rows = spans
+    u_k, k_ptr, s_lim, e_r, e_c, e_y, fw_r, s_fc, t_fc, row_light, own_rows, _ = spans
     h = yn.shape[0]
     gh, gw = code.shape
     inv_res = 1.0 / res
@@ -2945,13 +2951,11 @@ def _render_spans(
     ``n_runs`` contiguous runs (one per thread), each allocating its scratch once."""
     nf = frames.shape[0]
     k_ptr = spans[1]
-    n_k = k_ptr.shape[0] - 1
+    k_blk = spans[11]  # blocks of about equal pixels (tilt_column_spans)
+    n_blocks = k_blk.shape[0] - 1
     most = 1
-    for k in range(n_k):
+    for k in range(k_ptr.shape[0] - 1):
         most = max(most, k_ptr[k + 1] - k_ptr[k])
-    n_blocks = max(1, min(n_k, k_ptr[n_k] // _TILT_BAND_PIXELS))
-    k_blk = np.searchsorted(k_ptr, (np.arange(n_blocks + 1) * k_ptr[n_k]) // n_blocks)  # blocks of about equal pixels
-    k_blk[n_blocks] = n_k
     n_tasks = nf * n_blocks
     n_runs = max(1, min(n_tasks, n_runs))
     for run in prange(n_runs):
