@@ -2996,7 +2996,7 @@ announce_compile(__name__, ("_render_tilted", "_render_tilted_serial"),
                  "the exact tilted-camera kernels (RenderConfig(tilt='exact'))", TILTED_COMPILE_ESTIMATE_S)
 #: CPU seconds of the tilted-by-columns kernel's first compilation (a first tilted render on
 #: the idle 2-core machine: 7.3 s, one of the twins; ``cold_start_bench_look_up.json``: a first
-#: LOOK_UP step 14.0 s, 10.6 s of it compiling, the level kernels included).
+#: LOOK_UP step 13.0 s, the level kernels' compilation included).
 SPANS_COMPILE_ESTIMATE_S = 8.0
 announce_compile(__name__, ("_render_spans", "_render_spans_serial"),
                  "the tilted-camera kernels for LOOK_UP/LOOK_DOWN", SPANS_COMPILE_ESTIMATE_S)
