@@ -117,6 +117,8 @@ def test_thread_policy_uses_one_thread_for_small_jobs_and_measures_large_ones() 
     policy._cores = 2
     big = 4 * render_mod._PIXELS_PER_THREAD
     assert policy.choose("level", render_mod._PIXELS_PER_THREAD, None, 2) == 1  # too small to share
+    # 64x64, batch 16: two threads only broke even there (render_bench), so probing them cost time
+    assert policy.choose("level", 16 * 64 * 64, None, 2) == 1
     assert policy.choose("level", big, 1, 2) == 1  # threads=1 caps it
     assert policy.choose("level", big, None, 1) == 1  # numba has one thread
     first = policy.choose("level", big, None, 2)

@@ -157,8 +157,10 @@ _TEX_U = 64
 _TEX_F = 64
 # Columns per task of the zero-pitch kernel (amortises the call).
 _COLUMN_BLOCK = 8
-# Below this many pixels per thread a render uses fewer threads (see _ThreadPolicy).
-_PIXELS_PER_THREAD = 32768
+# Below this many pixels per thread a render uses fewer threads (see _ThreadPolicy). At 32768
+# (64x64, batch 16) forced 2 threads only broke even (0.98-1.01x of one, render_bench), so the
+# policy's probing there made it slower than one thread (0.92-0.94x).
+_PIXELS_PER_THREAD = 65536
 # Every this many large renders of one kernel try the thread count not in use (_ThreadPolicy).
 _THREAD_PROBE = 16
 # Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
