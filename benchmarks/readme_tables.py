@@ -72,6 +72,7 @@ def sim() -> list[str]:
                 out.append(f"| renderer time / minimal textured raycaster | {b['resolution']} | {b['renderer_over_bound']['median']:.2f}x "
                            f"| {b['renderer_over_bound']['best']:.2f}x | <= {b['target_renderer_over_bound']:.0f}x |")
             out.append("")
+        out += _threads_table(r.get("threads", []))
     if g is not None:
         out += ["### GraphSim and GridSim (`benchmarks/graphsim_bench.py`, real MP3D graphs)", "",
                 "GraphSim against a plain Python loop over precomputed neighbour tables (the fair baseline) and the "
@@ -88,6 +89,24 @@ def sim() -> list[str]:
             )
         out.append("")
     return out
+
+
+def _threads_table(rows: list[dict]) -> list[str]:
+    """Frames/s with ``RenderConfig(threads=2)`` (the policy) and forced onto 2 threads, over 1
+    thread, per configuration, view and batch (medians of interleaved trials, wall clock)."""
+    if not rows:
+        return []
+    batches = sorted({r["batch"] for r in rows})
+    out = ["Two threads against one (medians of interleaved trials, wall clock): `RenderConfig(threads=2)`, the renderer's "
+           "policy, over 1 thread (target >= 1: never slower), and in brackets the same forced onto 2 threads.", "",
+           "| output | view | " + " | ".join(f"batch {b}" for b in batches) + " |", "|---|---|" + "---|" * len(batches)]
+    keys = list(dict.fromkeys((r["config"], r["view"]) for r in rows))  # the benchmark's order
+    for config, view in keys:
+        cells = {r["batch"]: r for r in rows if r["config"] == config and r["view"] == view}
+        out.append(f"| {config} | {view} | " + " | ".join(
+            f"{cells[b]['policy_over_one']['median']:.2f}x ({cells[b]['forced_over_one']['median']:.2f}x)" if b in cells else ""
+            for b in batches) + " |")
+    return out + [""]
 
 
 def evaluation() -> list[str]:

@@ -112,7 +112,19 @@ def test_threads_option_is_checked() -> None:
     assert RenderConfig(threads=2).threads == 2
 
 
-def test_thread_policy_uses_one_thread_for_small_jobs_and_measures_large_ones() -> None:
+def _simulate(policy, seconds, calls: int, kind: str = "level") -> list[int]:  # type: ignore[no-untyped-def]
+    """Drive the policy for ``calls`` renders of ``4 * _PIXELS_PER_THREAD`` pixels whose time is
+    ``seconds(call_index, threads)``; the thread counts it picked."""
+    big = 4 * render_mod._PIXELS_PER_THREAD
+    picks = []
+    for i in range(calls):
+        use = policy.choose(kind, big, None, 2)
+        policy.record(kind, big, use, seconds(i, use))
+        picks.append(use)
+    return picks
+
+
+def test_thread_policy_uses_one_thread_for_small_jobs() -> None:
     policy = render_mod._ThreadPolicy()
     policy._cores = 2
     big = 4 * render_mod._PIXELS_PER_THREAD
@@ -121,17 +133,38 @@ def test_thread_policy_uses_one_thread_for_small_jobs_and_measures_large_ones() 
     assert policy.choose("level", 16 * 64 * 64, None, 2) == 1
     assert policy.choose("level", big, 1, 2) == 1  # threads=1 caps it
     assert policy.choose("level", big, None, 1) == 1  # numba has one thread
-    first = policy.choose("level", big, None, 2)
-    assert first == 2  # nothing measured yet: try two
-    policy.record("level", big, 2, 2.0)  # two threads: slow (a loaded machine)
-    assert policy.choose("level", big, None, 2) == 1  # then measure one
-    policy.record("level", big, 1, 1.0)
-    picks = [policy.choose("level", big, None, 2) for _ in range(render_mod._THREAD_PROBE)]
-    assert picks.count(1) == render_mod._THREAD_PROBE - 1 and picks.count(2) == 1  # one, re-probing two now and then
-    for _ in range(3):
-        policy.record("level", big, 2, 0.1)  # two got fast again
-    assert policy.choose("level", big, None, 2) == 2
-    assert policy.choose("tilted", big, None, 2) == 2  # kernels are measured apart
+    assert policy.choose("level", big, None, 2) == 2  # nothing measured yet: try two
+    policy.force = True
+    assert policy.choose("level", 1, None, 2) == 2  # forced: always the cap
+
+
+def test_thread_policy_keeps_the_faster_count_and_probes_rarely() -> None:
+    # An idle machine: two threads 1.6x faster, but the very first render (tables built on
+    # first use) and the first renders after a switch are slow.
+    def idle(i: int, use: int) -> float:
+        return 50.0 if i == 0 else (1.0 if use == 2 else 1.6)
+
+    picks = _simulate(render_mod._ThreadPolicy(), idle, 1000)
+    assert picks[:6] == [2] * 6 and picks[6:9] == [1] * 3  # the start: both counts timed
+    assert picks[9:].count(2) >= 0.97 * len(picks[9:])  # the slow first render is forgotten
+    # A loaded machine: two threads 2x slower than one; the probes cost little once they agree.
+    picks = _simulate(render_mod._ThreadPolicy(), lambda i, use: 2.0 if use == 2 else 1.0, 1000)
+    assert picks[9:].count(1) >= 0.95 * len(picks[9:])
+    assert picks[-500:].count(2) <= 2 * render_mod._PROBE_CALLS[True]
+
+
+def test_thread_policy_follows_a_change_of_load() -> None:
+    # Idle for 300 renders, then loaded (two threads 2x slower), then idle again.
+    def load(i: int, use: int) -> float:
+        loaded = 300 <= i < 900
+        return (2.0 if loaded else 1.0) if use == 2 else 1.6
+
+    policy = render_mod._ThreadPolicy()
+    picks = _simulate(policy, load, 1500)
+    assert picks[20:300].count(2) >= 0.95 * 280
+    assert picks[300 + 2 * render_mod._THREAD_PROBE_MAX:900].count(1) >= 0.95 * (600 - 2 * render_mod._THREAD_PROBE_MAX)
+    assert picks[900 + 2 * render_mod._THREAD_PROBE_MAX:].count(2) >= 0.9 * (600 - 2 * render_mod._THREAD_PROBE_MAX)
+    assert _simulate(policy, lambda i, use: 1.0, 5, kind="tilted") == [2] * 5  # kernels are measured apart
 
 
 def open_room(pillar: tuple[int, int] | None = None, box: bool = False) -> Scene:

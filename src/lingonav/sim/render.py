@@ -102,6 +102,7 @@ faster (see :class:`_ThreadPolicy`).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import os
@@ -161,8 +162,14 @@ _COLUMN_BLOCK = 8
 # (64x64, batch 16) forced 2 threads only broke even (0.98-1.01x of one, render_bench), so the
 # policy's probing there made it slower than one thread (0.92-0.94x).
 _PIXELS_PER_THREAD = 65536
-# Every this many large renders of one kernel try the thread count not in use (_ThreadPolicy).
+# The thread policy (_ThreadPolicy): after _THREAD_PROBE large renders of one kernel on the
+# faster count it probes the other for _PROBE_CALLS renders, the interval doubling up to
+# _THREAD_PROBE_MAX while probes agree; it compares medians of the last _THREAD_WINDOW timings.
 _THREAD_PROBE = 16
+_THREAD_PROBE_MAX = 256
+_PROBE_CALLS = {False: 3, True: 6}  # one thread / several: the pool takes renders to warm up
+_PROBE_SKIP = {False: 1, True: 2}  # timings not kept at the start of a run
+_THREAD_WINDOW = 5
 # Distance shading by z-depth, tabulated every 1/_LIGHT_RES m (identical in both kernels).
 _LIGHT_RES = 32.0
 # Tilted views (see "Tilted cameras" above): sample-ray events, kinds and limits.
@@ -3032,24 +3039,44 @@ def panorama_view_angles(n_views: int, elevation: float = 0.0) -> tuple[np.ndarr
     return offs, pitches
 
 
+@dataclass
+class _ThreadRun:
+    """The thread policy's state for one kernel: which count it runs and for how long."""
+
+    multi: bool = True  # several threads (True) or one in the current run
+    left: int = _PROBE_CALLS[True]  # renders before the next decision
+    probing: bool = True  # the run measures the count not preferred
+    preferred: bool = True  # the faster count at the last decision
+    interval: int = _THREAD_PROBE  # renders on the preferred count between probes
+    skip: int = _PROBE_SKIP[True]  # timings still to drop at the start of this run
+    explored: bool = False  # both counts have been timed once
+
+
 class _ThreadPolicy:
     """How many numba threads a render uses (see ``RenderConfig.threads``).
 
     A job of under ``_PIXELS_PER_THREAD`` pixels per extra thread runs on one: waking the
     pool costs more than it saves. A larger job runs on ``min(cap, pixels //
-    _PIXELS_PER_THREAD)`` threads unless the measured time per pixel says otherwise: per
-    kernel, an exponential average of seconds per pixel is kept for one thread and for
-    several, every ``_THREAD_PROBE``-th large job runs on the count not in use to refresh its
-    average, and the faster count is used. numba's pool splits a loop into one fixed block per
-    thread, so on a loaded machine a thread that waits for a core makes the whole render wait:
-    there several threads can be slower than one, and the measurement notices.
+    _PIXELS_PER_THREAD)`` threads or on one, whichever is measured faster. Per kernel the
+    policy runs one count at a time, keeps the last ``_THREAD_WINDOW`` timings (seconds per
+    pixel) of each and compares their medians, which one slow render does not move. It starts
+    with a run on several threads and one on a single thread (``_PROBE_CALLS`` renders each),
+    then runs the faster for ``_THREAD_PROBE`` renders and probes the other, the interval
+    doubling up to ``_THREAD_PROBE_MAX`` while the probes agree. The first ``_PROBE_SKIP``
+    timings of every run are not kept: they pay for tables built on first use and for waking
+    the pool (on the project's 2-core machine the first renders on two threads after a run on
+    one were up to 2x slower than the next ones). An exponential average that kept them (the
+    policy before 2026-12-18) stayed on one thread for hundreds of renders after a slow first
+    one. numba's pool splits a loop into one fixed block per thread, so on a loaded machine a
+    thread that waits for a core makes the whole render wait: there several threads can be
+    slower than one, and the measurement notices.
     """
 
     def __init__(self) -> None:
         #: always use the cap (benchmarks: the thread count without the policy)
         self.force = False
-        self._avg: dict[tuple[str, bool], float] = {}
-        self._calls: dict[str, int] = {}
+        self._times: dict[tuple[str, bool], collections.deque[float]] = {}
+        self._runs: dict[str, _ThreadRun] = {}
         try:
             self._cores = max(1, len(os.sched_getaffinity(0)))
         except (AttributeError, OSError):  # not on Linux
@@ -3064,21 +3091,41 @@ class _ThreadPolicy:
         many = min(cap, pixels // _PIXELS_PER_THREAD)
         if many <= 1:
             return 1
-        n = self._calls.get(kind, 0) + 1
-        self._calls[kind] = n
-        one, multi = self._avg.get((kind, False)), self._avg.get((kind, True))
-        prefer_multi = one is None or multi is None or multi <= one
-        if n % _THREAD_PROBE == 0 or (one is None and multi is not None):
-            prefer_multi = not prefer_multi  # refresh the other count's average
-        return many if prefer_multi else 1
+        run = self._runs.setdefault(kind, _ThreadRun())
+        if run.left <= 0:
+            self._decide(kind, run)
+        run.left -= 1
+        return many if run.multi else 1
+
+    def _median(self, kind: str, multi: bool) -> float | None:
+        t = self._times.get((kind, multi))
+        return float(np.median(t)) if t else None
+
+    def _decide(self, kind: str, run: _ThreadRun) -> None:
+        one, multi = self._median(kind, False), self._median(kind, True)
+        if one is None or multi is None:  # the start: measure the count not yet timed
+            nxt, probing = multi is None, True
+        elif run.probing:  # a probe (or the start) ended: run the faster count
+            faster = multi <= one
+            agreed = run.explored and faster == run.preferred
+            run.interval = min(2 * run.interval, _THREAD_PROBE_MAX) if agreed else _THREAD_PROBE
+            run.explored, run.preferred, nxt, probing = True, faster, faster, False
+        else:  # a run on the preferred count ended: probe the other
+            nxt, probing = not run.multi, True
+        if nxt != run.multi:
+            run.skip = _PROBE_SKIP[nxt]
+        run.multi, run.probing = nxt, probing
+        run.left = _PROBE_CALLS[nxt] if probing else run.interval
 
     def record(self, kind: str, pixels: int, used: int, seconds: float) -> None:
-        if pixels // _PIXELS_PER_THREAD < 2:
+        run = self._runs.get(kind)
+        if run is None or pixels // _PIXELS_PER_THREAD < 2 or self.force:
             return  # small jobs always run on one thread: nothing to learn
-        key = (kind, used > 1)
-        per_pixel = seconds / max(pixels, 1)
-        old = self._avg.get(key)
-        self._avg[key] = per_pixel if old is None else 0.7 * old + 0.3 * per_pixel
+        if run.skip > 0:  # the start of a run
+            run.skip -= 1
+            return
+        times = self._times.setdefault((kind, used > 1), collections.deque(maxlen=_THREAD_WINDOW))
+        times.append(seconds / max(pixels, 1))
 
 
 class Renderer:
