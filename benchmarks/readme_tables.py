@@ -59,7 +59,8 @@ def sim() -> list[str]:
         out.append(f"| extra memory, batch {mem['batch']} at 128x128 | {mem['tracemalloc_peak_mib']:.0f} MiB | < 1024 MiB |")
         out.append("")
         if r.get("tilted") or r.get("bound"):
-            out += [f"Ratios measured interleaved in one run (size {r.get('size', 'default')}, 1 thread):", "",
+            out += ["Frames/s are absolute and move with the state of the shared host from run to run; the ratios below are "
+                    f"measured interleaved within one run (size {r.get('size', 'default')}, 1 thread):", "",
                     "| | resolution | median | best | target |", "|---|---|---|---|---|"]
             for t in r.get("tilted", []):
                 out.append(f"| tilted view cost / level view cost | {t['config']} | {t['tilted_over_level']['median']:.2f}x "
@@ -68,6 +69,9 @@ def sim() -> list[str]:
                 if "exact_over_level" in t:
                     out.append(f"| the same, `tilt=\"exact\"` (one ray per pixel's image) | {t['config']} | "
                                f"{t['exact_over_level']['median']:.2f}x | {t['exact_over_level']['best']:.2f}x | |")
+            for b in r.get("baseline") or []:
+                out.append(f"| level view cost / the same in {r['settings'].get('baseline_src', 'the baseline tree')} | {b['config']} "
+                           f"| {b['level_cost_over_baseline']['median']:.2f}x | {b['level_cost_over_baseline']['best']:.2f}x | |")
             for b in r.get("bound", []):
                 out.append(f"| renderer time / minimal textured raycaster | {b['resolution']} | {b['renderer_over_bound']['median']:.2f}x "
                            f"| {b['renderer_over_bound']['best']:.2f}x | <= {b['target_renderer_over_bound']:.0f}x |")
