@@ -71,6 +71,27 @@ def test_cold_cache_compiles_only_the_step_kernel_once_and_says_so(tmp_path: Pat
     assert sorted(p.name for p in cache.rglob("*") if p.is_file()) == files
 
 
+# A first step of a graph task env (the batched task step kernel and GraphSim's).
+_GRAPH_CHILD = """
+import gymnasium as gym, numpy as np
+import lingonav.envs
+env = gym.make_vec("lingonav/ObjectNav-v0", num_envs=2, seed=0, houses=1, episodes_per_house=2, rooms=(3, 4))
+env.reset(seed=0)
+env.step(np.array([1, 0]))
+print("ok")
+"""
+
+
+def test_a_cold_compile_of_the_graph_task_step_warns_nothing(tmp_path: Path) -> None:
+    # numba's IR inliner once warned here ("NumbaIRAssumptionWarning ... please report"), on
+    # every fresh install's first ObjectNav / VLN step.
+    env = {k: v for k, v in os.environ.items() if k != jit.NOTICE_ENV}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    out = subprocess.run([sys.executable, "-W", "always", "-c", _GRAPH_CHILD], capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+    assert "Warning" not in out.stderr, out.stderr[-2000:]
+
+
 def _fake_event(module: str) -> types.SimpleNamespace:
     fn = types.SimpleNamespace(__module__=module, __qualname__="f")
     return types.SimpleNamespace(data={"dispatcher": types.SimpleNamespace(py_func=fn)})

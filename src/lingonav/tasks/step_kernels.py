@@ -28,7 +28,9 @@ NOT_FOUND = int(GraphAction.NOT_FOUND)
 NOOP = int(GraphAction.NOOP)
 
 
-@helper(inline="always")  # two tiny call sites in the hot loop
+# Not inline="always": numba's IR inliner warns on this helper ("NumbaIRAssumptionWarning:
+# variable ... is not in scope", asking users to report it); LLVM inlines the call anyway.
+@helper
 def _batch_action(a: int, degree: int, gym_actions: bool) -> int:
     if not gym_actions:
         return a
