@@ -2779,6 +2779,9 @@ def _span_frame(
         cheb = max(abs(ddx), abs(ddy))
         for i in range(e1 - e0):
             done[i] = 0
+        # The walk below is _column's, line for line, drawing boxes with _span_box_run. One
+        # helper for both (recording box runs for the caller to draw) gave identical images but
+        # cost 4-10 % in both kernels (A/A noise 2 %; 2026-12-18), so each keeps its own copy.
         s_in, s_out = _grid_entry(gx, gy, ddx, ddy, float(gw), float(gh))
         s_stop = s_lim[k]
         hit_wall = False
