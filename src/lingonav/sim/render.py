@@ -3254,13 +3254,17 @@ class Renderer:
         self._launch(pos, hd, pt, result)
         return result
 
-    def _launch(self, pos: np.ndarray, hd: np.ndarray, pt: np.ndarray | None, result: dict[str, np.ndarray], force_pixels: bool = False) -> None:
-        cfg = self.config
+    def _out_args(self, result: dict[str, np.ndarray]) -> tuple[tuple[np.ndarray, ...], tuple[bool, ...]]:
+        """The kernels' output arrays (a 1-pixel dummy for each output not asked for) and flags."""
         d = self._dummies
-        out_args = (
+        return (
             (result.get("rgb", d[0]), result.get("depth", d[1]), result.get("semantic_room", d[2]), result.get("semantic_object", d[3])),
             ("rgb" in result, "depth" in result, "semantic_room" in result, "semantic_object" in result),
         )
+
+    def _launch(self, pos: np.ndarray, hd: np.ndarray, pt: np.ndarray | None, result: dict[str, np.ndarray], force_pixels: bool = False) -> None:
+        cfg = self.config
+        out_args = self._out_args(result)
         kind = "pixels" if force_pixels else ("level" if pt is None else "tilted")
         pixels = pos.shape[0] * int(cfg.width) * int(cfg.height)
         threads = numba.get_num_threads()
@@ -3319,11 +3323,7 @@ class Renderer:
     def _launch_snapped(self, pos: np.ndarray, hd: np.ndarray, pitch: float, result: dict[str, np.ndarray]) -> None:
         """Render views pitched by ``pitch`` with one ray per pixel through :meth:`snapped_x`: the
         image ``tilt="columns"`` must give (tests and ``benchmarks/render_bench.py``)."""
-        d = self._dummies
-        out_args = (
-            (result.get("rgb", d[0]), result.get("depth", d[1]), result.get("semantic_room", d[2]), result.get("semantic_object", d[3])),
-            ("rgb" in result, "depth" in result, "semantic_room" in result, "semantic_object" in result),
-        )
+        out_args = self._out_args(result)
         pos = np.asarray(pos, np.float64).reshape(-1, 2)
         _render_snapped(self.snapped_x(pitch), pos[:, 0].copy(), pos[:, 1].copy(), np.asarray(hd, np.float64).reshape(-1),
                         np.full(pos.shape[0], float(pitch)), self._xn, self._yn, *self._cam, *self._scene_args, *out_args)  # fmt: skip
